@@ -329,6 +329,17 @@ class ClockAck(Message):
     cycle_ns: int = 0
 
 
+# --------------------------------------------------------------------------- device status
+
+
+@dataclass(frozen=True, slots=True)
+class MagnetorquerStatus(Message):
+    """GST-600 telemetry: dipole being produced per body axis [A m²] and status bits."""
+
+    dipole_B_Am2: Vec3
+    status: int
+
+
 # --------------------------------------------------------------------------- telemetry
 
 
@@ -387,8 +398,8 @@ class SimStatus(Message):
 
 __all__ = [
     "REGISTRY", "AttitudeEstimate", "ClockAck", "ClockTick", "FswStatus", "GpsSample",
-    "GyroSample", "MagnetometerSample", "MagnetorquerCommand", "Message", "MessageError",
-    "Mode", "OrbitEstimate", "PpuCommand", "PpuTelemetry", "Quat", "SimStatus",
+    "GyroSample", "MagnetometerSample", "MagnetorquerCommand", "MagnetorquerStatus", "Message",
+    "MessageError", "Mode", "OrbitEstimate", "PpuCommand", "PpuTelemetry", "Quat", "SimStatus",
     "StarTrackerSample", "SunSensorSample", "TelemetryPoint", "TruthState", "Vec3",
     "WheelCommand", "WheelMode", "WheelSample", "decode", "encode", "from_dict",
     "message_types",
