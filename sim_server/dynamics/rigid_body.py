@@ -1,0 +1,331 @@
+"""Translational and rotational equations of motion (MODEL.md (1)-(4), (50), (54)-(55)).
+
+State vector (17 floats, SI)::
+
+    x = [r_ECI_m (3), v_ECI_mps (3), q_ECI2B (4), omega_BN_B_radps (3), h_RW_Nms (4)]
+
+``h_RW`` is the momentum of each wheel about its spin axis *relative to the body*
+(``I_RW Ω_i``), so the total angular momentum about the CoG is
+``H_B = I ω + C_RW h_RW`` with ``I`` the inertia of the whole spacecraft (wheels
+included). Quaternions: scalar first, Hamilton, passive ``q_ECI2B``
+(:mod:`vleo_hil.gnc.quat`), kinematics ``q̇ = ½ q ∘ [0, ω_B]``.
+
+The numeric core is numba-compiled and works on flat arrays:
+
+* ``p`` (:data:`N_P` floats), the spacecraft/Earth constants packed by :func:`pack_params`;
+* ``u`` (:data:`N_U` floats), the inputs held constant over one step (zero-order hold)
+  packed by :func:`pack_inputs`.
+
+:func:`derivatives` is the pure, documented entry point on Python objects.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from sim_server.params import SpacecraftParams
+
+FloatArray = NDArray[np.float64]
+
+N_X = 17
+N_P = 42
+N_U = 25
+
+# --- layout of the parameter vector p
+P_MU, P_J2, P_RE, P_MASS = 0, 1, 2, 3
+P_I = 4  # 9, row-major
+P_IINV = 13  # 9, row-major
+P_CRW = 22  # 12, row-major (3 x 4)
+P_DRCOG = 34  # 3
+P_WE = 37  # Earth rotation rate [rad/s]
+P_TAUMAX, P_HMAX, P_IRW, P_SPEEDLOOP = 38, 39, 40, 41
+
+# --- layout of the input vector u
+U_ARES = 0  # 3, gravity beyond central + J2 [m/s²], ECI
+U_FAERO = 3  # 3, aerodynamic force [N], body
+U_TAUAERO = 6  # 3, aerodynamic torque about the CoG [N m], body
+U_B = 9  # 3, magnetic field [T], ECI
+U_DIPOLE = 12  # 3, magnetorquer dipole (already clipped) [A m²], body
+U_HDOT = 15  # 4, wheel motor torques ḣ_RW [N m]
+U_THRCOEF = 19  # η_c A_itk u_e (0 when off) [m³/s]; T = coef ρ max(0, u_x)  (51)-(54)
+U_RHO = 20  # Σ n_s m_s [kg/m³]
+U_WIND = 21  # 3, wind [m/s], ECI
+U_COROT = 24  # 1.0: air co-rotates with the Earth (40) [fix]; 0.0: printed (40)
+
+
+def pack_params(params: SpacecraftParams) -> FloatArray:
+    """Pack :class:`SpacecraftParams` into the flat vector ``p`` used by the core."""
+    p = np.zeros(N_P)
+    I = params.inertia
+    p[P_MU] = params.mu_m3ps2
+    p[P_J2] = params.J2
+    p[P_RE] = params.R_earth_m
+    p[P_MASS] = params.mass_kg
+    p[P_I : P_I + 9] = I.ravel()
+    p[P_IINV : P_IINV + 9] = np.linalg.inv(I).ravel()
+    p[P_CRW : P_CRW + 12] = params.C_RW_array.ravel()
+    p[P_DRCOG : P_DRCOG + 3] = params.dr_cog_B_m
+    p[P_WE] = params.omega_earth_radps
+    p[P_TAUMAX] = params.wheel_torque_max_Nm
+    p[P_HMAX] = params.wheel_h_max_Nms
+    p[P_IRW] = params.I_RW_kgm2
+    p[P_SPEEDLOOP] = params.wheel_speed_loop_time_s
+    return p
+
+
+@dataclass(frozen=True, slots=True)
+class DynamicsInputs:
+    """Inputs held constant over one integration step (all SI, frames in the names).
+
+    ``a_grav_residual_ECI_mps2`` is the gravity beyond the central term and J2
+    (full field minus what the core computes analytically); zero gives a J2 field.
+    ``thrust_coef_m3ps`` is η_c A_itk u_e (0 with the thruster off), so that the
+    thrust along +x_B is ``coef · ρ · max(0, u_x)`` (51)-(54).
+    """
+
+    a_grav_residual_ECI_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    F_aero_B_N: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    tau_aero_B_Nm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    B_ECI_T: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    dipole_B_Am2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    hdot_RW_Nm: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    thrust_coef_m3ps: float = 0.0
+    rho_kgm3: float = 0.0
+    wind_ECI_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    corotating: bool = True
+
+
+def pack_inputs(inputs: DynamicsInputs) -> FloatArray:
+    """Pack :class:`DynamicsInputs` into the flat vector ``u``."""
+    u = np.zeros(N_U)
+    u[U_ARES : U_ARES + 3] = inputs.a_grav_residual_ECI_mps2
+    u[U_FAERO : U_FAERO + 3] = inputs.F_aero_B_N
+    u[U_TAUAERO : U_TAUAERO + 3] = inputs.tau_aero_B_Nm
+    u[U_B : U_B + 3] = inputs.B_ECI_T
+    u[U_DIPOLE : U_DIPOLE + 3] = inputs.dipole_B_Am2
+    u[U_HDOT : U_HDOT + 4] = inputs.hdot_RW_Nm
+    u[U_THRCOEF] = inputs.thrust_coef_m3ps
+    u[U_RHO] = inputs.rho_kgm3
+    u[U_WIND : U_WIND + 3] = inputs.wind_ECI_mps
+    u[U_COROT] = 1.0 if inputs.corotating else 0.0
+    if not np.all(np.isfinite(u)):
+        raise ValueError(f"DynamicsInputs: non-finite input in {inputs!r}")
+    return u
+
+
+# ----------------------------------------------------------------------------- numba core
+
+
+@njit(cache=True)
+def dcm_from_quat(q: FloatArray) -> FloatArray:
+    """C_BA of ``q_A2B`` (same formula as :func:`vleo_hil.gnc.quat.to_dcm`)."""
+    q0, q1, q2, q3 = q[0], q[1], q[2], q[3]
+    C = np.empty((3, 3))
+    C[0, 0] = q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3
+    C[0, 1] = 2.0 * (q1 * q2 + q0 * q3)
+    C[0, 2] = 2.0 * (q1 * q3 - q0 * q2)
+    C[1, 0] = 2.0 * (q1 * q2 - q0 * q3)
+    C[1, 1] = q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3
+    C[1, 2] = 2.0 * (q2 * q3 + q0 * q1)
+    C[2, 0] = 2.0 * (q1 * q3 + q0 * q2)
+    C[2, 1] = 2.0 * (q2 * q3 - q0 * q1)
+    C[2, 2] = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
+    return C
+
+
+@njit(cache=True)
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    out = np.empty(3)
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
+
+
+@njit(cache=True)
+def accel_central_j2(r: FloatArray, mu: float, J2: float, Re: float) -> FloatArray:
+    """Point-mass plus J2 gravity [m/s²] in a frame whose z is the Earth's pole (1)-(2)."""
+    x, y, z = r[0], r[1], r[2]
+    r2 = x * x + y * y + z * z
+    rn = math.sqrt(r2)
+    k = -mu / (r2 * rn)
+    f = 1.5 * J2 * Re * Re / r2
+    zz = 5.0 * z * z / r2
+    a = np.empty(3)
+    a[0] = k * x * (1.0 + f * (1.0 - zz))
+    a[1] = k * y * (1.0 + f * (1.0 - zz))
+    a[2] = k * z * (1.0 + f * (3.0 - zz))
+    return a
+
+
+@njit(cache=True)
+def relative_velocity_B(x: FloatArray, u: FloatArray, p: FloatArray) -> FloatArray:
+    """Body-frame velocity of the spacecraft relative to the air, u = −u_∞ (40) [fix]."""
+    r = x[0:3]
+    we = p[P_WE] * u[U_COROT]
+    v_rel = np.empty(3)
+    v_rel[0] = x[3] + we * r[1] - u[U_WIND]
+    v_rel[1] = x[4] - we * r[0] - u[U_WIND + 1]
+    v_rel[2] = x[5] - u[U_WIND + 2]
+    return dcm_from_quat(x[6:10]) @ v_rel
+
+
+@njit(cache=True)
+def torques_B(x: FloatArray, u: FloatArray, p: FloatArray) -> FloatArray:
+    """Body torques (3, 6) columns: gravity gradient, aero, thrust, magnetic, wheel, total.
+
+    Row-stacked as ``out[k]`` for k in (τ_g, τ_D, τ_T, τ_MT, τ_RW, τ_total) where
+    τ_RW = −C_RW ḣ − ω × C_RW h (50) and τ_total also contains −ω × I ω (4).
+    """
+    r = x[0:3]
+    q = x[6:10]
+    w = x[10:13]
+    h = x[13:17]
+    C = dcm_from_quat(q)
+    I = p[P_I : P_I + 9].reshape((3, 3))
+    Crw = p[P_CRW : P_CRW + 12].reshape((3, 4))
+    out = np.zeros((6, 3))
+    # gravity gradient (4): 3 μ / |r|^5 r_B × I r_B
+    r_B = C @ r
+    rn = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+    out[0] = 3.0 * p[P_MU] / rn**5 * _cross(r_B, I @ r_B)
+    out[1] = u[U_TAUAERO : U_TAUAERO + 3]
+    # thrust (54)-(55): T_B = [ṁ_thr u_e, 0, 0], τ_T = Δr_CoG × T
+    u_B = relative_velocity_B(x, u, p)
+    T = np.zeros(3)
+    T[0] = u[U_THRCOEF] * u[U_RHO] * max(0.0, u_B[0])
+    out[2] = _cross(p[P_DRCOG : P_DRCOG + 3], T)
+    # magnetorquer (49): m × B
+    out[3] = _cross(u[U_DIPOLE : U_DIPOLE + 3], C @ u[U_B : U_B + 3])
+    # wheels (50): −C ḣ − ω × C h
+    out[4] = -(Crw @ u[U_HDOT : U_HDOT + 4]) - _cross(w, Crw @ h)
+    out[5] = out[0] + out[1] + out[2] + out[3] + out[4] - _cross(w, I @ w)
+    return out
+
+
+@njit(cache=True)
+def thrust_B(x: FloatArray, u: FloatArray, p: FloatArray) -> FloatArray:
+    """Thrust vector in body axes (54) [N]."""
+    u_B = relative_velocity_B(x, u, p)
+    T = np.zeros(3)
+    T[0] = u[U_THRCOEF] * u[U_RHO] * max(0.0, u_B[0])
+    return T
+
+
+@njit(cache=True)
+def derivatives_core(x: FloatArray, u: FloatArray, p: FloatArray) -> FloatArray:
+    """ẋ of the 17-element state, (1)-(4) with (50), (54), (55)."""
+    r = x[0:3]
+    q = x[6:10]
+    w = x[10:13]
+    C = dcm_from_quat(q)
+    xd = np.empty(N_X)
+    # (1)-(2): central + J2 + residual gravity, aero and thrust forces
+    a = accel_central_j2(r, p[P_MU], p[P_J2], p[P_RE])
+    F_B = u[U_FAERO : U_FAERO + 3] + thrust_B(x, u, p)
+    a += (C.T @ F_B) / p[P_MASS]
+    a += u[U_ARES : U_ARES + 3]
+    xd[0:3] = x[3:6]
+    xd[3:6] = a
+    # (3): q̇ = ½ q ∘ [0, ω]
+    xd[6] = 0.5 * (-q[1] * w[0] - q[2] * w[1] - q[3] * w[2])
+    xd[7] = 0.5 * (q[0] * w[0] + q[2] * w[2] - q[3] * w[1])
+    xd[8] = 0.5 * (q[0] * w[1] - q[1] * w[2] + q[3] * w[0])
+    xd[9] = 0.5 * (q[0] * w[2] + q[1] * w[1] - q[2] * w[0])
+    # (4): I ω̇ = τ_g + τ_D + τ_T + τ_a − ω × I ω
+    tau = torques_B(x, u, p)[5]
+    xd[10:13] = p[P_IINV : P_IINV + 9].reshape((3, 3)) @ tau
+    xd[13:17] = u[U_HDOT : U_HDOT + 4]
+    return xd
+
+
+@njit(cache=True)
+def normalize_quat_inplace(x: FloatArray) -> None:
+    """Renormalise the quaternion slot x[6:10] (sign kept for continuity)."""
+    n = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+    for i in range(6, 10):
+        x[i] /= n
+
+
+@njit(cache=True)
+def rk4_step_core(x: FloatArray, u: FloatArray, p: FloatArray, dt: float) -> FloatArray:
+    """One classical RK4 step of :func:`derivatives_core`, quaternion renormalised."""
+    k1 = derivatives_core(x, u, p)
+    k2 = derivatives_core(x + 0.5 * dt * k1, u, p)
+    k3 = derivatives_core(x + 0.5 * dt * k2, u, p)
+    k4 = derivatives_core(x + dt * k3, u, p)
+    xn = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    normalize_quat_inplace(xn)
+    return xn
+
+
+# ----------------------------------------------------------------------------- Python API
+
+
+def check_state(x: FloatArray) -> FloatArray:
+    """Validate a state vector; return it as a float array of length 17."""
+    arr = np.asarray(x, dtype=float)
+    if arr.shape != (N_X,):
+        raise ValueError(f"state: expected {N_X} elements, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("state: non-finite element")
+    if np.linalg.norm(arr[0:3]) < 1.0e5:
+        raise ValueError(f"state: |r_ECI_m| = {np.linalg.norm(arr[0:3]):.3g} m is inside the Earth")
+    qn = np.linalg.norm(arr[6:10])
+    if abs(qn - 1.0) > 1e-6:
+        raise ValueError(f"state: q_ECI2B not unit (norm {qn})")
+    return arr
+
+
+def make_state(
+    r_ECI_m: FloatArray,
+    v_ECI_mps: FloatArray,
+    q_ECI2B: FloatArray | None = None,
+    omega_BN_B_radps: FloatArray | None = None,
+    h_RW_Nms: FloatArray | None = None,
+) -> FloatArray:
+    """Assemble the 17-element state vector (defaults: identity attitude, at rest)."""
+    x = np.zeros(N_X)
+    x[0:3] = r_ECI_m
+    x[3:6] = v_ECI_mps
+    x[6:10] = (1.0, 0.0, 0.0, 0.0) if q_ECI2B is None else q_ECI2B
+    x[10:13] = 0.0 if omega_BN_B_radps is None else omega_BN_B_radps
+    x[13:17] = 0.0 if h_RW_Nms is None else h_RW_Nms
+    return check_state(x)
+
+
+def derivatives(
+    t_s: float, x: FloatArray, inputs: DynamicsInputs, params: SpacecraftParams
+) -> FloatArray:
+    """Time derivative of the state (pure function).
+
+    Args:
+        t_s: time [s] (the equations are autonomous given held inputs; kept for the
+            integrator signature).
+        x: 17-element state (see module docstring).
+        inputs: inputs held over the step.
+        params: spacecraft parameters.
+
+    Returns:
+        ẋ (17,), units of the state per second.
+    """
+    del t_s
+    return np.asarray(derivatives_core(check_state(x), pack_inputs(inputs), pack_params(params)))
+
+
+def angular_momentum_ECI(x: FloatArray, params: SpacecraftParams) -> FloatArray:
+    """Total angular momentum about the CoG in ECI axes, C_BN^T (I ω + C_RW h) [N m s]."""
+    C = dcm_from_quat(np.asarray(x[6:10], dtype=float))
+    H_B = params.inertia @ x[10:13] + params.C_RW_array @ x[13:17]
+    return np.asarray(C.T @ H_B)
+
+
+def rotational_energy_J(x: FloatArray, params: SpacecraftParams) -> float:
+    """Kinetic energy of the body rotation ½ ωᵀ I ω [J] (wheels excluded)."""
+    w = x[10:13]
+    return float(0.5 * w @ params.inertia @ w)
