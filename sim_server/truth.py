@@ -1,0 +1,397 @@
+"""Truth model: environment + spacecraft dynamics, stepped at the attitude rate.
+
+:class:`TruthModel` holds the 17-element state of :mod:`sim_server.dynamics.rigid_body`
+and advances it with the numba RK4 core under zero-order-held actuator commands.
+
+Environment update scheme (docs/dynamics.md, "Environment update scheme"):
+
+* Central gravity and J2 are evaluated analytically at every RK4 stage.
+* The rest of the field (full EGM2008 minus central minus J2, the "residual") is
+  evaluated with ``env.gravity_only`` every ``gravity_dt_s`` at the *predicted midpoint*
+  of the hold interval and held, which makes the hold second-order accurate.
+* The full environment (density, species, wind, B, Sun, eclipse) is evaluated every
+  ``env_dt_s``, also at the predicted interval midpoint, and held. The relative velocity
+  and the body-frame field are recomputed from the state at every stage.
+* Aerodynamic force and torque (body axes) are evaluated through the aero model every
+  ``aero_dt_s`` (0: every attitude step) and held in body axes.
+* ``gravity_every_stage=True`` is the reference mode: the full field at every RK4 stage
+  (slow; used to measure the error of the scheme above).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sim_server.dynamics import abep
+from sim_server.dynamics import rigid_body as rb
+from sim_server.dynamics.actuators import (
+    MODE_IDLE,
+    MODE_SPEED,
+    MODE_TORQUE,
+    wheel_motor_torques_core,
+    wheel_rates_from_body_torque,
+)
+from sim_server.dynamics.flat_plate import FlatPlateAero
+from sim_server.dynamics.integrators import rk4_step
+from sim_server.dynamics.interfaces import AeroModel, EnvironmentModel, EnvSampleLike
+from sim_server.dynamics.power import solar_array_power_W
+from sim_server.params import SpacecraftParams
+
+FloatArray = NDArray[np.float64]
+
+_RPM = 60.0 / (2.0 * math.pi)
+
+
+@dataclass(frozen=True, slots=True)
+class TruthConfig:
+    """Rates of the environment update scheme (all > 0 except ``aero_dt_s`` >= 0) [s]."""
+
+    gravity_dt_s: float = 1.0
+    env_dt_s: float = 1.0
+    aero_dt_s: float = 1.0
+    corotating: bool = True
+    gravity_every_stage: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("gravity_dt_s", "env_dt_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and v > 0.0 and math.isfinite(v)):
+                raise ValueError(f"{name}: must be a finite number > 0, got {v!r}")
+        if not (self.aero_dt_s >= 0.0 and math.isfinite(self.aero_dt_s)):
+            raise ValueError(f"aero_dt_s: must be >= 0, got {self.aero_dt_s!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class ActuatorCommands:
+    """Actuator commands, zero-order held over a step.
+
+    ``wheel_mode`` per wheel: 0 idle, 1 torque (``wheel_torque_Nm``, the motor torque
+    ḣ_i), 2 speed (``wheel_speed_rpm``). If ``body_torque_B_Nm`` is given, it overrides the
+    wheel commands: ḣ = −C_RW⁺ τ_RW (44), all wheels in torque mode.
+    The thruster voltage is clamped by the PPU to the envelope of the parameters.
+    """
+
+    wheel_mode: tuple[int, int, int, int] = (MODE_IDLE,) * 4
+    wheel_torque_Nm: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    wheel_speed_rpm: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    body_torque_B_Nm: tuple[float, float, float] | None = None
+    dipole_B_Am2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    thruster_voltage_V: float = 1500.0
+    thruster_enable: bool = False
+
+    def __post_init__(self) -> None:
+        for name, n in (("wheel_mode", 4), ("wheel_torque_Nm", 4), ("wheel_speed_rpm", 4),
+                        ("dipole_B_Am2", 3)):
+            a = np.asarray(getattr(self, name), dtype=float)
+            if a.shape != (n,) or not np.all(np.isfinite(a)):
+                raise ValueError(
+                    f"{name}: expected {n} finite numbers, got {getattr(self, name)!r}")
+        if any(int(m) not in (MODE_IDLE, MODE_TORQUE, MODE_SPEED) for m in self.wheel_mode):
+            raise ValueError(f"wheel_mode: each must be 0, 1 or 2, got {self.wheel_mode!r}")
+        if self.body_torque_B_Nm is not None:
+            a = np.asarray(self.body_torque_B_Nm, dtype=float)
+            if a.shape != (3,) or not np.all(np.isfinite(a)):
+                raise ValueError(f"body_torque_B_Nm: expected 3 finite numbers, got "
+                                 f"{self.body_torque_B_Nm!r}")
+        if not math.isfinite(self.thruster_voltage_V):
+            raise ValueError(f"thruster_voltage_V: non-finite {self.thruster_voltage_V!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class TruthOutput:
+    """Snapshot of the truth model (SI; frames and units in the names)."""
+
+    t_ns: int
+    r_ECI_m: FloatArray
+    v_ECI_mps: FloatArray
+    q_ECI2B: FloatArray
+    omega_BN_B_radps: FloatArray
+    wheel_speed_rpm: FloatArray
+    wheel_torque_Nm: FloatArray
+    dipole_B_Am2: FloatArray
+    B_ECI_T: FloatArray
+    B_B_T: FloatArray
+    r_sun_ECI_m: FloatArray
+    eclipse_factor: float
+    P_SA_W: float
+    thrust_B_N: FloatArray
+    abep_power_W: float
+    mdot_thr_kgps: float
+    thruster_voltage_V: float
+    thruster_on: bool
+    drag_B_N: FloatArray
+    tau_aero_B_Nm: FloatArray
+    tau_gg_B_Nm: FloatArray
+    tau_mt_B_Nm: FloatArray
+    tau_thrust_B_Nm: FloatArray
+    rho_kgm3: float
+    u_rel_B_mps: FloatArray
+    H_ECI_Nms: FloatArray
+
+
+@dataclass
+class _Held:
+    """Environment values held over their update intervals."""
+
+    sample: Any = None
+    env_next_ns: int = -1
+    grav_next_ns: int = -1
+    aero_next_ns: int = -1
+    n_m3: FloatArray = field(default_factory=lambda: np.zeros(8))
+    species_mass_kg: FloatArray = field(default_factory=lambda: np.ones(8))
+
+
+class TruthModel:
+    """Truth simulator: state, :meth:`step` and :meth:`output`.
+
+    Args:
+        params: spacecraft parameters.
+        env: environment (``evaluate`` and ``gravity_only``, see
+            :class:`~sim_server.dynamics.interfaces.EnvironmentModel`).
+        aero: aerodynamic model (``force_torque``); default the flat-plate placeholder.
+        x0: initial 17-element state (see :mod:`sim_server.dynamics.rigid_body`).
+        t0_ns: initial simulation time [ns since the run epoch].
+        config: update rates of the environment scheme.
+    """
+
+    def __init__(
+        self,
+        params: SpacecraftParams,
+        env: EnvironmentModel,
+        aero: AeroModel | None = None,
+        x0: FloatArray | None = None,
+        t0_ns: int = 0,
+        config: TruthConfig | None = None,
+    ) -> None:
+        self.params = params
+        self.env = env
+        self.aero: AeroModel = aero if aero is not None else FlatPlateAero(params.Cd_flat)
+        self.config = config if config is not None else TruthConfig()
+        self._p = rb.pack_params(params)
+        self._u = np.zeros(rb.N_U)
+        self._u[rb.U_COROT] = 1.0 if self.config.corotating else 0.0
+        self._x = rb.check_state(x0).copy() if x0 is not None else None
+        if not isinstance(t0_ns, int):
+            raise TypeError(f"t0_ns: expected an int of nanoseconds, got {type(t0_ns).__name__}")
+        self._t_ns = t0_ns
+        self._held = _Held()
+        self._commands: ActuatorCommands | None = None
+        self._mode = np.zeros(4)
+        self._torque_cmd = np.zeros(4)
+        self._speed_cmd = np.zeros(4)
+        self._voltage_V = params.voltage_nominal_V
+        self._thruster_on = False
+        self._thrust_state_dirty = True
+        self._u_e_mps = 0.0
+        self._grav_ns = round(self.config.gravity_dt_s * 1e9)
+        self._env_ns = round(self.config.env_dt_s * 1e9)
+        self._aero_ns = round(self.config.aero_dt_s * 1e9)
+        self.set_commands(ActuatorCommands())
+
+    # ------------------------------------------------------------------ state
+    @property
+    def t_ns(self) -> int:
+        """Simulation time [ns since the run epoch]."""
+        return self._t_ns
+
+    @property
+    def state(self) -> FloatArray:
+        """Copy of the 17-element state."""
+        if self._x is None:
+            raise RuntimeError("TruthModel: no state set (pass x0 or call set_state)")
+        return self._x.copy()
+
+    def set_state(self, x: FloatArray, t_ns: int | None = None) -> None:
+        """Replace the state (and optionally the time); the held environment is refreshed."""
+        self._x = rb.check_state(x).copy()
+        if t_ns is not None:
+            self._t_ns = int(t_ns)
+        self._held.env_next_ns = self._held.grav_next_ns = self._held.aero_next_ns = -1
+
+    # ------------------------------------------------------------------ commands
+    def set_commands(self, commands: ActuatorCommands) -> None:
+        """Latch actuator commands (also done by :meth:`step`)."""
+        if commands is self._commands:
+            return
+        P = self.params
+        if commands.body_torque_B_Nm is not None:
+            self._mode[:] = MODE_TORQUE
+            self._torque_cmd[:] = wheel_rates_from_body_torque(
+                np.asarray(commands.body_torque_B_Nm), P.C_RW_array)
+        else:
+            self._mode[:] = commands.wheel_mode
+            self._torque_cmd[:] = commands.wheel_torque_Nm
+        self._speed_cmd[:] = np.asarray(commands.wheel_speed_rpm) / _RPM
+        self._u[rb.U_DIPOLE : rb.U_DIPOLE + 3] = np.clip(
+            commands.dipole_B_Am2, -P.dipole_max_Am2, P.dipole_max_Am2)  # section 5
+        v = min(max(commands.thruster_voltage_V, P.voltage_min_V), P.voltage_max_V)
+        if v != self._voltage_V or commands.thruster_enable != self._thruster_on:
+            self._voltage_V = v
+            self._thruster_on = bool(commands.thruster_enable)
+            self._thrust_state_dirty = True
+        self._commands = commands
+
+    # ------------------------------------------------------------------ environment
+    def _predict(self, h_s: float) -> tuple[FloatArray, FloatArray]:
+        x = self._x
+        assert x is not None
+        a = rb.accel_central_j2(x[0:3], self._p[rb.P_MU], self._p[rb.P_J2], self._p[rb.P_RE])
+        return x[0:3] + x[3:6] * h_s + 0.5 * a * h_s * h_s, x[3:6] + a * h_s
+
+    def _update_gravity(self) -> None:
+        h = 0.5 * self.config.gravity_dt_s
+        r_mid, _ = self._predict(h)
+        a = np.asarray(self.env.gravity_only(self._t_ns + self._grav_ns // 2, r_mid))
+        self._u[rb.U_ARES : rb.U_ARES + 3] = a - rb.accel_central_j2(
+            r_mid, self._p[rb.P_MU], self._p[rb.P_J2], self._p[rb.P_RE])
+        self._held.grav_next_ns = self._t_ns + self._grav_ns
+
+    def _update_env(self) -> None:
+        h = 0.5 * self.config.env_dt_s
+        r_mid, v_mid = self._predict(h)
+        s: EnvSampleLike = self.env.evaluate(self._t_ns + self._env_ns // 2, r_mid, v_mid)
+        held = self._held
+        held.sample = s
+        held.n_m3 = np.nan_to_num(np.asarray(s.n_m3, dtype=float), nan=0.0)
+        held.species_mass_kg = np.asarray(s.species_mass_kg, dtype=float)
+        self._u[rb.U_RHO] = float(held.n_m3 @ held.species_mass_kg)  # Σ n_s m_s (38), (51)
+        self._u[rb.U_WIND : rb.U_WIND + 3] = s.wind_ECI_mps
+        self._u[rb.U_B : rb.U_B + 3] = s.B_ECI_T
+        held.env_next_ns = self._t_ns + self._env_ns
+        self._thrust_state_dirty = True
+
+    def _update_thrust_coef(self) -> None:
+        P = self.params
+        self._u_e_mps = 0.0
+        if self._thruster_on:
+            n_thr, m_thr = abep.thruster_composition(
+                self._held.n_m3, self._held.species_mass_kg, P.dissociation)
+            # (53)
+            self._u_e_mps = abep.exhaust_velocity_mps(n_thr, m_thr, self._voltage_V, P.gamma)
+        self._u[rb.U_THRCOEF] = P.eta_c * P.A_itk_m2 * self._u_e_mps  # (51)-(54)
+        self._thrust_state_dirty = False
+
+    def _update_aero(self) -> None:
+        assert self._x is not None
+        u_B = rb.relative_velocity_B(self._x, self._u, self._p)
+        F, tau = self.aero.force_torque(u_B, float(self._u[rb.U_RHO]),
+                                        np.asarray(self.params.dr_cog_B_m))
+        self._u[rb.U_FAERO : rb.U_FAERO + 3] = F
+        self._u[rb.U_TAUAERO : rb.U_TAUAERO + 3] = tau
+        self._held.aero_next_ns = self._t_ns + self._aero_ns
+
+    def _refresh(self) -> None:
+        held = self._held
+        t = self._t_ns
+        if t >= held.env_next_ns:
+            self._update_env()
+        if self.config.gravity_every_stage:
+            held.grav_next_ns = t + 1
+        elif t >= held.grav_next_ns:
+            self._update_gravity()
+        if self._thrust_state_dirty:
+            self._update_thrust_coef()
+        if t >= held.aero_next_ns:
+            self._update_aero()
+
+    # ------------------------------------------------------------------ step
+    def step(self, dt_s: float, commands: ActuatorCommands | None = None) -> None:
+        """Advance by ``dt_s`` [s] under zero-order-held ``commands`` (None: keep last)."""
+        if self._x is None:
+            raise RuntimeError("TruthModel: no state set (pass x0 or call set_state)")
+        if not dt_s > 0.0:
+            raise ValueError(f"dt_s: must be > 0, got {dt_s!r}")
+        if commands is not None:
+            self.set_commands(commands)
+        self._refresh()
+        P = self.params
+        u = self._u
+        u[rb.U_HDOT : rb.U_HDOT + 4] = wheel_motor_torques_core(
+            self._x[13:17], self._mode, self._torque_cmd, self._speed_cmd, dt_s,
+            P.wheel_torque_max_Nm, self._p[rb.P_HMAX], P.I_RW_kgm2, P.wheel_speed_loop_time_s)
+        if self.config.gravity_every_stage:
+            self._x = self._step_full_gravity(dt_s)
+        else:
+            self._x = rb.rk4_step_core(self._x, u, self._p, dt_s)
+        self._t_ns += round(dt_s * 1e9)
+
+    def _step_full_gravity(self, dt_s: float) -> FloatArray:
+        """Reference RK4 step with the full field from ``env.gravity_only`` at each stage."""
+        u = self._u.copy()
+        p = self._p
+        t0 = self._t_ns
+
+        def f(t_s: float, x: FloatArray) -> FloatArray:
+            r = x[0:3]
+            a = np.asarray(self.env.gravity_only(t0 + round(t_s * 1e9), r))
+            u[rb.U_ARES : rb.U_ARES + 3] = a - rb.accel_central_j2(
+                r, p[rb.P_MU], p[rb.P_J2], p[rb.P_RE])
+            return np.asarray(rb.derivatives_core(x, u, p))
+
+        def post(x: FloatArray) -> FloatArray:
+            rb.normalize_quat_inplace(x)
+            return x
+
+        assert self._x is not None
+        return rk4_step(f, 0.0, self._x, dt_s, post)
+
+    # ------------------------------------------------------------------ output
+    def output(self) -> TruthOutput:
+        """Snapshot at the current time (environment values as currently held)."""
+        if self._x is None:
+            raise RuntimeError("TruthModel: no state set (pass x0 or call set_state)")
+        if self._held.sample is None or self._thrust_state_dirty:
+            self._refresh()
+        x, u, p, P = self._x, self._u, self._p, self.params
+        s = self._held.sample
+        tq = rb.torques_B(x, u, p)
+        C = rb.dcm_from_quat(x[6:10])
+        T_B = rb.thrust_B(x, u, p)
+        u_B = rb.relative_velocity_B(x, u, p)
+        mdot_thr = float(T_B[0] / self._u_e_mps) if self._u_e_mps > 0.0 else 0.0
+        r_sun = np.asarray(s.r_sun_ECI_m, dtype=float)
+        ecl = float(s.eclipse_factor)
+        return TruthOutput(
+            t_ns=self._t_ns,
+            r_ECI_m=x[0:3].copy(),
+            v_ECI_mps=x[3:6].copy(),
+            q_ECI2B=x[6:10].copy(),
+            omega_BN_B_radps=x[10:13].copy(),
+            wheel_speed_rpm=x[13:17] / P.I_RW_kgm2 * _RPM,
+            wheel_torque_Nm=u[rb.U_HDOT : rb.U_HDOT + 4].copy(),
+            dipole_B_Am2=u[rb.U_DIPOLE : rb.U_DIPOLE + 3].copy(),
+            B_ECI_T=u[rb.U_B : rb.U_B + 3].copy(),
+            B_B_T=C @ u[rb.U_B : rb.U_B + 3],
+            r_sun_ECI_m=r_sun,
+            eclipse_factor=ecl,
+            P_SA_W=solar_array_power_W(x[6:10], x[0:3], r_sun, min(max(ecl, 0.0), 1.0), P),
+            thrust_B_N=T_B,
+            abep_power_W=mdot_thr * self._u_e_mps**2 / (2.0 * P.eta_T),  # (56)
+            mdot_thr_kgps=mdot_thr,
+            thruster_voltage_V=self._voltage_V,
+            thruster_on=self._thruster_on,
+            drag_B_N=u[rb.U_FAERO : rb.U_FAERO + 3].copy(),
+            tau_aero_B_Nm=tq[1].copy(),
+            tau_gg_B_Nm=tq[0].copy(),
+            tau_mt_B_Nm=tq[3].copy(),
+            tau_thrust_B_Nm=tq[2].copy(),
+            rho_kgm3=float(u[rb.U_RHO]),
+            u_rel_B_mps=u_B,
+            H_ECI_Nms=rb.angular_momentum_ECI(x, P),
+        )
+
+
+def make_orbit_accel(env: EnvironmentModel, t0_ns: int = 0) -> Any:
+    """Gravity-only acceleration ``accel(t_s, r, v)`` for
+    :func:`sim_server.dynamics.integrators.propagate_orbit` (t_s from ``t0_ns``)."""
+
+    def accel(t_s: float, r_ECI_m: FloatArray, v_ECI_mps: FloatArray) -> FloatArray:
+        del v_ECI_mps
+        return np.asarray(env.gravity_only(t0_ns + round(t_s * 1e9), r_ECI_m))
+
+    return accel
