@@ -145,7 +145,7 @@ def test_vnb_definition_and_orthonormality() -> None:
         h = np.cross(r, v)
         np.testing.assert_allclose(C[1], h / np.linalg.norm(h), atol=1e-15)
         # v_VNB = C v_ECI: velocity along +x, position has no y component
-        np.testing.assert_allclose(C @ v, [np.linalg.norm(v), 0, 0], atol=1e-9)
+        np.testing.assert_allclose(C @ v, np.array([float(np.linalg.norm(v)), 0.0, 0.0]), atol=1e-9)
         assert abs((C @ r)[1]) < 1e-6
         q = orbit.q_ECI2VNB(r, v)
         np.testing.assert_allclose(quat.to_dcm(q), C, atol=1e-14)

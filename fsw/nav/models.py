@@ -1,0 +1,298 @@
+"""Process and measurement models shared by the additive EKF and the MEKF (pure maths).
+
+State (MODEL.md (19)), 16 elements: ``x = [r_ECI_m(3), v_ECI_mps(3), q_ECI2B(4),
+omega_BN_B_radps(3), b_gyro_B_radps(3)]``. The MEKF error state has 15 elements:
+``[δr, δv, δθ, δω, δb]`` with the true attitude ``q = q̂ ∘ exp(δθ)`` (δθ a small
+rotation in body axes). Jacobians are analytic; derivations in docs/fsw_algorithms.md
+section 2. The J2 model here is the FSW's own (independent of the simulator).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fsw.nav.params import NavParams
+from vleo_hil.gnc import quat
+
+FloatArray = NDArray[np.float64]
+
+IR = slice(0, 3)
+IV = slice(3, 6)
+IQ = slice(6, 10)
+IW = slice(10, 13)
+IB = slice(13, 16)
+# error-state slices
+ER = slice(0, 3)
+EV = slice(3, 6)
+ET = slice(6, 9)
+EW = slice(9, 12)
+EB = slice(12, 15)
+
+_I3 = np.eye(3)
+
+
+def skew(v: FloatArray) -> FloatArray:
+    """Cross-product matrix ``[v×]`` with ``[v×] w = v × w``."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def qmat_left(q: FloatArray) -> FloatArray:
+    """``L(q)`` with ``q ∘ p = L(q) p``."""
+    q0, q1, q2, q3 = q
+    return np.array([[q0, -q1, -q2, -q3], [q1, q0, -q3, q2], [q2, q3, q0, -q1],
+                     [q3, -q2, q1, q0]])
+
+
+def qmat_right(p: FloatArray) -> FloatArray:
+    """``R(p)`` with ``q ∘ p = R(p) q``."""
+    p0, p1, p2, p3 = p
+    return np.array([[p0, -p1, -p2, -p3], [p1, p0, p3, -p2], [p2, -p3, p0, p1],
+                     [p3, p2, -p1, p0]])
+
+
+def xi(q: FloatArray) -> FloatArray:
+    """``Ξ(q)`` (4×3) with ``q ∘ [0, v] = Ξ(q) v``."""
+    return qmat_left(q)[:, 1:]
+
+
+def accel_gravity(r_ECI_m: FloatArray, p: NavParams) -> FloatArray:
+    """Two-body + J2 acceleration [m/s²] (ECI z taken as the Earth's axis)."""
+    x, y, z = r_ECI_m
+    r2 = x * x + y * y + z * z
+    rn = math.sqrt(r2)
+    z2 = z * z / r2
+    k = -1.5 * p.J2 * p.mu_m3ps2 * p.R_E_m**2 / rn**5
+    f1 = 1.0 - 5.0 * z2
+    f3 = 3.0 - 5.0 * z2
+    return -p.mu_m3ps2 * r_ECI_m / (rn * r2) + k * np.array([x * f1, y * f1, z * f3])
+
+
+def gravity_gradient(r_ECI_m: FloatArray, p: NavParams) -> FloatArray:
+    """``G = ∂a/∂r`` (3×3) of :func:`accel_gravity` [1/s²]."""
+    r = r_ECI_m
+    x, y, z = r
+    r2 = float(r @ r)
+    rn = math.sqrt(r2)
+    G = -p.mu_m3ps2 / (rn * r2) * (_I3 - 3.0 * np.outer(r, r) / r2)
+    k = -1.5 * p.J2 * p.mu_m3ps2 * p.R_E_m**2
+    s = k / rn**5
+    z2 = z * z / r2
+    f1 = 1.0 - 5.0 * z2
+    f3 = 3.0 - 5.0 * z2
+    u = np.array([x * f1, y * f1, z * f3])
+    ds = -5.0 * s * r / r2
+    dz2 = -2.0 * z * z * r / (r2 * r2)
+    dz2[2] += 2.0 * z / r2
+    g = -5.0 * dz2  # ∂f1/∂r = ∂f3/∂r
+    return G + np.outer(u, ds) + s * np.diag([f1, f1, f3]) + s * np.outer(r, g)
+
+
+def _rk4_translational(
+    r: FloatArray, v: FloatArray, dt: float, p: NavParams
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """One RK4 step of (r, v) and, by the same stages, its exact 6×6 Jacobian.
+
+    The variational equation dΦ/dt = [[0, I], [G, 0]] Φ integrated with the same RK4
+    stages gives exactly the derivative of the discrete RK4 map.
+    """
+
+    def deriv(rr: FloatArray, vv: FloatArray, Phi: FloatArray) -> tuple[
+            FloatArray, FloatArray, FloatArray]:
+        G = gravity_gradient(rr, p)
+        dPhi = np.vstack((Phi[3:6], G @ Phi[0:3]))
+        return vv, accel_gravity(rr, p), dPhi
+
+    Phi0 = np.eye(6)
+    k1r, k1v, K1 = deriv(r, v, Phi0)
+    k2r, k2v, K2 = deriv(r + 0.5 * dt * k1r, v + 0.5 * dt * k1v, Phi0 + 0.5 * dt * K1)
+    k3r, k3v, K3 = deriv(r + 0.5 * dt * k2r, v + 0.5 * dt * k2v, Phi0 + 0.5 * dt * K2)
+    k4r, k4v, K4 = deriv(r + dt * k3r, v + dt * k3v, Phi0 + dt * K3)
+    c = dt / 6.0
+    r1 = r + c * (k1r + 2 * k2r + 2 * k3r + k4r)
+    v1 = v + c * (k1v + 2 * k2v + 2 * k3v + k4v)
+    Phi = Phi0 + c * (K1 + 2 * K2 + 2 * K3 + K4)
+    return r1, v1, Phi
+
+
+def _exp_quat_and_jacobian(omega: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
+    """``dq = exp(½ ω Δt)`` = [cos(θ/2), sin(θ/2) φ/θ] (φ = ωΔt, θ = |φ|) and ∂dq/∂ω (4×3)."""
+    phi = omega * dt
+    th = float(np.linalg.norm(phi))
+    h = 0.5 * th
+    if th < 1e-4:
+        s = 0.5 - th * th / 48.0
+        c2 = -1.0 / 24.0
+        cosh = 1.0 - h * h / 2.0
+    else:
+        s = math.sin(h) / th
+        c2 = (0.5 * math.cos(h) * th - math.sin(h)) / th**3
+        cosh = math.cos(h)
+    dq = np.concatenate(([cosh], s * phi))
+    D = np.empty((4, 3))
+    D[0] = -0.5 * s * phi
+    D[1:] = s * _I3 + c2 * np.outer(phi, phi)
+    return dq, D * dt
+
+
+def right_jacobian(phi: FloatArray) -> FloatArray:
+    """Right Jacobian of the rotation-vector exponential: exp(φ+δ) ≈ exp(φ) ∘ exp(J_r δ)."""
+    th = float(np.linalg.norm(phi))
+    S = skew(phi)
+    if th < 1e-5:
+        return _I3 - 0.5 * S + S @ S / 6.0
+    return _I3 - (1 - math.cos(th)) / th**2 * S + (th - math.sin(th)) / th**3 * (S @ S)
+
+
+def angular_accel(tau_B_Nm: FloatArray | None, p: NavParams) -> FloatArray:
+    """Known angular acceleration I⁻¹ τ from a commanded torque (zero if None) [rad/s²]."""
+    if tau_B_Nm is None:
+        return np.zeros(3)
+    return np.asarray(tau_B_Nm, dtype=float) / np.asarray(p.inertia_kgm2)
+
+
+def propagate(
+    x: FloatArray, dt: float, p: NavParams, tau_B_Nm: FloatArray | None = None
+) -> tuple[FloatArray, FloatArray]:
+    """Prediction (23)-(27) of the 16-state and its Jacobian F = ∂x⁺/∂x (16×16).
+
+    Translational: RK4 (default) or the paper's Euler (23)-(24). Attitude: the exact
+    constant-rate exponential ``q⁺ = q ∘ exp(½ωΔt)`` (default) or the paper's additive
+    Euler (25) ``q⁺ = q + ½ q ∘ [0, ω] Δt`` (not normalised). ω⁺ = ω (+ I⁻¹τΔt when a
+    commanded torque is given) (26); b⁺ = b − b Δt/τ_b (27).
+    """
+    r, v, q, w, b = x[IR], x[IV], x[IQ], x[IW], x[IB]
+    F = np.zeros((16, 16))
+    xn = np.empty(16)
+    if p.translational == "rk4":
+        xn[IR], xn[IV], F[0:6, 0:6] = _rk4_translational(r, v, dt, p)
+    else:
+        xn[IR] = r + v * dt  # (23)
+        xn[IV] = v + accel_gravity(r, p) * dt  # (24)
+        F[IR, IR] = _I3
+        F[IR, IV] = dt * _I3
+        F[IV, IR] = gravity_gradient(r, p) * dt
+        F[IV, IV] = _I3
+    if p.attitude == "exp":
+        dq, D = _exp_quat_and_jacobian(w, dt)
+        xn[IQ] = quat.multiply(q, dq)  # (25), exact at constant ω
+        F[IQ, IQ] = qmat_right(dq)
+        F[IQ, IW] = qmat_left(q) @ D
+    else:
+        Xq = xi(q)
+        xn[IQ] = q + 0.5 * dt * (Xq @ w)  # (25) as printed
+        F[IQ, IQ] = np.eye(4) + 0.5 * dt * qmat_right(np.concatenate(([0.0], w)))
+        F[IQ, IW] = 0.5 * dt * Xq
+    xn[IW] = w + angular_accel(tau_B_Nm, p) * dt  # (26)
+    F[IW, IW] = _I3
+    fb = 1.0 - dt / p.tau_bias_s
+    xn[IB] = fb * b  # (27)
+    F[IB, IB] = fb * _I3
+    return xn, F
+
+
+def error_transition(x: FloatArray, F16: FloatArray, dt: float) -> FloatArray:
+    """Error-state transition Φ (15×15) of the MEKF from the 16-state Jacobian.
+
+    Translational, rate and bias blocks are those of F; attitude (exponential map):
+    δθ⁺ = C(dq) δθ + J_r(ωΔt) Δt δω with C(dq) the DCM of the step rotation.
+    """
+    w = x[IW]
+    Phi = np.zeros((15, 15))
+    Phi[0:6, 0:6] = F16[0:6, 0:6]
+    dq = quat.propagate(quat.IDENTITY, w, dt)
+    Phi[ET, ET] = quat.to_dcm(dq)
+    Phi[ET, EW] = right_jacobian(w * dt) * dt
+    Phi[EW, EW] = _I3
+    Phi[EB, EB] = F16[IB, IB]
+    return Phi
+
+
+def process_noise_error(dt: float, p: NavParams) -> FloatArray:
+    """Process noise Q (15×15) in the error-state coordinates [δr, δv, δθ, δω, δb].
+
+    Piecewise-constant random acceleration σ_a and angular acceleration σ_α per step
+    (discrete white-noise acceleration model) and bias random walk σ_bd² Δt.
+    """
+    Q = np.zeros((15, 15))
+    for sl0, sl1, sig in ((ER, EV, p.sigma_accel_mps2), (ET, EW, p.sigma_alpha_radps2)):
+        s2 = sig * sig
+        Q[sl0, sl0] = 0.25 * s2 * dt**4 * _I3
+        Q[sl0, sl1] = 0.5 * s2 * dt**3 * _I3
+        Q[sl1, sl0] = 0.5 * s2 * dt**3 * _I3
+        Q[sl1, sl1] = s2 * dt**2 * _I3
+    Q[EB, EB] = p.sigma_bias_drift**2 * dt * _I3
+    return Q
+
+
+def error_to_full(q: FloatArray) -> FloatArray:
+    """T (16×15): first-order map from the error state to the additive 16-state,
+    δq = ½ Ξ(q) δθ."""
+    T = np.zeros((16, 15))
+    T[0:6, 0:6] = np.eye(6)
+    T[IQ, ET] = 0.5 * xi(q)
+    T[10:16, 9:15] = np.eye(6)
+    return T
+
+
+def full_to_error(q: FloatArray) -> FloatArray:
+    """T⁺ (15×16): δθ = 2 Ξ(q)ᵀ δq for a unit quaternion (left inverse of :func:`error_to_full`)."""
+    T = np.zeros((15, 16))
+    T[0:6, 0:6] = np.eye(6)
+    T[ET, IQ] = 2.0 * xi(q).T
+    T[9:15, 10:16] = np.eye(6)
+    return T
+
+
+# ---------------------------------------------------------------- measurement models
+
+
+def h_star_tracker(x: FloatArray, q_B2S: FloatArray) -> FloatArray:
+    """Predicted star-tracker quaternion ``q_ECI2S = q_ECI2B ∘ q_B2S`` (8)."""
+    return quat.multiply(x[IQ], q_B2S)
+
+
+def H_star_tracker(x: FloatArray, q_B2S: FloatArray) -> FloatArray:
+    """∂h/∂x (4×16) of :func:`h_star_tracker` (linear in q: R(q_B2S))."""
+    H = np.zeros((4, 16))
+    H[:, IQ] = qmat_right(q_B2S)
+    return H
+
+
+def h_sun_vector(x: FloatArray, s_ECI: FloatArray) -> FloatArray:
+    """Predicted unit Sun vector in body axes ``s_B = C_BN(q) s_N``."""
+    return quat.to_dcm(x[IQ]) @ s_ECI
+
+
+def H_sun_vector(x: FloatArray, s_ECI: FloatArray) -> FloatArray:
+    """∂(C(q) s)/∂x (3×16), with C(q) s = (q0² − q_v·q_v) s + 2 q_v (q_v·s) − 2 q0 q_v × s."""
+    q0 = x[6]
+    qv = x[7:10]
+    s = s_ECI
+    H = np.zeros((3, 16))
+    H[:, 6] = 2.0 * q0 * s - 2.0 * np.cross(qv, s)
+    H[:, 7:10] = (-2.0 * np.outer(s, qv) + 2.0 * float(qv @ s) * _I3 + 2.0 * np.outer(qv, s)
+                  + 2.0 * q0 * skew(s))
+    return H
+
+
+def H_gps(C_ECI2ECEF: FloatArray) -> FloatArray:
+    """∂(C_EI r)/∂x (3×16) for the GPS ECEF position (12)."""
+    H = np.zeros((3, 16))
+    H[:, IR] = C_ECI2ECEF
+    return H
+
+
+def H_gyro() -> FloatArray:
+    """∂(ω + b)/∂x (3×16) for the gyro (15)."""
+    H = np.zeros((3, 16))
+    H[:, IW] = _I3
+    H[:, IB] = _I3
+    return H
+
+
+def to_error_H(H16: FloatArray, q: FloatArray) -> FloatArray:
+    """Measurement Jacobian in error-state coordinates for non-attitude rows: H16 T(q)."""
+    return H16 @ error_to_full(q)

@@ -1,0 +1,92 @@
+"""Navigation filter parameters; defaults from MODEL.md section 1 (3σ figures, σ = 3σ/3).
+
+Noise interpretation (stated once; the in-test truth model uses the same one):
+
+* gyro: ``z = ω + b + n``, ``n ~ N(0, σ_g² I)`` per 1 Hz sample, σ_g = 0.15/3 deg/s.
+* gyro bias (first-order Gauss-Markov, paper (27)):
+  ``b_k+1 = (1 − Δt/τ_b) b_k + w``, ``w ~ N(0, σ_bd² Δt I)`` with σ_bd = 0.015/3
+  [deg/s per √s]; at Δt = 1 s this is the per-second bias increment of MODEL.md. The
+  stationary bias σ is σ_bd √(τ_b/2) ≈ 0.087 deg/s.
+* star tracker: small rotation ``n ~ N(0, σ_st² I)`` in the sensor frame,
+  σ_st = 0.03/3 deg; the sun-sensor derived quaternion likewise with σ_ss = 2/3 deg;
+  the sun unit vector with σ_ss per component.
+* GPS: ECEF position ``z = C_EI r + n``, ``n ~ N(0, σ_gps² I)``, σ_gps = 4.5/3 m.
+* process noise (no figure in MODEL.md; engineering choice, documented in
+  docs/fsw_algorithms.md): a piecewise-constant random acceleration per step, σ_a
+  (unmodelled drag, thrust, harmonics above J2, ~1e-5..1e-4 m/s² at 250 km) and a
+  piecewise-constant random angular acceleration σ_α (unknown torques).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from vleo_hil.gnc.orbit import J2_EARTH, MU_EARTH_m3ps2, R_EARTH_m
+
+DEG = math.pi / 180.0
+
+MEAS_NAMES: tuple[str, ...] = ("gyro", "star_tracker", "sun", "gps")
+"""Measurement kinds with NIS and gating statistics, in the order of the health tuples."""
+
+NIS_DOF: dict[str, int] = {"gyro": 3, "star_tracker": 3, "sun_quat": 3, "sun_vector": 2,
+                           "gps": 3}
+"""Effective degrees of freedom of each NIS (a unit quaternion or unit vector innovation
+has one component that is zero to second order, see docs/fsw_algorithms.md)."""
+
+
+@dataclass(frozen=True, slots=True)
+class NavParams:
+    """Parameters of the EKF / MEKF (SI units, angles in rad)."""
+
+    dt_s: float = 1.0
+    mu_m3ps2: float = MU_EARTH_m3ps2
+    J2: float = J2_EARTH
+    R_E_m: float = R_EARTH_m
+    tau_bias_s: float = 600.0
+    sigma_accel_mps2: float = 1e-4
+    sigma_alpha_radps2: float = 2e-5
+    sigma_bias_drift: float = 0.015 / 3 * DEG
+    sigma_gyro_radps: float = 0.15 / 3 * DEG
+    sigma_st_rad: float = 0.03 / 3 * DEG
+    sigma_ss_rad: float = 2.0 / 3 * DEG
+    sigma_gps_m: float = 4.5 / 3
+    #: translational propagation: "rk4" (default, with its exact variational Jacobian)
+    #: or "euler" (the paper's (23)-(24)).
+    translational: str = "rk4"
+    #: quaternion propagation: "exp" (exact at constant rate) or "euler" (paper's (25)).
+    attitude: str = "exp"
+    #: Joseph-form covariance update instead of the [fix] P = (I − K H) P.
+    joseph: bool = False
+    #: chi-square gate probability per measurement; None disables gating.
+    gate_probability: float | None = 0.9999
+    #: inertia used when a commanded torque is fed to the prediction [kg m²].
+    inertia_kgm2: tuple[float, float, float] = (0.466, 0.432, 0.139)
+    #: star-tracker mountings q_B2S (one per tracker).
+    q_B2S_st: tuple[tuple[float, float, float, float], ...] = field(
+        default=(
+            (math.cos(math.pi / 8), 0.0, math.sin(math.pi / 8), 0.0),
+            (math.cos(math.pi / 8), math.sin(math.pi / 8), 0.0, 0.0),
+        )
+    )
+
+    def __post_init__(self) -> None:
+        for name in ("dt_s", "mu_m3ps2", "R_E_m", "tau_bias_s", "sigma_gyro_radps",
+                     "sigma_st_rad", "sigma_ss_rad", "sigma_gps_m"):
+            val = getattr(self, name)
+            if not (math.isfinite(val) and val > 0):
+                raise ValueError(f"NavParams.{name}: must be positive and finite, got {val!r}")
+        for name in ("sigma_accel_mps2", "sigma_alpha_radps2", "sigma_bias_drift", "J2"):
+            val = getattr(self, name)
+            if not (math.isfinite(val) and val >= 0):
+                raise ValueError(f"NavParams.{name}: must be >= 0, got {val!r}")
+        if self.translational not in ("rk4", "euler"):
+            raise ValueError(f"NavParams.translational: 'rk4' or 'euler', got "
+                             f"{self.translational!r}")
+        if self.attitude not in ("exp", "euler"):
+            raise ValueError(f"NavParams.attitude: 'exp' or 'euler', got {self.attitude!r}")
+        if self.gate_probability is not None and not (0.0 < self.gate_probability < 1.0):
+            raise ValueError(f"NavParams.gate_probability: in (0, 1) or None, got "
+                             f"{self.gate_probability!r}")
+        if any(not (math.isfinite(j) and j > 0) for j in self.inertia_kgm2):
+            raise ValueError(f"NavParams.inertia_kgm2: positive, got {self.inertia_kgm2!r}")

@@ -1,0 +1,233 @@
+"""Closed-loop consistency of the EKF and the MEKF against an in-test truth simulation.
+
+The truth here is written independently of fsw.nav: two-body + J2 (own formula) with
+RK4 sub-steps, a piecewise-constant random acceleration and angular acceleration per
+step, torque-free Euler equations, a first-order Gauss-Markov gyro bias, and noisy
+measurements per MODEL.md section 1 (σ = 3σ/3) as interpreted in fsw/nav/params.py.
+One hour at 1 Hz.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from fsw.nav.filter import NavInputs, error_covariance, init_state, nav_step
+from fsw.nav.params import NavParams
+from vleo_hil.gnc import orbit, quat
+
+P = NavParams()
+DT = 1.0
+N = 3600
+MU, J2, RE = 3.986004418e14, 1.08262668e-3, 6378136.3
+I_B = np.array([0.466, 0.432, 0.139])
+OMEGA_E = 7.2921159e-5
+
+
+def _accel(r: np.ndarray) -> np.ndarray:
+    rn = math.sqrt(r @ r)
+    zr2 = (r[2] / rn) ** 2
+    c = 1.5 * J2 * MU * RE**2 / rn**5
+    return -MU * r / rn**3 + c * r * np.array([5 * zr2 - 1, 5 * zr2 - 1, 5 * zr2 - 3])
+
+
+def _exp(phi: np.ndarray) -> np.ndarray:
+    return quat.from_axis_angle(phi, float(np.linalg.norm(phi))) if np.any(phi) else quat.IDENTITY
+
+
+@dataclass
+class Truth:
+    x: np.ndarray  # (N+1, 16)
+    gyro: np.ndarray
+    st: list[list[np.ndarray]]
+    sun_q: np.ndarray
+    gps: np.ndarray
+    C: np.ndarray
+
+
+def _simulate(seed: int) -> Truth:
+    rng = np.random.default_rng(seed)
+    el = orbit.OrbitalElements(6621e3, 0.0005, math.radians(96.5), math.radians(296.4),
+                               0.0, 0.0, 0.0)
+    r, v = orbit.state_from_elements(el)
+    q = quat.normalize(rng.normal(size=4))
+    w = rng.normal(size=3)
+    w *= 1.2e-3 / np.linalg.norm(w)
+    sig_b = P.sigma_bias_drift * math.sqrt(P.tau_bias_s / 2)
+    b = rng.normal(size=3) * sig_b
+    fb = 1 - DT / P.tau_bias_s
+    xs = np.empty((N + 1, 16))
+    xs[0] = np.concatenate((r, v, q, w, b))
+    gyro = np.empty((N + 1, 3))
+    sun_q = np.empty((N + 1, 4))
+    gps = np.empty((N + 1, 3))
+    Cs = np.empty((N + 1, 3, 3))
+    st: list[list[np.ndarray]] = []
+    mounts = [np.array(m) for m in P.q_B2S_st]
+    for k in range(N + 1):
+        if k > 0:
+            a_rand = rng.normal(size=3) * P.sigma_accel_mps2
+            h = DT / 2
+            for _ in range(2):  # RK4, two sub-steps
+                f = lambda rr, vv, a=a_rand: (vv, _accel(rr) + a)  # noqa: E731
+                k1 = f(r, v)
+                k2 = f(r + h / 2 * k1[0], v + h / 2 * k1[1])
+                k3 = f(r + h / 2 * k2[0], v + h / 2 * k2[1])
+                k4 = f(r + h * k3[0], v + h * k3[1])
+                r = r + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+                v = v + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+            alpha = rng.normal(size=3) * P.sigma_alpha_radps2
+            w_new = w + (alpha - np.cross(w, I_B * w) / I_B) * DT
+            q = quat.multiply(q, _exp(0.5 * (w + w_new) * DT))
+            q /= np.linalg.norm(q)
+            w = w_new
+            b = fb * b + rng.normal(size=3) * P.sigma_bias_drift * math.sqrt(DT)
+        xs[k] = np.concatenate((r, v, q, w, b))
+        gyro[k] = w + b + rng.normal(size=3) * P.sigma_gyro_radps
+        st.append([quat.multiply(quat.multiply(q, mt), _exp(rng.normal(size=3) * P.sigma_st_rad))
+                   for mt in mounts])
+        sun_q[k] = quat.multiply(q, _exp(rng.normal(size=3) * P.sigma_ss_rad))
+        th = 0.3 + OMEGA_E * k * DT
+        C = np.array([[math.cos(th), math.sin(th), 0], [-math.sin(th), math.cos(th), 0],
+                      [0, 0, 1.0]])
+        Cs[k] = C
+        gps[k] = C @ r + rng.normal(size=3) * P.sigma_gps_m
+    return Truth(xs, gyro, st, sun_q, gps, Cs)
+
+
+SIG0 = np.array([10.0] * 3 + [0.1] * 3 + [math.radians(0.5)] * 3 + [1e-3] * 3
+                + [P.sigma_bias_drift * math.sqrt(P.tau_bias_s / 2)] * 3)
+
+
+def _err(xt: np.ndarray, xh: np.ndarray) -> np.ndarray:
+    dq = quat.multiply(quat.conjugate(xh[6:10] / np.linalg.norm(xh[6:10])), xt[6:10])
+    dq = dq if dq[0] >= 0 else -dq
+    return np.concatenate((xt[0:6] - xh[0:6], 2 * dq[1:], xt[10:16] - xh[10:16]))
+
+
+@dataclass
+class Run:
+    err: np.ndarray  # (N, 15), steps 1..N
+    nees: np.ndarray
+    sigma: np.ndarray
+    source: list[str]
+    qnorm: np.ndarray
+    nis_gps: np.ndarray
+
+
+def _run(truth: Truth, kind: str, st_off: tuple[int, int] | None = None,
+         seed: int = 99) -> Run:
+    rng = np.random.default_rng(seed)
+    x0 = truth.x[0].copy()
+    d = rng.normal(size=15) * SIG0
+    x0[0:6] += d[0:6]
+    x0[6:10] = quat.multiply(x0[6:10], _exp(d[6:9]))
+    x0[10:16] += d[9:15]
+    s = init_state(kind, x0, SIG0)
+    errs, nees, sig, src, qn, nisg = [], [], [], [], [], []
+    for k in range(1, N + 1):
+        st_ok = st_off is None or not (st_off[0] <= k < st_off[1])
+        inp = NavInputs(omega_B_radps=truth.gyro[k],
+                        q_ECI2S_st=tuple(truth.st[k]) if st_ok else (None, None),
+                        q_ECI2B_sun=truth.sun_q[k], r_ECEF_gps_m=truth.gps[k],
+                        C_ECI2ECEF=truth.C[k])
+        s, out = nav_step(s, inp, P)
+        e = _err(truth.x[k], s.x)
+        Pe = error_covariance(s)
+        errs.append(e)
+        nees.append(float(e @ np.linalg.solve(Pe, e)))
+        sig.append(out.sigma_err)
+        src.append(out.attitude_source)
+        qn.append(out.q_norm_before)
+        nisg.append(out.nis[3])
+    return Run(np.array(errs), np.array(nees), np.array(sig), src, np.array(qn),
+               np.array(nisg))
+
+
+@pytest.fixture(scope="module")
+def truth() -> Truth:
+    return _simulate(seed=2026)
+
+
+@pytest.fixture(scope="module", params=["ekf", "mekf"])
+def nominal(request: pytest.FixtureRequest, truth: Truth) -> tuple[str, Run]:
+    return request.param, _run(truth, request.param)
+
+
+def _nees_bounds(n_samples: int, dof: int) -> tuple[float, float]:
+    return (chi2.ppf(0.025, n_samples * dof) / n_samples,
+            chi2.ppf(0.975, n_samples * dof) / n_samples)
+
+
+def test_nees_within_chi2_bounds(nominal: tuple[str, Run]) -> None:
+    kind, run = nominal
+    # samples every 60 s after a 10-minute transient: the errors are correlated in
+    # time, so the 1 Hz samples are decimated to roughly independent ones
+    nees = run.nees[600::60]
+    lo, hi = _nees_bounds(nees.size, 15)
+    avg = float(nees.mean())
+    print(f"{kind}: time-averaged NEES {avg:.2f} (95% [{lo:.2f}, {hi:.2f}], n={nees.size})")
+    assert lo <= avg <= hi
+
+
+def test_accuracy_vs_sensor_specs(nominal: tuple[str, Run]) -> None:
+    kind, run = nominal
+    e = run.err[600:]
+    att_rms_deg = math.degrees(math.sqrt(np.mean(np.sum(e[:, 6:9] ** 2, axis=1)) / 3))
+    pos_rms_m = math.sqrt(np.mean(np.sum(e[:, 0:3] ** 2, axis=1)) / 3)
+    pos_max_m = float(np.max(np.linalg.norm(e[:, 0:3], axis=1)))
+    print(f"{kind}: attitude rms/axis {att_rms_deg * 3600:.1f} arcsec, position rms/axis "
+          f"{pos_rms_m:.2f} m, max {pos_max_m:.2f} m")
+    sigma_st_deg = 0.03 / 3
+    assert att_rms_deg < 0.6 * sigma_st_deg  # well inside the star-tracker accuracy
+    assert pos_rms_m < 4.5 / 3  # inside the GPS accuracy (1σ per axis)
+    assert pos_max_m < 4.5  # and inside its 3σ
+    # the filter's own σ agrees with the actual error (within 30 %)
+    ratio = math.sqrt(np.mean(e[:, 6:9] ** 2)) / math.sqrt(np.mean(run.sigma[600:, 6:9] ** 2))
+    assert 0.7 < ratio < 1.3
+
+
+def test_gps_nis_mean(nominal: tuple[str, Run]) -> None:
+    _, run = nominal
+    nis = run.nis_gps[600:]
+    lo, hi = _nees_bounds(nis.size, 3)
+    assert lo <= nis.mean() <= hi
+
+
+def test_normalisation_behaviour(nominal: tuple[str, Run]) -> None:
+    kind, run = nominal
+    dev = np.abs(run.qnorm - 1)
+    print(f"{kind}: max | |q| - 1 | before normalisation {dev.max():.3g}")
+    if kind == "mekf":
+        assert dev.max() < 1e-14
+    else:
+        assert dev[:60].max() > 1e-9  # the additive update leaves the unit sphere
+
+
+def test_star_tracker_loss_sun_fallback(truth: Truth) -> None:
+    off = (1200, 2400)
+    for kind in ("ekf", "mekf"):
+        run = _run(truth, kind, st_off=off)
+        att_deg = np.degrees(np.linalg.norm(run.err[:, 6:9], axis=1))
+        before = att_deg[600:off[0] - 1]
+        during = att_deg[off[0] + 60 - 1:off[1] - 1]
+        after = att_deg[off[1] + 60 - 1:]
+        assert all(s == "sun" for s in run.source[off[0] - 1:off[1] - 1])
+        assert all(s == "star_tracker" for s in run.source[off[1] - 1:])
+        print(f"{kind}: attitude error rms before {np.sqrt(np.mean(before**2)):.4f} deg, "
+              f"on sun sensors {np.sqrt(np.mean(during**2)):.4f} deg "
+              f"(max {during.max():.4f}), after {np.sqrt(np.mean(after**2)):.4f} deg")
+        assert np.sqrt(np.mean(during**2)) > 3 * np.sqrt(np.mean(before**2))  # larger
+        assert during.max() < 2.0  # bounded by the sun sensor's 3σ
+        # recovered: back to the nominal accuracy, well inside the star-tracker 1σ
+        assert np.sqrt(np.mean(after**2)) < 1.5 * np.sqrt(np.mean(before**2))
+        assert np.sqrt(np.mean(after**2)) < 0.01
+        # consistent also on the fallback: attitude NEES (3 dof) of the outage period
+        e = run.err[off[0] + 60 - 1:off[1] - 1:30, 6:9]
+        s = run.sigma[off[0] + 60 - 1:off[1] - 1:30, 6:9]
+        lo, hi = _nees_bounds(e.shape[0], 3)
+        assert lo / 1.5 <= np.mean(np.sum((e / s) ** 2, axis=1)) <= hi * 1.5

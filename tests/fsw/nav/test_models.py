@@ -1,0 +1,242 @@
+"""Analytic Jacobians of fsw.nav.models against central finite differences, and the
+update equations against filterpy's ExtendedKalmanFilter."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+from filterpy.kalman import ExtendedKalmanFilter
+
+from fsw.nav import ekf, mekf
+from fsw.nav import models as m
+from fsw.nav.filter import NavInputs, init_state, nav_step
+from fsw.nav.params import NavParams
+from vleo_hil.gnc import orbit, quat
+
+P0 = NavParams()
+
+
+def _state(seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    el = orbit.OrbitalElements(6621e3, 0.001, math.radians(96.5), 5.2, 0.3, 1.1, 1.4)
+    r, v = orbit.state_from_elements(el)
+    q = quat.normalize(rng.normal(size=4))
+    w = rng.normal(size=3) * 0.02
+    b = rng.normal(size=3) * 1e-3
+    return np.concatenate((r, v, q, w, b))
+
+
+def _num_jac(f: Callable[[np.ndarray], np.ndarray], x: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    cols = []
+    for j in range(x.size):
+        e = np.zeros_like(x)
+        e[j] = steps[j]
+        cols.append((f(x + e) - f(x - e)) / (2 * steps[j]))
+    return np.array(cols).T
+
+
+STEPS16 = np.array([100.0] * 3 + [1.0] * 3 + [1e-6] * 4 + [1e-6] * 3 + [1e-6] * 3)
+
+
+P_NOJ2 = dataclasses.replace(P0, J2=0.0)
+
+
+def test_gravity_gradient() -> None:
+    for seed in range(3):
+        r = _state(seed)[0:3] * (1 + 0.1 * seed)
+        r[2] += 1e6 * seed
+        G = m.gravity_gradient(r, P0)
+        Gn = _num_jac(lambda rr: m.accel_gravity(rr, P0), r, np.full(3, 1.0))
+        np.testing.assert_allclose(G, Gn, rtol=0, atol=1e-12 * np.abs(G).max() * 1e3)
+        # J2 part is ~1e-3 of the two-body part: check it separately against J2 = 0
+        Gj = G - m.gravity_gradient(r, P_NOJ2)
+        Gjn = Gn - _num_jac(lambda rr: m.accel_gravity(rr, P_NOJ2), r, np.full(3, 1.0))
+        np.testing.assert_allclose(Gj, Gjn, rtol=1e-5, atol=1e-14)
+        assert np.abs(Gj).max() > 1e-10
+
+
+@pytest.mark.parametrize(("trans", "att"), [("rk4", "exp"), ("euler", "euler"),
+                                            ("rk4", "euler"), ("euler", "exp")])
+@pytest.mark.parametrize("torque", [None, np.array([1e-3, -2e-3, 5e-4])])
+def test_propagation_jacobian(trans: str, att: str, torque: np.ndarray | None) -> None:
+    p = dataclasses.replace(P0, translational=trans, attitude=att)
+    x = _state(1)
+    _, F = m.propagate(x, 1.0, p, torque)
+    Fn = _num_jac(lambda xx: m.propagate(xx, 1.0, p, torque)[0], x, STEPS16)
+    np.testing.assert_allclose(F[0:6, 0:6], Fn[0:6, 0:6], rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(F[6:, 6:], Fn[6:, 6:], rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(F, Fn, rtol=1e-5, atol=1e-8)
+
+
+def test_exp_jacobian_small_rate_branch() -> None:
+    x = _state(2)
+    x[10:13] = [1e-7, -2e-7, 3e-8]  # below the series threshold
+    _, F = m.propagate(x, 1.0, P0)
+    Fn = _num_jac(lambda xx: m.propagate(xx, 1.0, P0)[0], x, STEPS16 * 1e-2)
+    np.testing.assert_allclose(F[6:10, 10:13], Fn[6:10, 10:13], rtol=0, atol=5e-8)
+    # the series branch joins the closed form continuously at the threshold
+    w = np.array([0.6, -0.8, 0.0])
+    dq_a, D_a = m._exp_quat_and_jacobian(w * (1e-4 * (1 - 1e-9)), 1.0)
+    dq_b, D_b = m._exp_quat_and_jacobian(w * (1e-4 * (1 + 1e-9)), 1.0)
+    np.testing.assert_allclose(dq_a, dq_b, atol=1e-12)
+    np.testing.assert_allclose(D_a, D_b, atol=1e-12)
+
+
+def _boxplus(x: np.ndarray, d: np.ndarray) -> np.ndarray:
+    y = x.copy()
+    y[0:6] += d[0:6]
+    y[6:10] = quat.multiply(x[6:10], quat.propagate(quat.IDENTITY, d[6:9], 1.0))
+    y[10:16] += d[9:15]
+    return y
+
+
+def _boxminus(y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    dq = quat.multiply(quat.conjugate(x[6:10]), y[6:10])
+    dq = dq if dq[0] >= 0 else -dq
+    ang = 2 * math.atan2(np.linalg.norm(dq[1:]), dq[0])
+    n = np.linalg.norm(dq[1:])
+    dth = dq[1:] * (ang / n) if n > 0 else np.zeros(3)
+    return np.concatenate((y[0:6] - x[0:6], dth, y[10:16] - x[10:16]))
+
+
+def test_error_state_transition() -> None:
+    x = _state(3)
+    x[10:13] = [0.05, -0.03, 0.08]  # large rate so the J_r term matters
+    xn, F = m.propagate(x, 1.0, P0)
+    Phi = m.error_transition(x, F, 1.0)
+    steps = np.array([100.0] * 3 + [1.0] * 3 + [1e-6] * 9)
+    cols = []
+    for j in range(15):
+        e = np.zeros(15)
+        e[j] = steps[j]
+        yp = m.propagate(_boxplus(x, e), 1.0, P0)[0]
+        ym = m.propagate(_boxplus(x, -e), 1.0, P0)[0]
+        cols.append((_boxminus(yp, xn) - _boxminus(ym, xn)) / (2 * steps[j]))
+    Phin = np.array(cols).T
+    np.testing.assert_allclose(Phi, Phin, rtol=1e-5, atol=1e-8)
+
+
+def test_measurement_jacobians_additive() -> None:
+    x = _state(4)
+    s = np.array([0.3, -0.5, 0.8])
+    s /= np.linalg.norm(s)
+    Hn = _num_jac(lambda xx: m.h_sun_vector(xx, s), x, STEPS16)
+    np.testing.assert_allclose(m.H_sun_vector(x, s), Hn, rtol=0, atol=1e-9)
+    mount = np.array(P0.q_B2S_st[0])
+    Hn = _num_jac(lambda xx: m.h_star_tracker(xx, mount), x, STEPS16)
+    np.testing.assert_allclose(m.H_star_tracker(x, mount), Hn, rtol=0, atol=1e-9)
+    C = quat.to_dcm(quat.from_axis_angle(np.array([0, 0, 1.0]), 0.7))
+    Hn = _num_jac(lambda xx: C @ xx[0:3], x, STEPS16)
+    np.testing.assert_allclose(m.H_gps(C), Hn, atol=1e-9)
+    Hn = _num_jac(lambda xx: xx[10:13] + xx[13:16], x, STEPS16)
+    np.testing.assert_allclose(m.H_gyro(), Hn, atol=1e-9)
+
+
+def test_measurement_jacobians_multiplicative() -> None:
+    # the MEKF's H is what the update uses internally: check it via the update's own
+    # innovation, which is linear in the true error to first order
+    x = _state(5)
+    s = np.array([0.3, -0.5, 0.8])
+    s /= np.linalg.norm(s)
+    mount = np.array(P0.q_B2S_st[1])
+    zh = m.h_star_tracker(x, mount)
+    eps = 1e-6
+    Hq, Hs = np.zeros((3, 3)), np.zeros((3, 3))
+    for j in range(3):
+        d = np.zeros(15)
+        d[6 + j] = eps
+        xp, xm = _boxplus(x, d), _boxplus(x, -d)
+        dqp = quat.multiply(quat.conjugate(zh), m.h_star_tracker(xp, mount))
+        dqm = quat.multiply(quat.conjugate(zh), m.h_star_tracker(xm, mount))
+        Hq[:, j] = (2 * dqp[1:] - 2 * dqm[1:]) / (2 * eps)
+        Hs[:, j] = (m.h_sun_vector(xp, s) - m.h_sun_vector(xm, s)) / (2 * eps)
+    np.testing.assert_allclose(Hq, quat.to_dcm(mount), atol=1e-8)
+    np.testing.assert_allclose(Hs, m.skew(m.h_sun_vector(x, s)), atol=1e-8)
+
+
+def test_update_matches_filterpy() -> None:
+    # GPS update of the additive EKF vs filterpy's ExtendedKalmanFilter (Joseph form)
+    rng = np.random.default_rng(7)
+    x = _state(6)
+    sig = np.array([30.0] * 3 + [0.3] * 3 + [1e-2] * 3 + [1e-3] * 3 + [1e-3] * 3)
+    st = init_state("ekf", x, sig)
+    C = quat.to_dcm(quat.from_axis_angle(np.array([0, 0, 1.0]), 1.3))
+    z = C @ x[0:3] + rng.normal(size=3) * 10
+    R = np.diag([4.0, 9.0, 1.0])
+    p = dataclasses.replace(P0, joseph=True, gate_probability=None)
+    u = ekf.ekf_update_gps(st.x, st.P, z, C, p, R=R)
+    f = ExtendedKalmanFilter(dim_x=16, dim_z=3)
+    f.x = st.x.copy()
+    f.P = st.P.copy()
+    f.R = R
+    f.update(z, HJacobian=lambda xx: m.H_gps(C), Hx=lambda xx: C @ xx[0:3])
+    np.testing.assert_allclose(u.x, f.x, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(u.P, f.P, rtol=1e-9, atol=1e-15)
+    # the simple [fix] form agrees with Joseph for the optimal gain
+    u2 = ekf.ekf_update_gps(st.x, st.P, z, C, dataclasses.replace(p, joseph=False), R=R)
+    np.testing.assert_allclose(u2.P, u.P, rtol=1e-6, atol=1e-12)
+    assert u.nis == pytest.approx(float(u.innovation @ np.linalg.solve(u.S, u.innovation)))
+
+
+def test_quaternion_normalised_and_mekf_unit() -> None:
+    x = _state(8)
+    sig = np.array([10.0] * 3 + [0.1] * 3 + [0.1] * 3 + [1e-3] * 3 + [1e-3] * 3)
+    z = quat.multiply(x[6:10], quat.from_axis_angle(np.array([1.0, 1, 0]), 0.2))
+    mount = np.array([1.0, 0, 0, 0])
+    p = dataclasses.replace(P0, gate_probability=None)
+    se = init_state("ekf", x, sig)
+    u = ekf.ekf_update_star_tracker(se.x, se.P, z, mount, p)
+    assert abs(u.q_norm_before - 1) > 1e-4  # the additive correction leaves the unit sphere
+    assert np.linalg.norm(u.x[6:10]) == pytest.approx(1.0, abs=1e-15)
+    # P stays singular along q after the normalisation projection
+    assert abs(u.x[6:10] @ u.P[6:10, 6:10] @ u.x[6:10]) < 1e-18
+    sm = init_state("mekf", x, sig)
+    um = mekf.mekf_update_star_tracker(sm.x, sm.P, z, mount, p)
+    assert um.q_norm_before == pytest.approx(1.0, abs=1e-15)
+    # both corrections rotate toward the measurement by about the same angle
+    ang_e = quat.angle_rad(quat.multiply(quat.conjugate(u.x[6:10]), z))
+    ang_m = quat.angle_rad(quat.multiply(quat.conjugate(um.x[6:10]), z))
+    assert ang_e < 0.01 and ang_m < 0.01
+
+
+def test_gating_rejects_outlier_and_counts() -> None:
+    x = _state(9)
+    sig = np.array([2.0] * 3 + [0.01] * 3 + [1e-3] * 3 + [1e-4] * 3 + [1e-4] * 3)
+    C = np.eye(3)
+    for kind in ("ekf", "mekf"):
+        st = init_state(kind, x, sig)
+        good = NavInputs(r_ECEF_gps_m=m.propagate(x, 1.0, P0)[0][0:3], C_ECI2ECEF=C)
+        st1, out1 = nav_step(st, good, P0)
+        assert out1.used[3] and st1.accepted[3] == 1 and st1.rejected[3] == 0
+        bad = NavInputs(r_ECEF_gps_m=good.r_ECEF_gps_m + np.array([1000.0, 0, 0]),
+                        C_ECI2ECEF=C)
+        st2, out2 = nav_step(st1, bad, P0)
+        assert not out2.used[3] and st2.rejected[3] == 1
+        assert out2.nis[3] > 1e4
+        # the rejected fix did not move the estimate: equal to a predict-only step
+        st3, _ = nav_step(st1, NavInputs(), P0)
+        np.testing.assert_allclose(st2.x, st3.x, atol=1e-9)
+
+
+def test_bad_inputs_raise() -> None:
+    x = _state(10)
+    st = init_state("ekf", x, np.ones(15))
+    with pytest.raises(ValueError, match="unit quaternion"):
+        ekf.ekf_update_star_tracker(st.x, st.P, np.array([2.0, 0, 0, 0]),
+                                    np.array([1.0, 0, 0, 0]), P0)
+    with pytest.raises(ValueError, match="P: expected shape"):
+        mekf.mekf_predict(st.x, st.P, 1.0, P0)
+    with pytest.raises(ValueError, match="3 elements"):
+        ekf.ekf_update_gyro(st.x, st.P, np.zeros(2), P0)
+    with pytest.raises(ValueError, match="rotation"):
+        ekf.ekf_update_gps(st.x, st.P, np.zeros(3), 2 * np.eye(3), P0)
+    with pytest.raises(ValueError, match="kind"):
+        init_state("ukf", x, np.ones(15))
+    with pytest.raises(ValueError, match="translational"):
+        NavParams(translational="rk45")
+    with pytest.raises(ValueError, match="C_ECI2ECEF"):
+        nav_step(st, NavInputs(r_ECEF_gps_m=np.zeros(3)), P0)
