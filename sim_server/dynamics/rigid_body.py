@@ -218,29 +218,118 @@ def thrust_B(x: FloatArray, u: FloatArray, p: FloatArray) -> FloatArray:
 
 
 @njit(cache=True)
-def derivatives_core(x: FloatArray, u: FloatArray, p: FloatArray) -> FloatArray:
-    """ẋ of the 17-element state, (1)-(4) with (50), (54), (55)."""
-    r = x[0:3]
-    q = x[6:10]
-    w = x[10:13]
-    C = dcm_from_quat(q)
-    xd = np.empty(N_X)
-    # (1)-(2): central + J2 + residual gravity, aero and thrust forces
-    a = accel_central_j2(r, p[P_MU], p[P_J2], p[P_RE])
-    F_B = u[U_FAERO : U_FAERO + 3] + thrust_B(x, u, p)
-    a += (C.T @ F_B) / p[P_MASS]
-    a += u[U_ARES : U_ARES + 3]
-    xd[0:3] = x[3:6]
-    xd[3:6] = a
+def derivatives_into(x: FloatArray, u: FloatArray, p: FloatArray, xd: FloatArray) -> None:
+    """ẋ of the 17-element state into ``xd``, (1)-(4) with (50), (54), (55).
+
+    Written out in scalars (no temporary arrays): this is the inner loop of the
+    hardware-in-the-loop tick. :func:`torques_B` is the readable twin used for outputs
+    and tests.
+    """
+    rx, ry, rz = x[0], x[1], x[2]
+    vx, vy, vz = x[3], x[4], x[5]
+    q0, q1, q2, q3 = x[6], x[7], x[8], x[9]
+    wx, wy, wz = x[10], x[11], x[12]
+    # DCM C_BN of q_ECI2B (same formula as vleo_hil.gnc.quat.to_dcm)
+    c00 = q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3
+    c01 = 2.0 * (q1 * q2 + q0 * q3)
+    c02 = 2.0 * (q1 * q3 - q0 * q2)
+    c10 = 2.0 * (q1 * q2 - q0 * q3)
+    c11 = q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3
+    c12 = 2.0 * (q2 * q3 + q0 * q1)
+    c20 = 2.0 * (q1 * q3 + q0 * q2)
+    c21 = 2.0 * (q2 * q3 - q0 * q1)
+    c22 = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
+    # (1)-(2): central + J2 (z = pole) + held residual
+    mu = p[P_MU]
+    r2 = rx * rx + ry * ry + rz * rz
+    rn = math.sqrt(r2)
+    k = -mu / (r2 * rn)
+    f = 1.5 * p[P_J2] * p[P_RE] * p[P_RE] / r2
+    zz = 5.0 * rz * rz / r2
+    ax = k * rx * (1.0 + f * (1.0 - zz)) + u[U_ARES]
+    ay = k * ry * (1.0 + f * (1.0 - zz)) + u[U_ARES + 1]
+    az = k * rz * (1.0 + f * (3.0 - zz)) + u[U_ARES + 2]
+    # relative velocity in body axes (40) [fix] and thrust (51)-(54) along +x_B
+    we = p[P_WE] * u[U_COROT]
+    ux = vx + we * ry - u[U_WIND]
+    uy = vy - we * rx - u[U_WIND + 1]
+    uz = vz - u[U_WIND + 2]
+    uBx = c00 * ux + c01 * uy + c02 * uz
+    T = u[U_THRCOEF] * u[U_RHO] * max(0.0, uBx)
+    Fx = u[U_FAERO] + T
+    Fy = u[U_FAERO + 1]
+    Fz = u[U_FAERO + 2]
+    im = 1.0 / p[P_MASS]
+    ax += (c00 * Fx + c10 * Fy + c20 * Fz) * im
+    ay += (c01 * Fx + c11 * Fy + c21 * Fz) * im
+    az += (c02 * Fx + c12 * Fy + c22 * Fz) * im
+    xd[0] = vx
+    xd[1] = vy
+    xd[2] = vz
+    xd[3] = ax
+    xd[4] = ay
+    xd[5] = az
     # (3): q̇ = ½ q ∘ [0, ω]
-    xd[6] = 0.5 * (-q[1] * w[0] - q[2] * w[1] - q[3] * w[2])
-    xd[7] = 0.5 * (q[0] * w[0] + q[2] * w[2] - q[3] * w[1])
-    xd[8] = 0.5 * (q[0] * w[1] - q[1] * w[2] + q[3] * w[0])
-    xd[9] = 0.5 * (q[0] * w[2] + q[1] * w[1] - q[2] * w[0])
-    # (4): I ω̇ = τ_g + τ_D + τ_T + τ_a − ω × I ω
-    tau = torques_B(x, u, p)[5]
-    xd[10:13] = p[P_IINV : P_IINV + 9].reshape((3, 3)) @ tau
-    xd[13:17] = u[U_HDOT : U_HDOT + 4]
+    xd[6] = 0.5 * (-q1 * wx - q2 * wy - q3 * wz)
+    xd[7] = 0.5 * (q0 * wx + q2 * wz - q3 * wy)
+    xd[8] = 0.5 * (q0 * wy - q1 * wz + q3 * wx)
+    xd[9] = 0.5 * (q0 * wz + q1 * wy - q2 * wx)
+    # torques in body axes
+    I = p[P_I : P_I + 9]
+    # gravity gradient (4): 3 μ / |r|^5 r_B × I r_B
+    bx = c00 * rx + c01 * ry + c02 * rz
+    by = c10 * rx + c11 * ry + c12 * rz
+    bz = c20 * rx + c21 * ry + c22 * rz
+    Ibx = I[0] * bx + I[1] * by + I[2] * bz
+    Iby = I[3] * bx + I[4] * by + I[5] * bz
+    Ibz = I[6] * bx + I[7] * by + I[8] * bz
+    g = 3.0 * mu / (r2 * r2 * rn)
+    tx = g * (by * Ibz - bz * Iby) + u[U_TAUAERO]
+    ty = g * (bz * Ibx - bx * Ibz) + u[U_TAUAERO + 1]
+    tz = g * (bx * Iby - by * Ibx) + u[U_TAUAERO + 2]
+    # thrust torque (55): Δr_CoG × [T, 0, 0]
+    ty += p[P_DRCOG + 2] * T
+    tz -= p[P_DRCOG + 1] * T
+    # magnetorquer (49): m × B_B
+    Bx, By, Bz = u[U_B], u[U_B + 1], u[U_B + 2]
+    BBx = c00 * Bx + c01 * By + c02 * Bz
+    BBy = c10 * Bx + c11 * By + c12 * Bz
+    BBz = c20 * Bx + c21 * By + c22 * Bz
+    mx, my, mz = u[U_DIPOLE], u[U_DIPOLE + 1], u[U_DIPOLE + 2]
+    tx += my * BBz - mz * BBy
+    ty += mz * BBx - mx * BBz
+    tz += mx * BBy - my * BBx
+    # wheels (50): −C ḣ − ω × (C h), and the body's own −ω × I ω (4)
+    Hx = I[0] * wx + I[1] * wy + I[2] * wz
+    Hy = I[3] * wx + I[4] * wy + I[5] * wz
+    Hz = I[6] * wx + I[7] * wy + I[8] * wz
+    for j in range(4):
+        hj = x[13 + j]
+        dj = u[U_HDOT + j]
+        ex = p[P_CRW + j]
+        ey = p[P_CRW + 4 + j]
+        ez = p[P_CRW + 8 + j]
+        Hx += ex * hj
+        Hy += ey * hj
+        Hz += ez * hj
+        tx -= ex * dj
+        ty -= ey * dj
+        tz -= ez * dj
+        xd[13 + j] = dj
+    tx -= wy * Hz - wz * Hy
+    ty -= wz * Hx - wx * Hz
+    tz -= wx * Hy - wy * Hx
+    J = p[P_IINV : P_IINV + 9]
+    xd[10] = J[0] * tx + J[1] * ty + J[2] * tz
+    xd[11] = J[3] * tx + J[4] * ty + J[5] * tz
+    xd[12] = J[6] * tx + J[7] * ty + J[8] * tz
+
+
+@njit(cache=True)
+def derivatives_core(x: FloatArray, u: FloatArray, p: FloatArray) -> FloatArray:
+    """ẋ of the 17-element state (allocating wrapper of :func:`derivatives_into`)."""
+    xd = np.empty(N_X)
+    derivatives_into(x, u, p, xd)
     return xd
 
 
@@ -254,12 +343,24 @@ def normalize_quat_inplace(x: FloatArray) -> None:
 
 @njit(cache=True)
 def rk4_step_core(x: FloatArray, u: FloatArray, p: FloatArray, dt: float) -> FloatArray:
-    """One classical RK4 step of :func:`derivatives_core`, quaternion renormalised."""
-    k1 = derivatives_core(x, u, p)
-    k2 = derivatives_core(x + 0.5 * dt * k1, u, p)
-    k3 = derivatives_core(x + 0.5 * dt * k2, u, p)
-    k4 = derivatives_core(x + dt * k3, u, p)
-    xn = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    """One classical RK4 step of :func:`derivatives_into`, quaternion renormalised."""
+    n = x.shape[0]
+    k = np.empty((4, n))
+    xt = np.empty(n)
+    derivatives_into(x, u, p, k[0])
+    for i in range(n):
+        xt[i] = x[i] + 0.5 * dt * k[0, i]
+    derivatives_into(xt, u, p, k[1])
+    for i in range(n):
+        xt[i] = x[i] + 0.5 * dt * k[1, i]
+    derivatives_into(xt, u, p, k[2])
+    for i in range(n):
+        xt[i] = x[i] + dt * k[2, i]
+    derivatives_into(xt, u, p, k[3])
+    xn = np.empty(n)
+    h6 = dt / 6.0
+    for i in range(n):
+        xn[i] = x[i] + h6 * (k[0, i] + 2.0 * k[1, i] + 2.0 * k[2, i] + k[3, i])
     normalize_quat_inplace(xn)
     return xn
 

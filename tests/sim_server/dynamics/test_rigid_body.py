@@ -194,3 +194,30 @@ def test_state_validation_names_problem() -> None:
     bad[6] = 2.0
     with pytest.raises(ValueError, match="not unit"):
         rb.check_state(bad)
+
+
+def test_scalar_core_matches_array_torques_and_forces() -> None:
+    """The unrolled derivative equals the readable array form on random inputs."""
+    params = SpacecraftParams(inertia_B_kgm2=((0.466, 0.01, -0.02), (0.01, 0.432, 0.005),
+                                              (-0.02, 0.005, 0.139)),
+                              dr_cog_B_m=(0.01, 0.02, -0.03))
+    p = rb.pack_params(params)
+    rng = np.random.default_rng(7)
+    for _ in range(10):
+        q = quat.normalize(rng.normal(size=4))
+        x = rb.make_state(rng.normal(size=3) * 4e6, rng.normal(size=3) * 5e3, q,
+                          rng.normal(size=3) * 0.05, rng.normal(size=4) * 0.01)
+        u = rng.normal(size=rb.N_U) * 1e-4
+        u[rb.U_THRCOEF] = 400.0
+        u[rb.U_RHO] = 1e-10
+        u[rb.U_COROT] = 1.0
+        u[rb.U_WIND : rb.U_WIND + 3] = rng.normal(size=3) * 100
+        xd = rb.derivatives_core(x, u, p)
+        tau = rb.torques_B(x, u, p)[5]
+        assert np.allclose(params.inertia @ xd[10:13], tau, rtol=1e-10, atol=1e-18)
+        C = rb.dcm_from_quat(x[6:10])
+        F_B = u[rb.U_FAERO : rb.U_FAERO + 3] + rb.thrust_B(x, u, p)
+        a_ref = (rb.accel_central_j2(x[0:3], params.mu_m3ps2, params.J2, params.R_earth_m)
+                 + u[rb.U_ARES : rb.U_ARES + 3] + C.T @ F_B / params.mass_kg)
+        assert np.allclose(xd[3:6], a_ref, rtol=1e-12, atol=1e-15)
+        assert np.allclose(xd[13:17], u[rb.U_HDOT : rb.U_HDOT + 4])
