@@ -1,0 +1,355 @@
+"""Spacecraft side of the MAVLink 2 link: telemetry downlink, verified command uplink.
+
+:class:`SpacecraftLink` is called by the FSW process once per cycle:
+
+* :meth:`SpacecraftLink.publish` maps a :mod:`vleo_hil.messages` message to
+  MAVLink (:mod:`fsw.comms.tm_map`) and sends it to the ground,
+* :meth:`SpacecraftLink.heartbeat` sends HEARTBEAT and the VLEO_LINK counters,
+* :meth:`SpacecraftLink.poll_commands` returns the verified commands
+  (non-blocking): every uplink frame must carry a valid MAVLink 2 signature
+  with the shared key, a timestamp newer than the last one of its stream, and
+  commands must pass the dictionary's range check. Rejections are counted,
+  answered with STATUSTEXT security events (and COMMAND_ACK DENIED for range
+  failures) and never reach the FSW,
+* :meth:`SpacecraftLink.ack` sends COMMAND_ACK.
+
+Link emulation (:class:`LinkEmulation`): station visibility from the latest
+OrbitEstimate, downlink loss and latency. During loss of signal frames go to a
+store and are downlinked at the next contact, oldest first.
+
+No clock is read: the link's time is the newest ``t_ns`` it has been given.
+"""
+
+from __future__ import annotations
+
+import socket
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fsw.comms import signing
+from fsw.comms.store import FrameStore
+from fsw.comms.tm_map import TelemetryMapper
+from fsw.comms.visibility import DEFAULT_EPOCH, Station
+from ground import dialect
+from ground import teledict as td
+from vleo_hil import messages as m
+
+MAV_COMP_ID_AUTOPILOT1 = 1
+
+
+@dataclass(frozen=True)
+class LinkEmulation:
+    """Optional link emulation.
+
+    ``station`` None = always in contact. ``loss_prob`` is the probability that
+    a downlink frame is lost (seeded, reproducible); ``uplink_loss_prob`` the same
+    for uplink frames. ``latency_ns`` delays downlink frames in simulation time.
+    """
+
+    station: Station | None = field(default_factory=Station)
+    latency_ns: int = 0
+    loss_prob: float = 0.0
+    uplink_loss_prob: float = 0.0
+    seed: int = 0
+    store_capacity: int = 1_000_000
+    backlog_per_call: int = 200
+
+    def __post_init__(self) -> None:
+        for name in ("loss_prob", "uplink_loss_prob"):
+            p = getattr(self, name)
+            if not 0.0 <= p <= 1.0:
+                raise ValueError(f"LinkEmulation.{name} {p} outside [0, 1]")
+        if self.latency_ns < 0:
+            raise ValueError(f"LinkEmulation.latency_ns {self.latency_ns} is negative")
+        if self.backlog_per_call < 1:
+            raise ValueError("LinkEmulation.backlog_per_call must be >= 1")
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """Addresses, signing key and identity of the spacecraft side of the link."""
+
+    ground_addr: tuple[str, int] = ("127.0.0.1", 14550)  # where the FSW sends telemetry
+    listen_addr: tuple[str, int] = ("127.0.0.1", 14551)  # where the FSW receives commands
+    key_file: Path | None = None  # signing key (32 bytes hex or raw); None = signing off
+    system_id: int = 1
+    component_id: int = MAV_COMP_ID_AUTOPILOT1
+    epoch_utc: datetime = DEFAULT_EPOCH  # run epoch: t_ns = 0 (for ECEF/geodetic output)
+    emulation: LinkEmulation | None = None
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.system_id <= 255:
+            raise ValueError(f"LinkConfig.system_id {self.system_id} outside 1..255")
+
+
+@dataclass(frozen=True)
+class GroundCommand:
+    """A verified, range-checked command from the ground.
+
+    ``name`` is the dictionary name (``SET_MODE``, ``THRUSTER_ENABLE``,
+    ``SET_VOLTAGE``, ``SET_ORBIT_TARGET``, ``PING``); ``args`` its parameters by
+    name in their units (``args["voltage_V"]``); ``params`` the raw
+    COMMAND_LONG param1..7. For SET_MODE, :attr:`mode` gives the target
+    :class:`vleo_hil.messages.Mode`.
+    """
+
+    name: str
+    mav_cmd: int
+    args: dict[str, float]
+    params: tuple[float, ...]
+    hazardous: bool
+    source_system: int
+    source_component: int
+    confirmation: int = 0
+    signed: bool = True
+
+    @property
+    def mode(self) -> m.Mode:
+        """Target mode of a SET_MODE command."""
+        if self.name != "SET_MODE":
+            raise ValueError(f"{self.name} is not a SET_MODE command")
+        return m.Mode(int(self.args["mode"]))
+
+
+class SpacecraftLink:
+    """The FSW's end of the MAVLink link (see the module docstring)."""
+
+    def __init__(self, cfg: LinkConfig) -> None:
+        self.cfg = cfg
+        self._ml = dialect.load()
+        self._mav = self._ml.MAVLink(None, srcSystem=cfg.system_id,
+                                     srcComponent=cfg.component_id)
+        self._rx = self._ml.MAVLink(None, srcSystem=cfg.system_id,
+                                    srcComponent=cfg.component_id)
+        self._rx.robust_parsing = True
+        self._map = TelemetryMapper(self._ml, self._mav, cfg.epoch_utc)
+        key = signing.read_key(cfg.key_file) if cfg.key_file is not None else None
+        self._verifier = signing.SignatureVerifier(key) if key is not None else None
+        self._emu = cfg.emulation
+        self._rng = np.random.default_rng(self._emu.seed if self._emu else 0)
+        self._store = FrameStore(self._emu.store_capacity if self._emu else 1)
+        self._delayed: list[tuple[int, bytes]] = []
+        self._t_ns = 0
+        self._r_ECI_m: np.ndarray | None = None
+        self._r_t_ns = 0
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 21)
+        self._sock.bind(cfg.listen_addr)
+        self._sock.setblocking(False)
+        self._closed = False
+        self._stats: dict[str, int] = {
+            "sent": 0, "sent_bytes": 0, "lost_emulated": 0, "stored": 0,
+            "backlog_sent": 0, "commands_accepted": 0, "rejected_unsigned": 0,
+            "rejected_badsig": 0, "rejected_replay": 0, "rejected_range": 0,
+            "rejected_unknown": 0, "uplink_frames": 0, "uplink_errors": 0,
+            "uplink_dropped_los": 0, "acks_sent": 0, "security_events": 0, "send_errors": 0,
+            "made": 0,
+        }
+
+    # ------------------------------------------------------------------ status
+    @property
+    def stats(self) -> dict[str, int]:
+        """Counters (copy): sent, commands_accepted, rejected_* and link emulation."""
+        s = dict(self._stats)
+        s["backlog"] = len(self._store)
+        s["dropped_overflow"] = self._store.dropped_overflow
+        return s
+
+    @property
+    def local_addr(self) -> tuple[str, int]:
+        """Address the command socket is bound to (resolves port 0)."""
+        host, port = self._sock.getsockname()[:2]
+        return str(host), int(port)
+
+    @property
+    def in_contact(self) -> bool:
+        """True when the emulated station sees the spacecraft (always without emulation)."""
+        if self._emu is None or self._emu.station is None:
+            return True
+        if self._r_ECI_m is None:
+            return False
+        return self._emu.station.visible(self._r_ECI_m, self._r_t_ns, self.cfg.epoch_utc)
+
+    # ------------------------------------------------------------------ downlink
+    def publish(self, msg: m.Message) -> None:
+        """Map ``msg`` to MAVLink and downlink it (or store it during LOS)."""
+        if not isinstance(msg, m.Message):
+            raise TypeError(f"publish expects a vleo_hil.messages.Message, got {msg!r}")
+        self._advance(msg.t_ns)
+        if isinstance(msg, m.OrbitEstimate):
+            self._r_ECI_m = np.asarray(msg.r_ECI_m, dtype=float)
+            self._r_t_ns = msg.t_ns
+        for mm in self._map.map(msg):
+            self._downlink(mm)
+
+    def heartbeat(self, t_ns: int, mode: m.Mode) -> None:
+        """HEARTBEAT (custom_mode = FSW mode) and the VLEO_LINK counters at ``t_ns``."""
+        if isinstance(t_ns, bool) or not isinstance(t_ns, int) or t_ns < 0:
+            raise ValueError(f"heartbeat t_ns must be a non-negative int, got {t_ns!r}")
+        self._advance(t_ns)
+        self._downlink(self._map.heartbeat(m.Mode(mode)))
+        self._send_link_status()
+
+    def _send_link_status(self) -> None:
+        s = self._stats
+        rej = (s["rejected_unsigned"] + s["rejected_badsig"] + s["rejected_replay"]
+               + s["rejected_range"] + s["rejected_unknown"])
+        u32 = 0xFFFFFFFF
+        self._downlink(self._map.custom(
+            "VLEO_LINK", self._t_ns, tx_count=(s["made"] + 1) & u32,
+            backlog=len(self._store), dropped_overflow=self._store.dropped_overflow & u32,
+            accepted=s["commands_accepted"] & u32,
+            rejected_unsigned=s["rejected_unsigned"] & u32,
+            rejected_badsig=s["rejected_badsig"] & u32,
+            rejected_replay=s["rejected_replay"] & u32,
+            rejected_range=(s["rejected_range"] + s["rejected_unknown"]) & u32,
+            rejected_total=rej & u32))
+
+    def _advance(self, t_ns: int) -> None:
+        if t_ns > self._t_ns:
+            self._t_ns = t_ns
+        if self._delayed:
+            due = [f for (tr, f) in self._delayed if tr <= self._t_ns]
+            self._delayed = [(tr, f) for (tr, f) in self._delayed if tr > self._t_ns]
+            for f in due:
+                self._emit(f)
+        if self._emu is not None and len(self._store) and self.in_contact:
+            for f in self._store.take(self._emu.backlog_per_call):
+                self._stats["backlog_sent"] += 1
+                self._transmit(f)
+
+    def _downlink(self, mm: Any) -> None:
+        frame = bytes(mm.pack(self._mav))
+        self._mav.seq = (self._mav.seq + 1) & 0xFF  # pymavlink only advances it in send()
+        self._stats["made"] += 1
+        if self._emu is not None and not self.in_contact:
+            self._store.put(frame)
+            self._stats["stored"] += 1
+            return
+        if self._emu is not None and len(self._store):
+            self._store.put(frame)  # keep order: backlog first
+            self._stats["stored"] += 1
+            return
+        self._transmit(frame)
+
+    def _transmit(self, frame: bytes) -> None:
+        if self._emu is not None and self._emu.latency_ns > 0:
+            self._delayed.append((self._t_ns + self._emu.latency_ns, frame))
+            return
+        self._emit(frame)
+
+    def _emit(self, frame: bytes) -> None:
+        if self._emu is not None and self._emu.loss_prob > 0.0 and \
+                self._rng.random() < self._emu.loss_prob:
+            self._stats["lost_emulated"] += 1
+            return
+        try:
+            self._sock.sendto(frame, self.cfg.ground_addr)
+        except (BlockingIOError, ConnectionRefusedError):
+            self._stats["send_errors"] += 1  # nobody listening / buffer full: frame lost
+            return
+        self._stats["sent"] += 1
+        self._stats["sent_bytes"] += len(frame)
+
+    # ------------------------------------------------------------------ uplink
+    def _security_event(self, text: str) -> None:
+        self._stats["security_events"] += 1
+        self._downlink(self._map.statustext(self._ml.MAV_SEVERITY_ALERT, f"SEC {text}"))
+
+    def poll_commands(self) -> list[GroundCommand]:
+        """Read every pending uplink datagram; return the verified commands (non-blocking)."""
+        out: list[GroundCommand] = []
+        while True:
+            try:
+                data, _addr = self._sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionRefusedError:
+                continue
+            if self._emu is not None:
+                if not self.in_contact:
+                    self._stats["uplink_dropped_los"] += 1
+                    continue
+                if self._emu.uplink_loss_prob > 0 and \
+                        self._rng.random() < self._emu.uplink_loss_prob:
+                    self._stats["uplink_dropped_los"] += 1
+                    continue
+            try:
+                msgs = self._rx.parse_buffer(data) or []
+            except Exception:  # pymavlink raises bare MAVError/struct errors on junk
+                self._stats["uplink_errors"] += 1
+                continue
+            for mm in msgs:
+                cmd = self._handle_uplink(mm)
+                if cmd is not None:
+                    out.append(cmd)
+        return out
+
+    def _handle_uplink(self, mm: Any) -> GroundCommand | None:
+        mtype = mm.get_type()
+        if mtype == "BAD_DATA":
+            self._stats["uplink_errors"] += 1
+            return None
+        self._stats["uplink_frames"] += 1
+        src = f"{mm.get_srcSystem()}/{mm.get_srcComponent()}"
+        if self._verifier is not None:
+            verdict = self._verifier.check(bytes(mm.get_msgbuf()))
+            if verdict is not signing.Verdict.OK:
+                self._stats[f"rejected_{verdict.value}"] += 1
+                self._security_event(f"{verdict.value} {mtype} from {src}")
+                return None
+        if mtype != "COMMAND_LONG":
+            return None  # ground HEARTBEAT etc.: authenticated, nothing to do
+        if mm.target_system not in (0, self.cfg.system_id):
+            return None
+        cdef = td.COMMAND_BY_ID.get(mm.command)
+        params = (mm.param1, mm.param2, mm.param3, mm.param4, mm.param5, mm.param6,
+                  mm.param7)
+        if cdef is None:
+            self._stats["rejected_unknown"] += 1
+            self._send_ack(mm.command, self._ml.MAV_RESULT_UNSUPPORTED, mm.get_srcSystem(),
+                           mm.get_srcComponent())
+            return None
+        try:
+            args = cdef.check(params)
+        except td.DictionaryError as exc:
+            self._stats["rejected_range"] += 1
+            self._security_event(f"range {cdef.name}")
+            self._downlink(self._map.statustext(self._ml.MAV_SEVERITY_WARNING,
+                                                str(exc)[:50]))
+            self._send_ack(mm.command, self._ml.MAV_RESULT_DENIED, mm.get_srcSystem(),
+                           mm.get_srcComponent())
+            return None
+        self._stats["commands_accepted"] += 1
+        return GroundCommand(cdef.name, cdef.mav_cmd, args, tuple(float(p) for p in params),
+                             cdef.hazardous, mm.get_srcSystem(), mm.get_srcComponent(),
+                             mm.confirmation, self._verifier is not None)
+
+    def _send_ack(self, command: int, result: int, sys_id: int, comp_id: int) -> None:
+        self._stats["acks_sent"] += 1
+        self._downlink(self._mav.command_ack_encode(command, result, 100, 0, sys_id, comp_id))
+
+    def ack(self, cmd: GroundCommand, result: int) -> None:
+        """COMMAND_ACK for ``cmd`` with a MAV_RESULT (0 accepted, 2 denied, 4 failed...)."""
+        if isinstance(result, bool) or not isinstance(result, int) or not 0 <= result <= 255:
+            raise ValueError(f"ack result must be a MAV_RESULT integer, got {result!r}")
+        self._send_ack(cmd.mav_cmd, result, cmd.source_system, cmd.source_component)
+
+    def close(self) -> None:
+        """Close the socket (idempotent)."""
+        if not self._closed:
+            self._closed = True
+            self._sock.close()
+
+    def __enter__(self) -> SpacecraftLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+__all__ = ["GroundCommand", "LinkConfig", "LinkEmulation", "SpacecraftLink", "Station"]

@@ -1,0 +1,457 @@
+"""Ground station logic: MAVLink ingest, gap accounting, alarms, commanding.
+
+:class:`GroundStation` owns the MAVLink UDP socket. :meth:`GroundStation.poll`
+reads pending datagrams, decodes them with the vleo-hil dialect, turns fields
+into dictionary samples (:mod:`ground.teledict`), checks limits, accounts
+sequence gaps and stores everything in the :class:`ground.archive.Archive`.
+:meth:`GroundStation.send_command` validates, signs and uplinks COMMAND_LONG;
+COMMAND_ACKs update the command history. :meth:`GroundStation.snapshot` gives
+the console its view (thread-safe).
+
+Time: samples carry the simulation time of their message (``t_ns`` of custom
+messages, ``time_boot_ms``/``time_usec`` of standard ones, unwrapped against the
+newest sample time); frames without a time take the newest sample time. The
+receive stamp is the receive index. Wall time (ground.wallclock) is used only
+for link staleness, command time-outs and the signing timestamp.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import threading
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import datetime
+from typing import Any
+
+import numpy as np
+
+from fsw.comms.visibility import DEFAULT_EPOCH, Pass, Station, predict_passes
+from ground import dialect, wallclock
+from ground import teledict as td
+from ground.archive import Archive
+
+MAV_COMP_ID_MISSIONPLANNER = 190
+_MS32 = 1 << 32
+_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
+                 4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
+
+
+class CommandRejectedError(ValueError):
+    """A command failed ground-side validation (range, unknown, missing confirmation)."""
+
+
+@dataclass
+class GroundStats:
+    """Counters returned by :func:`ground.app.run_ground`."""
+
+    heartbeats: int = 0
+    attitude_messages: int = 0
+    messages_total: int = 0
+    gaps: int = 0
+    frames_missing: int = 0
+    bad_frames: int = 0
+    commands_sent: int = 0
+    commands_acked: int = 0
+    commands_failed: int = 0
+    security_events: int = 0
+    samples: int = 0
+    by_type: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass
+class _Stream:
+    last_seq: int
+    received: int = 0
+    tx_offset: int | None = None
+
+
+class GroundStation:
+    """Ingest and command logic of the ground (see module docstring)."""
+
+    def __init__(self, archive: Archive, listen: tuple[str, int] | None,
+                 fsw_addr: tuple[str, int], key: bytes | None,
+                 on_event: Callable[[str], None] | None = None, fsw_system_id: int = 1,
+                 station: Station | None = None, epoch_utc: datetime = DEFAULT_EPOCH,
+                 command_timeout_s: float = 10.0) -> None:
+        self.archive = archive
+        self.fsw_addr = fsw_addr
+        self.fsw_system_id = fsw_system_id
+        self.station = station
+        self.epoch_utc = epoch_utc
+        self.command_timeout_s = command_timeout_s
+        self._on_event = on_event
+        self._ml = dialect.load()
+        self._rx = self._ml.MAVLink(None, srcSystem=255, srcComponent=MAV_COMP_ID_MISSIONPLANNER)
+        self._rx.robust_parsing = True
+        self._tx = self._ml.MAVLink(None, srcSystem=255, srcComponent=MAV_COMP_ID_MISSIONPLANNER)
+        self.signing = key is not None
+        if key is not None:
+            self._tx.signing.secret_key = key
+            self._tx.signing.link_id = 0
+            self._tx.signing.sign_outgoing = True
+            self._tx.signing.timestamp = wallclock.signing_timestamp_10us()
+        self.sock: socket.socket | None = None
+        if listen is not None:
+            self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 23)
+            self.sock.bind(listen)
+            self.sock.settimeout(0.02)
+        self.lock = threading.RLock()
+        self._tx_lock = threading.Lock()
+        self.stats = GroundStats()
+        self.rx_index = archive.rx_base
+        self.t_ns = 0  # newest sample time seen
+        self._streams: dict[tuple[int, int], _Stream] = {}
+        self._fields: dict[str, list[tuple[int, td.Channel]]] = {}
+        for i, c in enumerate(td.CHANNELS):
+            if c.mav_msg != "VLEO_TM_POINT":
+                self._fields.setdefault(c.mav_msg, []).append((i, c))
+        # console state
+        self.latest: dict[int, tuple[float, int, int]] = {}
+        self.sample_seq = 0
+        self.recent: deque[tuple[int, int, int, float]] = deque(maxlen=200_000)
+        self.alarms: dict[int, dict[str, Any]] = {}
+        self.events: deque[dict[str, Any]] = deque(maxlen=500)
+        self.event_seq = 0
+        self.commands: deque[dict[str, Any]] = deque(maxlen=200)
+        self._pending: dict[int, list[dict[str, Any]]] = {}
+        self.track: deque[tuple[int, float, float, float]] = deque(maxlen=20_000)
+        self.link: dict[str, Any] = {"sc_counters": {}, "lost_total": 0}
+        self.last_rx_wall: float | None = None
+        self.passes: list[Pass] = []
+        self._orbit: tuple[int, np.ndarray, np.ndarray] | None = None
+        self._pass_t_ns: int | None = None
+        self.mode: int | None = None
+        self.sc_system_status: int | None = None
+
+    # ------------------------------------------------------------------ events
+    def event(self, kind: str, severity: int, text: str) -> None:
+        """Record an event (archive + console log + on_event callback)."""
+        with self.lock:
+            self.event_seq += 1
+            self.events.append({"i": self.event_seq, "t_ns": self.t_ns, "kind": kind,
+                                "severity": severity, "text": text})
+            self.archive.add_event(self.t_ns, self.rx_index, kind, severity, text)
+        if self._on_event is not None and kind in ("security", "gap", "link"):
+            self._on_event(f"ground {kind}: {text}")
+
+    # ------------------------------------------------------------------ ingest
+    def poll(self) -> int:
+        """Receive pending datagrams (waits up to 20 ms for the first); returns frames."""
+        if self.sock is None:
+            return 0
+        n = 0
+        try:
+            data = self.sock.recv(65535)
+        except (TimeoutError, BlockingIOError):
+            self._check_timeouts()
+            return 0
+        self.sock.setblocking(False)
+        try:
+            while True:
+                n += self.ingest(data)
+                try:
+                    data = self.sock.recv(65535)
+                except (BlockingIOError, InterruptedError):
+                    break
+                if n > 20_000:
+                    break
+        finally:
+            self.sock.settimeout(0.02)
+        self._check_timeouts()
+        return n
+
+    def ingest(self, data: bytes) -> int:
+        """Decode one datagram (one or more frames); returns the number of frames."""
+        try:
+            msgs = self._rx.parse_buffer(data) or []
+        except Exception:  # pymavlink raises bare errors on junk
+            msgs = []
+            with self.lock:
+                self.stats.bad_frames += 1
+        self.last_rx_wall = wallclock.monotonic_s()
+        with self.lock:
+            for mm in msgs:
+                self._ingest_msg(mm)
+        return len(msgs)
+
+    def _msg_time(self, mm: Any, mtype: str) -> int:
+        t = getattr(mm, "t_ns", None)
+        if t is None:
+            tb = getattr(mm, "time_boot_ms", None)
+            if tb is not None:
+                k = round((self.t_ns // 1_000_000 - tb) / _MS32)
+                t = (tb + k * _MS32) * 1_000_000
+            else:
+                tu = getattr(mm, "time_usec", None)
+                t = tu * 1000 if tu is not None else self.t_ns
+        return int(t)
+
+    def _ingest_msg(self, mm: Any) -> None:
+        mtype = mm.get_type()
+        st = self.stats
+        if mtype == "BAD_DATA":
+            st.bad_frames += 1
+            return
+        st.messages_total += 1
+        st.by_type[mtype] = st.by_type.get(mtype, 0) + 1
+        rx = self.rx_index
+        self.rx_index += 1
+        key = (mm.get_srcSystem(), mm.get_srcComponent())
+        seq = mm.get_seq()
+        s = self._streams.get(key)
+        if s is None:
+            s = self._streams[key] = _Stream(seq)
+        else:
+            expected = (s.last_seq + 1) & 0xFF
+            if seq != expected:
+                missing = (seq - expected) & 0xFF
+                st.gaps += 1
+                st.frames_missing += missing
+                self.archive.add_gap(self.t_ns, rx, key[0], key[1], expected, seq, missing)
+                self.event("gap", 4, f"sys {key[0]}/{key[1]}: {missing} frame(s) missing "
+                           f"(seq {expected}..{(seq - 1) & 0xFF})")
+            s.last_seq = seq
+        s.received += 1
+        t = self._msg_time(mm, mtype)
+        if t > self.t_ns:
+            self.t_ns = t
+        self.archive.add_frame(rx, t, key[0], key[1], seq, mm.get_msgId(),
+                               bytes(mm.get_msgbuf()))
+        if mtype == "VLEO_TM_POINT":
+            if 0 <= mm.channel_id < len(td.CHANNELS):
+                self._sample(mm.channel_id, td.CHANNELS[mm.channel_id], t, mm.value, rx)
+            return
+        for cid, ch in self._fields.get(mtype, ()):
+            self._sample(cid, ch, t, getattr(mm, ch.mav_field) * ch.scale, rx)
+        if mtype == "HEARTBEAT":
+            if key[0] == self.fsw_system_id:
+                st.heartbeats += 1
+                self.mode = mm.custom_mode
+                self.sc_system_status = mm.system_status
+        elif mtype == "ATTITUDE_QUATERNION":
+            st.attitude_messages += 1
+        elif mtype == "GLOBAL_POSITION_INT":
+            self.track.append((t, mm.lat * 1e-7, mm.lon * 1e-7, mm.alt * 1e-6))
+        elif mtype == "VLEO_ORBIT":
+            self._orbit = (t, np.array([mm.r_ECI_x_m, mm.r_ECI_y_m, mm.r_ECI_z_m]),
+                           np.array([mm.v_ECI_x_mps, mm.v_ECI_y_mps, mm.v_ECI_z_mps]))
+        elif mtype == "VLEO_LINK":
+            self._link_counters(mm, s)
+        elif mtype == "STATUSTEXT":
+            text = mm.text if isinstance(mm.text, str) else mm.text.decode("ascii", "replace")
+            if text.startswith("SEC "):
+                st.security_events += 1
+                self.event("security", mm.severity, text[4:])
+            else:
+                self.event("statustext", mm.severity, text)
+        elif mtype == "COMMAND_ACK":
+            self._on_ack(mm)
+
+    def _link_counters(self, mm: Any, s: _Stream) -> None:
+        names = ("tx_count", "backlog", "dropped_overflow", "accepted", "rejected_unsigned",
+                 "rejected_badsig", "rejected_replay", "rejected_range", "rejected_total")
+        self.link["sc_counters"] = {n: int(getattr(mm, n)) for n in names}
+        if s.tx_offset is None:
+            s.tx_offset = mm.tx_count - s.received
+        lost = mm.tx_count - s.received - s.tx_offset
+        if lost > self.link["lost_total"]:
+            self.event("gap", 4, f"spacecraft sent {mm.tx_count - s.tx_offset} frames, "
+                       f"ground received {s.received}: {lost} lost")
+        self.link["lost_total"] = lost
+
+    def _sample(self, cid: int, ch: td.Channel, t: int, value: float, rx: int) -> None:
+        value = float(value)
+        if math.isnan(value):
+            return  # never-set field of a group message: nothing to store
+        level = ch.level(value) if (ch.yellow or ch.red) else 0
+        self.latest[cid] = (value, t, level)
+        self.sample_seq += 1
+        self.recent.append((self.sample_seq, cid, t, value))
+        self.archive.add_sample(t, cid, value, rx)
+        self.stats.samples += 1
+        a = self.alarms.get(cid)
+        if level > 0:
+            if a is None or a["state"] == "cleared" or level > a["level"]:
+                self.event("alarm", 2 if level == 2 else 4,
+                           f"{ch.name} = {value:.6g} {ch.unit} "
+                           f"{'RED' if level == 2 else 'YELLOW'}")
+                self.alarms[cid] = {"channel": ch.name, "level": level, "value": value,
+                                    "t_ns": t, "acked": False, "state": "active"}
+            else:
+                a["value"] = value
+        elif a is not None and a["state"] == "active":
+            if a["acked"]:
+                del self.alarms[cid]
+            else:
+                a["state"] = "cleared"
+
+    def ack_alarm(self, name: str) -> bool:
+        """Operator acknowledgement of the alarm on channel ``name``."""
+        cid = td.CHANNEL_ID.get(name)
+        with self.lock:
+            a = self.alarms.get(cid) if cid is not None else None
+            if a is None:
+                return False
+            a["acked"] = True
+            if a["state"] == "cleared":
+                del self.alarms[cid]  # type: ignore[arg-type]
+            self.event("operator", 6, f"alarm on {name} acknowledged")
+        return True
+
+    # ------------------------------------------------------------------ commands
+    def _send(self, mm: Any) -> None:
+        with self._tx_lock:
+            if self.signing:
+                self._tx.signing.timestamp = max(self._tx.signing.timestamp,
+                                                 wallclock.signing_timestamp_10us())
+            frame = mm.pack(self._tx)
+            self._tx.seq = (self._tx.seq + 1) & 0xFF  # pymavlink only advances it in send()
+            if self.sock is not None:
+                self.sock.sendto(frame, self.fsw_addr)
+
+    def send_heartbeat(self) -> None:
+        """Ground HEARTBEAT (MAV_TYPE_GCS), signed like every uplink frame."""
+        ml = self._ml
+        self._send(self._tx.heartbeat_encode(ml.MAV_TYPE_GCS, ml.MAV_AUTOPILOT_INVALID, 0, 0,
+                                             ml.MAV_STATE_ACTIVE))
+
+    def send_command(self, name: str, params: dict[str, float] | list[float],
+                     confirmed: bool = False) -> int:
+        """Validate and uplink a command; returns its history id.
+
+        Hazardous commands need ``confirmed=True``. Raises :class:`CommandRejectedError`.
+        """
+        try:
+            cdef = td.command(name)
+            if isinstance(params, dict):
+                unknown = set(params) - {p.name for p in cdef.params}
+                if unknown:
+                    raise CommandRejectedError(f"{name}: unknown parameter(s) {sorted(unknown)}")
+                missing = [p.name for p in cdef.params if p.name not in params]
+                if missing:
+                    raise CommandRejectedError(f"{name}: missing parameter(s) {missing}")
+                values = tuple(float(params[p.name]) for p in cdef.params)
+            else:
+                values = tuple(float(v) for v in params)
+            args = cdef.check(values)
+        except (td.DictionaryError, TypeError) as exc:
+            raise CommandRejectedError(str(exc)) from None
+        if cdef.hazardous and not confirmed:
+            raise CommandRejectedError(f"{name} is hazardous: operator confirmation required")
+        if self.sock is None:
+            raise CommandRejectedError("ground station has no link (replay mode)")
+        p7 = list(values) + [0.0] * (7 - len(values))
+        with self.lock:
+            cid = self.archive.add_command(self.t_ns, name, args, "sent")
+            entry = {"id": cid, "name": name, "params": args, "status": "sent",
+                     "result": None, "t_ns": self.t_ns, "sent_wall": wallclock.monotonic_s(),
+                     "mav_cmd": cdef.mav_cmd}
+            self.commands.append(entry)
+            self._pending.setdefault(cdef.mav_cmd, []).append(entry)
+            self.stats.commands_sent += 1
+            self.event("command", 6, f"sent #{cid} {name} {json.dumps(args)}")
+        self._send(self._tx.command_long_encode(self.fsw_system_id, 1, cdef.mav_cmd, 0, *p7))
+        return cid
+
+    def _on_ack(self, mm: Any) -> None:
+        pend = self._pending.get(mm.command)
+        if not pend:
+            self.event("command", 4, f"unexpected COMMAND_ACK for {mm.command}")
+            return
+        entry = pend.pop(0)
+        result = int(mm.result)
+        rname = _RESULT_NAMES.get(result, str(result))
+        entry["result"] = rname
+        if result == 0:
+            entry["status"] = "acked"
+            self.stats.commands_acked += 1
+        else:
+            entry["status"] = "failed"
+            self.stats.commands_failed += 1
+        self.archive.update_command(entry["id"], entry["status"], result, rname)
+        self.event("command", 6 if result == 0 else 4,
+                   f"#{entry['id']} {entry['name']} {entry['status']} ({rname})")
+
+    def _check_timeouts(self) -> None:
+        now = wallclock.monotonic_s()
+        with self.lock:
+            for pend in self._pending.values():
+                while pend and now - pend[0]["sent_wall"] > self.command_timeout_s:
+                    entry = pend.pop(0)
+                    entry["status"] = "failed"
+                    entry["result"] = "NO_ACK"
+                    self.stats.commands_failed += 1
+                    self.archive.update_command(entry["id"], "failed", None, "NO_ACK")
+                    self.event("command", 4, f"#{entry['id']} {entry['name']}: no ack")
+
+    # ------------------------------------------------------------------ passes
+    def update_passes(self, horizon_s: float = 6 * 3600.0) -> None:
+        """Re-predict passes from the latest orbit (at most every 120 s of sim time)."""
+        if self.station is None or self._orbit is None:
+            return
+        t, r, v = self._orbit
+        if self._pass_t_ns is not None and t - self._pass_t_ns < 120_000_000_000:
+            return
+        self._pass_t_ns = t
+        passes = predict_passes(self.station, r, v, t, self.epoch_utc, horizon_s, 30.0)
+        with self.lock:
+            self.passes = passes
+
+    # ------------------------------------------------------------------ console view
+    def snapshot(self, sample_cursor: int, event_cursor: int, track_cursor: int,
+                 max_per_channel: int = 200) -> dict[str, Any]:
+        """State for the console since the client's cursors (thread-safe)."""
+        now = wallclock.monotonic_s()
+        with self.lock:
+            new: dict[int, list[tuple[int, float]]] = {}
+            if self.recent and self.recent[-1][0] > sample_cursor:
+                start = max(sample_cursor, self.recent[0][0] - 1)
+                first = self.recent[0][0]
+                idx = start + 1 - first
+                items = list(self.recent)[idx:] if idx > 0 else list(self.recent)
+                for _, cid, t, v in items:
+                    new.setdefault(cid, []).append((t, v))
+                for cid, pts in new.items():
+                    if len(pts) > max_per_channel:
+                        k = math.ceil(len(pts) / max_per_channel)
+                        new[cid] = pts[::k] + ([pts[-1]] if (len(pts) - 1) % k else [])
+            track = [x for x in self.track if x[0] > track_cursor][-2000:]
+            snap = {
+                "t_ns": self.t_ns,
+                "sample_cursor": self.sample_seq,
+                "values": {str(c): [v, t, lvl] for c, (v, t, lvl) in self.latest.items()},
+                "new": {str(c): pts for c, pts in new.items()},
+                "alarms": sorted(self.alarms.values(), key=lambda a: (-a["level"],
+                                                                      a["channel"])),
+                "events": [e for e in self.events if e["i"] > event_cursor][-200:],
+                "commands": [{k: v for k, v in c.items() if k != "sent_wall"}
+                             for c in list(self.commands)[-50:]],
+                "track": track,
+                "link": {
+                    "messages_total": self.stats.messages_total,
+                    "heartbeats": self.stats.heartbeats,
+                    "gaps": self.stats.gaps, "frames_missing": self.stats.frames_missing,
+                    "lost_total": self.link["lost_total"],
+                    "security_events": self.stats.security_events,
+                    "age_s": None if self.last_rx_wall is None else now - self.last_rx_wall,
+                    "mode": self.mode, "signing": self.signing,
+                    "sc": self.link["sc_counters"],
+                },
+                "passes": [{"aos_t_ns": p.aos_t_ns, "los_t_ns": p.los_t_ns,
+                            "max_el_deg": p.max_elevation_deg} for p in self.passes[:6]],
+                "station": None if self.station is None else {
+                    "lat_deg": self.station.lat_deg, "lon_deg": self.station.lon_deg,
+                    "mask_deg": self.station.mask_deg},
+            }
+        return snap
+
+    def close(self) -> None:
+        """Close the socket."""
+        if self.sock is not None:
+            self.sock.close()
+            self.sock = None
