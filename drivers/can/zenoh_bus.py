@@ -1,0 +1,194 @@
+"""A CAN bus carried over Zenoh, registered as the python-can interface ``zenoh``.
+
+Where the kernel has no SocketCAN (this machine, macOS desks, a simulator and
+an OBC on different hosts) the testbed's CAN traffic rides on Zenoh: every
+``can.Message`` sent on channel ``can0`` is published, reliably and in order,
+on the key ``vleo/can/can0`` and received by every other bus instance on that
+channel, as on a real wire. Code only ever sees ``can.Bus``::
+
+    bus = can.Bus(interface="zenoh", channel="can0",
+                  zenoh_endpoint="tcp/127.0.0.1:7447")
+
+Semantics kept from a real CAN bus: total order of frames from one sender,
+no loss (reliable transport, blocking congestion control, unbounded receive
+queue), a node does not receive its own frames unless
+``receive_own_messages=True``, acceptance filters (python-can's software
+filters). Frame timestamps are the sender's (our simulation time), never the
+receiver's wall clock.
+
+Wire format of one frame (little endian), 22 + len(data) bytes::
+
+    u64 sender id | u32 arbitration id | f64 timestamp [s] | u8 flags | u8 dlc | data
+
+flags: bit0 extended id, bit1 remote, bit2 error frame, bit3 FD, bit4 BRS,
+bit5 ESI. Malformed frames are counted in ``rejected`` and dropped.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import queue
+import struct
+import threading
+from typing import Any
+
+import can
+import zenoh
+
+from vleo_hil.zenoh_session import DEFAULT_ENDPOINT, ZenohSettings, shared_session
+
+_HEADER = struct.Struct("<QIdBB")
+_FD_LENGTHS = frozenset({0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64})
+_EXT, _RTR, _ERR, _FD, _BRS, _ESI = (1 << i for i in range(6))
+
+KEY_PREFIX = "vleo/can"
+_sender_ids = itertools.count(1)
+
+
+class FrameError(ValueError):
+    """A received Zenoh CAN frame was malformed."""
+
+
+def encode_frame(sender_id: int, msg: can.Message) -> bytes:
+    """Serialise one ``can.Message`` (see module docstring for the layout)."""
+    flags = (
+        (_EXT if msg.is_extended_id else 0)
+        | (_RTR if msg.is_remote_frame else 0)
+        | (_ERR if msg.is_error_frame else 0)
+        | (_FD if msg.is_fd else 0)
+        | (_BRS if msg.bitrate_switch else 0)
+        | (_ESI if msg.error_state_indicator else 0)
+    )
+    data = bytes(msg.data) if not msg.is_remote_frame else b""
+    dlc = msg.dlc if msg.is_remote_frame else len(data)
+    return _HEADER.pack(sender_id, msg.arbitration_id, float(msg.timestamp), flags, dlc) + data
+
+
+def decode_frame(payload: bytes, channel: str) -> tuple[int, can.Message]:
+    """Parse one frame; raises :class:`FrameError` naming the problem."""
+    if len(payload) < _HEADER.size:
+        raise FrameError(f"frame too short: {len(payload)} bytes")
+    sender, arb, ts, flags, dlc = _HEADER.unpack_from(payload)
+    data = payload[_HEADER.size :]
+    ext, rtr, fd = bool(flags & _EXT), bool(flags & _RTR), bool(flags & _FD)
+    if flags >> 6:
+        raise FrameError(f"unknown flags 0x{flags:02x}")
+    if arb >= (1 << 29 if ext else 1 << 11):
+        raise FrameError(f"arbitration id 0x{arb:x} out of range")
+    if not math.isfinite(ts):
+        raise FrameError("non-finite timestamp")
+    if rtr:
+        if data or dlc > 8 or fd:
+            raise FrameError("malformed remote frame")
+    else:
+        if len(data) != dlc:
+            raise FrameError(f"dlc {dlc} does not match {len(data)} data bytes")
+        if (fd and dlc not in _FD_LENGTHS) or (not fd and dlc > 8):
+            raise FrameError(f"invalid data length {dlc}")
+    msg = can.Message(
+        timestamp=ts,
+        arbitration_id=arb,
+        is_extended_id=ext,
+        is_remote_frame=rtr,
+        is_error_frame=bool(flags & _ERR),
+        is_fd=fd,
+        bitrate_switch=bool(flags & _BRS),
+        error_state_indicator=bool(flags & _ESI),
+        dlc=dlc,
+        data=data,
+        channel=channel,
+        check=False,
+    )
+    return sender, msg
+
+
+class ZenohCanBus(can.BusABC):
+    """python-can bus whose wire is a Zenoh key (see module docstring).
+
+    :param channel: bus name, e.g. ``"can0"``; frames go on ``vleo/can/<channel>``.
+    :param zenoh_endpoint: Zenoh endpoint to connect to (or listen on, with
+        ``zenoh_mode="router"``), on loopback unless configured otherwise.
+    :param receive_own_messages: deliver this instance's own frames back to it.
+    """
+
+    def __init__(
+        self,
+        channel: Any = "can0",
+        can_filters: Any = None,
+        *,
+        zenoh_endpoint: str = DEFAULT_ENDPOINT,
+        zenoh_mode: str = "client",
+        receive_own_messages: bool = False,
+        fd: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        self.channel_info = f"zenoh CAN {channel} via {zenoh_endpoint}"
+        self.channel = str(channel)
+        listen = zenoh_mode == "router"
+        self._settings = ZenohSettings().with_endpoint(zenoh_endpoint, listen=listen)
+        self._session = shared_session(self._settings)
+        # Unique per process and instance; the pid keeps processes apart.
+        self._sender_id = (os.getpid() << 24) | next(_sender_ids)
+        self._receive_own = receive_own_messages
+        self._fd = fd
+        self._queue: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self.rejected = 0
+        key = f"{KEY_PREFIX}/{self.channel}"
+        self._pub = self._session.declare_publisher(
+            key,
+            reliability=zenoh.Reliability.RELIABLE,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.DATA,
+        )
+        self._sub = self._session.declare_subscriber(key, self._on_sample)
+        super().__init__(channel=channel, can_filters=can_filters, **kwargs)
+
+    # Zenoh delivers on its own thread; we only enqueue there.
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        try:
+            sender, msg = decode_frame(bytes(sample.payload), self.channel)
+        except FrameError:
+            with self._lock:
+                self.rejected += 1
+            return
+        if sender == self._sender_id and not self._receive_own:
+            return
+        self._queue.put(msg)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        try:
+            if timeout is None:
+                msg = self._queue.get()
+            elif timeout <= 0:
+                msg = self._queue.get_nowait()
+            else:
+                msg = self._queue.get(timeout=timeout)
+        except queue.Empty:
+            return None, False
+        return msg, False
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if msg.is_fd and not self._fd:
+            raise can.CanOperationError("this bus was opened with fd=False")
+        self._pub.put(encode_frame(self._sender_id, msg))
+
+    def shutdown(self) -> None:
+        if self._is_shutdown:
+            return
+        try:
+            self._sub.undeclare()
+            self._pub.undeclare()
+        except zenoh.ZError:  # session already closed at exit
+            pass
+        super().shutdown()
+
+    @property
+    def protocol(self) -> can.CanProtocol:
+        return can.CanProtocol.CAN_FD if self._fd else can.CanProtocol.CAN_20
+
+    @staticmethod
+    def _detect_available_configs() -> list[can.typechecking.AutoDetectedConfig]:
+        return [{"interface": "zenoh", "channel": "can0"}]

@@ -1,0 +1,293 @@
+"""The harness: one TOML file that says which device sits on which bus.
+
+Both the simulator and the flight software load the same harness, so moving a
+device from one bus to another is a configuration change, not a code change.
+The loader checks everything it can at load time and reports the problem with
+the file, line and key, e.g.::
+
+    harness.toml:42: devices.wheel_3.bus: unknown bus 'can1' (buses: can0, zenoh)
+
+A default harness ships in the package (``vleo_hil/data/harness_default.toml``).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from vleo_hil.clock import NS_PER_S, seconds_to_ns
+
+DEVICE_KINDS: dict[str, str] = {
+    "mpu3300": "gyro (InvenSense MPU-3300 on an IMU node)",
+    "twinkle": "star tracker (arcsec Twinkle)",
+    "gsw600": "reaction wheel (GomSpace NanoTorque GSW-600)",
+    "gst600": "magnetorquer (GomSpace NanoTorque GST-600)",
+    "fss": "fine sun sensor (GomSpace NanoSense FSS)",
+    "m315": "magnetometer (GomSpace NanoSense M315)",
+    "ppu": "thruster power processing unit",
+    "oem719": "GPS receiver (NovAtel OEM719)",
+}
+BUS_TYPES = ("can", "zenoh", "uart")
+CAN_INTERFACES = ("zenoh", "socketcan", "virtual")
+
+
+class HarnessError(ValueError):
+    """A harness file is invalid; the message names file, line, key and problem."""
+
+
+@dataclass(frozen=True, slots=True)
+class BusSpec:
+    name: str
+    type: str
+    interface: str = ""
+    channel: str = ""
+    bitrate_bps: int = 1_000_000
+    device_path: str = ""
+    baud: int = 115200
+
+
+@dataclass(frozen=True, slots=True)
+class DeviceSpec:
+    name: str
+    kind: str
+    bus: str
+    rate_Hz: float
+    address: int | None = None
+    period_ns: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class Harness:
+    path: str
+    epoch_utc: datetime
+    step_ns: int
+    seed: int
+    zenoh_endpoint: str
+    fsw_address: int
+    fsw_rate_Hz: float
+    control_rate_Hz: float
+    mavlink_port: int
+    fsw_command_port: int
+    http_port: int
+    buses: dict[str, BusSpec] = field(default_factory=dict)
+    devices: dict[str, DeviceSpec] = field(default_factory=dict)
+
+    def devices_on(self, bus: str) -> list[DeviceSpec]:
+        return [d for d in self.devices.values() if d.bus == bus]
+
+    def devices_of(self, kind: str) -> list[DeviceSpec]:
+        return [d for d in self.devices.values() if d.kind == kind]
+
+    def with_overrides(self, **changes: Any) -> Harness:
+        import dataclasses
+
+        return dataclasses.replace(self, **changes)
+
+
+def default_harness_path() -> Path:
+    return Path(str(resources.files("vleo_hil") / "data" / "harness_default.toml"))
+
+
+class _Locator:
+    """Finds the line of ``table.key`` in the TOML text for error messages."""
+
+    _header = re.compile(r"^\s*\[+\s*([^\]]+?)\s*\]+\s*(#.*)?$")
+    _key = re.compile(r"^\s*([A-Za-z0-9_\-\"']+)\s*=")
+
+    def __init__(self, text: str, path: str) -> None:
+        self.path = path
+        self.lines: dict[str, int] = {}
+        table = ""
+        for no, line in enumerate(text.splitlines(), start=1):
+            if m := self._header.match(line):
+                table = m.group(1).replace('"', "").replace("'", "")
+                self.lines.setdefault(table, no)
+            elif m := self._key.match(line):
+                key = m.group(1).strip("\"'")
+                self.lines.setdefault(f"{table}.{key}" if table else key, no)
+
+    def error(self, dotted: str, problem: str) -> HarnessError:
+        parts = dotted.split(".")
+        line = None
+        while parts and line is None:
+            line = self.lines.get(".".join(parts))
+            parts.pop()
+        where = f"{self.path}:{line}" if line is not None else self.path
+        return HarnessError(f"{where}: {dotted}: {problem}")
+
+
+def _get(
+    loc: _Locator, table: dict[str, Any], prefix: str, key: str, typ: type | tuple[type, ...],
+    default: Any = ..., check: Any = None,
+) -> Any:
+    dotted = f"{prefix}.{key}" if prefix else key
+    if key not in table:
+        if default is ...:
+            raise loc.error(dotted, "missing required key")
+        return default
+    v = table[key]
+    types = typ if isinstance(typ, tuple) else (typ,)
+    if isinstance(v, bool) and bool not in types:
+        raise loc.error(dotted, f"expected {'/'.join(t.__name__ for t in types)}, got {v!r}")
+    if not isinstance(v, types):
+        raise loc.error(dotted, f"expected {'/'.join(t.__name__ for t in types)}, got {v!r}")
+    if isinstance(v, float) and not math.isfinite(v):
+        raise loc.error(dotted, f"non-finite value {v!r}")
+    if check is not None:
+        problem = check(v)
+        if problem:
+            raise loc.error(dotted, problem)
+    return v
+
+
+def _no_extra(loc: _Locator, table: dict[str, Any], prefix: str, allowed: set[str]) -> None:
+    for k in table:
+        if k not in allowed:
+            raise loc.error(
+                f"{prefix}.{k}" if prefix else k,
+                f"unknown key (allowed: {', '.join(sorted(allowed))})",
+            )
+
+
+def _positive(v: float) -> str | None:
+    return None if v > 0 else f"must be positive, got {v}"
+
+
+def _port(v: int) -> str | None:
+    return None if 0 <= v <= 65535 else f"not a port number: {v}"
+
+
+def load_harness(path: str | Path | None = None) -> Harness:
+    """Load and check a harness file (the packaged default when ``path`` is None)."""
+    p = Path(path) if path is not None else default_harness_path()
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise HarnessError(f"{p}: cannot read harness: {exc.strerror or exc}") from None
+    return parse_harness(text, str(p))
+
+
+def parse_harness(text: str, path: str = "<harness>") -> Harness:
+    """Parse harness TOML text; raises :class:`HarnessError` with file:line."""
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise HarnessError(f"{path}: invalid TOML: {exc}") from None
+    loc = _Locator(text, path)
+    _no_extra(loc, doc, "", {"run", "zenoh", "fsw", "ground", "buses", "devices"})
+    for section in ("run", "buses", "devices"):
+        if section not in doc:
+            raise loc.error(section, "missing required table")
+        if not isinstance(doc[section], dict):
+            raise loc.error(section, "must be a table")
+
+    run = doc["run"]
+    _no_extra(loc, run, "run", {"epoch_utc", "step_s", "seed"})
+    epoch_raw = _get(loc, run, "run", "epoch_utc", (str, datetime))
+    if isinstance(epoch_raw, str):
+        try:
+            epoch = datetime.fromisoformat(epoch_raw.replace("Z", "+00:00"))
+        except ValueError:
+            raise loc.error("run.epoch_utc", f"not an ISO 8601 date-time: {epoch_raw!r}") from None
+    else:
+        epoch = epoch_raw
+    if epoch.tzinfo is None:
+        raise loc.error("run.epoch_utc", "needs a time zone (end it with Z for UTC)")
+    epoch = epoch.astimezone(UTC)
+    step_s = _get(loc, run, "run", "step_s", (int, float), check=_positive)
+    step_ns = seconds_to_ns(float(step_s))
+    if step_ns < 1_000_000:
+        raise loc.error("run.step_s", f"step below 1 ms is not supported: {step_s}")
+    seed = _get(loc, run, "run", "seed", int, default=0)
+
+    zen = doc.get("zenoh", {})
+    _no_extra(loc, zen, "zenoh", {"endpoint"})
+    endpoint = _get(loc, zen, "zenoh", "endpoint", str, default="tcp/127.0.0.1:7447",
+                    check=lambda v: None if re.fullmatch(r"(tcp|udp|tls|quic)/[^\s]+:\d+", v)
+                    else f"not a Zenoh endpoint like tcp/127.0.0.1:7447: {v!r}")
+
+    fsw = doc.get("fsw", {})
+    _no_extra(loc, fsw, "fsw", {"csp_address", "rate_Hz", "control_rate_Hz"})
+    fsw_address = _get(loc, fsw, "fsw", "csp_address", int, default=1,
+                       check=lambda v: None if 0 <= v <= 31 else f"CSP address 0..31, got {v}")
+    fsw_rate = float(_get(loc, fsw, "fsw", "rate_Hz", (int, float), default=10.0,
+                          check=_positive))
+    ctrl_rate = float(_get(loc, fsw, "fsw", "control_rate_Hz", (int, float), default=1.0,
+                           check=_positive))
+
+    gnd = doc.get("ground", {})
+    _no_extra(loc, gnd, "ground", {"mavlink_port", "fsw_command_port", "http_port"})
+    mav_port = _get(loc, gnd, "ground", "mavlink_port", int, default=14550, check=_port)
+    cmd_port = _get(loc, gnd, "ground", "fsw_command_port", int, default=14551, check=_port)
+    http_port = _get(loc, gnd, "ground", "http_port", int, default=8080, check=_port)
+
+    buses: dict[str, BusSpec] = {}
+    for name, b in doc["buses"].items():
+        pre = f"buses.{name}"
+        if not isinstance(b, dict):
+            raise loc.error(pre, "must be a table")
+        btype = _get(loc, b, pre, "type", str, check=lambda v: None if v in BUS_TYPES
+                     else f"unknown bus type {v!r} (one of {', '.join(BUS_TYPES)})")
+        if btype == "can":
+            _no_extra(loc, b, pre, {"type", "interface", "channel", "bitrate_bps"})
+            iface = _get(loc, b, pre, "interface", str, check=lambda v: None
+                         if v in CAN_INTERFACES else
+                         f"unknown CAN interface {v!r} (one of {', '.join(CAN_INTERFACES)})")
+            channel = _get(loc, b, pre, "channel", str, default=name)
+            bitrate = _get(loc, b, pre, "bitrate_bps", int, default=1_000_000, check=_positive)
+            buses[name] = BusSpec(name, btype, iface, channel, bitrate)
+        elif btype == "uart":
+            _no_extra(loc, b, pre, {"type", "interface", "device", "baud"})
+            iface = _get(loc, b, pre, "interface", str, default="pty",
+                         check=lambda v: None if v in ("pty", "serial", "zenoh")
+                         else f"unknown UART interface {v!r} (pty, serial or zenoh)")
+            dev = _get(loc, b, pre, "device", str, default="")
+            baud = _get(loc, b, pre, "baud", int, default=115200, check=_positive)
+            buses[name] = BusSpec(name, btype, iface, name, 0, dev, baud)
+        else:
+            _no_extra(loc, b, pre, {"type"})
+            buses[name] = BusSpec(name, btype)
+
+    devices: dict[str, DeviceSpec] = {}
+    seen_addr: dict[tuple[str, int], str] = {}
+    for name, d in doc["devices"].items():
+        pre = f"devices.{name}"
+        if not isinstance(d, dict):
+            raise loc.error(pre, "must be a table")
+        _no_extra(loc, d, pre, {"kind", "bus", "address", "rate_Hz"})
+        kind = _get(loc, d, pre, "kind", str, check=lambda v: None if v in DEVICE_KINDS
+                    else f"unknown device kind {v!r} (one of {', '.join(DEVICE_KINDS)})")
+        bus = _get(loc, d, pre, "bus", str, check=lambda v: None if v in buses
+                   else f"unknown bus {v!r} (buses: {', '.join(buses)})")
+        rate = float(_get(loc, d, pre, "rate_Hz", (int, float), check=_positive))
+        period_ns = round(NS_PER_S / rate)
+        if period_ns % step_ns:
+            raise loc.error(f"{pre}.rate_Hz", f"period {1 / rate:g} s is not a multiple of "
+                            f"run.step_s = {step_s} s")
+        addr = None
+        if buses[bus].type == "can":
+            addr = _get(loc, d, pre, "address", int,
+                        check=lambda v: None if 0 <= v <= 31 else f"CSP address 0..31, got {v}")
+            if addr == fsw_address:
+                raise loc.error(f"{pre}.address", f"address {addr} is the flight computer's")
+            other = seen_addr.get((bus, addr))
+            if other:
+                raise loc.error(f"{pre}.address", f"address {addr} on {bus} is already "
+                                f"used by {other}")
+            seen_addr[(bus, addr)] = name
+        elif "address" in d:
+            raise loc.error(f"{pre}.address", f"bus {bus} ({buses[bus].type}) has no addresses")
+        devices[name] = DeviceSpec(name, kind, bus, rate, addr, period_ns)
+
+    return Harness(
+        path=path, epoch_utc=epoch, step_ns=step_ns, seed=seed, zenoh_endpoint=endpoint,
+        fsw_address=fsw_address, fsw_rate_Hz=fsw_rate, control_rate_Hz=ctrl_rate,
+        mavlink_port=mav_port, fsw_command_port=cmd_port, http_port=http_port,
+        buses=buses, devices=devices,
+    )
