@@ -232,7 +232,15 @@ class Oem7Deframer:
                 continue
             n = hlen + mlen + 4
             if len(buf) < n:
-                break
+                # a false sync with a plausible length would hold the stream up until n
+                # bytes arrive: if a later sync already starts a complete, CRC-valid
+                # frame, this candidate is garbage
+                j = self._later_complete_frame(buf)
+                if j is None:
+                    break
+                self.counters.count(self.name, "sync")
+                del buf[:j]
+                continue
             cand = bytes(buf[:n])
             if novatel_crc32(cand[:-4]) != int.from_bytes(cand[-4:], "little"):
                 self.counters.count(self.name, "crc")
@@ -241,3 +249,16 @@ class Oem7Deframer:
             out.append(cand)
             del buf[:n]
         return out
+
+    @staticmethod
+    def _later_complete_frame(buf: bytearray) -> int | None:
+        j = buf.find(SYNC, 1)
+        while j >= 0:
+            if len(buf) - j >= 10:
+                n = buf[j + 3] + int.from_bytes(buf[j + 8 : j + 10], "little") + 4
+                if len(buf) - j >= n and novatel_crc32(bytes(buf[j : j + n - 4])) == (
+                    int.from_bytes(buf[j + n - 4 : j + n], "little")
+                ):
+                    return j
+            j = buf.find(SYNC, j + 1)
+        return None
