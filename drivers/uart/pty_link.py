@@ -1,0 +1,164 @@
+"""Emulated UART on a pseudo-terminal pair, paced at the configured baud rate.
+
+The emulator holds the master side; the flight software opens the slave path
+with pyserial exactly as it would open ``/dev/ttyS1`` on the OBC::
+
+    link = PtyLink(baud=115200, clock=clock)
+    port = serial.Serial(link.slave_path, 115200, timeout=0)   # FSW side
+
+Bytes the emulator :meth:`PtyLink.write`\\ s are queued and released to the pty
+only when the simulated line would have finished sending them: a byte takes
+``bits_per_byte / baud`` seconds (10 bits: start, 8 data, stop), back to back,
+starting when the line is free. Time comes from ``clock.now_ns()`` (the
+simulation clock, lockstep or real time), so runs stay deterministic; call
+:meth:`PtyLink.pump` whenever the clock advances (:meth:`PtyLink.next_due_ns`
+tells when the next byte is due). The slave is put in raw mode at creation, so
+bytes written before the FSW opens it are neither echoed nor translated.
+Bytes from the FSW (commands) are read unpaced with :meth:`PtyLink.read`.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import tty
+from collections import deque
+from typing import Protocol
+
+
+class Clock(Protocol):
+    """Anything with ``now_ns()``: simulation time in integer nanoseconds."""
+
+    def now_ns(self) -> int: ...
+
+
+class PtyLink:
+    """Emulator end of a paced pty serial link.
+
+    :param baud: line rate [bit/s].
+    :param clock: source of simulation time (``now_ns()`` [ns]).
+    :param bits_per_byte: bits on the line per byte (10 for 8N1).
+    :param max_queue: bytes that may wait for the line before :meth:`write` refuses [bytes].
+    """
+
+    def __init__(
+        self, baud: int, clock: Clock, *, bits_per_byte: int = 10, max_queue: int = 1 << 20
+    ) -> None:
+        if isinstance(baud, bool) or not isinstance(baud, int) or baud <= 0:
+            raise ValueError(f"PtyLink: baud must be a positive integer, got {baud!r}")
+        if bits_per_byte <= 0 or max_queue <= 0:
+            raise ValueError("PtyLink: bits_per_byte and max_queue must be positive")
+        self.baud = baud
+        self.clock = clock
+        self.bits_per_byte = bits_per_byte
+        self.max_queue = max_queue
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave)
+        os.set_blocking(self._master, False)
+        self.slave_path = os.ttyname(self._slave)
+        # queued chunks: (line start time of the chunk [ns], data, bytes already released)
+        self._queue: deque[tuple[int, bytes, int]] = deque()
+        self._queued = 0
+        self._line_free_ns = 0
+        self._out = bytearray()  # released but not yet accepted by the pty
+        self.bytes_tx = 0
+        self.bytes_rx = 0
+        self._closed = False
+
+    def _done_ns(self, start_ns: int, k: int) -> int:
+        """Time at which the k-th byte (1-based) of a chunk started at ``start_ns`` is sent."""
+        num = k * self.bits_per_byte * 1_000_000_000
+        return start_ns + -(-num // self.baud)  # ceil
+
+    def write(self, data: bytes) -> int:
+        """Queue bytes for the line at the current simulation time; return the count."""
+        if self._closed:
+            raise ValueError("PtyLink: write on a closed link")
+        data = bytes(data)
+        if not data:
+            return 0
+        if self._queued + len(data) > self.max_queue:
+            raise BufferError(
+                f"PtyLink: {self._queued + len(data)} bytes would wait for the line "
+                f"(max_queue {self.max_queue})"
+            )
+        start = max(self.clock.now_ns(), self._line_free_ns)
+        self._queue.append((start, data, 0))
+        self._queued += len(data)
+        self._line_free_ns = self._done_ns(start, len(data))
+        return len(data)
+
+    def next_due_ns(self) -> int | None:
+        """Simulation time at which the next queued byte finishes on the line."""
+        if not self._queue:
+            return None
+        start, _, sent = self._queue[0]
+        return self._done_ns(start, sent + 1)
+
+    @property
+    def line_free_ns(self) -> int:
+        """Simulation time at which everything queued so far has been sent."""
+        return self._line_free_ns
+
+    def pump(self) -> int:
+        """Release to the pty every byte whose line time has passed; return how many."""
+        now = self.clock.now_ns()
+        released = 0
+        while self._queue:
+            start, data, sent = self._queue[0]
+            # number of bytes of this chunk done by `now`: k with done_ns(start, k) <= now
+            if now < start:
+                break
+            k = min(len(data), (now - start) * self.baud // (self.bits_per_byte * 1_000_000_000))
+            if k <= sent:
+                break
+            self._out += data[sent:k]
+            released += k - sent
+            if k == len(data):
+                self._queue.popleft()
+            else:
+                self._queue[0] = (start, data, k)
+                break
+        self._queued -= released
+        self._flush()
+        return released
+
+    def _flush(self) -> None:
+        while self._out:
+            try:
+                n = os.write(self._master, self._out)
+            except BlockingIOError:
+                return  # pty buffer full: the reader is behind; retry on the next pump
+            self.bytes_tx += n
+            del self._out[:n]
+
+    @property
+    def backlog(self) -> int:
+        """Bytes released by the pacing but not yet taken by the pty."""
+        return len(self._out)
+
+    def read(self, n: int = 4096) -> bytes:
+        """Bytes the FSW has written to the slave (non-blocking; b"" if none)."""
+        try:
+            data = os.read(self._master, n)
+        except BlockingIOError:
+            return b""
+        except OSError as exc:
+            if exc.errno == errno.EIO:  # no slave open right now
+                return b""
+            raise
+        self.bytes_rx += len(data)
+        return data
+
+    def close(self) -> None:
+        """Close both ends of the pty."""
+        if not self._closed:
+            self._closed = True
+            os.close(self._master)
+            os.close(self._slave)
+
+    def __enter__(self) -> PtyLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
