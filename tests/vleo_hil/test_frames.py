@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 
 import numpy as np
 import pytest
@@ -55,8 +55,19 @@ def test_time_scales_tt_and_leap_second_inside_run() -> None:
     assert w + f == pytest.approx(expected, abs=1e-10)
     # two hours of SI time later UTC has absorbed the 2012-06-30 leap second
     assert ts.utc(7200 * 10**9) == datetime(2012, 7, 1, 0, 59, 59, tzinfo=UTC)
+    # UT1 (hence the ERA) is continuous across the leap second: rate stays ω⊕
+    e0, e1 = ts.era_rad(3599 * 10**9), ts.era_rad(3603 * 10**9)
+    assert (e1 - e0) % (2 * math.pi) == pytest.approx(4 * frames.OMEGA_EARTH_radps, rel=1e-6)
     with pytest.raises(ValueError, match="dut1_s"):
         frames.TimeScales(datetime(2012, 1, 1), dut1_s=3.0)
+
+
+def test_time_scales_era_matches_direct_julian_date() -> None:
+    ts = frames.TimeScales(datetime(2013, 11, 3, 7, 21, 5, 250000))
+    for t_s in (0, 1, 12345, 86400 * 17 + 3):
+        w, f = frames.jd_parts(datetime(2013, 11, 3, 7, 21, 5, 250000) + timedelta(seconds=t_s))
+        assert ts.era_rad(t_s * 10**9) == pytest.approx(frames.era_rad(w, f), abs=1e-11)
+        assert ts.jd_ut1(t_s * 10**9) == pytest.approx(w + f, abs=1e-9)
 
 
 def test_ut1_day_fraction_keeps_nanoseconds() -> None:

@@ -9,7 +9,9 @@ Frames (stated once, see docs/environment.md):
   about its z axis. Between 2012 and 2015 this misplaces the pole by ~0.17 deg
   (precession since J2000) plus up to ~20" of nutation; the choice is the minimum allowed
   by MODEL.md section 2 and is used identically by truth and FSW.
-* UT1 = UTC + DUT1 with DUT1 a constant given by the caller (default 0; |DUT1| < 0.9 s).
+* UT1 = UTC(epoch) + DUT1 + elapsed SI time, DUT1 given by the caller (default 0;
+  |DUT1| < 0.9 s); UT1 is continuous across leap seconds and the length-of-day excess
+  (~1 ms/day, i.e. ~0.4 s/yr of UT1 drift, ~30 m at the equator per 0.4 s) is neglected.
 
 Time scales: the run has a UTC calendar epoch and an integer ``t_ns`` of elapsed SI
 time. TAI = UTC + ΔAT (leap-second table below), TT = TAI + 32.184 s, TDB ≈ TT
@@ -22,7 +24,7 @@ Geodetic coordinates use the WGS-84 ellipsoid.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 
 import numpy as np
@@ -112,47 +114,72 @@ class TimeScales:
 
     epoch_utc: datetime
     dut1_s: float = 0.0
+    _w0: float = field(init=False, repr=False, default=0.0)
+    _f0: float = field(init=False, repr=False, default=0.0)
+    _dat0: int = field(init=False, repr=False, default=0)
+    _leaps: tuple[tuple[int, int], ...] = field(init=False, repr=False, default=())
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "epoch_utc", as_utc(self.epoch_utc))
+        epoch = as_utc(self.epoch_utc)
+        object.__setattr__(self, "epoch_utc", epoch)
         if not math.isfinite(self.dut1_s) or abs(self.dut1_s) > 1.0:
             raise ValueError(f"dut1_s must be finite and |dut1_s| <= 1 s, got {self.dut1_s}")
+        w, f = jd_parts(epoch)
+        dat0 = delta_at_s(epoch)
+        # elapsed SI time [ns] at which each later leap second has been absorbed, and the
+        # cumulative UTC offset [s] from then on
+        leaps = []
+        for t0, row in zip(_LEAP_UTC, _LEAP_TABLE, strict=True):
+            if t0 > epoch:
+                extra = row[3] - dat0
+                t_ns = round((t0 - epoch).total_seconds()) * 10**9 + extra * 10**9
+                leaps.append((t_ns, extra))
+        object.__setattr__(self, "_w0", w)
+        object.__setattr__(self, "_f0", f)
+        object.__setattr__(self, "_dat0", dat0)
+        object.__setattr__(self, "_leaps", tuple(leaps))
 
-    def _tai_days_since_j2000(self, t_ns: int) -> tuple[float, float]:
-        """(whole, fraction) of the TT days since J2000 at ``t_ns``."""
-        w, f = jd_parts(self.epoch_utc)
-        dat = delta_at_s(self.epoch_utc)
-        sec = dat + TT_MINUS_TAI_S + int(t_ns) * 1e-9
-        return w - JD_J2000, f + sec / 86400.0
+    def _leap_offset_s(self, t_ns: int) -> int:
+        """Leap seconds inserted between the epoch and ``t_ns`` (UTC lags SI time)."""
+        out = 0
+        for t_l, extra in self._leaps:
+            if t_ns >= t_l:
+                out = extra
+            else:
+                break
+        return out
+
+    def tt_days_since_j2000_parts(self, t_ns: int) -> tuple[float, float]:
+        """(whole, fraction) of TT days since J2000.0 at ``t_ns``."""
+        q, r = divmod(int(t_ns), 86_400_000_000_000)
+        frac = self._f0 + (self._dat0 + TT_MINUS_TAI_S) / 86400.0 + r / 86400e9
+        return self._w0 - JD_J2000 + q, frac
 
     def tt_days_since_j2000(self, t_ns: int) -> float:
         """TT days since J2000.0 at ``t_ns`` [day] (≈ TDB)."""
-        w, f = self._tai_days_since_j2000(t_ns)
+        w, f = self.tt_days_since_j2000_parts(t_ns)
         return w + f
 
     def jd_tt(self, t_ns: int) -> tuple[float, float]:
         """Two-part TT Julian date at ``t_ns`` [day]; sum the parts for a single float."""
-        w, f = self._tai_days_since_j2000(t_ns)
+        w, f = self.tt_days_since_j2000_parts(t_ns)
         return JD_J2000 + w, f
 
     def utc(self, t_ns: int) -> datetime:
-        """UTC calendar instant at ``t_ns`` (follows leap seconds inside the run)."""
-        dat0 = delta_at_s(self.epoch_utc)
-        guess = self.epoch_utc + timedelta(microseconds=int(t_ns) // 1000)
-        # TAI elapsed is t, so UTC(t) = epoch + t − (ΔAT(t) − ΔAT(epoch))
-        return guess - timedelta(seconds=delta_at_s(guess) - dat0)
+        """UTC calendar instant at ``t_ns`` (follows leap seconds inside the run;
+        microsecond resolution)."""
+        t_utc_ns = int(t_ns) - self._leap_offset_s(t_ns) * 10**9
+        return self.epoch_utc + timedelta(microseconds=t_utc_ns // 1000)
 
     def ut1_days_since_j2000(self, t_ns: int) -> tuple[float, float]:
         """(whole, fraction) of UT1 days since JD 2451545.0 at ``t_ns``.
 
-        Kept in two parts so that the Earth rotation angle keeps ~1e-11 rad precision.
+        UT1 runs at the SI rate from UTC(epoch) + DUT1 (it does not jump with UTC at a
+        leap second; the length-of-day excess, ~1 ms/day, is neglected). Kept in two parts
+        so that the Earth rotation angle keeps ~1e-11 rad precision.
         """
-        u = self.utc(t_ns)
-        w, f = jd_parts(u)
-        # sub-microsecond remainder lost in the datetime conversion
-        rem_ns = int(t_ns) % 1000
-        f += (self.dut1_s + rem_ns * 1e-9) / 86400.0
-        return w - JD_J2000, f
+        q, r = divmod(int(t_ns), 86_400_000_000_000)
+        return self._w0 - JD_J2000 + q, self._f0 + (r * 1e-9 + self.dut1_s) / 86400.0
 
     def jd_ut1(self, t_ns: int) -> float:
         """UT1 Julian date at ``t_ns`` [day] (single float, ~40 µs resolution)."""
