@@ -1,0 +1,64 @@
+"""Fixtures: a running ground process (run_ground in a thread) and a SpacecraftLink."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from fsw.comms.link import LinkConfig, LinkEmulation, SpacecraftLink
+from ground.app import GroundConfig, run_ground
+
+
+def free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = int(s.getsockname()[1])
+    s.close()
+    return port
+
+
+@dataclass
+class RunningGround:
+    base_url: str
+    token: str
+    key_file: Path
+    ground_port: int
+    fsw_port: int
+    archive_path: Path
+    events: list[str] = field(default_factory=list)
+    result: dict[str, Any] = field(default_factory=dict)
+
+    def link(self, emulation: LinkEmulation | None = None) -> SpacecraftLink:
+        return SpacecraftLink(LinkConfig(("127.0.0.1", self.ground_port),
+                                         ("127.0.0.1", self.fsw_port), self.key_file,
+                                         emulation=emulation))
+
+
+@pytest.fixture
+def ground(tmp_path: Path) -> Iterator[RunningGround]:
+    gp, fp = free_udp_port(), free_udp_port()
+    key = tmp_path / "secrets" / "link.key"
+    cfg = GroundConfig(mavlink_listen=("127.0.0.1", gp), fsw_addr=("127.0.0.1", fp),
+                       http_addr=("127.0.0.1", 0), archive_url=f"sqlite:///{tmp_path}/g.sqlite",
+                       key_file=key, command_timeout_s=3.0)
+    stop = threading.Event()
+    rg = RunningGround("", "", key, gp, fp, tmp_path / "g.sqlite")
+    th = threading.Thread(target=lambda: rg.result.setdefault(
+        "stats", run_ground(cfg, stop, rg.events.append)), daemon=True)
+    th.start()
+    end = time.monotonic() + 20
+    while time.monotonic() < end and not any("console:" in e for e in rg.events):
+        time.sleep(0.02)
+    url = next(e for e in rg.events if "console:" in e).split()[-1]
+    rg.base_url, rg.token = url.split("/?token=")
+    yield rg
+    stop.set()
+    th.join(10)
+    assert not th.is_alive()

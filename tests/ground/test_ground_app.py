@@ -1,0 +1,159 @@
+"""run_ground end to end with a SpacecraftLink: auth, stream rate, commands, security, gaps."""
+
+from __future__ import annotations
+
+import json
+import time
+import urllib.error
+import urllib.request
+from typing import Any
+
+import pytest
+from pymavlink.dialects.v20 import common as mavcommon
+
+from fsw.comms.link import LinkEmulation
+from vleo_hil import messages as m
+
+
+def _req(rg: Any, path: str, body: Any = None, auth: bool = True) -> tuple[int, Any]:
+    headers = {"Content-Type": "application/json"}
+    if auth:
+        headers["Authorization"] = f"Bearer {rg.token}"
+    data = None if body is None else json.dumps(body).encode()
+    try:
+        with urllib.request.urlopen(urllib.request.Request(rg.base_url + path, data, headers),
+                                    timeout=5) as r:
+            return r.status, json.loads(r.read() or b"null")
+    except urllib.error.HTTPError as e:
+        return e.code, json.loads(e.read() or b"null")
+
+
+def _pump(link: Any, seconds: float, t0_ns: int = 0, hz: float = 50.0) -> int:
+    """Send telemetry in real time for ``seconds``; poll and ack commands. Returns t_ns."""
+    t = t0_ns
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        link.heartbeat(t, m.Mode.SAFE)
+        link.publish(m.AttitudeEstimate(t, (1.0, 0, 0, 0), (0.001, 0, 0), (1.0, 0, 0, 0)))
+        link.publish(m.TelemetryPoint(t, "power.solar_W", 60.0, t // 10**7))
+        for c in link.poll_commands():
+            link.ack(c, 0)
+        t += int(1e9 / hz)
+        time.sleep(1.0 / hz)
+    return t
+
+
+def test_console_needs_token(ground: Any) -> None:
+    assert _req(ground, "/api/dict", auth=False)[0] == 401
+    code, d = _req(ground, "/api/dict")
+    assert code == 200 and len(d["channels"]) > 30
+    with urllib.request.urlopen(ground.base_url + "/", timeout=5) as r:
+        assert b"Sign in" in r.read()  # the login page without a session
+    with pytest.raises(urllib.error.HTTPError):
+        urllib.request.urlopen(ground.base_url + "/?token=wrong", timeout=5)
+
+
+def test_token_printed_and_key_created(ground: Any) -> None:
+    assert ground.events[0].startswith("ground console: http://127.0.0.1:")
+    assert (ground.key_file.stat().st_mode & 0o777) == 0o600
+
+
+def test_live_values_commands_and_acks(ground: Any) -> None:
+    link = ground.link()
+    try:
+        t = _pump(link, 0.5)
+        code, snap = _req(ground, "/api/snapshot")
+        assert snap["link"]["heartbeats"] > 5 and snap["link"]["mode"] == 1
+        vals = {int(k): v for k, v in snap["values"].items()}
+        from ground import teledict as td
+
+        assert vals[td.CHANNEL_ID["power.solar_W"]][0] == 60.0
+        # hazardous without confirmation: refused on the ground
+        code, r = _req(ground, "/api/command", {"name": "SET_VOLTAGE",
+                                                "params": {"voltage_V": 1800}})
+        assert code == 422 and "confirmation" in r["error"]
+        code, r = _req(ground, "/api/command", {"name": "SET_VOLTAGE",
+                                                "params": {"voltage_V": 5000},
+                                                "confirmed": True})
+        assert code == 422 and "outside" in r["error"]
+        code, r = _req(ground, "/api/command", {"name": "SET_VOLTAGE",
+                                                "params": {"voltage_V": 1800},
+                                                "confirmed": True})
+        assert code == 200
+        cid = r["id"]
+        _pump(link, 0.5, t)
+        assert link.stats["commands_accepted"] == 1  # signed by the ground, verified on board
+        code, snap = _req(ground, "/api/snapshot")
+        c = next(x for x in snap["commands"] if x["id"] == cid)
+        assert c["status"] == "acked" and c["result"] == "ACCEPTED"
+    finally:
+        link.close()
+
+
+def test_forged_command_is_a_security_event_on_the_ground(ground: Any) -> None:
+    import socket
+
+    link = ground.link()
+    rogue = mavcommon.MAVLink(None, srcSystem=255, srcComponent=190)
+    frame = rogue.command_long_encode(1, 1, 42150, 0, 1, 0, 0, 0, 0, 0, 0).pack(rogue)
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.sendto(frame, ("127.0.0.1", ground.fsw_port))
+        _pump(link, 0.5)
+        assert link.stats["rejected_unsigned"] == 1 and link.stats["commands_accepted"] == 0
+        code, snap = _req(ground, "/api/snapshot")
+        sec = [e for e in snap["events"] if e["kind"] == "security"]
+        assert sec and "unsigned COMMAND_LONG" in sec[0]["text"]
+        assert snap["link"]["sc"]["rejected_unsigned"] == 1
+        assert any("ground security" in e for e in ground.events)
+    finally:
+        s.close()
+        link.close()
+
+
+def test_downlink_loss_reported_as_gaps(ground: Any) -> None:
+    link = ground.link(LinkEmulation(station=None, loss_prob=0.05, seed=3))
+    try:
+        _pump(link, 1.0)
+        lost = link.stats["lost_emulated"]
+        assert lost > 0
+        code, snap = _req(ground, "/api/snapshot")
+        # the ground sees every emulated loss, through seq gaps and the VLEO_LINK tx counter
+        assert snap["link"]["frames_missing"] == lost
+        assert snap["link"]["gaps"] >= 1
+    finally:
+        link.close()
+
+
+def test_stream_rate_at_least_10_hz(ground: Any) -> None:
+    link = ground.link()
+    try:
+        _pump(link, 0.2)
+        req = urllib.request.Request(ground.base_url + "/api/stream",
+                                     headers={"Authorization": f"Bearer {ground.token}"})
+        n = 0
+        with urllib.request.urlopen(req, timeout=5) as r:
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < 1.5:
+                line = r.readline()
+                if line.startswith(b"data: "):
+                    json.loads(line[6:])
+                    n += 1
+        assert n / 1.5 >= 9.0  # 10 Hz nominal (a 10 % margin for the shared CI machine)
+    finally:
+        link.close()
+
+
+def test_export_endpoint(ground: Any) -> None:
+    link = ground.link()
+    try:
+        _pump(link, 0.3)
+        req = urllib.request.Request(ground.base_url + "/api/export?fmt=csv",
+                                     headers={"Authorization": f"Bearer {ground.token}"})
+        with urllib.request.urlopen(req, timeout=5) as r:
+            text = r.read().decode()
+        assert text.startswith("t_ns,channel,value,unit,rx_index")
+        assert "power.solar_W" in text
+        assert _req(ground, "/api/export?fmt=xls")[0] == 400
+    finally:
+        link.close()

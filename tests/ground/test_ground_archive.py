@@ -1,0 +1,157 @@
+"""Archive writes, gap accounting, export (CSV, Parquet, tlog) and replay."""
+
+from __future__ import annotations
+
+import csv
+import os
+import sqlite3
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import pyarrow.parquet as pq
+import pytest
+from pymavlink import mavutil
+
+from ground import dialect
+from ground import teledict as td
+from ground.app import GroundConfig, run_ground
+from ground.archive import Archive, ArchiveError
+from ground.station import GroundStation
+
+
+def _frames(n: int, start_t_ns: int = 0) -> list[bytes]:
+    """n ATTITUDE_QUATERNION + VLEO_TM_POINT pairs with consecutive sequence numbers."""
+    ml = dialect.load()
+    mav = ml.MAVLink(None, srcSystem=1, srcComponent=1)
+    out = []
+    for i in range(n):
+        t = start_t_ns + i * 1_000_000_000
+        for mm in (mav.attitude_quaternion_encode(t // 1_000_000, 1, 0, 0, 0, 0.001 * i, 0, 0),
+                   ml.MAVLink_vleo_tm_point_message(t, td.CHANNEL_ID["power.solar_W"], i,
+                                                    40.0 + i)):
+            out.append(bytes(mm.pack(mav)))
+            mav.seq = (mav.seq + 1) & 0xFF
+    return out
+
+
+def _station(url: str) -> GroundStation:
+    return GroundStation(Archive(url), None, ("127.0.0.1", 9), None)
+
+
+def test_every_sample_and_frame_stored(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path}/a.sqlite"
+    st = _station(url)
+    for f in _frames(30):
+        st.ingest(f)
+    st.archive.close()
+    db = sqlite3.connect(tmp_path / "a.sqlite")
+    assert db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    assert db.execute("SELECT COUNT(*) FROM frames").fetchone()[0] == 60
+    # 7 channels per ATTITUDE_QUATERNION (4 q + 3 rates) + 1 per TM point
+    assert db.execute("SELECT COUNT(*) FROM samples").fetchone()[0] == 30 * 8
+    idx = {r[1] for r in db.execute("PRAGMA index_list(samples)")}
+    assert {"samples_ch_t", "samples_t"} <= idx
+    ch = dict(db.execute("SELECT name, unit FROM channels"))
+    assert ch["power.solar_W"] == "W" and len(ch) == len(td.CHANNELS)
+    a = Archive(url)
+    s = a.samples(channels=["power.solar_W"])
+    assert [x.value for x in s] == [40.0 + i for i in range(30)]
+    assert [x.t_ns for x in s] == [i * 1_000_000_000 for i in range(30)]
+    assert a.samples(5_000_000_000, 6_000_000_000, ["att.omega_x_radps"])[0].value == \
+        pytest.approx(0.005)
+
+
+def test_gap_accounting(tmp_path: Path) -> None:
+    st = _station("sqlite://:memory:")
+    frames = _frames(200)  # 400 frames: sequence numbers wrap once
+    dropped = {10, 11, 12, 300}
+    for i, f in enumerate(frames):
+        if i not in dropped:
+            st.ingest(f)
+    assert st.stats.gaps == 2
+    assert st.stats.frames_missing == 4
+    st.archive.flush()
+    gaps = st.archive.gaps()
+    assert [(g[4], g[5], g[6]) for g in gaps] == [(10, 13, 3), (300 & 0xFF, 301 & 0xFF, 1)]
+    kinds = [e[2] for e in st.archive.events()]
+    assert kinds.count("gap") == 2
+
+
+def test_export_csv_parquet_tlog(tmp_path: Path) -> None:
+    st = _station(f"sqlite:///{tmp_path}/a.sqlite")
+    for f in _frames(20):
+        st.ingest(f)
+    a = st.archive
+    a.flush()
+    t0, t1 = 5_000_000_000, 9_000_000_000
+    n_csv = a.export_csv(tmp_path / "x.csv", t0, t1)
+    rows = list(csv.DictReader(open(tmp_path / "x.csv")))
+    assert n_csv == len(rows) == 5 * 8
+    assert all(t0 <= int(r["t_ns"]) <= t1 for r in rows)
+    solar = [float(r["value"]) for r in rows if r["channel"] == "power.solar_W"]
+    assert solar == [45.0, 46.0, 47.0, 48.0, 49.0]
+    n_pq = a.export_parquet(tmp_path / "x.parquet", t0, t1, ["power.solar_W"])
+    tab = pq.read_table(tmp_path / "x.parquet").to_pydict()
+    assert n_pq == 5 and tab["value"] == solar and set(tab["unit"]) == {"W"}
+    # tlog: read back with pymavlink's log reader (what mavlogdump uses)
+    n_tl = a.export_tlog(tmp_path / "x.tlog")
+    assert n_tl == 40
+    log = mavutil.mavlink_connection(str(tmp_path / "x.tlog"), dialect="common")
+    got = []
+    while (msg := log.recv_match(type="ATTITUDE_QUATERNION")) is not None:
+        got.append((msg.time_boot_ms, round(msg.rollspeed, 6)))
+    assert got == [(i * 1000, round(0.001 * i, 6)) for i in range(20)]
+
+
+def test_replay_through_run_ground(tmp_path: Path) -> None:
+    src_url = f"sqlite:///{tmp_path}/src.sqlite"
+    st = _station(src_url)
+    for f in _frames(25):
+        st.ingest(f)
+    st.archive.close()
+    events: list[str] = []
+    stop = threading.Event()
+    cfg = GroundConfig(archive_url=f"sqlite:///{tmp_path}/dst.sqlite", console=False,
+                       replay_url=src_url, replay_speed=1e6, station=None)
+    res: dict[str, Any] = {}
+    th = threading.Thread(target=lambda: res.setdefault("s", run_ground(cfg, stop,
+                                                                        events.append)))
+    th.start()
+    end = time.monotonic() + 20
+    while time.monotonic() < end and not Path(tmp_path / "dst.sqlite").exists():
+        time.sleep(0.05)
+    while time.monotonic() < end:
+        if Archive(f"sqlite:///{tmp_path}/dst.sqlite").count("events") >= 1:
+            break
+        time.sleep(0.05)
+    stop.set()
+    th.join(10)
+    src = [(s.t_ns, s.channel, s.value) for s in Archive(src_url).samples()]
+    dst = [(s.t_ns, s.channel, s.value) for s in
+           Archive(f"sqlite:///{tmp_path}/dst.sqlite").samples()]
+    assert dst == src and len(src) == 25 * 8
+    assert res["s"].messages_total == 50 and res["s"].gaps == 0
+
+
+def test_bad_urls() -> None:
+    with pytest.raises(ArchiveError, match="unsupported archive URL"):
+        Archive("mysql://x")
+    with pytest.raises(ArchiveError, match="bad sqlite URL"):
+        Archive("sqlite://relative")
+
+
+def test_postgresql_optional() -> None:
+    url = os.environ.get("VLEO_HIL_PG_URL")
+    try:
+        import psycopg  # noqa: F401
+    except ImportError:
+        pytest.skip("psycopg is not installed (PostgreSQL archive is optional)")
+    if not url:
+        pytest.skip("no PostgreSQL server: set VLEO_HIL_PG_URL to test the PostgreSQL archive")
+    st = _station(url)
+    for f in _frames(5):
+        st.ingest(f)
+    st.archive.flush()
+    assert len(st.archive.samples(channels=["power.solar_W"])) >= 5
