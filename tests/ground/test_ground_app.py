@@ -101,7 +101,7 @@ def test_forged_command_is_a_security_event_on_the_ground(ground: Any) -> None:
         s.sendto(frame, ("127.0.0.1", ground.fsw_port))
         _pump(link, 0.5)
         assert link.stats["rejected_unsigned"] == 1 and link.stats["commands_accepted"] == 0
-        code, snap = _req(ground, "/api/snapshot")
+        _code, snap = _req(ground, "/api/snapshot")
         sec = [e for e in snap["events"] if e["kind"] == "security"]
         assert sec and "unsigned COMMAND_LONG" in sec[0]["text"]
         assert snap["link"]["sc"]["rejected_unsigned"] == 1
@@ -117,7 +117,7 @@ def test_downlink_loss_reported_as_gaps(ground: Any) -> None:
         _pump(link, 1.0)
         lost = link.stats["lost_emulated"]
         assert lost > 0
-        code, snap = _req(ground, "/api/snapshot")
+        _code, snap = _req(ground, "/api/snapshot")
         # the ground sees every emulated loss, through seq gaps and the VLEO_LINK tx counter
         assert snap["link"]["frames_missing"] == lost
         assert snap["link"]["gaps"] >= 1

@@ -87,7 +87,8 @@ def test_export_csv_parquet_tlog(tmp_path: Path) -> None:
     a.flush()
     t0, t1 = 5_000_000_000, 9_000_000_000
     n_csv = a.export_csv(tmp_path / "x.csv", t0, t1)
-    rows = list(csv.DictReader(open(tmp_path / "x.csv")))
+    with open(tmp_path / "x.csv") as fh:
+        rows = list(csv.DictReader(fh))
     assert n_csv == len(rows) == 5 * 8
     assert all(t0 <= int(r["t_ns"]) <= t1 for r in rows)
     solar = [float(r["value"]) for r in rows if r["channel"] == "power.solar_W"]

@@ -30,8 +30,9 @@ def test_naive_epoch_rejected() -> None:
         geo.julian_date(datetime(2012, 4, 18), 0)
 
 
-@pytest.mark.parametrize(("lat", "lon", "h"), [(0, 0, 0), (41.978, 13.604, 680), (-89.9, 170, 250e3),
-                                               (60, -120, 400e3), (-33.3, 300, 1e3)])
+@pytest.mark.parametrize(("lat", "lon", "h"), [(0, 0, 0), (41.978, 13.604, 680),
+                                               (-89.9, 170, 250e3), (60, -120, 400e3),
+                                               (-33.3, 300, 1e3)])
 def test_geodetic_round_trip(lat: float, lon: float, h: float) -> None:
     r = geo.geodetic_to_ecef(math.radians(lat), math.radians(lon), h)
     la, lo, hh = geo.ecef_to_geodetic(r)
