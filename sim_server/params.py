@@ -101,6 +101,10 @@ class SpacecraftParams:
     voltage_max_V: float = 3000.0
     voltage_nominal_V: float = 1500.0
     dissociation: bool = False
+    #: False (default): Δr_CoG is the CoG position w.r.t. the geometric centre and the
+    #: thrust, acting through the geometric centre, gives τ_T = −Δr_CoG × T about the CoG
+    #: (consistent with sim_server.aero's default for (39)). True: the sign printed in (55).
+    printed_eq55_sign: bool = False
     # flat-plate aero placeholder
     Cd_flat: float = 2.2
     # Earth constants used by the dynamics core (EGM2008 header values)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from datetime import datetime
 from typing import Any
 
 import numpy as np
@@ -172,6 +173,12 @@ class TruthModel:
         self.env = env
         self.aero: AeroModel = aero if aero is not None else FlatPlateAero(params.Cd_flat)
         self.config = config if config is not None else TruthConfig()
+        env_cfg = getattr(env, "config", None)
+        env_corot = getattr(env_cfg, "corotating", None)
+        if env_corot is not None and bool(env_corot) != self.config.corotating:
+            raise ValueError(
+                f"corotating: TruthConfig.corotating={self.config.corotating} but the "
+                f"environment was built with corotating={env_corot}; they must agree")
         self._p = rb.pack_params(params)
         self._u = np.zeros(rb.N_U)
         self._u[rb.U_COROT] = 1.0 if self.config.corotating else 0.0
@@ -395,3 +402,39 @@ def make_orbit_accel(env: EnvironmentModel, t0_ns: int = 0) -> Any:
         return np.asarray(env.gravity_only(t0_ns + round(t_s * 1e9), r_ECI_m))
 
     return accel
+
+
+def build_truth_model(
+    params: SpacecraftParams,
+    epoch_utc: datetime,
+    x0: FloatArray,
+    duration_s: float = 0.0,
+    config: TruthConfig | None = None,
+    use_aero_table: bool = True,
+    **env_settings: Any,
+) -> TruthModel:
+    """Truth model on the real environment (:mod:`sim_server.environment`) and aero table.
+
+    Args:
+        params: spacecraft parameters.
+        epoch_utc: run epoch (UTC).
+        x0: initial 17-element state.
+        duration_s: planned run length [s] (the environment checks its data coverage).
+        config: update scheme (its ``corotating`` is passed to the environment).
+        use_aero_table: True: ``sim_server.aero.AeroTable.load()``; False: flat plate.
+        **env_settings: further :class:`sim_server.environment.EnvironmentConfig` fields
+            (``gravity_kind``, ``gravity_degree``, ``sun_model``, ...).
+    """
+    from sim_server.environment import Environment, EnvironmentConfig
+
+    cfg = config if config is not None else TruthConfig()
+    env = Environment(EnvironmentConfig(epoch_utc=epoch_utc, duration_s=duration_s,
+                                        corotating=cfg.corotating, **env_settings))
+    aero: AeroModel
+    if use_aero_table:
+        from sim_server.aero import AeroTable
+
+        aero = AeroTable.load()
+    else:
+        aero = FlatPlateAero(params.Cd_flat)
+    return TruthModel(params, env, aero, x0=x0, config=cfg)

@@ -146,6 +146,9 @@ def abep_performance(
     n_thr, m_thr = thruster_composition(n_m3, species_mass_kg, params.dissociation)
     u_e = exhaust_velocity_mps(n_thr, m_thr, voltage_V, params.gamma)  # (53)
     T = np.array([mdot_thr * u_e, 0.0, 0.0])  # (54)
-    tau = np.cross(np.asarray(params.dr_cog_B_m), T)  # (55)
+    # (55): thrust through the geometric centre, torque about the CoG: −Δr_CoG × T [fix];
+    # +Δr_CoG × T with params.printed_eq55_sign
+    sign = 1.0 if params.printed_eq55_sign else -1.0
+    tau = np.cross(sign * np.asarray(params.dr_cog_B_m), T)
     P = mdot_thr * u_e**2 / (2.0 * params.eta_T)  # (56)
     return AbepPerformance(mdot_itk, mdot_thr, u_e, T, tau, P)

@@ -148,6 +148,7 @@ def dop853(
         h = float(h0_s)
     h = min(h, max_step_s)
     n_acc = n_rej = 0
+    rejected = False
     for j, t_target in enumerate(t_out):
         while t < t_target:
             if n_acc + n_rej >= max_steps:
@@ -164,10 +165,14 @@ def dop853(
                 n_rhs += 0 if post is None else 1
                 n_acc += 1
                 fac = 10.0 if en == 0.0 else min(10.0, max(0.2, 0.9 * en ** (-1.0 / 8.0)))
+                if rejected:
+                    fac = min(fac, 1.0)  # no growth right after a rejection (Hairer)
+                rejected = False
                 if not last or fac < 1.0:
                     h = min(h_try * fac, max_step_s)
             else:
                 n_rej += 1
+                rejected = True
                 h = h_try * max(0.2, 0.9 * en ** (-1.0 / 8.0))
                 if h < 1e-12 * max(1.0, abs(t)):
                     raise RuntimeError(f"dop853: step size underflow at t = {t} s")

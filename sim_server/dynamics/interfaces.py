@@ -16,17 +16,42 @@ FloatArray = NDArray[np.float64]
 
 
 class EnvSampleLike(Protocol):
-    """One environment evaluation (fields of ``sim_server.environment.EnvSample``)."""
+    """One environment evaluation (read-only fields of ``sim_server.environment.EnvSample``)."""
 
-    a_grav_ECI_mps2: FloatArray  # total gravity incl. the central term [m/s²]
-    rho_kgm3: float
-    n_m3: FloatArray  # (8,) O, N2, O2, He, Ar, H, N, anomalous O [1/m³]
-    species_mass_kg: FloatArray  # (8,) [kg]
-    wind_ECI_mps: FloatArray
-    v_rel_ECI_mps: FloatArray
-    B_ECI_T: FloatArray
-    r_sun_ECI_m: FloatArray  # Earth -> Sun [m]
-    eclipse_factor: float
+    @property
+    def a_grav_ECI_mps2(self) -> FloatArray:
+        """Total gravity incl. the central term [m/s²], ECI."""
+        ...
+
+    @property
+    def n_m3(self) -> FloatArray:
+        """(8,) number densities O, N2, O2, He, Ar, H, N, anomalous O [1/m³]."""
+        ...
+
+    @property
+    def species_mass_kg(self) -> FloatArray:
+        """(8,) particle masses [kg]."""
+        ...
+
+    @property
+    def wind_ECI_mps(self) -> FloatArray:
+        """Wind [m/s], ECI."""
+        ...
+
+    @property
+    def B_ECI_T(self) -> FloatArray:
+        """Magnetic field [T], ECI."""
+        ...
+
+    @property
+    def r_sun_ECI_m(self) -> FloatArray:
+        """Earth -> Sun [m], ECI."""
+        ...
+
+    @property
+    def eclipse_factor(self) -> float:
+        """1 sunlit, 0 in shadow."""
+        ...
 
 
 class EnvironmentModel(Protocol):

@@ -41,7 +41,7 @@ P_MU, P_J2, P_RE, P_MASS = 0, 1, 2, 3
 P_I = 4  # 9, row-major
 P_IINV = 13  # 9, row-major
 P_CRW = 22  # 12, row-major (3 x 4)
-P_DRCOG = 34  # 3
+P_DRCOG = 34  # 3, thrust lever arm about the CoG: −Δr_CoG (or +Δr_CoG printed (55))
 P_WE = 37  # Earth rotation rate [rad/s]
 P_TAUMAX, P_HMAX, P_IRW, P_SPEEDLOOP = 38, 39, 40, 41
 
@@ -69,7 +69,9 @@ def pack_params(params: SpacecraftParams) -> FloatArray:
     p[P_I : P_I + 9] = I.ravel()
     p[P_IINV : P_IINV + 9] = np.linalg.inv(I).ravel()
     p[P_CRW : P_CRW + 12] = params.C_RW_array.ravel()
-    p[P_DRCOG : P_DRCOG + 3] = params.dr_cog_B_m
+    # lever arm of the thrust about the CoG (55): −Δr_CoG [fix], +Δr_CoG as printed
+    sign = 1.0 if params.printed_eq55_sign else -1.0
+    p[P_DRCOG : P_DRCOG + 3] = sign * np.asarray(params.dr_cog_B_m)
     p[P_WE] = params.omega_earth_radps
     p[P_TAUMAX] = params.wheel_torque_max_Nm
     p[P_HMAX] = params.wheel_h_max_Nms
@@ -195,7 +197,7 @@ def torques_B(x: FloatArray, u: FloatArray, p: FloatArray) -> FloatArray:
     rn = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
     out[0] = 3.0 * p[P_MU] / rn**5 * _cross(r_B, I @ r_B)
     out[1] = u[U_TAUAERO : U_TAUAERO + 3]
-    # thrust (54)-(55): T_B = [ṁ_thr u_e, 0, 0], τ_T = Δr_CoG × T
+    # thrust (54)-(55): T_B = [ṁ_thr u_e, 0, 0], τ_T = lever × T (lever = −Δr_CoG [fix])
     u_B = relative_velocity_B(x, u, p)
     T = np.zeros(3)
     T[0] = u[U_THRCOEF] * u[U_RHO] * max(0.0, u_B[0])
@@ -287,7 +289,7 @@ def derivatives_into(x: FloatArray, u: FloatArray, p: FloatArray, xd: FloatArray
     tx = g * (by * Ibz - bz * Iby) + u[U_TAUAERO]
     ty = g * (bz * Ibx - bx * Ibz) + u[U_TAUAERO + 1]
     tz = g * (bx * Iby - by * Ibx) + u[U_TAUAERO + 2]
-    # thrust torque (55): Δr_CoG × [T, 0, 0]
+    # thrust torque (55): lever × [T, 0, 0], lever = −Δr_CoG [fix] (see pack_params)
     ty += p[P_DRCOG + 2] * T
     tz -= p[P_DRCOG + 1] * T
     # magnetorquer (49): m × B_B

@@ -181,7 +181,7 @@ def test_drag_work_equals_energy_loss() -> None:
         tm.step(dt)
         o1 = tm.output()
         F1 = quat.to_dcm(o1.q_ECI2B).T @ o1.drag_B_N @ o1.v_ECI_mps
-        work += 0.5 * (F0 + F1) * dt / params.mass_kg
+        work += float(0.5 * (F0 + F1) * dt / params.mass_kg)
     dE = energy(tm.state) - E0
     assert dE < 0
     assert dE == pytest.approx(work, rel=2e-3)
@@ -215,3 +215,25 @@ def test_bad_commands_and_config_raise() -> None:
     tm = TruthModel(SpacecraftParams(), ZonalEnv(), x0=_circular_state())
     with pytest.raises(ValueError, match="dt_s"):
         tm.step(-0.1)
+
+
+def test_real_environment_and_aero_table_wired() -> None:
+    """build_truth_model runs on sim_server.environment and the aero table (J2 field)."""
+    from datetime import UTC, datetime
+
+    from sim_server.truth import build_truth_model
+    from vleo_hil.gnc.orbit import q_ECI2VNB
+
+    x0 = _circular_state()
+    x0[6:10] = q_ECI2VNB(x0[0:3], x0[3:6])  # x_B along the velocity
+    tm = build_truth_model(SpacecraftParams(), datetime(2012, 4, 18, tzinfo=UTC), x0,
+                           duration_s=60.0, gravity_kind="j2", sun_model="analytic")
+    for _ in range(20):
+        tm.step(0.1, ActuatorCommands(thruster_enable=True))
+    out = tm.output()
+    assert 1e-12 < out.rho_kgm3 < 1e-9  # NRLMSISE-00 at 250 km
+    assert 1e-5 < np.linalg.norm(out.B_ECI_T) < 6e-5
+    assert out.drag_B_N[0] < 0.0 < out.thrust_B_N[0]
+    assert np.linalg.norm(out.r_sun_ECI_m) == pytest.approx(1.496e11, rel=0.02)
+    with pytest.raises(ValueError, match="corotating"):
+        TruthModel(SpacecraftParams(), tm.env, x0=x0, config=TruthConfig(corotating=False))

@@ -66,7 +66,11 @@ def test_torque_from_cog_offset_and_flow_from_behind() -> None:
     n[0] = 1e15
     p = SpacecraftParams(dr_cog_B_m=(0.0, 0.02, 0.0))
     perf = abep.abep_performance(np.array([7700.0, 0, 0]), n, M, 1500.0, p)
-    assert perf.torque_B_Nm == pytest.approx([0, 0, -0.02 * perf.thrust_B_N[0]], rel=1e-12)
+    # lever arm from the CoG to the geometric centre is −Δr_CoG = (0, −0.02, 0)
+    assert perf.torque_B_Nm == pytest.approx([0, 0, 0.02 * perf.thrust_B_N[0]], rel=1e-12)
+    printed = abep.abep_performance(np.array([7700.0, 0, 0]), n, M, 1500.0,
+                                    p.replace(printed_eq55_sign=True))
+    assert printed.torque_B_Nm == pytest.approx(-perf.torque_B_Nm, rel=1e-12)
     back = abep.abep_performance(np.array([-7700.0, 10.0, 0]), n, M, 1500.0, p)
     assert back.mdot_itk_kgps == 0.0 and back.thrust_B_N[0] == 0.0
     off = abep.abep_performance(np.array([7700.0, 0, 0]), n, M, 1500.0, p, enabled=False)

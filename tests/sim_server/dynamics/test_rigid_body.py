@@ -169,7 +169,11 @@ def test_magnetorquer_torque_perpendicular_to_field() -> None:
 
 
 def test_thrust_force_and_torque_from_core() -> None:
-    """Thrust (54) along +x_B, torque (55) = Δr_CoG × T, acceleration T/M in ECI."""
+    """Thrust (54) along +x_B, acceleration T/M in ECI; torque about the CoG.
+
+    CoG at +2 cm y_B, thrust through the geometric centre: lever (0, −0.02, 0) m, so
+    τ = (0, −0.02, 0) × (T, 0, 0) = (0, 0, +0.02 T); the printed (55) gives the opposite.
+    """
     params = SpacecraftParams(dr_cog_B_m=(0.0, 0.02, 0.0))
     p = rb.pack_params(params)
     p[rb.P_MU] = 0.0
@@ -182,7 +186,10 @@ def test_thrust_force_and_torque_from_core() -> None:
     u[rb.U_COROT] = 0.0
     T_ref = 0.33 * 0.01 * 1.2e5 * 1e-10 * v
     tau = rb.torques_B(x, u, p)[2]
-    assert tau == pytest.approx([0.0, 0.0, -0.02 * T_ref], rel=1e-12, abs=1e-20)
+    assert tau == pytest.approx([0.0, 0.0, 0.02 * T_ref], rel=1e-12, abs=1e-20)
+    p_printed = rb.pack_params(params.replace(printed_eq55_sign=True))
+    tau_printed = rb.torques_B(x, u, p_printed)[2]
+    assert tau_printed == pytest.approx([0.0, 0.0, -0.02 * T_ref], rel=1e-12, abs=1e-20)
     xd = rb.derivatives_core(x, u, p)
     assert xd[3:6] == pytest.approx([0.0, T_ref / 14.0, 0.0], rel=1e-9, abs=1e-20)
 
