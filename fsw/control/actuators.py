@@ -3,6 +3,7 @@ damping laws (pure functions)."""
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -10,6 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fsw.control.attitude import C_RW
+from vleo_hil.gnc.orbit import cross3
 
 FloatArray = NDArray[np.float64]
 
@@ -23,9 +25,21 @@ K_MT = 8.7e-4
 
 def _v(x: FloatArray, n: int, name: str) -> FloatArray:
     a = np.asarray(x, dtype=float)
-    if a.shape != (n,) or not np.all(np.isfinite(a)):
+    if a.shape != (n,) or not math.isfinite(a.sum()):
         raise ValueError(f"{name}: expected {n} finite values, got {a!r}")
     return a
+
+
+@functools.lru_cache(maxsize=32)
+def _pinv_default(avail: tuple[bool, ...]) -> FloatArray:
+    return np.asarray(np.linalg.pinv(C_RW[:, np.array(avail)]), dtype=float)
+
+
+def _pinv(C: FloatArray, avail: tuple[bool, ...]) -> FloatArray:
+    """C_a⁺ over the available columns (cached for the default pyramid)."""
+    if C is C_RW:
+        return _pinv_default(avail)
+    return np.asarray(np.linalg.pinv(C[:, np.array(avail)]), dtype=float)
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,7 +80,7 @@ def allocate_wheels(
         if avail.sum() == 0:
             break
         hdot = np.zeros(nw)
-        hdot[avail] = -np.linalg.pinv(C[:, avail]) @ tau  # (44)
+        hdot[avail] = -_pinv(C, tuple(bool(a) for a in avail)) @ tau  # (44)
         if h is None:
             break
         stuck = avail & (np.abs(h) >= h_max_Nms) & (np.sign(hdot) == np.sign(h)) & (hdot != 0)
@@ -100,7 +114,7 @@ def unloading_dipole(
     b2 = float(B @ B)
     if b2 == 0.0:
         raise ValueError("B_B_T: zero magnetic field; no unloading dipole defined")
-    m = np.cross(B / b2, -k_MT * (C @ h))  # (47)
+    m = cross3(B / b2, -k_MT * (C @ h))  # (47)
     return np.clip(m, -m_max_Am2, m_max_Am2)  # (48)-(49)
 
 
@@ -117,7 +131,7 @@ def gyro_damping_dipole(
     b2 = float(B @ B)
     if b2 == 0.0:
         raise ValueError("B_B_T: zero magnetic field")
-    return np.clip(k_Nms * np.cross(w, B) / b2, -m_max_Am2, m_max_Am2)
+    return np.clip(k_Nms * cross3(w, B) / b2, -m_max_Am2, m_max_Am2)
 
 
 def bdot_dipole(

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from vleo_hil.gnc.orbit import cross3
+
 FloatArray = NDArray[np.float64]
 
 _S3 = math.sqrt(3.0) / 2.0
@@ -77,14 +79,14 @@ PRESETS: dict[str, AttitudeGains] = {"paper": PAPER, "tuned": TUNED}
 
 def _v3(x: FloatArray, name: str) -> FloatArray:
     a = np.asarray(x, dtype=float)
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
+    if a.shape != (3,) or not math.isfinite(a.sum()):
         raise ValueError(f"{name}: expected a finite 3-vector, got {a!r}")
     return a
 
 
 def qvec_rate(q_VNB2B: FloatArray, omega_BV_B_radps: FloatArray) -> FloatArray:
     """d/dt q_vec = ½ (q0 ω + q_vec × ω) (kinematics q̇ = ½ q ∘ [0, ω_BV])."""
-    return 0.5 * (q_VNB2B[0] * omega_BV_B_radps + np.cross(q_VNB2B[1:], omega_BV_B_radps))
+    return 0.5 * (q_VNB2B[0] * omega_BV_B_radps + cross3(q_VNB2B[1:], omega_BV_B_radps))
 
 
 def attitude_torque(
@@ -102,7 +104,7 @@ def attitude_torque(
     ``omega_BN_B_radps`` inertial rate, ``h_RW_Nms`` wheel momenta (one per column of C).
     """
     q = np.asarray(q_VNB2B, dtype=float)
-    if q.shape != (4,) or not np.all(np.isfinite(q)):
+    if q.shape != (4,) or not math.isfinite(q.sum()):
         raise ValueError(f"q_VNB2B: expected a finite quaternion, got {q!r}")
     n = float(np.linalg.norm(q))
     if abs(n - 1.0) > 1e-3:
@@ -110,7 +112,7 @@ def attitude_torque(
     w_bv = _v3(omega_BV_B_radps, "omega_BV_B_radps")
     w_bn = _v3(omega_BN_B_radps, "omega_BN_B_radps")
     h = np.asarray(h_RW_Nms, dtype=float)
-    if h.shape != (C.shape[1],) or not np.all(np.isfinite(h)):
+    if h.shape != (C.shape[1],) or not math.isfinite(h.sum()):
         raise ValueError(f"h_RW_Nms: expected {C.shape[1]} finite momenta, got {h!r}")
     if gyro_sign not in ("cancel", "paper"):
         raise ValueError(f"gyro_sign: 'cancel' or 'paper', got {gyro_sign!r}")
@@ -118,4 +120,4 @@ def attitude_torque(
     kp = np.asarray(gains.kp_Nm)
     kd = np.asarray(gains.kd_Nms)
     s = 1.0 if gyro_sign == "cancel" else -1.0
-    return -kp * q[0] * q[1:] - kd * qvec_rate(q, w_bv) + s * np.cross(w_bn, C @ h)  # (42)
+    return -kp * q[0] * q[1:] - kd * qvec_rate(q, w_bv) + s * cross3(w_bn, C @ h)  # (42)

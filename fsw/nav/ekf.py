@@ -27,6 +27,9 @@ from fsw.nav.params import NIS_DOF, NavParams
 FloatArray = NDArray[np.float64]
 
 
+_EYE = {n: np.eye(n) for n in (3, 4, 15, 16)}
+
+
 class Update(NamedTuple):
     """Result of one measurement update (same fields for the EKF and the MEKF)."""
 
@@ -51,7 +54,7 @@ def vec(z: object, n: int, name: str) -> FloatArray:
     a = np.asarray(z, dtype=float)
     if a.shape != (n,):
         raise ValueError(f"{name}: expected {n} elements, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not math.isfinite(a.sum()):
         raise ValueError(f"{name}: non-finite value in {a!r}")
     return a
 
@@ -62,7 +65,7 @@ def check_state(x: object, P: object, n_err: int) -> tuple[FloatArray, FloatArra
     Pa = np.asarray(P, dtype=float)
     if Pa.shape != (n_err, n_err):
         raise ValueError(f"P: expected shape ({n_err}, {n_err}), got {Pa.shape}")
-    if not np.all(np.isfinite(Pa)):
+    if not math.isfinite(Pa.sum()):
         raise ValueError("P: non-finite covariance")
     return xa, Pa
 
@@ -90,7 +93,7 @@ def cov3(R: object | None, default_sigma: float, name: str) -> FloatArray:
     if R is None:
         return default_sigma**2 * np.eye(3)
     Ra = np.asarray(R, dtype=float)
-    if Ra.shape != (3, 3) or not np.all(np.isfinite(Ra)):
+    if Ra.shape != (3, 3) or not math.isfinite(Ra.sum()):
         raise ValueError(f"{name}: expected a finite 3x3 covariance, got shape {Ra.shape}")
     return Ra
 
@@ -113,16 +116,16 @@ def kalman_update(
     PHt = P @ H.T
     S = H @ PHt + R
     S = 0.5 * (S + S.T)
-    Sinv_y = np.linalg.solve(S, y)
-    nis = float(y @ Sinv_y)
+    Sinv = np.linalg.inv(S)
+    nis = float(y @ Sinv @ y)
     if not math.isfinite(nis):
         raise ValueError("update: non-finite NIS (singular innovation covariance?)")
     if params.gate_probability is not None and nis > gate_threshold(params.gate_probability,
                                                                      dof):
         return Update(x, P, y, S, nis, False, float(np.linalg.norm(x[m.IQ])))
-    K = np.linalg.solve(S, PHt.T).T
+    K = PHt @ Sinv
     dx = K @ y
-    A = np.eye(P.shape[0]) - K @ H
+    A = _EYE[P.shape[0]] - K @ H
     Pn = A @ P @ A.T + K @ R @ K.T if params.joseph else A @ P  # [fix] (33)
     Pn = 0.5 * (Pn + Pn.T)
     xn, Pn, qn = inject(x, Pn, dx)
@@ -137,8 +140,8 @@ def _inject_additive(
     n = float(np.linalg.norm(q))
     qh = q / n
     xn[m.IQ] = qh  # normalised after each update (MODEL.md section 8)
-    N = np.eye(16)
-    N[m.IQ, m.IQ] = (np.eye(4) - np.outer(qh, qh)) / n
+    N = _EYE[16].copy()
+    N[m.IQ, m.IQ] = (_EYE[4] - np.outer(qh, qh)) / n
     return xn, N @ P @ N.T, n
 
 
@@ -220,7 +223,7 @@ def ekf_update_gps(
     x, P = check_state(x, P, 16)
     z = vec(z_r_ECEF_m, 3, "z_r_ECEF_m")
     C = np.asarray(C_ECI2ECEF, dtype=float)
-    if C.shape != (3, 3) or not np.allclose(C @ C.T, np.eye(3), atol=1e-9):
+    if C.shape != (3, 3) or float(np.abs(C @ C.T - _EYE[3]).max()) > 1e-9:
         raise ValueError("C_ECI2ECEF: expected a 3x3 rotation matrix")
     Rm = cov3(R, params.sigma_gps_m, "R")
     y = z - C @ x[m.IR]

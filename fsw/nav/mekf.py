@@ -116,7 +116,7 @@ def mekf_update_gps(
     x, P = check_state(x, P, 15)
     z = vec(z_r_ECEF_m, 3, "z_r_ECEF_m")
     C = np.asarray(C_ECI2ECEF, dtype=float)
-    if C.shape != (3, 3) or not np.allclose(C @ C.T, np.eye(3), atol=1e-9):
+    if C.shape != (3, 3) or float(np.abs(C @ C.T - np.eye(3)).max()) > 1e-9:
         raise ValueError("C_ECI2ECEF: expected a 3x3 rotation matrix")
     Rm = cov3(R, params.sigma_gps_m, "R")
     H = np.zeros((3, 15))

@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from fsw.nav.params import NavParams
 from vleo_hil.gnc import quat
+from vleo_hil.gnc.orbit import cross3
 
 FloatArray = NDArray[np.float64]
 
@@ -272,7 +273,7 @@ def H_sun_vector(x: FloatArray, s_ECI: FloatArray) -> FloatArray:
     qv = x[7:10]
     s = s_ECI
     H = np.zeros((3, 16))
-    H[:, 6] = 2.0 * q0 * s - 2.0 * np.cross(qv, s)
+    H[:, 6] = 2.0 * q0 * s - 2.0 * cross3(qv, s)
     H[:, 7:10] = (-2.0 * np.outer(s, qv) + 2.0 * float(qv @ s) * _I3 + 2.0 * np.outer(qv, s)
                   + 2.0 * q0 * skew(s))
     return H

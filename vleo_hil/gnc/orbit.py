@@ -39,6 +39,12 @@ SIN_I_SMALL = 1e-11
 _TWO_PI = 2.0 * math.pi
 
 
+def cross3(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Cross product of two 3-vectors (a fast replacement for ``np.cross``)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
 @dataclass(frozen=True, slots=True)
 class OrbitalElements:
     """Osculating Keplerian elements (angles in rad, wrapped to [0, 2π); i in [0, π]).
@@ -61,7 +67,7 @@ def _vec3(x: FloatArray, name: str) -> FloatArray:
     a = np.asarray(x, dtype=float)
     if a.shape != (3,):
         raise ValueError(f"{name}: expected a 3-vector, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not math.isfinite(a.sum()):
         raise ValueError(f"{name}: non-finite component in {a!r}")
     return a
 
@@ -90,7 +96,7 @@ def elements_from_state(
     rn = float(np.linalg.norm(r))
     if rn == 0.0:
         raise ValueError("r_ECI_m: zero position vector")
-    h = np.cross(r, v)
+    h = cross3(r, v)
     hn = float(np.linalg.norm(h))
     if hn <= 1e-12 * rn * max(float(np.linalg.norm(v)), 1e-300):
         raise ValueError("state is rectilinear (r parallel to v); elements undefined")
@@ -110,7 +116,7 @@ def elements_from_state(
     else:
         n_hat = np.array([1.0, 0.0, 0.0])
         raan = 0.0
-    m_hat = np.cross(h_hat, n_hat)  # in-plane, 90 deg ahead of the node
+    m_hat = cross3(h_hat, n_hat)  # in-plane, 90 deg ahead of the node
     u = math.atan2(float(r @ m_hat), float(r @ n_hat))
     argp = math.atan2(float(e_vec @ m_hat), float(e_vec @ n_hat)) if e > E_SMALL else 0.0
     return OrbitalElements(
@@ -145,7 +151,7 @@ def state_from_elements(
     ci, si = math.cos(el.i_rad), math.sin(el.i_rad)
     n_hat = np.array([cO, sO, 0.0])
     h_hat = np.array([sO * si, -cO * si, ci])
-    m_hat = np.cross(h_hat, n_hat)
+    m_hat = cross3(h_hat, n_hat)
     r = rn * (math.cos(u) * n_hat + math.sin(u) * m_hat)
     k = math.sqrt(mu / p)
     v = k * (
@@ -193,13 +199,13 @@ def C_ECI2VNB(r_ECI_m: FloatArray, v_ECI_mps: FloatArray) -> FloatArray:
     r = _vec3(r_ECI_m, "r_ECI_m")
     v = _vec3(v_ECI_mps, "v_ECI_mps")
     vn = float(np.linalg.norm(v))
-    h = np.cross(r, v)
+    h = cross3(r, v)
     hn = float(np.linalg.norm(h))
     if vn == 0.0 or hn <= 1e-12 * vn * float(np.linalg.norm(r)):
         raise ValueError("VNB frame undefined: zero velocity or r parallel to v")
     x = v / vn  # (5)
     y = h / hn  # (6)
-    z = np.cross(x, y)  # (7)
+    z = cross3(x, y)  # (7)
     return np.vstack((x, y, z))
 
 
@@ -231,12 +237,12 @@ def omega_VN_ECI(
     C = C_ECI2VNB(r, v)
     x, y, z = C[0], C[1], C[2]
     vn = float(np.linalg.norm(v))
-    h = np.cross(r, v)
+    h = cross3(r, v)
     hn = float(np.linalg.norm(h))
     xd = (acc - x * float(x @ acc)) / vn
-    hd = np.cross(r, acc)
+    hd = cross3(r, acc)
     yd = (hd - y * float(y @ hd)) / hn
-    zd = np.cross(xd, y) + np.cross(x, yd)
+    zd = cross3(xd, y) + cross3(x, yd)
     return x * float(yd @ z) + y * float(zd @ x) + z * float(xd @ y)
 
 
@@ -254,7 +260,7 @@ def attitude_error(
     ``omega_BV_B = omega_BN_B − C_BN omega_VN_N`` [rad/s].
     """
     q = np.asarray(q_ECI2B, dtype=float)
-    if q.shape != (4,) or not np.all(np.isfinite(q)):
+    if q.shape != (4,) or not math.isfinite(q.sum()):
         raise ValueError(f"q_ECI2B: expected a finite 4-vector, got {q!r}")
     w = _vec3(omega_BN_B_radps, "omega_BN_B_radps")
     q_vnb = q_ECI2VNB(r_ECI_m, v_ECI_mps)
