@@ -39,7 +39,7 @@ class GroundConfig:
     epoch_utc: datetime = DEFAULT_EPOCH
     fsw_system_id: int = 1
     token: str | None = None  # console token; None = random
-    stream_rate_hz: float = 10.0
+    stream_rate_hz: float = 12.5  # console page update rate (>= 10 Hz required)
     replay_url: str | None = None
     replay_speed: float = 10.0
     command_timeout_s: float = 10.0

@@ -81,15 +81,23 @@ function updateValues(s, tNow, linkAge) {
 }
 
 function updateAlarms(alarms) {
-  const ul = document.getElementById('alarms'); ul.replaceChildren();
-  if (!alarms.length) ul.appendChild(el('li', { class: 'muted' }, 'no alarms'));
+  // keyed update: the list is not rebuilt every frame, so the Ack buttons stay clickable
+  const ul = document.getElementById('alarms'); const seen = new Set();
+  let none = ul.querySelector('li.none');
+  if (!alarms.length && !none) { none = el('li', { class: 'none muted' }, 'no alarms'); ul.appendChild(none); }
+  if (alarms.length && none) none.remove();
   for (const a of alarms) {
-    const li = el('li', { class: (a.level === 2 ? 'red' : 'yellow') + (a.acked ? ' acked' : ''), 'data-channel': a.channel },
-      `${a.level === 2 ? 'RED' : 'YELLOW'} ${a.channel} = ${fmtNum(a.value)} (${a.state}${a.acked ? ', acked' : ''})`);
-    if (!a.acked) { const b = el('button', { class: 'ack', 'data-channel': a.channel }, 'Ack');
+    seen.add(a.channel);
+    let li = ul.querySelector(`li[data-channel="${a.channel}"]`);
+    if (!li) { li = el('li', { 'data-channel': a.channel }); li.appendChild(el('span', { class: 'txt' })); ul.appendChild(li); }
+    li.className = (a.level === 2 ? 'red' : 'yellow') + (a.acked ? ' acked' : '');
+    li.firstChild.textContent = `${a.level === 2 ? 'RED' : 'YELLOW'} ${a.channel} = ${fmtNum(a.value)} (${a.state}${a.acked ? ', acked' : ''})`;
+    let b = li.querySelector('button.ack');
+    if (!a.acked && !b) { b = el('button', { class: 'ack', 'data-channel': a.channel }, 'Ack');
       b.onclick = () => api('/api/alarm/ack', { channel: a.channel }).catch(e => alert(e.message)); li.appendChild(b); }
-    ul.appendChild(li);
+    if (a.acked && b) b.remove();
   }
+  for (const li of [...ul.querySelectorAll('li[data-channel]')]) if (!seen.has(li.dataset.channel)) li.remove();
 }
 
 function updateEvents(events) {
@@ -100,6 +108,7 @@ function updateEvents(events) {
 }
 
 function updateCommands(cmds) {
+  const sig = JSON.stringify(cmds); if (sig === state.cmdSig) return; state.cmdSig = sig;
   const tb = document.querySelector('#cmd-history tbody'); tb.replaceChildren();
   for (const c of cmds.slice().reverse()) { const tr = el('tr', { 'data-id': c.id, 'data-status': c.status });
     tr.append(el('td', {}, c.id), el('td', {}, `${c.name} ${JSON.stringify(c.params)}`), el('td', { class: c.status }, c.status),

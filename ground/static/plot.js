@@ -23,10 +23,11 @@ class Plot {
     if (!this.dirty) return; this.dirty = false;
     const ctx = this.ctx, W = this.c.width, H = this.c.height, L = 52, R = 8, T = 16, B = 18;
     ctx.clearRect(0, 0, W, H);
-    let tmax = -Infinity, vmin = Infinity, vmax = -Infinity;
-    for (const s of this.series) if (s.n) tmax = Math.max(tmax, s.t[(s.head - 1 + s.cap) % s.cap]);
+    let tmax = -Infinity, t0 = Infinity, vmin = Infinity, vmax = -Infinity;
+    for (const s of this.series) if (s.n) { tmax = Math.max(tmax, s.t[(s.head - 1 + s.cap) % s.cap]);
+      t0 = Math.min(t0, s.t[(s.head - s.n + s.cap) % s.cap]); }
     if (!isFinite(tmax)) { ctx.fillStyle = '#7b8794'; ctx.fillText(this.title + ' (no data)', L, T); return; }
-    const tmin = tmax - this.windowS;
+    const tmin = Math.max(t0, tmax - this.windowS);
     for (const s of this.series) for (const [t, v] of s.points()) if (t >= tmin) {
       vmin = Math.min(vmin, v); vmax = Math.max(vmax, v); }
     const limits = [];
