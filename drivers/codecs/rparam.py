@@ -139,6 +139,17 @@ class Param:
         raw = min(max(raw, rlo), rhi)
         return struct.pack(">" + self.fmt, raw)
 
+    def _scaled(self, raw: int) -> float:
+        """``raw * scale + offset``, dividing by 1/scale when that is an integer.
+
+        (1000 * 1e-7 is 9.999999999999999e-05 in floating point, 1000 / 1e7 is 1e-4.)
+        """
+        assert self.scale is not None
+        inv = 1.0 / self.scale
+        if abs(inv - round(inv)) <= 1e-9 * abs(inv):
+            return raw / round(inv) + self.offset
+        return raw * self.scale + self.offset
+
     def unpack(self, data: bytes) -> float | int:
         """Inverse of :meth:`pack`; raises :class:`DecodeError` (range, nonfinite)."""
         (raw,) = struct.unpack(">" + self.fmt, data)
@@ -149,7 +160,7 @@ class Param:
         elif self.scale is None:
             value = int(raw)
         else:
-            value = raw * self.scale + self.offset
+            value = self._scaled(raw)
         lo, hi = self.limits()
         slack = 0.0 if self.scale is None else abs(self.scale) * 1e-6  # float rounding of raw*scale
         if not lo - slack <= value <= hi + slack:

@@ -29,7 +29,25 @@ from drivers.csp.cfp import (
 )
 from drivers.csp.crc32c import crc32c
 from drivers.csp.header import BROADCAST, FLAG_CRC32, MAX_ADDRESS, PRIO_NORM, CspHeader, CspPacket
-from drivers.errors import RejectCounters
+from drivers.errors import DecodeError, RejectCounters
+
+
+def check_crc(pkt: CspPacket, required: bool) -> CspPacket:
+    """Verify and strip the CRC32-C of a packet that carries the CRC32 flag.
+
+    :param required: reject packets without the flag.
+    :raises DecodeError: ``crc`` on a mismatch or a missing CRC, ``length`` if too short.
+    """
+    if not pkt.header.flags & FLAG_CRC32:
+        if required:
+            raise DecodeError("crc", "CRC32 required but the packet has none")
+        return pkt
+    data = pkt.payload
+    if len(data) < 4:
+        raise DecodeError("length", f"{len(data)}-byte packet cannot hold its CRC32")
+    if crc32c(data[:-4]) != int.from_bytes(data[-4:], "big"):
+        raise DecodeError("crc", "CRC32-C mismatch")
+    return CspPacket(pkt.header, data[:-4])
 
 
 class CspNode:
@@ -168,20 +186,11 @@ class CspNode:
         return [pkt]
 
     def _check_crc(self, pkt: CspPacket) -> CspPacket | None:
-        has = bool(pkt.header.flags & FLAG_CRC32)
-        if not has:
-            if self.crc:
-                self.rejects.count(self.name, "crc")  # CRC required but absent
-                return None
-            return pkt
-        data = pkt.payload
-        if len(data) < 4:
-            self.rejects.count(self.name, "length")
+        try:
+            return check_crc(pkt, self.crc)
+        except DecodeError as exc:
+            self.rejects.count(self.name, exc.reason)
             return None
-        if crc32c(data[:-4]) != int.from_bytes(data[-4:], "big"):
-            self.rejects.count(self.name, "crc")
-            return None
-        return CspPacket(pkt.header, data[:-4])
 
     def expire(self, now_ns: int) -> int:
         """Drop half-received packets older than the timeout; return how many."""
