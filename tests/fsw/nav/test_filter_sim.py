@@ -9,6 +9,7 @@ One hour at 1 Hz.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -231,3 +232,30 @@ def test_star_tracker_loss_sun_fallback(truth: Truth) -> None:
         s = run.sigma[off[0] + 60 - 1:off[1] - 1:30, 6:9]
         lo, hi = _nees_bounds(e.shape[0], 3)
         assert lo / 1.5 <= np.mean(np.sum((e / s) ** 2, axis=1)) <= hi * 1.5
+
+
+def test_large_initial_attitude_error_mekf_converges_faster(truth: Truth) -> None:
+    # the additive update linearises the quaternion in R^4 and leaves the unit sphere;
+    # the multiplicative reset does not: from 60 deg the MEKF is much closer after 1 s
+    p = dataclasses.replace(P, gate_probability=None)
+    first: dict[str, list[float]] = {"ekf": [], "mekf": []}
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        ax = rng.normal(size=3)
+        x0 = truth.x[0].copy()
+        x0[6:10] = quat.multiply(x0[6:10], quat.from_axis_angle(ax, math.radians(60)))
+        sig = SIG0.copy()
+        sig[6:9] = math.radians(60)
+        for kind in ("ekf", "mekf"):
+            s = init_state(kind, x0, sig)
+            errs = []
+            for k in range(1, 61):
+                inp = NavInputs(omega_B_radps=truth.gyro[k], q_ECI2S_st=tuple(truth.st[k]),
+                                r_ECEF_gps_m=truth.gps[k], C_ECI2ECEF=truth.C[k])
+                s, _ = nav_step(s, inp, p)
+                errs.append(math.degrees(float(np.linalg.norm(_err(truth.x[k], s.x)[6:9]))))
+            first[kind].append(errs[0])
+            assert errs[-1] < 0.05  # both converge within a minute
+    print(f"error after the first update from 60 deg: EKF {np.mean(first['ekf']):.2f} deg, "
+          f"MEKF {np.mean(first['mekf']):.2f} deg")
+    assert np.mean(first["mekf"]) < 0.5 * np.mean(first["ekf"])

@@ -240,3 +240,23 @@ def test_bad_inputs_raise() -> None:
         NavParams(translational="rk45")
     with pytest.raises(ValueError, match="C_ECI2ECEF"):
         nav_step(st, NavInputs(r_ECEF_gps_m=np.zeros(3)), P0)
+
+
+def test_sun_vector_observes_two_axes_only() -> None:
+    # a unit-vector measurement carries no information about a rotation about itself
+    x = _state(11)
+    s_N = np.array([0.0, -1.0, 0.2])
+    s_N /= np.linalg.norm(s_N)
+    sig = np.array([2.0] * 3 + [0.01] * 3 + [0.05] * 3 + [1e-4] * 3 + [1e-4] * 3)
+    s_B = m.h_sun_vector(x, s_N)
+    for kind, upd, cov in (("ekf", ekf.ekf_update_sun_vector, None),
+                           ("mekf", mekf.mekf_update_sun_vector, None)):
+        st = init_state(kind, x, sig)
+        u = upd(st.x, st.P, s_B, s_N, P0, cov)
+        Pt = (u.P if kind == "mekf" else m.full_to_error(u.x[6:10]) @ u.P
+              @ m.full_to_error(u.x[6:10]).T)[6:9, 6:9]
+        var_along = s_B @ Pt @ s_B
+        assert var_along == pytest.approx(0.05**2, rel=1e-6)
+        perp = np.cross(s_B, [1.0, 0, 0])
+        perp /= np.linalg.norm(perp)
+        assert perp @ Pt @ perp < 0.2 * 0.05**2
