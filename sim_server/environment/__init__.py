@@ -32,6 +32,9 @@ from .winds import WindModel, ZeroWind
 
 FloatArray = NDArray[np.float64]
 
+#: IGRF coefficients are re-interpolated when time moved by more than this (< 0.1 nT).
+_IGRF_REFRESH_NS = 86_400 * 10**9
+
 __all__ = [
     "SPECIES",
     "EnvSample",
@@ -123,7 +126,7 @@ class EnvSample:
 
 def _vec3(x: FloatArray, name: str) -> FloatArray:
     a = np.asarray(x, dtype=float)
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
+    if a.shape != (3,) or not math.isfinite(float(a[0]) + float(a[1]) + float(a[2])):
         raise ValueError(f"{name} must be a finite (3,) vector, got {x!r}")
     return a
 
@@ -148,6 +151,7 @@ class Environment:
         self.sun = SunModel(config.sun_model, config.sun_interp_interval_s)
         self.wind: WindModel = wind_model if wind_model is not None else ZeroWind()
         self._zero8 = np.zeros(8)
+        self._mf_t_ns: int | None = None
 
     def gravity_only(self, t_ns: int, r_ECI_m: FloatArray) -> FloatArray:
         """Total gravitational acceleration [m/s²] in ECI at ``r_ECI_m`` [m], time ``t_ns``."""
@@ -167,7 +171,9 @@ class Environment:
             n, rho, T = self._zero8.copy(), 0.0, 0.0
         wind = np.asarray(self.wind.wind_ECI_mps(t_ns, r, C), dtype=float)
         v_rel = relative_velocity_ECI(r, v, wind, self.config.corotating)
-        self.magfield.set_epoch(self.time.utc(t_ns))
+        if self._mf_t_ns is None or abs(t_ns - self._mf_t_ns) > _IGRF_REFRESH_NS:
+            self.magfield.set_epoch(self.time.utc(t_ns))
+            self._mf_t_ns = int(t_ns)
         B = C.T @ self.magfield.B_ECEF_T(r_ECEF)
         r_sun = self.sun.sun_ECI_m(*self.time.jd_tt(t_ns))
         return EnvSample(

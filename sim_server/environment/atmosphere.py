@@ -97,7 +97,7 @@ def relative_velocity_ECI(r_ECI_m: FloatArray, v_ECI_mps: FloatArray,
     v = np.asarray(v_ECI_mps, dtype=float)
     w = np.asarray(wind_ECI_mps, dtype=float)
     for name, a in (("r_ECI_m", r), ("v_ECI_mps", v), ("wind_ECI_mps", w)):
-        if a.shape != (3,) or not np.all(np.isfinite(a)):
+        if a.shape != (3,) or not math.isfinite(float(a[0]) + float(a[1]) + float(a[2])):
             raise ValueError(f"{name} must be a finite (3,) vector, got {a!r}")
     if corotating:
         # ω⊕ × r with ω⊕ = [0, 0, Ω]  (40) [fix]

@@ -123,7 +123,7 @@ def recursion_coefficients(N: int) -> tuple[FloatArray, FloatArray, FloatArray, 
     return a, b, seed, d
 
 
-@numba.njit(cache=True, fastmath=False)
+@numba.njit(cache=True, fastmath=False, error_model="numpy")
 def _sh_kernel(x: float, y: float, z: float, GM: float, R: float, C: FloatArray,
                S: FloatArray, N: int, M: int, a: FloatArray, b: FloatArray,
                seed: FloatArray, d: FloatArray, P: FloatArray, A: FloatArray,
@@ -155,20 +155,23 @@ def _sh_kernel(x: float, y: float, z: float, GM: float, R: float, C: FloatArray,
     Ft = 0.0
     Fu = 0.0
     for n in range(0, N + 1):
-        vn = 0.0
+        # m = 0 (no λ-derivative term)
+        q = C[n, 0]
+        vn = P[n, 0] * q
+        un = d[n, 0] * P[n, 1] * q if n > 0 else 0.0
         sn = 0.0
         tn = 0.0
-        un = 0.0
-        for m in range(0, min(n, M) + 1):
+        for m in range(1, min(n, M) + 1):
             cnm = C[n, m]
             snm = S[n, m]
+            pnm = P[n, m]
             q = cnm * A[m] + snm * B[m]
-            vn += P[n, m] * q
-            if m < n:
-                un += d[n, m] * P[n, m + 1] * q
-            if m > 0:
-                sn += m * P[n, m] * (cnm * A[m - 1] + snm * B[m - 1])
-                tn += m * P[n, m] * (snm * A[m - 1] - cnm * B[m - 1])
+            vn += pnm * q
+            # P̃_n,n+1 = 0: P[n, n+1] is never written and stays 0 (zero-initialised)
+            un += d[n, m] * P[n, m + 1] * q
+            mp = m * pnm
+            sn += mp * (cnm * A[m - 1] + snm * B[m - 1])
+            tn += mp * (snm * A[m - 1] - cnm * B[m - 1])
         V += rho_n * vn
         Fr -= (n + 1) * rho_n * vn
         Fs += rho_n * sn

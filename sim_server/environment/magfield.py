@@ -122,7 +122,7 @@ class MagneticField:
         if self._year is None:
             raise RuntimeError("MagneticField.set_epoch() must be called first")
         r = np.asarray(r_ECEF_m, dtype=float)
-        if r.shape != (3,) or not np.all(np.isfinite(r)):
+        if r.shape != (3,) or not math.isfinite(float(r[0]) + float(r[1]) + float(r[2])):
             raise ValueError(f"r_ECEF_m must be a finite (3,) vector, got {r!r}")
         if math.sqrt(float(r @ r)) < 0.5 * IGRF_A_m:
             raise ValueError(f"r_ECEF_m = {r} is deep inside the Earth")

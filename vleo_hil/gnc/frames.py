@@ -256,7 +256,8 @@ def _as_vec3(x: FloatArray, name: str) -> FloatArray:
     a = np.asarray(x, dtype=float)
     if a.shape != (3,):
         raise ValueError(f"{name} must have shape (3,), got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    # a sum is non-finite iff a component is (inf - inf = nan); cheaper than np.all
+    if not math.isfinite(float(a[0]) + float(a[1]) + float(a[2])):
         raise ValueError(f"{name} has non-finite components: {a}")
     return a
 
@@ -312,10 +313,14 @@ def ecef_to_geodetic(r_ECEF_m: FloatArray) -> tuple[float, float, float]:
         lat = math.copysign(math.pi / 2, z) if z != 0.0 else 0.0
         return lat, lon, abs(z) - b
     beta = math.atan2(z, (1.0 - WGS84_F) * p)
-    lat = 0.0
-    for _ in range(4):
+    lat = 2.0 * math.pi
+    for _ in range(5):
         sb, cb = math.sin(beta), math.cos(beta)
-        lat = math.atan2(z + ep2 * b * sb**3, p - e2 * a * cb**3)
+        lat_new = math.atan2(z + ep2 * b * sb**3, p - e2 * a * cb**3)
+        done = abs(lat_new - lat) < 1e-14
+        lat = lat_new
+        if done:
+            break
         beta = math.atan2((1.0 - WGS84_F) * math.sin(lat), math.cos(lat))
     sl, cl = math.sin(lat), math.cos(lat)
     n = a / math.sqrt(1.0 - e2 * sl * sl)
