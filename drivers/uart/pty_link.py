@@ -38,7 +38,9 @@ class PtyLink:
     :param baud: line rate [bit/s].
     :param clock: source of simulation time (``now_ns()`` [ns]).
     :param bits_per_byte: bits on the line per byte (10 for 8N1).
-    :param max_queue: bytes that may wait for the line before :meth:`write` refuses [bytes].
+    :param max_queue: bytes that may wait for the line before :meth:`write` refuses, and
+        bytes kept for a slave nobody reads before the oldest are dropped
+        (counted in ``overrun_bytes``) [bytes].
     """
 
     def __init__(
@@ -63,6 +65,7 @@ class PtyLink:
         self._out = bytearray()  # released but not yet accepted by the pty
         self.bytes_tx = 0
         self.bytes_rx = 0
+        self.overrun_bytes = 0
         self._closed = False
 
     def _done_ns(self, start_ns: int, k: int) -> int:
@@ -124,6 +127,10 @@ class PtyLink:
         return released
 
     def _flush(self) -> None:
+        excess = len(self._out) - self.max_queue
+        if excess > 0:  # nobody reads the slave: the oldest bytes are lost, as on a real UART
+            del self._out[:excess]
+            self.overrun_bytes += excess
         while self._out:
             try:
                 n = os.write(self._master, self._out)

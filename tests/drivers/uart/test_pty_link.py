@@ -29,7 +29,10 @@ def read_all(port: serial.Serial, expect: int, timeout_s: float = 2.0) -> bytes:
     out = bytearray()
     deadline = time.monotonic() + timeout_s
     while len(out) < expect and time.monotonic() < deadline:
-        out += port.read(expect - len(out))
+        chunk = port.read(expect - len(out))
+        out += chunk
+        if not chunk:
+            time.sleep(0.001)
     # anything beyond `expect` that is already there would be a pacing error
     time.sleep(0.02)
     out += port.read(4096)
@@ -122,3 +125,33 @@ def test_queue_limit_and_bad_config() -> None:
             lk.write(b"y")
     with pytest.raises(ValueError, match="baud"):
         PtyLink(0, clock)
+
+
+def test_byte_rate_equals_baud_over_ten_in_simulated_time() -> None:
+    # one simulated second at 115200 bit/s, 8N1: exactly 11520 bytes leave the line
+    clock = LockstepClock()
+    with PtyLink(115200, clock) as lk, serial.Serial(lk.slave_path, 115200, timeout=0) as port:
+        lk.write(bytes(20000))
+        released = 0
+        got = 0
+        for ms in range(1, 1001):
+            clock.t_ns = ms * 1_000_000
+            released += lk.pump()
+            got += len(port.read(4096))
+        assert released == 11520
+        got += len(read_all(port, 11520 - got))
+        assert got == 11520
+        # byte 11521 ends at ceil(11521 * 10 / 115200 s) = 1.000086806 s
+        assert lk.next_due_ns() == 1_000_086_806
+
+
+def test_unread_slave_overruns_instead_of_growing() -> None:
+    clock = LockstepClock()
+    with PtyLink(10**6, clock, max_queue=100_000) as lk:
+        for _ in range(3):
+            lk.write(bytes(90_000))
+            clock.t_ns += 10**9
+            lk.pump()
+        assert lk.backlog <= 100_000
+        assert lk.overrun_bytes > 0
+        assert lk.bytes_tx + lk.backlog + lk.overrun_bytes == 270_000
