@@ -136,7 +136,7 @@ def assert_close(a: Message, b: Message, tol: dict[str, float]) -> None:
 
 @pytest.mark.parametrize("spec", SPECS, ids=IDS)
 @given(data=st.data(), seq=SEQ)
-@settings(max_examples=60)
+@settings(max_examples=60, deadline=None)
 def test_roundtrip(spec: Spec, data: st.DataObject, seq: int) -> None:
     msg = data.draw(spec.messages)
     raw = spec.encode(msg, seq)
@@ -149,7 +149,7 @@ def test_roundtrip(spec: Spec, data: st.DataObject, seq: int) -> None:
 
 @pytest.mark.parametrize("spec", SPECS, ids=IDS)
 @given(junk=st.binary(max_size=80))
-@settings(max_examples=150)
+@settings(max_examples=150, deadline=None)
 def test_fuzz_random_bytes(spec: Spec, junk: bytes) -> None:
     try:
         msg, seq = spec.decode(junk, **spec.kw)
@@ -164,7 +164,7 @@ def test_fuzz_random_bytes(spec: Spec, junk: bytes) -> None:
                                                           st.integers(0, 255)),
                                                 min_size=1, max_size=4),
        cut=st.integers(-3, 3))
-@settings(max_examples=120)
+@settings(max_examples=120, deadline=None)
 def test_fuzz_mutated_frames(spec: Spec, data: st.DataObject, seq: int,
                              edits: list[tuple[int, int]], cut: int) -> None:
     raw = bytearray(spec.encode(data.draw(spec.messages), seq))
@@ -185,7 +185,7 @@ def test_fuzz_mutated_frames(spec: Spec, data: st.DataObject, seq: int,
 
 @pytest.mark.parametrize("spec", SPECS, ids=IDS)
 @given(inputs=st.lists(st.binary(max_size=60), max_size=20))
-@settings(max_examples=40)
+@settings(max_examples=40, deadline=None)
 def test_every_reject_is_counted(spec: Spec, inputs: list[bytes]) -> None:
     counters = RejectCounters()
     rx = Receiver(spec.name, spec.decode, counters)

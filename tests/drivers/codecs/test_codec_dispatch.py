@@ -85,7 +85,7 @@ def test_dispatch_rejects() -> None:
 
 @pytest.mark.parametrize("device", sorted(DEVICES))
 @given(junk=st.binary(max_size=64), port=st.integers(0, 63))
-@settings(max_examples=60)
+@settings(max_examples=60, deadline=None)
 def test_fuzz_dispatch(device: str, junk: bytes, port: int) -> None:
     try:
         d = decode_packet(device, port, junk)

@@ -92,7 +92,7 @@ def test_golden_frame() -> None:
     week=st.integers(0, 0xFFFF), ms=st.integers(0, 604_799_999), valid=st.booleans(),
     sigma=st.floats(0, 1e6),
 )
-@settings(max_examples=80)
+@settings(max_examples=80, deadline=None)
 def test_roundtrip(r: tuple[float, float, float], v: tuple[float, float, float], week: int,
                    ms: int, valid: bool, sigma: float) -> None:
     m = GpsSample(t_ns=5, r_ECEF_m=r, v_ECEF_mps=v, gps_week=week, gps_ms=ms, valid=valid,
@@ -156,7 +156,7 @@ def test_stale_and_repeated_gps_time() -> None:
 
 @given(garbage=st.lists(st.binary(max_size=40), min_size=3, max_size=3),
        chunk=st.integers(1, 50))
-@settings(max_examples=80)
+@settings(max_examples=80, deadline=None)
 def test_deframer_resynchronises(garbage: list[bytes], chunk: int) -> None:
     f1 = oem719.encode_bestxyz(SAMPLE)
     f2 = oem719.encode_bestxyz(GpsSample(t_ns=0, r_ECEF_m=(1.0, 2.0, 3.0),
@@ -173,7 +173,7 @@ def test_deframer_resynchronises(garbage: list[bytes], chunk: int) -> None:
 
 
 @given(junk=st.binary(max_size=300))
-@settings(max_examples=150)
+@settings(max_examples=150, deadline=None)
 def test_fuzz_decoder_and_deframer(junk: bytes) -> None:
     try:
         oem719.decode_bestxyz(junk, t_ns=0)

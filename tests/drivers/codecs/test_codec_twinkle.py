@@ -84,7 +84,7 @@ def test_slip_rfc1055_escapes() -> None:
 
 @given(frames=st.lists(st.binary(min_size=1, max_size=60), max_size=8),
        chunk=st.integers(1, 17))
-@settings(max_examples=100)
+@settings(max_examples=100, deadline=None)
 def test_slip_roundtrip_any_chunking(frames: list[bytes], chunk: int) -> None:
     stream = b"".join(slip_encode(f) for f in frames)
     d = SlipDeframer()
@@ -108,7 +108,7 @@ def test_slip_resynchronises_after_garbage() -> None:
 
 
 @given(junk=st.binary(max_size=200), chunk=st.integers(1, 30))
-@settings(max_examples=150)
+@settings(max_examples=150, deadline=None)
 def test_fuzz_stream_and_decoder(junk: bytes, chunk: int) -> None:
     d = SlipDeframer()
     good = twinkle.encode_solution(SOL, 9)

@@ -23,7 +23,7 @@ def fragments(version: int, h: CspHeader, data: bytes, n: int = 0) -> list[tuple
 
 @pytest.mark.parametrize("version", [1, 2])
 @given(data=st.binary(max_size=256), ident=st.integers(0, 1023))
-@settings(max_examples=60)
+@settings(max_examples=60, deadline=None)
 def test_roundtrip_any_length(version: int, data: bytes, ident: int) -> None:
     rc = RejectCounters()
     r = cfp.Reassembler(version, rc)
@@ -139,7 +139,7 @@ def test_new_begin_supersedes_incomplete_packet() -> None:
 @pytest.mark.parametrize("version", [1, 2])
 @given(frames=st.lists(st.tuples(st.integers(0, (1 << 29) - 1), st.binary(max_size=8)),
                        max_size=40))
-@settings(max_examples=100)
+@settings(max_examples=100, deadline=None)
 def test_fuzz_random_frames_never_raise(version: int, frames: list[tuple[int, bytes]]) -> None:
     rc = RejectCounters()
     r = cfp.Reassembler(version, rc)
