@@ -226,7 +226,7 @@ def main() -> None:
     print(f"  env.gravity_only (120x120 + rot)  {t_grav * 1e6:9.1f} us")
     print(f"  aero.force_torque                 {t_aero * 1e6:9.1f} us")
     print(f"  RK4 attitude step, numba core     {t_core * 1e6:9.2f} us")
-    bare = TruthConfig(gravity_dt_s=1e9, env_dt_s=1e9, aero_dt_s=1e9)
+    bare = TruthConfig(gravity_dt_s=1e4, env_dt_s=1e4, aero_dt_s=1e4)
     w, _ = run_truth(env, aero, bare, 600.0)
     print(f"  TruthModel.step, no env refresh   {w / 6000 * 1e6:9.2f} us")
 

@@ -6,12 +6,13 @@ and advances it with the numba RK4 core under zero-order-held actuator commands.
 Environment update scheme (docs/dynamics.md, "Environment update scheme"):
 
 * Central gravity and J2 are evaluated analytically at every RK4 stage.
-* The rest of the field (full EGM2008 minus central minus J2, the "residual") is
-  evaluated with ``env.gravity_only`` every ``gravity_dt_s`` at the *predicted midpoint*
-  of the hold interval and held, which makes the hold second-order accurate.
-* The full environment (density, species, wind, B, Sun, eclipse) is evaluated every
-  ``env_dt_s``, also at the predicted interval midpoint, and held. The relative velocity
-  and the body-frame field are recomputed from the state at every stage.
+* The rest of the field (full EGM2008 minus central minus J2, the "residual") is sampled
+  with ``env.gravity_only`` every ``gravity_dt_s`` at the position predicted for the
+  end of the interval (second-order Taylor from the current state) and interpolated
+  linearly in time in between; each attitude step uses the value at its midpoint.
+* The full environment (density, wind, B, Sun, eclipse) is sampled the same way every
+  ``env_dt_s`` and interpolated linearly (the density in its logarithm). The relative
+  velocity and the body-frame field are recomputed from the state at every RK4 stage.
 * Aerodynamic force and torque (body axes) are evaluated through the aero model every
   ``aero_dt_s`` (0: every attitude step) and held in body axes.
 * ``gravity_every_stage=True`` is the reference mode: the full field at every RK4 stage
@@ -50,10 +51,14 @@ _RPM = 60.0 / (2.0 * math.pi)
 
 @dataclass(frozen=True, slots=True)
 class TruthConfig:
-    """Rates of the environment update scheme (all > 0 except ``aero_dt_s`` >= 0) [s]."""
+    """Sampling intervals of the environment update scheme [s].
+
+    ``gravity_dt_s`` and ``env_dt_s`` in (0, 60]; ``aero_dt_s`` >= 0 (0: every step).
+    Defaults: gravity residual every 1 s, environment every 10 s, aero every 1 s.
+    """
 
     gravity_dt_s: float = 1.0
-    env_dt_s: float = 1.0
+    env_dt_s: float = 10.0
     aero_dt_s: float = 1.0
     corotating: bool = True
     gravity_every_stage: bool = False
@@ -61,8 +66,10 @@ class TruthConfig:
     def __post_init__(self) -> None:
         for name in ("gravity_dt_s", "env_dt_s"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and v > 0.0 and math.isfinite(v)):
-                raise ValueError(f"{name}: must be a finite number > 0, got {v!r}")
+            if not (isinstance(v, (int, float)) and 0.0 < v <= 60.0):
+                # the samples sit at states predicted by a Taylor step; its error grows
+                # as Δ³ (0.4 km at 60 s), so longer intervals are refused
+                raise ValueError(f"{name}: must lie in (0, 60] s, got {v!r}")
         if not (self.aero_dt_s >= 0.0 and math.isfinite(self.aero_dt_s)):
             raise ValueError(f"aero_dt_s: must be >= 0, got {self.aero_dt_s!r}")
 
@@ -136,15 +143,17 @@ class TruthOutput:
 
 
 @dataclass
-class _Held:
-    """Environment values held over their update intervals."""
+class _Interp:
+    """Two samples of a time-interpolated quantity (times in ns)."""
 
-    sample: Any = None
-    env_next_ns: int = -1
-    grav_next_ns: int = -1
-    aero_next_ns: int = -1
-    n_m3: FloatArray = field(default_factory=lambda: np.zeros(8))
-    species_mass_kg: FloatArray = field(default_factory=lambda: np.ones(8))
+    t_a: int = -1
+    t_b: int = -1
+    a: FloatArray = field(default_factory=lambda: np.zeros(rb.N_E))
+    b: FloatArray = field(default_factory=lambda: np.zeros(rb.N_E))
+
+    def frac(self, t_ns: float) -> float:
+        """Fraction of the interval at ``t_ns``."""
+        return (t_ns - self.t_a) / (self.t_b - self.t_a)
 
 
 class TruthModel:
@@ -186,7 +195,12 @@ class TruthModel:
         if not isinstance(t0_ns, int):
             raise TypeError(f"t0_ns: expected an int of nanoseconds, got {type(t0_ns).__name__}")
         self._t_ns = t0_ns
-        self._held = _Held()
+        self._grav = _Interp(a=np.zeros(3), b=np.zeros(3))
+        self._envi = _Interp()
+        self._n_m3 = np.zeros(8)
+        self._species_mass_kg = np.ones(8)
+        self._aero_next_ns = -1
+        self._last_sample: Any = None
         self._commands: ActuatorCommands | None = None
         self._mode = np.zeros(4)
         self._torque_cmd = np.zeros(4)
@@ -195,6 +209,7 @@ class TruthModel:
         self._thruster_on = False
         self._thrust_state_dirty = True
         self._u_e_mps = 0.0
+        self._n_next = np.zeros(8)
         self._grav_ns = round(self.config.gravity_dt_s * 1e9)
         self._env_ns = round(self.config.env_dt_s * 1e9)
         self._aero_ns = round(self.config.aero_dt_s * 1e9)
@@ -218,7 +233,8 @@ class TruthModel:
         self._x = rb.check_state(x).copy()
         if t_ns is not None:
             self._t_ns = int(t_ns)
-        self._held.env_next_ns = self._held.grav_next_ns = self._held.aero_next_ns = -1
+        self._grav.t_b = self._envi.t_b = -1
+        self._aero_next_ns = -1
 
     # ------------------------------------------------------------------ commands
     def set_commands(self, commands: ActuatorCommands) -> None:
@@ -245,31 +261,61 @@ class TruthModel:
 
     # ------------------------------------------------------------------ environment
     def _predict(self, h_s: float) -> tuple[FloatArray, FloatArray]:
+        """State ``h_s`` ahead by a second-order Taylor step in the central + J2 field."""
         x = self._x
         assert x is not None
         a = rb.accel_central_j2(x[0:3], self._p[rb.P_MU], self._p[rb.P_J2], self._p[rb.P_RE])
         return x[0:3] + x[3:6] * h_s + 0.5 * a * h_s * h_s, x[3:6] + a * h_s
 
-    def _update_gravity(self) -> None:
-        h = 0.5 * self.config.gravity_dt_s
-        r_mid, _ = self._predict(h)
-        a = np.asarray(self.env.gravity_only(self._t_ns + self._grav_ns // 2, r_mid))
-        self._u[rb.U_ARES : rb.U_ARES + 3] = a - rb.accel_central_j2(
-            r_mid, self._p[rb.P_MU], self._p[rb.P_J2], self._p[rb.P_RE])
-        self._held.grav_next_ns = self._t_ns + self._grav_ns
+    def _residual(self, t_ns: int, r_ECI_m: FloatArray) -> FloatArray:
+        """Full gravity minus central and J2 [m/s²]."""
+        a = np.asarray(self.env.gravity_only(t_ns, r_ECI_m), dtype=float)
+        return np.asarray(a - rb.accel_central_j2(
+            r_ECI_m, self._p[rb.P_MU], self._p[rb.P_J2], self._p[rb.P_RE]))
 
-    def _update_env(self) -> None:
-        h = 0.5 * self.config.env_dt_s
-        r_mid, v_mid = self._predict(h)
-        s: EnvSampleLike = self.env.evaluate(self._t_ns + self._env_ns // 2, r_mid, v_mid)
-        held = self._held
-        held.sample = s
-        held.n_m3 = np.nan_to_num(np.asarray(s.n_m3, dtype=float), nan=0.0)
-        held.species_mass_kg = np.asarray(s.species_mass_kg, dtype=float)
-        self._u[rb.U_RHO] = float(held.n_m3 @ held.species_mass_kg)  # Σ n_s m_s (38), (51)
-        self._u[rb.U_WIND : rb.U_WIND + 3] = s.wind_ECI_mps
-        self._u[rb.U_B : rb.U_B + 3] = s.B_ECI_T
-        held.env_next_ns = self._t_ns + self._env_ns
+    def _advance_gravity(self) -> None:
+        g, t, x = self._grav, self._t_ns, self._x
+        assert x is not None
+        if t == g.t_b:
+            g.a = g.b
+        else:  # first sample, or the step jumped over the sample time: evaluate here
+            g.a = self._residual(t, x[0:3])
+        g.t_a = t
+        g.t_b = t + self._grav_ns
+        r_b, _ = self._predict(self._grav_ns * 1e-9)
+        g.b = self._residual(g.t_b, r_b)
+
+    def _env_vector(self, s: EnvSampleLike) -> FloatArray:
+        E = np.empty(rb.N_E)
+        n = np.nan_to_num(np.asarray(s.n_m3, dtype=float), nan=0.0)
+        m = np.asarray(s.species_mass_kg, dtype=float)
+        E[rb.E_B : rb.E_B + 3] = s.B_ECI_T
+        E[rb.E_RHO] = float(n @ m)  # Σ n_s m_s (38), (51)
+        E[rb.E_WIND : rb.E_WIND + 3] = s.wind_ECI_mps
+        E[rb.E_SUN : rb.E_SUN + 3] = s.r_sun_ECI_m
+        E[rb.E_ECL] = min(max(float(s.eclipse_factor), 0.0), 1.0)
+        return E
+
+    def _advance_env(self) -> None:
+        e, t, x = self._envi, self._t_ns, self._x
+        assert x is not None
+        if t == e.t_b:
+            e.a = e.b
+            n_a = self._n_next
+        else:
+            s = self.env.evaluate(t, x[0:3], x[3:6])
+            e.a = self._env_vector(s)
+            n_a = np.nan_to_num(np.asarray(s.n_m3, dtype=float), nan=0.0)
+        e.t_a = t
+        e.t_b = t + self._env_ns
+        r_b, v_b = self._predict(self._env_ns * 1e-9)
+        s = self.env.evaluate(e.t_b, r_b, v_b)
+        self._last_sample = s
+        e.b = self._env_vector(s)
+        self._n_next = np.nan_to_num(np.asarray(s.n_m3, dtype=float), nan=0.0)
+        # composition for the exhaust velocity (53): mean over the interval
+        self._n_m3 = 0.5 * (n_a + self._n_next)
+        self._species_mass_kg = np.asarray(s.species_mass_kg, dtype=float)
         self._thrust_state_dirty = True
 
     def _update_thrust_coef(self) -> None:
@@ -277,7 +323,7 @@ class TruthModel:
         self._u_e_mps = 0.0
         if self._thruster_on:
             n_thr, m_thr = abep.thruster_composition(
-                self._held.n_m3, self._held.species_mass_kg, P.dissociation)
+                self._n_m3, self._species_mass_kg, P.dissociation)
             # (53)
             self._u_e_mps = abep.exhaust_velocity_mps(n_thr, m_thr, self._voltage_V, P.gamma)
         self._u[rb.U_THRCOEF] = P.eta_c * P.A_itk_m2 * self._u_e_mps  # (51)-(54)
@@ -290,21 +336,24 @@ class TruthModel:
                                         np.asarray(self.params.dr_cog_B_m))
         self._u[rb.U_FAERO : rb.U_FAERO + 3] = F
         self._u[rb.U_TAUAERO : rb.U_TAUAERO + 3] = tau
-        self._held.aero_next_ns = self._t_ns + self._aero_ns
+        self._aero_next_ns = self._t_ns + self._aero_ns
 
-    def _refresh(self) -> None:
-        held = self._held
+    def _refresh(self, t_eval_ns: float) -> tuple[float, float]:
+        """Advance the samples if due; set the inputs at ``t_eval_ns``; return fractions."""
         t = self._t_ns
-        if t >= held.env_next_ns:
-            self._update_env()
-        if self.config.gravity_every_stage:
-            held.grav_next_ns = t + 1
-        elif t >= held.grav_next_ns:
-            self._update_gravity()
+        if t >= self._envi.t_b:
+            self._advance_env()
+        if t >= self._grav.t_b and not self.config.gravity_every_stage:
+            self._advance_gravity()
         if self._thrust_state_dirty:
             self._update_thrust_coef()
-        if t >= held.aero_next_ns:
+        g, e = self._grav, self._envi
+        fg = g.frac(t_eval_ns) if g.t_b > g.t_a else 0.0
+        fe = e.frac(t_eval_ns)
+        if t >= self._aero_next_ns:
+            rb.interp_inputs_core(self._u, fg, g.a, g.b, fe, e.a, e.b)
             self._update_aero()
+        return fg, fe
 
     # ------------------------------------------------------------------ step
     def step(self, dt_s: float, commands: ActuatorCommands | None = None) -> None:
@@ -315,17 +364,22 @@ class TruthModel:
             raise ValueError(f"dt_s: must be > 0, got {dt_s!r}")
         if commands is not None:
             self.set_commands(commands)
-        self._refresh()
-        P = self.params
-        u = self._u
-        u[rb.U_HDOT : rb.U_HDOT + 4] = wheel_motor_torques_core(
-            self._x[13:17], self._mode, self._torque_cmd, self._speed_cmd, dt_s,
-            P.wheel_torque_max_Nm, self._p[rb.P_HMAX], P.I_RW_kgm2, P.wheel_speed_loop_time_s)
+        dt_ns = round(dt_s * 1e9)
+        fg, fe = self._refresh(self._t_ns + 0.5 * dt_ns)
+        g, e = self._grav, self._envi
         if self.config.gravity_every_stage:
+            rb.interp_inputs_core(self._u, 0.0, g.a, g.b, fe, e.a, e.b)
+            P = self.params
+            self._u[rb.U_HDOT : rb.U_HDOT + 4] = wheel_motor_torques_core(
+                self._x[13:17], self._mode, self._torque_cmd, self._speed_cmd, dt_s,
+                P.wheel_torque_max_Nm, self._p[rb.P_HMAX], P.I_RW_kgm2,
+                P.wheel_speed_loop_time_s)
             self._x = self._step_full_gravity(dt_s)
         else:
-            self._x = rb.rk4_step_core(self._x, u, self._p, dt_s)
-        self._t_ns += round(dt_s * 1e9)
+            self._x = rb.truth_step_core(self._x, self._u, self._p, self._mode,
+                                         self._torque_cmd, self._speed_cmd, dt_s, fg, g.a,
+                                         g.b, fe, e.a, e.b)
+        self._t_ns += dt_ns
 
     def _step_full_gravity(self, dt_s: float) -> FloatArray:
         """Reference RK4 step with the full field from ``env.gravity_only`` at each stage."""
@@ -349,20 +403,22 @@ class TruthModel:
 
     # ------------------------------------------------------------------ output
     def output(self) -> TruthOutput:
-        """Snapshot at the current time (environment values as currently held)."""
+        """Snapshot at the current time (environment interpolated to it)."""
         if self._x is None:
             raise RuntimeError("TruthModel: no state set (pass x0 or call set_state)")
-        if self._held.sample is None or self._thrust_state_dirty:
-            self._refresh()
-        x, u, p, P = self._x, self._u, self._p, self.params
-        s = self._held.sample
+        fg, fe = self._refresh(self._t_ns)
+        x, p, P = self._x, self._p, self.params
+        u = self._u.copy()
+        g, e = self._grav, self._envi
+        rb.interp_inputs_core(u, fg, g.a, g.b, fe, e.a, e.b)
+        E = e.a + fe * (e.b - e.a)
         tq = rb.torques_B(x, u, p)
         C = rb.dcm_from_quat(x[6:10])
         T_B = rb.thrust_B(x, u, p)
         u_B = rb.relative_velocity_B(x, u, p)
         mdot_thr = float(T_B[0] / self._u_e_mps) if self._u_e_mps > 0.0 else 0.0
-        r_sun = np.asarray(s.r_sun_ECI_m, dtype=float)
-        ecl = float(s.eclipse_factor)
+        r_sun = E[rb.E_SUN : rb.E_SUN + 3]
+        ecl = float(E[rb.E_ECL])
         return TruthOutput(
             t_ns=self._t_ns,
             r_ECI_m=x[0:3].copy(),
@@ -376,7 +432,7 @@ class TruthModel:
             B_B_T=C @ u[rb.U_B : rb.U_B + 3],
             r_sun_ECI_m=r_sun,
             eclipse_factor=ecl,
-            P_SA_W=solar_array_power_W(x[6:10], x[0:3], r_sun, min(max(ecl, 0.0), 1.0), P),
+            P_SA_W=solar_array_power_W(x[6:10], x[0:3], r_sun, ecl, P),
             thrust_B_N=T_B,
             abep_power_W=mdot_thr * self._u_e_mps**2 / (2.0 * P.eta_T),  # (56)
             mdot_thr_kgps=mdot_thr,

@@ -28,6 +28,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from sim_server.dynamics.actuators import wheel_motor_torques_core
 from sim_server.params import SpacecraftParams
 
 FloatArray = NDArray[np.float64]
@@ -432,3 +433,50 @@ def rotational_energy_J(x: FloatArray, params: SpacecraftParams) -> float:
     """Kinetic energy of the body rotation ½ ωᵀ I ω [J] (wheels excluded)."""
     w = x[10:13]
     return float(0.5 * w @ params.inertia @ w)
+
+
+# ----------------------------------------------------------------------------- fused tick
+
+# layout of the interpolated environment vector E (see sim_server.truth)
+E_B = 0  # 3, magnetic field [T], ECI
+E_RHO = 3  # Σ n_s m_s [kg/m³]
+E_WIND = 4  # 3, wind [m/s], ECI
+E_SUN = 7  # 3, Earth -> Sun [m], ECI
+E_ECL = 10  # eclipse factor
+N_E = 11
+
+
+@njit(cache=True)
+def interp_inputs_core(
+    u: FloatArray, fg: float, Ga: FloatArray, Gb: FloatArray, fe: float, Ea: FloatArray,
+    Eb: FloatArray,
+) -> None:
+    """Write the interpolated gravity residual, field, density and wind into ``u``.
+
+    Linear in time between two samples (fractions ``fg``, ``fe`` of the intervals); the
+    density is interpolated in its logarithm when both samples are positive.
+    """
+    for i in range(3):
+        u[U_ARES + i] = Ga[i] + fg * (Gb[i] - Ga[i])
+        u[U_B + i] = Ea[E_B + i] + fe * (Eb[E_B + i] - Ea[E_B + i])
+        u[U_WIND + i] = Ea[E_WIND + i] + fe * (Eb[E_WIND + i] - Ea[E_WIND + i])
+    ra, rb_ = Ea[E_RHO], Eb[E_RHO]
+    if ra > 0.0 and rb_ > 0.0:
+        u[U_RHO] = ra * math.exp(fe * math.log(rb_ / ra))
+    else:
+        u[U_RHO] = ra + fe * (rb_ - ra)
+
+
+@njit(cache=True)
+def truth_step_core(
+    x: FloatArray, u: FloatArray, p: FloatArray, mode: FloatArray, torque_cmd: FloatArray,
+    speed_cmd: FloatArray, dt: float, fg: float, Ga: FloatArray, Gb: FloatArray, fe: float,
+    Ea: FloatArray, Eb: FloatArray,
+) -> FloatArray:
+    """One hardware-in-the-loop tick: interpolate inputs, saturate wheels (45)-(46), RK4."""
+    interp_inputs_core(u, fg, Ga, Gb, fe, Ea, Eb)
+    hdot = wheel_motor_torques_core(x[13:17], mode, torque_cmd, speed_cmd, dt, p[P_TAUMAX],
+                                    p[P_HMAX], p[P_IRW], p[P_SPEEDLOOP])
+    for i in range(4):
+        u[U_HDOT + i] = hdot[i]
+    return rk4_step_core(x, u, p, dt)

@@ -90,15 +90,15 @@ def test_accel_central_j2_is_gradient_of_potential() -> None:
     assert np.allclose(zonal_accel(r, 0.0), g, rtol=1e-8, atol=0)
 
 
-def test_gravity_hold_error_is_second_order_and_small() -> None:
-    """Held midpoint residual vs the full field at every RK4 stage, over 20 min."""
+def test_gravity_interpolation_error_is_second_order_and_small() -> None:
+    """Interpolated residual vs the full field at every RK4 stage, over 20 min."""
     params = SpacecraftParams()
     x0 = _circular_state(inc_deg=60.0)
     ref = TruthModel(params, ZonalEnv(j3=J3 * 200), x0=x0,
-                     config=TruthConfig(gravity_every_stage=True, env_dt_s=1e3))
+                     config=TruthConfig(gravity_every_stage=True, env_dt_s=60.0))
     errs = []
     models = [TruthModel(params, ZonalEnv(j3=J3 * 200), x0=x0,
-                         config=TruthConfig(gravity_dt_s=g, env_dt_s=1e3))
+                         config=TruthConfig(gravity_dt_s=g, env_dt_s=60.0))
               for g in (20.0, 10.0)]
     for _ in range(1200):
         ref.step(1.0)
@@ -212,6 +212,8 @@ def test_bad_commands_and_config_raise() -> None:
         ActuatorCommands(dipole_B_Am2=(1.0, 2.0))  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="env_dt_s"):
         TruthConfig(env_dt_s=0.0)
+    with pytest.raises(ValueError, match="gravity_dt_s"):
+        TruthConfig(gravity_dt_s=120.0)
     tm = TruthModel(SpacecraftParams(), ZonalEnv(), x0=_circular_state())
     with pytest.raises(ValueError, match="dt_s"):
         tm.step(-0.1)
@@ -237,3 +239,28 @@ def test_real_environment_and_aero_table_wired() -> None:
     assert np.linalg.norm(out.r_sun_ECI_m) == pytest.approx(1.496e11, rel=0.02)
     with pytest.raises(ValueError, match="corotating"):
         TruthModel(SpacecraftParams(), tm.env, x0=x0, config=TruthConfig(corotating=False))
+
+
+class RampEnv(ZonalEnv):
+    """B linear and density exponential in time: the interpolation reproduces both."""
+
+    def evaluate(self, t_ns: int, r: np.ndarray, v: np.ndarray) -> Sample:
+        s = super().evaluate(t_ns, r, v)
+        t = t_ns * 1e-9
+        s.B_ECI_T = np.array([2e-5, -1e-5, 3e-5]) + np.array([1e-8, 2e-8, -3e-8]) * t
+        s.n_m3 = np.array([1e15 * math.exp(-t / 300.0), 0, 0, 0, 0, 0, 0, 0])
+        return s
+
+
+def test_environment_interpolation_exact_for_linear_field_and_exponential_density() -> None:
+    tm = TruthModel(SpacecraftParams(), RampEnv(), x0=_circular_state(),
+                    config=TruthConfig(env_dt_s=10.0))
+    for k in range(57):
+        tm.step(0.1)
+        if k % 7 == 0:
+            out = tm.output()
+            t = out.t_ns * 1e-9
+            B_ref = np.array([2e-5, -1e-5, 3e-5]) + np.array([1e-8, 2e-8, -3e-8]) * t
+            assert np.allclose(out.B_ECI_T, B_ref, rtol=1e-12, atol=0)
+            assert out.rho_kgm3 == pytest.approx(1e15 * MASSES[0] * math.exp(-t / 300.0),
+                                                 rel=1e-12)
