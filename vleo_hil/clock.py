@@ -174,6 +174,10 @@ class LockstepError(RuntimeError):
     """The lockstep partner went silent or broke the protocol."""
 
 
+class StopRequested(Exception):  # noqa: N818 - a request, not an error
+    """The process was asked to stop while waiting on its lockstep partner."""
+
+
 class LockstepClock:
     """The flight software's clock in lockstep with the simulator.
 

@@ -1,0 +1,251 @@
+"""The simulator process: truth model + emulated devices on the harness's buses.
+
+One loop, one tick per ``run.step_s`` of the harness:
+
+1. serve: every emulated device answers the requests received before this
+   tick with a sample of the truth at this tick (and streaming devices log);
+2. tick: announce the time to the flight software; in lockstep, block until
+   it has finished its cycle and every frame it sent has arrived;
+3. handle: apply the commands of that cycle (zero-order hold over the step)
+   and queue the new requests;
+4. step the truth model to the next tick.
+
+In real time the clock paces step 2 instead of the FSW's ack.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from drivers.errors import RejectCounters
+from drivers.links import Link, open_links
+from sim_server.devices import EMULATORS, DeviceEmulator, WheelEmulator
+from sim_server.params import SpacecraftParams
+from sim_server.truth import ActuatorCommands, TruthConfig, TruthModel, TruthOutput
+from vleo_hil.clock import NS_PER_S, RealTimeClock, StopRequested, WallTimer
+from vleo_hil.gnc.orbit import OrbitalElements, state_from_elements
+from vleo_hil.harness import Harness
+from vleo_hil.lockstep import LeaderTransport, make_leader
+from vleo_hil.messages import SimStatus, TruthState, WheelMode, encode
+from vleo_hil.zenoh_session import ZenohSettings, shared_session
+
+TRUTH_KEY = "vleo/sim/truth/state"
+STATUS_KEY = "vleo/sim/status"
+DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True, slots=True)
+class SimOptions:
+    """How the simulator runs.
+
+    :param lockstep: wait for the FSW every tick (else pace to the wall clock).
+    :param speed: real-time factor when not in lockstep.
+    :param duration_s: simulated seconds to run (None: until stopped).
+    :param fidelity: ``"full"`` (EGM2008 120x120, NRLMSISE-00, IGRF, DE421) or
+        ``"fast"`` (J2, analytic Sun; for quick runs and CI).
+    """
+
+    lockstep: bool = True
+    speed: float = 1.0
+    duration_s: float | None = None
+    fidelity: str = "full"
+    status_period_s: float = 0.5
+    fsw_timeout_s: float = 30.0
+
+
+@dataclass
+class SimSummary:
+    sim_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    ticks: int = 0
+    overruns: int = 0
+    frames_tx: dict[str, int] = field(default_factory=dict)
+    frames_rx: dict[str, int] = field(default_factory=dict)
+    served: dict[str, int] = field(default_factory=dict)
+    rejected: dict[str, int] = field(default_factory=dict)
+    jitter: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else math.inf
+
+
+def reference_initial_state(params: SpacecraftParams) -> np.ndarray:
+    """MODEL.md section 9: dawn-dusk SSO, a = 6621 km, i = 96.5°, RAAN 296.4°, e = 0,
+    ν = 0; body aligned with ECI, at rest, wheels at 0 rpm (scenario S1)."""
+    el = OrbitalElements(a_m=6_621_000.0, e=0.0, i_rad=96.5 * DEG, raan_rad=296.4 * DEG,
+                         argp_rad=0.0, nu_rad=0.0, arglat_rad=0.0)
+    r, v = state_from_elements(el)
+    x = np.zeros(17)
+    x[0:3], x[3:6] = r, v
+    x[6] = 1.0
+    return x
+
+
+def make_environment(harness: Harness, fidelity: str, duration_s: float | None) -> Any:
+    """The environment model of the given fidelity."""
+    from sim_server.environment import Environment, EnvironmentConfig
+
+    if fidelity == "full":
+        cfg = EnvironmentConfig(epoch_utc=harness.epoch_utc, duration_s=duration_s or 0.0)
+    elif fidelity == "fast":
+        cfg = EnvironmentConfig(epoch_utc=harness.epoch_utc, duration_s=duration_s or 0.0,
+                                gravity_kind="j2", sun_model="analytic")
+    else:
+        raise ValueError(f"unknown fidelity {fidelity!r} (full or fast)")
+    return Environment(cfg)
+
+
+class Simulator:
+    """The simulator's state between ticks (see module docstring)."""
+
+    def __init__(self, harness: Harness, settings: ZenohSettings, options: SimOptions,
+                 params: SpacecraftParams | None = None,
+                 stop: threading.Event | None = None) -> None:
+        self.harness = harness
+        self.stop = stop or threading.Event()
+        self.options = options
+        self.params = params or SpacecraftParams()
+        self.rejects = RejectCounters()
+        self.session = shared_session(settings)
+        self.links: dict[str, Link] = open_links(harness, "device", settings, self.rejects)
+        seeds = np.random.SeedSequence(harness.seed)
+        self.emulators: list[DeviceEmulator] = []
+        kinds_seen: dict[str, int] = {}
+        for dev, child in zip(harness.devices.values(), seeds.spawn(len(harness.devices)),
+                              strict=True):
+            if dev.kind not in EMULATORS:
+                raise ValueError(f"device {dev.name}: no emulator for kind {dev.kind!r} yet "
+                                 f"(have: {', '.join(sorted(EMULATORS))})")
+            kinds_seen[dev.kind] = kinds_seen.get(dev.kind, 0) + 1
+            port = self.links[dev.bus].port(dev)
+            self.emulators.append(EMULATORS[dev.kind](
+                port, self.rejects, kinds_seen[dev.kind], np.random.default_rng(child),
+                harness.epoch_utc))
+        self.wheels = [e for e in self.emulators if isinstance(e, WheelEmulator)]
+        env = make_environment(harness, options.fidelity, options.duration_s)
+        cfg = TruthConfig()
+        self.truth = TruthModel(self.params, env, x0=reference_initial_state(self.params),
+                                config=cfg)
+        self._truth_pub = self.session.declare_publisher(TRUTH_KEY)
+        self._status_pub = self.session.declare_publisher(STATUS_KEY)
+        self.step_ns = harness.step_ns
+        self.leader = None
+        self._leader_tr: LeaderTransport | None = None
+        if options.lockstep:
+            self.leader, self._leader_tr = make_leader(self.session, self._rx_barrier,
+                                                       options.fsw_timeout_s, self.stop)
+
+    def _rx_barrier(self, counts: dict[str, int]) -> None:
+        for name, n in counts.items():
+            link = self.links.get(name)
+            if link is not None:
+                link.wait_rx(n, self.truth.t_ns, self.options.fsw_timeout_s)
+
+    def _tx_counts(self) -> dict[str, int]:
+        return {n: link.tx_count for n, link in self.links.items()}
+
+    def _apply_commands(self) -> None:
+        modes, torques, speeds = [0, 0, 0, 0], [0.0] * 4, [0.0] * 4
+        for w in self.wheels[:4]:
+            i = w.index - 1
+            modes[i] = int(w.command.mode)
+            torques[i] = w.command.torque_Nm if w.command.mode == WheelMode.TORQUE else 0.0
+            speeds[i] = w.command.speed_rpm if w.command.mode == WheelMode.SPEED else 0.0
+        self.truth.set_commands(ActuatorCommands(
+            wheel_mode=(modes[0], modes[1], modes[2], modes[3]),
+            wheel_torque_Nm=(torques[0], torques[1], torques[2], torques[3]),
+            wheel_speed_rpm=(speeds[0], speeds[1], speeds[2], speeds[3])))
+
+    def _publish_truth(self, out: TruthOutput) -> None:
+        def t3(a: np.ndarray) -> tuple[float, float, float]:
+            return (float(a[0]), float(a[1]), float(a[2]))
+
+        q = out.q_ECI2B
+        msg = TruthState(t_ns=out.t_ns, r_ECI_m=t3(out.r_ECI_m), v_ECI_mps=t3(out.v_ECI_mps),
+                         q_ECI2B=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
+                         omega_BN_B_radps=t3(out.omega_BN_B_radps),
+                         wheel_speed_rpm=tuple(float(w) for w in out.wheel_speed_rpm))
+        self._truth_pub.put(encode(msg))
+
+    def summary(self, wall: WallTimer, clock: RealTimeClock | None) -> SimSummary:
+        s = SimSummary(sim_time_s=self.truth.t_ns / NS_PER_S, wall_time_s=wall.elapsed_s())
+        s.frames_tx = self._tx_counts()
+        s.frames_rx = {n: link.rx_count for n, link in self.links.items()}
+        s.served = {e.name: e.frames_served for e in self.emulators}
+        s.rejected = dict(self.rejects.as_pairs())
+        if clock is not None:
+            s.overruns = clock.stats.overruns
+            s.jitter = clock.stats.summary()
+        return s
+
+    def status(self, wall: WallTimer, clock: RealTimeClock | None) -> SimStatus:
+        s = self.summary(wall, clock)
+        rtf = s.real_time_factor
+        return SimStatus(t_ns=self.truth.t_ns, sim_time_s=s.sim_time_s,
+                         wall_time_s=s.wall_time_s,
+                         real_time_factor=rtf if math.isfinite(rtf) else 0.0,
+                         overruns=s.overruns, frames_tx=tuple(sorted(s.frames_tx.items())),
+                         frames_rx=tuple(sorted(s.frames_rx.items())),
+                         rejected=tuple(sorted(s.rejected.items())))
+
+    def run(self, on_status: Callable[[SimStatus], None] | None = None) -> SimSummary:
+        """Run until ``duration_s``, ``stop`` or a lost FSW (:class:`LockstepError`)."""
+        stop = self.stop
+        opts = self.options
+        end_ns = None if opts.duration_s is None else round(opts.duration_s * NS_PER_S)
+        clock: RealTimeClock | None = None
+        if self.leader is not None and self._leader_tr is not None:
+            while not self._leader_tr.wait_hello(0.5):
+                if stop.is_set():
+                    return self.summary(WallTimer(), None)
+        else:
+            clock = RealTimeClock(speed=opts.speed, stop=stop)
+        wall = WallTimer()
+        status_timer = WallTimer()
+        t_ns = 0
+        while True:
+            out = self.truth.output()
+            for em in self.emulators:
+                em.serve(out)
+            self._publish_truth(out)
+            final = (end_ns is not None and t_ns >= end_ns) or stop.is_set()
+            if self.leader is not None:
+                try:
+                    self.leader.tick(t_ns, self._tx_counts(), final)
+                except StopRequested:
+                    self.leader.tick(t_ns, self._tx_counts(), True)  # tell the FSW: run over
+                    break
+            elif clock is not None:
+                if not clock.sleep_until(t_ns):
+                    final = True
+                for link in self.links.values():
+                    link.pump(t_ns)
+            if final:
+                break
+            for em in self.emulators:
+                em.handle(t_ns)
+            self._apply_commands()
+            self.truth.step(self.step_ns / NS_PER_S)
+            t_ns = self.truth.t_ns
+            if status_timer.elapsed_s() >= opts.status_period_s:
+                status_timer.restart()
+                st = self.status(wall, clock)
+                self._status_pub.put(encode(st))
+                if on_status is not None:
+                    on_status(st)
+        summary = self.summary(wall, clock)
+        self._status_pub.put(encode(self.status(wall, clock)))
+        return summary
+
+    def close(self) -> None:
+        for link in self.links.values():
+            link.close()
+        if self._leader_tr is not None:
+            self._leader_tr.close()

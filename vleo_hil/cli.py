@@ -1,0 +1,252 @@
+"""The ``vleo-hil`` command line.
+
+    vleo-hil up [--lockstep | --realtime [--speed X]] [--duration S] [--harness FILE]
+    vleo-hil sim | fsw | ground [...]      each process alone (the FSW on an OBC)
+    vleo-hil harness check FILE             validate a harness file
+    vleo-hil aero build | plot              aerodynamic tables
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+
+from vleo_hil.harness import Harness, HarnessError, load_harness
+from vleo_hil.zenoh_session import ZenohSettings
+
+
+def _timing(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
+                   help="simulator waits for the flight software every tick (default)")
+    g.add_argument("--realtime", dest="lockstep", action="store_false",
+                   help="pace to the wall clock (see --speed)")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="real-time factor with --realtime (default 1.0)")
+
+
+def _common(p: argparse.ArgumentParser, zenoh_listen: bool = False) -> None:
+    p.add_argument("--harness", metavar="FILE", help="harness TOML (default: the packaged one)")
+    p.add_argument("--zenoh-connect", metavar="ENDPOINT",
+                   help="Zenoh router to join (default: the harness's zenoh.endpoint)")
+    if zenoh_listen:
+        p.add_argument("--zenoh-listen", metavar="ENDPOINT",
+                       help="listen as the run's Zenoh router (to run alone)")
+
+
+def _ports(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mavlink-port", type=int, help="ground MAVLink UDP port on 127.0.0.1")
+    p.add_argument("--command-port", type=int, help="FSW command UDP port on 127.0.0.1")
+    p.add_argument("--key-file", type=Path, default=Path("secrets") / "link.key",
+                   help="MAVLink signing key (created by the ground if missing)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="vleo-hil", description=(
+        "Hardware-in-the-loop testbed of a 6U air-breathing VLEO CubeSat."))
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    up = sub.add_parser("up", help="start simulator + flight software + ground")
+    _timing(up)
+    up.add_argument("--harness", metavar="FILE", help="harness TOML (default: packaged)")
+    up.add_argument("--duration", type=float, metavar="S",
+                    help="simulated seconds to run (default: until Ctrl-C)")
+    up.add_argument("--fidelity", choices=("full", "fast"), default="full",
+                    help="truth environment: full (EGM2008 120x120, MSIS, IGRF, DE421) "
+                         "or fast (J2, analytic Sun)")
+    up.add_argument("--run-dir", type=Path, default=Path("runs") / "latest",
+                    help="where the run's archive, command log and summary go")
+    up.add_argument("--no-console", action="store_true", help="no web console")
+    up.add_argument("--http-port", type=int, default=None,
+                    help="console port on 127.0.0.1 (default: a free one)")
+    up.add_argument("--quiet", action="store_true", help="only the summary")
+
+    sim = sub.add_parser("sim", help="run the simulator alone")
+    _timing(sim)
+    _common(sim, zenoh_listen=True)
+    sim.add_argument("--duration", type=float, metavar="S")
+    sim.add_argument("--fidelity", choices=("full", "fast"), default="full")
+    sim.add_argument("--fsw-timeout", type=float, default=30.0,
+                     help="seconds to wait for the FSW's cycle before giving up")
+
+    fsw = sub.add_parser("fsw", help="run the flight software alone (as on an OBC)")
+    _timing(fsw)
+    _common(fsw)
+    _ports(fsw)
+    fsw.add_argument("--duration", type=float, metavar="S")
+    fsw.add_argument("--record", type=Path, help="write every actuator command to FILE")
+    fsw.add_argument("--no-ground", action="store_true", help="no MAVLink link")
+
+    gnd = sub.add_parser("ground", help="run the ground station alone")
+    _common(gnd)
+    _ports(gnd)
+    gnd.add_argument("--http-port", type=int, help="console port on 127.0.0.1 (0 = free)")
+    gnd.add_argument("--archive", default="sqlite:///runs/ground.sqlite",
+                     help="archive URL: sqlite:///PATH or postgresql://...")
+    gnd.add_argument("--no-console", action="store_true")
+    gnd.add_argument("--replay", metavar="URL", help="replay an archived run")
+
+    har = sub.add_parser("harness", help="harness files")
+    hsub = har.add_subparsers(dest="harness_command", required=True)
+    chk = hsub.add_parser("check", help="validate a harness file")
+    chk.add_argument("file", nargs="?", help="harness TOML (default: the packaged one)")
+
+    try:
+        from sim_server.aero.cli import add_commands
+
+        aero = sub.add_parser("aero", help="aerodynamic tables (build, plot)")
+        add_commands(aero.add_subparsers(dest="aero_command", required=True))
+    except ImportError:  # pragma: no cover - aero is part of the package
+        pass
+    return ap
+
+
+def _settings(args: argparse.Namespace, harness: Harness) -> ZenohSettings:
+    listen = getattr(args, "zenoh_listen", None)
+    if listen:
+        return ZenohSettings().with_endpoint(listen, listen=True)
+    return ZenohSettings().with_endpoint(args.zenoh_connect or harness.zenoh_endpoint,
+                                         listen=False)
+
+
+def _install_stop() -> threading.Event:
+    """SIGINT/SIGTERM set the returned event: every loop ends cleanly."""
+    stop = threading.Event()
+
+    def handler(signum: int, frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    return stop
+
+
+def cmd_sim(args: argparse.Namespace, harness: Harness) -> int:
+    from drivers.links import LinkError
+    from sim_server.server import SimOptions, Simulator
+    from vleo_hil.clock import LockstepError
+
+    stop = _install_stop()
+    opts = SimOptions(lockstep=args.lockstep, speed=args.speed, duration_s=args.duration,
+                      fidelity=args.fidelity, fsw_timeout_s=args.fsw_timeout)
+    sim = Simulator(harness, _settings(args, harness), opts, stop=stop)
+    print(f"sim: {len(sim.emulators)} devices on {', '.join(sim.links)}; "
+          f"{'lockstep, waiting for the flight software' if opts.lockstep else 'real time'}",
+          flush=True)
+    try:
+        summary = sim.run()
+    except (LockstepError, LinkError) as exc:
+        print(f"sim: stopped: {exc}", file=sys.stderr, flush=True)
+        return 2
+    finally:
+        sim.close()
+    _print_summary("sim", summary)
+    return 0
+
+
+def _print_summary(role: str, summary: object) -> None:
+    import json
+
+    payload = dict(summary) if isinstance(summary, dict) else dict(summary.__dict__)
+    rtf = getattr(summary, "real_time_factor", None)
+    if rtf is not None:
+        payload["real_time_factor"] = rtf
+    sys.stdout.write(f"VLEO-SUMMARY {role} {json.dumps(payload, default=float)}\n")
+    sys.stdout.flush()
+
+
+def cmd_fsw_main(args: argparse.Namespace, harness: Harness) -> int:
+    from drivers.links import LinkError
+    from fsw.app import FlightSoftware, FswOptions
+    from vleo_hil.clock import LockstepError
+
+    if args.mavlink_port is not None or args.command_port is not None:
+        harness = harness.with_overrides(
+            mavlink_port=args.mavlink_port or harness.mavlink_port,
+            fsw_command_port=args.command_port or harness.fsw_command_port)
+    stop = _install_stop()
+    key = args.key_file if args.key_file and args.key_file.exists() else None
+    opts = FswOptions(lockstep=args.lockstep, speed=args.speed, duration_s=args.duration,
+                      ground=not args.no_ground, key_file=key, record=args.record)
+    if args.record:
+        args.record.parent.mkdir(parents=True, exist_ok=True)
+    fsw = FlightSoftware(harness, _settings(args, harness), opts, stop=stop)
+    print(f"fsw: {len(fsw.drivers)} device drivers on {', '.join(fsw.links)}; signing "
+          f"{'on' if key else 'off'}", flush=True)
+    try:
+        summary = fsw.run()
+    except (LockstepError, LinkError) as exc:
+        print(f"fsw: stopped: {exc}", file=sys.stderr, flush=True)
+        return 2
+    finally:
+        fsw.close()
+    _print_summary("fsw", summary)
+    return 0
+
+
+def cmd_ground(args: argparse.Namespace, harness: Harness) -> int:
+    import dataclasses
+
+    from ground.app import GroundConfig, run_ground
+
+    stop = _install_stop()
+    mav = args.mavlink_port or harness.mavlink_port
+    cmdp = args.command_port or harness.fsw_command_port
+    http = args.http_port if args.http_port is not None else harness.http_port
+    archive = args.archive
+    if archive.startswith("sqlite:///"):
+        Path(archive[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
+    cfg = GroundConfig(mavlink_listen=("127.0.0.1", mav), fsw_addr=("127.0.0.1", cmdp),
+                       http_addr=("127.0.0.1", http), archive_url=archive,
+                       key_file=args.key_file, console=not args.no_console,
+                       epoch_utc=harness.epoch_utc, replay_url=args.replay)
+
+    def say(text: str) -> None:
+        print(text, flush=True)
+
+    stats = run_ground(cfg, stop, say)
+    _print_summary("ground", dataclasses.asdict(stats) if dataclasses.is_dataclass(stats)
+                   else stats)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "harness":
+            h = load_harness(args.file)
+            print(f"{h.path}: OK - {len(h.devices)} devices on {len(h.buses)} buses, "
+                  f"step {h.step_ns / 1e9:g} s")
+            for d in h.devices.values():
+                where = f"{d.bus}@{d.address}" if d.address is not None else d.bus
+                print(f"  {d.name:<16} {d.kind:<8} {where:<10} {d.rate_Hz:g} Hz")
+            return 0
+        if args.command == "aero":
+            return int(args.func(args) or 0)
+        harness = load_harness(getattr(args, "harness", None))
+    except HarnessError as exc:
+        print(f"vleo-hil: {exc}", file=sys.stderr)
+        return 2
+    if args.command == "up":
+        from vleo_hil.supervisor import Supervisor, UpOptions
+
+        opts = UpOptions(harness_path=args.harness, lockstep=args.lockstep, speed=args.speed,
+                         duration_s=args.duration, fidelity=args.fidelity, run_dir=args.run_dir,
+                         console=not args.no_console, http_port=args.http_port,
+                         quiet=args.quiet)
+        return Supervisor(harness, opts).run()
+    if args.command == "sim":
+        return cmd_sim(args, harness)
+    if args.command == "fsw":
+        return cmd_fsw_main(args, harness)
+    if args.command == "ground":
+        return cmd_ground(args, harness)
+    raise AssertionError(args.command)  # pragma: no cover
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,315 @@
+"""``vleo-hil up``: start simulator, flight software and ground as separate processes.
+
+The supervisor
+
+* picks free loopback ports for the run (Zenoh, MAVLink, commands) so parallel
+  runs never collide, and hosts the run's Zenoh router;
+* starts the three processes in their own sessions (a terminal Ctrl-C reaches
+  only the supervisor, which then stops them in order: simulator, flight
+  software, ground);
+* forwards their output with a ``[sim]``/``[fsw]``/``[ground]`` prefix and
+  shows progress from the simulator's status topic;
+* stops everything when ``--duration`` is reached, on Ctrl-C, or as soon as one
+  process dies, saying which one and why, with a non-zero exit code;
+* prints the run summary collected from the processes' ``VLEO-SUMMARY`` lines.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+from vleo_hil.clock import WallTimer
+from vleo_hil.harness import Harness
+from vleo_hil.messages import MessageError, SimStatus, decode
+from vleo_hil.zenoh_session import ZenohSettings, free_tcp_port, loopback_endpoint, open_session
+
+ROLES = ("sim", "fsw", "ground")
+SUMMARY_PREFIX = "VLEO-SUMMARY "
+
+
+def free_udp_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class UpOptions:
+    harness_path: str | None = None
+    lockstep: bool = True
+    speed: float = 1.0
+    duration_s: float | None = None
+    fidelity: str = "full"
+    run_dir: Path = Path("runs") / "latest"
+    console: bool = True
+    http_port: int | None = None
+    quiet: bool = False
+    key_file: Path = Path("secrets") / "link.key"
+
+
+@dataclass
+class Child:
+    role: str
+    proc: subprocess.Popen[str]
+    tail: deque[str] = field(default_factory=lambda: deque(maxlen=20))
+    summary: dict[str, Any] | None = None
+    reader: threading.Thread | None = None
+
+
+def _describe_exit(rc: int) -> str:
+    if rc < 0:
+        try:
+            name = signal.Signals(-rc).name
+        except ValueError:
+            name = f"signal {-rc}"
+        return f"killed by {name}"
+    return f"exited with code {rc}"
+
+
+class Supervisor:
+    """Runs one testbed (see module docstring)."""
+
+    def __init__(self, harness: Harness, options: UpOptions, out: TextIO = sys.stdout) -> None:
+        self.harness = harness
+        self.opt = options
+        self.out = out
+        self.children: dict[str, Child] = {}
+        self.events: queue.SimpleQueue[tuple[str, str]] = queue.SimpleQueue()
+        self.status: SimStatus | None = None
+        self._status_lock = threading.Lock()
+        self.zenoh_endpoint = loopback_endpoint(free_tcp_port())
+        self.mavlink_port = free_udp_port()
+        self.command_port = free_udp_port()
+        self.http_port = options.http_port if options.http_port is not None else 0
+        self.failure: str | None = None
+        self.interrupted = False
+
+    # ------------------------------------------------------------------ processes
+    def _cmd(self, role: str) -> list[str]:
+        base = [sys.executable, "-m", "vleo_hil.cli", role, "--zenoh-connect",
+                self.zenoh_endpoint]
+        if self.opt.harness_path:
+            base += ["--harness", self.opt.harness_path]
+        timing = ["--lockstep"] if self.opt.lockstep else ["--realtime", "--speed",
+                                                           str(self.opt.speed)]
+        ports = ["--mavlink-port", str(self.mavlink_port), "--command-port",
+                 str(self.command_port)]
+        key = ["--key-file", str(self.opt.key_file)]
+        if role == "sim":
+            cmd = base + timing + ["--fidelity", self.opt.fidelity]
+            if self.opt.duration_s is not None:
+                cmd += ["--duration", str(self.opt.duration_s)]
+            return cmd
+        if role == "fsw":
+            return base + timing + ports + key + [
+                "--record", str(self.opt.run_dir / "fsw_commands.jsonl")]
+        cmd = base + ports + key + ["--http-port", str(self.http_port), "--archive",
+                                    f"sqlite:///{self.opt.run_dir / 'ground.sqlite'}"]
+        if not self.opt.console:
+            cmd.append("--no-console")
+        return cmd
+
+    def _start(self, role: str) -> None:
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        proc = subprocess.Popen(
+            self._cmd(role), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            bufsize=1, start_new_session=True, env=env)
+        child = Child(role, proc)
+        child.reader = threading.Thread(target=self._read, args=(child,), daemon=True,
+                                        name=f"read-{role}")
+        child.reader.start()
+        self.children[role] = child
+
+    def _read(self, child: Child) -> None:
+        assert child.proc.stdout is not None
+        for line in child.proc.stdout:
+            line = line.rstrip("\n")
+            if line.startswith(SUMMARY_PREFIX):
+                _, _role, payload = line.split(" ", 2)
+                try:
+                    child.summary = json.loads(payload)
+                except ValueError:
+                    child.tail.append(line)
+                continue
+            child.tail.append(line)
+            self.events.put((child.role, line))
+
+    def _on_status(self, sample: Any) -> None:
+        try:
+            msg = decode(bytes(sample.payload))
+        except MessageError:
+            return
+        if isinstance(msg, SimStatus):
+            with self._status_lock:
+                self.status = msg
+
+    def stop_all(self, grace_s: float = 10.0) -> None:
+        """Stop in order sim, fsw, ground: SIGINT, then SIGKILL after the grace time."""
+        for role in ROLES:
+            c = self.children.get(role)
+            if c is None or c.proc.poll() is not None:
+                continue
+            try:
+                c.proc.send_signal(signal.SIGINT)
+            except ProcessLookupError:
+                continue
+            try:
+                c.proc.wait(timeout=grace_s)
+            except subprocess.TimeoutExpired:
+                self._say(f"{role} did not stop within {grace_s:.0f} s: killing it")
+                c.proc.kill()
+                c.proc.wait()
+        for c in self.children.values():
+            if c.reader is not None:
+                c.reader.join(timeout=5.0)
+
+    # ------------------------------------------------------------------ output
+    def _say(self, text: str) -> None:
+        self.out.write(text + "\n")
+        self.out.flush()
+
+    def _progress(self) -> None:
+        with self._status_lock:
+            st = self.status
+        if st is None or self.opt.quiet:
+            return
+        dur = f"/{self.opt.duration_s:g}" if self.opt.duration_s is not None else ""
+        frames = sum(n for _, n in st.frames_tx) + sum(n for _, n in st.frames_rx)
+        rej = sum(n for _, n in st.rejected)
+        self._say(f"[up] t = {st.sim_time_s:8.1f}{dur} s sim  {st.wall_time_s:6.1f} s wall  "
+                  f"RTF {st.real_time_factor:6.1f}x  frames {frames}  rejected {rej}  "
+                  f"overruns {st.overruns}")
+
+    # ------------------------------------------------------------------ main loop
+    def run(self) -> int:
+        self.opt.run_dir.mkdir(parents=True, exist_ok=True)
+        from fsw.comms.signing import ensure_key
+
+        ensure_key(self.opt.key_file)
+        router = open_session(ZenohSettings("router", (), (self.zenoh_endpoint,)))
+        sub = router.declare_subscriber("vleo/sim/status", self._on_status)
+        wall = WallTimer()
+        prev = signal.signal(signal.SIGINT, self._sigint)
+        prev_term = signal.signal(signal.SIGTERM, self._sigint)
+        try:
+            mode = "lockstep" if self.opt.lockstep else f"real time x{self.opt.speed:g}"
+            self._say(f"[up] vleo-hil testbed: {mode}, harness {self.harness.path}, "
+                      f"zenoh {self.zenoh_endpoint}, run dir {self.opt.run_dir}")
+            for role in ("ground", "fsw", "sim"):
+                self._start(role)
+            progress = WallTimer()
+            while True:
+                try:
+                    role, line = self.events.get(timeout=0.2)
+                    if not self.opt.quiet:
+                        self._say(f"[{role}] {line}")
+                except queue.Empty:
+                    pass
+                if progress.elapsed_s() >= 2.0:
+                    progress.restart()
+                    self._progress()
+                if self.interrupted:
+                    self._say("[up] interrupted: stopping simulator, flight software, ground")
+                    break
+                dead = self._check_children()
+                if dead:
+                    break
+            self.stop_all()
+            self._drain()
+        finally:
+            signal.signal(signal.SIGINT, prev)
+            signal.signal(signal.SIGTERM, prev_term)
+            sub.undeclare()
+            router.close()
+        self._print_summary(wall.elapsed_s())
+        if self.failure:
+            self._say(f"[up] FAILED: {self.failure}")
+            return 1
+        return 130 if self.interrupted else 0
+
+    def _sigint(self, signum: int, frame: object) -> None:
+        self.interrupted = True
+
+    def _check_children(self) -> bool:
+        """True when the run is over (finished or a process died)."""
+        sim, fsw = self.children["sim"], self.children["fsw"]
+        for role in ROLES:
+            c = self.children[role]
+            rc = c.proc.poll()
+            if rc is None:
+                continue
+            finished_ok = rc == 0 and role in ("sim", "fsw") and self.opt.duration_s is not None
+            if finished_ok:
+                continue
+            last = "; ".join(list(c.tail)[-3:]) or "no output"
+            self.failure = (f"{role} (pid {c.proc.pid}) {_describe_exit(rc)} "
+                            f"- last output: {last}")
+            return True
+        # Normal end: the simulator reached --duration and the FSW followed.
+        return sim.proc.poll() == 0 and fsw.proc.poll() == 0
+
+    def _drain(self) -> None:
+        while True:
+            try:
+                role, line = self.events.get_nowait()
+            except queue.Empty:
+                return
+            if not self.opt.quiet:
+                self._say(f"[{role}] {line}")
+
+    def _print_summary(self, wall_s: float) -> None:
+        sim = self.children.get("sim")
+        fsw = self.children.get("fsw")
+        gnd = self.children.get("ground")
+        s = sim.summary if sim else None
+        f = fsw.summary if fsw else None
+        g = gnd.summary if gnd else None
+        lines = ["", "[up] ==================== run summary ===================="]
+        if s:
+            rtf = s["sim_time_s"] / s["wall_time_s"] if s.get("wall_time_s") else 0.0
+            lines.append(f"  simulated time     {s['sim_time_s']:.1f} s")
+            lines.append(f"  wall time          {s['wall_time_s']:.2f} s (supervisor "
+                         f"{wall_s:.1f} s)")
+            lines.append(f"  real-time factor   {rtf:.1f}x")
+            lines.append(f"  deadline overruns  sim {s.get('overruns', 0)}, "
+                         f"fsw {f.get('overruns', 0) if f else '?'}")
+            lines.append("  frames per bus     " + ", ".join(
+                f"{b}: tx {s['frames_tx'].get(b, 0)} / rx {s['frames_rx'].get(b, 0)}"
+                for b in sorted(s["frames_tx"])) + " (simulator side)")
+            lines.append("  per device         sent by emulator / accepted by FSW")
+            acc = f["accepted"] if f else {}
+            for dev in s["served"]:
+                lines.append(f"    {dev:<16} {s['served'][dev]:>8} / {acc.get(dev, 0):<8}")
+            rej_sim = sum(s["rejected"].values())
+            rej_fsw = sum(f["rejected"].values()) if f else 0
+            lines.append(f"  frames rejected    sim {rej_sim}, fsw {rej_fsw}")
+            for k, v in sorted({**s["rejected"], **(f["rejected"] if f else {})}.items()):
+                lines.append(f"    {k}: {v}")
+        else:
+            lines.append("  (no summary from the simulator)")
+        if f:
+            lines.append(f"  fsw                {f['cycles']} cycles, mode {f['mode']}, "
+                         f"cycle p50 {f['cycle_p50_us']:.0f} us p99 {f['cycle_p99_us']:.0f} us, "
+                         f"{f['commands_sent']} commands, digest {f['command_digest'][:16]}")
+        if g:
+            lines.append(f"  ground             {g.get('heartbeats', 0)} heartbeats, "
+                         f"{g.get('attitude_messages', 0)} attitude, "
+                         f"{g.get('messages_total', 0)} messages, gaps {g.get('gaps', 0)}")
+        lines.append("[up] =======================================================")
+        self._say("\n".join(lines))
+        summary = {"sim": s, "fsw": f, "ground": g, "failure": self.failure,
+                   "interrupted": self.interrupted}
+        (self.opt.run_dir / "summary.json").write_text(json.dumps(summary, indent=2,
+                                                                  default=str))
