@@ -8,7 +8,7 @@ Prints
       (the simulator's hot-loop call, target < 5 us), of the batched API per element,
       and of two baselines measured in the same run: scipy RegularGridInterpolator
       (one point per call) and a plain-numpy bilinear lookup; speeds are reported as
-      ratios against them.
+      ratios against them (bilinear against bilinear).
 
 Usage:  .venv/bin/python benchmarks/bench_aero.py [--quick] [--calls N]
 """
@@ -84,8 +84,9 @@ def main() -> None:
     direct_coefficients(panels, 0.1, 0.1, flow)  # JIT warm-up (cached after first run)
     t_direct = per_call(lambda: direct_coefficients(panels, 0.3, 0.2, flow), 50, 3)
     t0 = time.perf_counter()
-    table = build_table(panels, flow, res)
+    cubic = build_table(panels, flow, res)
     t_build = time.perf_counter() - t0
+    table = cubic.with_method("linear")  # same computation as the baselines
     n_pts = table.data.shape[0] * table.data.shape[1]
     print("(a) table build")
     print(f"    panels {panels.n_panels}, occluders {panels.occluders_B_m.shape[0]}, "
@@ -106,6 +107,8 @@ def main() -> None:
     assert np.allclose(npb(a, b), ref, rtol=1e-12)
 
     t_coef = per_call(lambda: table.coefficients(a, b), n)
+    t_ft_cubic = per_call(lambda: cubic.force_torque(u, 5.3e-11, dr), n)
+    t_coef_cubic = per_call(lambda: cubic.coefficients(a, b), n)
     t_ft = per_call(lambda: table.force_torque(u, 5.3e-11, dr), n)
     t_rgi = per_call(lambda: rgi([a, b]), max(n // 20, 500))
     t_np = per_call(lambda: npb(a, b), max(n // 5, 1000))
@@ -117,13 +120,15 @@ def main() -> None:
     t_rgi_batch = per_call(lambda: rgi(np.column_stack([A, B])), 3, 3) / m
 
     print("(b) interpolator, per call")
-    print(f"    AeroTable.force_torque       {t_ft * 1e6:8.3f} us   (target < 5 us)")
-    print(f"    AeroTable.coefficients       {t_coef * 1e6:8.3f} us")
+    print(f"    force_torque, cubic (default){t_ft_cubic * 1e6:8.3f} us   (target < 5 us)")
+    print(f"    force_torque, linear         {t_ft * 1e6:8.3f} us")
+    print(f"    coefficients, cubic          {t_coef_cubic * 1e6:8.3f} us")
+    print(f"    coefficients, linear         {t_coef * 1e6:8.3f} us")
     print(f"    numpy bilinear (baseline)    {t_np * 1e6:8.3f} us   "
           f"-> coefficients is {t_np / t_coef:.1f}x faster")
     print(f"    scipy RGI, 1 point (baseline){t_rgi * 1e6:8.3f} us   "
           f"-> coefficients is {t_rgi / t_coef:.1f}x faster")
-    print(f"    coefficients_batch           {t_batch * 1e9:8.1f} ns/point; scipy RGI batch "
+    print(f"    coefficients_batch, linear   {t_batch * 1e9:8.1f} ns/point; scipy RGI batch "
           f"{t_rgi_batch * 1e9:.1f} ns/point ({t_rgi_batch / t_batch:.1f}x)")
 
 

@@ -2,11 +2,11 @@
 
 The table holds C_F_B (3) and C_τ_B (3) on a uniform grid α ∈ [−180°, 180°],
 β ∈ [−90°, 90°] (both ends included), evaluated by the Sentman panel method
-(:mod:`sim_server.aero.sentman`). :class:`AeroTable` interpolates bilinearly, wraps α
-periodically, and is exact at the β poles (all α columns of a pole row are the same
-flow direction and are stored equal). :meth:`AeroTable.force_torque` implements
-MODEL.md (38)-(39) in one compiled call (the sign of the Δr_CoG term: see
-:class:`AeroTable`).
+(:mod:`sim_server.aero.sentman`). :class:`AeroTable` interpolates bicubically (C1,
+default) or bilinearly, wraps α periodically, and is exact at the β poles (all α
+columns of a pole row are the same flow direction and are stored equal).
+:meth:`AeroTable.force_torque` implements MODEL.md (38)-(39) in one compiled call (the
+sign of the Δr_CoG term: see :class:`AeroTable`).
 """
 
 from __future__ import annotations
@@ -141,19 +141,77 @@ def _interp(data: FloatArray, a0: float, inv_da: float, b0: float, inv_db: float
                   + w01 * data[i, j + 1, k] + w11 * data[i + 1, j + 1, k])
 
 
+@numba.njit(cache=True, inline="always")
+def _catmull_rom(t: float) -> tuple[float, float, float, float]:
+    """Catmull-Rom weights of the nodes −1, 0, 1, 2 at fraction t of the cell."""
+    t2 = t * t
+    t3 = t2 * t
+    return (0.5 * (-t3 + 2.0 * t2 - t), 0.5 * (3.0 * t3 - 5.0 * t2 + 2.0),
+            0.5 * (-3.0 * t3 + 4.0 * t2 + t), 0.5 * (t3 - t2))
+
+
+@numba.njit(cache=True)
+def _interp_cubic(data: FloatArray, a0: float, inv_da: float, b0: float, inv_db: float,
+                  alpha: float, beta: float, out: FloatArray) -> None:
+    """Bicubic (Catmull-Rom, C1) interpolation; α periodic, β continued over the poles.
+
+    A β neighbour beyond ±90° is the same flow direction as β' = ±180° − β at α + 180°,
+    so the stencil continues across a pole with the α index shifted by half a turn.
+    """
+    two_pi = 2.0 * math.pi
+    a = alpha - two_pi * math.floor((alpha + math.pi) / two_pi)
+    na, nb = data.shape[0], data.shape[1]
+    period = na - 1
+    half = period // 2
+    fa = (a - a0) * inv_da
+    i = min(max(int(fa), 0), na - 2)
+    ta = fa - i
+    b = min(max(beta, -0.5 * math.pi), 0.5 * math.pi)
+    fb = (b - b0) * inv_db
+    j = min(max(int(fb), 0), nb - 2)
+    tb = fb - j
+    wa = _catmull_rom(ta)
+    wb = _catmull_rom(tb)
+    for k in range(6):
+        out[k] = 0.0
+    for m in range(4):
+        jj = j + m - 1
+        shift = 0
+        if jj < 0:
+            jj = -jj
+            shift = half
+        elif jj > nb - 1:
+            jj = 2 * (nb - 1) - jj
+            shift = half
+        for n in range(4):
+            ii = (i + n - 1 + shift) % period
+            wgt = wa[n] * wb[m]
+            for k in range(6):
+                out[k] += wgt * data[ii, jj, k]
+
+
+@numba.njit(cache=True)
+def _interp_any(data: FloatArray, a0: float, inv_da: float, b0: float, inv_db: float,
+                alpha: float, beta: float, cubic: bool, out: FloatArray) -> None:
+    if cubic:
+        _interp_cubic(data, a0, inv_da, b0, inv_db, alpha, beta, out)
+    else:
+        _interp(data, a0, inv_da, b0, inv_db, alpha, beta, out)
+
+
 @numba.njit(cache=True)
 def _interp_batch(data: FloatArray, a0: float, inv_da: float, b0: float, inv_db: float,
-                  alpha: FloatArray, beta: FloatArray) -> FloatArray:
+                  alpha: FloatArray, beta: FloatArray, cubic: bool) -> FloatArray:
     out = np.empty((alpha.shape[0], 6))
     for n in range(alpha.shape[0]):
-        _interp(data, a0, inv_da, b0, inv_db, alpha[n], beta[n], out[n])
+        _interp_any(data, a0, inv_da, b0, inv_db, alpha[n], beta[n], cubic, out[n])
     return out
 
 
 @numba.njit(cache=True)
 def _force_torque(data: FloatArray, a0: float, inv_da: float, b0: float, inv_db: float,
                   A_ref: float, L_ref: float, u: FloatArray, rho: float,
-                  dr: FloatArray, sign: float) -> tuple[FloatArray, FloatArray]:
+                  dr: FloatArray, sign: float, cubic: bool) -> tuple[FloatArray, FloatArray]:
     """(38)-(39): F = ½ρu²A C_F, τ = ½ρu²A L C_τ + sign · Δr_CoG × F (body axes)."""
     F = np.zeros(3)
     tau = np.zeros(3)
@@ -170,7 +228,7 @@ def _force_torque(data: FloatArray, a0: float, inv_da: float, b0: float, inv_db:
     alpha = math.atan2(u[2], u[0])
     beta = math.asin(min(1.0, max(-1.0, u[1] / norm)))
     c = np.empty(6)
-    _interp(data, a0, inv_da, b0, inv_db, alpha, beta, c)
+    _interp_any(data, a0, inv_da, b0, inv_db, alpha, beta, cubic, c)
     q = 0.5 * rho * uu * A_ref
     for k in range(3):
         F[k] = q * c[k]
@@ -199,6 +257,8 @@ class AeroTable:
             geometric centre (MODEL.md section 1) and the torque about the CoG is
             τ = τ_gc − Δr_CoG × F. True: the sign as printed in (39), τ = τ_gc + Δr_CoG × F
             (correct only if Δr_CoG points from the CoG to the geometric centre).
+        method: "cubic" (default: bicubic Catmull-Rom, C1, continued periodically in α
+            and across the β poles) or "linear" (bilinear, C0).
     """
 
     alpha_deg: FloatArray
@@ -208,7 +268,9 @@ class AeroTable:
     L_ref_m: float
     meta: dict[str, Any] = field(default_factory=dict, compare=False)
     printed_eq39_sign: bool = False
+    method: str = "cubic"
     _grid: tuple[float, float, float, float] = field(init=False, repr=False, compare=False)
+    _cubic: bool = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         na, nb = len(self.alpha_deg), len(self.beta_deg)
@@ -222,12 +284,22 @@ class AeroTable:
         if (abs(self.beta_deg[0] + 90.0) > 1e-9 or abs(self.beta_deg[-1] - 90.0) > 1e-9
                 or np.ptp(db) > 1e-9):
             raise TableError("beta_deg must be uniform from -90 to 90 inclusive")
+        if self.method not in ("linear", "cubic"):
+            raise TableError(f"method must be 'linear' or 'cubic', got {self.method!r}")
+        if (len(self.alpha_deg) - 1) % 2:
+            raise TableError("the alpha grid must have an even number of intervals")
         if not np.all(np.isfinite(self.data)):
             raise TableError("table data contains non-finite values")
         object.__setattr__(self, "data", np.ascontiguousarray(self.data, dtype=np.float64))
         grid = (math.radians(self.alpha_deg[0]), 1.0 / math.radians(float(da[0])),
                 math.radians(self.beta_deg[0]), 1.0 / math.radians(float(db[0])))
         object.__setattr__(self, "_grid", grid)
+        object.__setattr__(self, "_cubic", self.method == "cubic")
+
+    def with_method(self, method: str) -> AeroTable:
+        """The same table with another interpolation method ("cubic" or "linear")."""
+        return AeroTable(self.alpha_deg, self.beta_deg, self.data, self.A_ref_m2, self.L_ref_m,
+                         self.meta, self.printed_eq39_sign, method)
 
     # -- I/O
     def save(self, path: str | Path) -> Path:
@@ -248,10 +320,12 @@ class AeroTable:
         return path
 
     @staticmethod
-    def load(path: str | Path | None = None, *, printed_eq39_sign: bool = False) -> AeroTable:
+    def load(path: str | Path | None = None, *, printed_eq39_sign: bool = False,
+             method: str = "cubic") -> AeroTable:
         """Read a table file (default: the packaged ``aero_table.npz``).
 
-        ``printed_eq39_sign`` selects the CoG-offset sign of (39) (see the class doc).
+        ``printed_eq39_sign`` selects the CoG-offset sign of (39) and ``method`` the
+        interpolation (see the class doc).
         """
         p = default_table_path() if path is None else Path(path)
         try:
@@ -263,7 +337,7 @@ class AeroTable:
                 data = np.concatenate([z["C_F_B"], z["C_tau_B"]], axis=-1)
                 meta = json.loads(str(z["meta_json"]))
                 return AeroTable(z["alpha_deg"], z["beta_deg"], data, float(z["A_ref_m2"]),
-                                 float(z["L_ref_m"]), meta, printed_eq39_sign)
+                                 float(z["L_ref_m"]), meta, printed_eq39_sign, method)
         except (OSError, ValueError) as exc:
             if isinstance(exc, TableError | FileNotFoundError):
                 raise
@@ -271,14 +345,15 @@ class AeroTable:
 
     # -- queries
     def coefficients(self, alpha_rad: float, beta_rad: float) -> tuple[FloatArray, FloatArray]:
-        """Interpolated (C_F_B (3,), C_τ_B (3,)) at wind angles α, β [rad].
+        """Interpolated (C_F_B (3,), C_τ_B (3,)) at wind angles α, β [rad] (see ``method``).
 
         α is wrapped periodically; β must lie in [−π/2, π/2].
         """
         if not (abs(beta_rad) <= 0.5 * math.pi + 1e-12 and math.isfinite(alpha_rad)):
             raise TableError(f"need finite alpha and |beta| <= pi/2, got {alpha_rad}, {beta_rad}")
         out = np.empty(6)
-        _interp(self.data, *self._grid, float(alpha_rad), float(beta_rad), out)
+        _interp_any(self.data, *self._grid, float(alpha_rad), float(beta_rad),
+                    self._cubic, out)
         return out[:3], out[3:]
 
     def coefficients_batch(self, alpha_rad: FloatArray,
@@ -290,7 +365,7 @@ class AeroTable:
             raise TableError(f"alpha and beta shapes differ: {a.shape} vs {b.shape}")
         if not (np.all(np.isfinite(a)) and np.all(np.abs(b) <= 0.5 * math.pi + 1e-12)):
             raise TableError("need finite alpha and |beta| <= pi/2")
-        out = _interp_batch(self.data, *self._grid, a, b)
+        out = _interp_batch(self.data, *self._grid, a, b, self._cubic)
         return out[:, :3], out[:, 3:]
 
     def force_torque(self, u_rel_B_mps: FloatArray, rho_kgm3: float,
@@ -313,4 +388,5 @@ class AeroTable:
             raise TableError(f"u_rel_B_mps and dr_cog_B_m must have shape (3,), got "
                              f"{u.shape} and {dr.shape}")
         return _force_torque(self.data, *self._grid, self.A_ref_m2, self.L_ref_m, u,
-                             float(rho_kgm3), dr, 1.0 if self.printed_eq39_sign else -1.0)
+                             float(rho_kgm3), dr, 1.0 if self.printed_eq39_sign else -1.0,
+                             self._cubic)

@@ -75,16 +75,20 @@ def test_random_angles_error_bounded_by_grid(
     direct = np.array([np.concatenate(direct_coefficients(panels, a, b, flow))
                        for a, b in zip(alpha, beta, strict=True)])
     rms = {}
-    for res, t in tables.items():
-        d2a = np.abs(np.diff(t.data, 2, axis=0)).max(axis=(0, 1))
-        d2b = np.abs(np.diff(t.data, 2, axis=1)).max(axis=(0, 1))
+    for res, t_cubic in tables.items():
+        d2a = np.abs(np.diff(t_cubic.data, 2, axis=0)).max(axis=(0, 1))
+        d2b = np.abs(np.diff(t_cubic.data, 2, axis=1)).max(axis=(0, 1))
         bound = (d2a + d2b) / 2.0
-        F, tau = t.coefficients_batch(alpha, beta)
-        err = np.abs(np.hstack([F, tau]) - direct)
-        assert np.all(err <= bound), (res, err.max(axis=0), bound)
-        rms[res] = float(np.sqrt(np.mean(err ** 2)))
-    # shadow edges make the maps piecewise smooth: at least first-order convergence
-    assert rms[5.0] < 0.6 * rms[10.0], rms
+        for method in ("linear", "cubic"):
+            t = t_cubic.with_method(method)
+            F, tau = t.coefficients_batch(alpha, beta)
+            err = np.abs(np.hstack([F, tau]) - direct)
+            assert np.all(err <= bound), (method, res, err.max(axis=0), bound)
+            rms[method, res] = float(np.sqrt(np.mean(err ** 2)))
+    # Shadow edges make the maps piecewise smooth (with small steps where a panel row
+    # enters the shadow): bilinear converges at first order; bicubic gains little there.
+    assert rms["linear", 5.0] < 0.6 * rms["linear", 10.0], rms
+    assert rms["cubic", 5.0] < rms["cubic", 10.0], rms
 
 
 def test_unshadowed_tables_converge_at_second_order(panels: Panels, flow: FlowState) -> None:
@@ -96,7 +100,7 @@ def test_unshadowed_tables_converge_at_second_order(panels: Panels, flow: FlowSt
                        for a, b in zip(alpha, beta, strict=True)])
     rms = []
     for res in (10.0, 5.0):
-        t = build_table(panels, flow, res, shadow=False)
+        t = build_table(panels, flow, res, shadow=False).with_method("linear")
         F, tau = t.coefficients_batch(alpha, beta)
         rms.append(float(np.sqrt(np.mean((np.hstack([F, tau]) - direct) ** 2))))
     assert rms[1] < 0.35 * rms[0], rms
@@ -203,3 +207,52 @@ def test_wind_vector_of_grid_matches_table_axes(tables: dict[float, AeroTable]) 
         for j in range(1, len(t.beta_deg) - 1, 3):
             u = wind_unit_vector(math.radians(t.alpha_deg[i]), math.radians(t.beta_deg[j]))
             assert float(t.data[i, j, :3] @ u) < 0.0
+
+
+def test_cubic_interpolation_exact_at_nodes_smooth_and_more_accurate(
+    panels: Panels, flow: FlowState
+) -> None:
+    """Catmull-Rom: nodes exact, C1 across cell edges and poles, 3rd-order on smooth data."""
+    rng = np.random.default_rng(9)
+    alpha = rng.uniform(-math.pi, math.pi, 40)
+    beta = np.arcsin(rng.uniform(-0.98, 0.98, 40))
+    direct = np.array([np.concatenate(direct_coefficients(panels, a, b, flow, shadow=False))
+                       for a, b in zip(alpha, beta, strict=True)])
+    rms: dict[tuple[str, float], float] = {}
+    for res in (10.0, 5.0):
+        cub = build_table(panels, flow, res, shadow=False)
+        assert cub.method == "cubic"  # the default
+        lin = cub.with_method("linear")
+        for name, t in (("linear", lin), ("cubic", cub)):
+            F, tau = t.coefficients_batch(alpha, beta)
+            rms[name, res] = float(np.sqrt(np.mean((np.hstack([F, tau]) - direct) ** 2)))
+    assert rms["cubic", 5.0] < 0.2 * rms["cubic", 10.0], rms
+    assert rms["cubic", 5.0] < 0.3 * rms["linear", 5.0], rms
+
+    # nodes exact; slopes continuous across a cell edge (bilinear has a kink there)
+    i, j = 7, 5
+    a_n, b_n = math.radians(cub.alpha_deg[i]), math.radians(cub.beta_deg[j])
+    np.testing.assert_allclose(np.concatenate(cub.coefficients(a_n, b_n)), cub.data[i, j],
+                               rtol=1e-13, atol=1e-14)
+    eps = 1e-6
+
+    def slopes(t: AeroTable) -> tuple[np.ndarray, np.ndarray]:
+        f0 = np.concatenate(t.coefficients(a_n, b_n + 0.3 * math.radians(5.0)))
+        fl = np.concatenate(t.coefficients(a_n - eps, b_n + 0.3 * math.radians(5.0)))
+        fr = np.concatenate(t.coefficients(a_n + eps, b_n + 0.3 * math.radians(5.0)))
+        return (f0 - fl) / eps, (fr - f0) / eps
+
+    left, right = slopes(cub)
+    scale = np.abs(left).max()
+    assert np.abs(left - right).max() < 1e-4 * scale
+    left, right = slopes(lin)
+    assert np.abs(left - right).max() > 1e-3 * scale
+
+    # across the pole: the stencil continues to α + 180°, so the value is continuous
+    for pole in (math.pi / 2, -math.pi / 2):
+        at = np.concatenate(cub.coefficients(0.8, pole))
+        for a in (-2.0, 0.8, 2.9):
+            near = np.concatenate(cub.coefficients(a, pole - math.copysign(1e-6, pole)))
+            np.testing.assert_allclose(near, at, atol=1e-4 * np.abs(at).max())
+    with pytest.raises(TableError, match="method"):
+        AeroTable(lin.alpha_deg, lin.beta_deg, lin.data, 0.03, 0.2, method="spline")
