@@ -123,7 +123,9 @@ def recursion_coefficients(N: int) -> tuple[FloatArray, FloatArray, FloatArray, 
     return a, b, seed, d
 
 
-@numba.njit(cache=True, fastmath=False, error_model="numpy")
+# fastmath reassoc/contract lets LLVM vectorise the m-sums (~1.5x faster; results change
+# at the 1e-16 level only); nnan/ninf are NOT enabled, so bad input still propagates NaN.
+@numba.njit(cache=True, fastmath={"reassoc", "contract", "nsz"}, error_model="numpy")
 def _sh_kernel(x: float, y: float, z: float, GM: float, R: float, C: FloatArray,
                S: FloatArray, N: int, M: int, a: FloatArray, b: FloatArray,
                seed: FloatArray, d: FloatArray, P: FloatArray, A: FloatArray,
