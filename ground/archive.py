@@ -189,13 +189,13 @@ class Archive:
         """Write buffered samples and frames and commit."""
         with self._lock:
             cur = self._db.cursor()
-            if self._samples:
-                cur.executemany(self._q("INSERT INTO samples VALUES (?,?,?,?)"), self._samples)
-                self._samples = []
-            if self._frames:
-                cur.executemany(self._q("INSERT INTO frames VALUES (?,?,?,?,?,?,?)"),
-                                self._frames)
-                self._frames = []
+            # swap first: other threads may append while the batch is written
+            samples, self._samples = self._samples, []
+            frames, self._frames = self._frames, []
+            if samples:
+                cur.executemany(self._q("INSERT INTO samples VALUES (?,?,?,?)"), samples)
+            if frames:
+                cur.executemany(self._q("INSERT INTO frames VALUES (?,?,?,?,?,?,?)"), frames)
             self._db.commit()
 
     def close(self) -> None:

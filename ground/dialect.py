@@ -1,6 +1,6 @@
 """The vleo-hil MAVLink 2 dialect: XML derived from the dictionary, Python from mavgen.
 
-``ground/dialect/vleo_hil.xml`` includes ``common.xml`` (so every standard
+``ground/vleo_hil.xml`` includes ``common.xml`` (so every standard
 message works) and adds the custom messages of :data:`ground.teledict.CUSTOM_MESSAGES`
 (ids 42100-42199, MAVLink 2 only) and the vleo-hil ``MAV_CMD`` entries.
 The XML is rendered by :func:`render_xml` from the dictionary; the committed
@@ -30,7 +30,7 @@ from xml.sax.saxutils import escape
 
 from ground import teledict as td
 
-XML_PATH = Path(__file__).with_name("dialect") / "vleo_hil.xml"
+XML_PATH = Path(__file__).with_name("vleo_hil.xml")
 DIALECT_NAME = "vleo_hil"
 _INCLUDES = ("common.xml", "standard.xml", "minimal.xml")
 _lock = threading.Lock()

@@ -12,7 +12,11 @@ GpsSample                   GPS_RAW_INT
 PpuTelemetry / PpuCommand   VLEO_ABEP (latest command and telemetry together)
 WheelSample / Magnetorquer  VLEO_ACTUATORS (latest state of all 4 wheels + MTQ)
 TelemetryPoint              VLEO_TM_POINT (channel id from the dictionary)
+SimStatus                   VLEO_TM_POINT ``sim.real_time_factor``
 ==========================  ===============================================
+
+Any other type (truth, clock, raw commands to devices) raises ValueError:
+:data:`MAPPED_TYPES` lists what :meth:`TelemetryMapper.map` accepts.
 
 Every time field comes from the message's ``t_ns`` (simulation time):
 ``time_boot_ms = t_ns // 10**6`` (mod 2**32), ``time_usec = t_ns // 1000``; custom
@@ -36,6 +40,12 @@ from ground import teledict as td
 from vleo_hil import messages as m
 
 _UINT32 = 0xFFFFFFFF
+
+#: Message types with a downlink mapping.
+MAPPED_TYPES: frozenset[type[m.Message]] = frozenset({
+    m.AttitudeEstimate, m.OrbitEstimate, m.FswStatus, m.GyroSample, m.MagnetometerSample,
+    m.GpsSample, m.PpuTelemetry, m.PpuCommand, m.WheelSample, m.MagnetorquerCommand,
+    m.TelemetryPoint, m.SimStatus})
 
 
 def time_boot_ms(t_ns: int) -> int:
@@ -182,4 +192,9 @@ class TelemetryMapper:
                                  "telemetry dictionary (ground/teledict.py)")
             return [self._class_of("VLEO_TM_POINT")(t_ns=t, channel_id=ch,
                                                     seq=msg.seq & _UINT32, value=msg.value)]
-        raise ValueError(f"no downlink mapping for {type(msg).__name__}")
+        if isinstance(msg, m.SimStatus):
+            return [self._class_of("VLEO_TM_POINT")(
+                t_ns=t, channel_id=td.CHANNEL_ID["sim.real_time_factor"], seq=0,
+                value=msg.real_time_factor)]
+        raise ValueError(f"no downlink mapping for {type(msg).__name__} "
+                         "(see fsw.comms.tm_map.MAPPED_TYPES)")

@@ -139,7 +139,7 @@ def test_stream_rate_at_least_10_hz(ground: Any) -> None:
                 if line.startswith(b"data: "):
                     json.loads(line[6:])
                     n += 1
-        assert n / 1.5 >= 9.0  # 10 Hz nominal (a 10 % margin for the shared CI machine)
+        assert n / 1.5 >= 10.0  # 12.5 Hz nominal, >= 10 Hz required
     finally:
         link.close()
 

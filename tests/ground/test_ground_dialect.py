@@ -15,7 +15,7 @@ from ground import teledict as td
 
 def test_committed_xml_matches_dictionary() -> None:
     assert dialect.XML_PATH.read_text(encoding="utf-8") == dialect.render_xml(), \
-        "ground/dialect/vleo_hil.xml is stale: run `python -m ground.dialect`"
+        "ground/vleo_hil.xml is stale: run `python -m ground.dialect`"
 
 
 def test_ids_in_block_and_unused_by_pymavlink_dialects() -> None:

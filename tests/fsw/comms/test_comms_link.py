@@ -291,3 +291,40 @@ def test_publish_rejects_unmapped_and_unknown_channel() -> None:
 
 def test_dialect_module_is_shared() -> None:
     assert dialect.load() is dialect.load()
+
+
+def _example(cls: type) -> m.Message:
+    ex = {
+        m.AttitudeEstimate: lambda: m.AttitudeEstimate(1, (1, 0, 0, 0), (0, 0, 0), (1, 0, 0, 0)),
+        m.OrbitEstimate: lambda: m.OrbitEstimate(1, (7e6, 0, 0), (0, 7.5e3, 0), 7e6, 0.0),
+        m.FswStatus: lambda: m.FswStatus(1, m.Mode.SAFE, 3, 2_000_000, 0,
+                                         (("gyro", True), ("gps", False)), 4),
+        m.GyroSample: lambda: m.GyroSample(1, (0.1, 0, 0), 20.0, 1),
+        m.MagnetometerSample: lambda: m.MagnetometerSample(1, (2e-5, 0, 0), 20.0, 0),
+        m.GpsSample: lambda: m.GpsSample(1, (6.6e6, 0, 0), (0, 7.7e3, 0), 1680, 0, True, 1.5),
+        m.PpuTelemetry: lambda: m.PpuTelemetry(1, 1500.0, 0.01, 30.0, True, 0),
+        m.PpuCommand: lambda: m.PpuCommand(1, 1500.0, True),
+        m.WheelSample: lambda: m.WheelSample(1, 2, 1000.0, 1e-4, 0.1, 0),
+        m.MagnetorquerCommand: lambda: m.MagnetorquerCommand(1, (0.1, 0, 0)),
+        m.TelemetryPoint: lambda: m.TelemetryPoint(1, "abep.thrust_N", 1e-3, 1),
+        m.SimStatus: lambda: m.SimStatus(1, 1.0, 1.0, 1.0, 0, (), (), ()),
+    }
+    return ex[cls]()
+
+
+def test_every_mapped_type_publishes_valid_frames() -> None:
+    from fsw.comms.tm_map import MAPPED_TYPES
+
+    g = Ground(None)
+    link = SpacecraftLink(LinkConfig(("127.0.0.1", g.port), ("127.0.0.1", 0)))
+    try:
+        for cls in MAPPED_TYPES:
+            link.publish(_example(cls))
+        got = g.recv_all()
+        assert len(got) == link.stats["sent"] > len(MAPPED_TYPES)
+        assert not [x for x in got if x.get_type() == "BAD_DATA"]
+        types = {x.get_type() for x in got}
+        assert {"HIGHRES_IMU", "GPS_RAW_INT", "SYS_STATUS", "GLOBAL_POSITION_INT"} <= types
+    finally:
+        link.close()
+        g.close()
