@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from fsw.nav import ekf, mekf
 from fsw.nav import models as m
 from fsw.nav.params import MEAS_NAMES, NavParams
-from vleo_hil.gnc import orbit
+from vleo_hil.gnc import orbit, quat
 
 FloatArray = NDArray[np.float64]
 
@@ -154,12 +154,16 @@ def nav_step(state: NavState, inputs: NavInputs, params: NavParams,
 
 @dataclass(frozen=True, slots=True)
 class DerivedNav:
-    """FSW-derived quantities (36)-(37): elements, mean a, attitude/rate relative to VNB."""
+    """FSW-derived quantities (36)-(37): elements, mean a, attitude/rate relative to VNB,
+    and the wind angles of the velocity relative to a co-rotating atmosphere (no wind)."""
 
     elements: orbit.OrbitalElements
     a_mean_m: float
     q_VNB2B: FloatArray
     omega_BV_B_radps: FloatArray
+    v_rel_B_mps: FloatArray
+    alpha_rad: float
+    beta_rad: float
 
 
 def derived_outputs(x: FloatArray, params: NavParams) -> DerivedNav:
@@ -169,4 +173,10 @@ def derived_outputs(x: FloatArray, params: NavParams) -> DerivedNav:
     a_mean = orbit.mean_semi_major_axis(r, v, params.mu_m3ps2, params.J2, params.R_E_m)
     acc = m.accel_gravity(r, params)
     q_err, w_err = orbit.attitude_error(x[m.IQ], x[m.IW], r, v, acc, params.mu_m3ps2)
-    return DerivedNav(el, a_mean, q_err, w_err)
+    # MODEL.md section 4 [fix]: u = C_BN (v − ω⊕ × r); α = atan2(u_z, u_x), β = asin(u_y/|u|)
+    w_e = np.array([0.0, 0.0, params.omega_earth_radps])
+    u = quat.to_dcm(x[m.IQ] / np.linalg.norm(x[m.IQ])) @ (v - orbit.cross3(w_e, r))
+    un = float(np.linalg.norm(u))
+    alpha = math.atan2(float(u[2]), float(u[0]))
+    beta = math.asin(max(-1.0, min(1.0, float(u[1]) / un))) if un > 0 else 0.0
+    return DerivedNav(el, a_mean, q_err, w_err, u, alpha, beta)

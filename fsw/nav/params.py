@@ -60,6 +60,8 @@ class NavParams:
     joseph: bool = False
     #: chi-square gate probability per measurement; None disables gating.
     gate_probability: float | None = 0.9999
+    #: Earth rotation rate for the co-rotating-atmosphere wind angles [rad/s].
+    omega_earth_radps: float = 2.0 * math.pi * 1.00273781191135448 / 86400.0
     #: inertia used when a commanded torque is fed to the prediction [kg m²].
     inertia_kgm2: tuple[float, float, float] = (0.466, 0.432, 0.139)
     #: star-tracker mountings q_B2S (one per tracker).

@@ -259,3 +259,23 @@ def test_large_initial_attitude_error_mekf_converges_faster(truth: Truth) -> Non
     print(f"error after the first update from 60 deg: EKF {np.mean(first['ekf']):.2f} deg, "
           f"MEKF {np.mean(first['mekf']):.2f} deg")
     assert np.mean(first["mekf"]) < 0.5 * np.mean(first["ekf"])
+
+
+def test_paper_euler_translation_is_not_usable_at_1hz(truth: Truth) -> None:
+    # (23)-(24) as printed drop ½aΔt² (4.4 m per step): with the default process noise the
+    # Euler filter is inconsistent by orders of magnitude while RK4 is not (gating off)
+    rms = {}
+    for trans in ("rk4", "euler"):
+        p = dataclasses.replace(P, translational=trans, gate_probability=None)
+        s = init_state("ekf", truth.x[0], SIG0)
+        e = []
+        for k in range(1, 301):
+            inp = NavInputs(omega_B_radps=truth.gyro[k], q_ECI2S_st=tuple(truth.st[k]),
+                            r_ECEF_gps_m=truth.gps[k], C_ECI2ECEF=truth.C[k])
+            s, _ = nav_step(s, inp, p)
+            e.append(truth.x[k, 0:3] - s.x[0:3])
+        rms[trans] = float(np.sqrt(np.mean(np.array(e)[100:] ** 2)))
+    print(f"position rms per axis, 100-300 s: RK4 {rms['rk4']:.2f} m, "
+          f"paper Euler {rms['euler']:.1f} m")
+    assert rms["rk4"] < 1.0
+    assert rms["euler"] > 10.0

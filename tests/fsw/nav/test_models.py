@@ -13,7 +13,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from fsw.nav import ekf, mekf
 from fsw.nav import models as m
-from fsw.nav.filter import NavInputs, init_state, nav_step
+from fsw.nav.filter import NavInputs, derived_outputs, init_state, nav_step
 from fsw.nav.params import NavParams
 from vleo_hil.gnc import orbit, quat
 
@@ -260,3 +260,25 @@ def test_sun_vector_observes_two_axes_only() -> None:
         perp = np.cross(s_B, [1.0, 0, 0])
         perp /= np.linalg.norm(perp)
         assert perp @ Pt @ perp < 0.2 * 0.05**2
+
+
+def test_derived_outputs_wind_angles_and_vnb() -> None:
+    x = _state(12)
+    r, v = x[0:3], x[3:6]
+    w_e = np.array([0.0, 0.0, P0.omega_earth_radps])
+    u_N = v - np.cross(w_e, r)
+    # body x along the relative velocity, then a pitch θ about y_B and a yaw ψ about z_B
+    C = orbit.C_ECI2VNB(r, u_N)  # rows: û, orbit-normal-like, completing axis
+    q0 = quat.from_dcm(C)
+    for th, psi in ((0.0, 0.0), (0.2, 0.0), (0.0, 0.1), (-0.3, 0.0)):
+        q = quat.multiply(quat.multiply(q0, quat.from_axis_angle(np.array([0, 1.0, 0]), th)),
+                          quat.from_axis_angle(np.array([0, 0, 1.0]), psi))
+        xx = x.copy()
+        xx[6:10] = q
+        d = derived_outputs(xx, P0)
+        assert d.alpha_rad == pytest.approx(th, abs=1e-12)
+        assert d.beta_rad == pytest.approx(-psi, abs=1e-12)
+        assert np.linalg.norm(d.v_rel_B_mps) == pytest.approx(np.linalg.norm(u_N), rel=1e-12)
+    el = orbit.elements_from_state(r, v)
+    assert d.elements.a_m == pytest.approx(el.a_m)
+    assert abs(d.a_mean_m - el.a_m) < 20e3
