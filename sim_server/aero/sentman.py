@@ -155,7 +155,8 @@ class FlowState:
         """Species and temperature from NRLMSISE-00 (pymsis, version 0).
 
         F10.7, F10.7a and the Ap array are passed explicitly, so no space-weather file
-        is read. Defaults are the ADBSat reference state of MODEL.md section 4.
+        is read. Defaults are the ADBSat reference state of MODEL.md section 4. A naive
+        ``epoch`` is taken as UTC.
         """
         import pymsis
 
@@ -163,6 +164,8 @@ class FlowState:
             raise FlowError(f"altitude_km must be in [80, 1000], got {altitude_km}")
         if len(aps) != 7:
             raise FlowError(f"aps must have 7 values (NRLMSISE-00 Ap array), got {len(aps)}")
+        if epoch.tzinfo is None:
+            epoch = epoch.replace(tzinfo=UTC)  # a naive epoch is taken as UTC
         when = np.datetime64(epoch.astimezone(UTC).replace(tzinfo=None), "ns")
         out = pymsis.calculate(when, lon_deg, lat_deg, altitude_km, f107s=[f107],
                                f107as=[f107a], aps=[list(aps)], version=0)

@@ -91,7 +91,7 @@ def _l_prism(a: float) -> np.ndarray:
 
 def test_l_shape_inner_corner_is_partly_shadowed(flow: FlowState) -> None:
     a = 0.2
-    pan = _panels(_l_prism(a), edge=0.005)
+    pan = _panels(_l_prism(a), edge=0.008)
     # flow from −x,+y: û = [−cos 60°, sin 60°, 0] → α = 180°, β = 60°
     alpha, beta = math.pi, math.radians(60.0)
     u_hat = wind_unit_vector(alpha, beta)
@@ -122,8 +122,8 @@ def test_l_shape_inner_corner_is_partly_shadowed(flow: FlowState) -> None:
 
     # The sum of the parts (two closed boxes, no shadowing between them) is different:
     # it counts the hidden part of F1 and the faces now inside the L.
-    box_a = _panels(ref.box_triangles(np.zeros(3), np.array([2 * a, a, a])), edge=0.005)
-    box_b = _panels(ref.box_triangles(np.array([0, a, 0]), np.array([a, a, a])), edge=0.005)
+    box_a = _panels(ref.box_triangles(np.zeros(3), np.array([2 * a, a, a])), edge=0.008)
+    box_b = _panels(ref.box_triangles(np.array([0, a, 0]), np.array([a, a, a])), edge=0.008)
     parts = (direct_coefficients(box_a, alpha, beta, flow)[0]
              + direct_coefficients(box_b, alpha, beta, flow)[0])
     hidden_f1 = ref.face_force(np.array([0.0, 1, 0]), a * a * (1 - lit), e_V, s, vr)
