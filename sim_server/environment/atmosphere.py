@@ -38,6 +38,7 @@ _AMU_kg = 1.66053906660e-27
 #: Species masses [kg] from standard atomic weights (IUPAC 2021), order of :data:`SPECIES`.
 SPECIES_MASS_kg: FloatArray = _AMU_kg * np.array(
     [15.999, 28.014, 31.998, 4.002602, 39.948, 1.008, 14.007, 15.999])
+SPECIES_MASS_kg.setflags(write=False)
 # pymsis output columns for SPECIES (pymsis.Variable: RHO, N2, O2, O, HE, H, AR, N, AO, NO, T)
 _PYMSIS_COLS = np.array([3, 1, 2, 4, 6, 5, 7, 8])
 _DH_km = 1.0

@@ -87,7 +87,8 @@ def _random_points(rng: np.random.Generator, n: int, lat_max_deg: float) -> np.n
 
 
 @pytest.mark.parametrize(("N", "M", "lat_max", "method"),
-                         [(30, 30, 89.0, "lpmv"), (30, 12, 80.0, "lpmv"), (60, 60, 89.0, "all"),
+                         [(30, 30, 89.0, "lpmv"), (30, 12, 80.0, "lpmv"), (20, 0, 89.0, "lpmv"),
+                          (60, 60, 89.0, "all"),
                           (120, 120, 50.0, "all")])
 def test_against_direct_summation(N: int, M: int, lat_max: float, method: str) -> None:
     g = GravityModel.from_settings("egm2008", degree=N, order=M)
