@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from vleo_hil.gnc.orbit import cross3
+from vleo_hil.gnc.orbit import cross3, norm3
 
 FloatArray = NDArray[np.float64]
 
@@ -106,7 +106,7 @@ def attitude_torque(
     q = np.asarray(q_VNB2B, dtype=float)
     if q.shape != (4,) or not math.isfinite(q.sum()):
         raise ValueError(f"q_VNB2B: expected a finite quaternion, got {q!r}")
-    n = float(np.linalg.norm(q))
+    n = norm3(q)
     if abs(n - 1.0) > 1e-3:
         raise ValueError(f"q_VNB2B: not a unit quaternion (norm {n:.6g})")
     w_bv = _v3(omega_BV_B_radps, "omega_BV_B_radps")

@@ -23,6 +23,7 @@ from scipy.stats import chi2
 
 from fsw.nav import models as m
 from fsw.nav.params import NIS_DOF, NavParams
+from vleo_hil.gnc.orbit import norm3
 
 FloatArray = NDArray[np.float64]
 
@@ -73,7 +74,7 @@ def check_state(x: object, P: object, n_err: int) -> tuple[FloatArray, FloatArra
 def unit_quat(z: object, name: str) -> FloatArray:
     """Validate and normalise a measured quaternion."""
     q = vec(z, 4, name)
-    n = float(np.linalg.norm(q))
+    n = norm3(q)
     if abs(n - 1.0) > 1e-3:
         raise ValueError(f"{name}: not a unit quaternion (norm {n:.6g})")
     return q / n
@@ -82,7 +83,7 @@ def unit_quat(z: object, name: str) -> FloatArray:
 def unit_vector(z: object, name: str) -> FloatArray:
     """Validate and normalise a measured unit vector."""
     s = vec(z, 3, name)
-    n = float(np.linalg.norm(s))
+    n = norm3(s)
     if abs(n - 1.0) > 1e-2:
         raise ValueError(f"{name}: not a unit vector (norm {n:.6g})")
     return s / n
@@ -122,7 +123,7 @@ def kalman_update(
         raise ValueError("update: non-finite NIS (singular innovation covariance?)")
     if params.gate_probability is not None and nis > gate_threshold(params.gate_probability,
                                                                      dof):
-        return Update(x, P, y, S, nis, False, float(np.linalg.norm(x[m.IQ])))
+        return Update(x, P, y, S, nis, False, norm3(x[m.IQ]))
     K = PHt @ Sinv
     dx = K @ y
     A = _EYE[P.shape[0]] - K @ H
@@ -137,7 +138,7 @@ def _inject_additive(
 ) -> tuple[FloatArray, FloatArray, float]:
     xn = x + dx  # (32)
     q = xn[m.IQ]
-    n = float(np.linalg.norm(q))
+    n = norm3(q)
     qh = q / n
     xn[m.IQ] = qh  # normalised after each update (MODEL.md section 8)
     N = _EYE[16].copy()
@@ -161,7 +162,7 @@ def ekf_predict(
     if not (math.isfinite(dt_s) and dt_s > 0):
         raise ValueError(f"dt_s: must be positive, got {dt_s!r}")
     xn, F = m.propagate(x, dt_s, params, tau_B_Nm)
-    T = m.error_to_full(xn[m.IQ] / np.linalg.norm(xn[m.IQ]))
+    T = m.error_to_full(xn[m.IQ] / norm3(xn[m.IQ]))
     Pn = F @ P @ F.T + T @ m.process_noise_error(dt_s, params) @ T.T
     return xn, 0.5 * (Pn + Pn.T)
 

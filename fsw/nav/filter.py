@@ -23,6 +23,7 @@ from fsw.nav import ekf, mekf
 from fsw.nav import models as m
 from fsw.nav.params import MEAS_NAMES, NavParams
 from vleo_hil.gnc import orbit, quat
+from vleo_hil.gnc.orbit import norm3
 
 FloatArray = NDArray[np.float64]
 
@@ -84,7 +85,7 @@ class NavOutput:
 def init_state(kind: str, x0: FloatArray, sigma0_err: FloatArray) -> NavState:
     """Initial state with a diagonal error-state covariance ``sigma0_err`` (15, SI/rad)."""
     x = ekf.vec(x0, 16, "x0").copy()
-    x[m.IQ] = x[m.IQ] / np.linalg.norm(x[m.IQ])
+    x[m.IQ] = x[m.IQ] / norm3(x[m.IQ])
     s = ekf.vec(sigma0_err, 15, "sigma0_err")
     P15 = np.diag(s**2)
     if kind == "ekf":
@@ -97,7 +98,7 @@ def error_covariance(state: NavState) -> FloatArray:
     """15×15 covariance in error-state coordinates (for NEES, telemetry)."""
     if state.kind == "mekf":
         return state.P
-    Tp = m.full_to_error(state.x[m.IQ] / np.linalg.norm(state.x[m.IQ]))
+    Tp = m.full_to_error(state.x[m.IQ] / norm3(state.x[m.IQ]))
     return Tp @ state.P @ Tp.T
 
 
@@ -175,8 +176,8 @@ def derived_outputs(x: FloatArray, params: NavParams) -> DerivedNav:
     q_err, w_err = orbit.attitude_error(x[m.IQ], x[m.IW], r, v, acc, params.mu_m3ps2)
     # MODEL.md section 4 [fix]: u = C_BN (v − ω⊕ × r); α = atan2(u_z, u_x), β = asin(u_y/|u|)
     w_e = np.array([0.0, 0.0, params.omega_earth_radps])
-    u = quat.to_dcm(x[m.IQ] / np.linalg.norm(x[m.IQ])) @ (v - orbit.cross3(w_e, r))
-    un = float(np.linalg.norm(u))
+    u = quat.to_dcm(x[m.IQ] / norm3(x[m.IQ])) @ (v - orbit.cross3(w_e, r))
+    un = norm3(u)
     alpha = math.atan2(float(u[2]), float(u[0]))
     beta = math.asin(max(-1.0, min(1.0, float(u[1]) / un))) if un > 0 else 0.0
     return DerivedNav(el, a_mean, q_err, w_err, u, alpha, beta)

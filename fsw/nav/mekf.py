@@ -20,6 +20,7 @@ from fsw.nav import models as m
 from fsw.nav.ekf import Update, check_state, cov3, kalman_update, unit_quat, unit_vector, vec
 from fsw.nav.params import NIS_DOF, NavParams
 from vleo_hil.gnc import quat
+from vleo_hil.gnc.orbit import norm3
 
 FloatArray = NDArray[np.float64]
 
@@ -34,7 +35,7 @@ def _inject_mult(
     xn[10:16] += dx[9:15]
     G = np.eye(15)
     G[m.ET, m.ET] -= 0.5 * m.skew(dth)  # reset Jacobian
-    return xn, G @ P @ G.T, float(np.linalg.norm(xn[m.IQ]))
+    return xn, G @ P @ G.T, norm3(xn[m.IQ])
 
 
 def mekf_predict(

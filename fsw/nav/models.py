@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from fsw.nav.params import NavParams
 from vleo_hil.gnc import quat
-from vleo_hil.gnc.orbit import cross3
+from vleo_hil.gnc.orbit import cross3, norm3
 
 FloatArray = NDArray[np.float64]
 
@@ -121,7 +121,7 @@ def _rk4_translational(
 def _exp_quat_and_jacobian(omega: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
     """``dq = exp(½ ω Δt)`` = [cos(θ/2), sin(θ/2) φ/θ] (φ = ωΔt, θ = |φ|) and ∂dq/∂ω (4×3)."""
     phi = omega * dt
-    th = float(np.linalg.norm(phi))
+    th = norm3(phi)
     h = 0.5 * th
     if th < 1e-4:
         s = 0.5 - th * th / 48.0
@@ -140,7 +140,7 @@ def _exp_quat_and_jacobian(omega: FloatArray, dt: float) -> tuple[FloatArray, Fl
 
 def right_jacobian(phi: FloatArray) -> FloatArray:
     """Right Jacobian of the rotation-vector exponential: exp(φ+δ) ≈ exp(φ) ∘ exp(J_r δ)."""
-    th = float(np.linalg.norm(phi))
+    th = norm3(phi)
     S = skew(phi)
     if th < 1e-5:
         return _I3 - 0.5 * S + S @ S / 6.0

@@ -39,6 +39,11 @@ SIN_I_SMALL = 1e-11
 _TWO_PI = 2.0 * math.pi
 
 
+def norm3(a: FloatArray) -> float:
+    """Euclidean norm of a short vector (faster than ``np.linalg.norm`` for 3-4 elements)."""
+    return math.sqrt(float(a @ a))
+
+
 def cross3(a: FloatArray, b: FloatArray) -> FloatArray:
     """Cross product of two 3-vectors (a fast replacement for ``np.cross``)."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
@@ -93,23 +98,23 @@ def elements_from_state(
     _check_mu(mu)
     r = _vec3(r_ECI_m, "r_ECI_m")
     v = _vec3(v_ECI_mps, "v_ECI_mps")
-    rn = float(np.linalg.norm(r))
+    rn = norm3(r)
     if rn == 0.0:
         raise ValueError("r_ECI_m: zero position vector")
     h = cross3(r, v)
-    hn = float(np.linalg.norm(h))
-    if hn <= 1e-12 * rn * max(float(np.linalg.norm(v)), 1e-300):
+    hn = norm3(h)
+    if hn <= 1e-12 * rn * max(norm3(v), 1e-300):
         raise ValueError("state is rectilinear (r parallel to v); elements undefined")
     energy = 0.5 * float(v @ v) - mu / rn
     if energy >= 0.0:
         raise ValueError(f"state is not a bound orbit (specific energy {energy:.6g} J/kg >= 0)")
     a = -mu / (2.0 * energy)
     e_vec = ((float(v @ v) - mu / rn) * r - float(r @ v) * v) / mu
-    e = float(np.linalg.norm(e_vec))
+    e = norm3(e_vec)
     h_hat = h / hn
     i = math.atan2(math.hypot(h_hat[0], h_hat[1]), h_hat[2])
     n_vec = np.array([-h_hat[1], h_hat[0], 0.0])  # ẑ × ĥ, the ascending-node direction
-    n_norm = float(np.linalg.norm(n_vec))
+    n_norm = norm3(n_vec)
     if n_norm > SIN_I_SMALL:
         n_hat = n_vec / n_norm
         raan = math.atan2(n_hat[1], n_hat[0])
@@ -181,7 +186,7 @@ def mean_semi_major_axis(
     r = _vec3(r_ECI_m, "r_ECI_m")
     el = elements_from_state(r, v_ECI_mps, mu)
     a = el.a_m
-    rn = float(np.linalg.norm(r))
+    rn = norm3(r)
     ar3 = (a / rn) ** 3
     eta3 = (1.0 - el.e * el.e) ** -1.5
     ci2 = math.cos(el.i_rad) ** 2
@@ -198,10 +203,10 @@ def C_ECI2VNB(r_ECI_m: FloatArray, v_ECI_mps: FloatArray) -> FloatArray:
     """
     r = _vec3(r_ECI_m, "r_ECI_m")
     v = _vec3(v_ECI_mps, "v_ECI_mps")
-    vn = float(np.linalg.norm(v))
+    vn = norm3(v)
     h = cross3(r, v)
-    hn = float(np.linalg.norm(h))
-    if vn == 0.0 or hn <= 1e-12 * vn * float(np.linalg.norm(r)):
+    hn = norm3(h)
+    if vn == 0.0 or hn <= 1e-12 * vn * norm3(r):
         raise ValueError("VNB frame undefined: zero velocity or r parallel to v")
     x = v / vn  # (5)
     y = h / hn  # (6)
@@ -230,15 +235,15 @@ def omega_VN_ECI(
     r = _vec3(r_ECI_m, "r_ECI_m")
     v = _vec3(v_ECI_mps, "v_ECI_mps")
     if a_ECI_mps2 is None:
-        rn = float(np.linalg.norm(r))
+        rn = norm3(r)
         acc = -mu * r / rn**3
     else:
         acc = _vec3(a_ECI_mps2, "a_ECI_mps2")
     C = C_ECI2VNB(r, v)
     x, y, z = C[0], C[1], C[2]
-    vn = float(np.linalg.norm(v))
+    vn = norm3(v)
     h = cross3(r, v)
-    hn = float(np.linalg.norm(h))
+    hn = norm3(h)
     xd = (acc - x * float(x @ acc)) / vn
     hd = cross3(r, acc)
     yd = (hd - y * float(y @ hd)) / hn
