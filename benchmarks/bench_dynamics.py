@@ -44,6 +44,8 @@ from sim_server.truth import (  # noqa: E402
     TruthModel,
     make_orbit_accel,
 )
+from vleo_hil.gnc.quat import conjugate as quat_conj  # noqa: E402
+from vleo_hil.gnc.quat import multiply as quat_mul  # noqa: E402
 
 EPOCH = datetime(2012, 4, 18, tzinfo=UTC)
 MU = 3.986004415e14
@@ -124,6 +126,15 @@ def initial_state() -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- measurements
+SCHEMES = {
+    "default (gravity 1 s, env 10 s, aero 1 s)": TruthConfig(),
+    "env 1 s  (gravity 1 s, env 1 s, aero 1 s)": TruthConfig(env_dt_s=1.0),
+    "env 5 s  (gravity 1 s, env 5 s, aero 1 s)": TruthConfig(env_dt_s=5.0),
+    "aero every step (gravity 1 s, env 10 s, aero 0.1 s)": TruthConfig(aero_dt_s=0.0),
+    "gravity 2 s (gravity 2 s, env 10 s, aero 1 s)": TruthConfig(gravity_dt_s=2.0),
+}
+
+
 def time_per_call(fn: Any, n: int) -> float:
     fn()
     t = time.perf_counter()
@@ -143,6 +154,26 @@ def run_truth(env: Any, aero: Any, config: TruthConfig, sim_s: float, dt: float 
     for _ in range(n):
         tm.step(dt, cmd)
     return time.perf_counter() - t0, tm
+
+
+def run_truth_controlled(env: Any, aero: Any, config: TruthConfig, sim_s: float,
+                         dt: float = 0.1) -> TruthModel:
+    """Like :func:`run_truth` but holding VNB with a PD law at 1 Hz (body-torque command),
+    so that runs of different schemes stay comparable (a free body tumbles chaotically)."""
+    from vleo_hil.gnc.orbit import attitude_error, omega_VN_ECI
+
+    x0 = initial_state()
+    x0[10:13] = rb.dcm_from_quat(x0[6:10]) @ omega_VN_ECI(x0[0:3], x0[3:6])
+    tm = TruthModel(SpacecraftParams(), env, aero, x0=x0, config=config)
+    kp, kd = 4e-3, 0.05  # N m, N m s: about 0.1 rad/s bandwidth, damping 0.7 on 0.45 kg m²
+    for k in range(round(sim_s / dt)):
+        if k % round(1.0 / dt) == 0:
+            x = tm.state
+            q_err, w_err = attitude_error(x[6:10], x[10:13], x[0:3], x[3:6])
+            tau = -kp * q_err[1:] - kd * w_err
+            cmd = ActuatorCommands(body_torque_B_Nm=tuple(tau), thruster_enable=True)
+        tm.step(dt, cmd)
+    return tm
 
 
 def basilisk_run(sim_s: float, dt: float = 0.1, degree: int = 120) -> float | None:
@@ -195,6 +226,26 @@ def basilisk_run(sim_s: float, dt: float = 0.1, degree: int = 120) -> float | No
     return wall
 
 
+def accuracy(env: Any, aero: Any) -> None:
+    """(f): error of each scheme against the reference over one orbit."""
+    print("\n(f) scheme error vs the reference (full gravity at every RK4 stage, env every"
+          " 1 s, aero every step), one orbit, VNB held by a PD law")
+    T = 2 * math.pi * math.sqrt(6621e3**3 / MU)
+    ref = run_truth_controlled(
+        env, aero, TruthConfig(gravity_every_stage=True, env_dt_s=1.0, aero_dt_s=0.0), T)
+    o_ref = ref.output()
+    for name, cfg in SCHEMES.items():
+        tm = run_truth_controlled(env, aero, cfg, T)
+        o = tm.output()
+        dq = 2.0 * math.degrees(math.asin(min(1.0, float(np.linalg.norm(
+            (quat_mul(quat_conj(o_ref.q_ECI2B), o.q_ECI2B))[1:])))))
+        print(f"  {name:52s} |dr| {np.linalg.norm(o.r_ECI_m - o_ref.r_ECI_m):.2e} m, "
+              f"|dv| {np.linalg.norm(o.v_ECI_mps - o_ref.v_ECI_mps):.2e} m/s, "
+              f"att {dq:.1e} deg, |dB| {np.linalg.norm(o.B_ECI_T - o_ref.B_ECI_T):.1e} T, "
+              f"drho {o.rho_kgm3 / o_ref.rho_kgm3 - 1:+.1e}, "
+              f"dH {np.linalg.norm(o.H_ECI_Nms - o_ref.H_ECI_Nms):.1e} N m s")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--hours", type=float, default=2.0, help="simulated hours for (b)/(d)")
@@ -203,6 +254,7 @@ def main() -> None:
     ap.add_argument("--no-basilisk", action="store_true")
     ap.add_argument("--profile", action="store_true")
     ap.add_argument("--accuracy", action="store_true")
+    ap.add_argument("--accuracy-only", action="store_true", help="only (f)")
     args = ap.parse_args()
     if args.quick:
         args.hours, args.days = 0.1, 1.0
@@ -211,6 +263,9 @@ def main() -> None:
     env, env_name = build_env()
     aero, aero_name = build_aero()
     print(f"environment: {env_name}\naero: {aero_name}")
+    if args.accuracy_only:
+        accuracy(env, aero)
+        return
     x0 = initial_state()
 
     # (a) costs
@@ -226,20 +281,15 @@ def main() -> None:
     print(f"  env.gravity_only (120x120 + rot)  {t_grav * 1e6:9.1f} us")
     print(f"  aero.force_torque                 {t_aero * 1e6:9.1f} us")
     print(f"  RK4 attitude step, numba core     {t_core * 1e6:9.2f} us")
-    bare = TruthConfig(gravity_dt_s=1e4, env_dt_s=1e4, aero_dt_s=1e4)
+    bare = TruthConfig(gravity_dt_s=60.0, env_dt_s=60.0, aero_dt_s=60.0)
     w, _ = run_truth(env, aero, bare, 600.0)
-    print(f"  TruthModel.step, no env refresh   {w / 6000 * 1e6:9.2f} us")
+    print(f"  TruthModel.step, updates each 60 s {w / 6000 * 1e6:8.2f} us")
 
     # (b) throughput
     print(f"\n(b) 0.1 s attitude step, full environment, {args.hours:g} h simulated")
-    schemes = {
-        "default (gravity 1 s, env 1 s, aero 1 s)": TruthConfig(),
-        "fast    (gravity 1 s, env 10 s, aero 1 s)": TruthConfig(env_dt_s=10.0),
-        "aero every step (gravity 1 s, env 1 s, aero 0.1 s)": TruthConfig(aero_dt_s=0.0),
-    }
     ours = {}
-    for name, cfg in schemes.items():
-        wall, tm = run_truth(env, aero, cfg, sim_s)
+    for name, cfg in SCHEMES.items():
+        wall, _ = run_truth(env, aero, cfg, sim_s)
         ours[name] = sim_s / wall
         step_us = wall / round(sim_s / 0.1) * 1e6
         print(f"  {name:52s} {sim_s / wall:9.0f}x real time  ({step_us:6.1f} us/step)")
@@ -282,13 +332,7 @@ def main() -> None:
         print(s.getvalue())
 
     if args.accuracy:
-        print("\n(f) hold-scheme error vs full gravity at every stage, one orbit at 0.1 s")
-        T = 2 * math.pi * math.sqrt(6621e3**3 / MU)
-        _, ref = run_truth(env, aero, TruthConfig(gravity_every_stage=True), T)
-        for name, cfg in schemes.items():
-            _, tm = run_truth(env, aero, cfg, T)
-            err = np.linalg.norm(tm.state[0:3] - ref.state[0:3])
-            print(f"  {name:52s} position error {err:.3e} m")
+        accuracy(env, aero)
 
 
 if __name__ == "__main__":
