@@ -68,6 +68,10 @@ def msis00_raw(utc: datetime | np.datetime64, lat_deg: FloatArray | float,
         d = np.array([as_utc(utc).replace(tzinfo=None)], dtype="datetime64[ns]")
     else:
         d = np.array([utc]).astype("datetime64[ns]")
+    if isinstance(lat_deg, float) and isinstance(lon_deg, float) and isinstance(alt_km, float):
+        out = pymsis.calculate(d, lon_deg, lat_deg, alt_km, [ind.f107_sfu], [ind.f107a_sfu],
+                               [ind.ap], version=0)
+        return np.asarray(out, dtype=float).reshape(1, 11)
     lat = np.atleast_1d(np.asarray(lat_deg, dtype=float))
     lon = np.atleast_1d(np.asarray(lon_deg, dtype=float))
     alt = np.atleast_1d(np.asarray(alt_km, dtype=float))

@@ -96,6 +96,8 @@ class SpaceWeather:
         self.f107_obs = np.array(f107)
         self.f107a_obs = np.array(f107a)
         self.f107_type = tuple(ftype)
+        self._last_i = -1
+        self._last: MsisIndices | None = None
 
     @property
     def valid_start_utc(self) -> datetime:
@@ -120,12 +122,14 @@ class SpaceWeather:
             )
 
     def indices(self, utc: datetime) -> MsisIndices:
-        """NRLMSISE-00 indices at the UTC instant ``utc``."""
+        """NRLMSISE-00 indices at the UTC instant ``utc`` (the last result is cached: the
+        indices only change at 3-hour boundaries)."""
         t = as_utc(utc)
-        self.check_range(t, t)
         day = (t.date() - self.first_day).days
-        sec = t.hour * 3600 + t.minute * 60 + t.second + t.microsecond * 1e-6
-        i = day * 8 + int(sec // 10800.0)
+        i = day * 8 + t.hour // 3
+        if i == self._last_i and self._last is not None:
+            return self._last
+        self.check_range(t, t)
         a = self.ap_flat
         ap = (
             float(self.ap_daily[day]),
@@ -133,4 +137,6 @@ class SpaceWeather:
             float(np.mean(a[i - 11: i - 3])),
             float(np.mean(a[i - 19: i - 11])),
         )
-        return MsisIndices(float(self.f107_obs[day - 1]), float(self.f107a_obs[day]), ap)
+        out = MsisIndices(float(self.f107_obs[day - 1]), float(self.f107a_obs[day]), ap)
+        self._last_i, self._last = i, out
+        return out
