@@ -229,6 +229,14 @@ class FlightSoftware:
             if t_ns % d.port.device.period_ns == 0:
                 d.request(t_ns)
 
+    def _drain(self, t_ns: int) -> None:
+        """Decode what arrived with the final tick, so no frame is left unread."""
+        for link in self.links.values():
+            link.pump(t_ns)
+        for d in self.drivers:
+            for msg in d.poll():
+                self._ingest(msg)
+
     def _ingest(self, msg: Message) -> None:
         if isinstance(msg, GyroSample):
             self.inputs.gyro = msg
@@ -302,6 +310,8 @@ class FlightSoftware:
         while not stop.is_set():
             try:
                 if not self.clock.sleep_until(t_ns):
+                    if isinstance(self.clock, LockstepClock) and self.clock.final:
+                        self._drain(self.clock.now_ns())
                     break
             except StopRequested:
                 break

@@ -1,0 +1,99 @@
+"""Harness loader: the packaged default loads; every bad file names line, key and problem."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from vleo_hil.harness import HarnessError, default_harness_path, load_harness, parse_harness
+
+DEFAULT = default_harness_path().read_text()
+
+
+def test_default_harness_loads_and_is_consistent() -> None:
+    h = load_harness()
+    assert h.step_ns == 100_000_000
+    assert h.epoch_utc.isoformat() == "2012-04-18T00:00:00+00:00"
+    assert {d.kind for d in h.devices.values()} >= {"mpu3300", "twinkle", "gsw600", "oem719"}
+    assert len(h.devices_of("gsw600")) == 4
+    for d in h.devices.values():
+        assert d.bus in h.buses
+        assert d.period_ns % h.step_ns == 0
+
+
+def line_of(text: str, needle: str) -> int:
+    for no, line in enumerate(text.splitlines(), 1):
+        if needle in line:
+            return no
+    raise AssertionError(needle)
+
+
+def expect(text: str, pattern: str, line: int | None) -> None:
+    with pytest.raises(HarnessError) as ei:
+        parse_harness(text, "h.toml")
+    msg = str(ei.value)
+    assert re.search(pattern, msg), msg
+    if line is not None:
+        assert msg.startswith(f"h.toml:{line}:"), msg
+
+
+def test_unknown_bus_names_the_line_of_the_key() -> None:
+    bad = DEFAULT.replace('bus = "can0"\naddress = 23', 'bus = "can1"\naddress = 23')
+    expect(bad, r"devices\.wheel_3\.bus: unknown bus 'can1' \(buses: can0, zenoh\)",
+           line_of(bad, '"can1"'))
+
+
+def test_duplicate_address() -> None:
+    bad = DEFAULT.replace("address = 24", "address = 23")
+    expect(bad, r"devices\.wheel_4\.address: address 23 on can0 is already used by wheel_3",
+           line_of(bad, "address = 23") + 6)
+
+
+def test_rate_not_a_multiple_of_the_step() -> None:
+    bad = DEFAULT.replace("rate_Hz = 2.0", "rate_Hz = 3.0")
+    expect(bad, r"star_tracker_1\.rate_Hz: period 0\.333333 s is not a multiple",
+           line_of(bad, "rate_Hz = 3.0"))
+
+
+def test_unknown_key_and_kind() -> None:
+    bad = DEFAULT.replace('kind = "mpu3300"', 'kind = "mpu3300"\nspeed = 3')
+    expect(bad, r"devices\.gyro\.speed: unknown key", line_of(bad, "speed = 3"))
+    bad = DEFAULT.replace('kind = "mpu3300"', 'kind = "mpu9250"')
+    expect(bad, r"unknown device kind 'mpu9250'", line_of(bad, "mpu9250"))
+
+
+def test_wrong_types_and_values() -> None:
+    bad = DEFAULT.replace("step_s = 0.1", 'step_s = "fast"')
+    expect(bad, r"run\.step_s: expected int/float, got 'fast'", line_of(bad, "step_s"))
+    bad = DEFAULT.replace('interface = "zenoh"', 'interface = "slcan"')
+    expect(bad, r"unknown CAN interface 'slcan'", line_of(bad, "slcan"))
+    bad = DEFAULT.replace('epoch_utc = "2012-04-18T00:00:00Z"', 'epoch_utc = "yesterday"')
+    expect(bad, r"run\.epoch_utc: not an ISO 8601", line_of(bad, "yesterday"))
+    bad = DEFAULT.replace("csp_address = 1", "csp_address = 40")
+    expect(bad, r"fsw\.csp_address: CSP address 0\.\.31, got 40", line_of(bad, "csp_address"))
+    bad = DEFAULT.replace("address = 10", "address = 1")
+    expect(bad, r"devices\.gyro\.address: address 1 is the flight computer's", None)
+
+
+def test_missing_sections_and_syntax_errors() -> None:
+    expect("[run]\nstep_s = 0.1\n", r"h\.toml: buses: missing required table", None)
+    expect(DEFAULT.replace("[buses.can0]", "[buses.can0"), r"invalid TOML: .*line \d+", None)
+    expect(DEFAULT.replace('kind = "gsw600"\nbus = "can0"\naddress = 21', 'kind = "gsw600"'),
+           r"devices\.wheel_1\.bus: missing required key", None)
+
+
+def test_unreadable_file(tmp_path: Path) -> None:
+    with pytest.raises(HarnessError, match="cannot read harness"):
+        load_harness(tmp_path / "nope.toml")
+
+
+def test_moving_a_device_to_another_bus_is_a_config_change() -> None:
+    text = DEFAULT.replace('[devices.gps]\nkind = "oem719"\nbus = "zenoh"',
+                           '[devices.gps]\nkind = "oem719"\nbus = "zenoh"')
+    moved = text.replace('[devices.star_tracker_1]\nkind = "twinkle"\nbus = "can0"\naddress = 11',
+                         '[devices.star_tracker_1]\nkind = "twinkle"\nbus = "zenoh"')
+    h = parse_harness(moved)
+    assert h.devices["star_tracker_1"].bus == "zenoh"
+    assert h.devices["star_tracker_1"].address is None
