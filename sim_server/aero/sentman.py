@@ -18,7 +18,9 @@ F = ½ ρ V² A_ref C with ρ = Σ n_s m_s (MODEL.md (38)). Torque coefficients 
 C_τ = Σ (r_c / L) × C_panel about the body origin (the geometric centre).
 
 Self-shadowing: a windward panel (γ > 0) whose centroid sees an occluder triangle
-when looking upstream (along û) contributes nothing (hyperthermal shadow). Panels
+when looking upstream (along û) contributes nothing (hyperthermal shadow). For each
+flow direction the occluders are binned by their projection on the plane ⊥ û, so a
+ray is tested only against the triangles of its bin (exact, and fast for CAD meshes). Panels
 are small (the mesher's ``panel_size_m``), so partial shadowing of a large face is
 resolved panel by panel. Leeward panels keep their (tiny) thermal contribution.
 """
@@ -211,35 +213,87 @@ def wind_angles(u_B: FloatArray) -> tuple[float, float]:
 
 
 @numba.njit(cache=True)
-def _visible(o: FloatArray, d: FloatArray, occ: FloatArray, eps_t: float) -> bool:
-    """True if the ray o + t d, t > eps_t, misses every occluder (Möller–Trumbore)."""
-    for k in range(occ.shape[0]):
-        v0x, v0y, v0z = occ[k, 0, 0], occ[k, 0, 1], occ[k, 0, 2]
-        e1x, e1y, e1z = occ[k, 1, 0] - v0x, occ[k, 1, 1] - v0y, occ[k, 1, 2] - v0z
-        e2x, e2y, e2z = occ[k, 2, 0] - v0x, occ[k, 2, 1] - v0y, occ[k, 2, 2] - v0z
-        px = d[1] * e2z - d[2] * e2y
-        py = d[2] * e2x - d[0] * e2z
-        pz = d[0] * e2y - d[1] * e2x
-        det = e1x * px + e1y * py + e1z * pz
-        scale = math.sqrt((e1x * e1x + e1y * e1y + e1z * e1z)
-                          * (e2x * e2x + e2y * e2y + e2z * e2z))
-        if abs(det) <= 1e-12 * scale:
-            continue  # ray parallel to the triangle plane
-        inv = 1.0 / det
-        tx, ty, tz = o[0] - v0x, o[1] - v0y, o[2] - v0z
-        u = (tx * px + ty * py + tz * pz) * inv
-        if u < 0.0 or u > 1.0:
-            continue
-        qx = ty * e1z - tz * e1y
-        qy = tz * e1x - tx * e1z
-        qz = tx * e1y - ty * e1x
-        v = (d[0] * qx + d[1] * qy + d[2] * qz) * inv
-        if v < 0.0 or u + v > 1.0:
-            continue
-        t = (e2x * qx + e2y * qy + e2z * qz) * inv
-        if t > eps_t:
-            return False
-    return True
+def _hits(o: FloatArray, d: FloatArray, occ: FloatArray, k: int, eps_t: float) -> bool:
+    """True if the ray o + t d, t > eps_t, hits occluder triangle k (Möller–Trumbore)."""
+    v0x, v0y, v0z = occ[k, 0, 0], occ[k, 0, 1], occ[k, 0, 2]
+    e1x, e1y, e1z = occ[k, 1, 0] - v0x, occ[k, 1, 1] - v0y, occ[k, 1, 2] - v0z
+    e2x, e2y, e2z = occ[k, 2, 0] - v0x, occ[k, 2, 1] - v0y, occ[k, 2, 2] - v0z
+    px = d[1] * e2z - d[2] * e2y
+    py = d[2] * e2x - d[0] * e2z
+    pz = d[0] * e2y - d[1] * e2x
+    det = e1x * px + e1y * py + e1z * pz
+    scale = math.sqrt((e1x * e1x + e1y * e1y + e1z * e1z)
+                      * (e2x * e2x + e2y * e2y + e2z * e2z))
+    if abs(det) <= 1e-12 * scale:
+        return False  # ray parallel to the triangle plane
+    inv = 1.0 / det
+    tx, ty, tz = o[0] - v0x, o[1] - v0y, o[2] - v0z
+    u = (tx * px + ty * py + tz * pz) * inv
+    if u < 0.0 or u > 1.0:
+        return False
+    qx = ty * e1z - tz * e1y
+    qy = tz * e1x - tx * e1z
+    qz = tx * e1y - ty * e1x
+    v = (d[0] * qx + d[1] * qy + d[2] * qz) * inv
+    if v < 0.0 or u + v > 1.0:
+        return False
+    t = (e2x * qx + e2y * qy + e2z * qz) * inv
+    return t > eps_t
+
+
+@numba.njit(cache=True)
+def _bin_occluders(occ: FloatArray, d: FloatArray, G: int) -> tuple[
+        FloatArray, FloatArray, FloatArray, NDArray[np.int64], NDArray[np.int64]]:
+    """Bin the occluders' projections on the plane ⊥ d into a G × G grid.
+
+    A ray along d projects to one point, so it can only hit triangles whose projected
+    bounding box contains that point: the triangles listed in the point's cell.
+    Returns (e1, e2, [lo1, lo2, 1/w1, 1/w2], cell start offsets (G²+1,), items).
+    """
+    a = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = a - (a[0] * d[0] + a[1] * d[1] + a[2] * d[2]) * d
+    e1 /= math.sqrt(e1[0] ** 2 + e1[1] ** 2 + e1[2] ** 2)
+    e2 = np.array([d[1] * e1[2] - d[2] * e1[1], d[2] * e1[0] - d[0] * e1[2],
+                   d[0] * e1[1] - d[1] * e1[0]])
+    M = occ.shape[0]
+    bb = np.empty((M, 4))
+    for k in range(M):
+        bb[k, 0] = bb[k, 2] = math.inf
+        bb[k, 1] = bb[k, 3] = -math.inf
+        for v in range(3):
+            p = occ[k, v, 0] * e1[0] + occ[k, v, 1] * e1[1] + occ[k, v, 2] * e1[2]
+            q = occ[k, v, 0] * e2[0] + occ[k, v, 1] * e2[1] + occ[k, v, 2] * e2[2]
+            bb[k, 0] = min(bb[k, 0], p)
+            bb[k, 1] = max(bb[k, 1], p)
+            bb[k, 2] = min(bb[k, 2], q)
+            bb[k, 3] = max(bb[k, 3], q)
+    lo1, hi1 = bb[:, 0].min(), bb[:, 1].max()
+    lo2, hi2 = bb[:, 2].min(), bb[:, 3].max()
+    pad = 1e-9 * max(hi1 - lo1, hi2 - lo2, 1e-9)
+    lo1 -= pad
+    lo2 -= pad
+    inv1 = G / (hi1 - lo1 + 2 * pad)
+    inv2 = G / (hi2 - lo2 + 2 * pad)
+    counts = np.zeros(G * G + 1, dtype=np.int64)
+    rng = np.empty((M, 4), dtype=np.int64)
+    for k in range(M):
+        i0 = min(max(int((bb[k, 0] - pad - lo1) * inv1), 0), G - 1)
+        i1 = min(max(int((bb[k, 1] + pad - lo1) * inv1), 0), G - 1)
+        j0 = min(max(int((bb[k, 2] - pad - lo2) * inv2), 0), G - 1)
+        j1 = min(max(int((bb[k, 3] + pad - lo2) * inv2), 0), G - 1)
+        rng[k, 0], rng[k, 1], rng[k, 2], rng[k, 3] = i0, i1, j0, j1
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
+                counts[i * G + j + 1] += 1
+    start = np.cumsum(counts)
+    fill = start[:-1].copy()
+    items = np.empty(start[-1], dtype=np.int64)
+    for k in range(M):
+        for i in range(rng[k, 0], rng[k, 1] + 1):
+            for j in range(rng[k, 2], rng[k, 3] + 1):
+                items[fill[i * G + j]] = k
+                fill[i * G + j] += 1
+    return e1, e2, np.array([lo1, lo2, inv1, inv2]), start, items
 
 
 @numba.njit(cache=True)
@@ -256,17 +310,20 @@ def _coeff_kernel(
     L_ref: float,
     shadow: bool,
     eps_t: float,
+    grid_cells: int,
     out: FloatArray,
     vis_out: FloatArray,
 ) -> None:
     """Sum the Sentman panel coefficients for one flow direction into out[0:6].
 
     out[0:3] = C_F_B, out[3:6] = C_τ_B about the origin; vis_out[i] = 1 if panel i is
-    in the flow (not shadowed), else 0.
+    in the flow (not shadowed), else 0. Occluders are binned on a grid_cells² grid.
     """
     sqrt_pi = math.sqrt(math.pi)
     for j in range(6):
         out[j] = 0.0
+    G = max(grid_cells, 1)
+    e1, e2, box, start, items = _bin_occluders(occ, u_hat, G)
     eVx, eVy, eVz = -u_hat[0], -u_hat[1], -u_hat[2]
     for i in range(area.shape[0]):
         nx, ny, nz = normal[i, 0], normal[i, 1], normal[i, 2]
@@ -274,9 +331,20 @@ def _coeff_kernel(
         vis_out[i] = 1.0
         # Grazing panels (γ ≤ 1e-9, edge-on to rounding) are not shadow-tested: a ray
         # in the panel's own plane would clip the edges of the adjacent faces.
-        if shadow and g > 1e-9 and not _visible(centroid[i], u_hat, occ, eps_t):
-            vis_out[i] = 0.0
-            continue
+        if shadow and g > 1e-9:
+            c = centroid[i]
+            x1 = (c[0] * e1[0] + c[1] * e1[1] + c[2] * e1[2] - box[0]) * box[2]
+            x2 = (c[0] * e2[0] + c[1] * e2[1] + c[2] * e2[2] - box[1]) * box[3]
+            if 0.0 <= x1 < G and 0.0 <= x2 < G:  # else no occluder is in line
+                cell = int(x1) * G + int(x2)
+                hidden = False
+                for m in range(start[cell], start[cell + 1]):
+                    if _hits(c, u_hat, occ, items[m], eps_t):
+                        hidden = True
+                        break
+                if hidden:
+                    vis_out[i] = 0.0
+                    continue
         f_v = 0.0  # coefficient along e_V
         f_n = 0.0  # coefficient along −n
         for k in range(w.shape[0]):
@@ -284,9 +352,9 @@ def _coeff_kernel(
             gs = g * sk
             P = math.exp(-gs * gs) / sk
             Z = math.erfc(-gs)  # = 1 + erf(γs), accurate on the leeward side
-            G = 0.5 / (sk * sk)
+            G2 = 0.5 / (sk * sk)
             f_v += w[k] * (P / sqrt_pi + g * Z)
-            f_n += w[k] * (G * Z + 0.5 * vr[k] * (P + sqrt_pi * g * Z))
+            f_n += w[k] * (G2 * Z + 0.5 * vr[k] * (P + sqrt_pi * g * Z))
         a = area[i] / A_ref
         Fx = a * (f_v * eVx - f_n * nx)
         Fy = a * (f_v * eVy - f_n * ny)
@@ -298,6 +366,11 @@ def _coeff_kernel(
         out[3] += ry * Fz - rz * Fy
         out[4] += rz * Fx - rx * Fz
         out[5] += rx * Fy - ry * Fx
+
+
+def default_grid_cells(n_occluders: int) -> int:
+    """Bin grid size for the shadow rays: about 4 occluders per cell, at most 128²."""
+    return int(min(128, max(1, round(math.sqrt(n_occluders / 4.0)))))
 
 
 def _eps_t(panels: Panels) -> float:
@@ -337,8 +410,8 @@ def visible_mask(panels: Panels, alpha_rad: float, beta_rad: float) -> NDArray[n
     return vis > 0.5
 
 
-def _direct(panels: Panels, u_hat: FloatArray, flow: FlowState,
-            shadow: bool) -> tuple[FloatArray, FloatArray]:
+def _direct(panels: Panels, u_hat: FloatArray, flow: FlowState, shadow: bool,
+            grid_cells: int | None = None) -> tuple[FloatArray, FloatArray]:
     if not (math.isfinite(float(u_hat.sum()))):
         raise FlowError("wind angles must be finite")
     w, s, vr = flow.mixture_arrays()
@@ -350,6 +423,8 @@ def _direct(panels: Panels, u_hat: FloatArray, flow: FlowState,
         np.ascontiguousarray(panels.normal_B),
         np.ascontiguousarray(panels.area_m2),
         np.ascontiguousarray(panels.occluders_B_m),
-        w, s, vr, panels.A_ref_m2, panels.L_ref_m, shadow, _eps_t(panels), out, vis,
+        w, s, vr, panels.A_ref_m2, panels.L_ref_m, shadow, _eps_t(panels),
+        default_grid_cells(panels.occluders_B_m.shape[0]) if grid_cells is None else grid_cells,
+        out, vis,
     )
     return out, vis

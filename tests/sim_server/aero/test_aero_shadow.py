@@ -140,3 +140,23 @@ def test_convex_body_is_never_shadowed() -> None:
     rng = np.random.default_rng(1)
     for _ in range(10):
         assert visible_mask(sph, rng.uniform(-3, 3), rng.uniform(-1.5, 1.5)).all()
+
+
+def test_binned_occluders_equal_brute_force(flow: FlowState) -> None:
+    """The per-direction bin grid of occluders finds exactly the hits of testing all."""
+    from sim_server.aero import load_geometry, mesh_geometry
+    from sim_server.aero.sentman import _direct, default_grid_cells
+
+    tri = mesh_geometry(load_geometry(), 0.03).triangles_B_m()
+    pan = Panels.from_triangles(tri)  # CAD-like: every small triangle is an occluder
+    assert default_grid_cells(pan.occluders_B_m.shape[0]) > 10
+    rng = np.random.default_rng(2)
+    n_hidden = 0
+    for _ in range(8):
+        u_hat = wind_unit_vector(rng.uniform(-math.pi, math.pi), rng.uniform(-1.4, 1.4))
+        c_grid, vis_grid = _direct(pan, u_hat, flow, True)
+        c_all, vis_all = _direct(pan, u_hat, flow, True, grid_cells=1)
+        assert np.array_equal(vis_grid, vis_all)
+        np.testing.assert_array_equal(c_grid, c_all)
+        n_hidden += int((vis_all == 0).sum())
+    assert n_hidden > 100  # the angles do cast shadows
