@@ -171,7 +171,7 @@ def derived_outputs(x: FloatArray, params: NavParams) -> DerivedNav:
     """Osculating elements, mean semi-major axis and attitude error from the estimate."""
     r, v = x[m.IR], x[m.IV]
     el = orbit.elements_from_state(r, v, params.mu_m3ps2)
-    a_mean = orbit.mean_semi_major_axis(r, v, params.mu_m3ps2, params.J2, params.R_E_m)
+    a_mean = orbit.mean_semi_major_axis(r, v, params.mu_m3ps2, params.J2, params.R_E_m, el)
     acc = m.accel_gravity(r, params)
     q_err, w_err = orbit.attitude_error(x[m.IQ], x[m.IW], r, v, acc, params.mu_m3ps2)
     # MODEL.md section 4 [fix]: u = C_BN (v − ω⊕ × r); α = atan2(u_z, u_x), β = asin(u_y/|u|)

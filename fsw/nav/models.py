@@ -33,6 +33,7 @@ EW = slice(9, 12)
 EB = slice(12, 15)
 
 _I3 = np.eye(3)
+_I6 = np.eye(6)
 
 
 def skew(v: FloatArray) -> FloatArray:
@@ -59,36 +60,42 @@ def xi(q: FloatArray) -> FloatArray:
     return qmat_left(q)[:, 1:]
 
 
-def accel_gravity(r_ECI_m: FloatArray, p: NavParams) -> FloatArray:
-    """Two-body + J2 acceleration [m/s²] (ECI z taken as the Earth's axis)."""
-    x, y, z = r_ECI_m
+def _gravity(r_ECI_m: FloatArray, p: NavParams) -> tuple[
+        tuple[float, float, float], list[list[float]]]:
+    """Two-body + J2 acceleration and its gradient in scalar arithmetic (fast for 3×3).
+
+    a = −μ r/r³ + s u, s = −(3/2) J2 μ R²/r⁵, u = [x f1, y f1, z f3], f1 = 1 − 5z²/r²,
+    f3 = 3 − 5z²/r²;  G_ij = δ_ij (s f_i − μ/r³) + r_i (3μ r_j/r⁵ + s g_j) + u_i ∂s/∂r_j,
+    ∂s/∂r_j = −5 s r_j/r², g_j = ∂f/∂r_j = −5 ∂(z²/r²)/∂r_j.
+    """
+    x, y, z = float(r_ECI_m[0]), float(r_ECI_m[1]), float(r_ECI_m[2])
     r2 = x * x + y * y + z * z
     rn = math.sqrt(r2)
+    mu_r3 = p.mu_m3ps2 / (rn * r2)
+    s = -1.5 * p.J2 * p.mu_m3ps2 * p.R_E_m**2 / (r2 * r2 * rn)
     z2 = z * z / r2
-    k = -1.5 * p.J2 * p.mu_m3ps2 * p.R_E_m**2 / rn**5
-    f1 = 1.0 - 5.0 * z2
-    f3 = 3.0 - 5.0 * z2
-    return -p.mu_m3ps2 * r_ECI_m / (rn * r2) + k * np.array([x * f1, y * f1, z * f3])
+    f = (1.0 - 5.0 * z2, 1.0 - 5.0 * z2, 3.0 - 5.0 * z2)
+    rr = (x, y, z)
+    u = (x * f[0], y * f[1], z * f[2])
+    a = (-mu_r3 * x + s * u[0], -mu_r3 * y + s * u[1], -mu_r3 * z + s * u[2])
+    c = -5.0 * s / r2
+    g = [10.0 * z2 * rj / r2 for rj in rr]  # −5 · (−2 z² r_j / r⁴)
+    g[2] -= 10.0 * z / r2  # −5 · (2 z / r²)
+    w = [3.0 * mu_r3 * rr[j] / r2 + s * g[j] for j in range(3)]
+    G = [[rr[i] * w[j] + u[i] * c * rr[j] for j in range(3)] for i in range(3)]
+    for i in range(3):
+        G[i][i] += s * f[i] - mu_r3
+    return a, G
+
+
+def accel_gravity(r_ECI_m: FloatArray, p: NavParams) -> FloatArray:
+    """Two-body + J2 acceleration [m/s²] (ECI z taken as the Earth's axis)."""
+    return np.array(_gravity(r_ECI_m, p)[0])
 
 
 def gravity_gradient(r_ECI_m: FloatArray, p: NavParams) -> FloatArray:
     """``G = ∂a/∂r`` (3×3) of :func:`accel_gravity` [1/s²]."""
-    r = r_ECI_m
-    x, y, z = r
-    r2 = float(r @ r)
-    rn = math.sqrt(r2)
-    G = -p.mu_m3ps2 / (rn * r2) * (_I3 - 3.0 * np.outer(r, r) / r2)
-    k = -1.5 * p.J2 * p.mu_m3ps2 * p.R_E_m**2
-    s = k / rn**5
-    z2 = z * z / r2
-    f1 = 1.0 - 5.0 * z2
-    f3 = 3.0 - 5.0 * z2
-    u = np.array([x * f1, y * f1, z * f3])
-    ds = -5.0 * s * r / r2
-    dz2 = -2.0 * z * z * r / (r2 * r2)
-    dz2[2] += 2.0 * z / r2
-    g = -5.0 * dz2  # ∂f1/∂r = ∂f3/∂r
-    return G + np.outer(u, ds) + s * np.diag([f1, f1, f3]) + s * np.outer(r, g)
+    return np.array(_gravity(r_ECI_m, p)[1])
 
 
 def _rk4_translational(
@@ -102,11 +109,13 @@ def _rk4_translational(
 
     def deriv(rr: FloatArray, vv: FloatArray, Phi: FloatArray) -> tuple[
             FloatArray, FloatArray, FloatArray]:
-        G = gravity_gradient(rr, p)
-        dPhi = np.vstack((Phi[3:6], G @ Phi[0:3]))
-        return vv, accel_gravity(rr, p), dPhi
+        a, G = _gravity(rr, p)
+        dPhi = np.empty((6, 6))
+        dPhi[0:3] = Phi[3:6]
+        dPhi[3:6] = np.array(G) @ Phi[0:3]
+        return vv, np.array(a), dPhi
 
-    Phi0 = np.eye(6)
+    Phi0 = _I6
     k1r, k1v, K1 = deriv(r, v, Phi0)
     k2r, k2v, K2 = deriv(r + 0.5 * dt * k1r, v + 0.5 * dt * k1v, Phi0 + 0.5 * dt * K1)
     k3r, k3v, K3 = deriv(r + 0.5 * dt * k2r, v + 0.5 * dt * k2v, Phi0 + 0.5 * dt * K2)

@@ -172,6 +172,7 @@ def mean_semi_major_axis(
     mu: float = MU_EARTH_m3ps2,
     J2: float = J2_EARTH,
     R_m: float = R_EARTH_m,
+    elements: OrbitalElements | None = None,
 ) -> float:
     """Mean semi-major axis [m]: osculating a minus its first-order J2 short-period part.
 
@@ -181,10 +182,11 @@ def mean_semi_major_axis(
         a_osc − a_mean = (J2 R²/(2a)) [ (3cos²i − 1)((a/r)³ − (1−e²)^(−3/2))
                                          + 3 sin²i (a/r)³ cos 2u ]
 
-    with u the argument of latitude. See docs/fsw_algorithms.md section 1.3.
+    with u the argument of latitude. See docs/fsw_algorithms.md section 1.2.
+    ``elements``: the osculating elements of the same state, if already computed.
     """
     r = _vec3(r_ECI_m, "r_ECI_m")
-    el = elements_from_state(r, v_ECI_mps, mu)
+    el = elements_from_state(r, v_ECI_mps, mu) if elements is None else elements
     a = el.a_m
     rn = norm3(r)
     ar3 = (a / rn) ** 3
