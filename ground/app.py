@@ -76,6 +76,7 @@ def run_ground(cfg: GroundConfig, stop: threading.Event,
                                                    cfg.replay_speed, stop, say))
             replay_thread.start()
         else:
+            station.start_receiver()
             say(f"ground: MAVLink on udp {cfg.mavlink_listen[0]}:{cfg.mavlink_listen[1]}, "
                 f"commands to {cfg.fsw_addr[0]}:{cfg.fsw_addr[1]}")
         next_flush = next_hb = wallclock.monotonic_s()

@@ -7,7 +7,8 @@ Sessions expire after ``session_s`` of wall time (ground.wallclock).
 
 Endpoints: ``/`` console page, ``/static/*`` assets shipped in ground/static,
 ``/api/dict`` the telemetry dictionary, ``/api/stream`` SSE at 10 Hz (or
-``rate_hz``), ``POST /api/alarm/ack``, ``POST /api/command``,
+``rate_hz``), ``POST /api/alarm/ack``, ``POST /api/command``, ``POST /api/param`` (PARAM_SET),
+``POST /api/param/refresh`` (PARAM_REQUEST_LIST),
 ``/api/export?fmt=csv|parquet|tlog&t0_ns=&t1_ns=``, ``/api/history?channel=``.
 """
 
@@ -274,6 +275,17 @@ def _make_handler(srv: ConsoleServer) -> type[BaseHTTPRequestHandler]:
             if u.path == "/api/alarm/ack":
                 ok = st.ack_alarm(str(body.get("channel", "")))
                 return self._json(200 if ok else 404, {"ok": ok})
+            if u.path == "/api/param/refresh":
+                if st.sock is None:
+                    return self._json(HTTPStatus.CONFLICT, {"error": "no link (replay)"})
+                st.request_params()
+                return self._json(200, {"ok": True})
+            if u.path == "/api/param":
+                try:
+                    cid = st.set_param(str(body.get("name", "")), float(body.get("value", "x")))
+                except (CommandRejectedError, ValueError, TypeError) as exc:
+                    return self._json(HTTPStatus.UNPROCESSABLE_ENTITY, {"error": str(exc)})
+                return self._json(200, {"id": cid})
             if u.path == "/api/command":
                 try:
                     params = body.get("params", {})

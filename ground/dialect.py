@@ -148,7 +148,13 @@ def load() -> ModuleType:
         d = cache_dir() / _input_hash()
         py = d / f"{DIALECT_NAME}.py"
         if not py.exists():
-            generate(d)
+            try:
+                generate(d)
+            except OSError:  # read-only or missing home: generate in the temp directory
+                d = Path(tempfile.gettempdir()) / f"vleo-hil-mavlink-{os.getuid()}" / d.name
+                py = d / f"{DIALECT_NAME}.py"
+                if not py.exists():
+                    generate(d)
         modname = f"_vleo_hil_mavlink_{d.name}"
         spec = importlib.util.spec_from_file_location(modname, py)
         if spec is None or spec.loader is None:  # pragma: no cover

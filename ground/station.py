@@ -97,9 +97,19 @@ class GroundStation:
         self.sock: socket.socket | None = None
         if listen is not None:
             self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 23)
+            try:  # beyond net.core.rmem_max needs CAP_NET_ADMIN; fall back silently
+                self.sock.setsockopt(socket.SOL_SOCKET, 33, 1 << 24)  # SO_RCVBUFFORCE
+            except OSError:
+                self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 24)
             self.sock.bind(listen)
             self.sock.settimeout(0.02)
+        # receiver thread: moves datagrams from the kernel into user space at once, so a
+        # busy ingest (archive commit, CPU contention) delays frames but never drops them
+        self._rxq: deque[bytes] = deque()
+        self._rx_ready = threading.Event()
+        self._rx_stop = threading.Event()
+        self._rx_thread: threading.Thread | None = None
+        self.rx_queue_max = 0
         self.lock = threading.RLock()
         self._tx_lock = threading.Lock()
         self.stats = GroundStats()
@@ -125,6 +135,8 @@ class GroundStation:
         self.passes: list[Pass] = []
         self._orbit: tuple[int, np.ndarray, np.ndarray] | None = None
         self._pass_t_ns: int | None = None
+        self.params: dict[str, dict[str, Any]] = {}  # PARAM_VALUE: name -> value, index
+        self._param_pending: dict[str, list[dict[str, Any]]] = {}
         self.mode: int | None = None
         self.sc_system_status: int | None = None
 
@@ -140,10 +152,48 @@ class GroundStation:
             self._on_event(f"ground {kind}: {text}")
 
     # ------------------------------------------------------------------ ingest
+    def start_receiver(self) -> None:
+        """Start the receiver thread (then :meth:`poll` ingests from its queue)."""
+        if self.sock is None or self._rx_thread is not None:
+            return
+        self._rx_thread = threading.Thread(target=self._receive_loop, name="mavlink-rx",
+                                           daemon=True)
+        self._rx_thread.start()
+
+    def _receive_loop(self) -> None:
+        sock = self.sock
+        assert sock is not None
+        sock.settimeout(0.05)
+        while not self._rx_stop.is_set():
+            try:
+                data = sock.recv(65535)
+            except TimeoutError:
+                continue
+            except OSError:
+                if self._rx_stop.is_set():
+                    return
+                continue
+            self._rxq.append(data)
+            self._rx_ready.set()
+
     def poll(self) -> int:
-        """Receive pending datagrams (waits up to 20 ms for the first); returns frames."""
+        """Ingest pending datagrams (waits up to 20 ms for the first); returns frames."""
         if self.sock is None:
             return 0
+        if self._rx_thread is None:
+            return self._poll_direct()
+        n = 0
+        if not self._rxq:
+            self._rx_ready.wait(0.02)
+        self._rx_ready.clear()
+        self.rx_queue_max = max(self.rx_queue_max, len(self._rxq))
+        while self._rxq and n < 20_000:
+            n += self.ingest(self._rxq.popleft())
+        self._check_timeouts()
+        return n
+
+    def _poll_direct(self) -> int:
+        assert self.sock is not None
         n = 0
         try:
             data = self.sock.recv(65535)
@@ -251,6 +301,8 @@ class GroundStation:
                 self.event("statustext", mm.severity, text)
         elif mtype == "COMMAND_ACK":
             self._on_ack(mm)
+        elif mtype == "PARAM_VALUE":
+            self._on_param_value(mm)
 
     def _link_counters(self, mm: Any, s: _Stream) -> None:
         names = ("tx_count", "backlog", "dropped_overflow", "accepted", "rejected_unsigned",
@@ -358,6 +410,54 @@ class GroundStation:
         self._send(self._tx.command_long_encode(self.fsw_system_id, 1, cdef.mav_cmd, 0, *p7))
         return cid
 
+    def request_params(self) -> None:
+        """Ask the FSW for its parameter list (PARAM_REQUEST_LIST, signed)."""
+        self._send(self._tx.param_request_list_encode(self.fsw_system_id, 1))
+
+    def set_param(self, name: str, value: float) -> int:
+        """Uplink PARAM_SET; the echoed PARAM_VALUE marks it acked (or failed if unchanged)."""
+        if not name or len(name) > 16 or not name.isascii():
+            raise CommandRejectedError(f"parameter name {name!r}: 1-16 ASCII characters")
+        value = float(value)
+        if not math.isfinite(value):
+            raise CommandRejectedError(f"parameter {name}: non-finite value")
+        if self.sock is None:
+            raise CommandRejectedError("ground station has no link (replay mode)")
+        with self.lock:
+            cid = self.archive.add_command(self.t_ns, "PARAM_SET", {name: value}, "sent")
+            entry = {"id": cid, "name": "PARAM_SET", "params": {name: value},
+                     "status": "sent", "result": None, "t_ns": self.t_ns,
+                     "sent_wall": wallclock.monotonic_s(), "mav_cmd": -1}
+            self.commands.append(entry)
+            self._param_pending.setdefault(name, []).append(entry)
+            self.stats.commands_sent += 1
+            self.event("command", 6, f"sent #{cid} PARAM_SET {name} = {value:g}")
+        self._send(self._tx.param_set_encode(self.fsw_system_id, 1, name.encode("ascii"),
+                                             value, self._ml.MAV_PARAM_TYPE_REAL32))
+        return cid
+
+    def _on_param_value(self, mm: Any) -> None:
+        name = mm.param_id if isinstance(mm.param_id, str) else mm.param_id.decode("ascii",
+                                                                                  "replace")
+        self.params[name] = {"value": float(mm.param_value), "index": int(mm.param_index),
+                             "count": int(mm.param_count)}
+        pend = self._param_pending.get(name)
+        if not pend:
+            return
+        entry = pend.pop(0)
+        want = entry["params"][name]
+        ok = math.isclose(float(mm.param_value), want, rel_tol=1e-6, abs_tol=1e-12)
+        entry["status"] = "acked" if ok else "failed"
+        entry["result"] = "PARAM_VALUE" if ok else "REJECTED"
+        if ok:
+            self.stats.commands_acked += 1
+        else:
+            self.stats.commands_failed += 1
+        self.archive.update_command(entry["id"], entry["status"], None, entry["result"])
+        self.event("command", 6 if ok else 4,
+                   f"#{entry['id']} PARAM_SET {name} {entry['status']} "
+                   f"(on board {float(mm.param_value):g})")
+
     def _on_ack(self, mm: Any) -> None:
         pend = self._pending.get(mm.command)
         if not pend:
@@ -380,6 +480,13 @@ class GroundStation:
     def _check_timeouts(self) -> None:
         now = wallclock.monotonic_s()
         with self.lock:
+            for ppend in self._param_pending.values():
+                while ppend and now - ppend[0]["sent_wall"] > self.command_timeout_s:
+                    entry = ppend.pop(0)
+                    entry["status"] = "failed"
+                    entry["result"] = "NO_ACK"
+                    self.stats.commands_failed += 1
+                    self.archive.update_command(entry["id"], "failed", None, "NO_ACK")
             for pend in self._pending.values():
                 while pend and now - pend[0]["sent_wall"] > self.command_timeout_s:
                     entry = pend.pop(0)
@@ -432,6 +539,7 @@ class GroundStation:
                 "commands": [{k: v for k, v in c.items() if k != "sent_wall"}
                              for c in list(self.commands)[-50:]],
                 "track": track,
+                "params": dict(self.params),
                 "link": {
                     "messages_total": self.stats.messages_total,
                     "heartbeats": self.stats.heartbeats,
@@ -440,6 +548,7 @@ class GroundStation:
                     "security_events": self.stats.security_events,
                     "age_s": None if self.last_rx_wall is None else now - self.last_rx_wall,
                     "mode": self.mode, "signing": self.signing,
+                    "rx_queue": len(self._rxq), "rx_queue_max": self.rx_queue_max,
                     "sc": self.link["sc_counters"],
                 },
                 "passes": [{"aos_t_ns": p.aos_t_ns, "los_t_ns": p.los_t_ns,
@@ -451,7 +560,11 @@ class GroundStation:
         return snap
 
     def close(self) -> None:
-        """Close the socket."""
+        """Stop the receiver thread and close the socket."""
+        self._rx_stop.set()
+        if self._rx_thread is not None:
+            self._rx_thread.join(timeout=2.0)
+            self._rx_thread = None
         if self.sock is not None:
             self.sock.close()
             self.sock = None

@@ -97,7 +97,7 @@ class GroundCommand:
     :class:`vleo_hil.messages.Mode`.
     """
 
-    name: str
+    name: str  # or "PARAM_SET" with args {param_name: new value}
     mav_cmd: int
     args: dict[str, float]
     params: tuple[float, ...]
@@ -141,6 +141,7 @@ class SpacecraftLink:
         self._sock.bind(cfg.listen_addr)
         self._sock.setblocking(False)
         self._closed = False
+        self._params: dict[str, list[float]] = {}  # name -> [value, lo, hi]
         self._stats: dict[str, int] = {
             "sent": 0, "sent_bytes": 0, "lost_emulated": 0, "stored": 0,
             "backlog_sent": 0, "commands_accepted": 0, "rejected_unsigned": 0,
@@ -255,6 +256,73 @@ class SpacecraftLink:
         self._stats["sent"] += 1
         self._stats["sent_bytes"] += len(frame)
 
+    # ------------------------------------------------------------------ parameters
+    def define_params(self, table: dict[str, tuple[float, float, float]]) -> None:
+        """Declare on-board parameters ``name -> (value, lo, hi)`` for the PARAM_* protocol.
+
+        The ground reads them with PARAM_REQUEST_LIST/READ; a signed PARAM_SET inside
+        [lo, hi] updates the value, is answered with PARAM_VALUE and is returned by
+        :meth:`poll_commands` as ``GroundCommand(name="PARAM_SET", args={name: value})``
+        for the FSW to apply. Names are at most 16 characters.
+        """
+        for name, (v, lo, hi) in table.items():
+            if not name or len(name) > 16 or not name.isascii():
+                raise ValueError(f"parameter name {name!r}: 1-16 ASCII characters")
+            if not (lo <= v <= hi):
+                raise ValueError(f"parameter {name}: value {v} outside [{lo}, {hi}]")
+            self._params[name] = [float(v), float(lo), float(hi)]
+
+    @property
+    def params(self) -> dict[str, float]:
+        """Current parameter values."""
+        return {k: v[0] for k, v in self._params.items()}
+
+    def _param_value(self, name: str) -> None:
+        names = list(self._params)
+        self._downlink(self._mav.param_value_encode(
+            name.encode("ascii"), self._params[name][0], self._ml.MAV_PARAM_TYPE_REAL32,
+            len(names), names.index(name)))
+
+    @staticmethod
+    def _param_id(raw: Any) -> str:
+        return raw.decode("ascii", "replace") if isinstance(raw, bytes) else str(raw)
+
+    def _handle_param(self, mm: Any, mtype: str) -> GroundCommand | None:
+        if mtype == "PARAM_REQUEST_LIST":
+            for name in self._params:
+                self._param_value(name)
+            return None
+        if mtype == "PARAM_REQUEST_READ":
+            name = self._param_id(mm.param_id)
+            names = list(self._params)
+            if mm.param_index >= 0 and mm.param_index < len(names):
+                name = names[mm.param_index]
+            if name in self._params:
+                self._param_value(name)
+            return None
+        # PARAM_SET
+        name = self._param_id(mm.param_id)
+        if name not in self._params:
+            self._stats["rejected_unknown"] += 1
+            self._downlink(self._map.statustext(self._ml.MAV_SEVERITY_WARNING,
+                                                f"unknown parameter {name}"))
+            return None
+        _, lo, hi = self._params[name]
+        new = float(mm.param_value)
+        if not (lo <= new <= hi):  # also false for NaN
+            self._stats["rejected_range"] += 1
+            self._security_event(f"range PARAM_SET {name}")
+            self._downlink(self._map.statustext(
+                self._ml.MAV_SEVERITY_WARNING, f"{name} {new:g} outside [{lo:g}, {hi:g}]"))
+            self._param_value(name)  # the protocol answers with the unchanged value
+            return None
+        self._params[name][0] = new
+        self._param_value(name)
+        self._stats["commands_accepted"] += 1
+        return GroundCommand("PARAM_SET", self._ml.MAVLINK_MSG_ID_PARAM_SET, {name: new},
+                             (new,), False, mm.get_srcSystem(), mm.get_srcComponent(), 0,
+                             self._verifier is not None)
+
     # ------------------------------------------------------------------ uplink
     def _security_event(self, text: str) -> None:
         self._stats["security_events"] += 1
@@ -302,6 +370,10 @@ class SpacecraftLink:
                 self._stats[f"rejected_{verdict.value}"] += 1
                 self._security_event(f"{verdict.value} {mtype} from {src}")
                 return None
+        if mtype in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+            if mm.target_system not in (0, self.cfg.system_id):
+                return None
+            return self._handle_param(mm, mtype)
         if mtype != "COMMAND_LONG":
             return None  # ground HEARTBEAT etc.: authenticated, nothing to do
         if mm.target_system not in (0, self.cfg.system_id):
@@ -337,6 +409,8 @@ class SpacecraftLink:
         """COMMAND_ACK for ``cmd`` with a MAV_RESULT (0 accepted, 2 denied, 4 failed...)."""
         if isinstance(result, bool) or not isinstance(result, int) or not 0 <= result <= 255:
             raise ValueError(f"ack result must be a MAV_RESULT integer, got {result!r}")
+        if cmd.name == "PARAM_SET":
+            return  # answered with PARAM_VALUE already (PARAM protocol has no ACK)
         self._send_ack(cmd.mav_cmd, result, cmd.source_system, cmd.source_component)
 
     def close(self) -> None:

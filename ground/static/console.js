@@ -33,7 +33,7 @@ async function init() {
     const p = new Plot(cv, title, chans, { windowS: title === 'Altitude history' ? 6 * 3600 : 600 });
     p.ids = chans.map(c => c.id); state.plots.push(p);
   }
-  setupCommands(); setupExport();
+  setupCommands(); setupExport(); setupParams();
   const es = new EventSource('/api/stream');
   es.onmessage = ev => { apply(JSON.parse(ev.data)); };
   es.onerror = () => { setBadge('link-status', 'console stream lost', 'bad'); };
@@ -61,6 +61,7 @@ function apply(s) {
   for (const [cid, pts] of Object.entries(s.new)) for (const p of state.plots) {
     const i = p.ids.indexOf(+cid); if (i >= 0) for (const [t, v] of pts) p.push(i, t / 1e9, v); }
   updateAlarms(s.alarms); updateEvents(s.events); updateCommands(s.commands); updateLink(s);
+  updateParams(s.params);
   for (const x of s.track) state.track.push(x); if (state.track.length > 20000) state.track.splice(0, 5000);
 }
 
@@ -171,6 +172,25 @@ function setupCommands() {
 async function send(name, params, confirmed) {
   try { const r = await api('/api/command', { name, params, confirmed }); state.cmds[r.id] = name; }
   catch (e) { document.getElementById('cmd-error').textContent = e.message; }
+}
+
+function updateParams(params) {
+  const sig = JSON.stringify(params); if (sig === state.paramSig) return; state.paramSig = sig;
+  const tb = document.querySelector('#params tbody'); tb.replaceChildren();
+  for (const [name, p] of Object.entries(params).sort((a, b) => a[1].index - b[1].index)) {
+    const tr = el('tr', { 'data-param': name }); tr.append(el('td', {}, name), el('td', { class: 'num' }, fmtNum(p.value)));
+    tr.onclick = () => { document.getElementById('param-name').value = name; document.getElementById('param-value').value = p.value; };
+    tb.appendChild(tr); }
+}
+
+function setupParams() {
+  document.getElementById('param-refresh').onclick = () => api('/api/param/refresh', {}).catch(e => {
+    document.getElementById('param-error').textContent = e.message; });
+  document.getElementById('param-form').addEventListener('submit', async ev => { ev.preventDefault();
+    const err = document.getElementById('param-error'); err.textContent = '';
+    const name = document.getElementById('param-name').value.trim(), v = Number(document.getElementById('param-value').value);
+    if (!name || !isFinite(v)) { err.textContent = 'name and a finite value required'; return; }
+    try { await api('/api/param', { name, value: v }); } catch (e) { err.textContent = e.message; } });
 }
 
 function setupExport() {

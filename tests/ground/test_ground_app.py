@@ -157,3 +157,26 @@ def test_export_endpoint(ground: Any) -> None:
         assert _req(ground, "/api/export?fmt=xls")[0] == 400
     finally:
         link.close()
+
+
+def test_param_read_and_set_through_the_console(ground: Any) -> None:
+    link = ground.link()
+    try:
+        link.define_params({"ATT_KP": (3e-3, 0.0, 0.1)})
+        _pump(link, 0.2)
+        assert _req(ground, "/api/param/refresh", {})[0] == 200
+        _pump(link, 0.4)
+        _, snap = _req(ground, "/api/snapshot")
+        assert snap["params"]["ATT_KP"]["value"] == pytest.approx(3e-3)
+        code, r = _req(ground, "/api/param", {"name": "ATT_KP", "value": 0.004})
+        assert code == 200
+        ok_id = r["id"]
+        _, r = _req(ground, "/api/param", {"name": "ATT_KP", "value": 5.0})  # out of range
+        bad_id = r["id"]
+        _pump(link, 0.4)
+        assert link.params["ATT_KP"] == pytest.approx(0.004)
+        _, snap = _req(ground, "/api/snapshot")
+        status = {c["id"]: c["status"] for c in snap["commands"]}
+        assert status[ok_id] == "acked" and status[bad_id] == "failed"
+    finally:
+        link.close()

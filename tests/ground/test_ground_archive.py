@@ -156,3 +156,24 @@ def test_postgresql_optional() -> None:
         st.ingest(f)
     st.archive.flush()
     assert len(st.archive.samples(channels=["power.solar_W"])) >= 5
+
+
+def test_mavlogdump_reads_exported_tlog(tmp_path: Path) -> None:
+    """The stock pymavlink tool (mavlogdump.py) reads an exported run."""
+    import subprocess
+    import sys
+
+    tool = Path(sys.executable).parent / "mavlogdump.py"
+    if not tool.exists():
+        pytest.skip(f"{tool} not installed with pymavlink")
+    st = _station(f"sqlite:///{tmp_path}/a.sqlite")
+    for f in _frames(5):
+        st.ingest(f)
+    st.archive.flush()
+    st.archive.export_tlog(tmp_path / "run.tlog")
+    out = subprocess.run([sys.executable, str(tool), "--types", "ATTITUDE_QUATERNION",
+                          str(tmp_path / "run.tlog")], capture_output=True, text=True,
+                         timeout=60, check=True).stdout
+    lines = [x for x in out.splitlines() if "ATTITUDE_QUATERNION" in x]
+    assert len(lines) == 5
+    assert "rollspeed : 0.004" in lines[4]

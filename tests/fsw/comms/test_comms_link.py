@@ -328,3 +328,43 @@ def test_every_mapped_type_publishes_valid_frames() -> None:
     finally:
         link.close()
         g.close()
+
+
+def test_param_protocol_with_pymavlink_ground(keyfile: Path) -> None:
+    g = Ground(KEY)
+    link = SpacecraftLink(LinkConfig(("127.0.0.1", g.port), ("127.0.0.1", 0), keyfile))
+    try:
+        link.define_params({"ATT_KP": (3e-3, 0.0, 0.1), "ATT_KD": (1.8e-3, 0.0, 0.1)})
+        with pytest.raises(ValueError, match="outside"):
+            link.define_params({"BAD": (2.0, 0.0, 1.0)})
+
+        def send(mm: object) -> None:
+            b = mm.pack(g.tx)  # type: ignore[attr-defined]
+            g.tx.seq = (g.tx.seq + 1) & 0xFF
+            g.send(bytes(b), link.local_addr)
+
+        send(g.tx.param_request_list_encode(1, 1))
+        assert _poll(link) == []
+        pv = [x for x in g.recv_all() if x.get_type() == "PARAM_VALUE"]
+        assert [(x.param_id, x.param_count, x.param_index) for x in pv] == \
+            [("ATT_KP", 2, 0), ("ATT_KD", 2, 1)]
+        assert pv[0].param_value == pytest.approx(3e-3)
+        send(g.tx.param_set_encode(1, 1, b"ATT_KD", 5e-3, 9))
+        cmds = _poll(link)
+        assert len(cmds) == 1 and cmds[0].name == "PARAM_SET"
+        assert cmds[0].args == {"ATT_KD": pytest.approx(5e-3)}
+        assert link.params["ATT_KD"] == pytest.approx(5e-3)
+        pv = [x for x in g.recv_all() if x.get_type() == "PARAM_VALUE"]
+        assert pv[-1].param_id == "ATT_KD" and pv[-1].param_value == pytest.approx(5e-3)
+        send(g.tx.param_set_encode(1, 1, b"ATT_KD", 7.0, 9))  # out of range
+        assert _poll(link) == []
+        assert link.params["ATT_KD"] == pytest.approx(5e-3)
+        assert link.stats["rejected_range"] == 1
+        # unsigned PARAM_SET is rejected like any unsigned uplink frame
+        rogue = mavcommon.MAVLink(None, srcSystem=255, srcComponent=190)
+        g.send(bytes(rogue.param_set_encode(1, 1, b"ATT_KD", 0.0, 9).pack(rogue)),
+               link.local_addr)
+        assert _poll(link) == [] and link.stats["rejected_unsigned"] == 1
+    finally:
+        link.close()
+        g.close()
