@@ -32,7 +32,7 @@ class GeometryError(ValueError):
     """The geometry file is invalid; the message starts with the offending key."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Wing:
     """One flat rectangular wing.
 
@@ -53,7 +53,7 @@ class Wing:
     cell_normal_B: FloatArray
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Geometry:
     """Validated platform geometry (body axes, metres).
 
@@ -278,7 +278,7 @@ def load_geometry(path: str | Path | None = None) -> Geometry:
 # ----------------------------------------------------------------------------- meshing
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _Rect:
     """A rectangle p0 + s·a + t·b, s, t in [0, 1]; outward normal along a × b."""
 

@@ -25,7 +25,7 @@ class PanelError(ValueError):
     """A panel set is malformed (the text says which array and why)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Panels:
     """N flat panels in body axes and the occluder triangles for shadowing.
 

@@ -68,7 +68,7 @@ class FlowError(ValueError):
     """A flow state is invalid (the text names the quantity)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class FlowState:
     """Free-stream state for the panel method.
 

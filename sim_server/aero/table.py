@@ -242,7 +242,7 @@ def _force_torque(data: FloatArray, a0: float, inv_da: float, b0: float, inv_db:
 # ----------------------------------------------------------------------------- table
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class AeroTable:
     """Coefficient table on a uniform (α, β) grid and its interpolator.
 
