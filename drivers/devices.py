@@ -102,7 +102,7 @@ class GyroDriver(_RparamSensor):
     """InvenSense MPU-3300 on the IMU node."""
 
     kind = "mpu3300"
-    codec = mpu3300
+    codec: ClassVar[Any] = mpu3300
 
 
 class WheelDriver(DeviceDriver):

@@ -22,7 +22,7 @@ import queue
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import can
 import zenoh
@@ -107,7 +107,7 @@ class Link:
         pass
 
 
-def _can_kwargs(spec: BusSpec, zenoh_endpoint: str) -> dict[str, object]:
+def _can_kwargs(spec: BusSpec, zenoh_endpoint: str) -> dict[str, Any]:
     if spec.interface == "zenoh":
         return {"interface": "zenoh", "channel": spec.channel, "zenoh_endpoint": zenoh_endpoint}
     if spec.interface == "socketcan":

@@ -21,7 +21,6 @@ the wiring.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import threading
 from dataclasses import dataclass, field
@@ -29,19 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.devices import (
-    DeviceDriver,
-    GpsDriver,
-    GyroDriver,
-    StarTrackerDriver,
-    WheelDriver,
-    make_driver,
-)
-from drivers.errors import RejectCounters
-from drivers.links import Link, open_links
 from fsw.comms.link import LinkConfig, SpacecraftLink
 from fsw.control.actuators import allocate_wheels
 from fsw.control.attitude import TUNED, attitude_torque
+from fsw.device_io import DeviceIO, SensorSnapshot
 from vleo_hil.clock import (
     NS_PER_S,
     Clock,
@@ -56,16 +46,8 @@ from vleo_hil.lockstep import FollowerTransport, make_follower_clock
 from vleo_hil.messages import (
     AttitudeEstimate,
     FswStatus,
-    GpsSample,
-    GyroSample,
-    Message,
     Mode,
     OrbitEstimate,
-    StarTrackerSample,
-    WheelCommand,
-    WheelMode,
-    WheelSample,
-    encode,
 )
 from vleo_hil.zenoh_session import ZenohSettings, shared_session
 
@@ -110,27 +92,18 @@ class FswSummary:
     link: dict[str, int] = field(default_factory=dict)
 
 
-@dataclass
-class GncInputs:
-    """The latest sample of each sensor, as decoded by the drivers."""
-
-    gyro: GyroSample | None = None
-    star: StarTrackerSample | None = None
-    gps: GpsSample | None = None
-    wheels: dict[int, WheelSample] = field(default_factory=dict)
-
-
 def placeholder_gnc(
-    inputs: GncInputs, time_scales: frames.TimeScales, t_ns: int,
+    inputs: SensorSnapshot, time_scales: frames.TimeScales, t_ns: int,
 ) -> tuple[np.ndarray | None, AttitudeEstimate | None, OrbitEstimate | None]:
     """Spine GNC step (pure): wheel torques [N m] from the latest samples.
 
     Returns (hdot per wheel or None when the inputs are incomplete, the attitude
     estimate, the orbit estimate).
     """
-    if inputs.gyro is None or inputs.star is None or inputs.gps is None \
-            or not inputs.star.valid or not inputs.gps.valid:
+    stars = [s for s in inputs.star.values() if s.valid]
+    if inputs.gyro is None or not stars or inputs.gps is None or not inputs.gps.valid:
         return None, None, None
+    star = max(stars, key=lambda s: s.t_ns)
     C = time_scales.C_ECI2ECEF(inputs.gps.t_ns)
     r_ecef = np.asarray(inputs.gps.r_ECEF_m)
     r = frames.r_ECEF_to_ECI(r_ecef, C)
@@ -138,7 +111,7 @@ def placeholder_gnc(
     # Propagate the GPS fix to now with constant velocity (placeholder).
     dt = (t_ns - inputs.gps.t_ns) / NS_PER_S
     r = r + v * dt
-    q_ECI2B = quat.normalize(np.asarray(inputs.star.q_ECI2S))
+    q_ECI2B = quat.normalize(np.asarray(star.q_ECI2S))
     w_BN = np.asarray(inputs.gyro.omega_B_radps)
     q_err, w_BV = orbit.attitude_error(q_ECI2B, w_BN, r, v)
     h = np.zeros(4)
@@ -169,29 +142,17 @@ class FlightSoftware:
         self.harness = harness
         self.stop = stop or threading.Event()
         self.options = options
-        self.rejects = RejectCounters()
         self.session = shared_session(settings)
-        self.links: dict[str, Link] = open_links(harness, "fsw", settings, self.rejects)
-        self.drivers: list[DeviceDriver] = []
-        kinds_seen: dict[str, int] = {}
-        for dev in harness.devices.values():
-            kinds_seen[dev.kind] = kinds_seen.get(dev.kind, 0) + 1
-            self.drivers.append(make_driver(dev.kind, self.links[dev.bus].port(dev), self.rejects,
-                                            kinds_seen[dev.kind], harness.epoch_utc))
-        self.wheels = [d for d in self.drivers if isinstance(d, WheelDriver)]
+        self.io = DeviceIO(harness, settings, options.record)
         self.time_scales = frames.TimeScales(harness.epoch_utc)
-        self.inputs = GncInputs()
         self.mode = Mode.SAFE
         self.cycles = 0
-        self.commands_sent = 0
-        self._digest = hashlib.sha256()
-        self._record = options.record.open("w") if options.record else None
         self.cycle_ns: list[int] = []
         self._transport: FollowerTransport | None = None
         self.clock: Clock
         if options.lockstep:
             self.clock, self._transport = make_follower_clock(
-                self.session, self._tx_counts, self._rx_barrier, options.tick_timeout_s,
+                self.session, self.io.tx_counts, self._rx_barrier, options.tick_timeout_s,
                 self.stop)
         else:
             self.clock = RealTimeClock(speed=options.speed, stop=self.stop)
@@ -207,72 +168,24 @@ class FlightSoftware:
         self._last_attitude: AttitudeEstimate | None = None
         self._last_orbit: OrbitEstimate | None = None
 
-    # ------------------------------------------------------------------ lockstep hooks
-    def _tx_counts(self) -> dict[str, int]:
-        return {n: link.tx_count for n, link in self.links.items()}
-
     def _rx_barrier(self, counts: dict[str, int]) -> None:
         now = self.clock.now_ns() if self.cycles else 0
-        for name, n in counts.items():
-            link = self.links.get(name)
-            if link is not None:
-                link.wait_rx(n, now, self.options.tick_timeout_s)
+        self.io.wait_rx(counts, now, self.options.tick_timeout_s)
 
     # ------------------------------------------------------------------ rate groups
     def io_group(self, t_ns: int) -> None:
-        for link in self.links.values():
-            link.pump(t_ns)
-        for d in self.drivers:
-            for msg in d.poll():
-                self._ingest(msg)
-        for d in self.drivers:
-            if t_ns % d.port.device.period_ns == 0:
-                d.request(t_ns)
-
-    def _drain(self, t_ns: int) -> None:
-        """Decode what arrived with the final tick, so no frame is left unread."""
-        for link in self.links.values():
-            link.pump(t_ns)
-        for d in self.drivers:
-            for msg in d.poll():
-                self._ingest(msg)
-
-    def _ingest(self, msg: Message) -> None:
-        if isinstance(msg, GyroSample):
-            self.inputs.gyro = msg
-        elif isinstance(msg, StarTrackerSample):
-            self.inputs.star = msg
-        elif isinstance(msg, GpsSample):
-            self.inputs.gps = msg
-        elif isinstance(msg, WheelSample):
-            self.inputs.wheels[msg.wheel_id] = msg
+        self.io.receive(t_ns)
+        self.io.poll_due(t_ns)
 
     def gnc_group(self, t_ns: int) -> None:
-        hdot, att, orb = placeholder_gnc(self.inputs, self.time_scales, t_ns)
+        hdot, att, orb = placeholder_gnc(self.io.sensors, self.time_scales, t_ns)
         self._last_attitude, self._last_orbit = att, orb
         if hdot is None:
             self.mode = Mode.SAFE
             hdot = np.zeros(4)
         else:
             self.mode = Mode.NOMINAL
-        for w in self.wheels[:4]:
-            cmd = WheelCommand(t_ns=t_ns, wheel_id=w.index, mode=WheelMode.TORQUE,
-                               torque_Nm=float(hdot[w.index - 1]), speed_rpm=0.0)
-            if w.command(cmd):
-                self.commands_sent += 1
-                raw = encode(cmd)
-                self._digest.update(raw)
-                if self._record is not None:
-                    self._record.write(raw.decode() + "\n")
-
-    def device_health(self, t_ns: int) -> tuple[tuple[str, bool], ...]:
-        """A device is healthy when it answered within three of its periods."""
-        out = []
-        for d in self.drivers:
-            limit = 3 * d.port.device.period_ns + self._tick_ns
-            ok = d.last_rx_ns is not None and t_ns - d.last_rx_ns <= limit
-            out.append((d.name, ok))
-        return tuple(out)
+        self.io.command_wheel_torques(t_ns, [float(x) for x in hdot])
 
     def telemetry_group(self, t_ns: int) -> None:
         if self.link is None:
@@ -286,7 +199,8 @@ class FlightSoftware:
         self.link.publish(FswStatus(
             t_ns=t_ns, mode=self.mode, cycle_count=self.cycles,
             cycle_time_ns=int(p[1] * 1e3), overruns=self.overruns,
-            device_ok=self.device_health(t_ns), rejected_frames=self.rejects.total))
+            device_ok=self.io.health(t_ns, self._tick_ns),
+            rejected_frames=self.io.rejects.total))
         for cmd in self.link.poll_commands():
             self.link.ack(cmd, 0)
 
@@ -311,7 +225,7 @@ class FlightSoftware:
             try:
                 if not self.clock.sleep_until(t_ns):
                     if isinstance(self.clock, LockstepClock) and self.clock.final:
-                        self._drain(self.clock.now_ns())
+                        self.io.receive(self.clock.now_ns())  # frames of the final tick
                     break
             except StopRequested:
                 break
@@ -335,25 +249,19 @@ class FlightSoftware:
         return FswSummary(
             flight_time_s=t_ns / NS_PER_S, cycles=self.cycles, overruns=self.overruns,
             mode=self.mode.name,
-            frames_tx=self._tx_counts(),
-            frames_rx={n: link.rx_count for n, link in self.links.items()},
-            accepted={d.name: d.accepted for d in self.drivers},
-            rejected=dict(self.rejects.as_pairs()),
-            commands_sent=self.commands_sent, command_digest=self._digest.hexdigest(),
+            frames_tx=self.io.tx_counts(), frames_rx=self.io.rx_counts(),
+            accepted=self.io.accepted(), rejected=dict(self.io.rejects.as_pairs()),
+            commands_sent=self.io.commands_sent, command_digest=self.io.command_digest,
             cycle_p50_us=p50, cycle_p99_us=p99,
             link=self.link.stats if self.link is not None else {},
         )
 
     def close(self) -> None:
-        if self._record is not None:
-            self._record.close()
         if self.link is not None:
             self.link.close()
-        for link in self.links.values():
-            link.close()
+        self.io.close()
         if self._transport is not None:
             self._transport.close()
 
 
-__all__ = ["FlightSoftware", "FswOptions", "FswSummary", "GncInputs", "GpsDriver",
-           "GyroDriver", "StarTrackerDriver", "placeholder_gnc"]
+__all__ = ["FlightSoftware", "FswOptions", "FswSummary", "placeholder_gnc"]

@@ -175,7 +175,7 @@ def cmd_fsw_main(args: argparse.Namespace, harness: Harness) -> int:
     if args.record:
         args.record.parent.mkdir(parents=True, exist_ok=True)
     fsw = FlightSoftware(harness, _settings(args, harness), opts, stop=stop)
-    print(f"fsw: {len(fsw.drivers)} device drivers on {', '.join(fsw.links)}; signing "
+    print(f"fsw: {len(fsw.io.drivers)} device drivers on {', '.join(fsw.io.links)}; signing "
           f"{'on' if key else 'off'}", flush=True)
     try:
         summary = fsw.run()

@@ -106,7 +106,7 @@ class Message:
     def __post_init__(self) -> None:
         cls = type(self)
         hints = _hints_of(cls)
-        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+        for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             checked = _check_value(cls.__name__, f.name, hints[f.name], value)
             if checked is not value:
@@ -117,7 +117,7 @@ class Message:
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (tuples become lists, enums ints) with a ``type`` tag."""
         d: dict[str, Any] = {"type": type(self).__name__}
-        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+        for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             d[f.name] = _plain(v)
         return d
@@ -155,7 +155,7 @@ def from_dict(d: dict[str, Any]) -> Message:
     cls = REGISTRY.get(name) if isinstance(name, str) else None
     if cls is None:
         raise MessageError(f"unknown message type {name!r}")
-    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    names = {f.name for f in dataclasses.fields(cls)}
     extra = set(d) - names - {"type"}
     missing = names - set(d)
     if extra or missing:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import enum
 import json
@@ -79,7 +80,7 @@ def test_non_finite_and_wrong_shapes_are_refused_with_the_field_name() -> None:
         m.MagnetorquerCommand(t_ns=-1, dipole_B_Am2=(0.0, 0.0, 0.0))
     with pytest.raises(m.MessageError, match="expected a bool"):
         m.PpuCommand(t_ns=0, voltage_setpoint_V=1500.0, enable=1)  # type: ignore[arg-type]
-    with pytest.raises(m.MessageError, match="WheelCommand.mode"):
+    with pytest.raises(m.MessageError, match=r"WheelCommand\.mode"):
         m.WheelCommand(t_ns=0, wheel_id=1, mode=9, torque_Nm=0.0,  # type: ignore[arg-type]
                        speed_rpm=0.0)
 
@@ -99,7 +100,5 @@ def test_decode_rejects_garbage_with_message_error_only(raw: bytes) -> None:
 @settings(max_examples=300, deadline=None)
 @given(st.binary(max_size=200))
 def test_decode_never_raises_anything_else(raw: bytes) -> None:
-    try:
+    with contextlib.suppress(m.MessageError):
         m.decode(raw)
-    except m.MessageError:
-        pass

@@ -52,11 +52,12 @@ def normalize(q: FloatArray) -> FloatArray:
 def to_dcm(q_A2B: FloatArray) -> FloatArray:
     """Direction cosine matrix ``C_BA`` with ``v_B = C_BA @ v_A``."""
     q0, q1, q2, q3 = q_A2B
+    s0, s1, s2, s3 = q0 * q0, q1 * q1, q2 * q2, q3 * q3
     return np.array(
         [
-            [q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3, 2 * (q1 * q2 + q0 * q3), 2 * (q1 * q3 - q0 * q2)],
-            [2 * (q1 * q2 - q0 * q3), q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3, 2 * (q2 * q3 + q0 * q1)],
-            [2 * (q1 * q3 + q0 * q2), 2 * (q2 * q3 - q0 * q1), q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3],
+            [s0 + s1 - s2 - s3, 2 * (q1 * q2 + q0 * q3), 2 * (q1 * q3 - q0 * q2)],
+            [2 * (q1 * q2 - q0 * q3), s0 - s1 + s2 - s3, 2 * (q2 * q3 + q0 * q1)],
+            [2 * (q1 * q3 + q0 * q2), 2 * (q2 * q3 - q0 * q1), s0 - s1 - s2 + s3],
         ]
     )
 
