@@ -168,10 +168,11 @@ def propagate(
 ) -> tuple[FloatArray, FloatArray]:
     """Prediction (23)-(27) of the 16-state and its Jacobian F = ∂x⁺/∂x (16×16).
 
-    Translational: RK4 (default) or the paper's Euler (23)-(24). Attitude: the exact
-    constant-rate exponential ``q⁺ = q ∘ exp(½ωΔt)`` (default) or the paper's additive
-    Euler (25) ``q⁺ = q + ½ q ∘ [0, ω] Δt`` (not normalised). ω⁺ = ω (+ I⁻¹τΔt when a
-    commanded torque is given) (26); b⁺ = b − b Δt/τ_b (27).
+    Translational: RK4 (default) or the paper's Euler (23)-(24). Attitude: the
+    exponential ``q⁺ = q ∘ exp(½ω̄Δt)`` (default) or the paper's additive Euler (25)
+    ``q⁺ = q + ½ q ∘ [0, ω̄] Δt`` (not normalised), with ω̄ = ω + ½ I⁻¹τ Δt the mean rate
+    over the step. ω⁺ = ω (+ I⁻¹τΔt when a commanded torque τ is given) (26);
+    b⁺ = b − b Δt/τ_b (27).
     """
     r, v, q, w, b = x[IR], x[IV], x[IQ], x[IW], x[IB]
     F = np.zeros((16, 16))
@@ -185,17 +186,19 @@ def propagate(
         F[IR, IV] = dt * _I3
         F[IV, IR] = gravity_gradient(r, p) * dt
         F[IV, IV] = _I3
+    alpha = angular_accel(tau_B_Nm, p)
+    w_step = w + 0.5 * dt * alpha  # mean rate over the step under the known torque
     if p.attitude == "exp":
-        dq, D = _exp_quat_and_jacobian(w, dt)
-        xn[IQ] = quat.multiply(q, dq)  # (25), exact at constant ω
+        dq, D = _exp_quat_and_jacobian(w_step, dt)
+        xn[IQ] = quat.multiply(q, dq)  # (25), exact at constant angular acceleration axis
         F[IQ, IQ] = qmat_right(dq)
         F[IQ, IW] = qmat_left(q) @ D
     else:
         Xq = xi(q)
-        xn[IQ] = q + 0.5 * dt * (Xq @ w)  # (25) as printed
-        F[IQ, IQ] = np.eye(4) + 0.5 * dt * qmat_right(np.concatenate(([0.0], w)))
+        xn[IQ] = q + 0.5 * dt * (Xq @ w_step)  # (25) as printed
+        F[IQ, IQ] = np.eye(4) + 0.5 * dt * qmat_right(np.concatenate(([0.0], w_step)))
         F[IQ, IW] = 0.5 * dt * Xq
-    xn[IW] = w + angular_accel(tau_B_Nm, p) * dt  # (26)
+    xn[IW] = w + alpha * dt  # (26)
     F[IW, IW] = _I3
     fb = 1.0 - dt / p.tau_bias_s
     xn[IB] = fb * b  # (27)
@@ -203,13 +206,14 @@ def propagate(
     return xn, F
 
 
-def error_transition(x: FloatArray, F16: FloatArray, dt: float) -> FloatArray:
+def error_transition(omega_step: FloatArray, F16: FloatArray, dt: float) -> FloatArray:
     """Error-state transition Φ (15×15) of the MEKF from the 16-state Jacobian.
 
-    Translational, rate and bias blocks are those of F; attitude (exponential map):
-    δθ⁺ = C(dq) δθ + J_r(ωΔt) Δt δω with C(dq) the DCM of the step rotation.
+    Translational, rate and bias blocks are those of F; attitude (exponential map with
+    the step's mean rate ``omega_step``): δθ⁺ = C(dq) δθ + J_r(ωΔt) Δt δω with C(dq) the
+    DCM of the step rotation.
     """
-    w = x[IW]
+    w = omega_step
     Phi = np.zeros((15, 15))
     Phi[0:6, 0:6] = F16[0:6, 0:6]
     dq = quat.propagate(quat.IDENTITY, w, dt)

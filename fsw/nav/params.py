@@ -45,7 +45,7 @@ class NavParams:
     R_E_m: float = R_EARTH_m
     tau_bias_s: float = 600.0
     sigma_accel_mps2: float = 1e-4
-    sigma_alpha_radps2: float = 2e-5
+    sigma_alpha_radps2: float = 5e-5
     sigma_bias_drift: float = 0.015 / 3 * DEG
     sigma_gyro_radps: float = 0.15 / 3 * DEG
     sigma_st_rad: float = 0.03 / 3 * DEG

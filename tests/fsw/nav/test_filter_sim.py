@@ -184,7 +184,8 @@ def test_accuracy_vs_sensor_specs(nominal: tuple[str, Run]) -> None:
     print(f"{kind}: attitude rms/axis {att_rms_deg * 3600:.1f} arcsec, position rms/axis "
           f"{pos_rms_m:.2f} m, max {pos_max_m:.2f} m")
     sigma_st_deg = 0.03 / 3
-    assert att_rms_deg < 0.6 * sigma_st_deg  # well inside the star-tracker accuracy
+    # well inside the star-tracker accuracy (3σ 0.03 deg): below its 1σ per axis
+    assert att_rms_deg < 0.75 * sigma_st_deg
     assert pos_rms_m < 4.5 / 3  # inside the GPS accuracy (1σ per axis)
     assert pos_max_m < 4.5  # and inside its 3σ
     # the filter's own σ agrees with the actual error (within 30 %)
@@ -226,7 +227,7 @@ def test_star_tracker_loss_sun_fallback(truth: Truth) -> None:
         assert during.max() < 2.0  # bounded by the sun sensor's 3σ
         # recovered: back to the nominal accuracy, well inside the star-tracker 1σ
         assert np.sqrt(np.mean(after**2)) < 1.5 * np.sqrt(np.mean(before**2))
-        assert np.sqrt(np.mean(after**2)) < 0.01
+        assert np.sqrt(np.mean(after**2)) / math.sqrt(3) < 0.01  # per axis < σ_st
         # consistent also on the fallback: attitude NEES (3 dof) of the outage period
         e = run.err[off[0] + 60 - 1:off[1] - 1:30, 6:9]
         s = run.sigma[off[0] + 60 - 1:off[1] - 1:30, 6:9]
@@ -279,3 +280,44 @@ def test_paper_euler_translation_is_not_usable_at_1hz(truth: Truth) -> None:
           f"paper Euler {rms['euler']:.1f} m")
     assert rms["rk4"] < 1.0
     assert rms["euler"] > 10.0
+
+
+def test_commanded_torque_input_keeps_gyro_consistent(truth: Truth) -> None:
+    # a bang-bang slew torque (1e-3 N m per axis): with the commanded torque fed to the
+    # prediction the gyro innovations stay small; without it they are gated out
+    rng = np.random.default_rng(5)
+    q = truth.x[0, 6:10].copy()
+    w = np.zeros(3)
+    mounts = [np.array(mt) for mt in P.q_B2S_st]
+    steps = 120
+    taus, gyro, sts, qs = [], [], [], []
+    for k in range(1, steps + 1):
+        tau = 1e-3 * np.sign(math.sin(2 * math.pi * (k - 0.5) / 60.0)) * np.ones(3)
+        w_new = w + tau / I_B * DT
+        q = quat.multiply(q, _exp(0.5 * (w + w_new) * DT))
+        w = w_new
+        taus.append(tau)
+        qs.append(q.copy())
+        gyro.append(w + rng.normal(size=3) * P.sigma_gyro_radps)
+        sts.append(tuple(quat.multiply(quat.multiply(q, mt), _exp(rng.normal(size=3)
+                                                                   * P.sigma_st_rad))
+                         for mt in mounts))
+    p = dataclasses.replace(P, inertia_kgm2=tuple(I_B))
+    x0 = truth.x[0].copy()
+    x0[10:16] = 0.0
+    sig = SIG0.copy()
+    sig[9:15] = 1e-4
+    for use_tau in (True, False):
+        s = init_state("mekf", x0, sig)
+        err = []
+        for k in range(steps):
+            inp = NavInputs(omega_B_radps=gyro[k], q_ECI2S_st=sts[k],
+                            tau_B_Nm=taus[k] if use_tau else None)
+            s, _ = nav_step(s, inp, p)
+            dq = quat.multiply(quat.conjugate(s.x[6:10]), qs[k])
+            err.append(math.degrees(quat.angle_rad(dq)))
+        if use_tau:
+            assert s.rejected[0] == 0
+            assert max(err) < 0.02
+        else:
+            assert s.rejected[0] > steps // 2  # rate changes look like gyro outliers

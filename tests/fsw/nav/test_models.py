@@ -103,18 +103,20 @@ def _boxminus(y: np.ndarray, x: np.ndarray) -> np.ndarray:
     return np.concatenate((y[0:6] - x[0:6], dth, y[10:16] - x[10:16]))
 
 
-def test_error_state_transition() -> None:
+@pytest.mark.parametrize("torque", [None, np.array([1e-3, -2e-3, 5e-4])])
+def test_error_state_transition(torque: np.ndarray | None) -> None:
     x = _state(3)
     x[10:13] = [0.05, -0.03, 0.08]  # large rate so the J_r term matters
-    xn, F = m.propagate(x, 1.0, P0)
-    Phi = m.error_transition(x, F, 1.0)
+    xn, F = m.propagate(x, 1.0, P0, torque)
+    w_step = x[10:13] + 0.5 * m.angular_accel(torque, P0)
+    Phi = m.error_transition(w_step, F, 1.0)
     steps = np.array([100.0] * 3 + [1.0] * 3 + [1e-6] * 9)
     cols = []
     for j in range(15):
         e = np.zeros(15)
         e[j] = steps[j]
-        yp = m.propagate(_boxplus(x, e), 1.0, P0)[0]
-        ym = m.propagate(_boxplus(x, -e), 1.0, P0)[0]
+        yp = m.propagate(_boxplus(x, e), 1.0, P0, torque)[0]
+        ym = m.propagate(_boxplus(x, -e), 1.0, P0, torque)[0]
         cols.append((_boxminus(yp, xn) - _boxminus(ym, xn)) / (2 * steps[j]))
     Phin = np.array(cols).T
     np.testing.assert_allclose(Phi, Phin, rtol=1e-5, atol=1e-8)
