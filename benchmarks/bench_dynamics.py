@@ -228,9 +228,12 @@ def basilisk_run(sim_s: float, dt: float = 0.1, degree: int = 120) -> float | No
 
 def accuracy(env: Any, aero: Any) -> None:
     """(f): error of each scheme against the reference over one orbit."""
+    # 1000 s: the PD law holds VNB until the aero pitch torque (about 3e-5 N m with the
+    # panel-method table) saturates the wheels after about 20 min (no desaturation here);
+    # past that the runs tumble and differ chaotically.
+    T = 1000.0
     print("\n(f) scheme error vs the reference (full gravity at every RK4 stage, env every"
-          " 1 s, aero every step), one orbit, VNB held by a PD law")
-    T = 2 * math.pi * math.sqrt(6621e3**3 / MU)
+          f" 1 s, aero every step), {T:.0f} s, VNB held by a PD law")
     ref = run_truth_controlled(
         env, aero, TruthConfig(gravity_every_stage=True, env_dt_s=1.0, aero_dt_s=0.0), T)
     o_ref = ref.output()

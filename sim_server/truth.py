@@ -22,6 +22,7 @@ Environment update scheme (docs/dynamics.md, "Environment update scheme"):
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from typing import Any
@@ -43,6 +44,7 @@ from sim_server.dynamics.integrators import rk4_step
 from sim_server.dynamics.interfaces import AeroModel, EnvironmentModel, EnvSampleLike
 from sim_server.dynamics.power import solar_array_power_W
 from sim_server.params import SpacecraftParams
+from vleo_hil.messages import MagnetorquerCommand, PpuCommand, WheelCommand
 
 FloatArray = NDArray[np.float64]
 
@@ -108,6 +110,40 @@ class ActuatorCommands:
                                  f"{self.body_torque_B_Nm!r}")
         if not math.isfinite(self.thruster_voltage_V):
             raise ValueError(f"thruster_voltage_V: non-finite {self.thruster_voltage_V!r}")
+
+    @classmethod
+    def from_messages(
+        cls,
+        wheels: Sequence[WheelCommand] = (),
+        magnetorquer: MagnetorquerCommand | None = None,
+        ppu: PpuCommand | None = None,
+        previous: ActuatorCommands | None = None,
+    ) -> ActuatorCommands:
+        """Commands from the schema messages; anything not given keeps ``previous``.
+
+        ``wheel_id`` must be 0..3 (the columns of C_RW).
+        """
+        base = previous if previous is not None else cls()
+        mode = list(base.wheel_mode)
+        torque = list(base.wheel_torque_Nm)
+        speed = list(base.wheel_speed_rpm)
+        for w in wheels:
+            if not 0 <= w.wheel_id <= 3:
+                raise ValueError(f"wheel_id: must be 0..3, got {w.wheel_id}")
+            mode[w.wheel_id] = int(w.mode)
+            torque[w.wheel_id] = w.torque_Nm
+            speed[w.wheel_id] = w.speed_rpm
+        return cls(
+            wheel_mode=(mode[0], mode[1], mode[2], mode[3]),
+            wheel_torque_Nm=(torque[0], torque[1], torque[2], torque[3]),
+            wheel_speed_rpm=(speed[0], speed[1], speed[2], speed[3]),
+            body_torque_B_Nm=None,
+            dipole_B_Am2=(magnetorquer.dipole_B_Am2 if magnetorquer is not None
+                          else base.dipole_B_Am2),
+            thruster_voltage_V=(ppu.voltage_setpoint_V if ppu is not None
+                                else base.thruster_voltage_V),
+            thruster_enable=ppu.enable if ppu is not None else base.thruster_enable,
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -235,6 +271,11 @@ class TruthModel:
             self._t_ns = int(t_ns)
         self._grav.t_b = self._envi.t_b = -1
         self._aero_next_ns = -1
+
+    @property
+    def last_env_sample(self) -> Any:
+        """The most recent environment sample (e.g. for the temperature ``T_K``), or None."""
+        return self._last_sample
 
     # ------------------------------------------------------------------ commands
     def set_commands(self, commands: ActuatorCommands) -> None:

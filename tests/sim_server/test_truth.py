@@ -264,3 +264,23 @@ def test_environment_interpolation_exact_for_linear_field_and_exponential_densit
             assert np.allclose(out.B_ECI_T, B_ref, rtol=1e-12, atol=0)
             assert out.rho_kgm3 == pytest.approx(1e15 * MASSES[0] * math.exp(-t / 300.0),
                                                  rel=1e-12)
+
+
+def test_commands_from_messages() -> None:
+    from vleo_hil.messages import MagnetorquerCommand, PpuCommand, WheelCommand, WheelMode
+
+    c = ActuatorCommands.from_messages(
+        [WheelCommand(t_ns=0, wheel_id=2, mode=WheelMode.SPEED, torque_Nm=0.0, speed_rpm=1200.0),
+         WheelCommand(t_ns=0, wheel_id=0, mode=WheelMode.TORQUE, torque_Nm=1e-4, speed_rpm=0.0)],
+        MagnetorquerCommand(t_ns=0, dipole_B_Am2=(0.1, 0.0, -0.2)),
+        PpuCommand(t_ns=0, voltage_setpoint_V=1800.0, enable=True))
+    assert c.wheel_mode == (MODE_TORQUE, 0, MODE_SPEED, 0)
+    assert c.wheel_torque_Nm[0] == 1e-4 and c.wheel_speed_rpm[2] == 1200.0
+    assert c.dipole_B_Am2 == (0.1, 0.0, -0.2)
+    assert c.thruster_voltage_V == 1800.0 and c.thruster_enable
+    c2 = ActuatorCommands.from_messages(previous=c, ppu=PpuCommand(
+        t_ns=1, voltage_setpoint_V=1500.0, enable=False))
+    assert c2.wheel_mode == c.wheel_mode and not c2.thruster_enable
+    with pytest.raises(ValueError, match="wheel_id"):
+        ActuatorCommands.from_messages(
+            [WheelCommand(t_ns=0, wheel_id=4, mode=WheelMode.IDLE, torque_Nm=0.0, speed_rpm=0.0)])

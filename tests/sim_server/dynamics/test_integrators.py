@@ -98,3 +98,34 @@ def test_rk4_fourth_order_on_oscillator() -> None:
             x = rk4_step(f, k * dt, x, dt)
         errs.append(abs(x[0] - math.cos(2.0)))
     assert errs[0] / errs[1] == pytest.approx(16.0, rel=0.1)
+
+
+def test_dop853_full_state_with_quaternion_renormalisation() -> None:
+    """Adaptive run of the 17-element rigid-body state: H_ECI and energy conserved."""
+    from sim_server.dynamics import rigid_body as rb
+    from sim_server.params import SpacecraftParams
+    from vleo_hil.gnc import quat
+
+    params = SpacecraftParams()
+    p = rb.pack_params(params)
+    p[rb.P_MU] = 0.0  # torque-free
+    u = np.zeros(rb.N_U)
+    x0 = rb.make_state(np.array([7e6, 0, 0]), np.array([0, 7.5e3, 0]),
+                       quat.normalize(np.array([0.6, -0.2, 0.7, 0.1])),
+                       np.array([0.1, -0.3, 0.2]), np.array([0.004, 0.0, -0.003, 0.001]))
+
+    def f(t: float, x: np.ndarray) -> np.ndarray:
+        return rb.derivatives_core(x, u, p)
+
+    def post(x: np.ndarray) -> np.ndarray:
+        rb.normalize_quat_inplace(x)
+        return x
+
+    out, stats = dop853(f, 0.0, x0, np.array([200.0]), rtol=1e-12, atol=1e-12, post=post)
+    x1 = out[0]
+    H0, H1 = rb.angular_momentum_ECI(x0, params), rb.angular_momentum_ECI(x1, params)
+    assert np.linalg.norm(H1 - H0) / np.linalg.norm(H0) < 1e-11
+    E0, E1 = rb.rotational_energy_J(x0, params), rb.rotational_energy_J(x1, params)
+    assert abs(E1 - E0) / E0 < 1e-10  # ½ωᵀIω is conserved for a gyrostat with ḣ = 0
+    assert abs(np.linalg.norm(x1[6:10]) - 1.0) < 1e-15
+    assert stats.n_accepted > 10
