@@ -84,6 +84,7 @@ class GroundStation:
         self.epoch_utc = epoch_utc
         self.command_timeout_s = command_timeout_s
         self._on_event = on_event
+        self._event_last: dict[str, tuple[float, int]] = {}
         self._ml = dialect.load()
         self._rx = self._ml.MAVLink(None, srcSystem=255, srcComponent=MAV_COMP_ID_MISSIONPLANNER)
         self._rx.robust_parsing = True
@@ -149,7 +150,15 @@ class GroundStation:
                                 "severity": severity, "text": text})
             self.archive.add_event(self.t_ns, self.rx_index, kind, severity, text)
         if self._on_event is not None and kind in ("security", "gap", "link"):
-            self._on_event(f"ground {kind}: {text}")
+            # at most one callback per kind per second (a lossy link makes many gaps)
+            now = wallclock.monotonic_s()
+            last, muted = self._event_last.get(kind, (-1e9, 0))
+            if now - last >= 1.0:
+                more = f" (+{muted} more)" if muted else ""
+                self._event_last[kind] = (now, 0)
+                self._on_event(f"ground {kind}: {text}{more}")
+            else:
+                self._event_last[kind] = (last, muted + 1)
 
     # ------------------------------------------------------------------ ingest
     def start_receiver(self) -> None:
@@ -307,8 +316,11 @@ class GroundStation:
     def _link_counters(self, mm: Any, s: _Stream) -> None:
         names = ("tx_count", "backlog", "dropped_overflow", "accepted", "rejected_unsigned",
                  "rejected_badsig", "rejected_replay", "rejected_range", "rejected_total")
+        prev = self.link["sc_counters"].get("tx_count")
         self.link["sc_counters"] = {n: int(getattr(mm, n)) for n in names}
-        if s.tx_offset is None:
+        if s.tx_offset is None or (prev is not None and mm.tx_count < prev):
+            if s.tx_offset is not None:
+                self.event("link", 4, "spacecraft frame counter restarted")
             s.tx_offset = mm.tx_count - s.received
         lost = mm.tx_count - s.received - s.tx_offset
         if lost > self.link["lost_total"]:

@@ -116,7 +116,11 @@ class GroundCommand:
 
 
 class SpacecraftLink:
-    """The FSW's end of the MAVLink link (see the module docstring)."""
+    """The FSW's end of the MAVLink link (see the module docstring).
+
+    Not thread-safe: call it from the FSW's cycle only. Raises ``OSError`` if
+    ``listen_addr`` is taken, :class:`fsw.comms.signing.SigningKeyError` for a bad key file.
+    """
 
     def __init__(self, cfg: LinkConfig) -> None:
         self.cfg = cfg

@@ -86,6 +86,14 @@ def test_live_values_commands_and_acks(ground: Any) -> None:
         code, snap = _req(ground, "/api/snapshot")
         c = next(x for x in snap["commands"] if x["id"] == cid)
         assert c["status"] == "acked" and c["result"] == "ACCEPTED"
+        # the archive holds the command with its outcome and the command events
+        from ground.archive import Archive
+
+        a = Archive(f"sqlite:///{ground.archive_path}")
+        row = next(r for r in a.commands() if r[0] == cid)
+        assert row[2] == "SET_VOLTAGE" and row[4] == "acked" and row[5] == 0
+        assert json.loads(row[3]) == {"voltage_V": 1800.0}
+        assert any(e[2] == "command" and "acked" in e[4] for e in a.events())
     finally:
         link.close()
 
