@@ -296,6 +296,16 @@ def main() -> None:
         ours[name] = sim_s / wall
         step_us = wall / round(sim_s / 0.1) * 1e6
         print(f"  {name:52s} {sim_s / wall:9.0f}x real time  ({step_us:6.1f} us/step)")
+    tm = TruthModel(SpacecraftParams(), env, aero, x0=initial_state(), config=TruthConfig())
+    cmd = ActuatorCommands(wheel_mode=(1, 1, 1, 1), wheel_torque_Nm=(1e-5, -1e-5, 0, 0),
+                           dipole_B_Am2=(0.01, 0, 0), thruster_enable=True)
+    tm.advance(1.0, 0.1, cmd)
+    t0 = time.perf_counter()
+    for _ in range(round(sim_s)):  # commands change every second, like the 1 Hz FSW
+        tm.advance(1.0, 0.1, cmd)
+    wall = time.perf_counter() - t0
+    ours["advance() 1 s at a time, default scheme"] = sim_s / wall
+    print(f"  {'advance() 1 s at a time, default scheme':52s} {sim_s / wall:9.0f}x real time")
     ref_s = min(60.0, sim_s)
     wall, _ = run_truth(env, aero, TruthConfig(gravity_every_stage=True), ref_s)
     print(f"  {'reference: full gravity at every RK4 stage':52s} {ref_s / wall:9.0f}x real time")

@@ -422,6 +422,42 @@ class TruthModel:
                                          g.b, fe, e.a, e.b)
         self._t_ns += dt_ns
 
+    def advance(self, duration_s: float, dt_s: float,
+                commands: ActuatorCommands | None = None) -> None:
+        """``round(duration_s/dt_s)`` ticks of :meth:`step` under constant ``commands``.
+
+        The same result as calling :meth:`step` in a loop (same scheme, same samples),
+        but the ticks between two sample times run in one numba call: for campaigns
+        where nothing changes the commands between ticks.
+        """
+        if self._x is None:
+            raise RuntimeError("TruthModel: no state set (pass x0 or call set_state)")
+        if not (dt_s > 0.0 and duration_s >= 0.0):
+            raise ValueError(f"dt_s/duration_s: need dt_s > 0 and duration_s >= 0, got "
+                             f"{dt_s!r}, {duration_s!r}")
+        if commands is not None:
+            self.set_commands(commands)
+        n_left = round(duration_s / dt_s)
+        if self.config.gravity_every_stage:
+            for _ in range(n_left):
+                self.step(dt_s)
+            return
+        dt_ns = round(dt_s * 1e9)
+        while n_left > 0:
+            t0 = self._t_ns
+            fg0, fe0 = self._refresh(t0 + 0.5 * dt_ns)
+            g, e = self._grav, self._envi
+            # ticks until the next sample or aero update is due (at least one)
+            nxt = min(g.t_b, e.t_b, self._aero_next_ns if self._aero_ns > 0 else t0 + dt_ns)
+            n = max(1, min(n_left, -(-(nxt - t0) // dt_ns)))
+            dfg = dt_ns / (g.t_b - g.t_a)
+            dfe = dt_ns / (e.t_b - e.t_a)
+            self._x = rb.truth_multi_step_core(
+                self._x, self._u, self._p, self._mode, self._torque_cmd, self._speed_cmd,
+                dt_s, n, fg0, dfg, g.a, g.b, fe0, dfe, e.a, e.b)
+            self._t_ns = t0 + n * dt_ns
+            n_left -= n
+
     def _step_full_gravity(self, dt_s: float) -> FloatArray:
         """Reference RK4 step with the full field from ``env.gravity_only`` at each stage."""
         u = self._u.copy()

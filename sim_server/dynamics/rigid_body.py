@@ -480,3 +480,16 @@ def truth_step_core(
     for i in range(4):
         u[U_HDOT + i] = hdot[i]
     return rk4_step_core(x, u, p, dt)
+
+
+@njit(cache=True)
+def truth_multi_step_core(
+    x: FloatArray, u: FloatArray, p: FloatArray, mode: FloatArray, torque_cmd: FloatArray,
+    speed_cmd: FloatArray, dt: float, n: int, fg0: float, dfg: float, Ga: FloatArray,
+    Gb: FloatArray, fe0: float, dfe: float, Ea: FloatArray, Eb: FloatArray,
+) -> FloatArray:
+    """``n`` ticks of :func:`truth_step_core`; tick k uses fractions fg0 + k dfg, fe0 + k dfe."""
+    for k in range(n):
+        x = truth_step_core(x, u, p, mode, torque_cmd, speed_cmd, dt, fg0 + k * dfg, Ga, Gb,
+                            fe0 + k * dfe, Ea, Eb)
+    return x

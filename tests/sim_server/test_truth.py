@@ -284,3 +284,20 @@ def test_commands_from_messages() -> None:
     with pytest.raises(ValueError, match="wheel_id"):
         ActuatorCommands.from_messages(
             [WheelCommand(t_ns=0, wheel_id=4, mode=WheelMode.IDLE, torque_Nm=0.0, speed_rpm=0.0)])
+
+
+def test_advance_equals_stepping() -> None:
+    """advance() runs the same scheme as a loop of step(): identical states."""
+    params = SpacecraftParams()
+    cmd = ActuatorCommands(wheel_mode=(MODE_TORQUE,) * 4, wheel_torque_Nm=(1e-4, -2e-4, 0, 3e-4),
+                           dipole_B_Am2=(0.1, 0, 0), thruster_enable=True)
+    env_kw = dict(j3=J3, n_O=1e15, B=(1e-5, 2e-5, -3e-5))
+    a = TruthModel(params, RampEnv(**env_kw), x0=_circular_state(),
+                   config=TruthConfig(gravity_dt_s=1.0, env_dt_s=5.0, aero_dt_s=0.5))
+    b = TruthModel(params, RampEnv(**env_kw), x0=_circular_state(),
+                   config=TruthConfig(gravity_dt_s=1.0, env_dt_s=5.0, aero_dt_s=0.5))
+    for _ in range(237):
+        a.step(0.1, cmd)
+    b.advance(23.7, 0.1, cmd)
+    assert a.t_ns == b.t_ns
+    assert np.allclose(a.state, b.state, rtol=1e-13, atol=1e-12)
