@@ -34,6 +34,9 @@ async function init() {
     p.ids = chans.map(c => c.id); state.plots.push(p);
   }
   setupCommands(); setupExport(); setupParams();
+  // altitude history from the archive (the stream only carries what arrives after load)
+  try { const h = await api('/api/history?channel=pos.alt_km'); const p = state.plots.find(x => x.title === 'Altitude history');
+    for (const [t, v] of h.points) p.push(0, t / 1e9, v); } catch (e) { /* empty archive */ }
   const es = new EventSource('/api/stream');
   es.onmessage = ev => { apply(JSON.parse(ev.data)); };
   es.onerror = () => { setBadge('link-status', 'console stream lost', 'bad'); };

@@ -114,8 +114,9 @@ def test_replay_through_run_ground(tmp_path: Path) -> None:
     st.archive.close()
     events: list[str] = []
     stop = threading.Event()
-    cfg = GroundConfig(archive_url=f"sqlite:///{tmp_path}/dst.sqlite", console=False,
-                       replay_url=src_url, replay_speed=1e6, station=None)
+    cfg = GroundConfig(archive_url=f"sqlite:///{tmp_path}/dst.sqlite", console=True,
+                       http_addr=("127.0.0.1", 0), token="t", replay_url=src_url,
+                       replay_speed=1e6, station=None)
     res: dict[str, Any] = {}
     th = threading.Thread(target=lambda: res.setdefault("s", run_ground(cfg, stop,
                                                                         events.append)))
@@ -127,6 +128,16 @@ def test_replay_through_run_ground(tmp_path: Path) -> None:
         if Archive(f"sqlite:///{tmp_path}/dst.sqlite").count("events") >= 1:
             break
         time.sleep(0.05)
+    # the replayed run is visible in the console
+    import json
+    import urllib.request
+
+    base = next(e for e in events if "console:" in e).split()[-1].split("/?")[0]
+    req = urllib.request.Request(base + "/api/snapshot", headers={"Authorization": "Bearer t"})
+    with urllib.request.urlopen(req, timeout=5) as r:
+        snap = json.loads(r.read())
+    assert snap["values"][str(td.CHANNEL_ID["power.solar_W"])][0] == 64.0
+    assert any("replay finished: 50 frames" in e["text"] for e in snap["events"])
     stop.set()
     th.join(10)
     src = [(s.t_ns, s.channel, s.value) for s in Archive(src_url).samples()]
