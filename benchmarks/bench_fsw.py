@@ -73,8 +73,8 @@ def fsw_cycle(kind: str, n: int) -> list[float]:
         tau = attitude.attitude_torque(d.q_VNB2B, d.omega_BV_B_radps, s.x[10:13], h)
         alloc = actuators.allocate_wheels(tau, h_RW_Nms=h)
         m = actuators.unloading_dipole(B_B, h)
-        law, cmd = orbit_law.voltage_step(law, d.a_mean_m, d.elements.e, d.elements.argp_rad,
-                                          d.elements.nu_rad, 6631e3, 0.0, 1.0, lp)
+        law, cmd = orbit_law.voltage_step(law, d.a_mean_m, d.e_mean, d.argp_mean_rad,
+                                          d.nu_mean_rad, 6631e3, 0.0, 1.0, lp)
         out.append(time.perf_counter() - t0)
         CPU.append(time.thread_time() - c0)
         h = h + alloc.hdot_Nm

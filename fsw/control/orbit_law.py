@@ -10,9 +10,10 @@
   integration / clamping);
 * ``"backcalc"``: back-calculation, İ = (ā − â) + (φ_sat − φ_unsat)/(k_i T_t).
 
-The targets (ā, ē) are inputs (ground-settable). Feed the mean semi-major axis
-(:func:`vleo_hil.gnc.orbit.mean_semi_major_axis`) as â so that the ±10 km J2
-short-period oscillation of the osculating a does not drive the voltage.
+The targets (ā, ē) are inputs (ground-settable). Feed mean elements
+(``fsw.nav.derived_outputs``: ``a_mean_m``, ``e_mean``, ``argp_mean_rad``,
+``nu_mean_rad``) so that the J2 short-period oscillations of the osculating a (±10 km,
+±85 V) and e (to 2.1e-3, up to 270 V) do not drive the voltage.
 """
 
 from __future__ import annotations

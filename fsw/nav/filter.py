@@ -160,6 +160,11 @@ class DerivedNav:
 
     elements: orbit.OrbitalElements
     a_mean_m: float
+    #: mean eccentricity and argument of perigee (near-circular J2 correction); with
+    #: ``nu_mean_rad = arglat − argp_mean`` these are the inputs of the orbit law (57).
+    e_mean: float
+    argp_mean_rad: float
+    nu_mean_rad: float
     q_VNB2B: FloatArray
     omega_BV_B_radps: FloatArray
     v_rel_B_mps: FloatArray
@@ -172,6 +177,9 @@ def derived_outputs(x: FloatArray, params: NavParams) -> DerivedNav:
     r, v = x[m.IR], x[m.IV]
     el = orbit.elements_from_state(r, v, params.mu_m3ps2)
     a_mean = orbit.mean_semi_major_axis(r, v, params.mu_m3ps2, params.J2, params.R_E_m, el)
+    ex, ey = orbit.mean_eccentricity_vector(r, v, params.mu_m3ps2, params.J2, params.R_E_m, el)
+    argp_mean = math.atan2(ey, ex) % (2.0 * math.pi)
+    nu_mean = (el.arglat_rad - argp_mean) % (2.0 * math.pi)
     acc = m.accel_gravity(r, params)
     q_err, w_err = orbit.attitude_error(x[m.IQ], x[m.IW], r, v, acc, params.mu_m3ps2)
     # MODEL.md section 4 [fix]: u = C_BN (v − ω⊕ × r); α = atan2(u_z, u_x), β = asin(u_y/|u|)
@@ -180,4 +188,5 @@ def derived_outputs(x: FloatArray, params: NavParams) -> DerivedNav:
     un = norm3(u)
     alpha = math.atan2(float(u[2]), float(u[0]))
     beta = math.asin(max(-1.0, min(1.0, float(u[1]) / un))) if un > 0 else 0.0
-    return DerivedNav(el, a_mean, q_err, w_err, u, alpha, beta)
+    return DerivedNav(el, a_mean, math.hypot(ex, ey), argp_mean, nu_mean, q_err, w_err, u,
+                      alpha, beta)

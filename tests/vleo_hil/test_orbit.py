@@ -195,3 +195,24 @@ def test_attitude_error_zero_when_body_on_vnb() -> None:
     q_err2, _ = orbit.attitude_error(q_b2, w_vn_b, r, v)
     assert quat.angle_rad(q_err2) == pytest.approx(10 * DEG, abs=1e-12)
     assert abs(q_err2[1]) == pytest.approx(math.sin(5 * DEG), abs=1e-12)
+
+
+@pytest.mark.parametrize(("i_deg", "e0"), [(96.5, 0.0), (96.5, 0.002), (51.6, 0.001)])
+def test_mean_eccentricity_vector_removes_short_period(i_deg: float, e0: float) -> None:
+    # J2 numerical integration over one orbit: the osculating (e cos ω, e sin ω) swing by
+    # ~2-4e-3; the mean components must be flat to about 1 % of that
+    el0 = orbit.OrbitalElements(6621e3, e0, i_deg * DEG, 296.4 * DEG, 0.7, 0.0, 0.7)
+    r0, v0 = orbit.state_from_elements(el0)
+    period = 2 * math.pi * math.sqrt(el0.a_m**3 / orbit.MU_EARTH_m3ps2)
+    sol = solve_ivp(_j2_rhs, (0, period), np.concatenate((r0, v0)),
+                    t_eval=np.linspace(0, period, 181), rtol=1e-10, atol=1e-4,
+                    method="DOP853")
+    osc, mean = [], []
+    for y in sol.y.T:
+        el = orbit.elements_from_state(y[:3], y[3:])
+        osc.append((el.e * math.cos(el.argp_rad), el.e * math.sin(el.argp_rad)))
+        mean.append(orbit.mean_eccentricity_vector(y[:3], y[3:]))
+    osc_a, mean_a = np.array(osc), np.array(mean)
+    for j in range(2):
+        assert np.ptp(osc_a[:, j]) > 1e-3
+        assert np.ptp(mean_a[:, j]) < 0.012 * np.ptp(osc_a[:, j])

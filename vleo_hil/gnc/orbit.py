@@ -4,7 +4,8 @@
   argument of latitude ``u = ω + ν`` is always defined; for e below ``E_SMALL`` the
   argument of perigee is set to 0 and ν = u) and at i -> 0 or π (the node is then taken
   on the ECI x axis, RAAN = 0, and angles are measured from it about the orbit normal).
-* A first-order J2 (Kozai/Brouwer) osculating-to-mean correction of the semi-major axis.
+* First-order J2 osculating-to-mean corrections of the semi-major axis (Brouwer/Kozai)
+  and, for near-circular orbits, of the eccentricity vector (Eckstein-Ustinov form).
 * The VNB frame of MODEL.md (5)-(7): x = v/|v|, y = r×v/|r×v|, z = x×y (away from the
   Earth on a circular orbit), its angular velocity, and the attitude error and rate of
   the body relative to VNB (MODEL.md section 2 and (36)-(37)).
@@ -196,6 +197,37 @@ def mean_semi_major_axis(
         (3.0 * ci2 - 1.0) * (ar3 - eta3) + 3.0 * (1.0 - ci2) * ar3 * math.cos(2.0 * el.arglat_rad)
     )
     return a - da
+
+
+def mean_eccentricity_vector(
+    r_ECI_m: FloatArray,
+    v_ECI_mps: FloatArray,
+    mu: float = MU_EARTH_m3ps2,
+    J2: float = J2_EARTH,
+    R_m: float = R_EARTH_m,
+    elements: OrbitalElements | None = None,
+) -> tuple[float, float]:
+    """Mean eccentricity vector (e cos ω, e sin ω) of a near-circular orbit (e ≲ 0.01).
+
+    Osculating components minus their first-order J2 short-period terms (the
+    near-circular form of Eckstein-Ustinov / Kozai), with k = (3/2) J2 (R/a)² and u the
+    argument of latitude::
+
+        Δ(e cos ω) = k [(1 − 5/4 sin²i) cos u + 7/12 sin²i cos 3u]
+        Δ(e sin ω) = k [(1 − 7/4 sin²i) sin u + 7/12 sin²i sin 3u]
+
+    On the reference SSO the osculating e of an osculating-circular orbit swings to
+    2.1e-3 twice an orbit; this removes all but ~1e-5. See docs/fsw_algorithms.md 1.2.
+    """
+    el = elements_from_state(r_ECI_m, v_ECI_mps, mu) if elements is None else elements
+    k = 1.5 * J2 * (R_m / el.a_m) ** 2
+    s2 = math.sin(el.i_rad) ** 2
+    u = el.arglat_rad
+    ex = el.e * math.cos(el.argp_rad) - k * ((1.0 - 1.25 * s2) * math.cos(u)
+                                             + 7.0 / 12.0 * s2 * math.cos(3.0 * u))
+    ey = el.e * math.sin(el.argp_rad) - k * ((1.0 - 1.75 * s2) * math.sin(u)
+                                             + 7.0 / 12.0 * s2 * math.sin(3.0 * u))
+    return ex, ey
 
 
 def C_ECI2VNB(r_ECI_m: FloatArray, v_ECI_mps: FloatArray) -> FloatArray:

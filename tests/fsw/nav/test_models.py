@@ -284,3 +284,15 @@ def test_derived_outputs_wind_angles_and_vnb() -> None:
     el = orbit.elements_from_state(r, v)
     assert d.elements.a_m == pytest.approx(el.a_m)
     assert abs(d.a_mean_m - el.a_m) < 20e3
+
+
+def test_derived_mean_elements_near_circular() -> None:
+    # an osculating-circular state has a mean eccentricity of order (3/2) J2 (R/a)² ≈ 1.5e-3
+    el = orbit.OrbitalElements(6621e3, 0.0, math.radians(96.5), 5.2, 0.0, 0.4, 0.4)
+    r, v = orbit.state_from_elements(el)
+    x = np.concatenate((r, v, quat.IDENTITY, np.zeros(6)))
+    d = derived_outputs(x, P0)
+    ex, ey = orbit.mean_eccentricity_vector(r, v)
+    assert d.e_mean == pytest.approx(math.hypot(ex, ey))
+    assert 1e-4 < d.e_mean < 3e-3
+    assert (d.argp_mean_rad + d.nu_mean_rad) % (2 * math.pi) == pytest.approx(0.4, abs=1e-9)
