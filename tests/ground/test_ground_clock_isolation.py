@@ -1,0 +1,34 @@
+"""The wall clock is read only in ground/wallclock.py; the FSW side never reads it."""
+
+from __future__ import annotations
+
+import ast
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+_CLOCK = re.compile(r"^\s*(import time|from time import)|time\.(time|monotonic|perf_counter)"
+                    r"\(|datetime\.(now|utcnow|today)\(|date\.today\(", re.M)
+
+
+def _offenders(paths: list[Path]) -> list[str]:
+    return [str(p.relative_to(ROOT)) for p in paths if _CLOCK.search(p.read_text())]
+
+
+def test_only_wallclock_reads_the_clock_in_ground() -> None:
+    files = [p for p in (ROOT / "ground").rglob("*.py") if p.name != "wallclock.py"]
+    assert files and _offenders(files) == []
+    assert _offenders([ROOT / "ground" / "wallclock.py"])  # the pattern does match
+
+
+def test_fsw_comms_never_reads_the_clock() -> None:
+    assert _offenders(list((ROOT / "fsw" / "comms").rglob("*.py"))) == []
+    code = ("import sys, fsw.comms.link; "
+            "print(sorted(m for m in sys.modules if m.startswith('ground')))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                         text=True, check=True, timeout=60).stdout
+    mods = ast.literal_eval(out)  # a printed list of module names
+    assert "ground.wallclock" not in mods and "ground.station" not in mods
+    assert "ground.dialect" in mods and "ground.teledict" in mods
