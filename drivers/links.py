@@ -103,13 +103,18 @@ class Link:
                 )
             self.pump(now_ns, timeout_s=min(left, 0.5))
 
+    def flush(self) -> None:
+        """Put every frame sent so far on the wire (batched transports)."""
+
     def close(self) -> None:
         pass
 
 
 def _can_kwargs(spec: BusSpec, zenoh_endpoint: str) -> dict[str, Any]:
     if spec.interface == "zenoh":
-        return {"interface": "zenoh", "channel": spec.channel, "zenoh_endpoint": zenoh_endpoint}
+        # Batched: a tick's frames travel as one Zenoh sample (flushed by Link.flush).
+        return {"interface": "zenoh", "channel": spec.channel, "zenoh_endpoint": zenoh_endpoint,
+                "tx_batch": True}
     if spec.interface == "socketcan":
         return {"interface": "socketcan", "channel": spec.channel, "receive_own_messages": False}
     if spec.interface == "virtual":
@@ -186,6 +191,11 @@ class CanLink(Link):
                 port.inbox.append(Packet(pkt.payload, h.dport, port.device.name))
             msg = self.bus.recv(timeout=0.0)
         return n
+
+    def flush(self) -> None:
+        flush = getattr(self.bus, "flush_tx", None)
+        if flush is not None:
+            flush()
 
     def close(self) -> None:
         self.bus.shutdown()

@@ -236,6 +236,7 @@ class FlightSoftware:
                 self.gnc_group(t_ns)
             if t_ns % tele_period_ns == 0:
                 self.telemetry_group(t_ns)
+            self.io.flush()  # real time: the cycle's frames leave now
             self.cycles += 1
             if len(self.cycle_ns) < 1_000_000:
                 self.cycle_ns.append(timer.elapsed_ns())

@@ -77,7 +77,13 @@ class DeviceIO:
 
     # ------------------------------------------------------------------ lockstep
     def tx_counts(self) -> dict[str, int]:
+        """Frames sent per link, after putting every pending frame on the wire."""
+        self.flush()
         return {n: link.tx_count for n, link in self.links.items()}
+
+    def flush(self) -> None:
+        for link in self.links.values():
+            link.flush()
 
     def rx_counts(self) -> dict[str, int]:
         return {n: link.rx_count for n, link in self.links.items()}

@@ -149,6 +149,9 @@ class Simulator:
                 link.wait_rx(n, self.truth.t_ns, self.options.fsw_timeout_s)
 
     def _tx_counts(self) -> dict[str, int]:
+        """Frames sent per link, after putting every pending frame on the wire."""
+        for link in self.links.values():
+            link.flush()
         return {n: link.tx_count for n, link in self.links.items()}
 
     def _apply_commands(self) -> None:
@@ -223,6 +226,8 @@ class Simulator:
                     self.leader.tick(t_ns, self._tx_counts(), True)  # tell the FSW: run over
                     break
             elif clock is not None:
+                for link in self.links.values():
+                    link.flush()
                 if not clock.sleep_until(t_ns):
                     final = True
                 for link in self.links.values():

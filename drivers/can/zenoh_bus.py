@@ -21,7 +21,11 @@ Wire format of one frame (little endian), 22 + len(data) bytes::
     u64 sender id | u32 arbitration id | f64 timestamp [s] | u8 flags | u8 dlc | data
 
 flags: bit0 extended id, bit1 remote, bit2 error frame, bit3 FD, bit4 BRS,
-bit5 ESI. Malformed frames are counted in ``rejected`` and dropped.
+bit5 ESI. One Zenoh sample carries one frame, or with ``tx_batch=True`` every
+frame sent since the last :meth:`ZenohCanBus.flush_tx` (or since the batch
+filled), concatenated in order: a lockstep testbed sends a tick's frames as one
+sample instead of dozens, which is what makes it fast. Malformed samples are
+counted in ``rejected`` and dropped whole.
 """
 
 from __future__ import annotations
@@ -67,11 +71,32 @@ def encode_frame(sender_id: int, msg: can.Message) -> bytes:
 
 
 def decode_frame(payload: bytes, channel: str) -> tuple[int, can.Message]:
-    """Parse one frame; raises :class:`FrameError` naming the problem."""
-    if len(payload) < _HEADER.size:
-        raise FrameError(f"frame too short: {len(payload)} bytes")
-    sender, arb, ts, flags, dlc = _HEADER.unpack_from(payload)
-    data = payload[_HEADER.size :]
+    """Parse exactly one frame; raises :class:`FrameError` naming the problem."""
+    sender, msg, end = _decode_at(payload, 0, channel)
+    if end != len(payload):
+        raise FrameError(f"{len(payload) - end} bytes after the frame")
+    return sender, msg
+
+
+def decode_frames(payload: bytes, channel: str) -> list[tuple[int, can.Message]]:
+    """Parse a sample of one or more concatenated frames (all or nothing)."""
+    out = []
+    pos = 0
+    while pos < len(payload) or not out:
+        sender, msg, pos = _decode_at(payload, pos, channel)
+        out.append((sender, msg))
+    return out
+
+
+def _decode_at(payload: bytes, pos: int, channel: str) -> tuple[int, can.Message, int]:
+    if len(payload) - pos < _HEADER.size:
+        raise FrameError(f"frame too short: {len(payload) - pos} bytes")
+    sender, arb, ts, flags, dlc = _HEADER.unpack_from(payload, pos)
+    start = pos + _HEADER.size
+    n = 0 if flags & _RTR else dlc
+    data = payload[start : start + n]
+    if len(data) != n:
+        raise FrameError(f"dlc {dlc} but only {len(data)} data bytes")
     ext, rtr, fd = bool(flags & _EXT), bool(flags & _RTR), bool(flags & _FD)
     if flags >> 6:
         raise FrameError(f"unknown flags 0x{flags:02x}")
@@ -83,8 +108,6 @@ def decode_frame(payload: bytes, channel: str) -> tuple[int, can.Message]:
         if data or dlc > 8 or fd:
             raise FrameError("malformed remote frame")
     else:
-        if len(data) != dlc:
-            raise FrameError(f"dlc {dlc} does not match {len(data)} data bytes")
         if (fd and dlc not in _FD_LENGTHS) or (not fd and dlc > 8):
             raise FrameError(f"invalid data length {dlc}")
     msg = can.Message(
@@ -101,7 +124,7 @@ def decode_frame(payload: bytes, channel: str) -> tuple[int, can.Message]:
         channel=channel,
         check=False,
     )
-    return sender, msg
+    return sender, msg, start + n
 
 
 class ZenohCanBus(can.BusABC):
@@ -111,6 +134,8 @@ class ZenohCanBus(can.BusABC):
     :param zenoh_endpoint: Zenoh endpoint to connect to (or listen on, with
         ``zenoh_mode="router"``), on loopback unless configured otherwise.
     :param receive_own_messages: deliver this instance's own frames back to it.
+    :param tx_batch: keep sent frames until :meth:`flush_tx` (or ``batch_max``
+        frames) and publish them as one sample; order is kept.
     """
 
     def __init__(
@@ -122,6 +147,8 @@ class ZenohCanBus(can.BusABC):
         zenoh_mode: str = "client",
         receive_own_messages: bool = False,
         fd: bool = True,
+        tx_batch: bool = False,
+        batch_max: int = 256,
         **kwargs: Any,
     ) -> None:
         self.channel_info = f"zenoh CAN {channel} via {zenoh_endpoint}"
@@ -134,6 +161,9 @@ class ZenohCanBus(can.BusABC):
         self._receive_own = receive_own_messages
         self._fd = fd
         self._queue: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+        self._batch = tx_batch
+        self._batch_max = batch_max
+        self._pending: list[bytes] = []
         self._lock = threading.Lock()
         self.rejected = 0
         key = f"{KEY_PREFIX}/{self.channel}"
@@ -149,14 +179,15 @@ class ZenohCanBus(can.BusABC):
     # Zenoh delivers on its own thread; we only enqueue there.
     def _on_sample(self, sample: zenoh.Sample) -> None:
         try:
-            sender, msg = decode_frame(bytes(sample.payload), self.channel)
+            frames = decode_frames(bytes(sample.payload), self.channel)
         except FrameError:
             with self._lock:
                 self.rejected += 1
             return
-        if sender == self._sender_id and not self._receive_own:
-            return
-        self._queue.put(msg)
+        for sender, msg in frames:
+            if sender == self._sender_id and not self._receive_own:
+                continue
+            self._queue.put(msg)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         try:
@@ -173,11 +204,24 @@ class ZenohCanBus(can.BusABC):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if msg.is_fd and not self._fd:
             raise can.CanOperationError("this bus was opened with fd=False")
-        self._pub.put(encode_frame(self._sender_id, msg))
+        raw = encode_frame(self._sender_id, msg)
+        if not self._batch:
+            self._pub.put(raw)
+            return
+        self._pending.append(raw)
+        if len(self._pending) >= self._batch_max:
+            self.flush_tx()
+
+    def flush_tx(self) -> None:
+        """Publish the frames kept by ``tx_batch`` as one sample (no-op when empty)."""
+        if self._pending:
+            self._pub.put(b"".join(self._pending))
+            self._pending.clear()
 
     def shutdown(self) -> None:
         if self._is_shutdown:
             return
+        self.flush_tx()
         try:
             self._sub.undeclare()
             self._pub.undeclare()

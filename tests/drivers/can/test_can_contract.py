@@ -211,3 +211,45 @@ def test_malformed_frames_on_the_wire_are_counted_and_dropped() -> None:
         a.shutdown()
         b.shutdown()
         router.close()
+
+
+def test_batched_frames_travel_as_one_sample_in_order() -> None:
+    """tx_batch keeps frames until flush_tx, then delivers all of them, in order."""
+    ep = loopback_endpoint(free_tcp_port())
+    router = open_session(ZenohSettings("router", (), (ep,)))
+    ch = f"batch{next(_channels)}"
+    a = can.Bus(interface="zenoh", channel=ch, zenoh_endpoint=ep, tx_batch=True,
+                batch_max=10_000)
+    b = can.Bus(interface="zenoh", channel=ch, zenoh_endpoint=ep)
+    samples: list[int] = []
+    counter = router.declare_subscriber(f"vleo/can/{ch}", lambda s: samples.append(1))
+    try:
+        # handshake through the batched sender
+        for _ in range(500):
+            a.send(can.Message(arbitration_id=PROBE_ID, data=b"", is_extended_id=False))
+            a.flush_tx()  # type: ignore[attr-defined]
+            if b.recv(0.02) is not None:
+                break
+        while b.recv(0.05) is not None:
+            pass
+        samples.clear()
+        frames = [can.Message(arbitration_id=i, data=i.to_bytes(2, "little"),
+                              is_extended_id=True) for i in range(1000)]
+        frames.insert(500, can.Message(arbitration_id=0x10, is_remote_frame=True, dlc=3,
+                                       is_extended_id=False))
+        for f in frames:
+            a.send(f)
+        assert b.recv(0.2) is None  # nothing leaves before the flush
+        a.flush_tx()  # type: ignore[attr-defined]
+        got = []
+        while len(got) < len(frames) and (m := b.recv(2.0)) is not None:
+            got.append(m)
+        assert [m.arbitration_id for m in got] == [f.arbitration_id for f in frames]
+        assert got[500].is_remote_frame and got[500].dlc == 3
+        assert bytes(got[999 + 1].data) == (999).to_bytes(2, "little")
+        assert len(samples) == 1  # one Zenoh sample for the whole batch
+    finally:
+        counter.undeclare()
+        a.shutdown()
+        b.shutdown()
+        router.close()
