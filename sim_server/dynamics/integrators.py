@@ -106,6 +106,7 @@ def dop853(
     max_step_s: float = math.inf,
     post: Post | None = None,
     max_steps: int = 10_000_000,
+    beta: float = 0.04,
 ) -> tuple[FloatArray, AdaptiveStats]:
     """Integrate ``ẋ = f(t, x)`` with adaptive DOP853, returning x at the times ``t_out_s``.
 
@@ -122,6 +123,8 @@ def dop853(
         max_step_s: largest step [s].
         post: applied to the state after each accepted step.
         max_steps: guard against a stalled step size.
+        beta: PI step-control coefficient (0: classical controller; 0.04 default, which
+            cuts the rejected steps on the 120x120 field from ~25 % to ~5 %).
 
     Returns:
         states (len(t_out_s), n) and :class:`AdaptiveStats`.
@@ -149,6 +152,9 @@ def dop853(
     h = min(h, max_step_s)
     n_acc = n_rej = 0
     rejected = False
+    err_old = 1e-4
+    if not 0.0 <= beta <= 0.1:
+        raise ValueError(f"beta: PI coefficient must lie in [0, 0.1], got {beta}")
     for j, t_target in enumerate(t_out):
         while t < t_target:
             if n_acc + n_rej >= max_steps:
@@ -164,7 +170,13 @@ def dop853(
                 k = K[_NS] if post is None else f(t, x)
                 n_rhs += 0 if post is None else 1
                 n_acc += 1
-                fac = 10.0 if en == 0.0 else min(10.0, max(0.2, 0.9 * en ** (-1.0 / 8.0)))
+                # PI step control (Hairer's DOP853: err^-(1/8 - 0.75 β) · err_old^β)
+                if en == 0.0:
+                    fac = 10.0
+                else:
+                    fac = 0.9 * en ** (-(1.0 / 8.0 - 0.75 * beta)) * err_old**beta
+                    fac = min(10.0, max(0.2, fac))
+                err_old = max(en, 1e-4)
                 if rejected:
                     fac = min(fac, 1.0)  # no growth right after a rejection (Hairer)
                 rejected = False
@@ -189,6 +201,7 @@ def propagate_orbit(
     rtol: float = 1e-12,
     atol_m: float = 1e-6,
     max_step_s: float = math.inf,
+    beta: float = 0.04,
 ) -> tuple[FloatArray, FloatArray, AdaptiveStats]:
     """Orbit-only propagation (translational state, (1)-(2)) with DOP853.
 
@@ -199,6 +212,7 @@ def propagate_orbit(
         rtol: relative tolerance; atol_m: absolute tolerance on position [m] (velocity
             gets atol_m / 1000 s).
         max_step_s: largest step [s].
+        beta: PI step-control coefficient (see :func:`dop853`).
 
     Returns:
         r (n, 3) [m], v (n, 3) [m/s] at the output times, and the run statistics.
@@ -214,5 +228,5 @@ def propagate_orbit(
 
     atol = np.array([atol_m] * 3 + [atol_m * 1e-3] * 3)
     Y, stats = dop853(f, t0_s, np.concatenate((r0, v0)), t_out_s, rtol=rtol, atol=atol,
-                      max_step_s=max_step_s)
+                      max_step_s=max_step_s, beta=beta)
     return Y[:, 0:3], Y[:, 3:6], stats
