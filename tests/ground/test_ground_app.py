@@ -188,3 +188,50 @@ def test_param_read_and_set_through_the_console(ground: Any) -> None:
         assert status[ok_id] == "acked" and status[bad_id] == "failed"
     finally:
         link.close()
+
+
+def test_los_backlog_reaches_the_ground_complete(ground: Any) -> None:
+    import math
+
+    from fsw.comms import geo
+    from fsw.comms.visibility import Station
+
+    st = Station()
+    link = ground.link(LinkEmulation(station=st, backlog_per_call=100))
+
+    def orbit(t_ns: int, visible: bool) -> None:
+        era = geo.earth_rotation_angle_rad(geo.julian_date(link.cfg.epoch_utc, t_ns))
+        lat, lon = math.radians(st.lat_deg), math.radians(st.lon_deg)
+        r = geo.geodetic_to_ecef(lat, lon if visible else lon + math.pi, 250e3)
+        c, s = math.cos(era), math.sin(era)
+        link.publish(m.OrbitEstimate(t_ns, (c * r[0] - s * r[1], s * r[0] + c * r[1], r[2]),
+                                     (0.0, 7.7e3, 0.0), 6621e3, 0.0))
+
+    try:
+        t = 0
+        for i in range(300):  # LOS
+            t = i * 100_000_000
+            orbit(t, visible=False)
+            link.heartbeat(t, m.Mode.SAFE)
+        assert link.stats["sent"] == 0
+        _, snap = _req(ground, "/api/snapshot")
+        assert snap["link"]["messages_total"] == 0
+        for _ in range(40):  # AOS: backlog first, then live
+            t += 100_000_000
+            orbit(t, visible=True)
+            link.heartbeat(t, m.Mode.SAFE)
+            time.sleep(0.01)
+        assert link.stats["backlog"] == 0
+        time.sleep(0.5)
+        _, snap = _req(ground, "/api/snapshot")
+        assert snap["link"]["messages_total"] == link.stats["made"] == link.stats["sent"]
+        assert snap["link"]["gaps"] == 0 and snap["link"]["lost_total"] == 0
+        # the stored samples carry their own (LOS) sample times
+        from ground.archive import Archive
+
+        a = Archive(f"sqlite:///{ground.archive_path}")
+        time.sleep(0.2)
+        alts = a.samples(channels=["pos.alt_km"])
+        assert alts[0].t_ns == 0 and len(alts) == 340
+    finally:
+        link.close()
