@@ -53,7 +53,7 @@ def mekf_predict(
         raise ValueError("MEKF: params.attitude must be 'exp' (the additive Euler form is "
                          "an option of the additive EKF only)")
     xn, F = m.propagate(x, dt_s, params, tau_B_Nm)
-    w_step = x[m.IW] + 0.5 * dt_s * m.angular_accel(tau_B_Nm, params)
+    w_step = x[m.IW] + 0.5 * dt_s * m.angular_accel(x[m.IW], tau_B_Nm, params)[0]
     Phi = m.error_transition(w_step, F, dt_s)
     Pn = Phi @ P @ Phi.T + m.process_noise_error(dt_s, params)
     return xn, 0.5 * (Pn + Pn.T)

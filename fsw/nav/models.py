@@ -156,11 +156,23 @@ def right_jacobian(phi: FloatArray) -> FloatArray:
     return _I3 - (1 - math.cos(th)) / th**2 * S + (th - math.sin(th)) / th**3 * (S @ S)
 
 
-def angular_accel(tau_B_Nm: FloatArray | None, p: NavParams) -> FloatArray:
-    """Known angular acceleration I⁻¹ τ from a commanded torque (zero if None) [rad/s²]."""
-    if tau_B_Nm is None:
-        return np.zeros(3)
-    return np.asarray(tau_B_Nm, dtype=float) / np.asarray(p.inertia_kgm2)
+def angular_accel(
+    omega_B_radps: FloatArray, tau_B_Nm: FloatArray | None, p: NavParams
+) -> tuple[FloatArray, FloatArray]:
+    """Angular acceleration [rad/s²] and its Jacobian ∂ω̇/∂ω for the rate prediction.
+
+    ``p.rigid_body``: Euler's equation ω̇ = I⁻¹(τ − ω × Iω), ∂ω̇/∂ω = −I⁻¹([ω×]I − [Iω×]);
+    otherwise the paper's ω̇ = I⁻¹τ (zero without a torque). ``tau_B_Nm`` is the known
+    net actuator torque on the body (None: zero).
+    """
+    inertia = np.asarray(p.inertia_kgm2, dtype=float)
+    alpha = np.zeros(3) if tau_B_Nm is None else np.asarray(tau_B_Nm, dtype=float) / inertia
+    if not p.rigid_body:
+        return alpha, np.zeros((3, 3))
+    Iw = inertia * omega_B_radps
+    alpha = alpha - cross3(omega_B_radps, Iw) / inertia
+    J = -(skew(omega_B_radps) * inertia[None, :] - skew(Iw)) / inertia[:, None]
+    return alpha, J
 
 
 def propagate(
@@ -171,8 +183,8 @@ def propagate(
     Translational: RK4 (default) or the paper's Euler (23)-(24). Attitude: the
     exponential ``q⁺ = q ∘ exp(½ω̄Δt)`` (default) or the paper's additive Euler (25)
     ``q⁺ = q + ½ q ∘ [0, ω̄] Δt`` (not normalised), with ω̄ = ω + ½ I⁻¹τ Δt the mean rate
-    over the step. ω⁺ = ω (+ I⁻¹τΔt when a commanded torque τ is given) (26);
-    b⁺ = b − b Δt/τ_b (27).
+    over the step. ω⁺ = ω + ω̇Δt (26) with ω̇ from :func:`angular_accel` (the paper's
+    ω⁺ = ω is ``rigid_body=False`` without a torque); b⁺ = b − b Δt/τ_b (27).
     """
     r, v, q, w, b = x[IR], x[IV], x[IQ], x[IW], x[IB]
     F = np.zeros((16, 16))
@@ -186,20 +198,21 @@ def propagate(
         F[IR, IV] = dt * _I3
         F[IV, IR] = gravity_gradient(r, p) * dt
         F[IV, IV] = _I3
-    alpha = angular_accel(tau_B_Nm, p)
-    w_step = w + 0.5 * dt * alpha  # mean rate over the step under the known torque
+    alpha, J = angular_accel(w, tau_B_Nm, p)
+    w_step = w + 0.5 * dt * alpha  # mean rate over the step
+    dstep = _I3 + 0.5 * dt * J  # ∂w_step/∂ω
     if p.attitude == "exp":
         dq, D = _exp_quat_and_jacobian(w_step, dt)
-        xn[IQ] = quat.multiply(q, dq)  # (25), exact at constant angular acceleration axis
+        xn[IQ] = quat.multiply(q, dq)  # (25) with the exponential map
         F[IQ, IQ] = qmat_right(dq)
-        F[IQ, IW] = qmat_left(q) @ D
+        F[IQ, IW] = qmat_left(q) @ D @ dstep
     else:
         Xq = xi(q)
         xn[IQ] = q + 0.5 * dt * (Xq @ w_step)  # (25) as printed
         F[IQ, IQ] = np.eye(4) + 0.5 * dt * qmat_right(np.concatenate(([0.0], w_step)))
-        F[IQ, IW] = 0.5 * dt * Xq
-    xn[IW] = w + alpha * dt  # (26)
-    F[IW, IW] = _I3
+        F[IQ, IW] = 0.5 * dt * Xq @ dstep
+    xn[IW] = w + alpha * dt  # (26), with Euler's equation if p.rigid_body
+    F[IW, IW] = _I3 + dt * J
     fb = 1.0 - dt / p.tau_bias_s
     xn[IB] = fb * b  # (27)
     F[IB, IB] = fb * _I3
@@ -218,8 +231,8 @@ def error_transition(omega_step: FloatArray, F16: FloatArray, dt: float) -> Floa
     Phi[0:6, 0:6] = F16[0:6, 0:6]
     dq = quat.propagate(quat.IDENTITY, w, dt)
     Phi[ET, ET] = quat.to_dcm(dq)
-    Phi[ET, EW] = right_jacobian(w * dt) * dt
-    Phi[EW, EW] = _I3
+    Phi[EW, EW] = F16[IW, IW]
+    Phi[ET, EW] = right_jacobian(w * dt) * dt @ (0.5 * (_I3 + Phi[EW, EW]))
     Phi[EB, EB] = F16[IB, IB]
     return Phi
 

@@ -56,13 +56,16 @@ class NavParams:
     translational: str = "rk4"
     #: quaternion propagation: "exp" (exact at constant rate) or "euler" (paper's (25)).
     attitude: str = "exp"
+    #: rate prediction with Euler's equation ω̇ = I⁻¹(τ − ω × Iω) (default) or the paper's
+    #: ω⁺ = ω (+ I⁻¹τΔt with a torque input).
+    rigid_body: bool = True
     #: Joseph-form covariance update instead of the [fix] P = (I − K H) P.
     joseph: bool = False
     #: chi-square gate probability per measurement; None disables gating.
     gate_probability: float | None = 0.9999
     #: Earth rotation rate for the co-rotating-atmosphere wind angles [rad/s].
     omega_earth_radps: float = 2.0 * math.pi * 1.00273781191135448 / 86400.0
-    #: inertia used when a commanded torque is fed to the prediction [kg m²].
+    #: inertia of the rate prediction [kg m²].
     inertia_kgm2: tuple[float, float, float] = (0.466, 0.432, 0.139)
     #: star-tracker mountings q_B2S (one per tracker).
     q_B2S_st: tuple[tuple[float, float, float, float], ...] = field(

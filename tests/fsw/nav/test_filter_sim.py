@@ -293,7 +293,7 @@ def test_commanded_torque_input_keeps_gyro_consistent(truth: Truth) -> None:
     taus, gyro, sts, qs = [], [], [], []
     for k in range(1, steps + 1):
         tau = 1e-3 * np.sign(math.sin(2 * math.pi * (k - 0.5) / 60.0)) * np.ones(3)
-        w_new = w + tau / I_B * DT
+        w_new = w + (tau - np.cross(w, I_B * w)) / I_B * DT
         q = quat.multiply(q, _exp(0.5 * (w + w_new) * DT))
         w = w_new
         taus.append(tau)

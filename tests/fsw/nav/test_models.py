@@ -62,8 +62,10 @@ def test_gravity_gradient() -> None:
 @pytest.mark.parametrize(("trans", "att"), [("rk4", "exp"), ("euler", "euler"),
                                             ("rk4", "euler"), ("euler", "exp")])
 @pytest.mark.parametrize("torque", [None, np.array([1e-3, -2e-3, 5e-4])])
-def test_propagation_jacobian(trans: str, att: str, torque: np.ndarray | None) -> None:
-    p = dataclasses.replace(P0, translational=trans, attitude=att)
+@pytest.mark.parametrize("rigid", [True, False])
+def test_propagation_jacobian(trans: str, att: str, torque: np.ndarray | None,
+                              rigid: bool) -> None:
+    p = dataclasses.replace(P0, translational=trans, attitude=att, rigid_body=rigid)
     x = _state(1)
     _, F = m.propagate(x, 1.0, p, torque)
     Fn = _num_jac(lambda xx: m.propagate(xx, 1.0, p, torque)[0], x, STEPS16)
@@ -108,7 +110,7 @@ def test_error_state_transition(torque: np.ndarray | None) -> None:
     x = _state(3)
     x[10:13] = [0.05, -0.03, 0.08]  # large rate so the J_r term matters
     xn, F = m.propagate(x, 1.0, P0, torque)
-    w_step = x[10:13] + 0.5 * m.angular_accel(torque, P0)
+    w_step = x[10:13] + 0.5 * m.angular_accel(x[10:13], torque, P0)[0]
     Phi = m.error_transition(w_step, F, 1.0)
     steps = np.array([100.0] * 3 + [1.0] * 3 + [1e-6] * 9)
     cols = []
