@@ -154,19 +154,40 @@ def test_bad_urls() -> None:
         Archive("sqlite://relative")
 
 
-def test_postgresql_optional() -> None:
+def test_postgresql_optional(tmp_path: Path) -> None:
+    """The same writes, gap accounting and export on PostgreSQL, when a server is given."""
     url = os.environ.get("VLEO_HIL_PG_URL")
     try:
-        import psycopg  # noqa: F401
+        import psycopg
     except ImportError:
         pytest.skip("psycopg is not installed (PostgreSQL archive is optional)")
     if not url:
         pytest.skip("no PostgreSQL server: set VLEO_HIL_PG_URL to test the PostgreSQL archive")
+    with psycopg.connect(url) as db:  # start from an empty schema
+        for t in ("samples", "frames", "events", "commands", "gaps", "channels"):
+            db.execute(f"DROP TABLE IF EXISTS {t}")
     st = _station(url)
-    for f in _frames(5):
-        st.ingest(f)
+    frames = _frames(20)
+    for i, f in enumerate(frames):
+        if i != 7:
+            st.ingest(f)
+    cid = st.archive.add_command(0, "PING", {}, "sent")
+    st.archive.update_command(cid, "acked", 0, "ACCEPTED")
     st.archive.flush()
-    assert len(st.archive.samples(channels=["power.solar_W"])) >= 5
+    a = st.archive
+    assert [x.value for x in a.samples(channels=["power.solar_W"])] == \
+        [40.0 + i for i in range(20) if i != 3]  # frame 7 was the TM point of i = 3
+    assert [(g[4], g[5], g[6]) for g in a.gaps()] == [(7, 8, 1)]
+    assert [e[2] for e in a.events()] == ["gap"]
+    assert a.commands()[0][4] == "acked"
+    assert a.export_csv(tmp_path / "p.csv") == a.count("samples") == 20 * 7 + 19
+    assert a.export_parquet(tmp_path / "p.parquet") == a.count("samples")
+    assert a.export_tlog(tmp_path / "p.tlog") == 39
+    a.close()
+    # reopening continues the receive index and the command ids
+    b = Archive(url)
+    assert b.rx_base == 39 and b.add_command(0, "PING", {}, "sent") == cid + 1
+    b.close()
 
 
 def test_mavlogdump_reads_exported_tlog(tmp_path: Path) -> None:
