@@ -11,7 +11,8 @@ Prints
   (f) with --accuracy, the position error of the hold scheme against the full field at
       every RK4 stage over one orbit.
 
-Usage:  .venv/bin/python benchmarks/bench_dynamics.py [--hours 2] [--days 30] [--quick]
+Usage:  .venv/bin/python benchmarks/bench_dynamics.py [--hours 1] [--repeat 3] [--days 30]
+        [--quick]
         [--no-basilisk] [--profile] [--accuracy]
 """
 
@@ -251,7 +252,9 @@ def accuracy(env: Any, aero: Any) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--hours", type=float, default=2.0, help="simulated hours for (b)/(d)")
+    ap.add_argument("--hours", type=float, default=1.0, help="simulated hours for (b)/(d)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="runs per case in (b)/(d); the fastest counts (the machine is shared)")
     ap.add_argument("--days", type=float, default=30.0, help="simulated days for (c)")
     ap.add_argument("--quick", action="store_true", help="short runs (smoke test)")
     ap.add_argument("--no-basilisk", action="store_true")
@@ -289,10 +292,11 @@ def main() -> None:
     print(f"  TruthModel.step, updates each 60 s {w / 6000 * 1e6:8.2f} us")
 
     # (b) throughput
-    print(f"\n(b) 0.1 s attitude step, full environment, {args.hours:g} h simulated")
+    print(f"\n(b) 0.1 s attitude step, full environment, {args.hours:g} h simulated, "
+          f"best of {args.repeat}")
     ours = {}
     for name, cfg in SCHEMES.items():
-        wall, _ = run_truth(env, aero, cfg, sim_s)
+        wall = min(run_truth(env, aero, cfg, sim_s)[0] for _ in range(args.repeat))
         ours[name] = sim_s / wall
         step_us = wall / round(sim_s / 0.1) * 1e6
         print(f"  {name:52s} {sim_s / wall:9.0f}x real time  ({step_us:6.1f} us/step)")
@@ -300,10 +304,13 @@ def main() -> None:
     cmd = ActuatorCommands(wheel_mode=(1, 1, 1, 1), wheel_torque_Nm=(1e-5, -1e-5, 0, 0),
                            dipole_B_Am2=(0.01, 0, 0), thruster_enable=True)
     tm.advance(1.0, 0.1, cmd)
-    t0 = time.perf_counter()
-    for _ in range(round(sim_s)):  # commands change every second, like the 1 Hz FSW
-        tm.advance(1.0, 0.1, cmd)
-    wall = time.perf_counter() - t0
+    walls = []
+    for _ in range(args.repeat):
+        t0 = time.perf_counter()
+        for _ in range(round(sim_s)):  # commands change every second, like the 1 Hz FSW
+            tm.advance(1.0, 0.1, cmd)
+        walls.append(time.perf_counter() - t0)
+    wall = min(walls)
     ours["advance() 1 s at a time, default scheme"] = sim_s / wall
     print(f"  {'advance() 1 s at a time, default scheme':52s} {sim_s / wall:9.0f}x real time")
     ref_s = min(60.0, sim_s)
@@ -328,7 +335,8 @@ def main() -> None:
     if not args.no_basilisk:
         print(f"\n(d) Basilisk {args.hours:g} h, same set-up (SH 120x120, rigid body, gravity "
               "gradient, RK4 0.1 s)")
-        bw = basilisk_run(sim_s)
+        runs = [basilisk_run(sim_s) for _ in range(args.repeat)]
+        bw = None if None in runs else min(w for w in runs if w is not None)
         if bw is not None:
             print(f"  Basilisk {sim_s / bw:9.0f}x real time")
             for name, rate in ours.items():
