@@ -76,10 +76,11 @@ def allocate_wheels(
         raise ValueError(f"failed: expected {nw} flags, got {len(failed)}")
     avail = np.array([not f for f in failed])
     h = None if h_RW_Nms is None else _v(h_RW_Nms, nw, "h_RW_Nms")
-    for _ in range(nw):
-        if avail.sum() == 0:
-            break
+    hdot = np.zeros(nw)
+    for _ in range(nw + 1):  # each pass drops at least one speed-limited wheel
         hdot = np.zeros(nw)
+        if not avail.any():
+            break
         hdot[avail] = -_pinv(C, tuple(bool(a) for a in avail)) @ tau  # (44)
         if h is None:
             break
@@ -87,10 +88,6 @@ def allocate_wheels(
         if not stuck.any():
             break
         avail = avail & ~stuck
-    else:  # pragma: no cover - the loop always breaks
-        pass
-    if avail.sum() == 0:
-        hdot = np.zeros(nw)
     peak = float(np.max(np.abs(hdot)))
     scale = 1.0 if peak <= tau_max_Nm else tau_max_Nm / peak  # (45), direction kept
     hdot = hdot * scale

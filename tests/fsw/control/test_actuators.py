@@ -132,3 +132,11 @@ def test_bad_inputs() -> None:
         if sum(combo) == 4:
             a = act.allocate_wheels(np.ones(3) * 1e-4, failed=combo)
             assert not a.hdot_Nm.any()
+
+
+def test_all_wheels_speed_limited_gives_no_torque() -> None:
+    h = np.full(4, act.H_MAX_WHEEL_Nms)
+    tau = -C_RW @ np.ones(4) * 1e-4  # wants every wheel to spin up further
+    a = act.allocate_wheels(tau, h_RW_Nms=h)
+    assert not any(a.used)
+    assert not a.hdot_Nm.any()
