@@ -392,7 +392,10 @@ class TruthModel:
         fg = g.frac(t_eval_ns) if g.t_b > g.t_a else 0.0
         fe = e.frac(t_eval_ns)
         if t >= self._aero_next_ns:
-            rb.interp_inputs_core(self._u, fg, g.a, g.b, fe, e.a, e.b)
+            # aero from the inputs at t itself, so that output() and step() at the same
+            # instant give the same result (the run does not depend on who asks first)
+            fg_t = g.frac(t) if g.t_b > g.t_a else 0.0
+            rb.interp_inputs_core(self._u, fg_t, g.a, g.b, e.frac(t), e.a, e.b)
             self._update_aero()
         return fg, fe
 

@@ -301,3 +301,17 @@ def test_advance_equals_stepping() -> None:
     b.advance(23.7, 0.1, cmd)
     assert a.t_ns == b.t_ns
     assert np.allclose(a.state, b.state, rtol=1e-13, atol=1e-12)
+
+
+def test_output_calls_do_not_change_the_run() -> None:
+    params = SpacecraftParams()
+    runs = []
+    for ask in (False, True):
+        tm = TruthModel(params, RampEnv(n_O=1e15), x0=_circular_state(),
+                        config=TruthConfig(aero_dt_s=0.3))
+        for k in range(50):
+            if ask and k % 3 == 0:
+                tm.output()
+            tm.step(0.1, ActuatorCommands(thruster_enable=True))
+        runs.append(tm.state)
+    assert np.array_equal(runs[0], runs[1])
