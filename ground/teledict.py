@@ -153,6 +153,8 @@ CUSTOM_MESSAGES: tuple[CustomMessage, ...] = (
                    ("uint32_t", "rejected_replay", "", "Replayed commands rejected"),
                    ("uint32_t", "rejected_range", "", "Out-of-range commands rejected"))),
     CustomMessage("VLEO_ATT_ERR", 42106, "Attitude error w.r.t. the VNB frame."),
+    CustomMessage("VLEO_SENSORS", 42107,
+                  "Attitude sensor health: star trackers and sun sensors (latest of each)."),
 )
 
 _R_E_m = 6378137.0
@@ -168,6 +170,21 @@ for _i in range(4):
                 "VLEO_ACTUATORS", f"rw{_i}_torque_Nm", (-1.4e-3, 1.4e-3), (-1.5e-3, 1.5e-3)),
         Channel(f"rw{_i}.current_A", "A", f"Wheel {_i} current", "WheelSample.current_A",
                 "VLEO_ACTUATORS", f"rw{_i}_current_A", (-0.5, 0.5), (-1.0, 1.0)),
+        Channel(f"rw{_i}.torque_cmd_Nm", "N m", f"Wheel {_i} commanded torque",
+                "WheelCommand.torque_Nm", "VLEO_ACTUATORS", f"rw{_i}_torque_cmd_Nm",
+                (-1.4e-3, 1.4e-3), (-1.5e-3, 1.5e-3)),
+    ]
+_SENSOR_CH: list[Channel] = []
+for _i in range(2):
+    _SENSOR_CH += [
+        Channel(f"st{_i}.valid", "-", f"Star tracker {_i} solution valid (1/0)",
+                "StarTrackerSample.valid", "VLEO_SENSORS", f"st{_i}_valid", (1.0, 1.0),
+                mav_type="uint8_t"),
+        Channel(f"st{_i}.star_count", "-", f"Star tracker {_i} stars used",
+                "StarTrackerSample.star_count", "VLEO_SENSORS", f"st{_i}_star_count",
+                (4.0, 1e3), mav_type="uint8_t"),
+        Channel(f"fss{_i}.valid", "-", f"Sun sensor {_i} valid (1/0)", "SunSensorSample.valid",
+                "VLEO_SENSORS", f"fss{_i}_valid", mav_type="uint8_t"),
     ]
 
 CHANNELS: tuple[Channel, ...] = (
@@ -265,6 +282,18 @@ CHANNELS: tuple[Channel, ...] = (
     Channel("mtq.dipole_z_Am2", "A m2", "Magnetorquer dipole z",
             "MagnetorquerCommand.dipole_B_Am2[2]", "VLEO_ACTUATORS", "mtq_z_Am2",
             (-0.28, 0.28), (-0.3, 0.3)),
+    Channel("mtq.meas_x_Am2", "A m2", "Magnetorquer dipole produced x (GST-600)",
+            "MagnetorquerStatus.dipole_B_Am2[0]", "VLEO_ACTUATORS", "mtq_meas_x_Am2",
+            (-0.28, 0.28), (-0.3, 0.3)),
+    Channel("mtq.meas_y_Am2", "A m2", "Magnetorquer dipole produced y (GST-600)",
+            "MagnetorquerStatus.dipole_B_Am2[1]", "VLEO_ACTUATORS", "mtq_meas_y_Am2",
+            (-0.28, 0.28), (-0.3, 0.3)),
+    Channel("mtq.meas_z_Am2", "A m2", "Magnetorquer dipole produced z (GST-600)",
+            "MagnetorquerStatus.dipole_B_Am2[2]", "VLEO_ACTUATORS", "mtq_meas_z_Am2",
+            (-0.28, 0.28), (-0.3, 0.3)),
+    Channel("mtq.status", "-", "Magnetorquer status bits", "MagnetorquerStatus.status",
+            "VLEO_ACTUATORS", "mtq_status", mav_type="uint32_t"),
+    *_SENSOR_CH,
     # --- FSW health
     Channel("fsw.mode", "-", "FSW mode (0 BOOT, 1 SAFE, 2 ACQUIRE, 3 NOMINAL)",
             "FswStatus.mode", "HEARTBEAT", "custom_mode"),

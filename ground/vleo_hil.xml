@@ -80,18 +80,26 @@
       <field type="float" name="rw0_speed_rpm" units="rpm">Wheel 0 speed [rw0.speed_rpm]</field>
       <field type="float" name="rw0_torque_Nm" units="N m">Wheel 0 torque [rw0.torque_Nm]</field>
       <field type="float" name="rw0_current_A" units="A">Wheel 0 current [rw0.current_A]</field>
+      <field type="float" name="rw0_torque_cmd_Nm" units="N m">Wheel 0 commanded torque [rw0.torque_cmd_Nm]</field>
       <field type="float" name="rw1_speed_rpm" units="rpm">Wheel 1 speed [rw1.speed_rpm]</field>
       <field type="float" name="rw1_torque_Nm" units="N m">Wheel 1 torque [rw1.torque_Nm]</field>
       <field type="float" name="rw1_current_A" units="A">Wheel 1 current [rw1.current_A]</field>
+      <field type="float" name="rw1_torque_cmd_Nm" units="N m">Wheel 1 commanded torque [rw1.torque_cmd_Nm]</field>
       <field type="float" name="rw2_speed_rpm" units="rpm">Wheel 2 speed [rw2.speed_rpm]</field>
       <field type="float" name="rw2_torque_Nm" units="N m">Wheel 2 torque [rw2.torque_Nm]</field>
       <field type="float" name="rw2_current_A" units="A">Wheel 2 current [rw2.current_A]</field>
+      <field type="float" name="rw2_torque_cmd_Nm" units="N m">Wheel 2 commanded torque [rw2.torque_cmd_Nm]</field>
       <field type="float" name="rw3_speed_rpm" units="rpm">Wheel 3 speed [rw3.speed_rpm]</field>
       <field type="float" name="rw3_torque_Nm" units="N m">Wheel 3 torque [rw3.torque_Nm]</field>
       <field type="float" name="rw3_current_A" units="A">Wheel 3 current [rw3.current_A]</field>
+      <field type="float" name="rw3_torque_cmd_Nm" units="N m">Wheel 3 commanded torque [rw3.torque_cmd_Nm]</field>
       <field type="float" name="mtq_x_Am2" units="A m2">Magnetorquer dipole x [mtq.dipole_x_Am2]</field>
       <field type="float" name="mtq_y_Am2" units="A m2">Magnetorquer dipole y [mtq.dipole_y_Am2]</field>
       <field type="float" name="mtq_z_Am2" units="A m2">Magnetorquer dipole z [mtq.dipole_z_Am2]</field>
+      <field type="float" name="mtq_meas_x_Am2" units="A m2">Magnetorquer dipole produced x (GST-600) [mtq.meas_x_Am2]</field>
+      <field type="float" name="mtq_meas_y_Am2" units="A m2">Magnetorquer dipole produced y (GST-600) [mtq.meas_y_Am2]</field>
+      <field type="float" name="mtq_meas_z_Am2" units="A m2">Magnetorquer dipole produced z (GST-600) [mtq.meas_z_Am2]</field>
+      <field type="uint32_t" name="mtq_status">Magnetorquer status bits [mtq.status]</field>
     </message>
     <message id="42103" name="VLEO_FSW">
       <description>FSW health: cycle timing, overruns, device health, decoder errors.</description>
@@ -131,6 +139,16 @@
       <field type="float" name="q_VNB2B_2">q_VNB2B y [att.err_q2]</field>
       <field type="float" name="q_VNB2B_3">q_VNB2B z [att.err_q3]</field>
       <field type="float" name="pointing_err_deg" units="deg">Pointing error 2 acos|q0| of q_VNB2B [att.pointing_err_deg]</field>
+    </message>
+    <message id="42107" name="VLEO_SENSORS">
+      <description>Attitude sensor health: star trackers and sun sensors (latest of each).</description>
+      <field type="uint64_t" name="t_ns" units="ns">Sample time, simulation ns since the run epoch</field>
+      <field type="uint8_t" name="st0_valid">Star tracker 0 solution valid (1/0) [st0.valid]</field>
+      <field type="uint8_t" name="st0_star_count">Star tracker 0 stars used [st0.star_count]</field>
+      <field type="uint8_t" name="fss0_valid">Sun sensor 0 valid (1/0) [fss0.valid]</field>
+      <field type="uint8_t" name="st1_valid">Star tracker 1 solution valid (1/0) [st1.valid]</field>
+      <field type="uint8_t" name="st1_star_count">Star tracker 1 stars used [st1.star_count]</field>
+      <field type="uint8_t" name="fss1_valid">Sun sensor 1 valid (1/0) [fss1.valid]</field>
     </message>
   </messages>
 </mavlink>

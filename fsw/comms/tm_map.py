@@ -10,7 +10,9 @@ GyroSample                  HIGHRES_IMU (gyro fields)
 MagnetometerSample          HIGHRES_IMU (mag fields, gauss)
 GpsSample                   GPS_RAW_INT
 PpuTelemetry / PpuCommand   VLEO_ABEP (latest command and telemetry together)
-WheelSample / Magnetorquer  VLEO_ACTUATORS (latest state of all 4 wheels + MTQ)
+WheelSample / WheelCommand  VLEO_ACTUATORS (latest state of all 4 wheels + MTQ)
+Magnetorquer Command/Status VLEO_ACTUATORS
+StarTracker/SunSensorSample VLEO_SENSORS (validity, star count)
 TelemetryPoint              VLEO_TM_POINT (channel id from the dictionary)
 SimStatus                   VLEO_TM_POINT ``sim.real_time_factor``
 ==========================  ===============================================
@@ -45,7 +47,8 @@ _UINT32 = 0xFFFFFFFF
 MAPPED_TYPES: frozenset[type[m.Message]] = frozenset({
     m.AttitudeEstimate, m.OrbitEstimate, m.FswStatus, m.GyroSample, m.MagnetometerSample,
     m.GpsSample, m.PpuTelemetry, m.PpuCommand, m.WheelSample, m.MagnetorquerCommand,
-    m.TelemetryPoint, m.SimStatus})
+    m.TelemetryPoint, m.SimStatus, m.MagnetorquerStatus, m.WheelCommand, m.StarTrackerSample,
+    m.SunSensorSample})
 
 
 def time_boot_ms(t_ns: int) -> int:
@@ -185,6 +188,27 @@ class TelemetryMapper:
             d = msg.dipole_B_Am2
             return [self.custom("VLEO_ACTUATORS", t, mtq_x_Am2=d[0], mtq_y_Am2=d[1],
                                 mtq_z_Am2=d[2])]
+        if isinstance(msg, m.MagnetorquerStatus):
+            d = msg.dipole_B_Am2
+            return [self.custom("VLEO_ACTUATORS", t, mtq_meas_x_Am2=d[0], mtq_meas_y_Am2=d[1],
+                                mtq_meas_z_Am2=d[2], mtq_status=_u32(msg.status))]
+        if isinstance(msg, m.WheelCommand):
+            i = msg.wheel_id
+            if not 0 <= i < 4:
+                raise ValueError(f"WheelCommand.wheel_id {i} outside 0..3")
+            return [self.custom("VLEO_ACTUATORS", t, **{f"rw{i}_torque_cmd_Nm": msg.torque_Nm})]
+        if isinstance(msg, m.StarTrackerSample):
+            i = msg.tracker_id
+            if not 0 <= i < 2:
+                raise ValueError(f"StarTrackerSample.tracker_id {i} outside 0..1")
+            return [self.custom("VLEO_SENSORS", t, **{f"st{i}_valid": int(msg.valid),
+                                                      f"st{i}_star_count":
+                                                          max(0, min(255, msg.star_count))})]
+        if isinstance(msg, m.SunSensorSample):
+            i = msg.sensor_id
+            if not 0 <= i < 2:
+                raise ValueError(f"SunSensorSample.sensor_id {i} outside 0..1")
+            return [self.custom("VLEO_SENSORS", t, **{f"fss{i}_valid": int(msg.valid)})]
         if isinstance(msg, m.TelemetryPoint):
             ch = td.CHANNEL_ID.get(msg.channel)
             if ch is None:

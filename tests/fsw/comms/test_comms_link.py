@@ -308,6 +308,10 @@ def _example(cls: type) -> m.Message:
         m.MagnetorquerCommand: lambda: m.MagnetorquerCommand(1, (0.1, 0, 0)),
         m.TelemetryPoint: lambda: m.TelemetryPoint(1, "abep.thrust_N", 1e-3, 1),
         m.SimStatus: lambda: m.SimStatus(1, 1.0, 1.0, 1.0, 0, (), (), ()),
+        m.MagnetorquerStatus: lambda: m.MagnetorquerStatus(1, (0.1, 0, 0), 0),
+        m.WheelCommand: lambda: m.WheelCommand(1, 3, m.WheelMode.TORQUE, 1e-4, 0.0),
+        m.StarTrackerSample: lambda: m.StarTrackerSample(1, 1, (1, 0, 0, 0), True, 12),
+        m.SunSensorSample: lambda: m.SunSensorSample(1, 0, (1, 0, 0), False),
     }
     return ex[cls]()
 
@@ -368,3 +372,13 @@ def test_param_protocol_with_pymavlink_ground(keyfile: Path) -> None:
     finally:
         link.close()
         g.close()
+
+
+def test_all_non_truth_non_clock_messages_are_mapped() -> None:
+    from fsw.comms.tm_map import MAPPED_TYPES
+
+    known = {"GyroSample", "StarTrackerSample", "SunSensorSample", "MagnetometerSample",
+             "GpsSample", "WheelSample", "PpuTelemetry", "WheelCommand", "MagnetorquerCommand",
+             "PpuCommand", "MagnetorquerStatus", "AttitudeEstimate", "OrbitEstimate",
+             "FswStatus", "TelemetryPoint", "SimStatus"}  # the schema when this was written
+    assert known == {c.__name__ for c in MAPPED_TYPES}
