@@ -126,8 +126,11 @@ def kalman_update(
         return Update(x, P, y, S, nis, False, norm3(x[m.IQ]))
     K = PHt @ Sinv
     dx = K @ y
-    A = _EYE[P.shape[0]] - K @ H
-    Pn = A @ P @ A.T + K @ R @ K.T if params.joseph else A @ P  # [fix] (33)
+    if params.joseph:
+        A = _EYE[P.shape[0]] - K @ H
+        Pn = A @ P @ A.T + K @ R @ K.T
+    else:
+        Pn = P - K @ PHt.T  # [fix] (33): (I − K H) P, with H P = (P Hᵀ)ᵀ
     Pn = 0.5 * (Pn + Pn.T)
     xn, Pn, qn = inject(x, Pn, dx)
     return Update(xn, Pn, y, S, nis, True, qn)
@@ -141,9 +144,12 @@ def _inject_additive(
     n = norm3(q)
     qh = q / n
     xn[m.IQ] = qh  # normalised after each update (MODEL.md section 8)
-    N = _EYE[16].copy()
-    N[m.IQ, m.IQ] = (_EYE[4] - np.outer(qh, qh)) / n
-    return xn, N @ P @ N.T, n
+    # P ← N P Nᵀ with N = I except the block (I − q̂q̂ᵀ)/|q| on the quaternion rows
+    Nq = (_EYE[4] - np.outer(qh, qh)) / n
+    Pn = P.copy()
+    Pn[m.IQ, :] = Nq @ P[m.IQ, :]
+    Pn[:, m.IQ] = Pn[:, m.IQ] @ Nq.T
+    return xn, Pn, n
 
 
 def ekf_predict(

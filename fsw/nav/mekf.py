@@ -33,9 +33,12 @@ def _inject_mult(
     dth = dx[m.ET]
     xn[m.IQ] = quat.propagate(x[m.IQ], dth, 1.0)  # q ← q̂ ∘ exp(δθ), unit by construction
     xn[10:16] += dx[9:15]
-    G = np.eye(15)
-    G[m.ET, m.ET] -= 0.5 * m.skew(dth)  # reset Jacobian
-    return xn, G @ P @ G.T, norm3(xn[m.IQ])
+    # reset Jacobian G = I except I − ½[δθ×] on the attitude block: P ← G P Gᵀ
+    M = np.eye(3) - 0.5 * m.skew(dth)
+    Pn = P.copy()
+    Pn[m.ET, :] = M @ P[m.ET, :]
+    Pn[:, m.ET] = Pn[:, m.ET] @ M.T
+    return xn, Pn, norm3(xn[m.IQ])
 
 
 def mekf_predict(
