@@ -8,7 +8,7 @@ a ratio to a baseline measured in the same run: one numpy 16x16 covariance propa
 preemption by other processes on a shared machine; the thread-CPU percentiles do not
 (thread_time has a coarse resolution on some kernels).
 
-Run: ``.venv/bin/python benchmarks/bench_fsw.py [--cycles N]``
+Run: ``.venv/bin/python benchmarks/bench_fsw.py [--cycles N] [--repeat K]``
 """
 
 from __future__ import annotations
@@ -85,14 +85,21 @@ def fsw_cycle(kind: str, n: int) -> list[float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--cycles", type=int, default=2000)
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="repeat the whole measurement (a shared machine is noisy)")
     args = ap.parse_args()
-    base = baseline(args.cycles * 10)
+    for _ in range(args.repeat):
+        _measure(args.cycles)
+
+
+def _measure(cycles: int) -> None:
+    base = baseline(cycles * 10)
     b50, b99 = _percentiles(base)
     print(f"baseline 16x16 F P F^T + Q: p50 {b50 * 1e3:.1f} us, p99 {b99 * 1e3:.1f} us")
     for kind in ("ekf", "mekf"):
         fsw_cycle(kind, 50)  # warm-up
         CPU.clear()
-        c50, c99 = _percentiles(fsw_cycle(kind, args.cycles))
+        c50, c99 = _percentiles(fsw_cycle(kind, cycles))
         t50, t99 = _percentiles(CPU)
         verdict = "PASS" if c99 < 2.0 else "FAIL"
         print(f"{kind}: FSW cycle wall p50 {c50:.3f} ms ({c50 / b50:.0f}x baseline), p99 "
