@@ -57,6 +57,8 @@ class TruthConfig:
 
     ``gravity_dt_s`` and ``env_dt_s`` in (0, 60]; ``aero_dt_s`` >= 0 (0: every step).
     Defaults: gravity residual every 1 s, environment every 10 s, aero every 1 s.
+    ``quadratic_env``: interpolate the environment through the previous, start and end
+    samples (error O(Δ³)); False: linear between start and end.
     """
 
     gravity_dt_s: float = 1.0
@@ -64,6 +66,7 @@ class TruthConfig:
     aero_dt_s: float = 1.0
     corotating: bool = True
     gravity_every_stage: bool = False
+    quadratic_env: bool = True
 
     def __post_init__(self) -> None:
         for name in ("gravity_dt_s", "env_dt_s"):
@@ -246,6 +249,8 @@ class TruthModel:
         self._thrust_state_dirty = True
         self._u_e_mps = 0.0
         self._n_next = np.zeros(8)
+        self._Es = np.zeros((3, rb.N_E))  # environment samples: previous, start, end
+        self._quad = False
         self._grav_ns = round(self.config.gravity_dt_s * 1e9)
         self._env_ns = round(self.config.env_dt_s * 1e9)
         self._aero_ns = round(self.config.aero_dt_s * 1e9)
@@ -341,18 +346,23 @@ class TruthModel:
         e, t, x = self._envi, self._t_ns, self._x
         assert x is not None
         if t == e.t_b:
+            self._Es[0] = e.a
             e.a = e.b
             n_a = self._n_next
+            self._quad = self.config.quadratic_env
         else:
             s = self.env.evaluate(t, x[0:3], x[3:6])
             e.a = self._env_vector(s)
             n_a = np.nan_to_num(np.asarray(s.n_m3, dtype=float), nan=0.0)
+            self._quad = False
         e.t_a = t
         e.t_b = t + self._env_ns
         r_b, v_b = self._predict(self._env_ns * 1e-9)
         s = self.env.evaluate(e.t_b, r_b, v_b)
         self._last_sample = s
         e.b = self._env_vector(s)
+        self._Es[1] = e.a
+        self._Es[2] = e.b
         self._n_next = np.nan_to_num(np.asarray(s.n_m3, dtype=float), nan=0.0)
         # composition for the exhaust velocity (53): mean over the interval
         self._n_m3 = 0.5 * (n_a + self._n_next)
@@ -395,7 +405,7 @@ class TruthModel:
             # aero from the inputs at t itself, so that output() and step() at the same
             # instant give the same result (the run does not depend on who asks first)
             fg_t = g.frac(t) if g.t_b > g.t_a else 0.0
-            rb.interp_inputs_core(self._u, fg_t, g.a, g.b, e.frac(t), e.a, e.b)
+            rb.interp_inputs_core(self._u, fg_t, g.a, g.b, e.frac(t), self._Es, self._quad)
             self._update_aero()
         return fg, fe
 
@@ -410,9 +420,9 @@ class TruthModel:
             self.set_commands(commands)
         dt_ns = round(dt_s * 1e9)
         fg, fe = self._refresh(self._t_ns + 0.5 * dt_ns)
-        g, e = self._grav, self._envi
+        g = self._grav
         if self.config.gravity_every_stage:
-            rb.interp_inputs_core(self._u, 0.0, g.a, g.b, fe, e.a, e.b)
+            rb.interp_inputs_core(self._u, 0.0, g.a, g.b, fe, self._Es, self._quad)
             P = self.params
             self._u[rb.U_HDOT : rb.U_HDOT + 4] = wheel_motor_torques_core(
                 self._x[13:17], self._mode, self._torque_cmd, self._speed_cmd, dt_s,
@@ -422,7 +432,7 @@ class TruthModel:
         else:
             self._x = rb.truth_step_core(self._x, self._u, self._p, self._mode,
                                          self._torque_cmd, self._speed_cmd, dt_s, fg, g.a,
-                                         g.b, fe, e.a, e.b)
+                                         g.b, fe, self._Es, self._quad)
         self._t_ns += dt_ns
 
     def advance(self, duration_s: float, dt_s: float,
@@ -457,7 +467,7 @@ class TruthModel:
             dfe = dt_ns / (e.t_b - e.t_a)
             self._x = rb.truth_multi_step_core(
                 self._x, self._u, self._p, self._mode, self._torque_cmd, self._speed_cmd,
-                dt_s, n, fg0, dfg, g.a, g.b, fe0, dfe, e.a, e.b)
+                dt_s, n, fg0, dfg, g.a, g.b, fe0, dfe, self._Es, self._quad)
             self._t_ns = t0 + n * dt_ns
             n_left -= n
 
@@ -489,16 +499,19 @@ class TruthModel:
         fg, fe = self._refresh(self._t_ns)
         x, p, P = self._x, self._p, self.params
         u = self._u.copy()
-        g, e = self._grav, self._envi
-        rb.interp_inputs_core(u, fg, g.a, g.b, fe, e.a, e.b)
-        E = e.a + fe * (e.b - e.a)
+        g = self._grav
+        rb.interp_inputs_core(u, fg, g.a, g.b, fe, self._Es, self._quad)
+        wc, wa, wb = rb.env_weights(fe, self._quad)
+        E = wc * self._Es[0] + wa * self._Es[1] + wb * self._Es[2]
         tq = rb.torques_B(x, u, p)
         C = rb.dcm_from_quat(x[6:10])
         T_B = rb.thrust_B(x, u, p)
         u_B = rb.relative_velocity_B(x, u, p)
         mdot_thr = float(T_B[0] / self._u_e_mps) if self._u_e_mps > 0.0 else 0.0
         r_sun = E[rb.E_SUN : rb.E_SUN + 3]
-        ecl = float(E[rb.E_ECL])
+        # eclipse factor linear in time (a quadratic through a shadow edge would overshoot)
+        ecl = float((1.0 - fe) * self._Es[1, rb.E_ECL] + fe * self._Es[2, rb.E_ECL])
+        ecl = min(max(ecl, 0.0), 1.0)
         return TruthOutput(
             t_ns=self._t_ns,
             r_ECI_m=x[0:3].copy(),

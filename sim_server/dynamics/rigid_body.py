@@ -447,34 +447,52 @@ N_E = 11
 
 
 @njit(cache=True)
+def env_weights(fe: float, quad: bool) -> tuple[float, float, float]:
+    """Interpolation weights of the samples (previous, start, end) at fraction ``fe``.
+
+    ``quad``: quadratic Lagrange through the three equally spaced samples (error
+    O(Δ³)); otherwise linear between start and end (error f''Δ²/8).
+    """
+    if quad:
+        return 0.5 * fe * (fe - 1.0), 1.0 - fe * fe, 0.5 * fe * (fe + 1.0)
+    return 0.0, 1.0 - fe, fe
+
+
+@njit(cache=True)
 def interp_inputs_core(
-    u: FloatArray, fg: float, Ga: FloatArray, Gb: FloatArray, fe: float, Ea: FloatArray,
-    Eb: FloatArray,
+    u: FloatArray, fg: float, Ga: FloatArray, Gb: FloatArray, fe: float, Es: FloatArray,
+    quad: bool,
 ) -> None:
     """Write the interpolated gravity residual, field, density and wind into ``u``.
 
-    Linear in time between two samples (fractions ``fg``, ``fe`` of the intervals); the
-    density is interpolated in its logarithm when both samples are positive.
+    Gravity residual: linear in time between ``Ga`` and ``Gb`` (fraction ``fg``).
+    Environment: rows of ``Es`` are the samples (previous, start, end) of the interval;
+    weights from :func:`env_weights`; the density is interpolated in its logarithm when
+    all samples used are positive.
     """
+    wc, wa, wb = env_weights(fe, quad)
     for i in range(3):
         u[U_ARES + i] = Ga[i] + fg * (Gb[i] - Ga[i])
-        u[U_B + i] = Ea[E_B + i] + fe * (Eb[E_B + i] - Ea[E_B + i])
-        u[U_WIND + i] = Ea[E_WIND + i] + fe * (Eb[E_WIND + i] - Ea[E_WIND + i])
-    ra, rb_ = Ea[E_RHO], Eb[E_RHO]
-    if ra > 0.0 and rb_ > 0.0:
-        u[U_RHO] = ra * math.exp(fe * math.log(rb_ / ra))
+        j = E_B + i
+        u[U_B + i] = wc * Es[0, j] + wa * Es[1, j] + wb * Es[2, j]
+        j = E_WIND + i
+        u[U_WIND + i] = wc * Es[0, j] + wa * Es[1, j] + wb * Es[2, j]
+    rc, ra, rb_ = Es[0, E_RHO], Es[1, E_RHO], Es[2, E_RHO]
+    if ra > 0.0 and rb_ > 0.0 and (rc > 0.0 or not quad):
+        lc = math.log(rc) if quad else 0.0
+        u[U_RHO] = math.exp(wc * lc + wa * math.log(ra) + wb * math.log(rb_))
     else:
-        u[U_RHO] = ra + fe * (rb_ - ra)
+        u[U_RHO] = max(0.0, wc * rc + wa * ra + wb * rb_)
 
 
 @njit(cache=True)
 def truth_step_core(
     x: FloatArray, u: FloatArray, p: FloatArray, mode: FloatArray, torque_cmd: FloatArray,
     speed_cmd: FloatArray, dt: float, fg: float, Ga: FloatArray, Gb: FloatArray, fe: float,
-    Ea: FloatArray, Eb: FloatArray,
+    Es: FloatArray, quad: bool,
 ) -> FloatArray:
     """One hardware-in-the-loop tick: interpolate inputs, saturate wheels (45)-(46), RK4."""
-    interp_inputs_core(u, fg, Ga, Gb, fe, Ea, Eb)
+    interp_inputs_core(u, fg, Ga, Gb, fe, Es, quad)
     hdot = wheel_motor_torques_core(x[13:17], mode, torque_cmd, speed_cmd, dt, p[P_TAUMAX],
                                     p[P_HMAX], p[P_IRW], p[P_SPEEDLOOP])
     for i in range(4):
@@ -486,10 +504,10 @@ def truth_step_core(
 def truth_multi_step_core(
     x: FloatArray, u: FloatArray, p: FloatArray, mode: FloatArray, torque_cmd: FloatArray,
     speed_cmd: FloatArray, dt: float, n: int, fg0: float, dfg: float, Ga: FloatArray,
-    Gb: FloatArray, fe0: float, dfe: float, Ea: FloatArray, Eb: FloatArray,
+    Gb: FloatArray, fe0: float, dfe: float, Es: FloatArray, quad: bool,
 ) -> FloatArray:
     """``n`` ticks of :func:`truth_step_core`; tick k uses fractions fg0 + k dfg, fe0 + k dfe."""
     for k in range(n):
         x = truth_step_core(x, u, p, mode, torque_cmd, speed_cmd, dt, fg0 + k * dfg, Ga, Gb,
-                            fe0 + k * dfe, Ea, Eb)
+                            fe0 + k * dfe, Es, quad)
     return x

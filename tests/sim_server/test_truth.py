@@ -315,3 +315,36 @@ def test_output_calls_do_not_change_the_run() -> None:
             tm.step(0.1, ActuatorCommands(thruster_enable=True))
         runs.append(tm.state)
     assert np.array_equal(runs[0], runs[1])
+
+
+class QuadEnv(ZonalEnv):
+    """B quadratic in time, ln ρ quadratic in time."""
+
+    def evaluate(self, t_ns: int, r: np.ndarray, v: np.ndarray) -> Sample:
+        s = super().evaluate(t_ns, r, v)
+        t = t_ns * 1e-9
+        s.B_ECI_T = np.array([2e-5, -1e-5, 3e-5]) + np.array([1e-10, -2e-10, 5e-11]) * t * t
+        s.n_m3 = np.array([1e15 * math.exp(-((t / 200.0) ** 2)), 0, 0, 0, 0, 0, 0, 0])
+        return s
+
+
+@pytest.mark.parametrize("quad", [True, False])
+def test_quadratic_environment_interpolation(quad: bool) -> None:
+    """From the second interval on, quadratic data are reproduced exactly; linear is not."""
+    tm = TruthModel(SpacecraftParams(), QuadEnv(), x0=_circular_state(),
+                    config=TruthConfig(env_dt_s=10.0, quadratic_env=quad))
+    errs = []
+    for k in range(400):
+        tm.step(0.1)
+        if k > 100 and k % 7 == 0:
+            out = tm.output()
+            t = out.t_ns * 1e-9
+            B_ref = np.array([2e-5, -1e-5, 3e-5]) + np.array([1e-10, -2e-10, 5e-11]) * t * t
+            rho_ref = 1e15 * MASSES[0] * math.exp(-((t / 200.0) ** 2))
+            errs.append((np.linalg.norm(out.B_ECI_T - B_ref), abs(out.rho_kgm3 / rho_ref - 1)))
+    eB, erho = np.max(errs, axis=0)
+    if quad:
+        assert eB < 1e-17 and erho < 1e-11
+    else:
+        # linear interpolation: |B''| Δ²/8 = 2 · 2.3e-10 · 100 / 8 = 5.7e-9 T at most
+        assert 1e-9 < eB < 6e-9
