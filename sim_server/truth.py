@@ -11,8 +11,10 @@ Environment update scheme (docs/dynamics.md, "Environment update scheme"):
   end of the interval (second-order Taylor from the current state) and interpolated
   linearly in time in between; each attitude step uses the value at its midpoint.
 * The full environment (density, wind, B, Sun, eclipse) is sampled the same way every
-  ``env_dt_s`` and interpolated linearly (the density in its logarithm). The relative
-  velocity and the body-frame field are recomputed from the state at every RK4 stage.
+  ``env_dt_s`` and interpolated quadratically in time through the previous, start and
+  end samples (linearly in the first interval; the density in its logarithm; the
+  eclipse factor always linearly). The relative velocity and the body-frame field are
+  recomputed from the state at every RK4 stage.
 * Aerodynamic force and torque (body axes) are evaluated through the aero model every
   ``aero_dt_s`` (0: every attitude step) and held in body axes.
 * ``gravity_every_stage=True`` is the reference mode: the full field at every RK4 stage
