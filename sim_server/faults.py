@@ -1,0 +1,1138 @@
+"""Fault injection: the vocabulary, timed schedules, and the pure hooks that apply them.
+
+A :class:`Fault` is one fault of one ``kind`` on one ``target`` (a device, a bus, a
+UART, or the ``spacecraft`` / ``atmosphere``) over ``[start_ns, start_ns +
+duration_ns)`` of *simulation* time; ``duration_ns=None`` lasts until cleared. Faults
+expire in simulated time only: nothing here reads a clock.
+
+Three ways in, one model:
+
+* a scenario file's ``[[faults]]`` array (:meth:`FaultSchedule.from_toml`),
+* ``vleo-hil fault inject`` against a running testbed, received by
+  :class:`FaultInjector` on the Zenoh key ``vleo/sim/fault/inject`` and applied at
+  the first tick after arrival,
+* the operator console (later; it publishes the same request).
+
+The layers that own the behaviour call the pure helpers below with the
+:class:`FaultState` of the run (see ``docs/faults.md`` for where each is called):
+
+==================  ==========================================  =======================
+layer               hook                                        kinds
+==================  ==========================================  =======================
+device emulators    :func:`apply_sensor`, :func:`noise_factor`  sensor_*, st_blind,
+                    :func:`sensor_frame_bytes`                  gps_outage
+actuators (truth)   :func:`wheel_limits`, :func:`apply_dipole`  wheel_*, mtq_axis_off,
+                    :func:`ppu_limits`                          ppu_*
+CAN / packet links  :func:`bus_action`, :func:`babble_frames`   bus_*
+UART links          :func:`uart_bytes`                          uart_byte_errors
+truth model         :func:`density_scale`, :func:`cog_shift`    density_scale,
+                                                                cog_shift
+==================  ==========================================  =======================
+
+Randomness (drops, corruption, jitter, byte errors) comes from generators the
+state derives from the run seed and the target name (:meth:`FaultState.rng`), so a
+lockstep run with the same seed and the same faults is reproducible.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import math
+import queue
+import threading
+import tomllib
+import zlib
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from vleo_hil.gnc import quat
+from vleo_hil.messages import (
+    GpsSample,
+    GyroSample,
+    MagnetometerSample,
+    Message,
+    PpuTelemetry,
+    StarTrackerSample,
+    SunSensorSample,
+    WheelSample,
+)
+
+NS_PER_S = 1_000_000_000
+
+INJECT_KEY = "vleo/sim/fault/inject"
+ACK_KEY = "vleo/sim/fault/ack"
+
+#: Target names that are not harness devices or buses.
+SPACECRAFT = "spacecraft"
+ATMOSPHERE = "atmosphere"
+
+
+class FaultError(ValueError):
+    """A fault, schedule or injection request is invalid; the text names the key."""
+
+
+# --------------------------------------------------------------------------- vocabulary
+
+
+@dataclass(frozen=True, slots=True)
+class ParamSpec:
+    """One parameter of a fault kind.
+
+    :param type: ``"float"``, ``"int"``, ``"vec3"`` (3 numbers) or ``"axis"``
+        (``"x"``/``"y"``/``"z"`` or 0..2).
+    :param default: value when omitted (``None``: required).
+    :param lo, hi: inclusive bounds of a float/int (``None``: unbounded).
+    """
+
+    type: str
+    default: Any
+    doc: str
+    lo: float | None = None
+    hi: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class KindSpec:
+    """A fault kind: which layer applies it, what it targets, its parameters."""
+
+    layer: str
+    targets: str  # "sensor", "star_tracker", "gps", "wheel", "magnetorquer", "ppu",
+    #               "can", "uart", "spacecraft", "atmosphere"
+    doc: str
+    params: Mapping[str, ParamSpec] = field(default_factory=dict)
+
+
+_P = ParamSpec
+_RATE = _P("float", 1.0, "probability per frame", 0.0, 1.0)
+
+#: Harness device kinds each target class accepts.
+TARGET_DEVICE_KINDS: dict[str, tuple[str, ...]] = {
+    "sensor": ("mpu3300", "twinkle", "fss", "m315", "oem719", "gsw600", "ppu", "gst600"),
+    "star_tracker": ("twinkle",),
+    "gps": ("oem719",),
+    "wheel": ("gsw600",),
+    "magnetorquer": ("gst600",),
+    "ppu": ("ppu",),
+}
+
+KINDS: dict[str, KindSpec] = {
+    # sensors (device emulators)
+    "sensor_off": KindSpec("sensor", "sensor", "device silent: no reply, no stream"),
+    "sensor_stuck": KindSpec("sensor", "sensor",
+                             "measurement frozen at its value at fault onset "
+                             "(time stamp and counters still advance)"),
+    "sensor_bias": KindSpec("sensor", "sensor", "constant offset added to the measurement", {
+        "bias": _P("vec3", None, "offset in the measurement's unit (rad/s, T, m, rpm, V; "
+                   "star tracker: rotation vector [rad]; scalars use the first element)"),
+    }),
+    "sensor_noise_scale": KindSpec("sensor", "sensor",
+                                   "the emulator's noise σ multiplied by k", {
+        "k": _P("float", None, "noise σ factor", 0.0, 1e6),
+    }),
+    "sensor_invalid_frames": KindSpec("sensor", "sensor",
+                                      "frames on the wire damaged so the driver's check fails", {
+        "rate": _RATE,
+    }),
+    "st_blind": KindSpec("sensor", "star_tracker",
+                         "star tracker blinded (Sun/Earth/Moon in the field): no solution"),
+    "gps_outage": KindSpec("sensor", "gps", "GPS without fix: solution status "
+                           "INSUFFICIENT_OBS, no position"),
+    # actuators (truth model and emulators)
+    "wheel_off": KindSpec("actuator", "wheel",
+                          "wheel unpowered: no torque, no telemetry, coasts on friction"),
+    "wheel_stuck": KindSpec("actuator", "wheel",
+                            "bearing seized: wheel speed forced to zero over ramp_s", {
+        "ramp_s": _P("float", 0.1, "time to stop [s]", 0.0, 3600.0),
+    }),
+    "wheel_torque_limit": KindSpec("actuator", "wheel", "motor torque limited", {
+        "max_torque_Nm": _P("float", None, "largest |torque| [N m]", 0.0, 1.0),
+    }),
+    "wheel_friction": KindSpec("actuator", "wheel", "bearing friction increased", {
+        "k": _P("float", 5.0, "factor on the friction torque", 0.0, 1e6),
+    }),
+    "mtq_axis_off": KindSpec("actuator", "magnetorquer", "one magnetorquer rod open", {
+        "axis": _P("axis", None, "body axis x, y or z"),
+    }),
+    "ppu_trip": KindSpec("actuator", "ppu", "PPU tripped: thruster off, fault flag set, "
+                         "re-enable ignored while active"),
+    "ppu_voltage_limit": KindSpec("actuator", "ppu", "screen voltage limited", {
+        "max_voltage_V": _P("float", None, "largest screen voltage [V]", 0.0, 1e5),
+    }),
+    "ppu_flameout": KindSpec("actuator", "ppu", "discharge extinguished: enabled but no "
+                             "beam current, no thrust"),
+    # buses
+    "bus_drop": KindSpec("bus", "can", "frames lost at random", {"rate": _RATE}),
+    "bus_corrupt": KindSpec("bus", "can", "frames with flipped bits at random", {
+        "rate": _RATE,
+        "bits": _P("int", 1, "bits flipped per corrupted frame", 1, 64),
+    }),
+    "bus_delay": KindSpec("bus", "can", "frames delayed by delay_s ± jitter_s (uniform)", {
+        "delay_s": _P("float", 0.01, "mean delay [s]", 0.0, 60.0),
+        "jitter_s": _P("float", 0.0, "half-width of the uniform jitter [s]", 0.0, 60.0),
+    }),
+    "bus_babble": KindSpec("bus", "can", "babbling node: floods the bus with junk frames", {
+        "arbitration_id": _P("int", 0, "CAN id of the junk frames (0: highest priority)",
+                             0, (1 << 29) - 1),
+        "frames_per_s": _P("float", 1000.0, "junk frame rate [1/s]", 0.0, 1e6),
+        "extended": _P("int", 1, "1: 29-bit id, 0: 11-bit id", 0, 1),
+    }),
+    "bus_off": KindSpec("bus", "can", "controller bus-off: nothing passes (node: only that "
+                        "CSP node's frames)", {
+        "node": _P("int", -1, "CSP address of the node gone bus-off (-1: the whole bus)",
+                   -1, 31),
+    }),
+    "uart_byte_errors": KindSpec("uart", "uart", "byte errors on a UART line", {
+        "rate": _P("float", 1e-3, "probability per byte", 0.0, 1.0),
+        "mode": _P("str", "flip", "flip (one bit), drop (byte lost) or insert (junk byte)"),
+    }),
+    # truth model
+    "cog_shift": KindSpec("truth", "spacecraft", "centre of gravity moved (e.g. propellant, "
+                          "a deployable)", {
+        "dr_B_m": _P("vec3", None, "shift added to params.dr_cog_B_m [m, body axes]"),
+    }),
+    "density_scale": KindSpec("truth", "atmosphere", "space weather: density times k", {
+        "k": _P("float", None, "factor on every species density", 1e-3, 1e3),
+    }),
+}
+
+_UART_MODES = ("flip", "drop", "insert")
+_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+def _check_param(kind: str, name: str, spec: ParamSpec, v: Any, where: str) -> Any:
+    """Validate and normalise one parameter value."""
+    key = f"{where}.{name}"
+    if spec.type == "vec3":
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            v = [v, 0.0, 0.0]
+        if (not isinstance(v, (list, tuple)) or len(v) != 3
+                or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v)):
+            raise FaultError(f"{key}: expected 3 numbers, got {v!r}")
+        if not all(math.isfinite(float(x)) for x in v):
+            raise FaultError(f"{key}: non-finite value in {v!r}")
+        return tuple(float(x) for x in v)
+    if spec.type == "axis":
+        if isinstance(v, str) and v.lower() in _AXES:
+            return _AXES[v.lower()]
+        if isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 2:
+            return v
+        raise FaultError(f"{key}: expected an axis x, y or z, got {v!r}")
+    if spec.type == "str":
+        if not isinstance(v, str):
+            raise FaultError(f"{key}: expected a string, got {v!r}")
+        if kind == "uart_byte_errors" and v not in _UART_MODES:
+            raise FaultError(f"{key}: unknown mode {v!r} (one of {', '.join(_UART_MODES)})")
+        return v
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise FaultError(f"{key}: expected a number, got {v!r}")
+    if spec.type == "int":
+        if isinstance(v, float):
+            if not v.is_integer():
+                raise FaultError(f"{key}: expected an integer, got {v!r}")
+            v = int(v)
+    else:
+        v = float(v)
+        if not math.isfinite(v):
+            raise FaultError(f"{key}: non-finite value {v!r}")
+    if (spec.lo is not None and v < spec.lo) or (spec.hi is not None and v > spec.hi):
+        raise FaultError(f"{key}: {v!r} outside [{spec.lo}, {spec.hi}]")
+    return v
+
+
+def check_params(kind: str, params: Mapping[str, Any] | None,
+                 where: str = "params") -> dict[str, Any]:
+    """Validated parameters of ``kind`` with defaults filled in."""
+    spec = KINDS.get(kind) if isinstance(kind, str) else None
+    if spec is None:
+        raise FaultError(f"unknown fault kind {kind!r} (one of {', '.join(KINDS)})")
+    params = dict(params or {})
+    out: dict[str, Any] = {}
+    for name in params:
+        if name not in spec.params:
+            allowed = ", ".join(spec.params) or "none"
+            raise FaultError(f"{where}.{name}: unknown parameter of {kind} (allowed: {allowed})")
+    for name, ps in spec.params.items():
+        if name in params:
+            out[name] = _check_param(kind, name, ps, params[name], where)
+        elif ps.default is None:
+            raise FaultError(f"{where}.{name}: missing required parameter of {kind}")
+        else:
+            out[name] = ps.default
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class Fault:
+    """One fault over ``[start_ns, start_ns + duration_ns)`` of simulation time.
+
+    :param kind: a key of :data:`KINDS`.
+    :param target: device name, bus name, ``"spacecraft"`` or ``"atmosphere"``.
+    :param start_ns: onset [ns of simulation time], >= 0.
+    :param duration_ns: length [ns] > 0, or ``None`` until cleared.
+    :param params: validated parameters (defaults filled in), as sorted pairs.
+    :param fault_id: name for ``fault clear`` and the logs ("" : assigned on add).
+    """
+
+    kind: str
+    target: str
+    start_ns: int
+    duration_ns: int | None = None
+    params: tuple[tuple[str, Any], ...] = ()
+    fault_id: str = ""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.target, str) or not self.target:
+            raise FaultError(f"target: expected a non-empty name, got {self.target!r}")
+        if isinstance(self.start_ns, bool) or not isinstance(self.start_ns, int):
+            raise FaultError(f"start_ns: expected an integer, got {self.start_ns!r}")
+        if self.start_ns < 0:
+            raise FaultError(f"start_ns: negative onset {self.start_ns}")
+        if self.duration_ns is not None and (
+                isinstance(self.duration_ns, bool) or not isinstance(self.duration_ns, int)
+                or self.duration_ns <= 0):
+            raise FaultError(f"duration_ns: expected a positive integer or None, "
+                             f"got {self.duration_ns!r}")
+        checked = check_params(self.kind, dict(self.params))
+        object.__setattr__(self, "params", tuple(sorted(checked.items())))
+
+    @classmethod
+    def make(cls, kind: str, target: str, start_s: float = 0.0,
+             duration_s: float | None = None, fault_id: str = "", **params: Any) -> Fault:
+        """Convenience constructor in seconds."""
+        return cls(kind, target, seconds_to_ns(start_s, "start_s"),
+                   None if duration_s is None else seconds_to_ns(duration_s, "duration_s"),
+                   tuple(params.items()), fault_id)
+
+    @property
+    def end_ns(self) -> int | None:
+        """First instant the fault is no longer active (None: never expires)."""
+        return None if self.duration_ns is None else self.start_ns + self.duration_ns
+
+    def active_at(self, t_ns: int) -> bool:
+        """True on ``start_ns <= t_ns < end_ns`` (expiry in simulated time)."""
+        end = self.end_ns
+        return self.start_ns <= t_ns and (end is None or t_ns < end)
+
+    def param(self, name: str) -> Any:
+        return dict(self.params)[name]
+
+    @property
+    def layer(self) -> str:
+        return KINDS[self.kind].layer
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able form (the ack payload and ``fault list``)."""
+        return {"fault_id": self.fault_id, "kind": self.kind, "target": self.target,
+                "start_ns": self.start_ns, "duration_ns": self.duration_ns,
+                "params": {k: list(v) if isinstance(v, tuple) else v for k, v in self.params}}
+
+
+def seconds_to_ns(s: Any, key: str) -> int:
+    """Seconds to integer nanoseconds; raises :class:`FaultError` naming ``key``."""
+    if isinstance(s, bool) or not isinstance(s, (int, float)):
+        raise FaultError(f"{key}: expected a number of seconds, got {s!r}")
+    if not math.isfinite(s) or s < 0 or s > 1e9:
+        raise FaultError(f"{key}: expected 0 <= seconds <= 1e9, got {s!r}")
+    return round(s * NS_PER_S)
+
+
+# --------------------------------------------------------------------------- targets
+
+
+def check_target(kind: str, target: str, harness: Any) -> None:
+    """Raise :class:`FaultError` unless ``target`` exists in ``harness`` and fits ``kind``.
+
+    :param harness: a :class:`vleo_hil.harness.Harness` (duck-typed: ``devices``,
+        ``buses``).
+    """
+    spec = KINDS.get(kind)
+    if spec is None:
+        raise FaultError(f"unknown fault kind {kind!r} (one of {', '.join(KINDS)})")
+    t = spec.targets
+    if t in (SPACECRAFT, ATMOSPHERE):
+        if target != t:
+            raise FaultError(f"target: {kind} applies to {t!r}, got {target!r}")
+        return
+    if t in ("can", "uart"):
+        bus = harness.buses.get(target)
+        # packet faults also hit the zenoh-carried device links
+        fits = ("can", "zenoh") if t == "can" else ("uart",)
+        names = [n for n, b in harness.buses.items() if b.type in fits]
+        if bus is None or bus.type not in fits:
+            raise FaultError(f"target: {kind} needs a {'/'.join(fits)} bus, got {target!r} "
+                             f"(buses: {', '.join(names) or 'none'})")
+        return
+    dev = harness.devices.get(target)
+    kinds = TARGET_DEVICE_KINDS[t]
+    names = [d.name for d in harness.devices.values() if d.kind in kinds]
+    if dev is None or dev.kind not in kinds:
+        raise FaultError(f"target: {kind} needs a {t} device, got {target!r} "
+                         f"(candidates: {', '.join(names) or 'none'})")
+
+
+# --------------------------------------------------------------------------- schedule
+
+
+@dataclass(frozen=True, slots=True)
+class FaultSchedule:
+    """The timed faults of a scenario, sorted by onset."""
+
+    faults: tuple[Fault, ...] = ()
+
+    @classmethod
+    def from_table(cls, items: Any, where: str = "faults") -> FaultSchedule:
+        """From the parsed ``[[faults]]`` array of a scenario file.
+
+        Each entry: ``kind``, ``target``, ``start_s`` (default 0), ``duration_s``
+        (omitted: until the end of the run), optional ``id`` and ``params`` table.
+        """
+        if not isinstance(items, list):
+            raise FaultError(f"{where}: expected an array of tables ([[{where}]]), "
+                             f"got {type(items).__name__}")
+        faults: list[Fault] = []
+        seen: set[str] = set()
+        for i, item in enumerate(items):
+            pre = f"{where}[{i}]"
+            if not isinstance(item, dict):
+                raise FaultError(f"{pre}: expected a table, got {type(item).__name__}")
+            allowed = {"kind", "target", "start_s", "duration_s", "params", "id"}
+            for k in item:
+                if k not in allowed:
+                    raise FaultError(f"{pre}.{k}: unknown key (allowed: "
+                                     f"{', '.join(sorted(allowed))})")
+            for k in ("kind", "target"):
+                if k not in item:
+                    raise FaultError(f"{pre}.{k}: missing required key")
+                if not isinstance(item[k], str) or not item[k]:
+                    raise FaultError(f"{pre}.{k}: expected a non-empty string, "
+                                     f"got {item[k]!r}")
+            if item["kind"] not in KINDS:
+                raise FaultError(f"{pre}.kind: unknown fault kind {item['kind']!r} "
+                                 f"(one of {', '.join(KINDS)})")
+            start_ns = seconds_to_ns(item.get("start_s", 0.0), f"{pre}.start_s")
+            dur = item.get("duration_s")
+            dur_ns = None if dur is None else seconds_to_ns(dur, f"{pre}.duration_s")
+            if dur_ns == 0:
+                raise FaultError(f"{pre}.duration_s: must be > 0 (omit it for a fault "
+                                 "that lasts to the end)")
+            params = item.get("params", {})
+            if not isinstance(params, dict):
+                raise FaultError(f"{pre}.params: expected a table, got {type(params).__name__}")
+            checked = check_params(item["kind"], params, f"{pre}.params")
+            fid = item.get("id", f"{where}{i}")
+            if not isinstance(fid, str) or not fid:
+                raise FaultError(f"{pre}.id: expected a non-empty string, got {fid!r}")
+            if fid in seen:
+                raise FaultError(f"{pre}.id: duplicate fault id {fid!r}")
+            seen.add(fid)
+            faults.append(Fault(item["kind"], item["target"], start_ns, dur_ns,
+                                tuple(checked.items()), fid))
+        faults.sort(key=lambda f: (f.start_ns, f.fault_id))
+        return cls(tuple(faults))
+
+    @classmethod
+    def from_toml(cls, text: str, path: str = "<scenario>", key: str = "faults") -> FaultSchedule:
+        """From scenario TOML text (its ``[[faults]]`` array; none: an empty schedule)."""
+        try:
+            doc = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise FaultError(f"{path}: invalid TOML: {exc}") from None
+        if key not in doc:
+            return cls()
+        try:
+            return cls.from_table(doc[key], key)
+        except FaultError as exc:
+            raise FaultError(f"{path}: {exc}") from None
+
+    def check_targets(self, harness: Any) -> None:
+        """Every target exists in ``harness`` and fits its kind (error names the fault)."""
+        for f in self.faults:
+            try:
+                check_target(f.kind, f.target, harness)
+            except FaultError as exc:
+                raise FaultError(f"fault {f.fault_id}: {exc}") from None
+
+
+# --------------------------------------------------------------------------- state
+
+
+class FaultState:
+    """The faults of a run and the little memory some of them need.
+
+    Owned by the simulator's loop thread: add faults (schedule, injector) and call
+    the hooks from that thread. Memory kept: the frozen measurement of a
+    ``sensor_stuck`` (taken from the first sample at or after onset) and one random
+    generator per target, derived from ``seed`` and the target name.
+    """
+
+    def __init__(self, faults: Iterable[Fault] = (), seed: int = 0) -> None:
+        self.seed = int(seed)
+        self._faults: list[Fault] = []
+        self._held: dict[str, Message] = {}
+        self._rngs: dict[str, np.random.Generator] = {}
+        self._n = 0
+        for f in faults:
+            self.add(f)
+
+    @classmethod
+    def from_schedule(cls, schedule: FaultSchedule, seed: int = 0) -> FaultState:
+        return cls(schedule.faults, seed)
+
+    @property
+    def faults(self) -> tuple[Fault, ...]:
+        return tuple(self._faults)
+
+    def add(self, fault: Fault) -> Fault:
+        """Add a fault (assigning ``fault_id`` when empty); returns the stored fault."""
+        self._n += 1
+        if not fault.fault_id:
+            fault = dataclasses.replace(fault, fault_id=f"f{self._n}")
+        if any(f.fault_id == fault.fault_id for f in self._faults):
+            raise FaultError(f"fault_id: duplicate {fault.fault_id!r}")
+        self._faults.append(fault)
+        return fault
+
+    def clear(self, fault_id: str | None = None, t_ns: int | None = None) -> list[Fault]:
+        """Remove one fault (or all with ``None``); returns the removed ones.
+
+        With ``t_ns`` a fault is ended at ``t_ns`` instead of forgotten (the log keeps
+        it).
+        """
+        gone = [f for f in self._faults if fault_id is None or f.fault_id == fault_id]
+        if fault_id is not None and not gone:
+            raise FaultError(f"fault_id: no fault {fault_id!r} "
+                             f"(have: {', '.join(f.fault_id for f in self._faults) or 'none'})")
+        keep = [f for f in self._faults if f not in gone]
+        if t_ns is not None:
+            for f in gone:
+                if f.start_ns < t_ns and (f.end_ns is None or f.end_ns > t_ns):
+                    keep.append(dataclasses.replace(f, duration_ns=t_ns - f.start_ns))
+        self._faults = keep
+        for f in gone:
+            self._held.pop(f.fault_id, None)
+        return gone
+
+    def active(self, target: str, kind: str | None = None, t_ns: int = 0) -> list[Fault]:
+        """Faults on ``target`` (of ``kind``, if given) active at ``t_ns``."""
+        return [f for f in self._faults
+                if f.target == target and (kind is None or f.kind == kind) and f.active_at(t_ns)]
+
+    def active_all(self, t_ns: int) -> list[Fault]:
+        return [f for f in self._faults if f.active_at(t_ns)]
+
+    def first(self, target: str, kind: str, t_ns: int) -> Fault | None:
+        a = self.active(target, kind, t_ns)
+        return a[0] if a else None
+
+    def rng(self, target: str) -> np.random.Generator:
+        """The generator of ``target``: seeded by (run seed, CRC-32 of the name)."""
+        g = self._rngs.get(target)
+        if g is None:
+            g = np.random.default_rng(np.random.SeedSequence(
+                [self.seed & 0xFFFFFFFF, zlib.crc32(target.encode())]))
+            self._rngs[target] = g
+        return g
+
+    def expire(self, t_ns: int) -> list[Fault]:
+        """Forget faults that ended at or before ``t_ns``; returns them."""
+        gone = [f for f in self._faults if f.end_ns is not None and f.end_ns <= t_ns]
+        for f in gone:
+            self._faults.remove(f)
+            self._held.pop(f.fault_id, None)
+        return gone
+
+
+# --------------------------------------------------------------------------- sensors
+
+#: The measurement field of each sample type that bias and stuck act on.
+_MEASUREMENT: dict[type[Message], tuple[str, ...]] = {
+    GyroSample: ("omega_B_radps",),
+    MagnetometerSample: ("B_S_T",),
+    SunSensorSample: ("sun_S",),
+    StarTrackerSample: ("q_ECI2S",),
+    GpsSample: ("r_ECEF_m", "v_ECEF_mps"),
+    WheelSample: ("speed_rpm",),
+    PpuTelemetry: ("voltage_V",),
+}
+
+
+def _bias(sample: Message, bias: tuple[float, float, float]) -> Message:
+    b = np.asarray(bias)
+    changes: dict[str, Any] = {}
+    if isinstance(sample, StarTrackerSample):
+        # small rotation of the reported attitude: q' = δq(θ) ∘ q (sensor-frame error)
+        ang = float(np.linalg.norm(b))
+        axis = b / ang if ang > 0 else np.array([1.0, 0.0, 0.0])
+        dq = np.concatenate([[math.cos(ang / 2)], math.sin(ang / 2) * axis])
+        q = quat.normalize(quat.multiply(dq, np.asarray(sample.q_ECI2S)))
+        changes["q_ECI2S"] = tuple(float(x) for x in q)
+    elif isinstance(sample, SunSensorSample):
+        v = np.asarray(sample.sun_S) + b
+        n = float(np.linalg.norm(v))
+        if n == 0.0:
+            return sample
+        changes["sun_S"] = tuple(float(x) for x in v / n)
+    else:
+        for name in _MEASUREMENT[type(sample)][:1]:
+            val = getattr(sample, name)
+            if isinstance(val, tuple):
+                changes[name] = tuple(float(x) for x in np.asarray(val) + b)
+            else:
+                changes[name] = float(val) + float(b[0])
+    return dataclasses.replace(sample, **changes)
+
+
+def apply_sensor(state: FaultState, device: str, t_ns: int,
+                 sample: Message) -> Message | None:
+    """The sample device ``device`` reports at ``t_ns`` under the active faults.
+
+    Returns ``None`` when the device stays silent (``sensor_off``); otherwise the
+    (possibly changed) sample. Order: off, stuck (hold the measurement of the first
+    sample seen at or after onset), bias, then the type-specific faults
+    (``st_blind``: ``valid=False, star_count=0``; ``gps_outage``: ``valid=False``,
+    zero position and velocity). ``sensor_noise_scale`` is not applied here: the
+    emulator multiplies its σ by :func:`noise_factor`. ``sensor_invalid_frames``
+    acts on bytes: :func:`sensor_frame_bytes`.
+    """
+    faults = state.active(device, None, t_ns)
+    if not faults:
+        return sample
+    kinds = {f.kind for f in faults}
+    if "sensor_off" in kinds:
+        return None
+    if "wheel_off" in kinds and isinstance(sample, WheelSample):
+        return None
+    fields = _MEASUREMENT.get(type(sample), ())
+    for f in faults:
+        if f.kind == "sensor_stuck" and fields:
+            held = state._held.get(f.fault_id)
+            if held is None or type(held) is not type(sample):
+                state._held[f.fault_id] = sample
+            else:
+                sample = dataclasses.replace(sample, **{n: getattr(held, n) for n in fields})
+    for f in faults:
+        if f.kind == "sensor_bias" and fields:
+            sample = _bias(sample, f.param("bias"))
+    if "st_blind" in kinds and isinstance(sample, StarTrackerSample):
+        sample = dataclasses.replace(sample, valid=False, star_count=0)
+    if "gps_outage" in kinds and isinstance(sample, GpsSample):
+        sample = dataclasses.replace(sample, valid=False, r_ECEF_m=(0.0, 0.0, 0.0),
+                                     v_ECEF_mps=(0.0, 0.0, 0.0))
+    return sample
+
+
+def noise_factor(state: FaultState, device: str, t_ns: int) -> float:
+    """Factor on the noise σ of ``device`` at ``t_ns`` (product of active k; 1 if none)."""
+    k = 1.0
+    for f in state.active(device, "sensor_noise_scale", t_ns):
+        k *= f.param("k")
+    return k
+
+
+def _flip_bits(data: bytes, n: int, rng: np.random.Generator) -> bytes:
+    if not data:
+        return data
+    b = bytearray(data)
+    bits = rng.choice(len(b) * 8, size=min(n, len(b) * 8), replace=False)
+    for bit in bits:
+        b[int(bit) // 8] ^= 1 << (int(bit) % 8)
+    return bytes(b)
+
+
+def sensor_frame_bytes(state: FaultState, device: str, t_ns: int, raw: bytes) -> bytes:
+    """The encoded reply of ``device`` as it leaves the device (``sensor_invalid_frames``).
+
+    With probability ``rate`` one bit of the frame is flipped, so the driver's
+    CRC/checksum rejects it (counted as a rejected frame on the FSW side).
+    """
+    for f in state.active(device, "sensor_invalid_frames", t_ns):
+        rng = state.rng(device)
+        if rng.random() < f.param("rate"):
+            raw = _flip_bits(raw, 1, rng)
+    return raw
+
+
+# --------------------------------------------------------------------------- actuators
+
+
+@dataclass(frozen=True, slots=True)
+class WheelLimits:
+    """What a wheel can do at one instant.
+
+    :param powered: False under ``wheel_off``: zero motor torque, no telemetry.
+    :param stuck: True under ``wheel_stuck``: the truth drives the speed to zero
+        over ``stuck_ramp_s`` (the momentum goes into the body).
+    :param max_torque_Nm: motor torque limit (``inf``: the wheel's own).
+    :param friction_scale: factor on the bearing friction torque.
+    """
+
+    powered: bool = True
+    stuck: bool = False
+    stuck_ramp_s: float = 0.0
+    max_torque_Nm: float = math.inf
+    friction_scale: float = 1.0
+
+    def clip_torque(self, torque_Nm: float) -> float:
+        """The motor torque actually produced for a command [N m]."""
+        if not self.powered:
+            return 0.0
+        return max(-self.max_torque_Nm, min(self.max_torque_Nm, torque_Nm))
+
+
+NOMINAL_WHEEL = WheelLimits()
+
+
+def wheel_limits(state: FaultState, wheel: str, t_ns: int) -> WheelLimits:
+    """Limits of wheel device ``wheel`` at ``t_ns`` (the strictest of the active faults)."""
+    faults = state.active(wheel, None, t_ns)
+    if not faults:
+        return NOMINAL_WHEEL
+    powered, stuck, ramp, tmax, fric = True, False, 0.0, math.inf, 1.0
+    for f in faults:
+        if f.kind == "wheel_off":
+            powered = False
+        elif f.kind == "wheel_stuck":
+            stuck, ramp = True, f.param("ramp_s")
+        elif f.kind == "wheel_torque_limit":
+            tmax = min(tmax, f.param("max_torque_Nm"))
+        elif f.kind == "wheel_friction":
+            fric *= f.param("k")
+    return WheelLimits(powered, stuck, ramp, tmax, fric)
+
+
+def apply_dipole(state: FaultState, device: str, t_ns: int,
+                 dipole_B_Am2: Sequence[float]) -> tuple[float, float, float]:
+    """The dipole the magnetorquer produces [A m²] for a commanded one (axes off -> 0)."""
+    d = [float(dipole_B_Am2[0]), float(dipole_B_Am2[1]), float(dipole_B_Am2[2])]
+    for f in state.active(device, "mtq_axis_off", t_ns):
+        d[f.param("axis")] = 0.0
+    return (d[0], d[1], d[2])
+
+
+#: fault_flags bits the PPU reports under ``ppu_*`` faults.
+PPU_FLAG_TRIP = 0x01
+PPU_FLAG_VOLTAGE_LIMIT = 0x02
+PPU_FLAG_FLAMEOUT = 0x04
+
+
+@dataclass(frozen=True, slots=True)
+class PpuState:
+    """What the thruster does for a command under the PPU faults.
+
+    :param voltage_V: screen voltage applied [V].
+    :param enabled: the PPU reports itself enabled.
+    :param thrusting: the discharge burns (False under trip or flame-out).
+    :param fault_flags: ``PPU_FLAG_*`` bits to OR into the telemetry.
+    """
+
+    voltage_V: float
+    enabled: bool
+    thrusting: bool
+    fault_flags: int
+
+
+def ppu_limits(state: FaultState, device: str, t_ns: int, voltage_setpoint_V: float,
+               enable: bool) -> PpuState:
+    """The thruster state for the commanded set-point and enable at ``t_ns``."""
+    v, en, burn, flags = float(voltage_setpoint_V), bool(enable), bool(enable), 0
+    for f in state.active(device, None, t_ns):
+        if f.kind == "ppu_trip":
+            en, burn, flags = False, False, flags | PPU_FLAG_TRIP
+        elif f.kind == "ppu_voltage_limit":
+            if v > f.param("max_voltage_V"):
+                v = f.param("max_voltage_V")
+                flags |= PPU_FLAG_VOLTAGE_LIMIT
+        elif f.kind == "ppu_flameout":
+            burn = False
+            flags |= PPU_FLAG_FLAMEOUT
+    return PpuState(v, en, burn and en, flags)
+
+
+# --------------------------------------------------------------------------- buses
+
+
+@dataclass(frozen=True, slots=True)
+class BusAction:
+    """What happens to one frame on a faulted bus.
+
+    :param verdict: ``"pass"``, ``"drop"``, ``"corrupt"`` (``data`` has flipped bits)
+        or ``"delay"`` (deliver ``delay_ns`` later); a corrupted frame may also be
+        delayed (``verdict`` is then ``"corrupt"`` and ``delay_ns`` > 0).
+    """
+
+    verdict: str
+    data: bytes
+    delay_ns: int = 0
+
+
+def bus_action(state: FaultState, bus: str, t_ns: int, frame: bytes,
+               node: int | None = None) -> BusAction:
+    """The fate of ``frame`` (its data bytes) sent on ``bus`` at ``t_ns``.
+
+    :param node: CSP address of the sender, if the caller knows it (``bus_off``
+        with a ``node`` parameter drops only that node's frames).
+
+    Order: bus-off, drop, corrupt, delay. Random draws come from
+    ``state.rng(bus)``; the caller keeps delayed frames and delivers them at
+    ``t_ns + delay_ns`` (frames keep their order only if jitter is zero).
+    """
+    faults = state.active(bus, None, t_ns)
+    if not faults:
+        return BusAction("pass", frame)
+    rng = state.rng(bus)
+    for f in faults:
+        if f.kind == "bus_off" and (f.param("node") < 0 or f.param("node") == node):
+            return BusAction("drop", frame)
+    for f in faults:
+        if f.kind == "bus_drop" and rng.random() < f.param("rate"):
+            return BusAction("drop", frame)
+    verdict, data = "pass", frame
+    for f in faults:
+        if f.kind == "bus_corrupt" and rng.random() < f.param("rate"):
+            data, verdict = _flip_bits(data, f.param("bits"), rng), "corrupt"
+    delay_ns = 0
+    for f in faults:
+        if f.kind == "bus_delay":
+            d = f.param("delay_s")
+            j = f.param("jitter_s")
+            if j > 0:
+                d += float(rng.uniform(-j, j))
+            delay_ns += max(0, round(d * NS_PER_S))
+    if delay_ns and verdict == "pass":
+        verdict = "delay"
+    return BusAction(verdict, data, delay_ns)
+
+
+def babble_frames(state: FaultState, bus: str, t_ns: int,
+                  step_ns: int) -> list[tuple[int, bool, bytes]]:
+    """Junk frames a babbling node puts on ``bus`` during ``[t_ns, t_ns + step_ns)``.
+
+    Returns ``(arbitration_id, extended, data)`` triples (8 random bytes each). The
+    count per step is ``frames_per_s * step`` with the fractional part carried by
+    a Bernoulli draw, so the mean rate is exact.
+    """
+    out: list[tuple[int, bool, bytes]] = []
+    for f in state.active(bus, "bus_babble", t_ns):
+        rng = state.rng(bus)
+        expected = f.param("frames_per_s") * step_ns / NS_PER_S
+        n = int(expected) + int(rng.random() < expected - int(expected))
+        ext = bool(f.param("extended"))
+        arb = f.param("arbitration_id") & ((1 << 29) - 1 if ext else (1 << 11) - 1)
+        out.extend((arb, ext, rng.bytes(8)) for _ in range(n))
+    return out
+
+
+def uart_bytes(state: FaultState, link: str, t_ns: int, data: bytes) -> bytes:
+    """The bytes that arrive on UART ``link`` for ``data`` sent at ``t_ns``.
+
+    Each byte is hit with probability ``rate``: ``flip`` one bit, ``drop`` it, or
+    ``insert`` a random byte after it.
+    """
+    for f in state.active(link, "uart_byte_errors", t_ns):
+        if not data:
+            break
+        rng = state.rng(link)
+        hit = rng.random(len(data)) < f.param("rate")
+        if not hit.any():
+            continue
+        mode = f.param("mode")
+        out = bytearray()
+        for i, b in enumerate(data):
+            if not hit[i]:
+                out.append(b)
+            elif mode == "flip":
+                out.append(b ^ (1 << int(rng.integers(8))))
+            elif mode == "insert":
+                out.append(b)
+                out.append(int(rng.integers(256)))
+            # drop: nothing
+        data = bytes(out)
+    return data
+
+
+# --------------------------------------------------------------------------- truth
+
+
+def density_scale(state: FaultState, t_ns: int) -> float:
+    """Factor on the atmosphere's densities at ``t_ns`` (product of active ``k``)."""
+    k = 1.0
+    for f in state.active(ATMOSPHERE, "density_scale", t_ns):
+        k *= f.param("k")
+    return k
+
+
+def cog_shift(state: FaultState, t_ns: int) -> np.ndarray:
+    """Shift of the centre of gravity at ``t_ns`` [m, body axes] (sum of active shifts)."""
+    d = np.zeros(3)
+    for f in state.active(SPACECRAFT, "cog_shift", t_ns):
+        d += np.asarray(f.param("dr_B_m"))
+    return d
+
+
+def changes_at(state: FaultState, t0_ns: int, t1_ns: int) -> bool:
+    """True if any fault starts or ends in ``(t0_ns, t1_ns]``: truth inputs to refresh."""
+    for f in state.faults:
+        if t0_ns < f.start_ns <= t1_ns:
+            return True
+        if f.end_ns is not None and t0_ns < f.end_ns <= t1_ns:
+            return True
+    return False
+
+
+# --------------------------------------------------------------------------- live injection
+
+
+def parse_request(data: bytes | str) -> dict[str, Any]:
+    """Validate one injection request (JSON); raises :class:`FaultError` naming the key.
+
+    Forms (``request_id`` lets the sender match the ack and resend safely)::
+
+        {"op": "inject", "request_id": "...", "kind": "...", "target": "...",
+         "duration_s": 5.0 | null, "params": {...}, "fault_id": "..." (optional)}
+        {"op": "clear", "request_id": "...", "fault_id": "..." | null}
+        {"op": "list", "request_id": "..."}
+    """
+    try:
+        req = json.loads(data)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise FaultError(f"request: not JSON: {exc}") from None
+    if not isinstance(req, dict):
+        raise FaultError(f"request: expected a JSON object, got {type(req).__name__}")
+    rid = req.get("request_id")
+    if not isinstance(rid, str) or not 0 < len(rid) <= 64:
+        raise FaultError(f"request_id: expected a string of 1..64 characters, got {rid!r}")
+    op = req.get("op", "inject")
+    allowed = {"inject": {"op", "request_id", "kind", "target", "duration_s", "params",
+                          "fault_id"},
+               "clear": {"op", "request_id", "fault_id"},
+               "list": {"op", "request_id"}}
+    if op not in allowed:
+        raise FaultError(f"op: unknown operation {op!r} (inject, clear or list)")
+    for k in req:
+        if k not in allowed[op]:
+            raise FaultError(f"{k}: unknown key for op {op} "
+                             f"(allowed: {', '.join(sorted(allowed[op]))})")
+    out: dict[str, Any] = {"op": op, "request_id": rid}
+    if op == "clear":
+        fid = req.get("fault_id")
+        if fid is not None and (not isinstance(fid, str) or not fid):
+            raise FaultError(f"fault_id: expected a fault id or null, got {fid!r}")
+        out["fault_id"] = fid
+    elif op == "inject":
+        for k in ("kind", "target"):
+            if not isinstance(req.get(k), str) or not req[k]:
+                raise FaultError(f"{k}: expected a non-empty string, got {req.get(k)!r}")
+        if req["kind"] not in KINDS:
+            raise FaultError(f"kind: unknown fault kind {req['kind']!r} "
+                             f"(one of {', '.join(KINDS)})")
+        dur = req.get("duration_s")
+        out["duration_ns"] = None if dur is None else seconds_to_ns(dur, "duration_s")
+        if out["duration_ns"] == 0:
+            raise FaultError("duration_s: must be > 0 (null: until cleared)")
+        params = req.get("params", {})
+        if not isinstance(params, dict):
+            raise FaultError(f"params: expected an object, got {type(params).__name__}")
+        out["params"] = check_params(req["kind"], params)
+        fid = req.get("fault_id", "")
+        if not isinstance(fid, str) or len(fid) > 64:
+            raise FaultError(f"fault_id: expected a string of up to 64 characters, got {fid!r}")
+        out.update(kind=req["kind"], target=req["target"], fault_id=fid)
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class InjectionRecord:
+    """One injection applied by :class:`FaultInjector`: at which tick, which fault."""
+
+    tick: int
+    t_ns: int
+    request_id: str
+    op: str
+    fault: Fault | None
+
+
+class FaultInjector:
+    """Simulator side of live fault injection over Zenoh.
+
+    Subscribes to :data:`INJECT_KEY`. A request that does not validate is answered
+    at once on :data:`ACK_KEY` with ``{"request_id", "ok": false, "error"}``. A valid
+    one is queued and applied by :meth:`poll`, which the simulator calls once per
+    tick from its loop thread: an injected fault starts at that tick's ``t_ns``
+    (deterministic in lockstep: the first tick after arrival), and the ack carries
+    ``{"ok": true, "tick", "t_ns", "fault"}``. A resent request (same
+    ``request_id``) is acknowledged again, never applied twice.
+
+    :param session: an open ``zenoh.Session``.
+    :param state: the run's :class:`FaultState`.
+    :param harness: if given, targets are checked against it.
+    """
+
+    def __init__(self, session: Any, state: FaultState, harness: Any = None) -> None:
+        self.state = state
+        self.harness = harness
+        self.log: list[InjectionRecord] = []
+        self.rejected = 0
+        self._session = session
+        self._queue: queue.SimpleQueue[dict[str, Any]] = queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self._acks: dict[str, bytes] = {}
+        self._pending: set[str] = set()
+        self._ack_pub = session.declare_publisher(ACK_KEY)
+        self._sub = session.declare_subscriber(INJECT_KEY, self._on_sample)
+
+    def _ack(self, rid: str, body: dict[str, Any]) -> None:
+        raw = json.dumps({"request_id": rid, **body}, separators=(",", ":")).encode()
+        with self._lock:
+            self._acks[rid] = raw
+            self._pending.discard(rid)
+        self._ack_pub.put(raw)
+
+    def _on_sample(self, sample: Any) -> None:
+        data = bytes(sample.payload)
+        try:
+            req = parse_request(data)
+            if req["op"] == "inject" and self.harness is not None:
+                check_target(req["kind"], req["target"], self.harness)
+        except FaultError as exc:
+            with self._lock:
+                self.rejected += 1
+            rid = _request_id_of(data)
+            if rid is not None:
+                self._ack(rid, {"ok": False, "error": str(exc)})
+            return
+        rid = req["request_id"]
+        with self._lock:
+            done = self._acks.get(rid)
+            if done is None and rid in self._pending:
+                return  # resent while still queued
+            if done is None:
+                self._pending.add(rid)
+        if done is not None:
+            self._ack_pub.put(done)
+            return
+        self._queue.put(req)
+
+    def poll(self, tick: int, t_ns: int) -> list[InjectionRecord]:
+        """Apply every request received so far, effective at ``t_ns``; returns them."""
+        applied = []
+        while True:
+            try:
+                req = self._queue.get_nowait()
+            except queue.Empty:
+                break
+            rid, op = req["request_id"], req["op"]
+            try:
+                if op == "inject":
+                    f = self.state.add(Fault(req["kind"], req["target"], t_ns,
+                                             req["duration_ns"],
+                                             tuple(req["params"].items()), req["fault_id"]))
+                    rec = InjectionRecord(tick, t_ns, rid, op, f)
+                    self._ack(rid, {"ok": True, "op": op, "tick": tick, "t_ns": t_ns,
+                                    "fault": f.to_dict()})
+                elif op == "clear":
+                    gone = self.state.clear(req["fault_id"], t_ns)
+                    rec = InjectionRecord(tick, t_ns, rid, op, None)
+                    self._ack(rid, {"ok": True, "op": op, "tick": tick, "t_ns": t_ns,
+                                    "cleared": [g.fault_id for g in gone]})
+                else:
+                    rec = InjectionRecord(tick, t_ns, rid, op, None)
+                    self._ack(rid, {"ok": True, "op": op, "tick": tick, "t_ns": t_ns,
+                                    "faults": [f.to_dict() for f in self.state.faults]})
+            except FaultError as exc:
+                with self._lock:
+                    self.rejected += 1
+                self._ack(rid, {"ok": False, "error": str(exc)})
+                continue
+            self.log.append(rec)
+            applied.append(rec)
+        return applied
+
+    def to_schedule(self) -> FaultSchedule:
+        """The injected faults as a schedule: replays the run without the CLI."""
+        return FaultSchedule(tuple(r.fault for r in self.log if r.fault is not None))
+
+    def close(self) -> None:
+        for ent in (self._sub, self._ack_pub):
+            with contextlib.suppress(Exception):  # session may be closed at exit
+                ent.undeclare()
+
+
+def _request_id_of(data: bytes) -> str | None:
+    try:
+        rid = json.loads(data).get("request_id")
+    except (ValueError, UnicodeDecodeError, AttributeError):
+        return None
+    return rid if isinstance(rid, str) and 0 < len(rid) <= 64 else None
+
+
+# --------------------------------------------------------------------------- campaign
+
+
+def campaign_plan(harness: Any, start_s: float = 30.0, duration_s: float = 30.0) -> list[Fault]:
+    """One fault of every kind, on the first fitting target of ``harness``.
+
+    Required parameters get representative values. Kinds with no fitting target in
+    the harness are left out. Used by ``vleo-hil fault campaign``.
+    """
+    examples: dict[str, dict[str, Any]] = {
+        "sensor_bias": {"bias": [1e-3, 0.0, 0.0]},
+        "sensor_noise_scale": {"k": 10.0},
+        "wheel_torque_limit": {"max_torque_Nm": 1e-4},
+        "mtq_axis_off": {"axis": "x"},
+        "ppu_voltage_limit": {"max_voltage_V": 500.0},
+        "cog_shift": {"dr_B_m": [0.0, 0.0, 0.01]},
+        "density_scale": {"k": 3.0},
+        "bus_drop": {"rate": 0.1},
+        "bus_corrupt": {"rate": 0.1},
+        "uart_byte_errors": {"rate": 1e-3},
+    }
+    sensor_first = {"sensor_off": "mpu3300", "sensor_stuck": "mpu3300",
+                    "sensor_bias": "mpu3300", "sensor_noise_scale": "mpu3300",
+                    "sensor_invalid_frames": "m315"}
+    plan = []
+    for kind, spec in KINDS.items():
+        target = _first_target(harness, kind, spec, sensor_first.get(kind))
+        if target is None:
+            continue
+        plan.append(Fault.make(kind, target, start_s, duration_s, f"c_{kind}",
+                               **examples.get(kind, {})))
+    return plan
+
+
+def _first_target(harness: Any, kind: str, spec: KindSpec, prefer: str | None) -> str | None:
+    if spec.targets in (SPACECRAFT, ATMOSPHERE):
+        return spec.targets
+    if spec.targets in ("can", "uart"):
+        fits = ("can",) if spec.targets == "can" else ("uart",)
+        return next((n for n, b in harness.buses.items() if b.type in fits), None)
+    kinds = TARGET_DEVICE_KINDS[spec.targets]
+    devs = [d for d in harness.devices.values() if d.kind in kinds]
+    if prefer is not None:
+        devs.sort(key=lambda d: d.kind != prefer)
+    return devs[0].name if devs else None
+
+
+def describe_kinds() -> list[tuple[str, str, str, str]]:
+    """(kind, layer, target class, parameters) rows for ``fault list --kinds``."""
+    rows = []
+    for kind, spec in KINDS.items():
+        ps = ", ".join(f"{n}={'<required>' if p.default is None else p.default}"
+                       for n, p in spec.params.items())
+        rows.append((kind, spec.layer, spec.targets, ps or "-"))
+    return rows
+
+
+__all__ = [
+    "ACK_KEY", "INJECT_KEY", "KINDS", "BusAction", "Fault", "FaultError", "FaultInjector",
+    "FaultSchedule", "FaultState", "InjectionRecord", "KindSpec", "ParamSpec", "PpuState",
+    "WheelLimits", "apply_dipole", "apply_sensor", "babble_frames", "bus_action",
+    "campaign_plan", "changes_at", "check_params", "check_target", "cog_shift",
+    "density_scale", "describe_kinds", "noise_factor", "parse_request", "ppu_limits",
+    "sensor_frame_bytes", "uart_bytes", "wheel_limits",
+]
+
