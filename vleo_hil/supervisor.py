@@ -257,8 +257,17 @@ class Supervisor:
             self.failure = (f"{role} (pid {c.proc.pid}) {_describe_exit(rc)} "
                             f"- last output: {last}")
             return True
-        # Normal end: the simulator reached --duration and the FSW followed.
-        return sim.proc.poll() == 0 and fsw.proc.poll() == 0
+        # Normal end: the simulator reached --duration. In lockstep the FSW follows on
+        # the final tick; in real time it has no end of its own and is stopped.
+        if sim.proc.poll() == 0:
+            if not self.opt.lockstep:
+                return True
+            try:
+                fsw.proc.wait(timeout=30.0)
+            except subprocess.TimeoutExpired:
+                self._say("[up] the flight software did not end with the final tick")
+            return fsw.proc.poll() is not None
+        return False
 
     def _drain(self) -> None:
         while True:
