@@ -1,0 +1,262 @@
+"""Command line: ``vleo-hil fault inject | list | clear | campaign``.
+
+``inject``, ``list`` and ``clear`` talk to a running testbed over Zenoh: they
+publish a JSON request on ``vleo/sim/fault/inject`` and wait for the simulator's
+answer on ``vleo/sim/fault/ack`` (see :class:`sim_server.faults.FaultInjector`).
+The request is resent every ``--resend-s`` until the answer comes (the simulator
+applies a request once, whatever the number of copies), so no start-up sleep is
+needed. ``fault list --kinds`` prints the vocabulary without a testbed, and
+``fault campaign --plan`` the one-fault-per-kind plan of the campaign.
+
+The integrator wires :func:`add_commands` into the ``vleo-hil`` CLI; each
+sub-command sets ``func`` on the namespace: ``args.func(args)`` returns an exit code
+(0 accepted, 1 refused by the simulator, 2 no answer / bad usage).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+import uuid
+from typing import Any
+
+from sim_server.faults import (
+    ACK_KEY,
+    INJECT_KEY,
+    KINDS,
+    FaultError,
+    campaign_plan,
+    check_params,
+    describe_kinds,
+    parse_request,
+)
+
+
+def add_commands(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``fault inject|list|clear|campaign`` on a parent CLI's sub-parsers."""
+    fault = subparsers.add_parser("fault", help="inject faults into a running testbed")
+    sub = fault.add_subparsers(dest="fault_command", required=True)
+
+    def zenoh_args(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--zenoh-connect", metavar="ENDPOINT", default=None,
+                       help="the testbed's Zenoh endpoint, e.g. tcp/127.0.0.1:7447 "
+                            "(`vleo-hil up` prints it)")
+        p.add_argument("--timeout", type=float, default=10.0,
+                       help="seconds to wait for the simulator's answer (default 10)")
+        p.add_argument("--resend-s", type=float, default=0.25, help=argparse.SUPPRESS)
+        p.add_argument("--json", action="store_true", help="print the answer as JSON")
+
+    i = sub.add_parser("inject", help="inject one fault, effective at the next tick")
+    i.add_argument("kind", choices=sorted(KINDS), metavar="KIND",
+                   help="fault kind (`vleo-hil fault list --kinds`)")
+    i.add_argument("target", metavar="TARGET",
+                   help="device or bus name from the harness, 'spacecraft' or 'atmosphere'")
+    i.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="simulated seconds (default: until cleared)")
+    i.add_argument("--param", action="append", default=[], metavar="K=V",
+                   help="fault parameter, repeatable; V is JSON (1e-3, [0,0,0.01], \"x\") "
+                        "or a bare word")
+    i.add_argument("--id", dest="fault_id", default="", help="name for `fault clear`")
+    zenoh_args(i)
+    i.set_defaults(func=cmd_inject)
+
+    ls = sub.add_parser("list", help="faults of the running testbed (or --kinds)")
+    ls.add_argument("--kinds", action="store_true",
+                    help="print the fault vocabulary instead (no testbed needed)")
+    zenoh_args(ls)
+    ls.set_defaults(func=cmd_list)
+
+    c = sub.add_parser("clear", help="end one fault (by id) or all, at the next tick")
+    c.add_argument("fault_id", nargs="?", default=None, metavar="ID")
+    c.add_argument("--all", action="store_true", help="end every fault")
+    zenoh_args(c)
+    c.set_defaults(func=cmd_clear)
+
+    cp = sub.add_parser("campaign", help="run every fault of the vocabulary once")
+    cp.add_argument("--harness", default=None, metavar="FILE", help="harness TOML")
+    cp.add_argument("--plan", action="store_true",
+                    help="print the plan (one fault per kind) and exit")
+    cp.add_argument("--start-s", type=float, default=30.0, help="fault onset [s] (default 30)")
+    cp.add_argument("--fault-duration-s", type=float, default=30.0,
+                    help="fault duration [s] (default 30)")
+    cp.set_defaults(func=cmd_campaign)
+
+
+def parse_param(text: str) -> tuple[str, Any]:
+    """``k=v`` with ``v`` parsed as JSON, else kept as a string."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise FaultError(f"--param {text!r}: expected KEY=VALUE")
+    try:
+        value = json.loads(raw)
+    except ValueError:
+        value = raw
+    return key.strip(), value
+
+
+class FaultClient:
+    """One request/answer exchange with a running simulator's :class:`FaultInjector`.
+
+    :param session: an open ``zenoh.Session`` connected to the testbed.
+    """
+
+    def __init__(self, session: Any) -> None:
+        self._session = session
+        self._answers: dict[str, dict[str, Any]] = {}
+        self._cv = threading.Condition()
+        self._sub = session.declare_subscriber(ACK_KEY, self._on_ack)
+        self._pub = session.declare_publisher(INJECT_KEY)
+
+    def _on_ack(self, sample: Any) -> None:
+        try:
+            ans = json.loads(bytes(sample.payload))
+        except ValueError:
+            return
+        if isinstance(ans, dict) and isinstance(ans.get("request_id"), str):
+            with self._cv:
+                self._answers[ans["request_id"]] = ans
+                self._cv.notify_all()
+
+    def request(self, req: dict[str, Any], timeout_s: float = 10.0,
+                resend_s: float = 0.25) -> dict[str, Any] | None:
+        """Send ``req`` (a ``request_id`` is added) until answered; None on timeout."""
+        req = {"request_id": uuid.uuid4().hex, **req}
+        parse_request(json.dumps(req))  # refuse locally what the simulator would refuse
+        raw = json.dumps(req).encode()
+        rid = req["request_id"]
+        deadline = time.monotonic() + timeout_s
+        with self._cv:
+            while True:
+                self._pub.put(raw)
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                self._cv.wait_for(lambda: rid in self._answers, min(resend_s, left))
+                if rid in self._answers:
+                    return self._answers.pop(rid)
+
+    def close(self) -> None:
+        self._sub.undeclare()
+        self._pub.undeclare()
+
+
+def _exchange(args: argparse.Namespace, req: dict[str, Any]) -> int:
+    if not args.zenoh_connect:
+        print("fault: --zenoh-connect ENDPOINT is needed (the testbed's Zenoh endpoint, "
+              "printed by `vleo-hil up`)", file=sys.stderr)
+        return 2
+    from vleo_hil.zenoh_session import ZenohSettings, open_session
+
+    session = open_session(ZenohSettings("client", (args.zenoh_connect,)))
+    client = FaultClient(session)
+    try:
+        ans = client.request(req, args.timeout, args.resend_s)
+    except FaultError as exc:
+        print(f"fault: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        client.close()
+        session.close()
+    if ans is None:
+        print(f"fault: no answer from a simulator on {args.zenoh_connect} within "
+              f"{args.timeout:g} s", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(ans, indent=2))
+    if not ans.get("ok"):
+        print(f"fault: refused: {ans.get('error')}", file=sys.stderr)
+        return 1
+    if not args.json:
+        _print_answer(ans)
+    return 0
+
+
+def _fmt_fault(f: dict[str, Any]) -> str:
+    dur = f.get("duration_ns")
+    d = "until cleared" if dur is None else f"{dur / 1e9:g} s"
+    ps = ", ".join(f"{k}={v}" for k, v in f.get("params", {}).items())
+    return (f"{f['fault_id']:<12} {f['kind']:<22} {f['target']:<16} "
+            f"from t={f['start_ns'] / 1e9:.3f} s, {d}{'; ' + ps if ps else ''}")
+
+
+def _print_answer(ans: dict[str, Any]) -> None:
+    op = ans.get("op")
+    if op == "inject":
+        print(f"fault: injected at tick {ans['tick']} (t = {ans['t_ns'] / 1e9:.3f} s)")
+        print("  " + _fmt_fault(ans["fault"]))
+    elif op == "clear":
+        print(f"fault: cleared {', '.join(ans['cleared']) or 'nothing'} at tick {ans['tick']}")
+    else:
+        faults = ans.get("faults", [])
+        print(f"fault: {len(faults)} fault(s) at t = {ans['t_ns'] / 1e9:.3f} s")
+        for f in faults:
+            print("  " + _fmt_fault(f))
+
+
+def cmd_inject(args: argparse.Namespace) -> int:
+    try:
+        params = dict(parse_param(p) for p in args.param)
+        check_params(args.kind, params)
+    except FaultError as exc:
+        print(f"fault: {exc}", file=sys.stderr)
+        return 2
+    req: dict[str, Any] = {"op": "inject", "kind": args.kind, "target": args.target,
+                           "duration_s": args.duration, "params": params}
+    if args.fault_id:
+        req["fault_id"] = args.fault_id
+    return _exchange(args, req)
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    if args.kinds:
+        rows = describe_kinds()
+        print(f"{'kind':<22} {'layer':<9} {'target':<13} parameters")
+        for kind, layer, target, ps in rows:
+            print(f"{kind:<22} {layer:<9} {target:<13} {ps}")
+        return 0
+    return _exchange(args, {"op": "list"})
+
+
+def cmd_clear(args: argparse.Namespace) -> int:
+    if (args.fault_id is None) == (not args.all):
+        print("fault clear: give a fault ID or --all", file=sys.stderr)
+        return 2
+    return _exchange(args, {"op": "clear", "fault_id": args.fault_id})
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    from vleo_hil.harness import HarnessError, load_harness
+
+    try:
+        harness = load_harness(args.harness)
+        plan = campaign_plan(harness, args.start_s, args.fault_duration_s)
+    except (HarnessError, FaultError) as exc:
+        print(f"fault campaign: {exc}", file=sys.stderr)
+        return 2
+    print(f"fault campaign: {len(plan)} faults, each from t = {args.start_s:g} s for "
+          f"{args.fault_duration_s:g} s")
+    print(f"{'fault':<22} {'target':<16} parameters")
+    for f in plan:
+        ps = ", ".join(f"{k}={v}" for k, v in f.params)
+        print(f"{f.kind:<22} {f.target:<16} {ps or '-'}")
+    if args.plan:
+        return 0
+    print("fault campaign: running the plan against the closed loop is not wired yet "
+          "(needs the simulator hooks, docs/faults.md); use --plan", file=sys.stderr)
+    return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stand-alone entry: ``python -m vleo_hil.fault_cli inject ...``."""
+    parser = argparse.ArgumentParser(prog="vleo-hil")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_commands(sub)
+    args = parser.parse_args(["fault", *(sys.argv[1:] if argv is None else argv)])
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
