@@ -16,17 +16,26 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Any, ClassVar
 
-from drivers.codecs import gsw600, mpu3300, oem719, twinkle
+from drivers.codecs import fss, gst600, gsw600, m315, mpu3300, oem719, ppu, twinkle
 from drivers.codecs.common import Receiver
 from drivers.errors import DecodeError, EncodeError, RejectCounters
 from drivers.links import DevicePort
 from vleo_hil.messages import (
     GpsSample,
+    MagnetorquerCommand,
+    MagnetorquerStatus,
     Message,
+    PpuCommand,
+    PpuTelemetry,
     StarTrackerSample,
     WheelCommand,
     WheelSample,
 )
+
+#: CSP port of the star tracker when it sits on a packet link (CAN, Zenoh); on a
+#: UART there are no ports and packets carry :data:`drivers.uart.link.UART_PORT`.
+TWINKLE_PORT = 8
+UART_PORT = 0
 
 
 class DeviceDriver:
@@ -140,11 +149,102 @@ class WheelDriver(DeviceDriver):
         return out
 
 
+class SunSensorDriver(_RparamSensor):
+    """GomSpace NanoSense FSS: Sun vector in its sensor frame + validity."""
+
+    kind = "fss"
+    codec: ClassVar[Any] = fss
+
+    def _decode_sample(self, data: bytes) -> tuple[Message, int]:
+        msg, seq = fss.decode_sample(data, sensor_id=self.index)
+        return msg, seq
+
+
+class MagnetometerDriver(_RparamSensor):
+    """GomSpace NanoSense M315: field in its sensor frame, temperature, status."""
+
+    kind = "m315"
+    codec: ClassVar[Any] = m315
+
+
+class _RparamActuator(DeviceDriver):
+    """A GomSpace-style actuator: SET its command table, GET its status table."""
+
+    codec: ClassVar[Any]
+
+    def __init__(self, port: DevicePort, rejects: RejectCounters, index: int,
+                 epoch_utc: datetime | None = None) -> None:
+        super().__init__(port, rejects, index, epoch_utc)
+        self._rx = Receiver(self.name, self._decode_status, rejects)
+        self._req = self.codec.encode_request()
+
+    def _decode_status(self, data: bytes) -> tuple[Message, int]:
+        raise NotImplementedError
+
+    def _encode_command(self, cmd: Message, seq: int) -> bytes:
+        raise NotImplementedError
+
+    def request(self, t_ns: int) -> None:
+        self.port.send(self._req, self.codec.PORT)
+
+    def command(self, cmd: Message) -> bool:
+        """Send a command; False (and counted under ``<name>.tx``) if out of range."""
+        try:
+            payload = self._encode_command(cmd, self._next_seq())
+        except (EncodeError, ValueError):
+            self.rejects.count(f"{self.name}.tx", "range")
+            return False
+        self.port.send(payload, self.codec.PORT)
+        return True
+
+    def _decode(self, payload: bytes, port: int) -> Message | None:
+        if port != self.codec.PORT:
+            self.rejects.count(self.name, "port")
+            return None
+        out: Message | None = self._rx(payload)
+        return out
+
+
+class MagnetorquerDriver(_RparamActuator):
+    """GomSpace NanoTorque GST-600: dipole per body axis; status reports the dipole."""
+
+    kind = "gst600"
+    codec: ClassVar[Any] = gst600
+
+    def _decode_status(self, data: bytes) -> tuple[MagnetorquerStatus, int]:
+        return gst600.decode_status(data)
+
+    def _encode_command(self, cmd: Message, seq: int) -> bytes:
+        if not isinstance(cmd, MagnetorquerCommand):
+            raise EncodeError(f"{self.name}: expected a MagnetorquerCommand")
+        return gst600.encode_command(cmd, seq)
+
+
+class PpuDriver(_RparamActuator):
+    """Thruster PPU: screen-voltage set-point and enable; voltage/current/power/faults."""
+
+    kind = "ppu"
+    codec: ClassVar[Any] = ppu
+
+    def _decode_status(self, data: bytes) -> tuple[PpuTelemetry, int]:
+        return ppu.decode_telemetry(data)
+
+    def _encode_command(self, cmd: Message, seq: int) -> bytes:
+        if not isinstance(cmd, PpuCommand):
+            raise EncodeError(f"{self.name}: expected a PpuCommand")
+        return ppu.encode_command(cmd, seq)
+
+
 class StarTrackerDriver(DeviceDriver):
-    """arcsec Twinkle: request the attitude solution, decode the reply."""
+    """arcsec Twinkle: request the attitude solution, decode the reply.
+
+    The solution is ``q_ECI2S`` of the tracker's sensor frame; turning it into a
+    body attitude (the mounting ``q_B2S`` of the harness) is the FSW's business
+    (:meth:`fsw.device_io.SensorSnapshot.star_q_ECI2B`).
+    """
 
     kind = "twinkle"
-    PORT: ClassVar[int] = 8
+    PORT: ClassVar[int] = TWINKLE_PORT
 
     def __init__(self, port: DevicePort, rejects: RejectCounters, index: int,
                  epoch_utc: datetime | None = None) -> None:
@@ -158,6 +258,9 @@ class StarTrackerDriver(DeviceDriver):
         self.port.send(twinkle.encode_request(self.index, self._next_seq()), self.PORT)
 
     def _decode(self, payload: bytes, port: int) -> Message | None:
+        if port not in (self.PORT, UART_PORT):
+            self.rejects.count(self.name, "port")
+            return None
         out: Message | None = self._rx(payload)
         return out
 
@@ -211,7 +314,8 @@ def _with_time(msg: GpsSample, t_ns: int) -> GpsSample:
 
 
 DRIVERS: dict[str, type[DeviceDriver]] = {
-    d.kind: d for d in (GyroDriver, WheelDriver, StarTrackerDriver, GpsDriver)
+    d.kind: d for d in (GyroDriver, WheelDriver, StarTrackerDriver, GpsDriver, SunSensorDriver,
+                        MagnetometerDriver, MagnetorquerDriver, PpuDriver)
 }
 
 

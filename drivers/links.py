@@ -9,11 +9,15 @@ Codecs produce and consume payload bytes; the port carries them:
 * CAN: a CSP packet between the device's node address and the flight
   computer's (``drivers.csp``), fragmented into 29-bit CAN frames;
 * Zenoh: the payload on ``vleo/link/<bus>/<device>/up`` (device to FSW) or
-  ``.../down`` (FSW to device).
+  ``.../down`` (FSW to device);
+* UART: the device's framed byte stream on a pty, a serial port or Zenoh,
+  paced at the baud rate on the simulator side (:mod:`drivers.uart.link`).
 
-Every link counts the frames it has sent and received (``tx_count`` /
-``rx_count``); the lockstep barrier uses these counts so that each side
-processes exactly the frames of a tick, whatever the transport's timing.
+Every link counts what it has sent and received (``tx_count`` / ``rx_count``:
+CAN frames, Zenoh messages, UART bytes); the lockstep barrier uses these
+counts so that each side processes exactly the traffic of a tick, whatever the
+transport's timing. :meth:`Link.advance` tells a link the simulation time
+(pacing, log time stamps) before anything is sent for that time.
 """
 
 from __future__ import annotations
@@ -22,11 +26,13 @@ import queue
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 import can
 import zenoh
 
+from drivers.canlog import CanRecorder
 from drivers.csp.node import CspNode
 from drivers.errors import RejectCounters
 from vleo_hil.clock import WallTimer
@@ -79,10 +85,20 @@ class Link:
         self.rejects = rejects
         self.tx_count = 0
         self.rx_count = 0
+        self.now_ns = 0
         self.ports: dict[str, DevicePort] = {}
 
     def port(self, device: DeviceSpec) -> DevicePort:
         raise NotImplementedError
+
+    def advance(self, now_ns: int, flush: bool = False) -> int:
+        """Simulation time is now ``now_ns``: release paced traffic due by then.
+
+        ``flush`` releases everything still queued (the last tick of a run).
+        Returns the units released (0 for unpaced links).
+        """
+        self.now_ns = now_ns
+        return 0
 
     def pump(self, now_ns: int, timeout_s: float = 0.0) -> int:
         """Move every waiting frame into the ports' inboxes; return frames read.
@@ -128,13 +144,21 @@ class CanLink(Link):
     def __init__(
         self, spec: BusSpec, side: Side, harness: Harness, rejects: RejectCounters,
         zenoh_endpoint: str, bus: can.BusABC | None = None, csp_version: int = 1,
+        log_dir: Path | None = None,
     ) -> None:
         super().__init__(spec, side, rejects)
         try:
-            self.bus = bus if bus is not None else can.Bus(**_can_kwargs(spec, zenoh_endpoint))
+            raw = bus if bus is not None else can.Bus(**_can_kwargs(spec, zenoh_endpoint))
         except (OSError, can.CanError, ValueError) as exc:
             raise LinkError(f"bus {spec.name}: cannot open {spec.interface} channel "
                             f"{spec.channel!r}: {exc}") from None
+        self.recorder: CanRecorder | None = None
+        if log_dir is not None:
+            self.recorder = CanRecorder(raw, Path(log_dir) / f"{spec.name}.asc",
+                                        lambda: self.now_ns)
+            self.bus: Any = self.recorder
+        else:
+            self.bus = raw
         self._fsw_address = harness.fsw_address
         self._version = csp_version
         # Receiving side: the FSW node accepts packets addressed to it; the
@@ -175,6 +199,7 @@ class CanLink(Link):
 
     def pump(self, now_ns: int, timeout_s: float = 0.0) -> int:
         n = 0
+        self.now_ns = max(self.now_ns, now_ns)
         msg = self.bus.recv(timeout=timeout_s)
         while msg is not None:
             n += 1
@@ -261,20 +286,34 @@ class ZenohLink(Link):
 
 def open_links(
     harness: Harness, side: Side, settings: ZenohSettings, rejects: RejectCounters,
-    csp_version: int = 1,
+    csp_version: int = 1, can_log_dir: Path | None = None,
 ) -> dict[str, Link]:
-    """Open every bus of the harness that has a device on it, for one side."""
+    """Open every bus of the harness that has a device on it, for one side.
+
+    :param can_log_dir: if given, every CAN frame sent and received is written
+        to ``<dir>/<bus>.asc`` with simulation-time stamps.
+    """
+    from drivers.uart.link import UartLink
+
     links: dict[str, Link] = {}
     endpoint = (settings.connect or settings.listen)[0]
-    for name, spec in harness.buses.items():
-        if not harness.devices_on(name):
-            continue
-        link: Link
-        if spec.type == "can":
-            link = CanLink(spec, side, harness, rejects, endpoint, csp_version=csp_version)
-        elif spec.type == "zenoh":
-            link = ZenohLink(spec, side, rejects, settings)
-        else:
-            raise LinkError(f"bus {name}: type {spec.type!r} is not supported yet")
-        links[name] = link
+    try:
+        for name, spec in harness.buses.items():
+            if not harness.devices_on(name):
+                continue
+            link: Link
+            if spec.type == "can":
+                link = CanLink(spec, side, harness, rejects, endpoint, csp_version=csp_version,
+                               log_dir=can_log_dir)
+            elif spec.type == "zenoh":
+                link = ZenohLink(spec, side, rejects, settings)
+            elif spec.type == "uart":
+                link = UartLink(spec, side, rejects, endpoint, settings)
+            else:
+                raise LinkError(f"bus {name}: type {spec.type!r} is not supported")
+            links[name] = link
+    except BaseException:
+        for opened in links.values():
+            opened.close()
+        raise
     return links

@@ -5,23 +5,46 @@ harness's links on the ``"fsw"`` side, makes one driver per device, and gives
 the GNC a snapshot of the latest sample of every sensor
 (:class:`SensorSnapshot`) and one method per actuator kind. The lockstep
 barrier uses its frame counts.
+
+Sensor frames: the snapshot keeps every sample as the device sent it, in its
+sensor frame S (``q_ECI2S``, ``sun_S``, ``B_S_T``). The FSW undoes the mounting
+``q_B2S`` of the harness with the snapshot's body-frame accessors
+(:meth:`SensorSnapshot.star_q_ECI2B`, :meth:`SensorSnapshot.sun_B`,
+:meth:`SensorSnapshot.mag_B_T`); the simulator's emulators applied it.
 """
 
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from drivers.devices import DeviceDriver, WheelDriver, make_driver
+import numpy as np
+
+from drivers.codecs.gst600 import MAX_DIPOLE_AM2
+from drivers.devices import (
+    DeviceDriver,
+    MagnetorquerDriver,
+    PpuDriver,
+    WheelDriver,
+    make_driver,
+)
 from drivers.errors import RejectCounters
 from drivers.links import Link, open_links
+from vleo_hil.gnc import quat
 from vleo_hil.harness import Harness
 from vleo_hil.messages import (
     GpsSample,
     GyroSample,
+    MagnetometerSample,
+    MagnetorquerCommand,
+    MagnetorquerStatus,
     Message,
+    PpuCommand,
+    PpuTelemetry,
     StarTrackerSample,
+    SunSensorSample,
     WheelCommand,
     WheelMode,
     WheelSample,
@@ -29,25 +52,70 @@ from vleo_hil.messages import (
 )
 from vleo_hil.zenoh_session import ZenohSettings
 
+Quat = tuple[float, float, float, float]
+IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
+
 
 @dataclass
 class SensorSnapshot:
-    """The latest accepted sample of each sensor (None until the first one)."""
+    """The latest accepted sample of each sensor and actuator status (None until the first).
+
+    Samples are in their sensor frames; ``*_q_B2S`` hold the mountings (by
+    tracker / sensor id) so the body-frame accessors can undo them.
+    """
 
     gyro: GyroSample | None = None
     star: dict[int, StarTrackerSample] = field(default_factory=dict)
+    sun: dict[int, SunSensorSample] = field(default_factory=dict)
+    mag: MagnetometerSample | None = None
     gps: GpsSample | None = None
     wheels: dict[int, WheelSample] = field(default_factory=dict)
+    magnetorquer: MagnetorquerStatus | None = None
+    ppu: PpuTelemetry | None = None
+    star_q_B2S: dict[int, Quat] = field(default_factory=dict)
+    sun_q_B2S: dict[int, Quat] = field(default_factory=dict)
+    mag_q_B2S: Quat = IDENTITY
 
     def ingest(self, msg: Message) -> None:
         if isinstance(msg, GyroSample):
             self.gyro = msg
         elif isinstance(msg, StarTrackerSample):
             self.star[msg.tracker_id] = msg
+        elif isinstance(msg, SunSensorSample):
+            self.sun[msg.sensor_id] = msg
+        elif isinstance(msg, MagnetometerSample):
+            self.mag = msg
         elif isinstance(msg, GpsSample):
             self.gps = msg
         elif isinstance(msg, WheelSample):
             self.wheels[msg.wheel_id] = msg
+        elif isinstance(msg, MagnetorquerStatus):
+            self.magnetorquer = msg
+        elif isinstance(msg, PpuTelemetry):
+            self.ppu = msg
+
+    def star_q_ECI2B(self, tracker_id: int) -> np.ndarray | None:
+        """Body attitude from one tracker's latest valid solution (None if none):
+        q_ECI2B = q_ECI2S ∘ q_B2S* (quat.py composition rule)."""
+        s = self.star.get(tracker_id)
+        if s is None or not s.valid:
+            return None
+        q_B2S = np.asarray(self.star_q_B2S.get(tracker_id, IDENTITY))
+        return quat.normalize(quat.multiply(np.asarray(s.q_ECI2S), quat.conjugate(q_B2S)))
+
+    def sun_B(self, sensor_id: int) -> np.ndarray | None:
+        """Unit Sun vector in body axes from one sun sensor's latest valid sample."""
+        s = self.sun.get(sensor_id)
+        if s is None or not s.valid:
+            return None
+        q_B2S = np.asarray(self.sun_q_B2S.get(sensor_id, IDENTITY))
+        return quat.rotate(quat.conjugate(q_B2S), np.asarray(s.sun_S))
+
+    def mag_B_T(self) -> np.ndarray | None:
+        """Magnetic field in body axes [T] from the latest magnetometer sample."""
+        if self.mag is None:
+            return None
+        return quat.rotate(quat.conjugate(np.asarray(self.mag_q_B2S)), np.asarray(self.mag.B_S_T))
 
 
 class DeviceIO:
@@ -70,7 +138,18 @@ class DeviceIO:
                                             self.rejects, kinds_seen[dev.kind],
                                             harness.epoch_utc))
         self.wheels = [d for d in self.drivers if isinstance(d, WheelDriver)]
+        self.magnetorquer = next((d for d in self.drivers
+                                  if isinstance(d, MagnetorquerDriver)), None)
+        self.ppu = next((d for d in self.drivers if isinstance(d, PpuDriver)), None)
         self.sensors = SensorSnapshot()
+        for d in self.drivers:
+            q = d.port.device.q_B2S
+            if d.kind == "twinkle":
+                self.sensors.star_q_B2S[d.index] = q
+            elif d.kind == "fss":
+                self.sensors.sun_q_B2S[d.index] = q
+            elif d.kind == "m315":
+                self.sensors.mag_q_B2S = q
         self.commands_sent = 0
         self._digest = hashlib.sha256()
         self._record = record.open("w") if record is not None else None
@@ -125,6 +204,36 @@ class DeviceIO:
             if w.command(cmd):
                 self._log(cmd)
 
+    def command_dipole(self, t_ns: int, m_B_Am2: list[float] | np.ndarray) -> bool:
+        """Dipole command to the magnetorquer [A m² per body axis], each axis clipped to
+        the ±0.3 A m² saturation (49). False if there is none or the command was refused."""
+        if self.magnetorquer is None:
+            return False
+        m = [float(x) for x in m_B_Am2]
+        if len(m) != 3 or not all(math.isfinite(x) for x in m):
+            self.rejects.count(f"{self.magnetorquer.name}.tx", "nonfinite")
+            return False
+        m = [min(max(x, -MAX_DIPOLE_AM2), MAX_DIPOLE_AM2) for x in m]
+        cmd = MagnetorquerCommand(t_ns=t_ns, dipole_B_Am2=(m[0], m[1], m[2]))
+        if self.magnetorquer.command(cmd):
+            self._log(cmd)
+            return True
+        return False
+
+    def command_ppu(self, t_ns: int, voltage_V: float, enable: bool) -> bool:
+        """Screen-voltage set-point [V] and enable to the thruster PPU. False if there is
+        none or the set-point is outside what the PPU accepts (counted)."""
+        if self.ppu is None:
+            return False
+        if not math.isfinite(voltage_V):
+            self.rejects.count(f"{self.ppu.name}.tx", "nonfinite")
+            return False
+        cmd = PpuCommand(t_ns=t_ns, voltage_setpoint_V=float(voltage_V), enable=bool(enable))
+        if self.ppu.command(cmd):
+            self._log(cmd)
+            return True
+        return False
+
     # ------------------------------------------------------------------ status
     def health(self, t_ns: int, tick_ns: int) -> tuple[tuple[str, bool], ...]:
         """A device is healthy when it answered within three of its periods."""
@@ -134,6 +243,10 @@ class DeviceIO:
             ok = d.last_rx_ns is not None and t_ns - d.last_rx_ns <= limit
             out.append((d.name, ok))
         return tuple(out)
+
+    def rejected(self) -> dict[str, int]:
+        """Rejects so far, ``{"decoder/reason": count}`` (bad frames, CRCs, ranges, ...)."""
+        return dict(self.rejects.as_pairs())
 
     @property
     def command_digest(self) -> str:

@@ -2,8 +2,10 @@
 
 One loop, one tick per ``run.step_s`` of the harness:
 
-1. serve: every emulated device answers the requests received before this
-   tick with a sample of the truth at this tick (and streaming devices log);
+1. serve: every link is told the time (UART pacing releases the bytes whose
+   line time has passed); every emulated device answers the requests received
+   before this tick with a sample of the truth at this tick (and streaming
+   devices log), and publishes it on ``vleo/sim/dev/<device>``;
 2. tick: announce the time to the flight software; in lockstep, block until
    it has finished its cycle and every frame it sent has arrived;
 3. handle: apply the commands of that cycle (zero-order hold over the step)
@@ -19,13 +21,20 @@ import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from drivers.errors import RejectCounters
 from drivers.links import Link, open_links
-from sim_server.devices import EMULATORS, DeviceEmulator, WheelEmulator
+from sim_server.devices import (
+    EMULATORS,
+    DeviceEmulator,
+    MagnetorquerEmulator,
+    PpuEmulator,
+    WheelEmulator,
+)
 from sim_server.params import SpacecraftParams
 from sim_server.truth import ActuatorCommands, TruthConfig, TruthModel, TruthOutput
 from vleo_hil.clock import NS_PER_S, RealTimeClock, StopRequested, WallTimer
@@ -37,6 +46,7 @@ from vleo_hil.zenoh_session import ZenohSettings, shared_session
 
 TRUTH_KEY = "vleo/sim/truth/state"
 STATUS_KEY = "vleo/sim/status"
+DEV_KEY = "vleo/sim/dev"  # + /<device>: decoded samples and commands, for monitoring
 DEG = math.pi / 180.0
 
 
@@ -57,6 +67,8 @@ class SimOptions:
     fidelity: str = "full"
     status_period_s: float = 0.5
     fsw_timeout_s: float = 30.0
+    can_log_dir: Path | None = None
+    publish_devices: bool = True
 
 
 @dataclass
@@ -114,7 +126,8 @@ class Simulator:
         self.params = params or SpacecraftParams()
         self.rejects = RejectCounters()
         self.session = shared_session(settings)
-        self.links: dict[str, Link] = open_links(harness, "device", settings, self.rejects)
+        self.links: dict[str, Link] = open_links(harness, "device", settings, self.rejects,
+                                                 can_log_dir=options.can_log_dir)
         seeds = np.random.SeedSequence(harness.seed)
         self.emulators: list[DeviceEmulator] = []
         kinds_seen: dict[str, int] = {}
@@ -129,6 +142,15 @@ class Simulator:
                 port, self.rejects, kinds_seen[dev.kind], np.random.default_rng(child),
                 harness.epoch_utc))
         self.wheels = [e for e in self.emulators if isinstance(e, WheelEmulator)]
+        self.magnetorquer = next((e for e in self.emulators
+                                  if isinstance(e, MagnetorquerEmulator)), None)
+        self.ppu = next((e for e in self.emulators if isinstance(e, PpuEmulator)), None)
+        self._dev_pubs: list[Any] = []
+        if options.publish_devices:
+            for em in self.emulators:
+                pub = self.session.declare_publisher(f"{DEV_KEY}/{em.name}")
+                self._dev_pubs.append(pub)
+                em.monitor = lambda msg, pub=pub: pub.put(encode(msg))
         env = make_environment(harness, options.fidelity, options.duration_s)
         cfg = TruthConfig()
         self.truth = TruthModel(self.params, env, x0=reference_initial_state(self.params),
@@ -161,10 +183,18 @@ class Simulator:
             modes[i] = int(w.command.mode)
             torques[i] = w.command.torque_Nm if w.command.mode == WheelMode.TORQUE else 0.0
             speeds[i] = w.command.speed_rpm if w.command.mode == WheelMode.SPEED else 0.0
+        dipole = (0.0, 0.0, 0.0)
+        if self.magnetorquer is not None:
+            d = self.magnetorquer.dipole_B_Am2
+            dipole = (float(d[0]), float(d[1]), float(d[2]))
+        voltage, enable = 1500.0, False
+        if self.ppu is not None:
+            voltage, enable = self.ppu.setpoint_V, self.ppu.enable
         self.truth.set_commands(ActuatorCommands(
             wheel_mode=(modes[0], modes[1], modes[2], modes[3]),
             wheel_torque_Nm=(torques[0], torques[1], torques[2], torques[3]),
-            wheel_speed_rpm=(speeds[0], speeds[1], speeds[2], speeds[3])))
+            wheel_speed_rpm=(speeds[0], speeds[1], speeds[2], speeds[3]),
+            dipole_B_Am2=dipole, thruster_voltage_V=voltage, thruster_enable=enable))
 
     def _publish_truth(self, out: TruthOutput) -> None:
         def t3(a: np.ndarray) -> tuple[float, float, float]:
@@ -215,10 +245,15 @@ class Simulator:
         t_ns = 0
         while True:
             out = self.truth.output()
+            for link in self.links.values():
+                link.advance(t_ns)
             for em in self.emulators:
                 em.serve(out)
             self._publish_truth(out)
             final = (end_ns is not None and t_ns >= end_ns) or stop.is_set()
+            if final:  # nothing stays on a line after the run: the FSW gets it all
+                for link in self.links.values():
+                    link.advance(t_ns, flush=True)
             if self.leader is not None:
                 try:
                     self.leader.tick(t_ns, self._tx_counts(), final)
@@ -250,6 +285,8 @@ class Simulator:
         return summary
 
     def close(self) -> None:
+        for pub in self._dev_pubs:
+            pub.undeclare()
         for link in self.links.values():
             link.close()
         if self._leader_tr is not None:

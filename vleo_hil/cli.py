@@ -3,6 +3,7 @@
     vleo-hil up [--lockstep | --realtime [--speed X]] [--duration S] [--harness FILE]
     vleo-hil sim | fsw | ground [...]      each process alone (the FSW on an OBC)
     vleo-hil harness check FILE             validate a harness file
+    vleo-hil canlog decode FILE [--harness H] [--json]   CAN log to device messages
     vleo-hil aero build | plot              aerodynamic tables
 """
 
@@ -45,6 +46,9 @@ def _ports(p: argparse.ArgumentParser) -> None:
                    help="MAVLink signing key (created by the ground if missing)")
 
 
+PLUGIN_COMMANDS = ("sim_server.aero.cli", "sim_server.scenarios.cli", "vleo_hil.fault_cli")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="vleo-hil", description=(
         "Hardware-in-the-loop testbed of a 6U air-breathing VLEO CubeSat."))
@@ -72,6 +76,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--fidelity", choices=("full", "fast"), default="full")
     sim.add_argument("--fsw-timeout", type=float, default=30.0,
                      help="seconds to wait for the FSW's cycle before giving up")
+    sim.add_argument("--can-log", type=Path, metavar="DIR",
+                     help="write every CAN frame sent and received to DIR/<bus>.asc "
+                          "(simulation-time stamps)")
 
     fsw = sub.add_parser("fsw", help="run the flight software alone (as on an OBC)")
     _timing(fsw)
@@ -95,13 +102,28 @@ def build_parser() -> argparse.ArgumentParser:
     chk = hsub.add_parser("check", help="validate a harness file")
     chk.add_argument("file", nargs="?", help="harness TOML (default: the packaged one)")
 
-    try:
-        from sim_server.aero.cli import add_commands
+    clog = sub.add_parser("canlog", help="CAN logs of a run")
+    csub = clog.add_subparsers(dest="canlog_command", required=True)
+    dec = csub.add_parser("decode", help="turn a CAN log (ASC, BLF, candump) into device "
+                                         "messages, one line each")
+    dec.add_argument("file", type=Path, help="log file (format by suffix)")
+    dec.add_argument("--harness", metavar="FILE", help="harness TOML (default: packaged)")
+    dec.add_argument("--bus", help="only the devices of this CAN bus of the harness")
+    dec.add_argument("--json", action="store_true", help="JSON lines instead of a table")
+    dec.add_argument("--csp-version", type=int, choices=(1, 2), default=1)
 
-        aero = sub.add_parser("aero", help="aerodynamic tables (build, plot)")
-        add_commands(aero.add_subparsers(dest="aero_command", required=True))
-    except ImportError:  # pragma: no cover - aero is part of the package
-        pass
+    # Sub-command families that live with their subsystem; each registers its own
+    # parser and sets ``func`` on the namespace.
+    import importlib
+
+    for module in PLUGIN_COMMANDS:
+        try:
+            mod = importlib.import_module(module)
+        except ImportError as exc:  # a subsystem that is not installed yet
+            if exc.name is None or not module.startswith(exc.name):
+                raise
+            continue
+        mod.add_commands(sub)
     return ap
 
 
@@ -132,7 +154,8 @@ def cmd_sim(args: argparse.Namespace, harness: Harness) -> int:
 
     stop = _install_stop()
     opts = SimOptions(lockstep=args.lockstep, speed=args.speed, duration_s=args.duration,
-                      fidelity=args.fidelity, fsw_timeout_s=args.fsw_timeout)
+                      fidelity=args.fidelity, fsw_timeout_s=args.fsw_timeout,
+                      can_log_dir=args.can_log)
     sim = Simulator(harness, _settings(args, harness), opts, stop=stop)
     print(f"sim: {len(sim.emulators)} devices on {', '.join(sim.links)}; "
           f"{'lockstep, waiting for the flight software' if opts.lockstep else 'real time'}",
@@ -214,6 +237,30 @@ def cmd_ground(args: argparse.Namespace, harness: Harness) -> int:
     return 0
 
 
+def cmd_canlog_decode(args: argparse.Namespace, harness: Harness) -> int:
+    from drivers.canlog import decode_log
+    from drivers.errors import RejectCounters
+
+    if not args.file.is_file():
+        print(f"vleo-hil: {args.file}: no such log file", file=sys.stderr)
+        return 2
+    rc = RejectCounters()
+    n = 0
+    try:
+        for entry in decode_log(args.file, harness, bus=args.bus, csp_version=args.csp_version,
+                                counters=rc):
+            print(entry.as_json() if args.json else entry.as_row())
+            n += 1
+    except (ValueError, OSError) as exc:
+        print(f"vleo-hil: {args.file}: cannot read the log: {exc}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # pragma: no cover - `| head`
+        return 0
+    rej = ", ".join(f"{k} {v}" for k, v in rc.as_pairs()) or "none"
+    print(f"{n} device messages; rejected: {rej}", file=sys.stderr)
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -225,7 +272,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 where = f"{d.bus}@{d.address}" if d.address is not None else d.bus
                 print(f"  {d.name:<16} {d.kind:<8} {where:<10} {d.rate_Hz:g} Hz")
             return 0
-        if args.command == "aero":
+        if hasattr(args, "func"):  # aero, scenario, fault: the subsystem's own commands
             return int(args.func(args) or 0)
         harness = load_harness(getattr(args, "harness", None))
     except HarnessError as exc:
@@ -243,6 +290,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return cmd_sim(args, harness)
     if args.command == "fsw":
         return cmd_fsw_main(args, harness)
+    if args.command == "canlog":
+        return cmd_canlog_decode(args, harness)
     if args.command == "ground":
         return cmd_ground(args, harness)
     raise AssertionError(args.command)  # pragma: no cover

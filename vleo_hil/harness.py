@@ -35,6 +35,17 @@ DEVICE_KINDS: dict[str, str] = {
 }
 BUS_TYPES = ("can", "zenoh", "uart")
 CAN_INTERFACES = ("zenoh", "socketcan", "virtual")
+UART_INTERFACES = ("pty", "serial", "zenoh")
+#: Bus types each device kind can sit on: CSP/rparam devices need packets (CAN or
+#: Zenoh); the UART devices have a byte-stream framing (SLIP, OEM7) and also run
+#: on packet links.
+KIND_BUS_TYPES: dict[str, tuple[str, ...]] = {
+    "mpu3300": ("can", "zenoh"), "gsw600": ("can", "zenoh"), "gst600": ("can", "zenoh"),
+    "fss": ("can", "zenoh"), "m315": ("can", "zenoh"), "ppu": ("can", "zenoh"),
+    "twinkle": ("uart", "can", "zenoh"), "oem719": ("uart", "zenoh"),
+}
+#: Kinds whose samples are in a sensor frame S mounted on the body by ``q_B2S``.
+MOUNTED_KINDS = ("twinkle", "fss", "m315")
 
 
 class HarnessError(ValueError):
@@ -60,6 +71,8 @@ class DeviceSpec:
     rate_Hz: float
     address: int | None = None
     period_ns: int = 0
+    #: mounting of the sensor frame: ``v_S = rotate(q_B2S, v_B)`` (scalar first)
+    q_B2S: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -163,6 +176,39 @@ def _port(v: int) -> str | None:
     return None if 0 <= v <= 65535 else f"not a port number: {v}"
 
 
+def _mounting(loc: _Locator, d: dict[str, Any], pre: str,
+              kind: str) -> tuple[float, float, float, float]:
+    """``q_B2S`` of a mounted sensor: 4 finite numbers of unit norm (±1e-6), normalised."""
+    if "q_B2S" not in d:
+        return (1.0, 0.0, 0.0, 0.0)
+    dotted = f"{pre}.q_B2S"
+    if kind not in MOUNTED_KINDS:
+        raise loc.error(dotted, f"a {kind} has no sensor frame to mount "
+                        f"(only {', '.join(MOUNTED_KINDS)})")
+    q = d["q_B2S"]
+    if (not isinstance(q, list) or len(q) != 4
+            or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in q)):
+        raise loc.error(dotted, f"expected 4 numbers [w, x, y, z], got {q!r}")
+    if not all(math.isfinite(x) for x in q):
+        raise loc.error(dotted, f"non-finite component in {q!r}")
+    n = math.sqrt(sum(x * x for x in q))
+    if abs(n - 1.0) > 1e-6:
+        raise loc.error(dotted, f"not a unit quaternion (norm {n:.9g})")
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+
+def uart_device_path(spec: BusSpec, zenoh_endpoint: str) -> str:
+    """Where the FSW opens a UART bus: ``device`` of the harness, or for an emulated
+    pty without one, a per-run symlink ``<tmp>/vleo-hil-<endpoint>/<bus>`` the
+    simulator creates (the endpoint's port is unique per run)."""
+    if spec.device_path:
+        return spec.device_path
+    import tempfile
+
+    tag = re.sub(r"[^A-Za-z0-9]+", "_", zenoh_endpoint).strip("_")
+    return str(Path(tempfile.gettempdir()) / f"vleo-hil-{tag}" / spec.name)
+
+
 def load_harness(path: str | Path | None = None) -> Harness:
     """Load and check a harness file (the packaged default when ``path`` is None)."""
     p = Path(path) if path is not None else default_harness_path()
@@ -245,7 +291,7 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
         elif btype == "uart":
             _no_extra(loc, b, pre, {"type", "interface", "device", "baud"})
             iface = _get(loc, b, pre, "interface", str, default="pty",
-                         check=lambda v: None if v in ("pty", "serial", "zenoh")
+                         check=lambda v: None if v in UART_INTERFACES
                          else f"unknown UART interface {v!r} (pty, serial or zenoh)")
             dev = _get(loc, b, pre, "device", str, default="")
             baud = _get(loc, b, pre, "baud", int, default=115200, check=_positive)
@@ -260,11 +306,21 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
         pre = f"devices.{name}"
         if not isinstance(d, dict):
             raise loc.error(pre, "must be a table")
-        _no_extra(loc, d, pre, {"kind", "bus", "address", "rate_Hz"})
+        _no_extra(loc, d, pre, {"kind", "bus", "address", "rate_Hz", "q_B2S"})
         kind = _get(loc, d, pre, "kind", str, check=lambda v: None if v in DEVICE_KINDS
                     else f"unknown device kind {v!r} (one of {', '.join(DEVICE_KINDS)})")
-        bus = _get(loc, d, pre, "bus", str, check=lambda v: None if v in buses
-                   else f"unknown bus {v!r} (buses: {', '.join(buses)})")
+        fits = [n for n, b in buses.items() if b.type in KIND_BUS_TYPES[kind]]
+        bus = _get(loc, d, pre, "bus", str, check=lambda v, fits=fits: None if v in buses
+                   else f"unknown bus {v!r} (buses: {', '.join(fits)})")
+        if buses[bus].type not in KIND_BUS_TYPES[kind]:
+            raise loc.error(f"{pre}.bus", f"a {kind} cannot sit on {buses[bus].type} bus "
+                            f"{bus} (needs {' or '.join(KIND_BUS_TYPES[kind])})")
+        if buses[bus].type == "uart":
+            other_uart = next((o.name for o in devices.values() if o.bus == bus), None)
+            if other_uart:
+                raise loc.error(f"{pre}.bus", f"UART {bus} already carries {other_uart} "
+                                "(a UART is point to point: one device each)")
+        q_B2S = _mounting(loc, d, pre, kind)
         rate = float(_get(loc, d, pre, "rate_Hz", (int, float), check=_positive))
         period_ns = round(NS_PER_S / rate)
         if period_ns % step_ns:
@@ -283,7 +339,7 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
             seen_addr[(bus, addr)] = name
         elif "address" in d:
             raise loc.error(f"{pre}.address", f"bus {bus} ({buses[bus].type}) has no addresses")
-        devices[name] = DeviceSpec(name, kind, bus, rate, addr, period_ns)
+        devices[name] = DeviceSpec(name, kind, bus, rate, addr, period_ns, q_B2S)
 
     return Harness(
         path=path, epoch_utc=epoch, step_ns=step_ns, seed=seed, zenoh_endpoint=endpoint,

@@ -1,9 +1,9 @@
 """Thruster power processing unit (PPU): rparam tables on CSP port 7.
 
 - command table 1 (SET): screen-voltage set-point uint16 in 0.1 V
-  (0 .. 2000 V) and an enable byte;
+  (0 .. 3000 V) and an enable byte;
 - telemetry table 2 (GET / REPLY): screen voltage uint16 in 0.1 V
-  (0 .. 2500 V), beam current uint16 in 10 µA (0 .. 0.6 A), power uint16 in
+  (0 .. 3500 V), beam current uint16 in 10 µA (0 .. 0.6 A), power uint16 in
   0.01 W (0 .. 600 W), enabled byte, fault flags uint16.
 
 The PPU is not a GomSpace product; we give it the same rparam interface as the
@@ -17,7 +17,7 @@ from drivers.codecs.rparam import GS_CSP_PORT_RPARAM, RPARAM_REPLY, RPARAM_SET, 
 from vleo_hil.messages import PpuCommand, PpuTelemetry
 
 PORT = GS_CSP_PORT_RPARAM
-MAX_SETPOINT_V = 2000.0
+MAX_SETPOINT_V = 3000.0  # MODEL.md section 6 voltage envelope 1000-3000 V
 
 COMMAND = Table(1, "ppu.command", [
     Param(0x00, "t_ns", "Q"),
@@ -29,7 +29,7 @@ COMMAND = Table(1, "ppu.command", [
 TELEMETRY = Table(2, "ppu.telemetry", [
     Param(0x00, "t_ns", "Q"),
     Param(0x08, "seq", "H"),
-    Param(0x0A, "voltage_V", "H", scale=0.1, lo=0.0, hi=2500.0),
+    Param(0x0A, "voltage_V", "H", scale=0.1, lo=0.0, hi=3500.0),
     Param(0x0C, "beam_current_A", "H", scale=1e-5, lo=0.0, hi=0.6),
     Param(0x0E, "power_W", "H", scale=0.01, lo=0.0, hi=600.0),
     Param(0x10, "enabled", "B", lo=0, hi=1),

@@ -139,6 +139,35 @@ class PtyLink:
             self.bytes_tx += n
             del self._out[:n]
 
+    def drain(self, timeout_s: float) -> bool:
+        """Wait (up to ``timeout_s`` of wall time) until the pty took every released byte.
+
+        Lockstep announces released bytes as sent, so they must be in the pty
+        before the tick goes out. Returns False if the reader is too far behind.
+        """
+        import select
+
+        from vleo_hil.clock import WallTimer
+
+        timer = WallTimer()
+        while self._out:
+            left = timeout_s - timer.elapsed_s()
+            if left <= 0:
+                return False
+            select.select([], [self._master], [], min(left, 0.05))
+            self._flush()
+        return True
+
+    def release_all(self) -> int:
+        """Release every queued byte now (end of a run); return how many."""
+        n = self._queued
+        for _, data, sent in self._queue:
+            self._out += data[sent:]
+        self._queue.clear()
+        self._queued = 0
+        self._flush()
+        return n
+
     @property
     def backlog(self) -> int:
         """Bytes released by the pacing but not yet taken by the pty."""
@@ -156,6 +185,17 @@ class PtyLink:
             raise
         self.bytes_rx += len(data)
         return data
+
+    def unread(self) -> int:
+        """Bytes in the pty that the slave's reader has not taken yet."""
+        import fcntl
+        import struct
+        import termios
+
+        if self._closed:
+            return 0
+        buf = fcntl.ioctl(self._slave, termios.FIONREAD, b"\0\0\0\0")
+        return int(struct.unpack("i", buf)[0]) + len(self._out)
 
     def close(self) -> None:
         """Close both ends of the pty."""
