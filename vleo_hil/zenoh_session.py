@@ -16,7 +16,7 @@ import atexit
 import json
 import socket
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import zenoh
@@ -28,18 +28,36 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 @dataclass(frozen=True, slots=True)
 class ZenohSettings:
-    """How a process joins the run's Zenoh network."""
+    """How a process joins the run's Zenoh network.
+
+    Defaults: one machine, no authentication (everything on loopback). For a
+    multi-host set-up (docs/security.md):
+
+    * ``user`` / ``password``: this session's credentials (Zenoh ``usrpwd``);
+    * ``auth_dictionary_file``: on a router, a file of ``user:password`` lines; a
+      peer whose credentials are not in it is refused;
+    * ``tls_root_ca``: CA certificate (PEM) that signs the router's certificate;
+      with it, ``tls/HOST:PORT`` endpoints verify the other side;
+    * ``tls_cert`` / ``tls_key``: this side's certificate and key (PEM); a router
+      listening on ``tls/...`` needs them, a client needs them only with
+      ``tls_mutual`` (the router then also checks the client's certificate).
+    """
 
     mode: ZenohMode = "client"
     connect: tuple[str, ...] = (DEFAULT_ENDPOINT,)
     listen: tuple[str, ...] = ()
     user: str | None = None
     password: str | None = None
+    auth_dictionary_file: str | None = None
+    tls_root_ca: str | None = None
+    tls_cert: str | None = None
+    tls_key: str | None = None
+    tls_mutual: bool = False
 
     def with_endpoint(self, endpoint: str, *, listen: bool) -> ZenohSettings:
         if listen:
-            return ZenohSettings("router", (), (endpoint,), self.user, self.password)
-        return ZenohSettings("client", (endpoint,), (), self.user, self.password)
+            return replace(self, mode="router", connect=(), listen=(endpoint,))
+        return replace(self, mode="client", connect=(endpoint,), listen=())
 
 
 def free_tcp_port() -> int:
@@ -67,11 +85,24 @@ def make_config(settings: ZenohSettings) -> zenoh.Config:
     cfg.insert_json5("connect/exit_on_failure", "true")
     # No admin space, no REST plugin, no timestamps we do not use.
     cfg.insert_json5("adminspace/enabled", "false")
+    usrpwd: dict[str, str] = {}
     if settings.user is not None and settings.password is not None:
-        cfg.insert_json5(
-            "transport/auth/usrpwd",
-            json.dumps({"user": settings.user, "password": settings.password}),
-        )
+        usrpwd.update(user=settings.user, password=settings.password)
+    if settings.auth_dictionary_file is not None:
+        usrpwd["dictionary_file"] = settings.auth_dictionary_file
+    if usrpwd:
+        cfg.insert_json5("transport/auth/usrpwd", json.dumps(usrpwd))
+    tls: dict[str, object] = {}
+    if settings.tls_root_ca is not None:
+        tls["root_ca_certificate"] = settings.tls_root_ca
+    if settings.tls_cert is not None and settings.tls_key is not None:
+        side = "listen" if settings.listen else "connect"
+        tls[f"{side}_certificate"] = settings.tls_cert
+        tls[f"{side}_private_key"] = settings.tls_key
+    if settings.tls_mutual:
+        tls["enable_mtls"] = True
+    if tls:
+        cfg.insert_json5("transport/link/tls", json.dumps(tls))
     return cfg
 
 
