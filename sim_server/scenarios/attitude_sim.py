@@ -1,0 +1,224 @@
+"""Campaign level with the attitude simulated (S1, S2): truth + sensors + EKF + control.
+
+In process, no buses. Each 1 Hz cycle:
+
+1. sensor samples from the truth state with the noise of MODEL.md section 1 (Gaussian,
+   σ = 3σ-figure / 3, times ``sensors.noise_scale``): star-tracker quaternions of both
+   trackers (0.03 deg), gyro rate + first-order Gauss-Markov bias (0.15 deg/s noise,
+   0.015 deg/s² drift, τ_b = 600 s), GPS position in ECEF (4.5 m), magnetometer (5 nT),
+   wheel encoders (exact momenta);
+2. :func:`fsw.nav.filter.nav_step` (EKF at Δt = 1 s) and
+   :func:`fsw.nav.filter.derived_outputs` (36)-(37);
+3. attitude law (42) (:func:`fsw.control.attitude.attitude_torque`), wheel allocation
+   (44)-(46), magnetorquer unloading (47)-(49), and the orbit law (57) on the mean
+   elements of the estimate;
+4. the truth (:class:`sim_server.truth.TruthModel`, full environment, aero table)
+   advances 1 s in steps of ``sensors.truth_dt_s`` under the held commands.
+
+When ``fsw/gnc.py`` (``gnc_step``) exists this is the place to call it instead of the
+explicit chain of step 2-3 (report to the integrator).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import datetime
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fsw.control import PRESETS, allocate_wheels, attitude_torque, unloading_dipole
+from fsw.control.orbit_law import OrbitLawParams, OrbitLawState, voltage_step
+from fsw.nav.filter import NavInputs, derived_outputs, init_state, nav_step
+from fsw.nav.params import NavParams
+from sim_server.dynamics import rigid_body as rb
+from sim_server.truth import ActuatorCommands, TruthConfig, build_truth_model
+from vleo_hil.gnc import orbit, quat
+
+from .orbit_avg import ScaledSpaceWeather
+
+FloatArray = NDArray[np.float64]
+DEG = math.pi / 180.0
+RPM = 60.0 / (2.0 * math.pi)
+
+
+@dataclass(frozen=True, slots=True)
+class AttitudeRunSettings:
+    """Settings of a closed-loop attitude run (see the module docstring)."""
+
+    duration_s: float
+    output_dt_s: float = 1.0
+    seed: int = 1
+    noise_scale: float = 1.0
+    truth_dt_s: float = 0.1
+    preset: str = "tuned"
+    nav_kind: str = "ekf"
+    thruster_on: bool = False
+    a_target_m: float | None = None
+    e_target: float = 0.0
+    law: OrbitLawParams | None = None
+    unloading: bool = True
+
+
+def _small_rotation(rng: np.random.Generator, sigma_rad: float) -> FloatArray:
+    """Quaternion of a random rotation with Gaussian σ per axis [rad]."""
+    phi = rng.normal(0.0, sigma_rad, 3) if sigma_rad > 0 else np.zeros(3)
+    ang = float(np.linalg.norm(phi))
+    if ang == 0.0:
+        return quat.IDENTITY.copy()
+    return quat.from_axis_angle(phi / ang, ang)
+
+
+def run_attitude(x0: FloatArray, epoch_utc: datetime, params: Any, s: AttitudeRunSettings,
+                 env_settings: dict[str, Any], sw_scale: tuple[float, float] = (1.0, 1.0),
+                 progress: Callable[[float], None] | None = None) -> list[dict[str, float]]:
+    """Closed-loop run; returns one row per ``output_dt_s`` with the S1/S2 columns."""
+    truth = build_truth_model(params, epoch_utc, x0, duration_s=s.duration_s + 10.0,
+                              config=TruthConfig(corotating=env_settings.pop("corotating",
+                                                                             True)),
+                              **env_settings)
+    atm = getattr(truth.env, "atmosphere", None)
+    if atm is not None and sw_scale != (1.0, 1.0):
+        atm.space_weather = ScaledSpaceWeather(atm.space_weather, *sw_scale)
+    rng = np.random.default_rng(s.seed)
+    ns = s.noise_scale
+    npar = NavParams()
+    sig_st = 0.03 / 3 * DEG * ns
+    sig_g = 0.15 / 3 * DEG * ns
+    sig_b = 0.015 / 3 * DEG * ns
+    sig_gps = 4.5 / 3 * ns
+    sig_mag = 5e-9 / 3 * ns
+    bias = rng.normal(0.0, sig_b * math.sqrt(npar.tau_bias_s / 2.0), 3)
+    # initial estimate: truth plus one-sigma-scale errors
+    xn = np.zeros(16)
+    xn[0:3] = x0[0:3] + rng.normal(0, max(sig_gps, 1e-3), 3)
+    xn[3:6] = x0[3:6]
+    xn[6:10] = quat.normalize(quat.multiply(x0[6:10], _small_rotation(rng, max(sig_st, 1e-6))))
+    xn[10:13] = x0[10:13]
+    sig0 = np.array([10.0] * 3 + [0.1] * 3 + [0.01] * 3 + [0.01] * 3 + [1e-3] * 3)
+    nav = init_state(s.nav_kind, xn, sig0)
+    gains = PRESETS[s.preset]
+    C_RW = params.C_RW_array
+    law_state = OrbitLawState()
+    cmds = ActuatorCommands()
+    n_cycles = round(s.duration_s)
+    every = max(1, round(s.output_dt_s))
+    rows: list[dict[str, float]] = []
+    tau_cmd = np.zeros(3)
+    tau_del = np.zeros(3)  # body torque the wheels deliver (44)-(45), for the EKF
+    dip = np.zeros(3)
+    voltage = params.voltage_nominal_V
+    q_b2s = [np.asarray(q) for q in npar.q_B2S_st]
+    for k in range(n_cycles + 1):
+        out = truth.output()
+        r, v, q, w = out.r_ECI_m, out.v_ECI_mps, out.q_ECI2B, out.omega_BN_B_radps
+        h_rw = truth.state[13:17]
+        if k % every == 0:
+            q_err, w_err = orbit.attitude_error(q, w, r, v)
+            ang = 2.0 * math.degrees(math.atan2(np.linalg.norm(q_err[1:]), abs(q_err[0])))
+            u = out.u_rel_B_mps
+            un = float(np.linalg.norm(u))
+            hdot = out.wheel_torque_Nm
+            wheel_w = h_rw / params.I_RW_kgm2
+            tau_dist = out.tau_aero_B_Nm + out.tau_gg_B_Nm + out.tau_thrust_B_Nm
+            row = {
+                "t_s": k * 1.0, "q_err_deg": ang,
+                "omega_err_dps": math.degrees(float(np.linalg.norm(w_err))),
+                "alpha_deg": math.degrees(math.atan2(u[2], u[0])),
+                "beta_deg": math.degrees(math.asin(max(-1.0, min(1.0, u[1] / un)))),
+            }
+            for i in range(4):
+                row[f"wheel_rpm_{i + 1}"] = float(out.wheel_speed_rpm[i])
+            for i, c in enumerate("xyz"):
+                row[f"dipole_Am2_{c}"] = float(out.dipole_B_Am2[i])
+            for i, c in enumerate("xyz"):
+                row[f"tau_rw_Nm_{c}"] = float(tau_cmd[i])
+            row["power_actuators_W"] = float(np.sum(np.abs(hdot * wheel_w)))
+            row["tau_dist_Nm"] = float(np.linalg.norm(tau_dist))
+            row["tau_aero_Nm"] = float(np.linalg.norm(out.tau_aero_B_Nm))
+            row["a_mean_km"] = orbit.mean_semi_major_axis(r, v) * 1e-3
+            row["voltage_V"] = voltage
+            row["thrust_N"] = float(out.thrust_B_N[0])
+            row["drag_N"] = float(-out.drag_B_N[0])
+            rows.append(row)
+            if progress is not None:
+                progress(k * 1.0)
+        if k == n_cycles:
+            break
+        if k > 0:
+            # -------- sensors at t_k (MODEL.md section 1); the filter predicts t_k-1 -> t_k
+            bias = bias + (-bias / npar.tau_bias_s) + rng.normal(0.0, sig_b, 3)
+            gyro = w + bias + rng.normal(0.0, sig_g, 3)
+            # (8): q_ECI2S = q_ECI2B ∘ q_B2S, perturbed by a small rotation
+            st_meas = tuple(quat.normalize(quat.multiply(quat.multiply(q, qb),
+                                                         _small_rotation(rng, sig_st)))
+                            for qb in q_b2s)
+            C_ef = truth.env.time.C_ECI2ECEF(out.t_ns)  # type: ignore[attr-defined]
+            gps = C_ef @ r + rng.normal(0.0, sig_gps, 3)
+            # -------- navigation (19)-(33)
+            nav, _ = nav_step(nav, NavInputs(omega_B_radps=gyro, q_ECI2S_st=st_meas,
+                                             r_ECEF_gps_m=gps, C_ECI2ECEF=C_ef,
+                                             tau_B_Nm=tau_del), npar)
+        B_meas = out.B_B_T + rng.normal(0.0, sig_mag, 3)
+        d = derived_outputs(nav.x, npar)
+        # -------- attitude control (42), allocation (44)-(46), unloading (47)-(49)
+        tau_cmd = attitude_torque(d.q_VNB2B, d.omega_BV_B_radps, nav.x[10:13], h_rw, gains,
+                                  C_RW)
+        alloc = allocate_wheels(tau_cmd, h_RW_Nms=h_rw, C=C_RW,
+                                tau_max_Nm=params.wheel_torque_max_Nm,
+                                h_max_Nms=params.wheel_h_max_Nms)
+        # total actuator torque (50) without the magnetorquer: −C ḣ − ω × C h
+        tau_del = alloc.tau_B_Nm - np.cross(nav.x[10:13], C_RW @ h_rw)
+        dip = unloading_dipole(B_meas, h_rw, m_max_Am2=params.dipole_max_Am2, C=C_RW) \
+            if s.unloading else np.zeros(3)
+        # -------- orbit control (57)
+        if s.thruster_on and s.law is not None and s.a_target_m is not None:
+            law_state, vc = voltage_step(law_state, d.a_mean_m, d.e_mean, d.argp_mean_rad,
+                                         d.nu_mean_rad, s.a_target_m, s.e_target, 1.0, s.law)
+            voltage = vc.voltage_V
+        cmds = ActuatorCommands(
+            wheel_mode=(1, 1, 1, 1),
+            wheel_torque_Nm=tuple(float(x) for x in alloc.hdot_Nm),  # type: ignore[arg-type]
+            dipole_B_Am2=(float(dip[0]), float(dip[1]), float(dip[2])),
+            thruster_voltage_V=voltage, thruster_enable=s.thruster_on)
+        truth.advance(1.0, s.truth_dt_s, cmds)
+    return rows
+
+
+def initial_state(r: FloatArray, v: FloatArray, attitude0: str) -> FloatArray:
+    """17-element truth state: attitude aligned with ECI ("eci") or VNB ("vnb"), at rest
+    relative to that frame, wheels at 0 rpm."""
+    if attitude0 == "eci":
+        return rb.make_state(r, v)
+    q = orbit.q_ECI2VNB(r, v)
+    w_vn = orbit.omega_VN_ECI(r, v)
+    return rb.make_state(r, v, q, quat.to_dcm(q) @ w_vn)
+
+
+def attitude_figures(rows: list[dict[str, float]], threshold_deg: float,
+                     wheel_max_rpm: float) -> dict[str, Any]:
+    """settling_time_s (q error below the threshold for good), pointing_rms_deg after it,
+    mean disturbance torque, mean actuator power, wheel saturation flag."""
+    t = np.array([r["t_s"] for r in rows])
+    qe = np.array([r["q_err_deg"] for r in rows])
+    above = np.nonzero(qe > threshold_deg)[0]
+    if above.size == 0:
+        i0 = 0
+    elif above[-1] == len(qe) - 1:
+        i0 = -1
+    else:
+        i0 = int(above[-1]) + 1
+    wmax = max(max(abs(r[f"wheel_rpm_{i}"]) for i in range(1, 5)) for r in rows)
+    out: dict[str, Any] = {
+        "settling_time_s": float(t[i0]) if i0 >= 0 else None,
+        "pointing_rms_deg": float(np.sqrt(np.mean(qe[i0:] ** 2))) if i0 >= 0 else None,
+        "mean_disturbance_torque_Nm": float(np.mean([r["tau_dist_Nm"] for r in rows])),
+        "mean_actuator_power_W": float(np.mean([r["power_actuators_W"] for r in rows])),
+        "max_wheel_rpm": float(wmax),
+        "wheel_saturation": bool(wmax >= 0.99 * wheel_max_rpm),
+        "final_q_err_deg": float(qe[-1]),
+    }
+    return out

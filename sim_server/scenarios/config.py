@@ -1,0 +1,275 @@
+"""Scenario configuration: TOML files S1..S5, defaults, dotted-key overrides.
+
+A scenario is a nested table. Every key has a default in :data:`DEFAULTS` (the
+``[spacecraft]`` table takes every field of :class:`sim_server.params.SpacecraftParams`);
+a scenario file overrides some of them and ``--set section.key=value`` overrides further.
+An unknown key or a value of the wrong type raises :class:`ScenarioError` naming the key.
+
+Sections (units in the key names, MODEL.md numbers in the comments of the TOML files):
+
+* ``[scenario]`` id, kind (attitude / grid_attitude / decay / maintenance / requirements),
+  fidelity (campaign / hil), duration_s, output_dt_s, seed, settle_threshold_deg.
+* ``[orbit]`` initial orbit (MODEL.md section 9): epoch_utc, a_m, e, i_deg, raan_deg,
+  argp_deg, arglat_deg; initial attitude ``attitude0`` ("eci" or "vnb").
+* ``[environment]`` gravity_kind, gravity_degree, corotating, f107_scale, ap_scale.
+* ``[spacecraft]`` every :class:`~sim_server.params.SpacecraftParams` field.
+* ``[sensors]`` noise_scale (multiplies every 3σ figure of MODEL.md section 1).
+* ``[control]`` attitude gain preset, orbit-law gains and targets (57).
+* ``[campaign]`` attitude ("ideal_vnb" or "simulated"), method ("averaged" or "cowell"),
+  samples_per_orbit, cowell_dt_s, stop_alt_km.
+* ``[sweep]`` grid axes of S2 and S5.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import tomllib
+from datetime import UTC, datetime
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from sim_server.params import ParamsError, SpacecraftParams
+
+SCENARIO_IDS = ("S1", "S2", "S3", "S4", "S5")
+
+
+class ScenarioError(ValueError):
+    """Bad scenario file or override; the message names the key."""
+
+
+def _spacecraft_defaults() -> dict[str, Any]:
+    p = SpacecraftParams()
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(p):
+        v = getattr(p, f.name)
+        out[f.name] = json.loads(json.dumps(v))  # tuples -> lists
+    return out
+
+
+#: Every overridable key with its default value (the type of the default is enforced).
+DEFAULTS: dict[str, dict[str, Any]] = {
+    "scenario": {
+        "id": "",
+        "description": "",
+        "kind": "maintenance",
+        "fidelity": "campaign",
+        "duration_s": 86400.0,
+        "output_dt_s": 60.0,
+        "seed": 1,
+        "settle_threshold_deg": 1.0,
+        "dissociation_cases": [False, True],
+    },
+    "orbit": {
+        "epoch_utc": "2012-04-18T00:00:00Z",
+        "a_m": 6_621_000.0,
+        "e": 0.0,
+        "i_deg": 96.5,
+        "raan_deg": 296.4,
+        "argp_deg": 0.0,
+        "arglat_deg": 0.0,
+        "attitude0": "vnb",
+        "elements": "mean",
+    },
+    "environment": {
+        "gravity_kind": "egm2008",
+        "gravity_degree": 120,
+        "corotating": True,
+        "f107_scale": 1.0,
+        "ap_scale": 1.0,
+        "sun_model": "de421",
+    },
+    "spacecraft": _spacecraft_defaults(),
+    "sensors": {
+        "noise_scale": 1.0,
+        "truth_dt_s": 0.1,
+        "nav_kind": "ekf",
+    },
+    "control": {
+        "attitude_preset": "tuned",
+        "thruster_enable": True,
+        "delta_a_target_m": 10_000.0,
+        "e_target": 0.0,
+        "k_a": 1e-5,
+        "k_e": 1e9,
+        "k_i": 1.16e-8,
+        "antiwindup": "conditional",
+        "unloading": True,
+    },
+    "campaign": {
+        "attitude": "ideal_vnb",
+        "method": "averaged",
+        "samples_per_orbit": 24,
+        "cowell_dt_s": 10.0,
+        "stop_alt_km": 150.0,
+        "max_da_per_step_m": 2000.0,
+    },
+    "sweep": {
+        "alt_km": [200.0, 250.0, 300.0],
+        "cog_y_m": [0.0, 0.01, 0.02, 0.03],
+        "eta_prod": [0.01, 0.05, 0.1, 0.2, 0.3],
+        "eta_c": [0.2, 0.3, 0.4],
+        "r_itk": [30.0, 100.0, 300.0],
+        "impulse_alt_km": [200.0, 250.0, 300.0],
+        "impulse_years": 5.0,
+        "epochs": 60,
+    },
+}
+
+_CHOICES: dict[str, tuple[str, ...]] = {
+    "scenario.kind": ("attitude", "grid_attitude", "decay", "maintenance", "requirements"),
+    "scenario.fidelity": ("campaign", "hil"),
+    "orbit.attitude0": ("eci", "vnb"),
+    "orbit.elements": ("mean", "osculating"),
+    "environment.gravity_kind": ("egm2008", "j2", "point"),
+    "environment.sun_model": ("de421", "analytic"),
+    "campaign.attitude": ("ideal_vnb", "simulated"),
+    "campaign.method": ("averaged", "cowell"),
+    "control.attitude_preset": ("tuned", "paper"),
+    "control.antiwindup": ("conditional", "backcalc"),
+    "sensors.nav_kind": ("ekf", "mekf"),
+}
+
+
+def _check_value(key: str, default: Any, value: Any) -> Any:
+    """``value`` coerced to the type of ``default`` or ScenarioError naming ``key``."""
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{key}: expected true/false, got {value!r}")
+        return value
+    if isinstance(default, int) and not isinstance(default, bool):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"{key}: expected an integer, got {value!r}")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(f"{key}: expected a number, got {value!r}")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ScenarioError(f"{key}: expected a string, got {value!r}")
+        if key in _CHOICES and value not in _CHOICES[key]:
+            raise ScenarioError(f"{key}: must be one of {_CHOICES[key]}, got {value!r}")
+        return value
+    if isinstance(default, list):
+        if not isinstance(value, list):
+            raise ScenarioError(f"{key}: expected a list, got {value!r}")
+        return value
+    raise ScenarioError(f"{key}: unsupported default type")  # pragma: no cover
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any], origin: str) -> None:
+    for section, table in over.items():
+        if section not in DEFAULTS:
+            raise ScenarioError(f"{section}: unknown section in {origin} "
+                                f"(known: {', '.join(DEFAULTS)})")
+        if not isinstance(table, dict):
+            raise ScenarioError(f"{section}: expected a table in {origin}")
+        for key, value in table.items():
+            set_value(base, f"{section}.{key}", value)
+
+
+def set_value(cfg: dict[str, Any], dotted: str, value: Any) -> None:
+    """Set ``section.key`` in ``cfg`` (validated against :data:`DEFAULTS`)."""
+    parts = dotted.split(".")
+    if len(parts) != 2:
+        raise ScenarioError(f"{dotted}: expected section.key (e.g. spacecraft.eta_c)")
+    section, key = parts
+    if section not in DEFAULTS:
+        raise ScenarioError(f"{dotted}: unknown section {section!r} "
+                            f"(known: {', '.join(DEFAULTS)})")
+    if key not in DEFAULTS[section]:
+        raise ScenarioError(f"{dotted}: unknown key {key!r} in [{section}]")
+    cfg[section][key] = _check_value(dotted, DEFAULTS[section][key], value)
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``key=value`` with a TOML value (bare words are strings): ``('a.b', value)``."""
+    if "=" not in text:
+        raise ScenarioError(f"{text!r}: an override is key=value (e.g. spacecraft.eta_c=0.3)")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    raw = raw.strip()
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw  # bare string, e.g. campaign.method=cowell
+    return key, value
+
+
+def scenario_path(scenario_id: str) -> Path:
+    """Packaged TOML file of a scenario id (S1..S5)."""
+    sid = scenario_id.upper()
+    if sid not in SCENARIO_IDS:
+        raise ScenarioError(f"scenario: unknown id {scenario_id!r} (known: {SCENARIO_IDS})")
+    return Path(str(resources.files("sim_server.scenarios") / "data" / f"{sid}.toml"))
+
+
+def load_scenario(source: str | Path, overrides: dict[str, Any] | None = None
+                  ) -> dict[str, Any]:
+    """Defaults + scenario file (id S1..S5 or a path) + dotted overrides, validated."""
+    src = str(source)
+    path = scenario_path(src) if src.upper() in SCENARIO_IDS else Path(src)
+    try:
+        with path.open("rb") as fh:
+            doc = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: scenario file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: invalid TOML ({exc})") from None
+    cfg = copy.deepcopy(DEFAULTS)
+    _merge(cfg, doc, str(path))
+    for key, value in (overrides or {}).items():
+        set_value(cfg, key, value)
+    validate(cfg)
+    return cfg
+
+
+def epoch_of(cfg: dict[str, Any]) -> datetime:
+    """The run epoch (UTC) of a configuration."""
+    text = cfg["orbit"]["epoch_utc"]
+    try:
+        dt = datetime.fromisoformat(text.replace("Z", "+00:00"))
+    except ValueError:
+        raise ScenarioError(f"orbit.epoch_utc: not an ISO time: {text!r}") from None
+    return dt.replace(tzinfo=UTC) if dt.tzinfo is None else dt.astimezone(UTC)
+
+
+def spacecraft_of(cfg: dict[str, Any]) -> SpacecraftParams:
+    """SpacecraftParams of the configuration (errors name the key)."""
+    try:
+        return SpacecraftParams.from_mapping(dict(cfg["spacecraft"]))
+    except ParamsError as exc:
+        raise ScenarioError(f"spacecraft.{exc}") from None
+
+
+def validate(cfg: dict[str, Any]) -> None:
+    """Cross-field checks; each error names the key."""
+    s = cfg["scenario"]
+    if not s["duration_s"] > 0:
+        raise ScenarioError(f"scenario.duration_s: must be > 0, got {s['duration_s']}")
+    if not s["output_dt_s"] > 0:
+        raise ScenarioError(f"scenario.output_dt_s: must be > 0, got {s['output_dt_s']}")
+    o = cfg["orbit"]
+    if not o["a_m"] > 6_378_137.0 + 100e3:
+        raise ScenarioError(f"orbit.a_m: must be above 100 km altitude, got {o['a_m']}")
+    if not 0.0 <= o["e"] < 0.05:
+        raise ScenarioError(f"orbit.e: near-circular orbits only (0 <= e < 0.05), got {o['e']}")
+    epoch_of(cfg)
+    spacecraft_of(cfg)
+    for k in ("f107_scale", "ap_scale"):
+        if not cfg["environment"][k] > 0:
+            raise ScenarioError(f"environment.{k}: must be > 0")
+    if cfg["sensors"]["noise_scale"] < 0:
+        raise ScenarioError("sensors.noise_scale: must be >= 0")
+    c = cfg["campaign"]
+    if not 4 <= c["samples_per_orbit"] <= 360:
+        raise ScenarioError("campaign.samples_per_orbit: must lie in [4, 360]")
+    if not 0 < c["cowell_dt_s"] <= 60:
+        raise ScenarioError("campaign.cowell_dt_s: must lie in (0, 60] s")
+    for k in ("alt_km", "cog_y_m", "eta_prod", "eta_c", "r_itk", "impulse_alt_km"):
+        v = cfg["sweep"][k]
+        if not v or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+            raise ScenarioError(f"sweep.{k}: expected a non-empty list of numbers")

@@ -1,0 +1,401 @@
+"""Scenario runner: dispatch by kind, write summary.json, timeseries.csv / grid.csv, PNGs.
+
+``run_scenario(cfg, out_dir)`` runs one configuration (see :mod:`.config`) at its
+fidelity and writes into ``out_dir``:
+
+* ``summary.json``: inputs (the full configuration), software version, seed, wall time,
+  fidelity/method, machine, and the scenario's result figures;
+* ``timeseries.csv`` (S1, S3, S4): first column ``t_s``, one column per named output
+  (S4: second column ``dissociation`` 0/1, one block of rows per case);
+  ``grid.csv`` (S2, S5): one row per grid point with the swept parameters and results;
+* figures as PNG (matplotlib, Agg backend).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import platform
+import subprocess
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import epoch_of, spacecraft_of
+
+COLUMNS: dict[str, tuple[str, ...]] = {
+    "S1": ("t_s", "q_err_deg", "omega_err_dps", "alpha_deg", "beta_deg", "wheel_rpm_1",
+           "wheel_rpm_2", "wheel_rpm_3", "wheel_rpm_4", "dipole_Am2_x", "dipole_Am2_y",
+           "dipole_Am2_z", "tau_rw_Nm_x", "tau_rw_Nm_y", "tau_rw_Nm_z", "power_actuators_W",
+           "tau_dist_Nm", "tau_aero_Nm"),
+    "S3": ("t_s", "alt_mean_km", "alt_km", "rho_kgm3", "n_O_m3", "n_N2_m3", "n_O2_m3",
+           "drag_N", "a_km", "e"),
+    "S4": ("t_s", "dissociation", "a_km", "e", "e_err", "voltage_V", "mdot_ugs", "drag_N",
+           "thrust_N", "power_abep_W", "power_sa_W", "alt_mean_km"),
+    "S2": ("alt_km", "cog_y_m", "mean_disturbance_torque_Nm", "mean_actuator_power_W",
+           "pointing_rms_deg", "wheel_saturation", "max_wheel_rpm", "settling_time_s"),
+    "S5": ("alt_km", "eta_prod", "eta_c", "r_itk", "drag_N", "rho_kgm3", "power_abep_W",
+           "mdot_ugs", "voltage_nodiss_V", "voltage_diss_V", "n_thr_m3", "impulse_Ns"),
+}
+KIND_COLUMNS = {"attitude": "S1", "grid_attitude": "S2", "decay": "S3",
+                "maintenance": "S4", "requirements": "S5"}
+
+
+def software_version() -> str:
+    """Package version and, if available, the git commit of the source tree."""
+    try:
+        from importlib.metadata import version
+
+        v = version("vleo-hil")
+    except Exception:  # not installed: fall back
+        v = "unknown"
+    try:
+        root = Path(__file__).resolve().parents[2]
+        sha = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
+                             capture_output=True, text=True, timeout=5).stdout.strip()
+        if sha:
+            v += f"+g{sha}"
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return v
+
+
+def machine() -> dict[str, Any]:
+    """Host description for the summary."""
+    return {"platform": platform.platform(), "python": platform.python_version(),
+            "cpus": os.cpu_count(), "processor": platform.processor() or platform.machine()}
+
+
+class Progress:
+    """tqdm bar over simulated seconds (shows speed as sim-s per wall-s and the ETA)."""
+
+    def __init__(self, total_s: float, enabled: bool, desc: str) -> None:
+        self.bar: Any = None
+        self.done = 0.0
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=round(total_s), unit="sim-s", unit_scale=True, desc=desc,
+                            dynamic_ncols=True, smoothing=0.1)
+
+    def __call__(self, t_s: float) -> None:
+        if self.bar is not None and t_s > self.done:
+            self.bar.update(round(t_s) - round(self.done))
+            self.done = t_s
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+@contextmanager
+def _progress(total_s: float, enabled: bool, desc: str) -> Iterator[Progress]:
+    p = Progress(total_s, enabled, desc)
+    try:
+        yield p
+    finally:
+        p.close()
+
+
+def write_csv(path: Path, rows: list[dict[str, Any]], columns: tuple[str, ...]) -> None:
+    """Rows as CSV with the given leading columns, then any further keys (sorted)."""
+    extra = sorted({k for r in rows for k in r} - set(columns))
+    cols = list(columns) + extra
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for r in rows:
+            w.writerow([_fmt(r.get(c)) for c in cols])
+
+
+def _fmt(v: Any) -> Any:
+    if isinstance(v, bool):
+        return int(v)
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else "nan"
+    return "" if v is None else v
+
+
+def _initial_rv(cfg: dict[str, Any], a_m: float | None = None) -> tuple[Any, Any]:
+    from vleo_hil.gnc import orbit
+
+    from .cowell import osculating_from_mean
+
+    o = cfg["orbit"]
+    p = spacecraft_of(cfg)
+    a = o["a_m"] if a_m is None else a_m
+    ex = o["e"] * math.cos(math.radians(o["argp_deg"]))
+    ey = o["e"] * math.sin(math.radians(o["argp_deg"]))
+    i, raan, u = (math.radians(o[k]) for k in ("i_deg", "raan_deg", "arglat_deg"))
+    if o["elements"] == "mean":
+        return osculating_from_mean(a, ex, ey, i, raan, u, p.mu_m3ps2)
+    el = orbit.OrbitalElements(a_m=a, e=o["e"], i_rad=i, raan_rad=raan,
+                               argp_rad=math.radians(o["argp_deg"]),
+                               nu_rad=(u - math.radians(o["argp_deg"])) % (2 * math.pi),
+                               arglat_rad=u)
+    return orbit.state_from_elements(el, p.mu_m3ps2)
+
+
+def _mean_state(cfg: dict[str, Any]) -> Any:
+    """Initial mean elements of the averaged propagation."""
+    from .cowell import mean_elements
+    from .orbit_avg import MeanState
+
+    o = cfg["orbit"]
+    p = spacecraft_of(cfg)
+    i, raan, u = (math.radians(o[k]) for k in ("i_deg", "raan_deg", "arglat_deg"))
+    if o["elements"] == "mean":
+        w = math.radians(o["argp_deg"])
+        return MeanState(0.0, o["a_m"], o["e"] * math.cos(w), o["e"] * math.sin(w), i, raan,
+                         u)
+    r, v = _initial_rv(cfg)
+    a, e, w, _nu = mean_elements(r, v, p.mu_m3ps2)
+    return MeanState(0.0, a, e * math.cos(w), e * math.sin(w), i, raan, u)
+
+
+def _law(cfg: dict[str, Any]) -> Any:
+    from fsw.control.orbit_law import OrbitLawParams
+
+    c = cfg["control"]
+    p = spacecraft_of(cfg)
+    return OrbitLawParams(k_a=c["k_a"], k_e=c["k_e"], k_i=c["k_i"],
+                          phi0_V=p.voltage_nominal_V, phi_min_V=p.voltage_min_V,
+                          phi_max_V=p.voltage_max_V, antiwindup=c["antiwindup"])
+
+
+# ---------------------------------------------------------------------------- kinds
+def run_orbit_case(cfg: dict[str, Any], thruster_on: bool, law_on: bool,
+                   progress: Callable[[float], None] | None = None) -> dict[str, Any]:
+    """Orbit-only campaign run (attitude ideal in VNB) by ``campaign.method``."""
+    from sim_server.aero import AeroTable
+
+    from .cowell import propagate_cowell
+    from .orbit_avg import OrbitSampler, propagate_averaged
+
+    p = spacecraft_of(cfg)
+    epoch = epoch_of(cfg)
+    env = cfg["environment"]
+    c = cfg["campaign"]
+    dur = cfg["scenario"]["duration_s"]
+    aero = AeroTable.load()
+    a_target = cfg["orbit"]["a_m"] + cfg["control"]["delta_a_target_m"]
+    e_target = cfg["control"]["e_target"]
+    law = _law(cfg) if law_on else None
+    if c["method"] == "averaged":
+        sampler = OrbitSampler(epoch, env["f107_scale"], env["ap_scale"], env["sun_model"],
+                               env["corotating"])
+        sampler.check(dur)
+        res = propagate_averaged(_mean_state(cfg), dur, p, sampler, aero, law, a_target,
+                                 e_target, thruster_on, c["samples_per_orbit"],
+                                 c["stop_alt_km"], c["max_da_per_step_m"], progress,
+                                 J2=p.J2)
+        return {"rows": res.rows, "reason": res.stopped_reason, "a_target_m": a_target}
+    r0, v0 = _initial_rv(cfg)
+    rows = propagate_cowell(r0, v0, epoch, dur, p, aero, law, a_target, e_target,
+                            thruster_on, c["cowell_dt_s"], cfg["scenario"]["output_dt_s"],
+                            env["gravity_kind"], env["gravity_degree"], env["f107_scale"],
+                            env["ap_scale"], env["corotating"], env["sun_model"],
+                            c["stop_alt_km"], progress)
+    return {"rows": rows, "reason": "duration", "a_target_m": a_target}
+
+
+def _s3(cfg: dict[str, Any], prog: Progress) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    out = run_orbit_case(cfg, thruster_on=False, law_on=False, progress=prog)
+    rows = out["rows"]
+    if cfg["campaign"]["method"] == "cowell":
+        from .orbit_avg import R_EQ_m
+
+        for r in rows:
+            r.setdefault("alt_mean_km", r["a_km"] - R_EQ_m * 1e-3 + 7.0)
+    alt = np.array([r["alt_mean_km"] for r in rows])
+    t = np.array([r["t_s"] for r in rows])
+    below = np.nonzero(alt < cfg["campaign"]["stop_alt_km"])[0]
+    res = {
+        "days_to_150km": float(t[below[0]] / 86400.0) if below.size else None,
+        "alt_mean_end_km": float(alt[-1]),
+        "alt_mean_start_km": float(alt[0]),
+        "days_simulated": float(t[-1] / 86400.0),
+        "stopped": out["reason"],
+    }
+    return rows, res
+
+
+def _offset(prog: Callable[[float], None], base_s: float) -> Callable[[float], None]:
+    """Progress callback of a sub-run that starts ``base_s`` into the bar."""
+
+    def f(t_s: float) -> None:
+        prog(base_s + t_s)
+
+    return f
+
+
+def _s4(cfg: dict[str, Any], prog: Progress) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    from .orbit_avg import result_summary_s4
+
+    rows: list[dict[str, Any]] = []
+    res: dict[str, Any] = {}
+    cases = cfg["scenario"]["dissociation_cases"]
+    for j, diss in enumerate(cases):
+        sub = {k: dict(v) for k, v in cfg.items()}
+        sub["spacecraft"]["dissociation"] = bool(diss)
+        base = j * cfg["scenario"]["duration_s"]
+        out = run_orbit_case(sub, thruster_on=cfg["control"]["thruster_enable"], law_on=True,
+                             progress=_offset(prog, base))
+        for r in out["rows"]:
+            r["dissociation"] = int(bool(diss))
+        rows.extend(out["rows"])
+        res["dissociation" if diss else "no_dissociation"] = result_summary_s4(
+            out["rows"], out["a_target_m"])
+    res["a_target_km"] = (cfg["orbit"]["a_m"] + cfg["control"]["delta_a_target_m"]) * 1e-3
+    return rows, res
+
+
+def _attitude_settings(cfg: dict[str, Any], thruster: bool, a_target_m: float | None) -> Any:
+    from .attitude_sim import AttitudeRunSettings
+
+    s, se, c = cfg["scenario"], cfg["sensors"], cfg["control"]
+    return AttitudeRunSettings(duration_s=s["duration_s"], output_dt_s=s["output_dt_s"],
+                               seed=s["seed"], noise_scale=se["noise_scale"],
+                               truth_dt_s=se["truth_dt_s"], preset=c["attitude_preset"],
+                               nav_kind=se["nav_kind"], thruster_on=thruster,
+                               a_target_m=a_target_m, e_target=c["e_target"],
+                               law=_law(cfg) if thruster else None,
+                               unloading=c["unloading"])
+
+
+def _env_settings(cfg: dict[str, Any]) -> dict[str, Any]:
+    e = cfg["environment"]
+    return {"gravity_kind": e["gravity_kind"], "gravity_degree": e["gravity_degree"],
+            "gravity_order": e["gravity_degree"], "sun_model": e["sun_model"],
+            "corotating": e["corotating"]}
+
+
+def attitude_case(cfg: dict[str, Any], progress: Callable[[float], None] | None = None,
+                  a_m: float | None = None, thruster: bool = False
+                  ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """One closed-loop attitude run (S1, or one S2 grid point)."""
+    from .attitude_sim import attitude_figures, initial_state, run_attitude
+
+    p = spacecraft_of(cfg)
+    r, v = _initial_rv(cfg, a_m)
+    x0 = initial_state(r, v, cfg["orbit"]["attitude0"])
+    from .cowell import mean_elements
+
+    a_target = mean_elements(r, v, p.mu_m3ps2)[0] if thruster else None
+    e = cfg["environment"]
+    rows = run_attitude(x0, epoch_of(cfg), p, _attitude_settings(cfg, thruster, a_target),
+                        _env_settings(cfg), (e["f107_scale"], e["ap_scale"]), progress)
+    return rows, attitude_figures(rows, cfg["scenario"]["settle_threshold_deg"],
+                                  p.wheel_speed_max_rpm)
+
+
+def s2_point(cfg: dict[str, Any], alt_km: float, cog_y_m: float,
+             progress: Callable[[float], None] | None = None) -> dict[str, Any]:
+    """One S2 grid point: CoG offset along y_B, thruster on under (57) holding the mean a."""
+    sub = {k: dict(v) for k, v in cfg.items()}
+    sub["spacecraft"]["dr_cog_B_m"] = [0.0, float(cog_y_m), 0.0]
+    sub["orbit"]["attitude0"] = "vnb"
+    _, fig = attitude_case(sub, progress, a_m=6_371_000.0 + alt_km * 1e3, thruster=True)
+    return {"alt_km": float(alt_km), "cog_y_m": float(cog_y_m), **fig}
+
+
+def _s2(cfg: dict[str, Any], prog: Progress) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    rows = []
+    k = 0
+    for alt in cfg["sweep"]["alt_km"]:
+        for y in cfg["sweep"]["cog_y_m"]:
+            base = k * cfg["scenario"]["duration_s"]
+            rows.append(s2_point(cfg, alt, y, _offset(prog, base)))
+            k += 1
+    return rows, {"n_points": len(rows),
+                  "n_saturated": int(sum(bool(r["wheel_saturation"]) for r in rows))}
+
+
+def _s5(cfg: dict[str, Any], prog: Progress) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    from sim_server.aero import AeroTable
+
+    from .requirements import grid_rows, requirements_at_altitude
+
+    p = spacecraft_of(cfg)
+    aero = AeroTable.load()
+    alts = sorted(set(float(a) for a in cfg["sweep"]["alt_km"])
+                  | set(float(a) for a in cfg["sweep"]["impulse_alt_km"]))
+    results = []
+    for j, alt in enumerate(alts):
+        results.append(requirements_at_altitude(cfg, alt, p, epoch_of(cfg), aero))
+        prog((j + 1) * cfg["scenario"]["duration_s"] / len(alts))
+    imp = {f"{r['alt_km']:g}km": r["impulse_Ns"] for r in results
+           if r["alt_km"] in [float(a) for a in cfg["sweep"]["impulse_alt_km"]]}
+    return grid_rows(results, cfg), {"total_impulse_Ns": imp,
+                                     "impulse_years": cfg["sweep"]["impulse_years"]}
+
+
+def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
+                 ) -> dict[str, Any]:
+    """Run ``cfg`` and write the outputs into ``out_dir``; returns the summary dict."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    s = cfg["scenario"]
+    kind = s["kind"]
+    sid = s["id"] or KIND_COLUMNS[kind]
+    t0 = time.perf_counter()
+    started = datetime.now(UTC).isoformat()
+    if s["fidelity"] == "hil":
+        from .hil import run_hil_scenario
+
+        summary = run_hil_scenario(cfg, out)
+        summary["wall_time_s"] = time.perf_counter() - t0
+        _write_summary(out, cfg, summary, started)
+        return summary
+    total = s["duration_s"]
+    if kind == "maintenance":
+        total *= len(s["dissociation_cases"])
+    if kind == "grid_attitude":
+        total *= len(cfg["sweep"]["alt_km"]) * len(cfg["sweep"]["cog_y_m"])
+    runners: dict[str, Callable[[dict[str, Any], Progress],
+                                tuple[list[dict[str, Any]], dict[str, Any]]]] = {
+        "attitude": lambda c, pr: attitude_case(c, pr), "grid_attitude": _s2, "decay": _s3,
+        "maintenance": _s4, "requirements": _s5}
+    if kind in ("decay", "maintenance") and cfg["campaign"]["attitude"] == "simulated":
+        raise NotImplementedError(
+            "campaign.attitude: 'simulated' is available for S1/S2 (kinds attitude, "
+            "grid_attitude); S3/S4 run with the attitude held ideal in VNB")
+    with _progress(total, progress, sid) as prog:
+        rows, results = runners[kind](cfg, prog)
+    wall = time.perf_counter() - t0
+    cols = COLUMNS[KIND_COLUMNS[kind]]
+    name = "grid.csv" if kind in ("grid_attitude", "requirements") else "timeseries.csv"
+    write_csv(out / name, rows, cols)
+    from .figures import make_figures
+
+    figs = make_figures(kind, rows, results, out)
+    summary = {"results": results, "wall_time_s": wall, "rows": len(rows), "figures": figs,
+               "outputs": [name]}
+    _write_summary(out, cfg, summary, started)
+    return summary
+
+
+def _write_summary(out: Path, cfg: dict[str, Any], summary: dict[str, Any], started: str
+                   ) -> None:
+    s = cfg["scenario"]
+    doc = {
+        "scenario": s["id"], "kind": s["kind"], "fidelity": s["fidelity"],
+        "campaign": cfg["campaign"], "seed": s["seed"], "software_version": software_version(),
+        "started_utc": started, "machine": machine(), "inputs": cfg, **summary,
+    }
+    (out / "summary.json").write_text(json.dumps(doc, indent=2, default=_json_default) + "\n")
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
