@@ -8,14 +8,18 @@ import os
 import socket
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 import can
 import pytest
+import zenoh
 
 from drivers.csp.busload import bus_load
 from vleo_hil.harness import default_harness_path, load_harness
-from vleo_hil.zenoh_session import free_tcp_port, loopback_endpoint
+from vleo_hil.messages import decode
+from vleo_hil.zenoh_session import ZenohSettings, free_tcp_port, loopback_endpoint, make_config
 
 ENV = dict(os.environ, PYTHONUNBUFFERED="1")
 
@@ -30,12 +34,14 @@ def summary_of(out: str) -> dict:
 
 
 def run_pair(tmp: Path, duration: float, *sim_extra: str, harness: Path | None = None,
-             timeout: float = 240) -> tuple[dict, dict]:
-    """`vleo-hil sim` (Zenoh router) + `vleo-hil fsw`, lockstep, fast fidelity."""
-    ep = loopback_endpoint(free_tcp_port())
+             timeout: float = 240, router: str | None = None) -> tuple[dict, dict]:
+    """`vleo-hil sim` (Zenoh router, unless ``router`` is given) + `vleo-hil fsw`,
+    lockstep, fast fidelity."""
+    ep = router or loopback_endpoint(free_tcp_port())
     h = ("--harness", str(harness)) if harness is not None else ()
     sim = subprocess.Popen(
-        vleo("sim", "--zenoh-listen", ep, "--lockstep", "--duration", str(duration),
+        vleo("sim", "--zenoh-connect" if router else "--zenoh-listen", ep, "--lockstep",
+             "--duration", str(duration),
              "--fidelity", "fast", *h, *sim_extra),
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp, env=ENV)
     fsw = subprocess.Popen(
@@ -112,6 +118,34 @@ def test_zenoh_carried_serial_links_run_unchanged(tmp_path: Path) -> None:
     for bus in ("uart1", "uart2", "uart3"):
         assert f["frames_rx"][bus] == s["frames_tx"][bus]
         assert s["frames_rx"][bus] == f["frames_tx"][bus]
+
+
+@pytest.mark.timeout(400)
+def test_monitoring_topics_carry_every_sample_and_truth_stays_apart(tmp_path: Path) -> None:
+    """A monitor on the run's router sees each emulator's samples on vleo/sim/dev/<device>
+    (one per frame served) and the truth on vleo/sim/truth/..., nothing else under vleo/sim
+    but the status."""
+    ep = loopback_endpoint(free_tcp_port())
+    seen: dict[str, list[bytes]] = {}
+    lock = threading.Lock()
+
+    def on(sample: zenoh.Sample) -> None:
+        with lock:
+            seen.setdefault(str(sample.key_expr), []).append(bytes(sample.payload))
+
+    with zenoh.open(make_config(ZenohSettings().with_endpoint(ep, listen=True))) as session:
+        sub = session.declare_subscriber("vleo/sim/**", on)
+        s, f = run_pair(tmp_path, 3.0, router=ep)
+        time.sleep(0.5)
+        sub.undeclare()
+    assert_every_device_answered(s, f)
+    for dev, n in s["served"].items():
+        msgs = [decode(p) for p in seen.get(f"vleo/sim/dev/{dev}", [])]
+        samples = [m for m in msgs if not type(m).__name__.endswith("Command")]
+        assert len(samples) == n, dev
+        assert all(m.t_ns % 100_000_000 == 0 for m in samples)
+    assert len(seen["vleo/sim/truth/state"]) == 31
+    assert {k.split("/")[2] for k in seen} == {"dev", "truth", "status"}
 
 
 def _have_vcan0() -> bool:
