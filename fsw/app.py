@@ -13,46 +13,53 @@ The executive calls rate groups in a fixed order at fixed rates:
   wheel commands;
 * ``telemetry`` (1 Hz): HEARTBEAT, attitude, orbit and status to the ground.
 
-The GNC step here is the spine's placeholder (star-tracker attitude, gyro
-rate, GPS orbit, PD law (42) with the tuned preset, pyramid allocation (44));
-the navigation filter and mode logic of issue 6 replace it without changing
-the wiring.
+The GNC rate group calls the pure :func:`fsw.gnc.gnc_step` (navigation filter,
+modes, watchdogs, control laws; see docs/fsw.md) with the latest samples and the
+ground commands received since the last cycle, and sends its wheel, dipole and
+PPU commands. The executive is :class:`fsw.executive.Executive`.
 """
 
 from __future__ import annotations
 
-import math
+import dataclasses
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
-from fsw.comms.link import LinkConfig, SpacecraftLink
-from fsw.control.actuators import allocate_wheels
-from fsw.control.attitude import TUNED, attitude_torque
+from fsw.comms.link import GroundCommand, LinkConfig, SpacecraftLink
 from fsw.device_io import DeviceIO, SensorSnapshot
+from fsw.executive import Executive, RateGroup
+from fsw.gnc import GncConfig, GncInputs, GncState, GncTelemetry, gnc_step
 from vleo_hil.clock import (
     NS_PER_S,
     Clock,
     LockstepClock,
     RealTimeClock,
     StopRequested,
-    WallTimer,
 )
-from vleo_hil.gnc import frames, orbit, quat
+from vleo_hil.gnc import frames
 from vleo_hil.harness import Harness
 from vleo_hil.lockstep import FollowerTransport, make_follower_clock
 from vleo_hil.messages import (
     AttitudeEstimate,
     FswStatus,
+    MagnetorquerCommand,
     Mode,
     OrbitEstimate,
+    PpuCommand,
+    TelemetryPoint,
 )
 from vleo_hil.zenoh_session import ZenohSettings, shared_session
 
-WHEEL_INERTIA_kgm2 = 3e-5
-RPM_TO_RADPS = 2.0 * math.pi / 60.0
+
+def gnc_inputs(sensors: SensorSnapshot,
+               device_ok: tuple[tuple[str, bool], ...] = ()) -> GncInputs:
+    """The GNC step's inputs from the drivers' latest samples (sensor frames)."""
+    return GncInputs(
+        gyro=sensors.gyro, star=tuple(sensors.star[i] for i in sorted(sensors.star)),
+        sun=tuple(sensors.sun[i] for i in sorted(sensors.sun)), mag=sensors.mag,
+        gps=sensors.gps, wheels=tuple(sensors.wheels[i] for i in sorted(sensors.wheels)),
+        magnetorquer=sensors.magnetorquer, ppu=sensors.ppu, device_ok=device_ok)
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,6 +80,7 @@ class FswOptions:
     key_file: Path | None = None
     record: Path | None = None
     tick_timeout_s: float = 30.0
+    verbose: bool = False
 
 
 @dataclass
@@ -92,47 +100,6 @@ class FswSummary:
     link: dict[str, int] = field(default_factory=dict)
 
 
-def placeholder_gnc(
-    inputs: SensorSnapshot, time_scales: frames.TimeScales, t_ns: int,
-) -> tuple[np.ndarray | None, AttitudeEstimate | None, OrbitEstimate | None]:
-    """Spine GNC step (pure): wheel torques [N m] from the latest samples.
-
-    Returns (hdot per wheel or None when the inputs are incomplete, the attitude
-    estimate, the orbit estimate).
-    """
-    stars = [s for s in inputs.star.values() if s.valid]
-    if inputs.gyro is None or not stars or inputs.gps is None or not inputs.gps.valid:
-        return None, None, None
-    star = max(stars, key=lambda s: s.t_ns)
-    C = time_scales.C_ECI2ECEF(inputs.gps.t_ns)
-    r_ecef = np.asarray(inputs.gps.r_ECEF_m)
-    r = frames.r_ECEF_to_ECI(r_ecef, C)
-    v = frames.v_ECEF_to_ECI(r_ecef, np.asarray(inputs.gps.v_ECEF_mps), C)
-    # Propagate the GPS fix to now with constant velocity (placeholder).
-    dt = (t_ns - inputs.gps.t_ns) / NS_PER_S
-    r = r + v * dt
-    q_ECI2B = quat.normalize(np.asarray(star.q_ECI2S))
-    w_BN = np.asarray(inputs.gyro.omega_B_radps)
-    q_err, w_BV = orbit.attitude_error(q_ECI2B, w_BN, r, v)
-    h = np.zeros(4)
-    for i, s in inputs.wheels.items():
-        h[i - 1] = WHEEL_INERTIA_kgm2 * s.speed_rpm * RPM_TO_RADPS
-    tau = attitude_torque(q_err, w_BV, w_BN, h, TUNED)
-    alloc = allocate_wheels(tau, h_RW_Nms=h)
-    el = orbit.elements_from_state(r, v)
-
-    def t3(a: np.ndarray) -> tuple[float, float, float]:
-        return (float(a[0]), float(a[1]), float(a[2]))
-
-    def t4(a: np.ndarray) -> tuple[float, float, float, float]:
-        return (float(a[0]), float(a[1]), float(a[2]), float(a[3]))
-
-    att = AttitudeEstimate(t_ns=t_ns, q_ECI2B=t4(q_ECI2B), omega_BN_B_radps=t3(w_BN),
-                           q_VNB2B=t4(quat.normalize(q_err)))
-    orb = OrbitEstimate(t_ns=t_ns, r_ECI_m=t3(r), v_ECI_mps=t3(v), a_m=el.a_m, e=el.e)
-    return alloc.hdot_Nm, att, orb
-
-
 class FlightSoftware:
     """The FSW's state between cycles (see module docstring)."""
 
@@ -145,9 +112,13 @@ class FlightSoftware:
         self.session = shared_session(settings)
         self.io = DeviceIO(harness, settings, options.record)
         self.time_scales = frames.TimeScales(harness.epoch_utc)
-        self.mode = Mode.SAFE
+        self.mode = Mode.BOOT
         self.cycles = 0
-        self.cycle_ns: list[int] = []
+        self.gnc_config = GncConfig.from_harness(harness)
+        self.gnc_state = GncState()
+        self.last_gnc: GncTelemetry | None = None
+        self.events: list[tuple[int, str]] = []
+        self._pending: list[GroundCommand] = []
         self._transport: FollowerTransport | None = None
         self.clock: Clock
         if options.lockstep:
@@ -167,10 +138,19 @@ class FlightSoftware:
         self._tick_ns = round(NS_PER_S / harness.fsw_rate_Hz)
         self._last_attitude: AttitudeEstimate | None = None
         self._last_orbit: OrbitEstimate | None = None
+        self.executive = Executive(self._tick_ns, [
+            RateGroup("io", self._tick_ns, self.io_group),
+            RateGroup("gnc", self._ctrl_period_ns, self.gnc_group),
+            RateGroup("telemetry", NS_PER_S, self.telemetry_group),
+        ])
 
     def _rx_barrier(self, counts: dict[str, int]) -> None:
         now = self.clock.now_ns() if self.cycles else 0
         self.io.wait_rx(counts, now, self.options.tick_timeout_s)
+
+    @property
+    def cycle_ns(self) -> list[int]:
+        return self.executive.cycle_ns
 
     # ------------------------------------------------------------------ rate groups
     def io_group(self, t_ns: int) -> None:
@@ -178,14 +158,36 @@ class FlightSoftware:
         self.io.poll_due(t_ns)
 
     def gnc_group(self, t_ns: int) -> None:
-        hdot, att, orb = placeholder_gnc(self.io.sensors, self.time_scales, t_ns)
-        self._last_attitude, self._last_orbit = att, orb
-        if hdot is None:
-            self.mode = Mode.SAFE
-            hdot = np.zeros(4)
-        else:
-            self.mode = Mode.NOMINAL
-        self.io.command_wheel_torques(t_ns, [float(x) for x in hdot])
+        """One pure GNC step on the latest samples; commands to every actuator."""
+        if self.link is not None:
+            self._pending.extend(self.link.poll_commands())
+        ground, self._pending = self._pending, []
+        health = self.io.health(t_ns, self._tick_ns)
+        self.gnc_state, cmd, tm = gnc_step(self.gnc_state, gnc_inputs(self.io.sensors, health),
+                                           t_ns, self.gnc_config, ground)
+        self.last_gnc = tm
+        self.mode = tm.mode
+        self.events.extend((t_ns, e) for e in tm.events)
+        for e in tm.events:
+            print(f"fsw: t = {t_ns / NS_PER_S:.1f} s: {e}", flush=True)
+        if self.options.verbose and t_ns % (20 * NS_PER_S) == 0:
+            print(f"fsw: t = {t_ns / NS_PER_S:.0f} s {tm.mode.name} err "
+                  f"{tm.pointing_err_deg:.3f} deg src {tm.attitude_source} used {tm.used} "
+                  f"nis {tuple(round(v, 1) for v in tm.nis)} h {tm.h_RW_Nms}", flush=True)
+        self.io.command_wheel_torques(t_ns, list(cmd.hdot_Nm))
+        self.io.command_dipole(t_ns, list(cmd.dipole_B_Am2))
+        self.io.command_ppu(t_ns, cmd.ppu_voltage_V, cmd.ppu_enable)
+        if self.link is not None:
+            for c, res in zip(ground, tm.command_results, strict=True):
+                self.link.ack(c, res)
+        if tm.nav_valid:
+            x = tm.x
+            self._last_attitude = AttitudeEstimate(
+                t_ns=t_ns, q_ECI2B=(x[6], x[7], x[8], x[9]),
+                omega_BN_B_radps=(x[10], x[11], x[12]), q_VNB2B=tm.q_VNB2B)
+            self._last_orbit = OrbitEstimate(t_ns=t_ns, r_ECI_m=(x[0], x[1], x[2]),
+                                             v_ECI_mps=(x[3], x[4], x[5]), a_m=tm.a_osc_m,
+                                             e=tm.e_osc)
 
     def telemetry_group(self, t_ns: int) -> None:
         if self.link is None:
@@ -201,18 +203,29 @@ class FlightSoftware:
             cycle_time_ns=int(p[1] * 1e3), overruns=self.overruns,
             device_ok=self.io.health(t_ns, self._tick_ns),
             rejected_frames=self.io.rejects.total))
-        for cmd in self.link.poll_commands():
-            self.link.ack(cmd, 0)
+        tm = self.last_gnc
+        if tm is None:
+            return
+        self.link.publish(MagnetorquerCommand(t_ns=tm.t_ns, dipole_B_Am2=tm.dipole_B_Am2))
+        self.link.publish(PpuCommand(t_ns=tm.t_ns, voltage_setpoint_V=tm.voltage_V,
+                                     enable=tm.thruster_enabled))
+        for w in sorted(self.io.sensors.wheels.values(), key=lambda s: s.wheel_id):
+            if 1 <= w.wheel_id <= 4:  # downlink channels rw0..rw3
+                self.link.publish(dataclasses.replace(w, wheel_id=w.wheel_id - 1))
+        seq = self.cycles
+        points = [("orbit.a_target_km", tm.a_target_m / 1e3), ("orbit.e_target", tm.e_target)]
+        if tm.nav_valid:
+            points.append(("orbit.a_err_km", (tm.a_mean_m - tm.a_target_m) / 1e3))
+        for ch, val in points:
+            self.link.publish(TelemetryPoint(t_ns=tm.t_ns, channel=ch, value=float(val),
+                                             seq=seq))
 
     @property
     def overruns(self) -> int:
         return self.clock.stats.overruns if isinstance(self.clock, RealTimeClock) else 0
 
     def cycle_percentiles(self) -> tuple[float, float]:
-        if not self.cycle_ns:
-            return 0.0, 0.0
-        a = np.asarray(self.cycle_ns[-10000:], dtype=float) / 1e3
-        return float(np.percentile(a, 50)), float(np.percentile(a, 99))
+        return Executive.percentiles_us(self.executive.cycle_ns)
 
     # ------------------------------------------------------------------ executive
     def run(self) -> FswSummary:
@@ -220,7 +233,6 @@ class FlightSoftware:
         end_ns = None if self.options.duration_s is None else round(
             self.options.duration_s * NS_PER_S)
         t_ns = 0
-        tele_period_ns = NS_PER_S
         while not stop.is_set():
             try:
                 if not self.clock.sleep_until(t_ns):
@@ -230,16 +242,9 @@ class FlightSoftware:
             except StopRequested:
                 break
             t_ns = self.clock.now_ns() if isinstance(self.clock, LockstepClock) else t_ns
-            timer = WallTimer()
-            self.io_group(t_ns)
-            if t_ns % self._ctrl_period_ns == 0:
-                self.gnc_group(t_ns)
-            if t_ns % tele_period_ns == 0:
-                self.telemetry_group(t_ns)
+            self.executive.cycle(t_ns)
             self.io.flush()  # real time: the cycle's frames leave now
             self.cycles += 1
-            if len(self.cycle_ns) < 1_000_000:
-                self.cycle_ns.append(timer.elapsed_ns())
             if end_ns is not None and t_ns >= end_ns:
                 break
             t_ns += self._tick_ns
@@ -265,4 +270,4 @@ class FlightSoftware:
             self._transport.close()
 
 
-__all__ = ["FlightSoftware", "FswOptions", "FswSummary", "placeholder_gnc"]
+__all__ = ["FlightSoftware", "FswOptions", "FswSummary", "gnc_inputs"]

@@ -64,9 +64,10 @@ def test_up_lockstep_600_s_finishes_with_a_summary(tmp_path: Path) -> None:
     # the ground heard the spacecraft at 1 Hz
     assert s["ground"]["heartbeats"] >= 550
     assert s["ground"]["attitude_messages"] >= 550
-    # the closed loop did close: NOMINAL mode with wheel commands every control cycle
+    # the closed loop did close: NOMINAL mode (VNB acquired, fsw/modes.py) with, every
+    # control cycle, 4 wheel commands, one dipole and one PPU command (fsw/gnc.py)
     assert s["fsw"]["mode"] == "NOMINAL"
-    assert s["fsw"]["commands_sent"] == 4 * 600
+    assert s["fsw"]["commands_sent"] == 6 * 600
 
 
 @pytest.mark.timeout(600)
@@ -80,11 +81,13 @@ def test_lockstep_runs_are_deterministic(tmp_path: Path) -> None:
     assert pa.returncode == 0 and pb.returncode == 0, pa.stdout[-2000:] + pb.stdout[-2000:]
     ca = (a / "fsw_commands.jsonl").read_text()
     cb = (b / "fsw_commands.jsonl").read_text()
-    assert len(ca.splitlines()) == 4 * 60
+    lines = [json.loads(line) for line in ca.splitlines()]
+    assert sum(1 for c in lines if c["type"] == "WheelCommand") == 4 * 60
+    assert len(lines) == 6 * 60
     assert ca == cb
     assert sa["fsw"]["command_digest"] == sb["fsw"]["command_digest"]
     # and the commands are not trivially zero: the controller acted
-    torques = [abs(json.loads(line)["torque_Nm"]) for line in ca.splitlines()]
+    torques = [abs(c["torque_Nm"]) for c in lines if c["type"] == "WheelCommand"]
     assert max(torques) > 1e-6
 
 

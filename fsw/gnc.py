@@ -1,0 +1,686 @@
+"""The flight software's GNC cycle as one pure step (no I/O, no clock, no globals):
+
+    state, commands, telemetry = gnc_step(state, inputs, t_ns, config, ground)
+
+``inputs`` hold the latest samples of every device as plain :mod:`vleo_hil.messages`
+messages (a sample is used once: only if its ``t_ns`` is newer than the last one used).
+Order inside a cycle:
+
+1. device watchdogs: a device whose last sample is older than its timeout is failed
+   (it recovers when it speaks again);
+2. ground commands (SET_MODE, THRUSTER_ENABLE, SET_VOLTAGE, SET_ORBIT_TARGET, PING);
+3. navigation (fsw.nav.nav_step, MEKF by default): gyro, star trackers (sample times
+   brought to ``t_ns`` with the gyro rate), the sun-sensor fallback (TRIAD from Sun +
+   magnetometer against fsw.refmodels when no tracker is valid), GPS (propagated from its
+   fix time to ``t_ns``); the torque of the previous cycle is the prediction input;
+4. mode logic (fsw.modes);
+5. control: SAFE/BOOT rate damping (wheels + ω × B dipole, B-dot without a gyro);
+   ACQUIRE/NOMINAL PD law (42) on the VNB error, allocation (44)-(46) over the healthy
+   wheels, unloading dipole (47)-(49); NOMINAL with the thruster enabled: (57) on the
+   mean elements (integral held when GPS is stale).
+
+See docs/fsw.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fsw import modes, refmodels
+from fsw.control.actuators import (
+    H_MAX_WHEEL_Nms,
+    allocate_wheels,
+    bdot_dipole,
+    gyro_damping_dipole,
+    rate_damping_torque,
+    unloading_dipole,
+)
+from fsw.control.attitude import C_RW, TUNED, AttitudeGains, attitude_torque
+from fsw.control.orbit_law import OrbitLawParams, OrbitLawState, voltage_step
+from fsw.nav import NavInputs, NavParams, NavState, derived_outputs, init_state, nav_step
+from fsw.nav import models as nm
+from vleo_hil.gnc import frames, quat
+from vleo_hil.gnc.orbit import cross3, norm3
+from vleo_hil.messages import (
+    GpsSample,
+    GyroSample,
+    MagnetometerSample,
+    MagnetorquerStatus,
+    Mode,
+    PpuTelemetry,
+    StarTrackerSample,
+    SunSensorSample,
+    WheelSample,
+)
+
+FloatArray = NDArray[np.float64]
+Quat = tuple[float, float, float, float]
+Vec3 = tuple[float, float, float]
+IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
+NS = 1_000_000_000
+RPM_TO_RADPS = 2.0 * math.pi / 60.0
+DEG = math.pi / 180.0
+#: MAV_RESULT codes returned per ground command.
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED = 0, 1, 2, 3
+
+
+class GroundRequest(Protocol):
+    """A verified ground command (fsw.comms.link.GroundCommand satisfies this)."""
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def args(self) -> Mapping[str, float]: ...
+
+
+@dataclass(frozen=True, slots=True)
+class Telecommand:
+    """A plain ground command for in-process callers (name and args as in
+    ground/teledict.py, e.g. ``Telecommand("SET_MODE", {"mode": 3})``)."""
+
+    name: str
+    args: Mapping[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
+class GncConfig:
+    """Everything fixed for a run.
+
+    :param star_ids: tracker ids in the order of ``nav.q_B2S_st`` (the mountings).
+    :param sun_q_B2S: (sensor id, mounting) of every sun sensor.
+    :param timeouts_ns: watchdog timeout per device key (``gyro``, ``star<i>``,
+        ``sun<i>``, ``mag``, ``gps``, ``wheel<i>``, ``mtq``, ``ppu``); devices not listed
+        are not watched.
+    """
+
+    epoch_utc: datetime
+    dt_s: float = 1.0
+    nav: NavParams = field(default_factory=NavParams)
+    filter_kind: str = "mekf"
+    gains: AttitudeGains = TUNED
+    star_ids: tuple[int, ...] = (1, 2)
+    sun_q_B2S: tuple[tuple[int, Quat], ...] = ()
+    mag_q_B2S: Quat = IDENTITY
+    wheel_ids: tuple[int, ...] = (1, 2, 3, 4)
+    wheel_inertia_kgm2: float = 3e-5
+    timeouts_ns: tuple[tuple[str, int], ...] = ()
+    orbit_law: OrbitLawParams = field(default_factory=OrbitLawParams)
+    a_target_m: float = 6_611_000.0
+    e_target: float = 0.0
+    thruster_enabled: bool = False
+    limits: modes.ModeLimits = field(default_factory=modes.ModeLimits)
+    #: estimator health limits: attitude σ (norm of 3 axes) [rad], position σ [m].
+    max_sigma_att_rad: float = 2.0 * DEG
+    max_sigma_pos_m: float = 2000.0
+    #: cycles in a row with every star/GPS update rejected before the filter is reset.
+    max_rejected_cycles: int = 30
+    #: GPS older than this holds the integral of (57) [s].
+    gps_stale_s: float = 5.0
+    #: the TRIAD sun-sensor quaternion measurement noise (Sun σ and field-model error) [rad].
+    sigma_triad_rad: float = 1.0 * DEG
+    #: initial 1σ error of a filter start from a star tracker / TRIAD attitude.
+    sigma0_star: tuple[float, ...] = (10.0,) * 3 + (0.1,) * 3 + (1e-3,) * 3 + (3e-3,) * 3 + (
+        2e-3,) * 3
+    sigma0_triad_att_rad: float = 3.0 * DEG
+    safe_rate_gain_Nms: float = 0.02
+    #: integral gain on q_vec of the VNB error [N m/s] (added to (42) below
+    #: ``integral_below_deg``; stable for k_i < k_d k_p/(2I) = 2.4e-4) and its torque clamp.
+    ki_Nms: float = 3e-5
+    integral_below_deg: float = 5.0
+    integral_max_Nm: float = 1e-4
+    bdot_gain_Am2sT: float = 2e5
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.dt_s) and self.dt_s > 0):
+            raise ValueError(f"GncConfig.dt_s: must be positive, got {self.dt_s!r}")
+        if self.filter_kind not in ("ekf", "mekf"):
+            raise ValueError(f"GncConfig.filter_kind: 'ekf' or 'mekf', got "
+                             f"{self.filter_kind!r}")
+        if len(self.star_ids) != len(self.nav.q_B2S_st):
+            raise ValueError(f"GncConfig.star_ids: {len(self.star_ids)} ids for "
+                             f"{len(self.nav.q_B2S_st)} mountings in nav.q_B2S_st")
+        if len(self.wheel_ids) != C_RW.shape[1]:
+            raise ValueError(f"GncConfig.wheel_ids: expected {C_RW.shape[1]} wheels")
+        if self.a_target_m <= 6378e3 or not (0.0 <= self.e_target < 0.1):
+            raise ValueError("GncConfig: a_target_m above the Earth and 0 <= e_target < 0.1")
+        if len(self.sigma0_star) != 15:
+            raise ValueError("GncConfig.sigma0_star: 15 values")
+
+    @classmethod
+    def from_harness(cls, harness: object, **overrides: object) -> GncConfig:
+        """Mountings, rates and watchdog timeouts from a :class:`vleo_hil.harness.Harness`
+        (timeout: three sample periods plus one control period)."""
+        h = harness
+        dt_s = 1.0 / float(h.control_rate_Hz)  # type: ignore[attr-defined]
+        dt_ns = round(dt_s * NS)
+        counts: dict[str, int] = {}
+        stars: list[tuple[int, Quat]] = []
+        suns: list[tuple[int, Quat]] = []
+        mag_q: Quat = IDENTITY
+        timeouts: list[tuple[str, int]] = []
+        keys = {"mpu3300": "gyro", "twinkle": "star", "fss": "sun", "m315": "mag",
+                "oem719": "gps", "gsw600": "wheel", "gst600": "mtq", "ppu": "ppu"}
+        for dev in h.devices.values():  # type: ignore[attr-defined]
+            counts[dev.kind] = counts.get(dev.kind, 0) + 1
+            i = counts[dev.kind]
+            base = keys.get(dev.kind)
+            if base is None:
+                continue
+            key = base + (str(i) if base in ("star", "sun", "wheel") else "")
+            timeouts.append((key, 3 * dev.period_ns + dt_ns))
+            if dev.kind == "twinkle":
+                stars.append((i, tuple(dev.q_B2S)))
+            elif dev.kind == "fss":
+                suns.append((i, tuple(dev.q_B2S)))
+            elif dev.kind == "m315":
+                mag_q = tuple(dev.q_B2S)
+        nav = overrides.pop("nav", None)
+        if not isinstance(nav, NavParams):
+            nav = NavParams()
+        nav = dataclasses.replace(nav, dt_s=dt_s, q_B2S_st=tuple(q for _, q in stars))
+        kw: dict[str, object] = dict(
+            epoch_utc=h.epoch_utc, dt_s=dt_s, nav=nav,  # type: ignore[attr-defined]
+            star_ids=tuple(i for i, _ in stars), sun_q_B2S=tuple(suns), mag_q_B2S=mag_q,
+            timeouts_ns=tuple(timeouts))
+        kw.update(overrides)
+        return cls(**kw)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True, slots=True)
+class GncInputs:
+    """Latest sample of every device (None / empty: never received). Samples are in
+    their sensor frames (the mountings are in :class:`GncConfig`)."""
+
+    gyro: GyroSample | None = None
+    star: tuple[StarTrackerSample, ...] = ()
+    sun: tuple[SunSensorSample, ...] = ()
+    mag: MagnetometerSample | None = None
+    gps: GpsSample | None = None
+    wheels: tuple[WheelSample, ...] = ()
+    magnetorquer: MagnetorquerStatus | None = None
+    ppu: PpuTelemetry | None = None
+    #: drivers' own health flags (passed through to telemetry).
+    device_ok: tuple[tuple[str, bool], ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class GncState:
+    """Everything the GNC keeps between cycles."""
+
+    nav: NavState | None = None
+    mode: modes.ModeState = field(default_factory=modes.ModeState)
+    ever_navigated: bool = False
+    t_last_ns: int | None = None
+    t_start_ns: int | None = None
+    #: last sample time used per device key.
+    last_ns: tuple[tuple[str, int], ...] = ()
+    failed: tuple[str, ...] = ()
+    tau_applied_B_Nm: Vec3 = (0.0, 0.0, 0.0)
+    B_prev_B_T: Vec3 | None = None
+    orbit: OrbitLawState = field(default_factory=OrbitLawState)
+    a_target_m: float | None = None
+    e_target: float | None = None
+    thruster_enabled: bool | None = None
+    manual_voltage_V: float | None = None
+    voltage_V: float = 1500.0
+    gps_used_ns: int | None = None
+    rejected_cycles: int = 0
+    resets: int = 0
+    transitions: int = 0
+    #: ∫ q_vec dt of the VNB error [s].
+    att_integral_s: Vec3 = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class GncCommands:
+    """Actuator commands of one cycle."""
+
+    hdot_Nm: tuple[float, float, float, float]
+    dipole_B_Am2: Vec3
+    ppu_voltage_V: float
+    ppu_enable: bool
+
+
+@dataclass(frozen=True, slots=True)
+class GncTelemetry:
+    """What the cycle did (estimator state, errors, elements, mode, health)."""
+
+    t_ns: int
+    mode: Mode
+    mode_reason: str
+    nav_valid: bool
+    x: tuple[float, ...]
+    sigma_err: tuple[float, ...]
+    nis: tuple[float, ...]
+    used: tuple[bool, ...]
+    attitude_source: str
+    q_VNB2B: Quat
+    omega_BV_B_radps: Vec3
+    pointing_err_deg: float
+    a_osc_m: float
+    e_osc: float
+    a_mean_m: float
+    e_mean: float
+    a_target_m: float
+    e_target: float
+    voltage_V: float
+    voltage_unclipped_V: float
+    orbit_integral_ms: float
+    thruster_enabled: bool
+    h_RW_Nms: tuple[float, float, float, float]
+    wheel_scale: float
+    wheels_failed: tuple[bool, bool, bool, bool]
+    wheel_saturated: bool
+    dipole_B_Am2: Vec3
+    failed: tuple[str, ...]
+    device_ok: tuple[tuple[str, bool], ...]
+    command_results: tuple[int, ...]
+    events: tuple[str, ...]
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _a(x: Sequence[float]) -> FloatArray:
+    return np.asarray(x, dtype=float)
+
+
+def _t3(a: FloatArray) -> Vec3:
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+def _t4(a: FloatArray) -> tuple[float, float, float, float]:
+    return (float(a[0]), float(a[1]), float(a[2]), float(a[3]))
+
+
+def _exp_q(phi: FloatArray) -> FloatArray:
+    n = norm3(phi)
+    return quat.from_axis_angle(phi, n) if n > 1e-15 else quat.IDENTITY.copy()
+
+
+def triad_q_ECI2B(s_B: FloatArray, B_B: FloatArray, s_ECI: FloatArray, B_ECI: FloatArray
+                  ) -> FloatArray:
+    """TRIAD attitude q_ECI2B: Sun exact (primary), field fixes the roll about it."""
+    def frame(a: FloatArray, b: FloatArray) -> FloatArray:
+        t1 = a / norm3(a)
+        t2 = cross3(a, b)
+        n2 = norm3(t2)
+        if n2 < 1e-6 * norm3(a) * norm3(b):
+            raise ValueError("TRIAD: Sun and field directions are parallel")
+        t2 = t2 / n2
+        return np.column_stack((t1, t2, cross3(t1, t2)))
+
+    C = frame(s_B, B_B) @ frame(s_ECI, B_ECI).T  # v_B = C v_ECI
+    return quat.normalize(quat.from_dcm(C))
+
+
+def _fresh(last: dict[str, int], key: str, t_ns: int) -> bool:
+    if t_ns > last.get(key, -1):
+        last[key] = t_ns
+        return True
+    return False
+
+
+def _year(epoch: datetime, t_ns: int) -> float:
+    return refmodels.decimal_year(epoch.astimezone(UTC)) + t_ns / NS / (365.25 * 86400.0)
+
+
+_TS_CACHE: dict[datetime, frames.TimeScales] = {}
+
+
+def _time_scales(epoch: datetime) -> frames.TimeScales:
+    ts = _TS_CACHE.get(epoch)
+    if ts is None:
+        ts = frames.TimeScales(epoch)
+        _TS_CACHE[epoch] = ts
+    return ts
+
+
+def initial_state() -> GncState:
+    return GncState()
+
+
+# --------------------------------------------------------------------------- the step
+
+
+def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
+             ground: Sequence[GroundRequest] = ()) -> tuple[GncState, GncCommands,
+                                                            GncTelemetry]:
+    """One GNC cycle at ``t_ns`` (see the module docstring)."""
+    if not isinstance(t_ns, int) or t_ns < 0:
+        raise ValueError(f"t_ns: a non-negative integer, got {t_ns!r}")
+    if state.t_last_ns is not None and t_ns <= state.t_last_ns:
+        raise ValueError(f"t_ns {t_ns} not after the previous cycle {state.t_last_ns}")
+    cfg = config
+    p = cfg.nav
+    ts = _time_scales(cfg.epoch_utc)
+    events: list[str] = []
+    t_start = t_ns if state.t_start_ns is None else state.t_start_ns
+    dt = cfg.dt_s if state.t_last_ns is None else (t_ns - state.t_last_ns) / NS
+    last = dict(state.last_ns)
+
+    # ---- 1. fresh samples and watchdogs
+    gyro = inputs.gyro if inputs.gyro is not None and _fresh(last, "gyro", inputs.gyro.t_ns) \
+        else None
+    stars = {s.tracker_id: s for s in inputs.star if _fresh(last, f"star{s.tracker_id}", s.t_ns)}
+    suns = [s for s in inputs.sun if _fresh(last, f"sun{s.sensor_id}", s.t_ns)]
+    if inputs.mag is not None:
+        _fresh(last, "mag", inputs.mag.t_ns)
+    gps = inputs.gps if inputs.gps is not None and _fresh(last, "gps", inputs.gps.t_ns) \
+        else None
+    for w in inputs.wheels:
+        _fresh(last, f"wheel{w.wheel_id}", w.t_ns)
+    if inputs.magnetorquer is not None:
+        _fresh(last, "mtq", inputs.magnetorquer.t_ns)
+    if inputs.ppu is not None:
+        _fresh(last, "ppu", inputs.ppu.t_ns)
+    failed = tuple(sorted(k for k, tmo in cfg.timeouts_ns
+                          if t_ns - max(last.get(k, -1), t_start) > tmo))
+    for k in sorted(set(failed) - set(state.failed)):
+        events.append(f"{k} failed (silent)")
+    for k in sorted(set(state.failed) - set(failed)):
+        events.append(f"{k} recovered")
+    fset = set(failed)
+    gyro_ok = "gyro" not in fset
+    mag_ok = "mag" not in fset and inputs.mag is not None
+    mtq_ok = "mtq" not in fset
+    wheels_failed = tuple(f"wheel{i}" in fset for i in cfg.wheel_ids)
+
+    # ---- 2. ground commands
+    mstate = state.mode
+    a_tgt = cfg.a_target_m if state.a_target_m is None else state.a_target_m
+    e_tgt = cfg.e_target if state.e_target is None else state.e_target
+    thr = cfg.thruster_enabled if state.thruster_enabled is None else state.thruster_enabled
+    manual_V = state.manual_voltage_V
+    orbit_state = state.orbit
+    results: list[int] = []
+    pending_modes: list[tuple[int, Mode]] = []
+    for cmd in ground:
+        name, args = cmd.name, cmd.args
+        try:
+            if name == "SET_MODE":
+                pending_modes.append((len(results), Mode(int(args["mode"]))))
+                results.append(ACCEPTED)
+            elif name == "THRUSTER_ENABLE":
+                thr = bool(round(float(args["enable"])))
+                results.append(ACCEPTED)
+                events.append(f"thruster {'enabled' if thr else 'disabled'} by ground")
+            elif name == "SET_VOLTAGE":
+                v = float(args["voltage_V"])
+                if not (cfg.orbit_law.phi_min_V <= v <= cfg.orbit_law.phi_max_V):
+                    results.append(DENIED)
+                else:
+                    manual_V = v
+                    results.append(ACCEPTED)
+            elif name == "SET_ORBIT_TARGET":
+                a_new, e_new = float(args["a_target_km"]) * 1e3, float(args["e_target"])
+                if not (a_new > 6478e3 and 0.0 <= e_new < 0.1):
+                    results.append(DENIED)
+                else:
+                    a_tgt, e_tgt, manual_V = a_new, e_new, None
+                    orbit_state = OrbitLawState()
+                    results.append(ACCEPTED)
+                    events.append(f"orbit target a={a_new / 1e3:.1f} km e={e_new:.4g}")
+            elif name == "PING":
+                results.append(ACCEPTED)
+            else:
+                results.append(UNSUPPORTED)
+        except (KeyError, ValueError):
+            results.append(DENIED)
+
+    # ---- 3. navigation
+    nav = state.nav
+    w_meas = None if gyro is None or not gyro_ok else _a(gyro.omega_B_radps)
+    # body rate for bringing a tracker sample to another time: the filtered estimate
+    # (the raw gyro's 0.05 deg/s noise times a 0.5 s lag would be twice the tracker σ)
+    w_for_prop = nav.x[nm.IW] if nav is not None else w_meas
+    C_now = ts.C_ECI2ECEF(t_ns)
+    valid_st = {sid: s for sid, s in stars.items()
+                if s.valid and f"star{sid}" not in fset and sid in cfg.star_ids}
+    t_star = max((s.t_ns for s in valid_st.values()), default=t_ns)
+    # a tracker sample from inside the last cycle gets its own filter update at its time
+    split = (nav is not None and state.t_last_ns is not None
+             and state.t_last_ns < t_star < t_ns)
+    t_ref = t_star if split else t_ns
+    q_st: list[FloatArray | None] = []
+    for sid, mount in zip(cfg.star_ids, p.q_B2S_st, strict=True):
+        s = valid_st.get(sid)
+        if s is None:
+            q_st.append(None)
+            continue
+        q = quat.normalize(_a(s.q_ECI2S))
+        lag = (t_ref - s.t_ns) / NS
+        if w_for_prop is not None and lag != 0.0:
+            m = _a(mount)
+            dq = quat.multiply(quat.multiply(quat.conjugate(m), _exp_q(w_for_prop * lag)), m)
+            q = quat.normalize(quat.multiply(q, dq))
+        q_st.append(q)
+    s_B = None
+    sun_vecs = []
+    for ss in suns:
+        if ss.valid and f"sun{ss.sensor_id}" not in fset:
+            mount_s = dict(cfg.sun_q_B2S).get(ss.sensor_id, IDENTITY)
+            vs = quat.rotate(quat.conjugate(_a(mount_s)), _a(ss.sun_S))
+            if norm3(vs) > 0.5:
+                sun_vecs.append(vs / norm3(vs))
+    if sun_vecs:
+        sv = np.sum(sun_vecs, axis=0)
+        s_B = sv / norm3(sv)
+    B_B = None
+    if inputs.mag is not None and mag_ok:
+        B_B = quat.rotate(quat.conjugate(_a(cfg.mag_q_B2S)), _a(inputs.mag.B_S_T))
+        if norm3(B_B) < 1e-7:
+            B_B = None
+    r_gps_ECEF = None
+    r_gps_ECI = v_gps_ECI = None
+    if gps is not None and gps.valid and "gps" not in fset:
+        C_fix = ts.C_ECI2ECEF(gps.t_ns)
+        r_fix = frames.r_ECEF_to_ECI(_a(gps.r_ECEF_m), C_fix)
+        v_fix = frames.v_ECEF_to_ECI(_a(gps.r_ECEF_m), _a(gps.v_ECEF_mps), C_fix)
+        lag = (t_ns - gps.t_ns) / NS
+        acc = refmodels.gravity_J2_mps2(r_fix, p.mu_m3ps2, p.J2, p.R_E_m)
+        r_gps_ECI = r_fix + v_fix * lag + 0.5 * acc * lag * lag
+        v_gps_ECI = v_fix + acc * lag
+        r_gps_ECEF = C_now @ r_gps_ECI
+
+    def sun_ref(r_ECI: FloatArray) -> tuple[FloatArray, FloatArray]:
+        s_N = refmodels.sun_direction_ECI(ts.tt_days_since_j2000(t_ns), r_ECI)
+        B_N = refmodels.field_ECI_T(r_ECI, C_now, _year(cfg.epoch_utc, t_ns))
+        return s_N, B_N
+
+    nav_out = None
+    source = "none"
+    if nav is None:
+        # start the filter: GPS for the orbit, a tracker (else TRIAD) for the attitude
+        q0: FloatArray | None = None
+        sig = np.array(cfg.sigma0_star)
+        for qm, mount in zip(q_st, p.q_B2S_st, strict=True):
+            if qm is not None:
+                q0 = quat.normalize(quat.multiply(qm, quat.conjugate(_a(mount))))
+                source = "star_tracker"
+                break
+        if q0 is None and r_gps_ECI is not None and s_B is not None and B_B is not None:
+            s_N, B_N = sun_ref(r_gps_ECI)
+            try:
+                q0 = triad_q_ECI2B(s_B, B_B, s_N, B_N)
+                sig[6:9] = cfg.sigma0_triad_att_rad
+                source = "sun"
+            except ValueError:
+                q0 = None
+        if q0 is not None and r_gps_ECI is not None and v_gps_ECI is not None \
+                and w_meas is not None:
+            x0 = np.concatenate((r_gps_ECI, v_gps_ECI, q0, w_meas, np.zeros(3)))
+            nav = init_state(cfg.filter_kind, x0, sig)
+            events.append(f"navigation started ({cfg.filter_kind}, attitude from {source})")
+            nav_out = None
+    else:
+        q_sun = None
+        s_sun_B = s_N_sun = None
+        if all(q is None for q in q_st) and s_B is not None:
+            s_N, B_N = sun_ref(nav.x[nm.IR])
+            if B_B is not None:
+                try:
+                    q_sun = triad_q_ECI2B(s_B, B_B, s_N, B_N)
+                except ValueError:
+                    q_sun = None
+            if q_sun is None:
+                s_sun_B, s_N_sun = s_B, s_N
+        p_step = dataclasses.replace(p, sigma_ss_rad=cfg.sigma_triad_rad) \
+            if q_sun is not None else p
+        tau_in = _a(state.tau_applied_B_Nm)
+        out1 = None
+        dt2 = dt
+        st_main: tuple[FloatArray | None, ...] = tuple(q_st)
+        if split and state.t_last_ns is not None:
+            nav, out1 = nav_step(nav, NavInputs(q_ECI2S_st=tuple(q_st), tau_B_Nm=tau_in), p,
+                                 (t_star - state.t_last_ns) / NS)
+            dt2 = (t_ns - t_star) / NS
+            st_main = ()
+        nav, nav_out = nav_step(nav, NavInputs(
+            omega_B_radps=w_meas, q_ECI2S_st=st_main, q_ECI2B_sun=q_sun, s_B_sun=s_sun_B,
+            s_ECI_sun=s_N_sun, r_ECEF_gps_m=r_gps_ECEF,
+            C_ECI2ECEF=C_now if r_gps_ECEF is not None else None,
+            tau_B_Nm=tau_in), p_step, dt2)
+        if out1 is not None:
+            nav_out = dataclasses.replace(
+                nav_out, nis=(nav_out.nis[0], out1.nis[1], *nav_out.nis[2:]),
+                used=(nav_out.used[0], out1.used[1], *nav_out.used[2:]),
+                attitude_source="star_tracker" if out1.used[1] else nav_out.attitude_source)
+        source = nav_out.attitude_source
+    gps_used_ns = state.gps_used_ns
+    rejected_cycles = state.rejected_cycles
+    resets = state.resets
+    if nav_out is not None:
+        if nav_out.used[3]:
+            gps_used_ns = t_ns
+        offered_att = any(q is not None for q in q_st)
+        att_rejected = offered_att and not nav_out.used[1]
+        gps_rejected = r_gps_ECEF is not None and not nav_out.used[3]
+        rejected_cycles = rejected_cycles + 1 if (att_rejected or gps_rejected) else 0
+        sig = nav_out.sigma_err
+        healthy = (bool(np.all(np.isfinite(nav.x))) if nav is not None else False) and \
+            norm3(sig[6:9]) < cfg.max_sigma_att_rad and norm3(sig[0:3]) < cfg.max_sigma_pos_m \
+            and rejected_cycles < cfg.max_rejected_cycles
+        if not healthy:
+            events.append("navigation reset (covariance or innovations out of bounds)")
+            nav, nav_out, resets, rejected_cycles = None, None, resets + 1, 0
+    elif nav is not None:
+        gps_used_ns = t_ns
+    ever = state.ever_navigated or nav is not None
+
+    # ---- 4. modes
+    d = derived_outputs(nav.x, p) if nav is not None else None
+    w_hat = nav.x[nm.IW] if nav is not None else w_meas
+    err_deg = math.degrees(quat.angle_rad(d.q_VNB2B)) if d is not None else 180.0
+    rate_err = math.degrees(norm3(d.omega_BV_B_radps)) if d is not None else math.inf
+    rate = math.degrees(norm3(w_hat)) if w_hat is not None else math.inf
+    minp = modes.ModeInputs(nav_healthy=nav is not None, ever_navigated=ever, gyro_ok=gyro_ok,
+                            wheels_ok=sum(1 for f in wheels_failed if not f), rate_dps=rate,
+                            pointing_err_deg=err_deg, rate_err_dps=rate_err)
+    for idx, target in pending_modes:
+        mstate, res = modes.ground_mode(mstate, target, minp)
+        results[idx] = res
+        events.append(f"ground SET_MODE {target.name}: result {res}")
+    old_mode = mstate.mode
+    mstate, reason = modes.next_mode(mstate, minp, cfg.limits)
+    if mstate.mode != old_mode or (pending_modes and mstate.mode != state.mode.mode):
+        events.append(f"mode {state.mode.mode.name} -> {mstate.mode.name}"
+                      + (f" ({reason})" if reason else ""))
+    transitions = state.transitions + (mstate.mode != state.mode.mode)
+    mode = mstate.mode
+
+    # ---- 5. control
+    h = np.zeros(len(cfg.wheel_ids))
+    for wsmp in inputs.wheels:
+        if wsmp.wheel_id in cfg.wheel_ids:
+            h[cfg.wheel_ids.index(wsmp.wheel_id)] = (cfg.wheel_inertia_kgm2 * wsmp.speed_rpm
+                                                     * RPM_TO_RADPS)
+    dipole = np.zeros(3)
+    hdot = np.zeros(len(cfg.wheel_ids))
+    tau_wheels = np.zeros(3)
+    scale = 1.0
+    integ = _a(state.att_integral_s) if mode in (Mode.ACQUIRE, Mode.NOMINAL) else np.zeros(3)
+    wheels_ok = sum(1 for f in wheels_failed if not f)
+    if mode in (Mode.BOOT, Mode.SAFE):
+        if w_hat is not None and gyro_ok:
+            w_rel = w_hat
+            if wheels_ok >= 3:
+                alloc = allocate_wheels(rate_damping_torque(w_rel, cfg.safe_rate_gain_Nms),
+                                        wheels_failed, h)
+                hdot, tau_wheels, scale = alloc.hdot_Nm, alloc.tau_B_Nm, alloc.scale
+            if B_B is not None and mtq_ok:
+                dipole = gyro_damping_dipole(w_rel, B_B)
+        elif B_B is not None and state.B_prev_B_T is not None and mtq_ok:
+            dipole = bdot_dipole(B_B, _a(state.B_prev_B_T), dt, cfg.bdot_gain_Am2sT)
+    elif d is not None and nav is not None:
+        tau = attitude_torque(d.q_VNB2B, d.omega_BV_B_radps, nav.x[nm.IW], h, cfg.gains)
+        if err_deg < cfg.integral_below_deg and cfg.ki_Nms > 0:
+            qv = d.q_VNB2B[1:4] * (1.0 if d.q_VNB2B[0] >= 0 else -1.0)
+            lim = cfg.integral_max_Nm / cfg.ki_Nms
+            integ = np.clip(integ + qv * dt, -lim, lim)
+            tau = tau - cfg.ki_Nms * integ  # PID extension of (42): constant aero torque
+        alloc = allocate_wheels(tau, wheels_failed, h)
+        hdot, tau_wheels, scale = alloc.hdot_Nm, alloc.tau_B_Nm, alloc.scale
+        if B_B is not None and mtq_ok:
+            dipole = unloading_dipole(B_B, h)
+    saturated = bool(np.any(np.abs(h) >= 0.9 * H_MAX_WHEEL_Nms))
+    # voltage law (57) on the mean elements; thruster only in NOMINAL
+    volt = manual_V if manual_V is not None else state.voltage_V
+    unclipped = volt
+    enable = bool(thr and mode == Mode.NOMINAL)
+    if d is not None and manual_V is None:
+        fresh_gps = gps_used_ns is not None and (t_ns - gps_used_ns) / NS <= cfg.gps_stale_s
+        orbit_state, vc = voltage_step(orbit_state, d.a_mean_m, d.e_mean, d.argp_mean_rad,
+                                       d.nu_mean_rad, a_tgt, e_tgt, dt, cfg.orbit_law,
+                                       integrate=enable and fresh_gps)
+        volt, unclipped = vc.voltage_V, vc.unclipped_V
+    # net actuator torque on the body (50), the prediction input of the next cycle
+    w_for_tau = w_hat if w_hat is not None else np.zeros(3)
+    tau_applied = tau_wheels - cross3(w_for_tau, C_RW @ h)
+    if B_B is not None:
+        tau_applied = tau_applied + cross3(dipole, B_B)
+
+    new_state = GncState(
+        nav=nav, mode=mstate, ever_navigated=ever, t_last_ns=t_ns, t_start_ns=t_start,
+        last_ns=tuple(sorted(last.items())), failed=failed, tau_applied_B_Nm=_t3(tau_applied),
+        B_prev_B_T=_t3(B_B) if B_B is not None else None, orbit=orbit_state,
+        a_target_m=a_tgt, e_target=e_tgt, thruster_enabled=thr, manual_voltage_V=manual_V,
+        voltage_V=volt, gps_used_ns=gps_used_ns, rejected_cycles=rejected_cycles,
+        resets=resets, transitions=transitions, att_integral_s=_t3(integ))
+    cmds = GncCommands(_t4(hdot), _t3(dipole), float(volt), enable)
+    nan15 = (math.nan,) * 15
+    tm = GncTelemetry(
+        t_ns=t_ns, mode=mode, mode_reason=reason, nav_valid=nav is not None,
+        x=tuple(float(v) for v in nav.x) if nav is not None else (math.nan,) * 16,
+        sigma_err=tuple(float(v) for v in nav_out.sigma_err) if nav_out is not None else nan15,
+        nis=tuple(nav_out.nis) if nav_out is not None else (math.nan,) * 4,
+        used=tuple(nav_out.used) if nav_out is not None else (False,) * 4,
+        attitude_source=source,
+        q_VNB2B=_t4(d.q_VNB2B) if d is not None else IDENTITY,
+        omega_BV_B_radps=_t3(d.omega_BV_B_radps) if d is not None else (0.0, 0.0, 0.0),
+        pointing_err_deg=err_deg,
+        a_osc_m=d.elements.a_m if d is not None else math.nan,
+        e_osc=d.elements.e if d is not None else math.nan,
+        a_mean_m=d.a_mean_m if d is not None else math.nan,
+        e_mean=d.e_mean if d is not None else math.nan,
+        a_target_m=a_tgt, e_target=e_tgt, voltage_V=float(volt),
+        voltage_unclipped_V=float(unclipped), orbit_integral_ms=orbit_state.integral_ms,
+        thruster_enabled=enable, h_RW_Nms=_t4(h),
+        wheel_scale=float(scale),
+        wheels_failed=(wheels_failed[0], wheels_failed[1], wheels_failed[2], wheels_failed[3]),
+        wheel_saturated=saturated, dipole_B_Am2=_t3(dipole), failed=failed,
+        device_ok=inputs.device_ok, command_results=tuple(results), events=tuple(events))
+    return new_state, cmds, tm
+
+
+__all__ = ["GncCommands", "GncConfig", "GncInputs", "GncState", "GncTelemetry",
+           "GroundRequest", "Telecommand", "gnc_step", "initial_state", "triad_q_ECI2B"]

@@ -1,0 +1,123 @@
+"""Pure-function tests of fsw.gnc.gnc_step: start-up, watchdogs, ground commands, TRIAD,
+determinism, bad input."""
+
+from __future__ import annotations
+
+import math
+from datetime import UTC, datetime
+
+import numpy as np
+import pytest
+
+from fsw.gnc import (
+    ACCEPTED,
+    DENIED,
+    UNSUPPORTED,
+    GncConfig,
+    GncInputs,
+    GncState,
+    Telecommand,
+    gnc_step,
+    triad_q_ECI2B,
+)
+from vleo_hil.gnc import quat
+from vleo_hil.harness import load_harness
+from vleo_hil.messages import GyroSample, Mode, WheelSample
+
+NS = 1_000_000_000
+
+
+def _cfg() -> GncConfig:
+    return GncConfig.from_harness(load_harness())
+
+
+def _gyro(t_ns: int) -> GyroSample:
+    return GyroSample(t_ns=t_ns, omega_B_radps=(0.01, 0.0, 0.0), temperature_C=20.0, counter=0)
+
+
+def test_from_harness_takes_mountings_and_timeouts() -> None:
+    h = load_harness()
+    cfg = GncConfig.from_harness(h)
+    assert cfg.star_ids == (1, 2)
+    assert cfg.nav.q_B2S_st == tuple(d.q_B2S for d in h.devices_of("twinkle"))
+    to = dict(cfg.timeouts_ns)
+    assert to["gyro"] == 3 * 100_000_000 + NS  # 10 Hz: three periods + one control cycle
+    assert to["gps"] == 4 * NS
+    assert {"wheel1", "wheel4", "star1", "sun2", "mag", "mtq", "ppu"} <= set(to)
+
+
+def test_boot_without_navigation_damps_rates_with_the_gyro() -> None:
+    cfg = _cfg()
+    wheels = tuple(WheelSample(t_ns=0, wheel_id=i, speed_rpm=0.0, torque_Nm=0.0,
+                               current_A=0.0, status=0) for i in range(1, 5))
+    _, cmd, tm = gnc_step(GncState(), GncInputs(gyro=_gyro(0), wheels=wheels), 0, cfg)
+    assert tm.mode == Mode.BOOT and not tm.nav_valid
+    # τ = −k ω (rate damping) delivered by the wheels: body torque along −x
+    from fsw.control.attitude import C_RW
+
+    tau = -C_RW @ np.asarray(cmd.hdot_Nm)
+    np.testing.assert_allclose(tau, [-cfg.safe_rate_gain_Nms * 0.01, 0.0, 0.0], atol=1e-12)
+    assert not cmd.ppu_enable
+
+
+def test_watchdog_marks_silent_devices_failed_and_recovers() -> None:
+    cfg = _cfg()
+    s = GncState()
+    s, _, tm = gnc_step(s, GncInputs(gyro=_gyro(0)), 0, cfg)
+    assert tm.failed == ()
+    # the gyro keeps talking, nothing else does: after 3 periods + 1 s everything else fails
+    s, _, tm = gnc_step(s, GncInputs(gyro=_gyro(NS)), NS, cfg)
+    assert "gyro" not in tm.failed
+    s, _, tm = gnc_step(s, GncInputs(gyro=_gyro(5 * NS)), 5 * NS, cfg)
+    assert "gps" in tm.failed and "wheel1" in tm.failed and "gyro" not in tm.failed
+    assert any("gps failed" in e for e in tm.events)
+    # the gyro goes silent (same sample again is not new)
+    s, _, tm = gnc_step(s, GncInputs(gyro=_gyro(5 * NS)), 7 * NS, cfg)
+    assert "gyro" in tm.failed
+    s, _, tm = gnc_step(s, GncInputs(gyro=_gyro(8 * NS)), 8 * NS, cfg)
+    assert "gyro" not in tm.failed and any("gyro recovered" in e for e in tm.events)
+
+
+def test_ground_commands_results_and_effects() -> None:
+    cfg = _cfg()
+    cmds = [Telecommand("SET_ORBIT_TARGET", {"a_target_km": 6600.0, "e_target": 0.001}),
+            Telecommand("SET_ORBIT_TARGET", {"a_target_km": 6000.0, "e_target": 0.0}),
+            Telecommand("THRUSTER_ENABLE", {"enable": 1}),
+            Telecommand("SET_VOLTAGE", {"voltage_V": 5000.0}),
+            Telecommand("SET_VOLTAGE", {"voltage_V": 2000.0}),
+            Telecommand("PING"), Telecommand("FOO"), Telecommand("SET_MODE", {}),
+            Telecommand("SET_MODE", {"mode": 1})]
+    s, cmd, tm = gnc_step(GncState(), GncInputs(), 0, cfg, cmds)
+    assert tm.command_results == (ACCEPTED, DENIED, ACCEPTED, DENIED, ACCEPTED, ACCEPTED,
+                                  UNSUPPORTED, DENIED, ACCEPTED)
+    assert tm.a_target_m == 6600e3 and tm.e_target == 0.001
+    assert s.thruster_enabled and s.manual_voltage_V == 2000.0
+    assert cmd.ppu_voltage_V == 2000.0
+    assert not cmd.ppu_enable  # thruster only in NOMINAL
+    assert s.mode.latched_safe
+
+
+def test_triad_recovers_a_rotation() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = quat.normalize(rng.normal(size=4))
+        s_N = rng.normal(size=3)
+        B_N = rng.normal(size=3)
+        q_est = triad_q_ECI2B(quat.rotate(q, s_N), quat.rotate(q, B_N), s_N, B_N)
+        assert quat.angle_rad(quat.multiply(quat.conjugate(q), q_est)) < 1e-9
+    with pytest.raises(ValueError, match="parallel"):
+        triad_q_ECI2B(np.ones(3), 2 * np.ones(3), np.ones(3), np.ones(3))
+
+
+def test_same_inputs_same_outputs_and_bad_input() -> None:
+    cfg = _cfg()
+    a = gnc_step(GncState(), GncInputs(gyro=_gyro(0)), 0, cfg)
+    b = gnc_step(GncState(), GncInputs(gyro=_gyro(0)), 0, cfg)
+    assert a[1] == b[1]
+    with pytest.raises(ValueError, match="not after"):
+        gnc_step(a[0], GncInputs(), 0, cfg)
+    with pytest.raises(ValueError, match="t_ns"):
+        gnc_step(GncState(), GncInputs(), -1, cfg)
+    with pytest.raises(ValueError, match="filter_kind"):
+        GncConfig(epoch_utc=datetime(2012, 4, 18, tzinfo=UTC), filter_kind="ukf")
+    assert math.isnan(a[2].a_mean_m)

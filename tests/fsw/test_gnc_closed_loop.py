@@ -1,0 +1,267 @@
+"""In-process closed loop: sim_server's TruthModel (fast fidelity: J2, analytic Sun, IGRF,
+NRLMSISE aero and torques) -> sensors made here with the MODEL.md noise figures ->
+fsw.gnc.gnc_step -> actuator commands -> TruthModel. Tests may import sim_server; fsw/ may
+not. Scenario S1: ECI-aligned start at rest, wheels at 0 rpm."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fsw.control.actuators import H_MAX_WHEEL_Nms
+from fsw.gnc import (
+    GncCommands,
+    GncConfig,
+    GncInputs,
+    GncState,
+    GncTelemetry,
+    Telecommand,
+    gnc_step,
+)
+from fsw.nav import error_covariance
+from fsw.nav import models as nm
+from sim_server.params import SpacecraftParams
+from sim_server.server import make_environment, reference_initial_state
+from sim_server.truth import ActuatorCommands, TruthModel
+from vleo_hil.gnc import frames, orbit, quat
+from vleo_hil.harness import load_harness
+from vleo_hil.messages import (
+    GpsSample,
+    GyroSample,
+    MagnetometerSample,
+    MagnetorquerStatus,
+    Mode,
+    StarTrackerSample,
+    SunSensorSample,
+    WheelSample,
+)
+
+FloatArray = NDArray[np.float64]
+NS = 1_000_000_000
+DEG = math.pi / 180
+
+
+def _exp(phi: FloatArray) -> FloatArray:
+    n = float(np.linalg.norm(phi))
+    return quat.from_axis_angle(phi, n) if n > 0 else quat.IDENTITY.copy()
+
+
+@dataclass
+class Faults:
+    """Sensor/actuator outages as [start, end) in seconds."""
+
+    star_off: tuple[float, float] | None = None
+    gps_off: tuple[float, float] | None = None
+    wheel_dead: int | None = None  # wheel id silent (and not driven) from t = 0
+    wheel_dead_from_s: float = 0.0
+    #: star-tracker samples taken one control cycle before the GNC step (stamped so)
+    star_lag: bool = False
+
+
+@dataclass
+class Run:
+    tm: list[GncTelemetry] = field(default_factory=list)
+    truth_err_deg: list[float] = field(default_factory=list)
+    att_est_err_rad: list[FloatArray] = field(default_factory=list)
+    pos_err_m: list[FloatArray] = field(default_factory=list)
+    nees: list[float] = field(default_factory=list)
+    h_max: float = 0.0
+    state: GncState | None = None
+
+
+def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
+                ground: dict[int, list[Telecommand]] | None = None,
+                config_overrides: dict[str, object] | None = None) -> Run:
+    faults = faults or Faults()
+    harness = load_harness()
+    cfg = GncConfig.from_harness(harness, **(config_overrides or {}))
+    p = cfg.nav
+    rng = np.random.default_rng(seed)
+    params = SpacecraftParams()
+    env = make_environment(harness, "fast", float(duration_s) + 10.0)
+    truth = TruthModel(params, env, x0=reference_initial_state(params))
+    ts = frames.TimeScales(harness.epoch_utc)
+    star_mounts = {i: np.asarray(q) for i, q in zip(cfg.star_ids, p.q_B2S_st, strict=True)}
+    sun_mounts = {i: np.asarray(q) for i, q in cfg.sun_q_B2S}
+    bias = rng.normal(size=3) * 1e-3
+    state = GncState()
+    cmds: GncCommands | None = None
+    run = Run()
+    prev: tuple[FloatArray, int] | None = None
+    for k in range(duration_s + 1):
+        t_ns = k * NS
+        t = float(k)
+        out = truth.output()
+        q, w, r, v = out.q_ECI2B, out.omega_BN_B_radps, out.r_ECI_m, out.v_ECI_mps
+        # ---- sensors (MODEL.md section 1 noise; sample time = now)
+        bias = (1 - 1 / p.tau_bias_s) * bias + rng.normal(size=3) * p.sigma_bias_drift
+        gyro = GyroSample(t_ns=t_ns, omega_B_radps=tuple(w + bias + rng.normal(size=3)
+                                                           * p.sigma_gyro_radps),
+                          temperature_C=20.0, counter=k)
+        star_on = not (faults.star_off and faults.star_off[0] <= t < faults.star_off[1])
+        stars = []
+        q_st, t_st = (prev[0], prev[1]) if faults.star_lag and prev is not None else (q, t_ns)
+        prev = (q.copy(), t_ns)
+        for i, m in star_mounts.items():
+            qs = quat.multiply(quat.multiply(q_st, m),
+                               _exp(rng.normal(size=3) * p.sigma_st_rad))
+            stars.append(StarTrackerSample(t_ns=t_st, tracker_id=i, q_ECI2S=tuple(qs),
+                                           valid=star_on, star_count=12 if star_on else 0))
+        s_N = out.r_sun_ECI_m - r
+        s_N = s_N / np.linalg.norm(s_N)
+        s_B = quat.rotate(q, s_N)
+        suns = []
+        for i, m in sun_mounts.items():
+            s_S = quat.rotate(m, s_B)
+            ok = s_S[2] > math.cos(60 * DEG) and out.eclipse_factor > 0.5
+            s_S = s_S + rng.normal(size=3) * p.sigma_ss_rad
+            s_S = s_S / np.linalg.norm(s_S)
+            suns.append(SunSensorSample(t_ns=t_ns, sensor_id=i, sun_S=tuple(s_S), valid=bool(ok)))
+        mag = MagnetometerSample(t_ns=t_ns, B_S_T=tuple(out.B_B_T + rng.normal(size=3) * 5e-8),
+                                 temperature_C=20.0, status=0)
+        C = ts.C_ECI2ECEF(t_ns)
+        gps = None
+        if not (faults.gps_off and faults.gps_off[0] <= t < faults.gps_off[1]):
+            r_E = C @ r + rng.normal(size=3) * p.sigma_gps_m
+            v_E = frames.v_ECI_to_ECEF(r, v, C) + rng.normal(size=3) * 0.03
+            gps = GpsSample(t_ns=t_ns, r_ECEF_m=tuple(r_E), v_ECEF_mps=tuple(v_E), gps_week=0,
+                            gps_ms=0, valid=True, sigma_r_m=p.sigma_gps_m)
+        wheels = tuple(WheelSample(t_ns=t_ns, wheel_id=i + 1,
+                                   speed_rpm=float(out.wheel_speed_rpm[i]), torque_Nm=0.0,
+                                   current_A=0.0, status=0)
+                       for i in range(4)
+                       if not (faults.wheel_dead == i + 1 and t >= faults.wheel_dead_from_s))
+        mtq = MagnetorquerStatus(t_ns=t_ns, dipole_B_Am2=tuple(out.dipole_B_Am2), status=0)
+        inputs = GncInputs(gyro=gyro, star=tuple(stars), sun=tuple(suns), mag=mag, gps=gps,
+                           wheels=wheels, magnetorquer=mtq)
+        state, cmds, tm = gnc_step(state, inputs, t_ns, cfg, (ground or {}).get(k, []))
+        run.tm.append(tm)
+        # ---- truth comparison
+        q_err, _ = orbit.attitude_error(q, w, r, v)
+        run.truth_err_deg.append(math.degrees(quat.angle_rad(q_err)))
+        run.h_max = max(run.h_max, float(np.max(np.abs(out.wheel_speed_rpm))) * 3e-5
+                        * 2 * math.pi / 60)
+        if state.nav is not None:
+            x = state.nav.x
+            dq = quat.multiply(quat.conjugate(x[nm.IQ]), q)  # true = est ∘ dq
+            dth = 2 * dq[1:4] * (1 if dq[0] >= 0 else -1)
+            e = np.concatenate((r - x[nm.IR], v - x[nm.IV], dth, w - x[nm.IW],
+                                bias - x[nm.IB]))
+            P = error_covariance(state.nav)
+            run.nees.append(float(e @ np.linalg.solve(P, e)))
+            run.att_est_err_rad.append(dth)
+            run.pos_err_m.append(e[0:3])
+        else:
+            run.nees.append(math.nan)
+            run.att_est_err_rad.append(np.full(3, math.nan))
+            run.pos_err_m.append(np.full(3, math.nan))
+        # ---- actuators (a dead wheel is not driven: idle)
+        modes_w = [1, 1, 1, 1]
+        torques = list(cmds.hdot_Nm)
+        if faults.wheel_dead is not None and t >= faults.wheel_dead_from_s:
+            modes_w[faults.wheel_dead - 1] = 0
+            torques[faults.wheel_dead - 1] = 0.0
+        truth.step(1.0, ActuatorCommands(
+            wheel_mode=tuple(modes_w), wheel_torque_Nm=tuple(torques),
+            dipole_B_Am2=cmds.dipole_B_Am2, thruster_voltage_V=cmds.ppu_voltage_V,
+            thruster_enable=cmds.ppu_enable))
+    run.state = state
+    return run
+
+
+def _tc(name: str, **args: float) -> Telecommand:
+    return Telecommand(name, args)
+
+
+def run_state_integral(tm: GncTelemetry) -> float:
+    return tm.orbit_integral_ms
+
+
+def settle_time(err_deg: list[float], tol_deg: float) -> int:
+    e = np.asarray(err_deg)
+    above = np.nonzero(e > tol_deg)[0]
+    return int(above[-1]) + 1 if above.size else 0
+
+
+def test_s1_acquires_vnb_and_holds() -> None:
+    """S1: ECI-aligned start, wheels at rest -> ACQUIRE -> NOMINAL, then holds VNB."""
+    run = closed_loop(600)
+    e = np.asarray(run.truth_err_deg)
+    modes = [tm.mode for tm in run.tm]
+    t_nominal = modes.index(Mode.NOMINAL)
+    settle = settle_time(run.truth_err_deg, 0.5)
+    rms = float(np.sqrt(np.mean(e[settle:] ** 2)))
+    att = np.degrees(np.asarray(run.att_est_err_rad[10:]))
+    print(f"S1 in-process: initial error {e[0]:.1f} deg, NOMINAL at {t_nominal} s, settled "
+          f"to 0.5 deg at {settle} s, rms after {rms:.3f} deg, estimate error rms per axis "
+          f"{np.sqrt(np.mean(att**2, axis=0))} deg, peak |h| {run.h_max:.4f} N m s, "
+          f"final h {run.tm[-1].h_RW_Nms}, final dipole {run.tm[-1].dipole_B_Am2}")
+    assert modes[0] == Mode.ACQUIRE
+    assert e[0] > 30
+    assert settle < 300
+    assert rms < 0.3
+    assert modes[-1] == Mode.NOMINAL and t_nominal < 300
+    assert run.h_max < H_MAX_WHEEL_Nms
+    # attitude estimate well inside the star-tracker accuracy (0.01 deg 1σ per axis)
+    assert float(np.sqrt(np.mean(att**2))) < 0.01
+
+
+def _rms(a: NDArray[np.float64]) -> float:
+    return float(np.sqrt(np.nanmean(np.square(a))))
+
+
+def test_star_trackers_lost_falls_back_to_sun_sensors_and_recovers() -> None:
+    run = closed_loop(700, Faults(star_off=(300.0, 500.0)))
+    src = [tm.attitude_source for tm in run.tm]
+    est = np.degrees(np.linalg.norm(np.asarray(run.att_est_err_rad), axis=1))
+    before, during, after = est[250:300], est[320:500], est[560:700]
+    e = np.asarray(run.truth_err_deg)
+    print(f"star trackers off 300-500 s: estimate error rms before {_rms(before):.4f} deg, "
+          f"during {_rms(during):.3f} deg (max {during.max():.3f}), after {_rms(after):.4f} "
+          f"deg; pointing rms during {_rms(e[320:500]):.3f} deg; modes during "
+          f"{sorted({tm.mode.name for tm in run.tm[300:500]})}")
+    assert all(s == "sun" for s in src[301:500])
+    assert src[600] == "star_tracker"
+    # total angle (3 axes); σ_st = 0.01 deg per axis is 0.017 deg in total
+    assert _rms(before) < 0.015
+    assert 0.05 < _rms(during) < 2.0  # the expected accuracy loss (σ_ss = 0.67 deg)
+    assert _rms(after) < 0.015
+    assert all(tm.mode != Mode.SAFE for tm in run.tm[300:700])
+
+
+def test_one_failed_wheel_three_wheels_hold_vnb() -> None:
+    run = closed_loop(600, Faults(wheel_dead=3))
+    e = np.asarray(run.truth_err_deg)
+    tm = run.tm[-1]
+    settle = settle_time(run.truth_err_deg, 0.5)
+    print(f"wheel 3 failed: NOMINAL at {[t.mode for t in run.tm].index(Mode.NOMINAL)} s, "
+          f"settled to 0.5 deg at {settle} s, rms after {_rms(e[settle:]):.3f} deg, "
+          f"h {tm.h_RW_Nms}")
+    assert tm.wheels_failed == (False, False, True, False)
+    assert tm.mode == Mode.NOMINAL
+    assert settle < 400 and _rms(e[settle:]) < 0.3
+
+
+def test_gps_outage_10_min_orbit_control_holds_and_recovers() -> None:
+    ground = {150: [_tc("THRUSTER_ENABLE", enable=1)]}
+    run = closed_loop(1100, Faults(gps_off=(300.0, 900.0)), ground=ground)
+    pos = np.linalg.norm(np.asarray(run.pos_err_m), axis=1)
+    volt = np.array([tm.voltage_V for tm in run.tm])
+    integ = np.array([run_state_integral(tm) for tm in run.tm])
+    print(f"GPS off 300-900 s: position error before {pos[290]:.2f} m, at the end of the "
+          f"outage {pos[899]:.1f} m, 100 s after {pos[1000]:.2f} m; voltage "
+          f"{volt[299]:.0f} -> {volt[899]:.0f} V (range during {volt[300:900].min():.0f}-"
+          f"{volt[300:900].max():.0f}); used GPS during outage "
+          f"{sum(tm.used[3] for tm in run.tm[300:900])}")
+    assert run.tm[-1].mode == Mode.NOMINAL and run.tm[-1].thruster_enabled
+    assert not any(tm.used[3] for tm in run.tm[301:900])
+    assert all(tm.nav_valid for tm in run.tm[300:900])
+    assert pos[899] < 2000.0  # propagated estimate held through the outage
+    assert pos[1000] < 10.0  # and corrected when GPS returns
+    assert np.all((volt >= 1000.0) & (volt <= 3000.0))
+    # integral of (57) held once GPS is older than gps_stale_s (5 s)
+    assert np.all(integ[306:900] == integ[306])
+    assert integ[1099] != integ[901]
