@@ -911,7 +911,7 @@ def parse_request(data: bytes | str) -> dict[str, Any]:
                           "fault_id"},
                "clear": {"op", "request_id", "fault_id"},
                "list": {"op", "request_id"}}
-    if op not in allowed:
+    if not isinstance(op, str) or op not in allowed:
         raise FaultError(f"op: unknown operation {op!r} (inject, clear or list)")
     for k in req:
         if k not in allowed[op]:

@@ -383,6 +383,7 @@ def test_density_scale_and_cog_shift_compose() -> None:
     (b"[]", "expected a JSON object"),
     (b'{"kind":"sensor_off","target":"gyro"}', "request_id"),
     (b'{"request_id":"a","op":"explode"}', "unknown operation"),
+    (b'{"request_id":"b","op":{"rate":0.5}}', "unknown operation"),  # found by the fuzzer
     (b'{"request_id":"a","kind":"sensor_off"}', "target: expected a non-empty string"),
     (b'{"request_id":"a","kind":"bus_drop","target":"can0","params":{"rate":-1}}',
      r"params\.rate: -1\.0 outside"),
