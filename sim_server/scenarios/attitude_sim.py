@@ -140,6 +140,8 @@ def run_attitude(x0: FloatArray, epoch_utc: datetime, params: Any, s: AttitudeRu
             row["tau_dist_Nm"] = float(np.linalg.norm(tau_dist))
             row["tau_aero_Nm"] = float(np.linalg.norm(out.tau_aero_B_Nm))
             row["a_mean_km"] = orbit.mean_semi_major_axis(r, v) * 1e-3
+            for i, c in enumerate("xyz"):
+                row[f"r_ECI_m_{c}"] = float(r[i])
             row["voltage_V"] = voltage
             row["thrust_N"] = float(out.thrust_B_N[0])
             row["drag_N"] = float(-out.drag_B_N[0])

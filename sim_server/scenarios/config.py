@@ -61,6 +61,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "seed": 1,
         "settle_threshold_deg": 1.0,
         "dissociation_cases": [False, True],
+        "disperse": "",
     },
     "orbit": {
         "epoch_utc": "2012-04-18T00:00:00Z",
@@ -225,6 +226,53 @@ def load_scenario(source: str | Path, overrides: dict[str, Any] | None = None
         set_value(cfg, key, value)
     validate(cfg)
     return cfg
+
+
+#: Monte-Carlo dispersions drawn from ``scenario.seed`` (names of ``scenario.disperse``).
+DISPERSIONS = ("seed", "noise", "cog", "eta", "sw")
+
+
+def apply_dispersion(cfg: dict[str, Any]) -> dict[str, Any]:
+    """Overrides drawn from ``scenario.seed`` for the names in ``scenario.disperse``.
+
+    * ``seed``: only the random seed of the sensor noise (nothing to draw);
+    * ``noise``: sensors.noise_scale ~ U(0.5, 1.5);
+    * ``cog``: spacecraft.dr_cog_B_m = [0, U(0, 0.03), 0] m (MODEL.md section 1);
+    * ``eta``: spacecraft.eta_c ~ U(0.2, 0.4), eta_T ~ U(0.1, 0.5) (MODEL.md section 6);
+    * ``sw``: environment.f107_scale ~ N(1, 0.1) (clipped to [0.7, 1.3]) and
+      ap_scale ~ logN(0, 0.3).
+
+    The draws depend only on the seed, so ``scenario run ID --seed N --set
+    scenario.disperse=...`` re-runs one Monte-Carlo case alone. Applied in place (and
+    returned as a dict of the values set).
+    """
+    import numpy as np
+
+    names = [x.strip() for x in str(cfg["scenario"]["disperse"]).split(",") if x.strip()]
+    for n in names:
+        if n not in DISPERSIONS:
+            raise ScenarioError(f"scenario.disperse: unknown dispersion {n!r} "
+                                f"(known: {', '.join(DISPERSIONS)})")
+    rng = np.random.default_rng([int(cfg["scenario"]["seed"]), 8])
+    draws = {"noise": rng.uniform(0.5, 1.5), "cog": rng.uniform(0.0, 0.03),
+             "eta_c": rng.uniform(0.2, 0.4), "eta_T": rng.uniform(0.1, 0.5),
+             "f107": float(np.clip(rng.normal(1.0, 0.1), 0.7, 1.3)),
+             "ap": float(rng.lognormal(0.0, 0.3))}
+    applied: dict[str, Any] = {}
+    if "noise" in names:
+        applied["sensors.noise_scale"] = float(draws["noise"])
+    if "cog" in names:
+        applied["spacecraft.dr_cog_B_m"] = [0.0, float(draws["cog"]), 0.0]
+    if "eta" in names:
+        applied["spacecraft.eta_c"] = float(draws["eta_c"])
+        applied["spacecraft.eta_T"] = float(draws["eta_T"])
+    if "sw" in names:
+        applied["environment.f107_scale"] = draws["f107"]
+        applied["environment.ap_scale"] = draws["ap"]
+    for k, v in applied.items():
+        set_value(cfg, k, v)
+    validate(cfg)
+    return applied
 
 
 def epoch_of(cfg: dict[str, Any]) -> datetime:

@@ -13,6 +13,7 @@ fidelity and writes into ``out_dir``:
 
 from __future__ import annotations
 
+import copy
 import csv
 import json
 import math
@@ -28,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import epoch_of, spacecraft_of
+from .config import apply_dispersion, epoch_of, spacecraft_of
 
 COLUMNS: dict[str, tuple[str, ...]] = {
     "S1": ("t_s", "q_err_deg", "omega_err_dps", "alpha_deg", "beta_deg", "wheel_rpm_1",
@@ -342,6 +343,8 @@ def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
     """Run ``cfg`` and write the outputs into ``out_dir``; returns the summary dict."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    cfg = copy.deepcopy(cfg)
+    dispersed = apply_dispersion(cfg)
     s = cfg["scenario"]
     kind = s["kind"]
     sid = s["id"] or KIND_COLUMNS[kind]
@@ -376,8 +379,8 @@ def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
     from .figures import make_figures
 
     figs = make_figures(kind, rows, results, out)
-    summary = {"results": results, "wall_time_s": wall, "rows": len(rows), "figures": figs,
-               "outputs": [name]}
+    summary = {"results": results, "dispersion": dispersed, "wall_time_s": wall,
+               "rows": len(rows), "figures": figs, "outputs": [name]}
     _write_summary(out, cfg, summary, started)
     return summary
 

@@ -1,0 +1,227 @@
+"""HIL level: run the real processes (``vleo-hil up --lockstep``) and collect the truth.
+
+:func:`run_hil` starts ``python -m vleo_hil.cli up --lockstep --duration D --run-dir DIR
+--no-console`` as a subprocess (without ``--quiet``, so that its first line names the
+run's Zenoh router ``[up] ... zenoh tcp/127.0.0.1:PORT ...``), joins that router as a
+Zenoh client (scouting off, loopback only), subscribes to ``vleo/sim/truth/state``
+(:class:`vleo_hil.messages.TruthState`, published every simulator tick) and keeps one
+sample per ``sample_dt_s``. After the run it reads ``DIR/summary.json``.
+
+Limitation (reported to the integrator): ``up`` has no way yet to set the initial
+conditions of a scenario; the HIL level runs the spine default (MODEL.md section 9
+orbit, osculating elements, body aligned with ECI, wheels at rest: the S1 set-up).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+TRUTH_KEY = "vleo/sim/truth/state"
+_ENDPOINT_RE = re.compile(r"zenoh (tcp/127\.0\.0\.1:\d+)")
+
+
+class HilError(RuntimeError):
+    """The HIL run failed (the message carries the supervisor's last output)."""
+
+
+@dataclass
+class HilResult:
+    """Outcome of :func:`run_hil`."""
+
+    returncode: int
+    summary: dict[str, Any]
+    truth: list[dict[str, Any]] = field(default_factory=list)
+    output_tail: list[str] = field(default_factory=list)
+    wall_time_s: float = 0.0
+    endpoint: str = ""
+
+
+def run_hil(duration_s: float, run_dir: str | Path, extra_args: Sequence[str] = (),
+            sample_dt_s: float = 1.0, timeout_s: float | None = None,
+            python: str = sys.executable) -> HilResult:
+    """Run ``vleo-hil up`` in lockstep for ``duration_s`` and collect the truth samples."""
+    import zenoh
+
+    from vleo_hil.messages import TruthState, decode
+    from vleo_hil.zenoh_session import ZenohSettings, open_session
+
+    if not (duration_s > 0 and math.isfinite(duration_s)):
+        raise ValueError(f"duration_s: must be > 0, got {duration_s!r}")
+    run = Path(run_dir)
+    run.mkdir(parents=True, exist_ok=True)
+    cmd = [python, "-m", "vleo_hil.cli", "up", "--lockstep", "--duration", f"{duration_s:g}",
+           "--run-dir", str(run), "--no-console", *extra_args]
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            bufsize=1, cwd=str(Path(__file__).resolve().parents[2]))
+    lines: list[str] = []
+    samples: dict[int, dict[str, Any]] = {}
+    lock = threading.Lock()
+    every_ns = round(sample_dt_s * 1e9)
+    endpoint = ""
+    session: Any = None
+    sub: Any = None
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        msg = decode(bytes(sample.payload.to_bytes()))
+        if not isinstance(msg, TruthState) or msg.t_ns % every_ns:
+            return
+        with lock:
+            samples[msg.t_ns] = {
+                "t_s": msg.t_ns / 1e9, "r_ECI_m": msg.r_ECI_m, "v_ECI_mps": msg.v_ECI_mps,
+                "q_ECI2B": msg.q_ECI2B, "omega_BN_B_radps": msg.omega_BN_B_radps,
+                "wheel_speed_rpm": msg.wheel_speed_rpm}
+
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            lines.append(line.rstrip())
+            if session is None:
+                m = _ENDPOINT_RE.search(line)
+                if m:
+                    endpoint = m.group(1)
+                    session = open_session(ZenohSettings("client", (endpoint,), ()))
+                    sub = session.declare_subscriber(TRUTH_KEY, on_sample)
+            if timeout_s is not None and time.perf_counter() - t0 > timeout_s:
+                proc.terminate()
+                raise HilError(f"HIL run exceeded {timeout_s} s; last output: "
+                               + " | ".join(lines[-5:]))
+        rc = proc.wait()
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(timeout=30)
+        if sub is not None:
+            sub.undeclare()
+        if session is not None:
+            session.close()
+    summary_path = run / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    with lock:
+        truth = [samples[k] for k in sorted(samples)]
+    return HilResult(rc, summary, truth, lines[-40:], time.perf_counter() - t0, endpoint)
+
+
+def truth_rows(truth: list[dict[str, Any]]) -> list[dict[str, float]]:
+    """S1-style rows from truth samples (attitude error w.r.t. VNB, wind angles, wheels,
+    mean semi-major axis, position)."""
+    from vleo_hil.gnc import orbit, quat
+    from vleo_hil.gnc.frames import OMEGA_EARTH_radps
+
+    w_e = np.array([0.0, 0.0, OMEGA_EARTH_radps])
+    rows = []
+    for s in truth:
+        r = np.asarray(s["r_ECI_m"])
+        v = np.asarray(s["v_ECI_mps"])
+        q = np.asarray(s["q_ECI2B"])
+        w = np.asarray(s["omega_BN_B_radps"])
+        q_err, w_err = orbit.attitude_error(q, w, r, v)
+        u = quat.to_dcm(q) @ (v - np.cross(w_e, r))
+        un = float(np.linalg.norm(u))
+        row = {
+            "t_s": float(s["t_s"]),
+            "q_err_deg": 2.0 * math.degrees(math.atan2(float(np.linalg.norm(q_err[1:])),
+                                                       abs(float(q_err[0])))),
+            "omega_err_dps": math.degrees(float(np.linalg.norm(w_err))),
+            "alpha_deg": math.degrees(math.atan2(u[2], u[0])),
+            "beta_deg": math.degrees(math.asin(max(-1.0, min(1.0, u[1] / un)))),
+        }
+        for i, x in enumerate(s["wheel_speed_rpm"][:4]):
+            row[f"wheel_rpm_{i + 1}"] = float(x)
+        row["a_mean_km"] = orbit.mean_semi_major_axis(r, v) * 1e-3
+        for i, c in enumerate("xyz"):
+            row[f"r_ECI_m_{c}"] = float(r[i])
+        rows.append(row)
+    return rows
+
+
+def run_hil_scenario(cfg: dict[str, Any], out: Path) -> dict[str, Any]:
+    """``scenario.fidelity = "hil"``: S1 at the spine default initial conditions."""
+    from .attitude_sim import attitude_figures
+    from .runner import write_csv
+
+    s = cfg["scenario"]
+    if s["kind"] != "attitude":
+        raise HilError(
+            f"scenario.fidelity: the HIL level runs only S1-like set-ups so far "
+            f"({s['id']} needs initial conditions that `vleo-hil up` cannot set yet; "
+            "use --fidelity campaign)")
+    res = run_hil(s["duration_s"], out / "hil_run", sample_dt_s=max(1.0, s["output_dt_s"]))
+    if res.returncode != 0 and not res.truth:
+        raise HilError("vleo-hil up failed: " + " | ".join(res.output_tail[-5:]))
+    rows = truth_rows(res.truth)
+    cols = ("t_s", "q_err_deg", "omega_err_dps", "alpha_deg", "beta_deg", "wheel_rpm_1",
+            "wheel_rpm_2", "wheel_rpm_3", "wheel_rpm_4", "a_mean_km")
+    write_csv(out / "timeseries.csv", rows, cols)
+    for r in rows:
+        r.setdefault("tau_dist_Nm", math.nan)
+        r.setdefault("power_actuators_W", math.nan)
+    figs = attitude_figures(rows, s["settle_threshold_deg"], 6000.0) if rows else {}
+    for k in ("mean_disturbance_torque_Nm", "mean_actuator_power_W"):
+        figs.pop(k, None)  # not in the truth topic
+    return {"results": figs, "hil_returncode": res.returncode, "hil_summary": res.summary,
+            "rows": len(rows), "outputs": ["timeseries.csv", "hil_run/summary.json"],
+            "note": "dipole, wheel torque and actuator power are not on the truth topic"}
+
+
+def compare_hil_campaign(duration_s: float, run_dir: str | Path, seed: int = 1,
+                         settle_after_s: float | None = None) -> dict[str, Any]:
+    """Run the HIL level and the campaign level (attitude simulated) from the same spine
+    initial state for ``duration_s`` and return their differences.
+
+    Returned: max |Δr| [m], max |Δa_mean| [m], the q-error of both at the end and
+    (if ``settle_after_s``) their rms pointing after it [deg], and both row lists.
+    """
+    from sim_server.params import SpacecraftParams
+    from sim_server.server import reference_initial_state
+
+    from .attitude_sim import AttitudeRunSettings, run_attitude
+    from .config import DEFAULTS, epoch_of
+
+    hil = run_hil(duration_s, run_dir)
+    if hil.returncode != 0 and not hil.truth:
+        raise HilError("vleo-hil up failed: " + " | ".join(hil.output_tail[-5:]))
+    h_rows = truth_rows(hil.truth)
+    params = SpacecraftParams()
+    x0 = reference_initial_state(params)
+    c_rows = run_attitude(x0, epoch_of({"orbit": DEFAULTS["orbit"]}), params,
+                          AttitudeRunSettings(duration_s=duration_s, output_dt_s=1.0,
+                                              seed=seed), {})
+    by_t = {round(r["t_s"]): r for r in c_rows}
+    dr, da, common = [], [], []
+    for h in h_rows:
+        c = by_t.get(round(h["t_s"]))
+        if c is None:
+            continue
+        common.append((h, c))
+        dr.append(math.dist([h[f"r_ECI_m_{k}"] for k in "xyz"],
+                            [c[f"r_ECI_m_{k}"] for k in "xyz"]))
+        da.append(abs(h["a_mean_km"] - c["a_mean_km"]) * 1e3)
+    if not common:
+        raise HilError("no common samples between the HIL and campaign runs")
+    out: dict[str, Any] = {
+        "n_common": len(common), "t_end_s": common[-1][0]["t_s"],
+        "max_dr_m": max(dr), "max_da_mean_m": max(da),
+        "q_err_end_hil_deg": common[-1][0]["q_err_deg"],
+        "q_err_end_campaign_deg": common[-1][1]["q_err_deg"],
+        "q_err_start_deg": common[0][0]["q_err_deg"],
+        "hil_rows": h_rows, "campaign_rows": c_rows, "hil_wall_time_s": hil.wall_time_s,
+    }
+    if settle_after_s is not None:
+        for name, i in (("hil", 0), ("campaign", 1)):
+            q = [p[i]["q_err_deg"] for p in common if p[i]["t_s"] >= settle_after_s]
+            out[f"pointing_rms_{name}_deg"] = (float(np.sqrt(np.mean(np.square(q))))
+                                               if q else math.nan)
+    return out

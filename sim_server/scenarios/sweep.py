@@ -1,0 +1,217 @@
+"""Sweeps and Monte Carlo on Dask (``dask.distributed``), issue 8.
+
+* :func:`run_grid`: the S2 grid (altitude × CoG offset, one task per point) or the S5
+  altitude sweep (one task per altitude), gathered into one table ``grid.csv`` /
+  ``grid.parquet``.
+* :func:`run_montecarlo`: ``runs`` cases of any scenario, case ``i`` with seed
+  ``master_seed + i`` and the dispersions of :func:`.config.apply_dispersion` drawn from
+  that seed; every case writes its own run directory ``DIR/case_NNNN`` and one row of
+  ``montecarlo.csv`` / ``.parquet`` (seed, dispersed values, result figures, status).
+  A failed case is kept in the table with its error and the command that re-runs it
+  alone (``scenario run ID --seed N --set scenario.disperse=...``).
+
+By default a :class:`dask.distributed.LocalCluster` of worker processes on 127.0.0.1
+with the dashboard off; ``scheduler="tcp://host:8786"`` uses an existing scheduler
+(the workers must have this package installed).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import time
+import traceback
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from .runner import COLUMNS, KIND_COLUMNS, write_csv
+
+
+@contextmanager
+def dask_client(scheduler: str | None = None, n_workers: int = 2) -> Iterator[Any]:
+    """A Dask client: on ``scheduler`` or on a fresh LocalCluster (127.0.0.1, no
+    dashboard, one thread per worker process)."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        client = Client(scheduler)
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                           host="127.0.0.1", dashboard_address=None, scheduler_port=0,
+                           silence_logs=40)
+    client = Client(cluster)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
+
+
+def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested result dicts as ``a.b.c`` columns (lists as JSON text)."""
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, key + "."))
+        elif isinstance(v, list):
+            out[key] = json.dumps(v)
+        else:
+            out[key] = v
+    return out
+
+
+def _write_table(out: Path, stem: str, rows: list[dict[str, Any]], lead: tuple[str, ...]
+                 ) -> None:
+    write_csv(out / f"{stem}.csv", rows, tuple(c for c in lead if any(c in r for r in rows)))
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        cols = sorted({k for r in rows for k in r})
+        table = pa.table({c: [_pq(r.get(c)) for r in rows] for c in cols})
+        pq.write_table(table, out / f"{stem}.parquet")
+    except Exception:  # pyarrow type clash on mixed columns: CSV is the reference
+        pass
+
+
+def _pq(v: Any) -> Any:
+    return json.dumps(v) if isinstance(v, (dict, list)) else v
+
+
+# ------------------------------------------------------------------ tasks (workers)
+def _s2_task(cfg: dict[str, Any], alt_km: float, cog_y_m: float) -> dict[str, Any]:
+    from .runner import s2_point
+
+    t0 = time.perf_counter()
+    try:
+        row = s2_point(cfg, alt_km, cog_y_m)
+        row["status"] = "ok"
+    except Exception as exc:  # a failed point stays in the table
+        row = {"alt_km": alt_km, "cog_y_m": cog_y_m, "status": "failed",
+               "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
+    row["wall_time_s"] = time.perf_counter() - t0
+    return row
+
+
+def _s5_task(cfg: dict[str, Any], alt_km: float) -> dict[str, Any]:
+    from .config import epoch_of, spacecraft_of
+    from .requirements import requirements_at_altitude
+
+    try:
+        res = requirements_at_altitude(cfg, alt_km, spacecraft_of(cfg), epoch_of(cfg))
+        res["status"] = "ok"
+        return res
+    except Exception as exc:
+        return {"alt_km": alt_km, "status": "failed", "error": f"{type(exc).__name__}: {exc}"}
+
+
+def _mc_task(cfg: dict[str, Any], case: int, out_dir: str) -> dict[str, Any]:
+    from .config import apply_dispersion
+    from .runner import run_scenario
+
+    row: dict[str, Any] = {"case": case, "seed": cfg["scenario"]["seed"]}
+    t0 = time.perf_counter()
+    try:
+        probe = copy.deepcopy(cfg)
+        row.update({f"disp.{k}": (json.dumps(v) if isinstance(v, list) else v)
+                    for k, v in apply_dispersion(probe).items()})
+        summary = run_scenario(cfg, out_dir, progress=False)
+        row.update(flatten(summary["results"], "res."))
+        row["status"] = "ok"
+    except Exception as exc:
+        row["status"] = "failed"
+        row["error"] = f"{type(exc).__name__}: {exc}"
+    row["wall_time_s"] = time.perf_counter() - t0
+    return row
+
+
+# ------------------------------------------------------------------ drivers
+def run_grid(cfg: dict[str, Any], out_dir: str | Path, scheduler: str | None = None,
+             n_workers: int = 2) -> list[dict[str, Any]]:
+    """S2 or S5 grid on Dask; writes ``grid.csv``/``grid.parquet`` and summary.json."""
+    from .requirements import grid_rows
+    from .runner import _write_summary
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    kind = cfg["scenario"]["kind"]
+    t0 = time.perf_counter()
+    started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    with dask_client(scheduler, n_workers) as client:
+        if kind == "grid_attitude":
+            futs = [client.submit(_s2_task, cfg, float(a), float(y), pure=False)
+                    for a in cfg["sweep"]["alt_km"] for y in cfg["sweep"]["cog_y_m"]]
+            rows = client.gather(futs)
+            table = rows
+        elif kind == "requirements":
+            alts = sorted({float(a) for a in cfg["sweep"]["alt_km"]}
+                          | {float(a) for a in cfg["sweep"]["impulse_alt_km"]})
+            futs = [client.submit(_s5_task, cfg, a, pure=False) for a in alts]
+            res = client.gather(futs)
+            ok = [r for r in res if r["status"] == "ok"]
+            table = grid_rows(ok, cfg) + [r for r in res if r["status"] != "ok"]
+            for r in table:
+                r.setdefault("status", "ok")
+        else:
+            raise ValueError(f"scenario.kind: sweeps exist for S2 (grid_attitude) and S5 "
+                             f"(requirements), got {kind!r}; use montecarlo for others")
+    _write_table(out, "grid", table, COLUMNS[KIND_COLUMNS[kind]] + ("status",))
+    _write_summary(out, cfg, {"wall_time_s": time.perf_counter() - t0, "rows": len(table),
+                              "engine": "dask", "scheduler": scheduler or "LocalCluster",
+                              "workers": n_workers, "outputs": ["grid.csv"],
+                              "failed": [r for r in table if r.get("status") != "ok"]},
+                   started)
+    return table
+
+
+def rerun_command(cfg: dict[str, Any], seed: int, case_dir: str) -> str:
+    """The command line that re-runs one Monte-Carlo case alone."""
+    s = cfg["scenario"]
+    return (f"vleo-hil scenario run {s['id'] or 'FILE'} --out {case_dir} --seed {seed} "
+            f"--duration {s['duration_s']:g} --set scenario.disperse={s['disperse']}")
+
+
+def run_montecarlo(cfg: dict[str, Any], out_dir: str | Path, runs: int = 8,
+                   master_seed: int = 1,
+                   disperse: tuple[str, ...] = ("seed", "noise", "cog", "eta", "sw"),
+                   scheduler: str | None = None, n_workers: int = 2) -> list[dict[str, Any]]:
+    """Monte-Carlo cases on Dask; writes ``montecarlo.csv``/``.parquet`` and summary.json.
+
+    Any extra overrides already in ``cfg`` apply to every case.
+    """
+    from .runner import _write_summary
+
+    if runs < 1:
+        raise ValueError(f"runs: need at least 1, got {runs}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    cases = []
+    for i in range(runs):
+        c = copy.deepcopy(cfg)
+        c["scenario"]["seed"] = int(master_seed) + i
+        c["scenario"]["disperse"] = ",".join(disperse)
+        cases.append(c)
+    with dask_client(scheduler, n_workers) as client:
+        futs = [client.submit(_mc_task, c, i, str(out / f"case_{i:04d}"), pure=False)
+                for i, c in enumerate(cases)]
+        table = client.gather(futs)
+    for r, c in zip(table, cases, strict=True):
+        if r["status"] != "ok":
+            r["rerun"] = rerun_command(c, c["scenario"]["seed"],
+                                       str(out / f"case_{r['case']:04d}"))
+    _write_table(out, "montecarlo", table, ("case", "seed", "status"))
+    _write_summary(out, cfg, {"wall_time_s": time.perf_counter() - t0, "runs": runs,
+                              "master_seed": master_seed, "disperse": list(disperse),
+                              "engine": "dask", "scheduler": scheduler or "LocalCluster",
+                              "workers": n_workers, "outputs": ["montecarlo.csv"],
+                              "failed": [r for r in table if r["status"] != "ok"]}, started)
+    return table

@@ -1,0 +1,40 @@
+"""HIL level (real processes, lockstep, Zenoh truth topic) against the campaign level.
+
+Both start from the spine default (MODEL.md section 9 orbit, body aligned with ECI,
+wheels at rest) and run the same physics; the HIL FSW runs its own GNC over the buses,
+the campaign level calls the FSW algorithms in process with its own sensor noise.
+Default suite: a 60 s window (acquisition in progress; the run costs ~20-30 s of wall
+time with the process start-up). The 6 h window of issue 8 is marked slow.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from sim_server.scenarios.hil import compare_hil_campaign
+
+
+def test_hil_and_campaign_agree_60s(tmp_path: Path) -> None:
+    r = compare_hil_campaign(60.0, tmp_path / "hil")
+    assert r["n_common"] >= 55  # truth samples collected over the Zenoh topic
+    # same orbit physics: position to 1 m, mean semi-major axis to 5 m
+    assert r["max_dr_m"] < 1.0
+    assert r["max_da_mean_m"] < 5.0
+    # same control law (42), different noise realisations and estimators: the
+    # acquisitions track each other (140 deg -> about 20 deg in 60 s) within 5 deg
+    assert r["q_err_start_deg"] > 130.0
+    assert r["q_err_end_hil_deg"] < 40.0 and r["q_err_end_campaign_deg"] < 40.0
+    assert abs(r["q_err_end_hil_deg"] - r["q_err_end_campaign_deg"]) < 5.0
+
+
+@pytest.mark.slow
+def test_hil_and_campaign_agree_6h(tmp_path: Path) -> None:
+    r = compare_hil_campaign(6 * 3600.0, tmp_path / "hil", settle_after_s=1800.0)
+    # orbit: different attitude histories change the drag only during the acquisition
+    assert r["max_dr_m"] < 2000.0
+    assert r["max_da_mean_m"] < 50.0
+    # attitude: both settled in VNB after 30 min
+    assert r["pointing_rms_hil_deg"] < 1.0
+    assert r["pointing_rms_campaign_deg"] < 1.0
