@@ -225,5 +225,5 @@ def test_invalid_utf8_gives_the_loader_error(tmp_path: Path, load: Callable[[Pat
                                              error: type[Exception]) -> None:
     p = tmp_path / "latin1.toml"
     p.write_bytes("name = \"Gr\u00fc\u00dfe\"\n".encode("latin-1"))  # not UTF-8
-    with pytest.raises(error, match="latin1.toml"):
+    with pytest.raises(error, match=r"latin1\.toml"):
         load(p)
