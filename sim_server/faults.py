@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import heapq
 import json
 import math
 import queue
@@ -808,6 +809,32 @@ def bus_action(state: FaultState, bus: str, t_ns: int, frame: bytes,
     return BusAction(verdict, data, delay_ns)
 
 
+class DelayLine:
+    """Frames held back by ``bus_delay``: released in order of release time (FIFO on ties).
+
+    The bus layer pushes ``(t_ns + action.delay_ns, frame)`` and, each tick, sends what
+    :meth:`due` returns. Deterministic: no clock, insertion order breaks ties.
+    """
+
+    def __init__(self) -> None:
+        self._heap: list[tuple[int, int, Any]] = []
+        self._n = 0
+
+    def push(self, release_ns: int, item: Any) -> None:
+        heapq.heappush(self._heap, (int(release_ns), self._n, item))
+        self._n += 1
+
+    def due(self, t_ns: int) -> list[Any]:
+        """Items whose release time is <= ``t_ns``, oldest release first."""
+        out = []
+        while self._heap and self._heap[0][0] <= t_ns:
+            out.append(heapq.heappop(self._heap)[2])
+        return out
+
+    def __len__(self) -> int:
+        return len(self._heap)
+
+
 def babble_frames(state: FaultState, bus: str, t_ns: int,
                   step_ns: int) -> list[tuple[int, bool, bytes]]:
     """Junk frames a babbling node puts on ``bus`` during ``[t_ns, t_ns + step_ns)``.
@@ -1128,7 +1155,8 @@ def describe_kinds() -> list[tuple[str, str, str, str]]:
 
 
 __all__ = [
-    "ACK_KEY", "INJECT_KEY", "KINDS", "BusAction", "Fault", "FaultError", "FaultInjector",
+    "ACK_KEY", "INJECT_KEY", "KINDS", "BusAction", "DelayLine", "Fault", "FaultError",
+    "FaultInjector",
     "FaultSchedule", "FaultState", "InjectionRecord", "KindSpec", "ParamSpec", "PpuState",
     "WheelLimits", "apply_dipole", "apply_sensor", "babble_frames", "bus_action",
     "campaign_plan", "changes_at", "check_params", "check_target", "cog_shift",

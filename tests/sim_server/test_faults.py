@@ -321,6 +321,23 @@ def test_bus_delay_jitter_is_uniform_and_bus_off_drops_by_node() -> None:
     assert fm.bus_action(st, "can0", 0, b"x", node=22).verdict == "drop"
 
 
+def test_delay_line_releases_in_time_order() -> None:
+    st = FaultState([Fault.make("bus_delay", "can0", delay_s=0.05, jitter_s=0.04)], seed=4)
+    line = fm.DelayLine()
+    sent = []
+    for k in range(200):
+        t = k * 10_000_000
+        act = fm.bus_action(st, "can0", t, k.to_bytes(2, "little"))
+        line.push(t + act.delay_ns, (t + act.delay_ns, act.data))
+        sent.append(t + act.delay_ns)
+    got = []
+    for k in range(300):
+        got += line.due(k * 10_000_000)
+    assert len(line) == 0 and len(got) == 200
+    releases = [r for r, _ in got]
+    assert releases == sorted(sent)  # jitter reorders frames; the line keeps release order
+
+
 def test_babble_mean_rate_is_exact_over_many_steps() -> None:
     st = FaultState([Fault.make("bus_babble", "can0", frames_per_s=2345.0,
                                 arbitration_id=0x7, extended=0)], seed=5)
