@@ -411,3 +411,11 @@ def test_density_scale_and_cog_shift_compose() -> None:
 def test_bad_requests_named(raw: bytes, message: str) -> None:
     with pytest.raises(FaultError, match=message):
         fm.parse_request(raw)
+
+
+def test_every_kind_is_documented() -> None:
+    from pathlib import Path
+
+    doc = (Path(__file__).parents[2] / "docs" / "faults.md").read_text()
+    missing = [k for k in fm.KINDS if f"| `{k}` |" not in doc]
+    assert missing == []
