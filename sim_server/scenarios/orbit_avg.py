@@ -226,43 +226,55 @@ class PointForces:
 
 
 def vnb_forces(s: OrbitSamples, params: SpacecraftParams, aero: AeroTable,
-               voltage_V: Callable[[int], float] | FloatArray, thruster_on: bool,
-               corotating: bool = True) -> PointForces:
-    """Aero (38) and thrust (51)-(56) at the VNB attitude; ``voltage_V(k)`` per point."""
+               voltage_V: FloatArray, thruster_on: bool, corotating: bool = True
+               ) -> PointForces:
+    """Aero (38) and thrust (51)-(56) at the VNB attitude, vectorised over the points
+    (the same formulas as :func:`sim_server.dynamics.abep.abep_performance`, which a
+    test compares point by point); ``voltage_V`` per point."""
     K = len(s.t_s)
-    f = np.zeros((K, 3))
-    D = np.zeros(K)
-    T = np.zeros(K)
-    md = np.zeros(K)
-    P = np.zeros(K)
-    Psa = np.zeros(K)
-    V = np.zeros(K)
-    al = np.zeros(K)
-    be = np.zeros(K)
+    r, v = s.r_ECI_m, s.v_ECI_mps
+    x = v / np.linalg.norm(v, axis=1)[:, None]  # (5)
+    h = np.cross(r, v)
+    y = h / np.linalg.norm(h, axis=1)[:, None]  # (6)
+    z = np.cross(x, y)  # (7)
+    C = np.stack((x, y, z), axis=1)  # (K, 3, 3) ECI -> VNB = body
+    if corotating:  # (40) [fix]: v − ω⊕ × r
+        v_rel = v - OMEGA_EARTH_radps * np.stack((-r[:, 1], r[:, 0], np.zeros(K)), axis=1)
+    else:
+        v_rel = v
+    u_B = np.einsum("kij,kj->ki", C, v_rel)
+    un = np.linalg.norm(u_B, axis=1)
+    alpha = np.arctan2(u_B[:, 2], u_B[:, 0])  # (41) [fix]
+    beta = np.arcsin(np.clip(u_B[:, 1] / un, -1.0, 1.0))
     dr = np.asarray(params.dr_cog_B_m)
-    n_sa = np.asarray(params.n_SA_B)
-    w = np.array([0.0, 0.0, OMEGA_EARTH_radps])
+    F_B = np.empty((K, 3))
     for k in range(K):
-        r, v = s.r_ECI_m[k], s.v_ECI_mps[k]
-        C = vnb_dcm(r, v)
-        v_rel = v - np.cross(w, r) if corotating else v  # (40) [fix]
-        u_B = C @ v_rel
-        F_B, _ = aero.force_torque(u_B, float(s.rho_kgm3[k]), dr)
-        phi = float(voltage_V(k) if callable(voltage_V) else voltage_V[k])
-        perf = abep.abep_performance(u_B, s.n_m3[k], SPECIES_MASS_kg, phi, params,
-                                     enabled=thruster_on)
-        f[k] = C.T @ (F_B + perf.thrust_B_N) / params.mass_kg
-        D[k] = -F_B[0]
-        T[k] = perf.thrust_B_N[0]
-        md[k] = perf.mdot_thr_kgps
-        P[k] = perf.power_W
-        V[k] = phi
-        a_, b_ = abep.wind_angles_rad(u_B)
-        al[k], be[k] = math.degrees(a_), math.degrees(b_)
-        d = s.r_sun_ECI_m - r
-        n_sun_B = C @ (d / math.sqrt(float(d @ d)))
-        Psa[k] = s.eclipse[k] * params.P_max_W * max(0.0, float(n_sa @ n_sun_B))  # (58)
-    return PointForces(f, D, T, md, P, Psa, V, al, be)
+        F_B[k], _ = aero.force_torque(u_B[k], float(s.rho_kgm3[k]), dr)  # (38)
+    # ABEP (51)-(56)
+    mdot_itk = params.A_itk_m2 * un * np.maximum(0.0, np.cos(alpha) * np.cos(beta)) \
+        * s.rho_kgm3  # (51)
+    mdot = params.eta_c * mdot_itk if thruster_on else np.zeros(K)  # (52)
+    n_thr = s.n_m3.copy()
+    if params.dissociation:
+        n_thr[:, abep.I_N] += 2.0 * n_thr[:, abep.I_N2]
+        n_thr[:, abep.I_O] += 2.0 * n_thr[:, abep.I_O2]
+        n_thr[:, abep.I_N2] = 0.0
+        n_thr[:, abep.I_O2] = 0.0
+    tot = n_thr.sum(axis=1)
+    S = (n_thr / np.sqrt(SPECIES_MASS_kg)).sum(axis=1) / np.where(tot > 0, tot, 1.0)
+    V = np.asarray(voltage_V, dtype=float)
+    u_e = np.where(tot > 0, params.gamma * S * np.sqrt(2.0 * abep.E_CHARGE_C * V), 0.0)  # (53)
+    T = mdot * u_e  # (54)
+    P = mdot * u_e**2 / (2.0 * params.eta_T)  # (56)
+    F_tot = F_B.copy()
+    F_tot[:, 0] += T
+    f = np.einsum("kji,kj->ki", C, F_tot) / params.mass_kg  # body (= VNB) -> ECI
+    d = s.r_sun_ECI_m[None, :] - r
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    n_sun_B = np.einsum("kij,kj->ki", C, d)
+    Psa = s.eclipse * params.P_max_W * np.maximum(0.0, n_sun_B @ np.asarray(params.n_SA_B))
+    return PointForces(f, -F_B[:, 0], T, mdot, P, Psa, V, np.degrees(alpha),
+                       np.degrees(beta))
 
 
 def gauss_rates(st: MeanState, s: OrbitSamples, f_ECI: FloatArray, mu: float

@@ -141,3 +141,31 @@ def _vacuum(fn):
         return dataclasses.replace(s, n_m3=s.n_m3 * 0.0, rho_kgm3=s.rho_kgm3 * 0.0)
 
     return wrapped
+
+
+@pytest.mark.parametrize("dissociation", [False, True])
+def test_vectorised_forces_match_abep_and_aero_per_point(aero: AeroTable,
+                                                         dissociation: bool) -> None:
+    from sim_server.dynamics import abep
+    from sim_server.environment.atmosphere import SPECIES_MASS_kg
+    from sim_server.scenarios.orbit_avg import vnb_dcm, vnb_forces
+    from vleo_hil.gnc.frames import OMEGA_EARTH_radps
+
+    p = P.replace(dissociation=dissociation, dr_cog_B_m=(0.0, 0.02, 0.0))
+    K = 8
+    u = (np.arange(K) + 0.5) / K * 2 * math.pi
+    r, v = states_on_orbit(6_621_000.0, 0.0, 0.0, I_RAD, np.full(K, RAAN), u, P.mu_m3ps2)
+    s = OrbitSampler(EPOCH).sample(np.linspace(0, 5000, K), r, v)
+    volts = np.linspace(1000.0, 3000.0, K)
+    pf = vnb_forces(s, p, aero, volts, True)
+    w = np.array([0.0, 0.0, OMEGA_EARTH_radps])
+    for k in range(K):
+        C = vnb_dcm(r[k], v[k])
+        u_B = C @ (v[k] - np.cross(w, r[k]))
+        ref = abep.abep_performance(u_B, s.n_m3[k], SPECIES_MASS_kg, volts[k], p)
+        F, _ = aero.force_torque(u_B, float(s.rho_kgm3[k]), np.asarray(p.dr_cog_B_m))
+        assert pf.thrust_N[k] == pytest.approx(ref.thrust_B_N[0], rel=1e-12)
+        assert pf.power_abep_W[k] == pytest.approx(ref.power_W, rel=1e-12)
+        assert pf.mdot_thr_kgps[k] == pytest.approx(ref.mdot_thr_kgps, rel=1e-12)
+        f_ref = C.T @ (F + ref.thrust_B_N) / p.mass_kg
+        np.testing.assert_allclose(pf.f_ECI_mps2[k], f_ref, rtol=1e-12, atol=1e-20)
