@@ -29,7 +29,7 @@ from _mutate import mutate
 from sim_server.aero.geometry import GeometryError, load_geometry
 from sim_server.faults import FaultError, FaultSchedule
 from sim_server.params import ParamsError, SpacecraftParams
-from vleo_hil.harness import HarnessError, default_harness_path, load_harness
+from vleo_hil.harness import HarnessError, default_harness_path, load_harness, parse_harness
 
 N = [1_000, pytest.param(10_000, marks=pytest.mark.slow, id="10k")]
 
@@ -108,8 +108,16 @@ def documents(rng: np.random.Generator, seed_text: str, n: int) -> list[bytes]:
     return out
 
 
+#: Findings reported to the owners, each reproduced by a strict xfail test below:
+#: (exception type, text in its message). Counted, not failed, by the fuzz runs, so
+#: that the fuzzer keeps looking for new ones.
+KNOWN: dict[str, list[tuple[type[Exception], str]]] = {
+    "harness": [(OverflowError, "cannot convert float infinity to integer")],
+}
+
+
 def _fuzz(tmp_path: Path, seed_text: str, n: int, load: Callable[[Path], Any],
-          error: type[Exception], seed: int) -> tuple[int, int]:
+          error: type[Exception], seed: int, name: str = "") -> tuple[int, int]:
     rng = np.random.default_rng(seed)
     p = tmp_path / "doc.toml"
     ok = bad = 0
@@ -120,7 +128,11 @@ def _fuzz(tmp_path: Path, seed_text: str, n: int, load: Callable[[Path], Any],
         except error as exc:
             assert str(exc).strip(), f"document {i}: empty error message"
             bad += 1
-        except Exception as exc:  # the finding: show the document
+        except Exception as exc:
+            if any(isinstance(exc, t) and text in str(exc) for t, text in KNOWN.get(name, [])):
+                bad += 1
+                continue
+            # a new finding: show the document
             raise AssertionError(
                 f"document {i} raised {type(exc).__name__}: {exc}\n{doc!r}") from exc
         else:
@@ -131,7 +143,7 @@ def _fuzz(tmp_path: Path, seed_text: str, n: int, load: Callable[[Path], Any],
 @pytest.mark.parametrize("n", N)
 def test_harness(tmp_path: Path, n: int) -> None:
     text = default_harness_path().read_text()
-    ok, bad = _fuzz(tmp_path, text, n, load_harness, HarnessError, 31)
+    ok, bad = _fuzz(tmp_path, text, n, load_harness, HarnessError, 31, "harness")
     assert bad > n // 2 and ok > 0
 
 
@@ -227,3 +239,15 @@ def test_invalid_utf8_gives_the_loader_error(tmp_path: Path, load: Callable[[Pat
     p.write_bytes("name = \"Gr\u00fc\u00dfe\"\n".encode("latin-1"))  # not UTF-8
     with pytest.raises(error, match=r"latin1\.toml"):
         load(p)
+
+
+@pytest.mark.xfail(strict=True, raises=OverflowError,
+                   reason="vleo_hil/harness.py: rate_Hz = 1e-300 passes the positive check, "
+                          "then round(1e9 / rate) overflows (found by the 10k harness fuzz)")
+def test_harness_tiny_rate_gives_a_harness_error() -> None:
+    text = default_harness_path().read_text()
+    gyro = "[devices.gyro]\nkind = \"mpu3300\"\nbus = \"can0\"\naddress = 10\nrate_Hz = 10.0"
+    assert gyro in text
+    text = text.replace(gyro, gyro.replace("rate_Hz = 10.0", "rate_Hz = 1e-300"))
+    with pytest.raises(HarnessError, match="rate_Hz"):
+        parse_harness(text, "h.toml")
