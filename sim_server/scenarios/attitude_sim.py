@@ -1,6 +1,11 @@
-"""Campaign level with the attitude simulated (S1, S2): truth + sensors + EKF + control.
+"""Campaign level with the attitude simulated (S1, S2): truth + sensors + FSW GNC.
 
-In process, no buses. Each 1 Hz cycle:
+In process, no buses. With ``fsw="gnc_step"`` (default) each 1 Hz cycle generates the
+device messages (:mod:`vleo_hil.messages`: gyro, both star trackers, GPS, magnetometer,
+wheels, magnetorquer status) from the truth with the noise below and calls the FSW's
+own cycle :func:`fsw.gnc.gnc_step` (watchdogs, MEKF, modes, (42), allocation,
+unloading, (57)) exactly as the HIL FSW does behind its drivers. With ``fsw="direct"``
+the algorithms are chained here:
 
 1. sensor samples from the truth state with the noise of MODEL.md section 1 (Gaussian,
    σ = 3σ-figure / 3, times ``sensors.noise_scale``): star-tracker quaternions of both
@@ -15,8 +20,8 @@ In process, no buses. Each 1 Hz cycle:
 4. the truth (:class:`sim_server.truth.TruthModel`, full environment, aero table)
    advances 1 s in steps of ``sensors.truth_dt_s`` under the held commands.
 
-When ``fsw/gnc.py`` (``gnc_step``) exists this is the place to call it instead of the
-explicit chain of step 2-3 (report to the integrator).
+The "direct" chain uses the EKF (``nav_kind``) and no mode logic; "gnc_step" uses the
+FSW defaults (MEKF unless ``nav_kind="ekf"``).
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ from numpy.typing import NDArray
 
 from fsw.control import PRESETS, allocate_wheels, attitude_torque, unloading_dipole
 from fsw.control.orbit_law import OrbitLawParams, OrbitLawState, voltage_step
+from fsw.gnc import gnc_step
 from fsw.nav.filter import NavInputs, derived_outputs, init_state, nav_step
 from fsw.nav.params import NavParams
 from sim_server.dynamics import rigid_body as rb
@@ -61,6 +67,10 @@ class AttitudeRunSettings:
     e_target: float = 0.0
     law: OrbitLawParams | None = None
     unloading: bool = True
+    #: "gnc_step": the FSW's whole GNC cycle (fsw.gnc.gnc_step: watchdogs, MEKF/EKF,
+    #: modes, (42), allocation, unloading, (57)) fed with device messages generated here;
+    #: "direct": the chain nav_step -> (42) -> allocation -> unloading -> (57) called here.
+    fsw: str = "gnc_step"
 
 
 def _small_rotation(rng: np.random.Generator, sigma_rad: float) -> FloatArray:
@@ -76,6 +86,8 @@ def run_attitude(x0: FloatArray, epoch_utc: datetime, params: Any, s: AttitudeRu
                  env_settings: dict[str, Any], sw_scale: tuple[float, float] = (1.0, 1.0),
                  progress: Callable[[float], None] | None = None) -> list[dict[str, float]]:
     """Closed-loop run; returns one row per ``output_dt_s`` with the S1/S2 columns."""
+    if s.fsw not in ("gnc_step", "direct"):
+        raise ValueError(f"campaign.fsw: 'gnc_step' or 'direct', got {s.fsw!r}")
     truth = build_truth_model(params, epoch_utc, x0, duration_s=s.duration_s + 10.0,
                               config=TruthConfig(corotating=env_settings.pop("corotating",
                                                                              True)),
@@ -112,6 +124,25 @@ def run_attitude(x0: FloatArray, epoch_utc: datetime, params: Any, s: AttitudeRu
     dip = np.zeros(3)
     voltage = params.voltage_nominal_V
     q_b2s = [np.asarray(q) for q in npar.q_B2S_st]
+    gcfg: Any = None
+    gstate: Any = None
+    gps_ms0 = 0
+    if s.fsw == "gnc_step":
+        from drivers.devices import gps_ms_at
+        from fsw.gnc import GncConfig, initial_state
+
+        gkw: dict[str, Any] = {"epoch_utc": epoch_utc, "gains": gains,
+                               "thruster_enabled": bool(s.thruster_on)}
+        if s.nav_kind != "mekf":
+            gkw["filter_kind"] = s.nav_kind
+        if s.a_target_m is not None:
+            gkw["a_target_m"] = float(s.a_target_m)
+            gkw["e_target"] = float(s.e_target)
+        if s.law is not None:
+            gkw["orbit_law"] = s.law
+        gcfg = GncConfig(**gkw)
+        gstate = initial_state()
+        gps_ms0 = gps_ms_at(epoch_utc)
     for k in range(n_cycles + 1):
         out = truth.output()
         r, v, q, w = out.r_ECI_m, out.v_ECI_mps, out.q_ECI2B, out.omega_BN_B_radps
@@ -150,6 +181,19 @@ def run_attitude(x0: FloatArray, epoch_utc: datetime, params: Any, s: AttitudeRu
                 progress(k * 1.0)
         if k == n_cycles:
             break
+        if s.fsw == "gnc_step":
+            bias = bias + (-bias / npar.tau_bias_s) + rng.normal(0.0, sig_b, 3)
+            inputs = _gnc_inputs(out, h_rw, params, bias, rng, sig_g, sig_st, sig_gps,
+                                 sig_mag, gcfg, gps_ms0, k, truth)
+            gstate, gcmd, _ = gnc_step(gstate, inputs, out.t_ns, gcfg)
+            voltage = gcmd.ppu_voltage_V
+            tau_cmd = -C_RW @ np.asarray(gcmd.hdot_Nm)
+            cmds = ActuatorCommands(
+                wheel_mode=(1, 1, 1, 1), wheel_torque_Nm=gcmd.hdot_Nm,
+                dipole_B_Am2=gcmd.dipole_B_Am2, thruster_voltage_V=voltage,
+                thruster_enable=gcmd.ppu_enable)
+            truth.advance(1.0, s.truth_dt_s, cmds)
+            continue
         if k > 0:
             # -------- sensors at t_k (MODEL.md section 1); the filter predicts t_k-1 -> t_k
             bias = bias + (-bias / npar.tau_bias_s) + rng.normal(0.0, sig_b, 3)
@@ -188,6 +232,51 @@ def run_attitude(x0: FloatArray, epoch_utc: datetime, params: Any, s: AttitudeRu
             thruster_voltage_V=voltage, thruster_enable=s.thruster_on)
         truth.advance(1.0, s.truth_dt_s, cmds)
     return rows
+
+
+def _gnc_inputs(out: Any, h_rw: FloatArray, params: Any, bias: FloatArray,
+                rng: np.random.Generator, sig_g: float, sig_st: float, sig_gps: float,
+                sig_mag: float, gcfg: Any, gps_ms0: int, k: int, truth: Any) -> Any:
+    """Device messages of one cycle from the truth (noise of MODEL.md section 1)."""
+    from fsw.gnc import GncInputs
+    from vleo_hil.messages import (
+        GpsSample,
+        GyroSample,
+        MagnetometerSample,
+        MagnetorquerStatus,
+        StarTrackerSample,
+        WheelSample,
+    )
+
+    t = out.t_ns
+    q = out.q_ECI2B
+    w = out.omega_BN_B_radps + bias + rng.normal(0.0, sig_g, 3)
+    stars = []
+    for sid, mount in zip(gcfg.star_ids, gcfg.nav.q_B2S_st, strict=True):
+        z = quat.normalize(quat.multiply(quat.multiply(q, np.asarray(mount)),
+                                         _small_rotation(rng, sig_st)))  # (8)
+        stars.append(StarTrackerSample(t, sid, _t4(z), True, 12))
+    C = truth.env.time.C_ECI2ECEF(t)
+    r_ef = C @ out.r_ECI_m + rng.normal(0.0, sig_gps, 3)
+    v_ef = C @ out.v_ECI_mps - np.cross([0.0, 0.0, 7.292115e-5], C @ out.r_ECI_m)
+    gms = gps_ms0 + t // 1_000_000
+    gps = GpsSample(t, _t3(r_ef), _t3(v_ef), gms // 604_800_000, gms % 604_800_000, True,
+                    sig_gps)
+    B_S = quat.rotate(np.asarray(gcfg.mag_q_B2S), out.B_B_T)  # sensor frame
+    mag = MagnetometerSample(t, _t3(np.asarray(B_S) + rng.normal(0.0, sig_mag, 3)), 20.0, 0)
+    wheels = tuple(WheelSample(t, i + 1, float(out.wheel_speed_rpm[i]),
+                               float(out.wheel_torque_Nm[i]), 0.0, 0) for i in range(4))
+    return GncInputs(gyro=GyroSample(t, _t3(w), 20.0, k), star=tuple(stars), mag=mag,
+                     gps=gps, wheels=wheels,
+                     magnetorquer=MagnetorquerStatus(t, _t3(out.dipole_B_Am2), 0))
+
+
+def _t3(a: Any) -> tuple[float, float, float]:
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+def _t4(a: Any) -> tuple[float, float, float, float]:
+    return (float(a[0]), float(a[1]), float(a[2]), float(a[3]))
 
 
 def initial_state(r: FloatArray, v: FloatArray, attitude0: str) -> FloatArray:

@@ -15,7 +15,9 @@ Sections (units in the key names, MODEL.md numbers in the comments of the TOML f
 * ``[spacecraft]`` every :class:`~sim_server.params.SpacecraftParams` field.
 * ``[sensors]`` noise_scale (multiplies every 3σ figure of MODEL.md section 1).
 * ``[control]`` attitude gain preset, orbit-law gains and targets (57).
-* ``[campaign]`` attitude ("ideal_vnb" or "simulated"), method ("averaged" or "cowell"),
+* ``[campaign]`` attitude ("ideal_vnb" or "simulated"), fsw for the simulated attitude
+  ("gnc_step": fsw.gnc.gnc_step on generated device messages, or "direct": the FSW
+  algorithms chained here), method ("averaged" or "cowell"),
   samples_per_orbit, cowell_dt_s, stop_alt_km.
 * ``[sweep]`` grid axes of S2 and S5.
 """
@@ -101,6 +103,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     },
     "campaign": {
         "attitude": "ideal_vnb",
+        "fsw": "gnc_step",
         "method": "averaged",
         "samples_per_orbit": 24,
         "cowell_dt_s": 10.0,
@@ -128,6 +131,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "environment.sun_model": ("de421", "analytic"),
     "campaign.attitude": ("ideal_vnb", "simulated"),
     "campaign.method": ("averaged", "cowell"),
+    "campaign.fsw": ("gnc_step", "direct"),
     "control.attitude_preset": ("tuned", "paper"),
     "control.antiwindup": ("conditional", "backcalc"),
     "sensors.nav_kind": ("ekf", "mekf"),

@@ -268,7 +268,7 @@ def _attitude_settings(cfg: dict[str, Any], thruster: bool, a_target_m: float | 
                                nav_kind=se["nav_kind"], thruster_on=thruster,
                                a_target_m=a_target_m, e_target=c["e_target"],
                                law=_law(cfg) if thruster else None,
-                               unloading=c["unloading"])
+                               unloading=c["unloading"], fsw=cfg["campaign"]["fsw"])
 
 
 def _env_settings(cfg: dict[str, Any]) -> dict[str, Any]:

@@ -115,3 +115,16 @@ def test_s5_small_grid(tmp_path: Path) -> None:
     # P ∝ 1/(η_c η_T)
     p05 = [float(r["power_abep_W"]) for r in rows if r["eta_prod"] == "0.05"]
     np.testing.assert_allclose(np.array(p05) / np.array(P), 2.0, rtol=1e-12)
+
+
+@pytest.mark.slow
+def test_s4_full_three_years_holds_target(tmp_path: Path) -> None:
+    """Full-length S4 (one case, ~1 min): with k_a = 1e-4 V/(m s) (ζ ≈ 0.8 of the
+    averaged loop, docs/scenarios.md) the mean a stays within 1 km once reached; with
+    the paper's k_a = 1e-5 the loop is lightly damped (ζ ≈ 0.08) and overshoots."""
+    cfg = load_scenario("S4", {"scenario.dissociation_cases": [False],
+                               "control.k_a": 1e-4})
+    s = run_scenario(cfg, tmp_path, progress=False)
+    r = s["results"]["no_dissociation"]
+    assert r["time_to_target_days"] is not None
+    assert r["max_abs_a_err_after_target_m"] < 1000.0
