@@ -22,7 +22,9 @@ PPU commands. The executive is :class:`fsw.executive.Executive`.
 from __future__ import annotations
 
 import dataclasses
+import math
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,6 +32,7 @@ from fsw.comms.link import GroundCommand, LinkConfig, SpacecraftLink
 from fsw.device_io import DeviceIO, SensorSnapshot
 from fsw.executive import Executive, RateGroup
 from fsw.gnc import GncConfig, GncInputs, GncState, GncTelemetry, gnc_step
+from ground import teledict
 from vleo_hil.clock import (
     NS_PER_S,
     Clock,
@@ -50,6 +53,26 @@ from vleo_hil.messages import (
     TelemetryPoint,
 )
 from vleo_hil.zenoh_session import ZenohSettings, shared_session
+
+_AXES = ("x", "y", "z")
+#: GNC telemetry as dictionary channels (TelemetryPoint): the estimator's covariance
+#: diagonal (error state: δr, δv, δθ, δω, δb), NIS per measurement kind, gyro bias, mean
+#: elements, wheel failures. A channel is sent once ground/teledict.py defines it.
+GNC_CHANNELS: tuple[tuple[str, Callable[[GncTelemetry], float]], ...] = (
+    *((f"nav.sigma_{blk}_{ax}", (lambda tm, i=3 * k + j: tm.sigma_err[i]))
+      for k, blk in enumerate(("r_m", "v_mps", "att_rad", "omega_radps", "bias_radps"))
+      for j, ax in enumerate(_AXES)),
+    *((f"nav.nis_{name}", (lambda tm, i=i: tm.nis[i]))
+      for i, name in enumerate(("gyro", "star_tracker", "sun", "gps"))),
+    *((f"nav.gyro_bias_{ax}_radps", (lambda tm, i=13 + j: tm.x[i])) for j, ax in enumerate(_AXES)),
+    ("nav.attitude_source", lambda tm: {"none": 0.0, "star_tracker": 1.0, "sun": 2.0}.get(
+        tm.attitude_source, -1.0)),
+    ("orbit.a_mean_km", lambda tm: tm.a_mean_m / 1e3),
+    ("orbit.e_mean", lambda tm: tm.e_mean),
+    ("abep.voltage_unclipped_V", lambda tm: tm.voltage_unclipped_V),
+    ("fsw.wheels_failed_mask", lambda tm: float(sum(int(f) << i
+                                                   for i, f in enumerate(tm.wheels_failed)))),
+)
 
 
 def gnc_inputs(sensors: SensorSnapshot,
@@ -216,7 +239,12 @@ class FlightSoftware:
         points = [("orbit.a_target_km", tm.a_target_m / 1e3), ("orbit.e_target", tm.e_target)]
         if tm.nav_valid:
             points.append(("orbit.a_err_km", (tm.a_mean_m - tm.a_target_m) / 1e3))
+        for ch, fn in GNC_CHANNELS:
+            if ch in teledict.CHANNEL_ID:
+                points.append((ch, fn(tm)))
         for ch, val in points:
+            if not math.isfinite(val):
+                continue
             self.link.publish(TelemetryPoint(t_ns=tm.t_ns, channel=ch, value=float(val),
                                              seq=seq))
 

@@ -104,7 +104,10 @@ class GncConfig:
 
     epoch_utc: datetime
     dt_s: float = 1.0
-    nav: NavParams = field(default_factory=NavParams)
+    #: σ_α = 2e-5 rad/s² (not the nav default 5e-5): with the disturbance torque estimate
+    #: of the attitude integrator in the prediction, 5e-5 made the filter conservative
+    #: (time-averaged NEES 10.8 for 15 dof, 95 % bounds [13.5, 16.5]); 2e-5 gives 14.5.
+    nav: NavParams = field(default_factory=lambda: NavParams(sigma_alpha_radps2=2e-5))
     filter_kind: str = "mekf"
     gains: AttitudeGains = TUNED
     star_ids: tuple[int, ...] = (1, 2)
@@ -122,7 +125,10 @@ class GncConfig:
     max_sigma_att_rad: float = 2.0 * DEG
     max_sigma_pos_m: float = 2000.0
     #: cycles in a row with every star/GPS update rejected before the filter is reset.
-    max_rejected_cycles: int = 30
+    max_rejected_cycles: int = 10
+    #: σ_α [rad/s²] of the rate prediction outside NOMINAL: slews sweep the aero torque
+    #: through 1e-4..2e-4 N m (unknown to the filter), far above the VNB-hold value.
+    sigma_alpha_slew_radps2: float = 1e-4
     #: GPS older than this holds the integral of (57) [s].
     gps_stale_s: float = 5.0
     #: the TRIAD sun-sensor quaternion measurement noise (Sun σ and field-model error) [rad].
@@ -185,7 +191,7 @@ class GncConfig:
                 mag_q = tuple(dev.q_B2S)
         nav = overrides.pop("nav", None)
         if not isinstance(nav, NavParams):
-            nav = NavParams()
+            nav = NavParams(sigma_alpha_radps2=2e-5)
         nav = dataclasses.replace(nav, dt_s=dt_s, q_B2S_st=tuple(q for _, q in stars))
         kw: dict[str, object] = dict(
             epoch_utc=h.epoch_utc, dt_s=dt_s, nav=nav,  # type: ignore[attr-defined]
@@ -534,15 +540,18 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
                     q_sun = None
             if q_sun is None:
                 s_sun_B, s_N_sun = s_B, s_N
-        p_step = dataclasses.replace(p, sigma_ss_rad=cfg.sigma_triad_rad) \
-            if q_sun is not None else p
+        p_step = p
+        if state.mode.mode != Mode.NOMINAL:
+            p_step = dataclasses.replace(p_step, sigma_alpha_radps2=cfg.sigma_alpha_slew_radps2)
+        if q_sun is not None:
+            p_step = dataclasses.replace(p_step, sigma_ss_rad=cfg.sigma_triad_rad)
         tau_in = _a(state.tau_applied_B_Nm)
         out1 = None
         dt2 = dt
         st_main: tuple[FloatArray | None, ...] = tuple(q_st)
         if split and state.t_last_ns is not None:
-            nav, out1 = nav_step(nav, NavInputs(q_ECI2S_st=tuple(q_st), tau_B_Nm=tau_in), p,
-                                 (t_star - state.t_last_ns) / NS)
+            nav, out1 = nav_step(nav, NavInputs(q_ECI2S_st=tuple(q_st), tau_B_Nm=tau_in),
+                                 p_step, (t_star - state.t_last_ns) / NS)
             dt2 = (t_ns - t_star) / NS
             st_main = ()
         nav, nav_out = nav_step(nav, NavInputs(
@@ -648,6 +657,10 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
     tau_applied = tau_wheels - cross3(w_for_tau, C_RW @ h)
     if B_B is not None:
         tau_applied = tau_applied + cross3(dipole, B_B)
+    if mode in (Mode.ACQUIRE, Mode.NOMINAL):
+        # the attitude integrator's steady state is the constant disturbance (aero) torque,
+        # τ_d ≈ k_i ∫q_vec: give it to the filter's rate prediction too
+        tau_applied = tau_applied + cfg.ki_Nms * integ
 
     new_state = GncState(
         nav=nav, mode=mstate, ever_navigated=ever, t_last_ns=t_ns, t_start_ns=t_start,

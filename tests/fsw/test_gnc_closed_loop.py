@@ -9,7 +9,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import pytest
 from numpy.typing import NDArray
+from scipy.stats import chi2
 
 from fsw.control.actuators import H_MAX_WHEEL_Nms
 from fsw.gnc import (
@@ -23,6 +25,7 @@ from fsw.gnc import (
 )
 from fsw.nav import error_covariance
 from fsw.nav import models as nm
+from sim_server.dynamics.flat_plate import _DEFAULT_PLATES, FlatPlateAero
 from sim_server.params import SpacecraftParams
 from sim_server.server import make_environment, reference_initial_state
 from sim_server.truth import ActuatorCommands, TruthModel
@@ -68,13 +71,16 @@ class Run:
     att_est_err_rad: list[FloatArray] = field(default_factory=list)
     pos_err_m: list[FloatArray] = field(default_factory=list)
     nees: list[float] = field(default_factory=list)
+    #: per-block NEES (δr, δv, δθ, δω, δb) with the block's own covariance
+    nees_blocks: list[FloatArray] = field(default_factory=list)
     h_max: float = 0.0
     state: GncState | None = None
 
 
 def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
                 ground: dict[int, list[Telecommand]] | None = None,
-                config_overrides: dict[str, object] | None = None) -> Run:
+                config_overrides: dict[str, object] | None = None,
+                wings: bool = True) -> Run:
     faults = faults or Faults()
     harness = load_harness()
     cfg = GncConfig.from_harness(harness, **(config_overrides or {}))
@@ -82,7 +88,11 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
     rng = np.random.default_rng(seed)
     params = SpacecraftParams()
     env = make_environment(harness, "fast", float(duration_s) + 10.0)
-    truth = TruthModel(params, env, x0=reference_initial_state(params))
+    # wings=False: the body plates only (no wing torque from the co-rotating wind, which
+    # saturates the wheels after ~48 min of VNB hold, see docs/fsw.md)
+    aero = FlatPlateAero(params.Cd_flat) if wings else FlatPlateAero(
+        params.Cd_flat, plates=tuple(p_ for p_ in _DEFAULT_PLATES if p_[2] == (0.0, 0.0, 0.0)))
+    truth = TruthModel(params, env, aero=aero, x0=reference_initial_state(params))
     ts = frames.TimeScales(harness.epoch_utc)
     star_mounts = {i: np.asarray(q) for i, q in zip(cfg.star_ids, p.q_B2S_st, strict=True)}
     sun_mounts = {i: np.asarray(q) for i, q in cfg.sun_q_B2S}
@@ -152,10 +162,14 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
                                 bias - x[nm.IB]))
             P = error_covariance(state.nav)
             run.nees.append(float(e @ np.linalg.solve(P, e)))
+            run.nees_blocks.append(np.array([
+                float(e[i:i + 3] @ np.linalg.solve(P[i:i + 3, i:i + 3], e[i:i + 3]))
+                for i in range(0, 15, 3)]))
             run.att_est_err_rad.append(dth)
             run.pos_err_m.append(e[0:3])
         else:
             run.nees.append(math.nan)
+            run.nees_blocks.append(np.full(5, math.nan))
             run.att_est_err_rad.append(np.full(3, math.nan))
             run.pos_err_m.append(np.full(3, math.nan))
         # ---- actuators (a dead wheel is not driven: idle)
@@ -265,3 +279,47 @@ def test_gps_outage_10_min_orbit_control_holds_and_recovers() -> None:
     # integral of (57) held once GPS is older than gps_stale_s (5 s)
     assert np.all(integ[306:900] == integ[306])
     assert integ[1099] != integ[901]
+
+
+def _nees_check(run: Run, label: str) -> None:
+    """NEES time-averaged over 60-s samples after a 10-min transient (close to independent
+    samples), against the two-sided 95 % bounds χ²(k N)/N: the attitude and position
+    blocks (k = 3) must lie inside; the full 15-dof NEES must not exceed its upper bound
+    (not optimistic). The velocity, rate and bias blocks come out conservative: σ_a and
+    σ_α cover the unmodelled drag and aero torque, which are biases, not white noise."""
+    n = np.asarray(run.nees)
+    idx = np.arange(600, len(n), 60)
+    N = len(idx)
+    mean = float(np.mean(n[idx]))
+    blocks = np.mean(np.asarray(run.nees_blocks)[idx], axis=0)
+
+    def bounds(k: int) -> tuple[float, float]:
+        return float(chi2.ppf(0.025, k * N)) / N, float(chi2.ppf(0.975, k * N)) / N
+
+    lo, hi = bounds(15)
+    lo3, hi3 = bounds(3)
+    att = np.degrees(np.asarray(run.att_est_err_rad[600:]))
+    pos = np.asarray(run.pos_err_m[600:])
+    att_rms = np.sqrt(np.mean(att**2, axis=0))
+    pos_rms = np.sqrt(np.mean(pos**2, axis=0))
+    print(f"{label}: NEES {mean:.2f} over {N} samples, 95 % [{lo:.2f}, {hi:.2f}]; blocks "
+          f"r/v/att/omega/bias {np.round(blocks, 2)}, 3-dof 95 % [{lo3:.2f}, {hi3:.2f}]; "
+          f"attitude error rms per axis {att_rms} deg; position error rms per axis "
+          f"{pos_rms} m, max {np.abs(pos).max():.2f} m")
+    assert mean < hi
+    assert lo3 < blocks[0] < hi3 and lo3 < blocks[2] < hi3
+    assert np.all(att_rms < 0.01 / 1.5)  # well inside σ_st = 0.01 deg per axis
+    assert np.all(pos_rms < 1.5 / 3)  # inside σ_gps = 1.5 m per axis
+    assert np.abs(pos).max() < 3 * 1.5
+
+
+def test_ekf_consistency_20_min() -> None:
+    """Default-suite variant: 20 min, full flat-plate aero (wings included)."""
+    _nees_check(closed_loop(1200), "MEKF 20 min")
+
+
+@pytest.mark.slow
+def test_ekf_consistency_1_h() -> None:
+    """1 h of VNB hold; body plates only (with the wings the aero torque saturates the
+    wheels after ~48 min, a controllability limit, not an estimator one)."""
+    _nees_check(closed_loop(3600, wings=False), "MEKF 1 h (body plates)")
