@@ -6,7 +6,7 @@
 Reports wall and CPU time (the machine is shared: CPU time is the steadier figure),
 the simulated-to-wall speed, and as the baseline of the same run the speed of the finer
 Cowell reference (orbit-only RK4 at 10 s, full EGM2008 and NRLMSISE-00 every step) over
-``--cowell-hours``. Dask: ``--cases`` S3 cases of ``--case-days`` on a LocalCluster
+``--cowell-hours``. Dask: ``--cases`` S4 cases of ``--case-days`` on a LocalCluster
 with 1 and with 2 workers (after a warm-up task per worker, cluster start excluded).
 """
 
@@ -25,13 +25,15 @@ def _timed(fn: Any) -> tuple[Any, float, float]:
     return out, time.perf_counter() - t, time.process_time() - c
 
 
-def _s3_case(days: float, seed: int) -> float:
+def _s4_case(days: float, seed: int) -> float:
+    """One S4 case (no dissociation) of ``days``, F10.7 scaled by the seed."""
     from sim_server.scenarios import load_scenario
     from sim_server.scenarios.runner import run_orbit_case
 
-    cfg = load_scenario("S3", {"scenario.duration_s": days * 86400.0, "scenario.seed": seed,
-                               "environment.f107_scale": 1.0 + 0.01 * seed})
-    return float(run_orbit_case(cfg, False, False)["rows"][-1]["alt_mean_km"])
+    cfg = load_scenario("S4", {"scenario.duration_s": days * 86400.0, "scenario.seed": seed,
+                               "environment.f107_scale": 1.0 + 0.001 * seed,
+                               "spacecraft.dissociation": False})
+    return float(run_orbit_case(cfg, True, True)["rows"][-1]["a_km"])
 
 
 def main() -> None:
@@ -40,7 +42,8 @@ def main() -> None:
     ap.add_argument("--cowell-hours", type=float, default=6.0)
     ap.add_argument("--skip-dask", action="store_true")
     ap.add_argument("--cases", type=int, default=8)
-    ap.add_argument("--case-days", type=float, default=10.0)
+    ap.add_argument("--case-days", type=float, default=60.0)
+    ap.add_argument("--only-dask", action="store_true")
     a = ap.parse_args()
     from sim_server.scenarios import load_scenario
     from sim_server.scenarios.runner import run_orbit_case
@@ -48,6 +51,9 @@ def main() -> None:
     print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs, "
           f"load average {os.getloadavg()[0]:.1f}")
     run_orbit_case(load_scenario("S3", {"scenario.duration_s": 86400.0}), False, False)
+    if a.only_dask:
+        _dask(a)
+        return
 
     cfg = load_scenario("S3", {"campaign.method": "cowell",
                                "scenario.duration_s": a.cowell_hours * 3600.0})
@@ -68,22 +74,25 @@ def main() -> None:
     print(f"S4 one case (no dissociation) {a.s4_days:g} d: wall {w:.1f} s, CPU {c:.1f} s, "
           f"{len(res['rows'])} orbit steps, {a.s4_days * 86400 / c / base:,.0f}x baseline")
 
-    if a.skip_dask:
-        return
+    if not a.skip_dask:
+        _dask(a)
+
+
+def _dask(a: argparse.Namespace) -> None:
     from sim_server.scenarios.sweep import dask_client
 
     rates = {}
     for nw in (1, 2):
         with dask_client(None, n_workers=nw) as client:
-            client.gather([client.submit(_s3_case, 0.1, -1 - i, pure=False)
+            client.gather([client.submit(_s4_case, 0.1, -1 - i, pure=False)
                            for i in range(nw)])  # warm-up: imports, JIT, data files
             t = time.perf_counter()
-            client.gather([client.submit(_s3_case, a.case_days, i, pure=False)
+            client.gather([client.submit(_s4_case, a.case_days, i, pure=False)
                            for i in range(a.cases)])
             dt = time.perf_counter() - t
         rates[nw] = a.cases / dt
-        print(f"Dask LocalCluster {nw} worker(s): {a.cases} S3 cases of {a.case_days:g} d "
-              f"in {dt:.1f} s = {rates[nw] * 60:.1f} cases/min")
+        print(f"Dask LocalCluster {nw} worker(s): {a.cases} S4 cases of {a.case_days:g} d "
+              f"in {dt:.1f} s = {rates[nw] * 60:.1f} cases/min (load {os.getloadavg()[0]:.1f})")
     print(f"throughput 2 vs 1 worker: {rates[2] / rates[1]:.2f}x")
 
 

@@ -225,3 +225,41 @@ def compare_hil_campaign(duration_s: float, run_dir: str | Path, seed: int = 1,
             out[f"pointing_rms_{name}_deg"] = (float(np.sqrt(np.mean(np.square(q))))
                                                if q else math.nan)
     return out
+
+
+def hil_setup(cfg: dict[str, Any]) -> dict[str, Any]:
+    """What ``vleo-hil up --scenario FILE`` would need to start a scenario (for the
+    integrator): the simulator's spacecraft parameters, initial 17-element truth state,
+    epoch and environment settings, and the FSW's GncConfig overrides.
+
+    Keys: ``params`` (SpacecraftParams), ``x0`` (17,), ``epoch_utc``, ``duration_s``,
+    ``env_settings`` (EnvironmentConfig fields), ``corotating``, ``gnc_overrides``
+    (GncConfig keyword arguments: a_target_m, e_target, thruster_enabled, gains,
+    orbit_law), ``noise_scale``.
+    """
+    from fsw.control import PRESETS
+
+    from .attitude_sim import initial_state
+    from .config import epoch_of, spacecraft_of
+    from .cowell import mean_elements
+    from .runner import _env_settings, _initial_rv, _law
+
+    p = spacecraft_of(cfg)
+    r, v = _initial_rv(cfg)
+    env = _env_settings(cfg)
+    corot = env.pop("corotating")
+    a_mean = mean_elements(r, v, p.mu_m3ps2)[0]
+    c = cfg["control"]
+    return {
+        "params": p,
+        "x0": initial_state(r, v, cfg["orbit"]["attitude0"]),
+        "epoch_utc": epoch_of(cfg),
+        "duration_s": cfg["scenario"]["duration_s"],
+        "env_settings": env,
+        "corotating": corot,
+        "gnc_overrides": {"a_target_m": a_mean + c["delta_a_target_m"],
+                          "e_target": c["e_target"],
+                          "thruster_enabled": bool(c["thruster_enable"]),
+                          "gains": PRESETS[c["attitude_preset"]], "orbit_law": _law(cfg)},
+        "noise_scale": cfg["sensors"]["noise_scale"],
+    }

@@ -38,3 +38,18 @@ def test_hil_and_campaign_agree_6h(tmp_path: Path) -> None:
     # attitude: both settled in VNB after 30 min
     assert r["pointing_rms_hil_deg"] < 1.0
     assert r["pointing_rms_campaign_deg"] < 1.0
+
+
+def test_hil_setup_of_s1_is_the_spine_default() -> None:
+    import numpy as np
+
+    from sim_server.params import SpacecraftParams
+    from sim_server.scenarios import load_scenario
+    from sim_server.scenarios.hil import hil_setup
+    from sim_server.server import reference_initial_state
+
+    setup = hil_setup(load_scenario("S1", {"orbit.elements": "osculating"}))
+    ref = reference_initial_state(SpacecraftParams())
+    # (the spine uses the FSW μ 3.986004418e14, the params 3.986004415e14: 4e-10 in v)
+    np.testing.assert_allclose(setup["x0"], ref, rtol=1e-9, atol=1e-6)
+    assert setup["gnc_overrides"]["thruster_enabled"] is False
