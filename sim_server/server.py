@@ -233,6 +233,7 @@ class Simulator:
         stop = self.stop
         opts = self.options
         end_ns = None if opts.duration_s is None else round(opts.duration_s * NS_PER_S)
+        self._warm_up()
         clock: RealTimeClock | None = None
         if self.leader is not None and self._leader_tr is not None:
             while not self._leader_tr.wait_hello(0.5):
@@ -283,6 +284,14 @@ class Simulator:
         summary = self.summary(wall, clock)
         self._status_pub.put(encode(self.status(wall, clock)))
         return summary
+
+    def _warm_up(self) -> None:
+        """One step of a copy of the truth before the first tick: JIT compilation and lazy
+        tables happen now, not inside the FSW's lockstep deadline (slow hosts, the QEMU
+        guest of the SocketCAN tests)."""
+        import copy
+
+        copy.deepcopy(self.truth).step(self.step_ns / NS_PER_S)
 
     def close(self) -> None:
         for pub in self._dev_pubs:

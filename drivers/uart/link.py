@@ -277,10 +277,17 @@ class UartLink(Link):
         """Close the link; a simulator pty first waits (up to ``linger_s``) until the FSW has
         read what is in it, since closing a pty master discards the slave's unread bytes."""
         if self._pty is not None:
+            # Bytes written to the master reach the slave's queue asynchronously (the
+            # kernel's flip buffer), so an empty queue right after a write proves
+            # nothing: wait a moment, then for the queue to be seen empty twice.
             timer = WallTimer()
             pause = threading.Event()
-            while self._pty.unread() and timer.elapsed_s() < linger_s:
-                pause.wait(0.01)
+            if self._pty.bytes_tx:
+                pause.wait(0.05)
+                empty = 0
+                while empty < 2 and timer.elapsed_s() < linger_s:
+                    empty = empty + 1 if self._pty.unread() == 0 else 0
+                    pause.wait(0.02)
             self._pty.close()
         if self._serial is not None:
             self._serial.close()  # type: ignore[attr-defined]

@@ -172,6 +172,7 @@ def test_closed_loop_on_socketcan_vcan0(tmp_path: Path) -> None:
     h = tmp_path / "h.toml"
     h.write_text(text)
     assert load_harness(h).buses["can0"].interface == "socketcan"
-    s, f = run_pair(tmp_path, 20.0, harness=h, timeout=1100)
+    # the guest is ~30x slower: the FSW's first cycle (imports, JIT) needs a long deadline
+    s, f = run_pair(tmp_path, 20.0, "--fsw-timeout", "900", harness=h, timeout=1100)
     assert_every_device_answered(s, f)
     assert f["cycles"] == 200
