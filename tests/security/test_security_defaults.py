@@ -73,6 +73,8 @@ def _http(url: str, headers: dict[str, str] | None = None,
             return int(r.status)
     except urllib.error.HTTPError as exc:
         return int(exc.code)
+    except urllib.error.URLError:
+        return -1  # console gone (run over): shows in the assertion below
 
 
 class Sender:

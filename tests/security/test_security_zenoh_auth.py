@@ -23,9 +23,11 @@ import zenoh
 from vleo_hil.zenoh_session import ZenohSettings, free_tcp_port, make_config, open_session
 
 
-def _client(settings: ZenohSettings) -> zenoh.Session:
+def _client(settings: ZenohSettings, timeout_ms: int = 1000) -> zenoh.Session:
+    """A client session; a refused one fails after ``timeout_ms`` (the admitted ones get
+    a long timeout so a loaded machine does not turn a slow handshake into a refusal)."""
     cfg = make_config(settings)
-    cfg.insert_json5("connect/timeout_ms", "1000")  # a refused client fails fast
+    cfg.insert_json5("connect/timeout_ms", str(timeout_ms))
     return zenoh.open(cfg)
 
 
@@ -64,7 +66,7 @@ def usrpwd_router(tmp_path: Path) -> Iterator[tuple[zenoh.Session, str]]:
 def test_usrpwd_client_with_right_password_is_admitted(
         usrpwd_router: tuple[zenoh.Session, str]) -> None:
     router, ep = usrpwd_router
-    client = _client(ZenohSettings("client", (ep,), user="fsw", password="obc-secret"))
+    client = _client(ZenohSettings("client", (ep,), user="fsw", password="obc-secret"), 20_000)
     try:
         assert _round_trip(router, client, "vleo/test/auth") == b"hello"
     finally:
@@ -113,7 +115,7 @@ def test_tls_router_admits_a_client_trusting_its_ca_only(pki: Path) -> None:
                                         tls_key=str(pki / "router.key")))
     try:
         good = ZenohSettings("client", (ep,), tls_root_ca=str(pki / "ca.pem"))
-        client = _client(good)
+        client = _client(good, 20_000)
         try:
             assert _round_trip(router, client, "vleo/test/tls") == b"hello"
         finally:
