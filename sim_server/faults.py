@@ -648,13 +648,19 @@ def _flip_bits(data: bytes, n: int, rng: np.random.Generator) -> bytes:
 def sensor_frame_bytes(state: FaultState, device: str, t_ns: int, raw: bytes) -> bytes:
     """The encoded reply of ``device`` as it leaves the device (``sensor_invalid_frames``).
 
-    With probability ``rate`` one bit of the frame is flipped, so the driver's
-    CRC/checksum rejects it (counted as a rejected frame on the FSW side).
+    With probability ``rate`` one bit of the frame's first two bytes is flipped: the
+    header every device codec checks (rparam action and table id; Twinkle address and
+    type, under its CRC-32; the OEM7 sync bytes), so the driver rejects the frame and
+    counts it, whatever the link's own CRC. Call it on the codec's output, before any
+    byte-stream framing (SLIP).
     """
     for f in state.active(device, "sensor_invalid_frames", t_ns):
         rng = state.rng(device)
-        if rng.random() < f.param("rate"):
-            raw = _flip_bits(raw, 1, rng)
+        if raw and rng.random() < f.param("rate"):
+            b = bytearray(raw)
+            bit = int(rng.integers(min(2, len(b)) * 8))
+            b[bit // 8] ^= 1 << (bit % 8)
+            raw = bytes(b)
     return raw
 
 

@@ -8,10 +8,12 @@ bit counts for corruption, and the run's own harness for target checks.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
 
+from drivers.errors import DecodeError
 from sim_server import faults as fm
 from sim_server.faults import Fault, FaultError, FaultSchedule, FaultState
 from vleo_hil.gnc import quat
@@ -223,17 +225,86 @@ def test_noise_factor_is_the_product_of_active_factors() -> None:
     assert fm.noise_factor(st, "gyro", 0) == 1.0
 
 
-def test_invalid_frames_flip_exactly_one_bit_and_fail_a_crc() -> None:
-    import zlib
+def _encoded_frames() -> dict[str, tuple[bytes, Any]]:
+    """A valid encoded frame of every device codec and the driver-side check of it."""
+    from drivers.codecs import fss, gst600, gsw600, m315, mpu3300, oem719, ppu, twinkle
+    from vleo_hil import messages as m
 
-    st = FaultState([Fault.make("sensor_invalid_frames", "magnetometer")], seed=1)
-    body = bytes(range(40))
-    raw = body + zlib.crc32(body).to_bytes(4, "little")
-    for _ in range(200):
-        bad = fm.sensor_frame_bytes(st, "magnetometer", 0, raw)
-        diff = int.from_bytes(bytes(a ^ b for a, b in zip(bad, raw, strict=True)), "little")
-        assert diff.bit_count() == 1
-        assert zlib.crc32(bad[:-4]).to_bytes(4, "little") != bad[-4:]  # CRC-32 finds 1 bit
+    t = 1_000_000_000
+    q = tuple(float(x) for x in quat.normalize(np.array([0.9, 0.1, -0.3, 0.2])))
+    gps = m.GpsSample(t_ns=t, r_ECEF_m=(6.6e6, 0, 0), v_ECEF_mps=(0, 7.6e3, 0), gps_week=1684,
+                      gps_ms=1000, valid=True, sigma_r_m=1.5)
+
+    def oem7(raw: bytes) -> Any:
+        from drivers.errors import RejectCounters
+
+        frames = oem719.Oem7Deframer(RejectCounters()).feed(raw)
+        if not frames:
+            raise DecodeError("framing", "no frame")
+        return oem719.decode_bestxyz(frames[0], t_ns=t)
+
+    return {
+        "gyro": (mpu3300.encode_sample(gyro(t), 1), mpu3300.decode_sample),
+        "wheel_1": (gsw600.encode_sample(m.WheelSample(
+            t_ns=t, wheel_id=1, speed_rpm=100.0, torque_Nm=0.0, current_A=0.1, status=0), 1),
+            lambda raw: gsw600.decode_sample(raw, wheel_id=1)),
+        "magnetorquer": (gst600.encode_status(m.MagnetorquerStatus(
+            t_ns=t, dipole_B_Am2=(0.1, 0, 0), status=0), 1), gst600.decode_status),
+        "sun_sensor_1": (fss.encode_sample(m.SunSensorSample(
+            t_ns=t, sensor_id=1, sun_S=(0.0, 0.6, 0.8), valid=True), 1),
+            lambda raw: fss.decode_sample(raw, sensor_id=1)),
+        "magnetometer": (m315.encode_sample(m.MagnetometerSample(
+            t_ns=t, B_S_T=(1e-5, 0, 0), temperature_C=0.0, status=0), 1), m315.decode_sample),
+        "ppu": (ppu.encode_telemetry(m.PpuTelemetry(
+            t_ns=t, voltage_V=1500.0, beam_current_A=0.01, power_W=20.0, enabled=True,
+            fault_flags=0), 1), ppu.decode_telemetry),
+        "star_tracker_1": (twinkle.encode_solution(m.StarTrackerSample(
+            t_ns=t, tracker_id=1, q_ECI2S=q, valid=True, star_count=9), 1),  # type: ignore[arg-type]
+            lambda raw: twinkle.decode_solution(raw, tracker_id=1)),
+        "gps": (oem719.encode_bestxyz(gps), oem7),
+    }
+
+
+def test_invalid_frames_are_rejected_by_every_real_decoder() -> None:
+    """Reference: the drivers' own decoders accept the clean frame, refuse every damaged one."""
+    for device, (raw, decode) in _encoded_frames().items():
+        decode(raw)  # the clean frame passes
+        st = FaultState([Fault.make("sensor_invalid_frames", device)], seed=1)
+        for _ in range(64):
+            bad = fm.sensor_frame_bytes(st, device, 0, raw)
+            diff = int.from_bytes(bytes(a ^ b for a, b in zip(bad, raw, strict=True)), "little")
+            assert diff.bit_count() == 1
+            with pytest.raises(DecodeError):
+                decode(bad)
+        st = FaultState([Fault.make("sensor_invalid_frames", device, rate=0.25)], seed=2)
+        hits = sum(fm.sensor_frame_bytes(st, device, 0, raw) != raw for _ in range(4000))
+        assert _binomial_ok(hits, 4000, 0.25), device
+
+
+def test_uart_byte_errors_on_a_real_star_tracker_stream_are_counted() -> None:
+    """Reference: SLIP deframer + Twinkle decoder count every frame the errors destroyed."""
+    from drivers.codecs import twinkle
+    from drivers.codecs.common import Receiver
+    from drivers.codecs.slip import SlipDeframer
+    from drivers.errors import RejectCounters
+
+    raw, _ = _encoded_frames()["star_tracker_1"]
+    frames = [twinkle.frame(twinkle.encode_solution(
+        twinkle.decode_solution(raw, tracker_id=1)[0], seq)) for seq in range(1, 2001)]
+    st = FaultState([Fault.make("uart_byte_errors", "uart1", rate=0.002)], seed=8)
+    rc = RejectCounters()
+    slip = SlipDeframer(counters=rc)
+    rx = Receiver("twinkle", twinkle.decode_solution, rc)
+    intact = 0
+    for fr in frames:
+        out = fm.uart_bytes(st, "uart1", 0, fr)
+        intact += out == fr
+        for got in slip.feed(out):
+            rx(got, tracker_id=1)
+    assert rx.accepted == intact  # every damaged frame rejected, every intact one accepted
+    assert rc.total >= len(frames) - intact - 5  # damaged frames counted (merged ones once)
+    p_intact = (1 - 0.002) ** len(frames[0])
+    assert _binomial_ok(intact, len(frames), p_intact)
 
 
 def test_sensor_hooks_accept_every_sample_type() -> None:
