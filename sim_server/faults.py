@@ -37,6 +37,7 @@ lockstep run with the same seed and the same faults is reproducible.
 from __future__ import annotations
 
 import contextlib
+import copy
 import dataclasses
 import heapq
 import json
@@ -45,7 +46,7 @@ import queue
 import threading
 import tomllib
 import zlib
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -860,6 +861,61 @@ def babble_frames(state: FaultState, bus: str, t_ns: int,
     return out
 
 
+class BusFaults:
+    """The bus faults of one CAN bus applied to the frames the simulator puts on it.
+
+    The wiring of the bus layer in one call per tick::
+
+        faults = BusFaults(state, "can0", harness.step_ns)
+        ...
+        for msg in faults.outgoing(t_ns, frames_of_this_tick):
+            bus.send(msg)
+
+    ``outgoing`` returns, in this order, the delayed frames now due, the frames of this
+    tick that pass (corrupted ones with flipped data bits), and the babbling node's
+    junk frames. ``counts`` keeps dropped / corrupted / delayed / babbled totals for
+    the run summary.
+
+    :param node_of: CSP source address of a frame (for ``bus_off`` of one node), e.g.
+        from ``drivers.csp.cfp.cfp1_fields``; None: whole-bus faults only.
+    """
+
+    def __init__(self, state: FaultState, bus: str, step_ns: int,
+                 node_of: Callable[[Any], int | None] | None = None) -> None:
+        self.state = state
+        self.bus = bus
+        self.step_ns = int(step_ns)
+        self.node_of = node_of
+        self.line = DelayLine()
+        self.counts = {"dropped": 0, "corrupted": 0, "delayed": 0, "babbled": 0}
+
+    def outgoing(self, t_ns: int, frames: Iterable[Any]) -> list[Any]:
+        """Frames (``can.Message``) to send at ``t_ns`` for the ``frames`` sent now."""
+        import can
+
+        out: list[Any] = list(self.line.due(t_ns))
+        for msg in frames:
+            node = self.node_of(msg) if self.node_of is not None else None
+            a = bus_action(self.state, self.bus, t_ns, bytes(msg.data), node=node)
+            if a.verdict == "drop":
+                self.counts["dropped"] += 1
+                continue
+            if a.verdict == "corrupt":
+                self.counts["corrupted"] += 1
+                msg = copy.copy(msg)
+                msg.data = bytearray(a.data)
+            if a.delay_ns > 0:
+                self.counts["delayed"] += 1
+                self.line.push(t_ns + a.delay_ns, msg)
+                continue
+            out.append(msg)
+        for arb, ext, data in babble_frames(self.state, self.bus, t_ns, self.step_ns):
+            self.counts["babbled"] += 1
+            out.append(can.Message(arbitration_id=arb, is_extended_id=ext, data=data,
+                                   timestamp=t_ns / NS_PER_S))
+        return out
+
+
 def uart_bytes(state: FaultState, link: str, t_ns: int, data: bytes) -> bytes:
     """The bytes that arrive on UART ``link`` for ``data`` sent at ``t_ns``.
 
@@ -1161,7 +1217,7 @@ def describe_kinds() -> list[tuple[str, str, str, str]]:
 
 
 __all__ = [
-    "ACK_KEY", "INJECT_KEY", "KINDS", "BusAction", "DelayLine", "Fault", "FaultError",
+    "ACK_KEY", "INJECT_KEY", "KINDS", "BusAction", "BusFaults", "DelayLine", "Fault", "FaultError",
     "FaultInjector",
     "FaultSchedule", "FaultState", "InjectionRecord", "KindSpec", "ParamSpec", "PpuState",
     "WheelLimits", "apply_dipole", "apply_sensor", "babble_frames", "bus_action",
