@@ -25,6 +25,7 @@ See docs/fsw.md.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -126,6 +127,10 @@ class GncConfig:
     max_sigma_pos_m: float = 2000.0
     #: cycles in a row with every star/GPS update rejected before the filter is reset.
     max_rejected_cycles: int = 10
+    #: tracker samples older than the step: "propagate" (rotate them to the step time with
+    #: the filtered rate; its error σ_ω·lag is < 0.1 σ_st in VNB hold) or "update_at_sample"
+    #: (a separate filter update at the sample time: exact, twice the prediction cost).
+    tracker_time: str = "propagate"
     #: σ_α [rad/s²] of the rate prediction outside NOMINAL: slews sweep the aero torque
     #: through 1e-4..2e-4 N m (unknown to the filter), far above the VNB-hold value.
     sigma_alpha_slew_radps2: float = 1e-4
@@ -158,6 +163,9 @@ class GncConfig:
             raise ValueError(f"GncConfig.wheel_ids: expected {C_RW.shape[1]} wheels")
         if self.a_target_m <= 6378e3 or not (0.0 <= self.e_target < 0.1):
             raise ValueError("GncConfig: a_target_m above the Earth and 0 <= e_target < 0.1")
+        if self.tracker_time not in ("propagate", "update_at_sample"):
+            raise ValueError(f"GncConfig.tracker_time: 'propagate' or 'update_at_sample', "
+                             f"got {self.tracker_time!r}")
         if len(self.sigma0_star) != 15:
             raise ValueError("GncConfig.sigma0_star: 15 values")
 
@@ -351,6 +359,16 @@ def _time_scales(epoch: datetime) -> frames.TimeScales:
     return ts
 
 
+@functools.lru_cache(maxsize=16)
+def _nav_params(p: NavParams, sigma_alpha: float | None, sigma_ss: float | None) -> NavParams:
+    """The filter parameters of one cycle (cached: NavParams validates on construction)."""
+    if sigma_alpha is not None:
+        p = dataclasses.replace(p, sigma_alpha_radps2=sigma_alpha)
+    if sigma_ss is not None:
+        p = dataclasses.replace(p, sigma_ss_rad=sigma_ss)
+    return p
+
+
 def initial_state() -> GncState:
     return GncState()
 
@@ -454,8 +472,8 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
                 if s.valid and f"star{sid}" not in fset and sid in cfg.star_ids}
     t_star = max((s.t_ns for s in valid_st.values()), default=t_ns)
     # a tracker sample from inside the last cycle gets its own filter update at its time
-    split = (nav is not None and state.t_last_ns is not None
-             and state.t_last_ns < t_star < t_ns)
+    split = (cfg.tracker_time == "update_at_sample" and nav is not None
+             and state.t_last_ns is not None and state.t_last_ns < t_star < t_ns)
     t_ref = t_star if split else t_ns
     q_st: list[FloatArray | None] = []
     for sid, mount in zip(cfg.star_ids, p.q_B2S_st, strict=True):
@@ -540,11 +558,8 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
                     q_sun = None
             if q_sun is None:
                 s_sun_B, s_N_sun = s_B, s_N
-        p_step = p
-        if state.mode.mode != Mode.NOMINAL:
-            p_step = dataclasses.replace(p_step, sigma_alpha_radps2=cfg.sigma_alpha_slew_radps2)
-        if q_sun is not None:
-            p_step = dataclasses.replace(p_step, sigma_ss_rad=cfg.sigma_triad_rad)
+        p_step = _nav_params(p, cfg.sigma_alpha_slew_radps2 if state.mode.mode != Mode.NOMINAL
+                             else None, cfg.sigma_triad_rad if q_sun is not None else None)
         tau_in = _a(state.tau_applied_B_Nm)
         out1 = None
         dt2 = dt
