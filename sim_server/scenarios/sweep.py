@@ -42,8 +42,13 @@ def dask_client(scheduler: str | None = None, n_workers: int = 2) -> Iterator[An
         finally:
             client.close()
         return
+    # every socket on the loopback: the scheduler's and workers' HTTP servers (health and
+    # metrics routes only; the dashboard itself is off) bind 127.0.0.1 on a free port
     cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address=None, scheduler_port=0,
+                           host="127.0.0.1", scheduler_port=0,
+                           dashboard_address="127.0.0.1:0",
+                           worker_dashboard_address="127.0.0.1:0",
+                           scheduler_kwargs={"dashboard": False},
                            silence_logs=40)
     client = Client(cluster)
     try:
