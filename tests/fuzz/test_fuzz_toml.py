@@ -2,9 +2,11 @@
 
 Loaders: the harness (:class:`vleo_hil.harness.HarnessError`), the aerodynamic geometry
 (:class:`sim_server.aero.geometry.GeometryError`), the spacecraft parameters
-(:class:`sim_server.params.ParamsError`) and the fault schedule of a scenario
-(:class:`sim_server.faults.FaultError`). Each document goes through the loader's file
-entry point (a real file, so reading and decoding are covered too).
+(:class:`sim_server.params.ParamsError`), the scenario configuration
+(:class:`sim_server.scenarios.config.ScenarioError`, S2 as the seed document) and the
+fault schedule of a scenario (:class:`sim_server.faults.FaultError`). Each document
+goes through the loader's file entry point (a real file, so reading and decoding are
+covered too).
 
 Documents: mutations of the shipped file at the level of lines (value replaced by a
 value of another type or an extreme number, line deleted, duplicated, key renamed,
@@ -29,6 +31,13 @@ from _mutate import mutate
 from sim_server.aero.geometry import GeometryError, load_geometry
 from sim_server.faults import FaultError, FaultSchedule
 from sim_server.params import ParamsError, SpacecraftParams
+from sim_server.scenarios.config import (
+    ScenarioError,
+    epoch_of,
+    load_scenario,
+    scenario_path,
+    spacecraft_of,
+)
 from vleo_hil.harness import HarnessError, default_harness_path, load_harness, parse_harness
 
 N = [1_000, pytest.param(10_000, marks=pytest.mark.slow, id="10k")]
@@ -216,6 +225,11 @@ def test_fault_schedule(tmp_path: Path, n: int) -> None:
     assert bad > n // 4 and ok > 0
 
 
+def _load_scenario(p: Path) -> Any:
+    cfg = load_scenario(p)
+    return epoch_of(cfg), spacecraft_of(cfg)
+
+
 def _load_params(p: Path) -> Any:
     return SpacecraftParams.from_toml(p)
 
@@ -232,6 +246,10 @@ def _load_params(p: Path) -> Any:
         strict=True, raises=UnicodeDecodeError,
         reason="sim_server/params.py from_toml: tomllib.load decodes UTF-8 outside its "
                "except clause")),
+    pytest.param(_load_scenario, ScenarioError, id="scenario", marks=pytest.mark.xfail(
+        strict=True, raises=UnicodeDecodeError,
+        reason="sim_server/scenarios/config.py load_scenario: tomllib.load decodes UTF-8 "
+               "outside its except clause")),
 ])
 def test_invalid_utf8_gives_the_loader_error(tmp_path: Path, load: Callable[[Path], Any],
                                              error: type[Exception]) -> None:
@@ -251,3 +269,10 @@ def test_harness_tiny_rate_gives_a_harness_error() -> None:
     text = text.replace(gyro, gyro.replace("rate_Hz = 10.0", "rate_Hz = 1e-300"))
     with pytest.raises(HarnessError, match="rate_Hz"):
         parse_harness(text, "h.toml")
+
+
+@pytest.mark.parametrize("n", N)
+def test_scenario(tmp_path: Path, n: int) -> None:
+    text = scenario_path("S2").read_text()
+    ok, bad = _fuzz(tmp_path, text, n, _load_scenario, ScenarioError, 35, "scenario")
+    assert bad > n // 4 and ok > 0
