@@ -291,8 +291,9 @@ def initial_state(r: FloatArray, v: FloatArray, attitude0: str) -> FloatArray:
 
 def attitude_figures(rows: list[dict[str, float]], threshold_deg: float,
                      wheel_max_rpm: float) -> dict[str, Any]:
-    """settling_time_s (q error below the threshold for good), pointing_rms_deg after it,
-    mean disturbance torque, mean actuator power, wheel saturation flag."""
+    """settling_time_s (q error below the threshold for good), first_below_threshold_s,
+    pointing_rms_deg after settling, mean disturbance torque, mean actuator power,
+    maximum wheel speed and the wheel saturation flag (|Ω| ≥ 99 % of the limit)."""
     t = np.array([r["t_s"] for r in rows])
     qe = np.array([r["q_err_deg"] for r in rows])
     above = np.nonzero(qe > threshold_deg)[0]
@@ -303,8 +304,10 @@ def attitude_figures(rows: list[dict[str, float]], threshold_deg: float,
     else:
         i0 = int(above[-1]) + 1
     wmax = max(max(abs(r[f"wheel_rpm_{i}"]) for i in range(1, 5)) for r in rows)
+    below = np.nonzero(qe <= threshold_deg)[0]
     out: dict[str, Any] = {
         "settling_time_s": float(t[i0]) if i0 >= 0 else None,
+        "first_below_threshold_s": float(t[below[0]]) if below.size else None,
         "pointing_rms_deg": float(np.sqrt(np.mean(qe[i0:] ** 2))) if i0 >= 0 else None,
         "mean_disturbance_torque_Nm": float(np.mean([r["tau_dist_Nm"] for r in rows])),
         "mean_actuator_power_W": float(np.mean([r["power_actuators_W"] for r in rows])),
