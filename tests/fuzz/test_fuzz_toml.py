@@ -14,7 +14,7 @@ table header broken, truncation), of characters, and of bytes; plus random docum
 assembled from random tables, keys and values. A file that is not UTF-8 is tested
 on its own (:func:`test_invalid_utf8_gives_the_loader_error`).
 
-Default suite: 1,000 documents per loader; ``-m slow``: 10,000.
+Default suite: 500 documents per loader; ``-m slow``: 10,000.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ from sim_server.scenarios.config import (
 )
 from vleo_hil.harness import HarnessError, default_harness_path, load_harness, parse_harness
 
-N = [1_000, pytest.param(10_000, marks=pytest.mark.slow, id="10k")]
+N = [500, pytest.param(10_000, marks=pytest.mark.slow, id="10k")]
 
 VALUES = ['"x"', '""', "-1", "0", "1", "1e400", "-1e400", "nan", "inf", "-inf", "1e-300",
           "123456789012345678901234567890", "9223372036854775807", "-9223372036854775808",

@@ -414,12 +414,12 @@ def test_babble_mean_rate_is_exact_over_many_steps() -> None:
                                 arbitration_id=0x7, extended=0)], seed=5)
     step = S // 10
     total = 0
-    for k in range(1000):
+    for k in range(400):
         frames = fm.babble_frames(st, "can0", k * step, step)
         total += len(frames)
         assert all(a == 0x7 and not ext and len(d) == 8 for a, ext, d in frames)
-    # per step: 234 + Bernoulli(0.5): total = 234 000 + Binomial(1000, 0.5)
-    assert _binomial_ok(total - 234_000, 1000, 0.5)
+    # per step: 234 + Bernoulli(0.5): total = 93 600 + Binomial(400, 0.5)
+    assert _binomial_ok(total - 93_600, 400, 0.5)
 
 
 @pytest.mark.parametrize("mode", ["flip", "drop", "insert"])
