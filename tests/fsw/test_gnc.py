@@ -3,6 +3,7 @@ determinism, bad input."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from datetime import UTC, datetime
 
@@ -121,3 +122,58 @@ def test_same_inputs_same_outputs_and_bad_input() -> None:
     with pytest.raises(ValueError, match="filter_kind"):
         GncConfig(epoch_utc=datetime(2012, 4, 18, tzinfo=UTC), filter_kind="ukf")
     assert math.isnan(a[2].a_mean_m)
+
+
+@pytest.mark.parametrize("mode", ["propagate", "update_at_sample"])
+def test_old_tracker_samples_are_brought_to_their_time(mode: str) -> None:
+    """Constant-rate rotation, exact sensors, tracker samples 0.4 s older than the step:
+    the estimate stays on the truth (ignoring the lag would be 0.4 s × 0.01 rad/s = 0.23°
+    off, 23 σ_st)."""
+    from fsw.control.attitude import AttitudeGains
+    from fsw.refmodels import gravity_J2_mps2
+    from vleo_hil.gnc import frames, orbit
+    from vleo_hil.messages import GpsSample, StarTrackerSample
+
+    # control off (the truth here is a free rotation that ignores actuator commands)
+    off = AttitudeGains("off", (1e-12,) * 3, (1e-12,) * 3)
+    cfg = dataclasses.replace(_cfg(), tracker_time=mode, gains=off, ki_Nms=0.0,
+                              safe_rate_gain_Nms=1e-12)
+    ts = frames.TimeScales(cfg.epoch_utc)
+    el = orbit.OrbitalElements(6621e3, 0.0, math.radians(96.5), 0.0, 0.0, 0.0, 0.0)
+    r, v = orbit.state_from_elements(el)
+    w = np.array([0.0, 0.0, 0.01])  # about a principal axis: torque-free
+    q0 = quat.normalize(np.array([0.9, 0.1, -0.3, 0.2]))
+
+    def q_at(t: float) -> np.ndarray:
+        return quat.propagate(q0, w, t)
+
+    def step_orbit(r: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        for _ in range(10):  # RK2 substeps, good to mm over 1 s
+            h = dt / 10
+            a1 = gravity_J2_mps2(r)
+            rm, vm = r + 0.5 * h * v, v + 0.5 * h * a1
+            r, v = r + h * vm, v + h * gravity_J2_mps2(rm)
+        return r, v
+
+    s = GncState()
+    errs = []
+    for k in range(40):
+        t_ns = k * NS
+        t_st = max(0, t_ns - 400_000_000)
+        C = ts.C_ECI2ECEF(t_ns)
+        stars = tuple(StarTrackerSample(t_ns=t_st, tracker_id=i, q_ECI2S=tuple(
+            quat.multiply(q_at(t_st / NS), np.asarray(m))), valid=True, star_count=12)
+            for i, m in zip(cfg.star_ids, cfg.nav.q_B2S_st, strict=True))
+        gps = GpsSample(t_ns=t_ns, r_ECEF_m=tuple(C @ r),
+                        v_ECEF_mps=tuple(frames.v_ECI_to_ECEF(r, v, C)), gps_week=0,
+                        gps_ms=0, valid=True, sigma_r_m=1.5)
+        s, _, tm = gnc_step(s, GncInputs(gyro=GyroSample(t_ns=t_ns, omega_B_radps=tuple(w),
+                                                         temperature_C=20.0, counter=k),
+                                         star=stars, gps=gps), t_ns, cfg)
+        if s.nav is not None:
+            dq = quat.multiply(quat.conjugate(s.nav.x[6:10]), q_at(k))
+            errs.append(math.degrees(quat.angle_rad(dq)))
+            assert tm.used[1] or k == 0
+        r, v = step_orbit(r, v, 1.0)
+    print(mode, "max attitude error after 5 s", max(errs[5:]), "deg")
+    assert max(errs[5:]) < 0.003  # 0.3 σ_st
