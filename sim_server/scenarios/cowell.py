@@ -13,6 +13,7 @@ navigation. Used to measure the error of :mod:`.orbit_avg` (docs/scenarios.md) a
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable
 from datetime import datetime
 
@@ -76,7 +77,11 @@ def propagate_cowell(
     sun_model: str = "de421", stop_alt_km: float = 0.0,
     progress: Callable[[float], None] | None = None,
 ) -> list[dict[str, float]]:
-    """Rows every ``output_dt_s`` (see the module docstring for the model)."""
+    """Rows every ``output_dt_s`` (see the module docstring for the model).
+
+    ``alt_mean_km`` is the mean geodetic altitude of the output samples of the last
+    revolution (a running orbit mean); the run stops when it falls below
+    ``stop_alt_km`` (> 0)."""
     env = Environment(EnvironmentConfig(epoch_utc=epoch_utc, duration_s=duration_s,
                                         gravity_kind=gravity_kind,
                                         gravity_degree=gravity_degree,
@@ -94,6 +99,7 @@ def propagate_cowell(
     dr = np.asarray(params.dr_cog_B_m)
     n_sa = np.asarray(params.n_SA_B)
     rows: list[dict[str, float]] = []
+    window: deque[tuple[float, float]] = deque()
     for j in range(n + 1):
         t_ns = round(j * dt_s * 1e9)
         s = env.evaluate(t_ns, r, v)
@@ -123,9 +129,16 @@ def propagate_cowell(
                 "power_sa_W": float(s.eclipse_factor * params.P_max_W
                                     * max(0.0, float(n_sa @ n_sun_B))),
             })
+            # orbit-mean geodetic altitude over the last revolution of output samples
+            T_orb = 2.0 * math.pi * math.sqrt(a_m**3 / mu)
+            window.append((j * dt_s, h * 1e-3))
+            while window[0][0] < j * dt_s - T_orb:
+                window.popleft()
+            rows[-1]["alt_mean_km"] = sum(x for _, x in window) / len(window)
             if progress is not None:
                 progress(j * dt_s)
-            if stop_alt_km > 0 and h * 1e-3 < stop_alt_km - 15.0:
+            if (stop_alt_km > 0 and j * dt_s >= T_orb
+                    and rows[-1]["alt_mean_km"] < stop_alt_km):
                 break
         if j == n:
             break

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import apply_dispersion, epoch_of, spacecraft_of
+from .config import ScenarioError, apply_dispersion, epoch_of, spacecraft_of
 
 COLUMNS: dict[str, tuple[str, ...]] = {
     "S1": ("t_s", "q_err_deg", "omega_err_dps", "alpha_deg", "beta_deg", "wheel_rpm_1",
@@ -117,10 +117,12 @@ def write_csv(path: Path, rows: list[dict[str, Any]], columns: tuple[str, ...]) 
 
 
 def _fmt(v: Any) -> Any:
+    if isinstance(v, np.generic):
+        v = v.item()
     if isinstance(v, bool):
         return int(v)
     if isinstance(v, float):
-        return repr(v) if math.isfinite(v) else "nan"
+        return repr(float(v)) if math.isfinite(v) else "nan"
     return "" if v is None else v
 
 
@@ -210,11 +212,6 @@ def run_orbit_case(cfg: dict[str, Any], thruster_on: bool, law_on: bool,
 def _s3(cfg: dict[str, Any], prog: Progress) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     out = run_orbit_case(cfg, thruster_on=False, law_on=False, progress=prog)
     rows = out["rows"]
-    if cfg["campaign"]["method"] == "cowell":
-        from .orbit_avg import R_EQ_m
-
-        for r in rows:
-            r.setdefault("alt_mean_km", r["a_km"] - R_EQ_m * 1e-3 + 7.0)
     alt = np.array([r["alt_mean_km"] for r in rows])
     t = np.array([r["t_s"] for r in rows])
     below = np.nonzero(alt < cfg["campaign"]["stop_alt_km"])[0]
@@ -366,6 +363,10 @@ def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
                                 tuple[list[dict[str, Any]], dict[str, Any]]]] = {
         "attitude": lambda c, pr: attitude_case(c, pr), "grid_attitude": _s2, "decay": _s3,
         "maintenance": _s4, "requirements": _s5}
+    if kind in ("attitude", "grid_attitude") and cfg["campaign"]["attitude"] != "simulated":
+        raise ScenarioError(
+            f"campaign.attitude: {sid} ({kind}) needs 'simulated' (the attitude is its "
+            "output), got 'ideal_vnb'")
     if kind in ("decay", "maintenance") and cfg["campaign"]["attitude"] == "simulated":
         raise NotImplementedError(
             "campaign.attitude: 'simulated' is available for S1/S2 (kinds attitude, "

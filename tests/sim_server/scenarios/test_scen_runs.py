@@ -128,3 +128,22 @@ def test_s4_full_three_years_holds_target(tmp_path: Path) -> None:
     r = s["results"]["no_dissociation"]
     assert r["time_to_target_days"] is not None
     assert r["max_abs_a_err_after_target_m"] < 1000.0
+
+
+def test_s3_cowell_method_short(tmp_path: Path) -> None:
+    cfg = load_scenario("S3", {"scenario.duration_s": 3 * 3600.0,
+                               "campaign.method": "cowell", "scenario.output_dt_s": 60.0})
+    s = run_scenario(cfg, tmp_path, progress=False)
+    rows = _check_outputs(tmp_path, "S3", "timeseries.csv")
+    assert len(rows) == 181
+    # the running orbit mean of the geodetic altitude is near the averaged engine's 258 km
+    assert 250.0 < float(rows[-1]["alt_mean_km"]) < 262.0
+    assert s["results"]["alt_mean_end_km"] < s["results"]["alt_mean_start_km"] + 10.0
+
+
+def test_attitude_scenarios_refuse_ideal_attitude(tmp_path: Path) -> None:
+    from sim_server.scenarios import ScenarioError
+
+    cfg = load_scenario("S1", {"campaign.attitude": "ideal_vnb"})
+    with pytest.raises(ScenarioError, match="campaign.attitude"):
+        run_scenario(cfg, tmp_path, progress=False)
