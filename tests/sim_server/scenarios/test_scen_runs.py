@@ -145,5 +145,5 @@ def test_attitude_scenarios_refuse_ideal_attitude(tmp_path: Path) -> None:
     from sim_server.scenarios import ScenarioError
 
     cfg = load_scenario("S1", {"campaign.attitude": "ideal_vnb"})
-    with pytest.raises(ScenarioError, match="campaign.attitude"):
+    with pytest.raises(ScenarioError, match=r"campaign\.attitude"):
         run_scenario(cfg, tmp_path, progress=False)
