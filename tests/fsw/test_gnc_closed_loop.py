@@ -60,6 +60,7 @@ class Faults:
     gps_off: tuple[float, float] | None = None
     wheel_dead: int | None = None  # wheel id silent (and not driven) from t = 0
     wheel_dead_from_s: float = 0.0
+    gyro_off_from_s: float | None = None
     #: star-tracker samples taken one control cycle before the GNC step (stamped so)
     star_lag: bool = False
 
@@ -67,6 +68,7 @@ class Faults:
 @dataclass
 class Run:
     tm: list[GncTelemetry] = field(default_factory=list)
+    cmds: list[GncCommands] = field(default_factory=list)
     truth_err_deg: list[float] = field(default_factory=list)
     att_est_err_rad: list[FloatArray] = field(default_factory=list)
     pos_err_m: list[FloatArray] = field(default_factory=list)
@@ -145,10 +147,13 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
                        for i in range(4)
                        if not (faults.wheel_dead == i + 1 and t >= faults.wheel_dead_from_s))
         mtq = MagnetorquerStatus(t_ns=t_ns, dipole_B_Am2=tuple(out.dipole_B_Am2), status=0)
+        if faults.gyro_off_from_s is not None and t >= faults.gyro_off_from_s:
+            gyro = None
         inputs = GncInputs(gyro=gyro, star=tuple(stars), sun=tuple(suns), mag=mag, gps=gps,
                            wheels=wheels, magnetorquer=mtq)
         state, cmds, tm = gnc_step(state, inputs, t_ns, cfg, (ground or {}).get(k, []))
         run.tm.append(tm)
+        run.cmds.append(cmds)
         # ---- truth comparison
         q_err, _ = orbit.attitude_error(q, w, r, v)
         run.truth_err_deg.append(math.degrees(quat.angle_rad(q_err)))
@@ -323,3 +328,21 @@ def test_ekf_consistency_1_h() -> None:
     """1 h of VNB hold; body plates only (with the wings the aero torque saturates the
     wheels after ~48 min, a controllability limit, not an estimator one)."""
     _nees_check(closed_loop(3600, wings=False), "MEKF 1 h (body plates)")
+
+
+def test_gyro_silent_safe_mode_with_b_dot() -> None:
+    run = closed_loop(420, Faults(gyro_off_from_s=300.0))
+    tms = run.tm
+    t_fail = next(tm.t_ns // NS for tm in tms if "gyro" in tm.failed)
+    after = [tm for tm in tms if tm.t_ns // NS > t_fail]
+    print(f"gyro silent from 300 s: failed at {t_fail} s, modes after "
+          f"{sorted({tm.mode.name for tm in after})}, max |dipole| "
+          f"{max(max(abs(d) for d in tm.dipole_B_Am2) for tm in after):.3f} A m2")
+    assert 300 < t_fail <= 302  # 3 periods (0.3 s) + 1 s
+    assert tms[299].mode == Mode.NOMINAL
+    assert all(tm.mode == Mode.SAFE for tm in after)
+    # B-dot: dipoles from the field change, wheels not driven
+    assert all(c.hdot_Nm == (0.0, 0.0, 0.0, 0.0) for c in run.cmds[t_fail + 1:])
+    assert any(c.hdot_Nm != (0.0, 0.0, 0.0, 0.0) for c in run.cmds[:300])
+    assert any(max(abs(d) for d in tm.dipole_B_Am2) > 0 for tm in after[1:])
+    assert all(tm.voltage_V >= 1000.0 and not tm.thruster_enabled for tm in after)
