@@ -211,6 +211,10 @@ class SpacecraftParams:
             raise ParamsError(f"{p}: parameter file not found") from None
         except tomllib.TOMLDecodeError as exc:
             raise ParamsError(f"{p}: invalid TOML ({exc})") from None
+        except UnicodeDecodeError as exc:
+            raise ParamsError(f"{p}: not a UTF-8 text file (byte {exc.start})") from None
+        except OSError as exc:
+            raise ParamsError(f"{p}: cannot read: {exc.strerror or exc}") from None
         node: Any = doc
         for part in table.split("."):
             if not isinstance(node, dict):

@@ -172,6 +172,25 @@ def _positive(v: float) -> str | None:
     return None if v > 0 else f"must be positive, got {v}"
 
 
+MIN_RATE_HZ = 1.0 / 86400.0  # one sample a day: slower is a typo, and would overflow
+
+
+def _rate(v: float) -> str | None:
+    if not v >= MIN_RATE_HZ:
+        return f"must be at least {MIN_RATE_HZ:.3g} Hz (one a day), got {v}"
+    if v > 1e6:
+        return f"must be at most 1 MHz, got {v}"
+    return None
+
+
+def _period_ns(loc: _Locator, dotted: str, rate: float, step_ns: int, step_s: float) -> int:
+    period_ns = round(NS_PER_S / rate)
+    if period_ns % step_ns:
+        raise loc.error(dotted, f"period {1 / rate:g} s is not a multiple of "
+                        f"run.step_s = {step_s} s")
+    return period_ns
+
+
 def _port(v: int) -> str | None:
     return None if 0 <= v <= 65535 else f"not a port number: {v}"
 
@@ -216,6 +235,9 @@ def load_harness(path: str | Path | None = None) -> Harness:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise HarnessError(f"{p}: cannot read harness: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise HarnessError(f"{p}: not a UTF-8 text file (byte {exc.start}): "
+                           f"{exc.reason}") from None
     return parse_harness(text, str(p))
 
 
@@ -246,7 +268,8 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
     if epoch.tzinfo is None:
         raise loc.error("run.epoch_utc", "needs a time zone (end it with Z for UTC)")
     epoch = epoch.astimezone(UTC)
-    step_s = _get(loc, run, "run", "step_s", (int, float), check=_positive)
+    step_s = _get(loc, run, "run", "step_s", (int, float),
+                  check=lambda v: None if 0 < v <= 60 else f"must be in (0, 60] s, got {v}")
     step_ns = seconds_to_ns(float(step_s))
     if step_ns < 1_000_000:
         raise loc.error("run.step_s", f"step below 1 ms is not supported: {step_s}")
@@ -263,9 +286,13 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
     fsw_address = _get(loc, fsw, "fsw", "csp_address", int, default=1,
                        check=lambda v: None if 0 <= v <= 31 else f"CSP address 0..31, got {v}")
     fsw_rate = float(_get(loc, fsw, "fsw", "rate_Hz", (int, float), default=10.0,
-                          check=_positive))
+                          check=_rate))
     ctrl_rate = float(_get(loc, fsw, "fsw", "control_rate_Hz", (int, float), default=1.0,
-                           check=_positive))
+                           check=_rate))
+    fsw_period = _period_ns(loc, "fsw.rate_Hz", fsw_rate, step_ns, step_s)
+    if round(NS_PER_S / ctrl_rate) % fsw_period:
+        raise loc.error("fsw.control_rate_Hz", f"period {1 / ctrl_rate:g} s is not a multiple "
+                        f"of the FSW base period {1 / fsw_rate:g} s")
 
     gnd = doc.get("ground", {})
     _no_extra(loc, gnd, "ground", {"mavlink_port", "fsw_command_port", "http_port"})
@@ -321,11 +348,8 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
                 raise loc.error(f"{pre}.bus", f"UART {bus} already carries {other_uart} "
                                 "(a UART is point to point: one device each)")
         q_B2S = _mounting(loc, d, pre, kind)
-        rate = float(_get(loc, d, pre, "rate_Hz", (int, float), check=_positive))
-        period_ns = round(NS_PER_S / rate)
-        if period_ns % step_ns:
-            raise loc.error(f"{pre}.rate_Hz", f"period {1 / rate:g} s is not a multiple of "
-                            f"run.step_s = {step_s} s")
+        rate = float(_get(loc, d, pre, "rate_Hz", (int, float), check=_rate))
+        period_ns = _period_ns(loc, f"{pre}.rate_Hz", rate, step_ns, step_s)
         addr = None
         if buses[bus].type == "can":
             addr = _get(loc, d, pre, "address", int,

@@ -355,6 +355,11 @@ class SpacecraftLink:
             except Exception:  # pymavlink raises bare MAVError/struct errors on junk
                 self._stats["uplink_errors"] += 1
                 continue
+            if not msgs:
+                # No MAVLink frame in the datagram (no start byte, or a truncated frame):
+                # counted, so that no bad input goes unseen.
+                self._stats["uplink_errors"] += 1
+                continue
             for mm in msgs:
                 cmd = self._handle_uplink(mm)
                 if cmd is not None:

@@ -263,8 +263,11 @@ def load_geometry(path: str | Path | None = None) -> Geometry:
         text = (resources.files("sim_server.aero") / "data" / DEFAULT_GEOMETRY_FILE).read_text()
         where = DEFAULT_GEOMETRY_FILE
     else:
-        text = Path(path).read_text()
         where = str(path)
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise GeometryError(f"{where}: not a UTF-8 text file (byte {exc.start})") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

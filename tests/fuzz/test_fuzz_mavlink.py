@@ -111,9 +111,6 @@ def test_command_port_in_process(tmp_path: Path, n: int) -> None:
                                      + st["rejected_replay"]), st
 
 
-@pytest.mark.xfail(strict=True, reason="fsw/comms/link.py counts nothing for a datagram "
-                   "without a MAVLink start byte (pymavlink skips it silently): ~1/3 of "
-                   "random datagrams leave no trace; fix: count datagrams that yield no frame")
 def test_every_datagram_is_counted(tmp_path: Path) -> None:
     rng = np.random.default_rng(23)
     pool, _ = _pool()

@@ -121,7 +121,6 @@ def documents(rng: np.random.Generator, seed_text: str, n: int) -> list[bytes]:
 #: (exception type, text in its message). Counted, not failed, by the fuzz runs, so
 #: that the fuzzer keeps looking for new ones.
 KNOWN: dict[str, list[tuple[type[Exception], str]]] = {
-    "harness": [(OverflowError, "cannot convert float infinity to integer")],
 }
 
 
@@ -235,17 +234,9 @@ def _load_params(p: Path) -> Any:
 
 
 @pytest.mark.parametrize(("load", "error"), [
-    pytest.param(load_harness, HarnessError, id="harness", marks=pytest.mark.xfail(
-        strict=True, raises=UnicodeDecodeError,
-        reason="vleo_hil/harness.py load_harness: read_text raises UnicodeDecodeError "
-               "(a ValueError, not OSError) past its except clause")),
-    pytest.param(load_geometry, GeometryError, id="geometry", marks=pytest.mark.xfail(
-        strict=True, raises=UnicodeDecodeError,
-        reason="sim_server/aero/geometry.py load_geometry: read_text not guarded")),
-    pytest.param(_load_params, ParamsError, id="params", marks=pytest.mark.xfail(
-        strict=True, raises=UnicodeDecodeError,
-        reason="sim_server/params.py from_toml: tomllib.load decodes UTF-8 outside its "
-               "except clause")),
+    pytest.param(load_harness, HarnessError, id="harness"),
+    pytest.param(load_geometry, GeometryError, id="geometry"),
+    pytest.param(_load_params, ParamsError, id="params"),
     pytest.param(_load_scenario, ScenarioError, id="scenario", marks=pytest.mark.xfail(
         strict=True, raises=UnicodeDecodeError,
         reason="sim_server/scenarios/config.py load_scenario: tomllib.load decodes UTF-8 "
@@ -259,9 +250,6 @@ def test_invalid_utf8_gives_the_loader_error(tmp_path: Path, load: Callable[[Pat
         load(p)
 
 
-@pytest.mark.xfail(strict=True, raises=OverflowError,
-                   reason="vleo_hil/harness.py: rate_Hz = 1e-300 passes the positive check, "
-                          "then round(1e9 / rate) overflows (found by the 10k harness fuzz)")
 def test_harness_tiny_rate_gives_a_harness_error() -> None:
     text = default_harness_path().read_text()
     gyro = "[devices.gyro]\nkind = \"mpu3300\"\nbus = \"can0\"\naddress = 10\nrate_Hz = 10.0"

@@ -90,10 +90,28 @@ def test_unreadable_file(tmp_path: Path) -> None:
 
 
 def test_moving_a_device_to_another_bus_is_a_config_change() -> None:
-    text = DEFAULT.replace('[devices.gps]\nkind = "oem719"\nbus = "zenoh"',
-                           '[devices.gps]\nkind = "oem719"\nbus = "zenoh"')
-    moved = text.replace('[devices.star_tracker_1]\nkind = "twinkle"\nbus = "can0"\naddress = 11',
-                         '[devices.star_tracker_1]\nkind = "twinkle"\nbus = "zenoh"')
+    block = '[devices.magnetometer]\nkind = "m315"\nbus = "can0"\naddress = 14'
+    assert block in DEFAULT
+    moved = DEFAULT.replace(block, '[devices.magnetometer]\nkind = "m315"\nbus = "zenoh"')
     h = parse_harness(moved)
-    assert h.devices["star_tracker_1"].bus == "zenoh"
-    assert h.devices["star_tracker_1"].address is None
+    assert h.devices["magnetometer"].bus == "zenoh"
+    assert h.devices["magnetometer"].address is None
+    assert parse_harness(DEFAULT).devices["magnetometer"].bus == "can0"
+
+
+def test_tiny_and_huge_rates_and_steps_are_errors_not_overflows() -> None:
+    gyro = '[devices.gyro]\nkind = "mpu3300"\nbus = "can0"\naddress = 10\nrate_Hz = 10.0'
+    assert gyro in DEFAULT
+    for rate in ("1e-300", "1e300", "0.0"):
+        bad = DEFAULT.replace(gyro, gyro.replace("rate_Hz = 10.0", f"rate_Hz = {rate}"))
+        expect(bad, r"devices\.gyro\.rate_Hz: must be", None)
+    expect(DEFAULT.replace("step_s = 0.1", "step_s = 1e300"), r"run\.step_s: must be in", None)
+    expect(DEFAULT.replace("rate_Hz = 10.0           #", "rate_Hz = 1e-300 #"),
+           r"fsw\.rate_Hz: must be", None)
+
+
+def test_non_utf8_file_is_a_harness_error(tmp_path: Path) -> None:
+    p = tmp_path / "latin1.toml"
+    p.write_bytes(DEFAULT.replace("MODEL.md", "Gr\u00fc\u00dfe").encode("latin-1"))
+    with pytest.raises(HarnessError, match=r"latin1\.toml: not a UTF-8 text file"):
+        load_harness(p)

@@ -206,7 +206,12 @@ def test_malformed_frames_on_the_wire_are_counted_and_dropped() -> None:
         a.send(can.Message(arbitration_id=0x55, data=b"ok", is_extended_id=False))
         m = b.recv(2.0)
         assert m is not None and bytes(m.data) == b"ok"
+        # the garbage came from another session: it may arrive after the good frame
+        deadline = time.monotonic() + 5.0
+        while b.rejected == 0 and time.monotonic() < deadline:  # type: ignore[attr-defined]
+            b.recv(0.01)
         assert b.rejected == 1  # type: ignore[attr-defined]
+        assert b.recv(0.1) is None  # and nothing of it was delivered
     finally:
         a.shutdown()
         b.shutdown()
@@ -221,8 +226,9 @@ def test_batched_frames_travel_as_one_sample_in_order() -> None:
     a = can.Bus(interface="zenoh", channel=ch, zenoh_endpoint=ep, tx_batch=True,
                 batch_max=10_000)
     b = can.Bus(interface="zenoh", channel=ch, zenoh_endpoint=ep)
-    samples: list[int] = []
-    counter = router.declare_subscriber(f"vleo/can/{ch}", lambda s: samples.append(1))
+    sizes: list[int] = []  # payload size of every sample the router sees on the key
+    counter = router.declare_subscriber(f"vleo/can/{ch}", lambda s: sizes.append(
+        len(bytes(s.payload))))
     try:
         # handshake through the batched sender
         for _ in range(500):
@@ -232,7 +238,6 @@ def test_batched_frames_travel_as_one_sample_in_order() -> None:
                 break
         while b.recv(0.05) is not None:
             pass
-        samples.clear()
         frames = [can.Message(arbitration_id=i, data=i.to_bytes(2, "little"),
                               is_extended_id=True) for i in range(1000)]
         frames.insert(500, can.Message(arbitration_id=0x10, is_remote_frame=True, dlc=3,
@@ -247,7 +252,11 @@ def test_batched_frames_travel_as_one_sample_in_order() -> None:
         assert [m.arbitration_id for m in got] == [f.arbitration_id for f in frames]
         assert got[500].is_remote_frame and got[500].dlc == 3
         assert bytes(got[999 + 1].data) == (999).to_bytes(2, "little")
-        assert len(samples) == 1  # one Zenoh sample for the whole batch
+        # one Zenoh sample carried the whole batch (probes are single 22-byte frames)
+        deadline = time.monotonic() + 5.0
+        while not any(n > 1000 for n in sizes) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert [n for n in sizes if n > 22] == [sum(22 + len(f.data) for f in frames)]
     finally:
         counter.undeclare()
         a.shutdown()
