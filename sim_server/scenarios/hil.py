@@ -177,12 +177,15 @@ def run_hil_scenario(cfg: dict[str, Any], out: Path) -> dict[str, Any]:
 
 
 def compare_hil_campaign(duration_s: float, run_dir: str | Path, seed: int = 1,
-                         settle_after_s: float | None = None) -> dict[str, Any]:
+                         settle_after_s: float | None = None,
+                         settle_until_s: float | None = None) -> dict[str, Any]:
     """Run the HIL level and the campaign level (attitude simulated) from the same spine
     initial state for ``duration_s`` and return their differences.
 
     Returned: max |Δr| [m], max |Δa_mean| [m], the q-error of both at the end and
-    (if ``settle_after_s``) their rms pointing after it [deg], and both row lists.
+    (if ``settle_after_s``) their rms pointing between it and ``settle_until_s`` (default
+    the end) [deg], the first time either has a wheel at 99 % of 6000 rpm, and both row
+    lists.
     """
     from sim_server.params import SpacecraftParams
     from sim_server.server import reference_initial_state
@@ -219,9 +222,15 @@ def compare_hil_campaign(duration_s: float, run_dir: str | Path, seed: int = 1,
         "q_err_start_deg": common[0][0]["q_err_deg"],
         "hil_rows": h_rows, "campaign_rows": c_rows, "hil_wall_time_s": hil.wall_time_s,
     }
+    for name, i in (("hil", 0), ("campaign", 1)):
+        sat = [p[i]["t_s"] for p in common
+               if max(abs(p[i][f"wheel_rpm_{k}"]) for k in range(1, 5)) >= 5940.0]
+        out[f"first_wheel_saturation_{name}_s"] = sat[0] if sat else None
     if settle_after_s is not None:
         for name, i in (("hil", 0), ("campaign", 1)):
-            q = [p[i]["q_err_deg"] for p in common if p[i]["t_s"] >= settle_after_s]
+            end = math.inf if settle_until_s is None else settle_until_s
+            q = [p[i]["q_err_deg"] for p in common
+                 if settle_after_s <= p[i]["t_s"] <= end]
             out[f"pointing_rms_{name}_deg"] = (float(np.sqrt(np.mean(np.square(q))))
                                                if q else math.nan)
     return out
