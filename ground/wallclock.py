@@ -9,22 +9,21 @@ with it: the archive stores the message's simulation time and a receive index.
 
 from __future__ import annotations
 
-import time
+from vleo_hil.clock import host_monotonic_s, host_sleep_s, host_unix_time_s
 
 _SIGNING_EPOCH_UNIX_s = 1420070400  # 2015-01-01T00:00:00Z
 
 
 def monotonic_s() -> float:
     """Monotonic seconds (arbitrary origin) for expiry, pacing and staleness."""
-    return time.monotonic()
+    return host_monotonic_s()
 
 
 def signing_timestamp_10us() -> int:
     """MAVLink 2 signing timestamp now: 10 µs units since 2015-01-01 UTC."""
-    return int((time.time() - _SIGNING_EPOCH_UNIX_s) * 100_000)
+    return int((host_unix_time_s() - _SIGNING_EPOCH_UNIX_s) * 100_000)
 
 
 def sleep_s(dt: float) -> None:
     """Sleep ``dt`` seconds (replay pacing)."""
-    if dt > 0:
-        time.sleep(dt)
+    host_sleep_s(dt)

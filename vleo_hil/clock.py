@@ -16,9 +16,9 @@ purposes. Two kinds of clock:
 
 The simulator side of lockstep is :class:`LockstepLeader`.
 
-:class:`WallTimer` is the only other wall-clock reader: it measures how long
-code took (cycle times, benchmarks, timeouts), never what time it is in the
-simulation.
+:class:`WallTimer` and the ``host_*`` functions are the only other wall-clock
+readers: they measure how long code took (cycle times, benchmarks, timeouts),
+pace replays and label outputs, never what time it is in the simulation.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from typing import Protocol
 
 import numpy as np
@@ -49,6 +50,28 @@ class Clock(Protocol):
     def sleep_until(self, t_ns: int) -> bool:
         """Block until time ``t_ns``; False when the run is over (stop or end)."""
         ...
+
+
+def host_monotonic_s() -> float:
+    """Host monotonic seconds (arbitrary origin): expiry, pacing, staleness; never sim time."""
+    return time.monotonic()
+
+
+def host_unix_time_s() -> float:
+    """Host time of day (Unix seconds), for protocols that define it (MAVLink signing
+    timestamps) and for labelling outputs; never simulation or flight time."""
+    return time.time()
+
+
+def host_utc_now() -> datetime:
+    """Host time of day as an aware UTC datetime (labels of run outputs)."""
+    return datetime.now(UTC)
+
+
+def host_sleep_s(dt_s: float) -> None:
+    """Sleep on the host (pacing of replays and retries); never for synchronisation."""
+    if dt_s > 0:
+        time.sleep(dt_s)
 
 
 class WallTimer:

@@ -19,7 +19,6 @@ import argparse
 import json
 import sys
 import threading
-import time
 import uuid
 from typing import Any
 
@@ -33,6 +32,7 @@ from sim_server.faults import (
     describe_kinds,
     parse_request,
 )
+from vleo_hil.clock import host_monotonic_s
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
@@ -127,11 +127,11 @@ class FaultClient:
         parse_request(json.dumps(req))  # refuse locally what the simulator would refuse
         raw = json.dumps(req).encode()
         rid = req["request_id"]
-        deadline = time.monotonic() + timeout_s
+        deadline = host_monotonic_s() + timeout_s
         with self._cv:
             while True:
                 self._pub.put(raw)
-                left = deadline - time.monotonic()
+                left = deadline - host_monotonic_s()
                 if left <= 0:
                     return None
                 self._cv.wait_for(lambda: rid in self._answers, min(resend_s, left))

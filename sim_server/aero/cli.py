@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
+
+from vleo_hil.clock import WallTimer
 
 COEFF_NAMES = ("C_Fx", "C_Fy", "C_Fz", "C_taux", "C_tauy", "C_tauz")
 
@@ -98,11 +99,11 @@ def cmd_build(args: argparse.Namespace) -> int:
     alpha_deg, beta_deg = angle_grid(args.resolution_deg)
     print(f"aero build: {panels.n_panels} panels, {len(alpha_deg)} x {len(beta_deg)} angles, "
           f"T = {flow.temperature_K:.1f} K, rho = {flow.rho_kgm3:.4g} kg/m3")
-    t0 = time.perf_counter()
+    timer = WallTimer()
     with tqdm(total=len(alpha_deg) * len(beta_deg), unit="pt", desc="aero table") as bar:
         table = build_table(panels, flow, args.resolution_deg, shadow=not args.no_shadow,
                             progress=bar.update, inputs=inputs)
-    table.meta["build_time_s"] = round(time.perf_counter() - t0, 3)
+    table.meta["build_time_s"] = round(timer.elapsed_s(), 3)
     out = table.save(args.out if args.out is not None else default_table_path())
     print(f"aero build: wrote {out} in {table.meta['build_time_s']} s")
     return 0

@@ -1,4 +1,5 @@
-"""The wall clock is read only in ground/wallclock.py; the FSW side never reads it."""
+"""ground/ reads the host clock only through ground/wallclock.py (which uses
+vleo_hil.clock); the FSW side never reads it."""
 
 from __future__ import annotations
 
@@ -17,10 +18,11 @@ def _offenders(paths: list[Path]) -> list[str]:
     return [str(p.relative_to(ROOT)) for p in paths if _CLOCK.search(p.read_text())]
 
 
-def test_only_wallclock_reads_the_clock_in_ground() -> None:
-    files = [p for p in (ROOT / "ground").rglob("*.py") if p.name != "wallclock.py"]
+def test_ground_reads_the_host_clock_only_through_vleo_hil_clock() -> None:
+    files = list((ROOT / "ground").rglob("*.py"))
     assert files and _offenders(files) == []
-    assert _offenders([ROOT / "ground" / "wallclock.py"])  # the pattern does match
+    assert _offenders([ROOT / "vleo_hil" / "clock.py"])  # the pattern does match
+    assert "from vleo_hil.clock import" in (ROOT / "ground" / "wallclock.py").read_text()
 
 
 def test_fsw_comms_never_reads_the_clock() -> None:
