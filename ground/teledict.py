@@ -161,6 +161,21 @@ _R_E_m = 6378137.0
 
 # ----------------------------------------------------------------- channels
 
+_NAV_UNITS = {"r_m": "m", "v_mps": "m/s", "att_rad": "rad", "omega_radps": "rad/s",
+              "bias_radps": "rad/s"}
+#: Estimator 1-sigma per error-state block and axis, NIS per sensor, gyro bias estimate.
+_NAV_CH: tuple[Channel, ...] = (
+    *(Channel(f"nav.sigma_{blk}_{ax}", unit, f"EKF 1-sigma {blk} {ax}", "TelemetryPoint",
+              "VLEO_TM_POINT", "value")
+      for blk, unit in _NAV_UNITS.items() for ax in "xyz"),
+    *(Channel(f"nav.nis_{name}", "-", f"Normalised innovation squared, {name}",
+              "TelemetryPoint", "VLEO_TM_POINT", "value", (0.0, 20.0), (0.0, 100.0))
+      for name in ("gyro", "star_tracker", "sun", "gps")),
+    *(Channel(f"nav.gyro_bias_{ax}_radps", "rad/s", f"Estimated gyro bias {ax}",
+              "TelemetryPoint", "VLEO_TM_POINT", "value", (-0.005, 0.005), (-0.02, 0.02))
+      for ax in "xyz"),
+)
+
 _WHEEL_CH: list[Channel] = []
 for _i in range(4):
     _WHEEL_CH += [
@@ -271,6 +286,18 @@ CHANNELS: tuple[Channel, ...] = (
             "VLEO_TM_POINT", "value", (-2.0, 2.0), (-10.0, 10.0)),
     Channel("sim.real_time_factor", "-", "Simulator real-time factor", "TelemetryPoint",
             "VLEO_TM_POINT", "value"),
+    # --- navigation health (fsw.app.GNC_CHANNELS)
+    *_NAV_CH,
+    Channel("nav.attitude_source", "-", "Attitude source: 0 none, 1 star tracker, 2 sun+mag",
+            "TelemetryPoint", "VLEO_TM_POINT", "value", (1.0, 1.0), (1.0, 2.0)),
+    Channel("orbit.a_mean_km", "km", "Mean semi-major axis (J2 Brouwer)", "TelemetryPoint",
+            "VLEO_TM_POINT", "value", (6520.0, 6700.0), (6500.0, 6800.0)),
+    Channel("orbit.e_mean", "-", "Mean eccentricity", "TelemetryPoint", "VLEO_TM_POINT",
+            "value", (0.0, 0.005), (0.0, 0.02)),
+    Channel("abep.voltage_unclipped_V", "V", "Orbit law (57) voltage before the 1000-3000 V clip",
+            "TelemetryPoint", "VLEO_TM_POINT", "value", (1000.0, 3000.0)),
+    Channel("fsw.wheels_failed_mask", "-", "Failed wheels, bit i = wheel i+1", "TelemetryPoint",
+            "VLEO_TM_POINT", "value", (0.0, 0.0), (0.0, 1.0)),
     # --- actuators
     *_WHEEL_CH,
     Channel("mtq.dipole_x_Am2", "A m2", "Magnetorquer dipole x",
