@@ -34,19 +34,21 @@ def summary_of(out: str) -> dict:
 
 
 def run_pair(tmp: Path, duration: float, *sim_extra: str, harness: Path | None = None,
-             timeout: float = 240, router: str | None = None) -> tuple[dict, dict]:
+             timeout: float = 240, router: str | None = None,
+             env: dict[str, str] | None = None) -> tuple[dict, dict]:
     """`vleo-hil sim` (Zenoh router, unless ``router`` is given) + `vleo-hil fsw`,
     lockstep, fast fidelity."""
     ep = router or loopback_endpoint(free_tcp_port())
     h = ("--harness", str(harness)) if harness is not None else ()
+    env = env or ENV
     sim = subprocess.Popen(
         vleo("sim", "--zenoh-connect" if router else "--zenoh-listen", ep, "--lockstep",
              "--duration", str(duration),
              "--fidelity", "fast", *h, *sim_extra),
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp, env=ENV)
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp, env=env)
     fsw = subprocess.Popen(
         vleo("fsw", "--zenoh-connect", ep, "--lockstep", "--no-ground", *h),
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp, env=ENV)
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp, env=env)
     try:
         sout, _ = sim.communicate(timeout=timeout)
         fout, _ = fsw.communicate(timeout=timeout / 2)
@@ -172,7 +174,11 @@ def test_closed_loop_on_socketcan_vcan0(tmp_path: Path) -> None:
     h = tmp_path / "h.toml"
     h.write_text(text)
     assert load_harness(h).buses["can0"].interface == "socketcan"
-    # the guest is ~30x slower: the FSW's first cycle (imports, JIT) needs a long deadline
-    s, f = run_pair(tmp_path, 20.0, "--fsw-timeout", "900", harness=h, timeout=1100)
+    # The QEMU guest runs code ~30x slower and has no numba cache for its CPU: compiling
+    # the truth model's kernels there takes longer than the whole run (measured: > 15
+    # min), so the processes run them as plain Python (fast fidelity: 20 s in ~10 s on
+    # the host), and the FSW's first cycle gets a guest-sized deadline.
+    env = dict(ENV, NUMBA_DISABLE_JIT="1")
+    s, f = run_pair(tmp_path, 20.0, "--fsw-timeout", "600", harness=h, timeout=1100, env=env)
     assert_every_device_answered(s, f)
     assert f["cycles"] == 200
