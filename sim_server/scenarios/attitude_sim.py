@@ -71,6 +71,9 @@ class AttitudeRunSettings:
     #: modes, (42), allocation, unloading, (57)) fed with device messages generated here;
     #: "direct": the chain nav_step -> (42) -> allocation -> unloading -> (57) called here.
     fsw: str = "gnc_step"
+    #: aero model of the truth: the (alpha, beta) table (default) or the flat-plate
+    #: placeholder (what the HIL simulator uses today, see hil.compare_hil_campaign).
+    use_aero_table: bool = True
 
 
 def _small_rotation(rng: np.random.Generator, sigma_rad: float) -> FloatArray:
@@ -91,7 +94,7 @@ def run_attitude(x0: FloatArray, epoch_utc: datetime, params: Any, s: AttitudeRu
     truth = build_truth_model(params, epoch_utc, x0, duration_s=s.duration_s + 10.0,
                               config=TruthConfig(corotating=env_settings.pop("corotating",
                                                                              True)),
-                              **env_settings)
+                              use_aero_table=s.use_aero_table, **env_settings)
     atm = getattr(truth.env, "atmosphere", None)
     if atm is not None and sw_scale != (1.0, 1.0):
         atm.space_weather = ScaledSpaceWeather(atm.space_weather, *sw_scale)

@@ -178,14 +178,17 @@ def run_hil_scenario(cfg: dict[str, Any], out: Path) -> dict[str, Any]:
 
 def compare_hil_campaign(duration_s: float, run_dir: str | Path, seed: int = 1,
                          settle_after_s: float | None = None,
-                         settle_until_s: float | None = None) -> dict[str, Any]:
+                         settle_until_s: float | None = None,
+                         use_aero_table: bool = False) -> dict[str, Any]:
     """Run the HIL level and the campaign level (attitude simulated) from the same spine
     initial state for ``duration_s`` and return their differences.
 
     Returned: max |Δr| [m], max |Δa_mean| [m], the q-error of both at the end and
     (if ``settle_after_s``) their rms pointing between it and ``settle_until_s`` (default
     the end) [deg], the first time either has a wheel at 99 % of 6000 rpm, and both row
-    lists.
+    lists. ``use_aero_table=False`` (default) gives the campaign truth the flat-plate
+    aero placeholder, which is what ``sim_server/server.py`` builds today (it passes no
+    aero model to TruthModel); True uses the aero table of the campaign scenarios.
     """
     from sim_server.params import SpacecraftParams
     from sim_server.server import reference_initial_state
@@ -201,7 +204,8 @@ def compare_hil_campaign(duration_s: float, run_dir: str | Path, seed: int = 1,
     x0 = reference_initial_state(params)
     c_rows = run_attitude(x0, epoch_of({"orbit": DEFAULTS["orbit"]}), params,
                           AttitudeRunSettings(duration_s=duration_s, output_dt_s=1.0,
-                                              seed=seed), {})
+                                              seed=seed, use_aero_table=use_aero_table),
+                          {})
     by_t = {round(r["t_s"]): r for r in c_rows}
     dr, da, common = [], [], []
     for h in h_rows:

@@ -31,11 +31,13 @@ def test_hil_and_campaign_agree_60s(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_hil_and_campaign_agree_6h(tmp_path: Path) -> None:
-    r = compare_hil_campaign(6 * 3600.0, tmp_path / "hil", settle_after_s=1800.0)
-    # orbit: different attitude histories change the drag only during the acquisition
+    # the campaign truth uses the flat-plate aero placeholder, as the HIL simulator does
+    # today (with the aero table instead, the campaign's wheels saturated after 34 min
+    # against 48 min in HIL and the runs diverged: 4.3 km, 267 m after 6 h)
+    r = compare_hil_campaign(6 * 3600.0, tmp_path / "hil", settle_after_s=300.0)
     assert r["max_dr_m"] < 2000.0
     assert r["max_da_mean_m"] < 50.0
-    # attitude: both settled in VNB after 30 min
+    # attitude: both settled in VNB after 5 min and kept there
     assert r["pointing_rms_hil_deg"] < 1.0
     assert r["pointing_rms_campaign_deg"] < 1.0
 
