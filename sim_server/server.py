@@ -37,7 +37,7 @@ from sim_server.devices import (
 )
 from sim_server.params import SpacecraftParams
 from sim_server.truth import ActuatorCommands, TruthConfig, TruthModel, TruthOutput
-from vleo_hil.clock import NS_PER_S, RealTimeClock, StopRequested, WallTimer
+from vleo_hil.clock import NS_PER_S, LockstepError, RealTimeClock, StopRequested, WallTimer
 from vleo_hil.gnc.orbit import OrbitalElements, state_from_elements
 from vleo_hil.harness import Harness
 from vleo_hil.lockstep import LeaderTransport, make_leader
@@ -59,6 +59,9 @@ class SimOptions:
     :param duration_s: simulated seconds to run (None: until stopped).
     :param fidelity: ``"full"`` (EGM2008 120x120, NRLMSISE-00, IGRF, DE421) or
         ``"fast"`` (J2, analytic Sun; for quick runs and CI).
+    :param aero: ``"table"`` (free-molecular panel-method table of sim_server.aero) or
+        ``"flat"`` (the flat-plate placeholder).
+    :param can_log_dir: write every CAN frame to ``<dir>/<bus>.asc``.
     """
 
     lockstep: bool = True
@@ -69,6 +72,8 @@ class SimOptions:
     fsw_timeout_s: float = 30.0
     can_log_dir: Path | None = None
     publish_devices: bool = True
+    aero: str = "table"
+    fsw_start_timeout_s: float = 300.0
 
 
 @dataclass
@@ -153,8 +158,15 @@ class Simulator:
                 em.monitor = lambda msg, pub=pub: pub.put(encode(msg))
         env = make_environment(harness, options.fidelity, options.duration_s)
         cfg = TruthConfig()
-        self.truth = TruthModel(self.params, env, x0=reference_initial_state(self.params),
-                                config=cfg)
+        aero: Any = None  # None: the truth model's flat-plate placeholder
+        if options.aero == "table":
+            from sim_server.aero import AeroTable
+
+            aero = AeroTable.load()  # the panel-method table (issue 4), MODEL.md (38)-(39)
+        elif options.aero != "flat":
+            raise ValueError(f"unknown aero model {options.aero!r} (table or flat)")
+        self.truth = TruthModel(self.params, env, aero=aero,
+                                x0=reference_initial_state(self.params), config=cfg)
         self._truth_pub = self.session.declare_publisher(TRUTH_KEY)
         self._status_pub = self.session.declare_publisher(STATUS_KEY)
         self.step_ns = harness.step_ns
@@ -236,9 +248,13 @@ class Simulator:
         self._warm_up()
         clock: RealTimeClock | None = None
         if self.leader is not None and self._leader_tr is not None:
+            waited = WallTimer()
             while not self._leader_tr.wait_hello(0.5):
                 if stop.is_set():
                     return self.summary(WallTimer(), None)
+                if waited.elapsed_s() > opts.fsw_start_timeout_s:
+                    raise LockstepError(
+                        f"no flight software said hello within {opts.fsw_start_timeout_s:.0f} s")
         else:
             clock = RealTimeClock(speed=opts.speed, stop=stop)
         wall = WallTimer()

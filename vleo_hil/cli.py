@@ -68,12 +68,18 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--http-port", type=int, default=None,
                     help="console port on 127.0.0.1 (default: a free one)")
     up.add_argument("--quiet", action="store_true", help="only the summary")
+    up.add_argument("--aero", choices=("table", "flat"), default="table",
+                    help="aerodynamics: panel-method table (default) or flat plate")
+    up.add_argument("--can-log", action="store_true",
+                    help="log every CAN frame to <run dir>/<bus>.asc (see canlog decode)")
 
     sim = sub.add_parser("sim", help="run the simulator alone")
     _timing(sim)
     _common(sim, zenoh_listen=True)
     sim.add_argument("--duration", type=float, metavar="S")
     sim.add_argument("--fidelity", choices=("full", "fast"), default="full")
+    sim.add_argument("--aero", choices=("table", "flat"), default="table",
+                     help="aerodynamics: panel-method table (default) or flat plate")
     sim.add_argument("--fsw-timeout", type=float, default=30.0,
                      help="seconds to wait for the FSW's cycle before giving up")
     sim.add_argument("--can-log", type=Path, metavar="DIR",
@@ -155,7 +161,7 @@ def cmd_sim(args: argparse.Namespace, harness: Harness) -> int:
     stop = _install_stop()
     opts = SimOptions(lockstep=args.lockstep, speed=args.speed, duration_s=args.duration,
                       fidelity=args.fidelity, fsw_timeout_s=args.fsw_timeout,
-                      can_log_dir=args.can_log)
+                      can_log_dir=args.can_log, aero=args.aero)
     sim = Simulator(harness, _settings(args, harness), opts, stop=stop)
     print(f"sim: {len(sim.emulators)} devices on {', '.join(sim.links)}; "
           f"{'lockstep, waiting for the flight software' if opts.lockstep else 'real time'}",
@@ -284,7 +290,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         opts = UpOptions(harness_path=args.harness, lockstep=args.lockstep, speed=args.speed,
                          duration_s=args.duration, fidelity=args.fidelity, run_dir=args.run_dir,
                          console=not args.no_console, http_port=args.http_port,
-                         quiet=args.quiet)
+                         quiet=args.quiet, aero=args.aero, can_log=args.can_log)
         return Supervisor(harness, opts).run()
     if args.command == "sim":
         return cmd_sim(args, harness)

@@ -57,6 +57,8 @@ class UpOptions:
     http_port: int | None = None
     quiet: bool = False
     key_file: Path = Path("secrets") / "link.key"
+    aero: str = "table"
+    can_log: bool = False
 
 
 @dataclass
@@ -66,6 +68,16 @@ class Child:
     tail: deque[str] = field(default_factory=lambda: deque(maxlen=20))
     summary: dict[str, Any] | None = None
     reader: threading.Thread | None = None
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: get SIGKILL if the supervisor dies (Linux), so that a
+    killed supervisor never leaves a simulator or flight software behind."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
 
 
 def _describe_exit(rc: int) -> str:
@@ -108,7 +120,9 @@ class Supervisor:
                  str(self.command_port)]
         key = ["--key-file", str(self.opt.key_file)]
         if role == "sim":
-            cmd = base + timing + ["--fidelity", self.opt.fidelity]
+            cmd = base + timing + ["--fidelity", self.opt.fidelity, "--aero", self.opt.aero]
+            if self.opt.can_log:
+                cmd += ["--can-log", str(self.opt.run_dir)]
             if self.opt.duration_s is not None:
                 cmd += ["--duration", str(self.opt.duration_s)]
             return cmd
@@ -125,7 +139,7 @@ class Supervisor:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         proc = subprocess.Popen(
             self._cmd(role), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-            bufsize=1, start_new_session=True, env=env)
+            bufsize=1, start_new_session=True, env=env, preexec_fn=_die_with_parent)
         child = Child(role, proc)
         child.reader = threading.Thread(target=self._read, args=(child,), daemon=True,
                                         name=f"read-{role}")
@@ -296,7 +310,8 @@ class Supervisor:
                          f"fsw {f.get('overruns', 0) if f else '?'}")
             lines.append("  frames per bus     " + ", ".join(
                 f"{b}: tx {s['frames_tx'].get(b, 0)} / rx {s['frames_rx'].get(b, 0)}"
-                for b in sorted(s["frames_tx"])) + " (simulator side)")
+                for b in sorted(s["frames_tx"])) + " (simulator side; frames on CAN and "
+                "Zenoh links, bytes on UARTs)")
             lines.append("  per device         sent by emulator / accepted by FSW")
             acc = f["accepted"] if f else {}
             for dev in s["served"]:

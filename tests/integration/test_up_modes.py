@@ -89,3 +89,22 @@ def test_each_process_runs_alone(tmp_path: Path) -> None:
     assert ssum["sim_time_s"] == pytest.approx(5.0)
     assert fsum["cycles"] == 50
     assert sum(fsum["accepted"].values()) == sum(ssum["served"].values())
+
+
+@pytest.mark.timeout(300)
+def test_a_killed_supervisor_leaves_no_process_behind(tmp_path: Path) -> None:
+    proc = subprocess.Popen(
+        vleo("up", "--lockstep", "--fidelity", "fast", "--run-dir", str(tmp_path),
+             "--no-console"),
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path, env=ENV)
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        m = re.search(r"\[up\] t =\s+([\d.]+)", line)
+        if m and float(m.group(1)) > 1.0:
+            break
+    children = psutil.Process(proc.pid).children(recursive=True)
+    assert len(children) >= 3
+    proc.kill()  # SIGKILL: no handler runs in the supervisor
+    proc.wait(timeout=30)
+    gone, alive = psutil.wait_procs(children, timeout=60)
+    assert alive == [], [c.cmdline() for c in alive]
