@@ -113,13 +113,15 @@ def main() -> None:
     base_truth = truth_alone(min(args.duration, 600.0), args.fidelity)
     rt_us = zenoh_round_trip_us()
     print(f"vleo-hil up --lockstep --duration {args.duration:g} --fidelity {args.fidelity}")
-    print(f"  testbed real-time factor           {rtf:10.1f} x  ({per_tick_us:.0f} us per 0.1 s tick)")
+    print(f"  testbed real-time factor           {rtf:10.1f} x  "
+          f"({per_tick_us:.0f} us per 0.1 s tick)")
     print(f"  A: truth model alone, in process   {base_truth:10.1f} x")
     print(f"  B: Zenoh round trip via router     {rt_us:10.0f} us")
     print(f"  testbed / truth alone              {rtf / base_truth:10.4f}")
     print(f"  tick cost / Zenoh round trip       {per_tick_us / rt_us:10.1f}")
     f = s["fsw"]
-    print(f"  FSW cycle p50 / p99                {f['cycle_p50_us']:.0f} / {f['cycle_p99_us']:.0f} us")
+    print(f"  FSW cycle p50 / p99                {f['cycle_p50_us']:.0f} / "
+          f"{f['cycle_p99_us']:.0f} us")
     frames = sum(sim["frames_tx"].values()) + sum(sim["frames_rx"].values())
     print(f"  frames on all links                {frames} ({frames / sim['sim_time_s']:.0f} "
           "per simulated second)")

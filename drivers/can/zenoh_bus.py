@@ -80,7 +80,7 @@ def decode_frame(payload: bytes, channel: str) -> tuple[int, can.Message]:
 
 def decode_frames(payload: bytes, channel: str) -> list[tuple[int, can.Message]]:
     """Parse a sample of one or more concatenated frames (all or nothing)."""
-    out = []
+    out: list[tuple[int, can.Message]] = []
     pos = 0
     while pos < len(payload) or not out:
         sender, msg, pos = _decode_at(payload, pos, channel)

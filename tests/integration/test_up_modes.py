@@ -106,5 +106,5 @@ def test_a_killed_supervisor_leaves_no_process_behind(tmp_path: Path) -> None:
     assert len(children) >= 3
     proc.kill()  # SIGKILL: no handler runs in the supervisor
     proc.wait(timeout=30)
-    gone, alive = psutil.wait_procs(children, timeout=60)
+    _gone, alive = psutil.wait_procs(children, timeout=60)
     assert alive == [], [c.cmdline() for c in alive]
