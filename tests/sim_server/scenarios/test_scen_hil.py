@@ -31,15 +31,33 @@ def test_hil_and_campaign_agree_60s(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_hil_and_campaign_agree_6h(tmp_path: Path) -> None:
-    # the campaign truth uses the flat-plate aero placeholder, as the HIL simulator does
-    # today (with the aero table instead, the campaign's wheels saturated after 34 min
-    # against 48 min in HIL and the runs diverged: 4.3 km, 267 m after 6 h)
-    r = compare_hil_campaign(6 * 3600.0, tmp_path / "hil", settle_after_s=300.0)
-    assert r["max_dr_m"] < 2000.0
-    assert r["max_da_mean_m"] < 50.0
-    # attitude: both settled in VNB after 5 min and kept there
-    assert r["pointing_rms_hil_deg"] < 1.0
-    assert r["pointing_rms_campaign_deg"] < 1.0
+    """6 h window (about 20 min of HIL wall time). The campaign truth uses the flat-plate
+    aero placeholder, as the HIL simulator does today. On this model the wheels saturate
+    after about 48 min in both levels (measured over 1 h: 2863 s HIL, 2862 s campaign;
+    position 1.5 m and mean a 9.3 m apart after 1 h), after which the attitude is lost
+    and the tumbling histories differ; the agreement is asserted up to saturation."""
+    import math
+
+    r = compare_hil_campaign(6 * 3600.0, tmp_path / "hil", settle_after_s=300.0,
+                             settle_until_s=2400.0)
+    t_h, t_c = r["first_wheel_saturation_hil_s"], r["first_wheel_saturation_campaign_s"]
+    t_sat = min(t for t in (t_h, t_c, 6 * 3600.0) if t is not None)
+    if t_h is not None or t_c is not None:
+        assert t_h is not None and t_c is not None and abs(t_h - t_c) < 120.0
+    by_t = {round(c["t_s"]): c for c in r["campaign_rows"]}
+    dr = da = 0.0
+    for h in r["hil_rows"]:
+        c = by_t.get(round(h["t_s"]))
+        if c is None or h["t_s"] > t_sat:
+            continue
+        dr = max(dr, math.dist([h[f"r_ECI_m_{k}"] for k in "xyz"],
+                               [c[f"r_ECI_m_{k}"] for k in "xyz"]))
+        da = max(da, abs(h["a_mean_km"] - c["a_mean_km"]) * 1e3)
+    assert dr < 10.0
+    assert da < 20.0
+    # attitude: both settled in VNB between 5 and 40 min
+    assert r["pointing_rms_hil_deg"] < 0.5
+    assert r["pointing_rms_campaign_deg"] < 0.5
 
 
 def test_hil_setup_of_s1_is_the_spine_default() -> None:
