@@ -43,8 +43,11 @@ def check_crc(pkt: CspPacket, required: bool) -> CspPacket:
             raise DecodeError("crc", "CRC32 required but the packet has none")
         return pkt
     data = pkt.payload
-    if len(data) < 4:
-        raise DecodeError("length", f"{len(data)}-byte packet cannot hold its CRC32")
+    # An empty payload with a CRC is refused too: the CRC32-C of nothing is 0, so a packet
+    # cut short to four zero bytes (CSP 2.x frames carry no length; one flipped END bit
+    # does it) would otherwise pass as valid. No device here sends an empty packet.
+    if len(data) <= 4:
+        raise DecodeError("length", f"{len(data)}-byte packet: no payload beside its CRC32")
     if crc32c(data[:-4]) != int.from_bytes(data[-4:], "big"):
         raise DecodeError("crc", "CRC32-C mismatch")
     return CspPacket(pkt.header, data[:-4])
@@ -110,6 +113,9 @@ class CspNode:
         header = CspHeader(prio, self.address, dst, dport, sport, flags, self.version)
         data = bytes(payload)
         if self.crc:
+            if not data:
+                raise ValueError("CspNode.send: an empty packet cannot carry a CRC32 "
+                                 "(receivers refuse it, see check_crc)")
             data += crc32c(data).to_bytes(4, "big")
         if len(data) > CSP_CAN_MTU:
             raise ValueError(

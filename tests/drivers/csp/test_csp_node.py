@@ -51,6 +51,12 @@ def test_send_and_receive(buses: tuple[can.BusABC, can.BusABC], version: int, cr
     tx = CspNode(a, 5, version=version, crc=crc)
     rx = CspNode(b, 12, version=version, crc=crc)
     payload = bytes((i * 7) & 0xFF for i in range(size))
+    if crc and size == 0:
+        # the CRC32-C of nothing is 0: an empty CRC packet is what a truncation looks
+        # like, so it is refused on both sides (drivers/csp/node.py check_crc)
+        with pytest.raises(ValueError, match="empty packet cannot carry a CRC32"):
+            tx.send(12, 7, payload, sport=33, prio=PRIO_HIGH)
+        return
     n = tx.send(12, 7, payload, sport=33, prio=PRIO_HIGH)
     frames = drain(b)
     assert len(frames) == n
