@@ -179,16 +179,16 @@ def run_hil_scenario(cfg: dict[str, Any], out: Path) -> dict[str, Any]:
 def compare_hil_campaign(duration_s: float, run_dir: str | Path, seed: int = 1,
                          settle_after_s: float | None = None,
                          settle_until_s: float | None = None,
-                         use_aero_table: bool = False) -> dict[str, Any]:
+                         use_aero_table: bool = True) -> dict[str, Any]:
     """Run the HIL level and the campaign level (attitude simulated) from the same spine
     initial state for ``duration_s`` and return their differences.
 
     Returned: max |Δr| [m], max |Δa_mean| [m], the q-error of both at the end and
     (if ``settle_after_s``) their rms pointing between it and ``settle_until_s`` (default
     the end) [deg], the first time either has a wheel at 99 % of 6000 rpm, and both row
-    lists. ``use_aero_table=False`` (default) gives the campaign truth the flat-plate
-    aero placeholder, which is what ``sim_server/server.py`` builds today (it passes no
-    aero model to TruthModel); True uses the aero table of the campaign scenarios.
+    lists. Both levels fly the same aerodynamics: the panel-method table by default
+    (``use_aero_table=True``, the simulator's default ``--aero table``), or the flat-plate
+    placeholder on both sides (``--aero flat`` for the HIL run).
     """
     from sim_server.params import SpacecraftParams
     from sim_server.server import reference_initial_state
@@ -196,7 +196,8 @@ def compare_hil_campaign(duration_s: float, run_dir: str | Path, seed: int = 1,
     from .attitude_sim import AttitudeRunSettings, run_attitude
     from .config import DEFAULTS, epoch_of
 
-    hil = run_hil(duration_s, run_dir)
+    hil = run_hil(duration_s, run_dir, extra_args=("--aero", "table" if use_aero_table
+                                                   else "flat"))
     if hil.returncode != 0 and not hil.truth:
         raise HilError("vleo-hil up failed: " + " | ".join(hil.output_tail[-5:]))
     h_rows = truth_rows(hil.truth)
