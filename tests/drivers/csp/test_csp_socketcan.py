@@ -29,7 +29,8 @@ def test_packets_over_vcan0(version: int, crc: bool) -> None:
     try:
         tx = CspNode(a, 5, version=version, crc=crc)
         rx = CspNode(b, 12, version=version, crc=crc)
-        payloads = [b"", b"x", bytes(range(40)), bytes(200)]
+        # an empty packet cannot carry a CRC32 (see drivers/csp/node.py check_crc)
+        payloads = ([] if crc else [b""]) + [b"x", bytes(range(40)), bytes(200)]
         for p in payloads:
             tx.send(12, 7, p, sport=33)
         got: list[CspPacket] = []
