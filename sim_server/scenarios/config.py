@@ -224,6 +224,10 @@ def load_scenario(source: str | Path, overrides: dict[str, Any] | None = None
         raise ScenarioError(f"{path}: scenario file not found") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: invalid TOML ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not a UTF-8 text file (byte {exc.start})") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}") from None
     cfg = copy.deepcopy(DEFAULTS)
     _merge(cfg, doc, str(path))
     for key, value in (overrides or {}).items():

@@ -237,10 +237,7 @@ def _load_params(p: Path) -> Any:
     pytest.param(load_harness, HarnessError, id="harness"),
     pytest.param(load_geometry, GeometryError, id="geometry"),
     pytest.param(_load_params, ParamsError, id="params"),
-    pytest.param(_load_scenario, ScenarioError, id="scenario", marks=pytest.mark.xfail(
-        strict=True, raises=UnicodeDecodeError,
-        reason="sim_server/scenarios/config.py load_scenario: tomllib.load decodes UTF-8 "
-               "outside its except clause")),
+    pytest.param(_load_scenario, ScenarioError, id="scenario"),
 ])
 def test_invalid_utf8_gives_the_loader_error(tmp_path: Path, load: Callable[[Path], Any],
                                              error: type[Exception]) -> None:
