@@ -10,11 +10,11 @@ from pathlib import Path
 import pytest
 
 from sim_server.scenarios import load_scenario, run_scenario
+from sim_server.scenarios.sweep import dask_client, run_grid, run_montecarlo
 
 # Dask LocalCluster worker processes: minutes of start-up on a loaded 2-core machine, and a
 # worker lost there stalls Client.gather (seen once in the default suite). Run with -m slow.
 pytestmark = pytest.mark.slow
-from sim_server.scenarios.sweep import dask_client, run_grid, run_montecarlo
 
 
 @pytest.fixture(scope="module")
