@@ -46,7 +46,8 @@ def _ports(p: argparse.ArgumentParser) -> None:
                    help="MAVLink signing key (created by the ground if missing)")
 
 
-PLUGIN_COMMANDS = ("sim_server.aero.cli", "sim_server.scenarios.cli", "vleo_hil.fault_cli")
+PLUGIN_COMMANDS = ("sim_server.aero.cli", "sim_server.scenarios.cli", "vleo_hil.fault_cli",
+                   "vleo_hil.reconcile")
 
 
 def build_parser() -> argparse.ArgumentParser:
