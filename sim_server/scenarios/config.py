@@ -20,6 +20,9 @@ Sections (units in the key names, MODEL.md numbers in the comments of the TOML f
   algorithms chained here), method ("averaged" or "cowell"),
   samples_per_orbit, cowell_dt_s, stop_alt_km.
 * ``[sweep]`` grid axes of S2 and S5.
+* ``[[faults]]`` a timed fault schedule (docs/faults.md "Scenario files"), checked by
+  :meth:`sim_server.faults.FaultSchedule.from_table`; kept as ``cfg["faults"]`` (a list
+  of tables) and flown by the simulator at the HIL level.
 """
 
 from __future__ import annotations
@@ -229,11 +232,31 @@ def load_scenario(source: str | Path, overrides: dict[str, Any] | None = None
     except OSError as exc:
         raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}") from None
     cfg = copy.deepcopy(DEFAULTS)
+    faults = doc.pop("faults", [])
     _merge(cfg, doc, str(path))
+    cfg["faults"] = _check_faults(faults, str(path))
     for key, value in (overrides or {}).items():
         set_value(cfg, key, value)
     validate(cfg)
     return cfg
+
+
+def _check_faults(items: Any, origin: str) -> list[dict[str, Any]]:
+    """The ``[[faults]]`` array, validated now so that a bad entry fails before a run."""
+    from sim_server.faults import FaultError, FaultSchedule
+
+    try:
+        FaultSchedule.from_table(items)
+    except FaultError as exc:
+        raise ScenarioError(f"{origin}: {exc}") from None
+    return [dict(t) for t in items]
+
+
+def fault_schedule(cfg: dict[str, Any]) -> Any:
+    """The scenario's :class:`sim_server.faults.FaultSchedule` (empty without faults)."""
+    from sim_server.faults import FaultSchedule
+
+    return FaultSchedule.from_table(cfg.get("faults", []))
 
 
 #: Monte-Carlo dispersions drawn from ``scenario.seed`` (names of ``scenario.disperse``).

@@ -241,7 +241,7 @@ def _s4(cfg: dict[str, Any], prog: Progress) -> tuple[list[dict[str, Any]], dict
     res: dict[str, Any] = {}
     cases = cfg["scenario"]["dissociation_cases"]
     for j, diss in enumerate(cases):
-        sub = {k: dict(v) for k, v in cfg.items()}
+        sub = copy.deepcopy(cfg)
         sub["spacecraft"]["dissociation"] = bool(diss)
         base = j * cfg["scenario"]["duration_s"]
         out = run_orbit_case(sub, thruster_on=cfg["control"]["thruster_enable"], law_on=True,
@@ -297,7 +297,7 @@ def attitude_case(cfg: dict[str, Any], progress: Callable[[float], None] | None 
 def s2_point(cfg: dict[str, Any], alt_km: float, cog_y_m: float,
              progress: Callable[[float], None] | None = None) -> dict[str, Any]:
     """One S2 grid point: CoG offset along y_B, thruster on under (57) holding the mean a."""
-    sub = {k: dict(v) for k, v in cfg.items()}
+    sub = copy.deepcopy(cfg)
     sub["spacecraft"]["dr_cog_B_m"] = [0.0, float(cog_y_m), 0.0]
     sub["orbit"]["attitude0"] = "vnb"
     _, fig = attitude_case(sub, progress, a_m=6_371_000.0 + alt_km * 1e3, thruster=True)
