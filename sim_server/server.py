@@ -21,6 +21,7 @@ import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,7 @@ from sim_server.devices import (
     PpuEmulator,
     WheelEmulator,
 )
+from sim_server.faults import FaultSchedule
 from sim_server.params import SpacecraftParams
 from sim_server.truth import ActuatorCommands, TruthConfig, TruthModel, TruthOutput
 from vleo_hil.clock import NS_PER_S, LockstepError, RealTimeClock, StopRequested, WallTimer
@@ -93,6 +95,89 @@ class SimSummary:
         return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else math.inf
 
 
+@dataclass(frozen=True)
+class SimSetup:
+    """The scenario set-up of a run (initial conditions, epoch, environment, noise, faults).
+
+    The spacecraft parameters still come through ``Simulator(params=...)``.
+
+    :param x0: initial 17-element truth state (None: :func:`reference_initial_state`).
+    :param epoch_utc: run epoch (None: the harness's ``run.epoch_utc``); the simulator
+        replaces the harness epoch with it, so the environment and every emulator (GPS
+        time) see the same instant. The FSW must be given the same harness epoch.
+    :param env_settings: :class:`sim_server.environment.EnvironmentConfig` fields
+        (``gravity_kind``, ``gravity_degree``, ``gravity_order``, ``sun_model``, ...),
+        applied on top of the ``--fidelity`` choice.
+    :param corotating: corotating atmosphere (TruthConfig and EnvironmentConfig alike).
+    :param space_weather_scale: factors on F10.7 (daily and 81-day) and on Ap.
+    :param noise_scale: factor on every emulator's noise σ (>= 0).
+    :param faults: the timed fault schedule of the scenario's ``[[faults]]``.
+    """
+
+    x0: np.ndarray | None = None
+    epoch_utc: datetime | None = None
+    env_settings: dict[str, Any] = field(default_factory=dict)
+    corotating: bool = True
+    space_weather_scale: tuple[float, float] = (1.0, 1.0)
+    noise_scale: float = 1.0
+    faults: FaultSchedule | None = None
+
+    def __post_init__(self) -> None:
+        if self.x0 is not None:
+            x = np.asarray(self.x0, dtype=float)
+            if x.shape != (17,) or not np.all(np.isfinite(x)):
+                raise ValueError(f"SimSetup.x0: expected 17 finite numbers, got shape "
+                                 f"{x.shape}")
+            object.__setattr__(self, "x0", x.copy())
+        if self.epoch_utc is not None and (not isinstance(self.epoch_utc, datetime)
+                                           or self.epoch_utc.tzinfo is None):
+            raise ValueError(f"SimSetup.epoch_utc: expected a time-zone-aware datetime, "
+                             f"got {self.epoch_utc!r}")
+        if not isinstance(self.env_settings, dict):
+            raise ValueError(f"SimSetup.env_settings: expected a dict, got "
+                             f"{type(self.env_settings).__name__}")
+        for bad in ("epoch_utc", "duration_s", "corotating"):
+            if bad in self.env_settings:
+                raise ValueError(f"SimSetup.env_settings.{bad}: set it as SimSetup.{bad} "
+                                 "(or SimOptions.duration_s), not as an environment setting")
+        sw = tuple(self.space_weather_scale)
+        if len(sw) != 2 or not all(isinstance(k, (int, float)) and math.isfinite(k) and k > 0
+                                   for k in sw):
+            raise ValueError(f"SimSetup.space_weather_scale: expected two positive factors "
+                             f"(F10.7, Ap), got {self.space_weather_scale!r}")
+        object.__setattr__(self, "space_weather_scale", (float(sw[0]), float(sw[1])))
+        k = self.noise_scale
+        if isinstance(k, bool) or not isinstance(k, (int, float)) or not (
+                math.isfinite(k) and k >= 0):
+            raise ValueError(f"SimSetup.noise_scale: expected a finite number >= 0, got {k!r}")
+        if self.faults is not None and not isinstance(self.faults, FaultSchedule):
+            raise ValueError(f"SimSetup.faults: expected a FaultSchedule, got "
+                             f"{type(self.faults).__name__}")
+
+    @classmethod
+    def from_hil(cls, d: dict[str, Any], faults: FaultSchedule | None = None) -> SimSetup:
+        """From :func:`sim_server.scenarios.hil.hil_setup` (its ``params``,
+        ``duration_s`` and ``gnc_overrides`` are for the caller: ``Simulator(params=)``,
+        ``SimOptions.duration_s`` and the FSW's GncConfig).
+
+        Optional keys ``space_weather_scale`` (or ``f107_scale`` / ``ap_scale``) are used
+        when present.
+        """
+        if not isinstance(d, dict):
+            raise ValueError(f"SimSetup.from_hil: expected the dict of hil_setup, got "
+                             f"{type(d).__name__}")
+        env = dict(d.get("env_settings") or {})
+        corot = bool(env.pop("corotating", d.get("corotating", True)))
+        if "corotating" in d:
+            corot = bool(d["corotating"])
+        sw = d.get("space_weather_scale")
+        if sw is None:
+            sw = (float(d.get("f107_scale", 1.0)), float(d.get("ap_scale", 1.0)))
+        return cls(x0=d.get("x0"), epoch_utc=d.get("epoch_utc"), env_settings=env,
+                   corotating=corot, space_weather_scale=tuple(sw),
+                   noise_scale=float(d.get("noise_scale", 1.0)), faults=faults)
+
+
 def reference_initial_state(params: SpacecraftParams) -> np.ndarray:
     """MODEL.md section 9: dawn-dusk SSO, a = 6621 km, i = 96.5°, RAAN 296.4°, e = 0,
     ν = 0; body aligned with ECI, at rest, wheels at 0 rpm (scenario S1)."""
@@ -105,18 +190,40 @@ def reference_initial_state(params: SpacecraftParams) -> np.ndarray:
     return x
 
 
-def make_environment(harness: Harness, fidelity: str, duration_s: float | None) -> Any:
-    """The environment model of the given fidelity."""
+def make_environment(harness: Harness, fidelity: str, duration_s: float | None,
+                     env_settings: dict[str, Any] | None = None, corotating: bool = True,
+                     space_weather_scale: tuple[float, float] = (1.0, 1.0)) -> Any:
+    """The environment model of the given fidelity.
+
+    :param env_settings: further ``EnvironmentConfig`` fields, applied on top of the
+        fidelity's choice (an unknown field raises ``ValueError`` naming it).
+    :param space_weather_scale: factors on F10.7 and Ap (the atmosphere's indices).
+    """
+    import dataclasses
+
     from sim_server.environment import Environment, EnvironmentConfig
 
     if fidelity == "full":
-        cfg = EnvironmentConfig(epoch_utc=harness.epoch_utc, duration_s=duration_s or 0.0)
+        base: dict[str, Any] = {}
     elif fidelity == "fast":
-        cfg = EnvironmentConfig(epoch_utc=harness.epoch_utc, duration_s=duration_s or 0.0,
-                                gravity_kind="j2", sun_model="analytic")
+        base = {"gravity_kind": "j2", "sun_model": "analytic"}
     else:
         raise ValueError(f"unknown fidelity {fidelity!r} (full or fast)")
-    return Environment(cfg)
+    known = {f.name for f in dataclasses.fields(EnvironmentConfig)}
+    for k in env_settings or {}:
+        if k not in known or k in ("epoch_utc", "duration_s"):
+            raise ValueError(f"env_settings.{k}: not an environment setting (have: "
+                             f"{', '.join(sorted(known - {'epoch_utc', 'duration_s'}))})")
+    base.update(env_settings or {})
+    base["corotating"] = bool(corotating)
+    env = Environment(EnvironmentConfig(epoch_utc=harness.epoch_utc,
+                                        duration_s=duration_s or 0.0, **base))
+    if tuple(space_weather_scale) != (1.0, 1.0) and env.atmosphere is not None:
+        from sim_server.scenarios.orbit_avg import ScaledSpaceWeather
+
+        env.atmosphere.space_weather = ScaledSpaceWeather(  # type: ignore[assignment]
+            env.atmosphere.space_weather, *space_weather_scale)
+    return env
 
 
 class Simulator:
@@ -124,7 +231,10 @@ class Simulator:
 
     def __init__(self, harness: Harness, settings: ZenohSettings, options: SimOptions,
                  params: SpacecraftParams | None = None,
-                 stop: threading.Event | None = None) -> None:
+                 stop: threading.Event | None = None, setup: SimSetup | None = None) -> None:
+        self.setup = setup if setup is not None else SimSetup()
+        if self.setup.epoch_utc is not None:
+            harness = harness.with_overrides(epoch_utc=self.setup.epoch_utc)
         self.harness = harness
         self.stop = stop or threading.Event()
         self.options = options
@@ -156,8 +266,10 @@ class Simulator:
                 pub = self.session.declare_publisher(f"{DEV_KEY}/{em.name}")
                 self._dev_pubs.append(pub)
                 em.monitor = lambda msg, pub=pub: pub.put(encode(msg))
-        env = make_environment(harness, options.fidelity, options.duration_s)
-        cfg = TruthConfig()
+        st = self.setup
+        env = make_environment(harness, options.fidelity, options.duration_s,
+                               st.env_settings, st.corotating, st.space_weather_scale)
+        cfg = TruthConfig(corotating=st.corotating)
         aero: Any = None  # None: the truth model's flat-plate placeholder
         if options.aero == "table":
             from sim_server.aero import AeroTable
@@ -166,7 +278,8 @@ class Simulator:
         elif options.aero != "flat":
             raise ValueError(f"unknown aero model {options.aero!r} (table or flat)")
         self.truth = TruthModel(self.params, env, aero=aero,
-                                x0=reference_initial_state(self.params), config=cfg)
+                                x0=(st.x0 if st.x0 is not None
+                                    else reference_initial_state(self.params)), config=cfg)
         self._truth_pub = self.session.declare_publisher(TRUTH_KEY)
         self._status_pub = self.session.declare_publisher(STATUS_KEY)
         self.step_ns = harness.step_ns
