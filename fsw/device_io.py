@@ -123,13 +123,17 @@ class DeviceIO:
 
     :param record: if given, every actuator command is appended to this file
         as one JSON line (the determinism check compares these).
+    :param can_log_dir: if given, every CAN frame the FSW sends and receives is
+        logged to ``<dir>/<bus>.asc`` with flight-time stamps (the FSW side of
+        the end-of-run reconciliation, :mod:`vleo_hil.reconcile`).
     """
 
     def __init__(self, harness: Harness, settings: ZenohSettings,
-                 record: Path | None = None) -> None:
+                 record: Path | None = None, can_log_dir: Path | None = None) -> None:
         self.harness = harness
         self.rejects = RejectCounters()
-        self.links: dict[str, Link] = open_links(harness, "fsw", settings, self.rejects)
+        self.links: dict[str, Link] = open_links(harness, "fsw", settings, self.rejects,
+                                                 can_log_dir=can_log_dir)
         self.drivers: list[DeviceDriver] = []
         kinds_seen: dict[str, int] = {}
         for dev in harness.devices.values():

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from fsw.comms import signing
+from fsw.comms.downlink_log import DownlinkLog
 from fsw.comms.store import FrameStore
 from fsw.comms.tm_map import TelemetryMapper
 from fsw.comms.visibility import DEFAULT_EPOCH, Station
@@ -80,6 +81,8 @@ class LinkConfig:
     component_id: int = MAV_COMP_ID_AUTOPILOT1
     epoch_utc: datetime = DEFAULT_EPOCH  # run epoch: t_ns = 0 (for ECEF/geodetic output)
     emulation: LinkEmulation | None = None
+    # Downlink log (fsw.comms.downlink_log): every frame made, with its fate; None = off.
+    sent_log: Path | None = None
 
     def __post_init__(self) -> None:
         if not 1 <= self.system_id <= 255:
@@ -135,8 +138,9 @@ class SpacecraftLink:
         self._verifier = signing.SignatureVerifier(key) if key is not None else None
         self._emu = cfg.emulation
         self._rng = np.random.default_rng(self._emu.seed if self._emu else 0)
-        self._store = FrameStore(self._emu.store_capacity if self._emu else 1)
-        self._delayed: list[tuple[int, bytes]] = []
+        self._store: FrameStore[tuple[int, bytes]] = FrameStore(
+            self._emu.store_capacity if self._emu else 1)
+        self._delayed: list[tuple[int, int, bytes]] = []  # (release t_ns, n, frame)
         self._t_ns = 0
         self._r_ECI_m: np.ndarray | None = None
         self._r_t_ns = 0
@@ -145,6 +149,9 @@ class SpacecraftLink:
         self._sock.bind(cfg.listen_addr)
         self._sock.setblocking(False)
         self._closed = False
+        self._log: DownlinkLog | None = None
+        if cfg.sent_log is not None:
+            self._log = DownlinkLog(cfg.sent_log, cfg.system_id, cfg.component_id)
         self._params: dict[str, list[float]] = {}  # name -> [value, lo, hi]
         self._stats: dict[str, int] = {
             "sent": 0, "sent_bytes": 0, "lost_emulated": 0, "stored": 0,
@@ -218,44 +225,53 @@ class SpacecraftLink:
         if t_ns > self._t_ns:
             self._t_ns = t_ns
         if self._delayed:
-            due = [f for (tr, f) in self._delayed if tr <= self._t_ns]
-            self._delayed = [(tr, f) for (tr, f) in self._delayed if tr > self._t_ns]
-            for f in due:
-                self._emit(f)
+            due = [(n, f) for (tr, n, f) in self._delayed if tr <= self._t_ns]
+            self._delayed = [d for d in self._delayed if d[0] > self._t_ns]
+            for n, f in due:
+                self._emit(n, f)
         if self._emu is not None and len(self._store) and self.in_contact:
-            for f in self._store.take(self._emu.backlog_per_call):
+            for n, f in self._store.take(self._emu.backlog_per_call):
                 self._stats["backlog_sent"] += 1
-                self._transmit(f)
+                if self._log is not None:
+                    self._log.event("backlog", n, self._t_ns)
+                self._transmit(n, f)
 
     def _downlink(self, mm: Any) -> None:
         frame = bytes(mm.pack(self._mav))
         self._mav.seq = (self._mav.seq + 1) & 0xFF  # pymavlink only advances it in send()
+        n = self._stats["made"]
         self._stats["made"] += 1
-        if self._emu is not None and not self.in_contact:
-            self._store.put(frame)
+        # Stored during LOS, and behind a backlog (to keep the order: backlog first).
+        stored = self._emu is not None and (len(self._store) > 0 or not self.in_contact)
+        if self._log is not None:
+            self._log.made(n, frame, self._t_ns, stored)
+        if stored:
+            dropped = self._store.put((n, frame))
             self._stats["stored"] += 1
+            if dropped is not None and self._log is not None:
+                self._log.event("overflow", dropped[0], self._t_ns)
             return
-        if self._emu is not None and len(self._store):
-            self._store.put(frame)  # keep order: backlog first
-            self._stats["stored"] += 1
-            return
-        self._transmit(frame)
+        self._transmit(n, frame)
 
-    def _transmit(self, frame: bytes) -> None:
+    def _transmit(self, n: int, frame: bytes) -> None:
         if self._emu is not None and self._emu.latency_ns > 0:
-            self._delayed.append((self._t_ns + self._emu.latency_ns, frame))
+            self._delayed.append((self._t_ns + self._emu.latency_ns, n, frame))
             return
-        self._emit(frame)
+        self._emit(n, frame)
 
-    def _emit(self, frame: bytes) -> None:
+    def _emit(self, n: int, frame: bytes) -> None:
         if self._emu is not None and self._emu.loss_prob > 0.0 and \
                 self._rng.random() < self._emu.loss_prob:
             self._stats["lost_emulated"] += 1
+            if self._log is not None:
+                self._log.event("lost_emulated", n, self._t_ns)
             return
         try:
             self._sock.sendto(frame, self.cfg.ground_addr)
         except (BlockingIOError, ConnectionRefusedError):
             self._stats["send_errors"] += 1  # nobody listening / buffer full: frame lost
+            if self._log is not None:
+                self._log.event("send_error", n, self._t_ns)
             return
         self._stats["sent"] += 1
         self._stats["sent_bytes"] += len(frame)
@@ -423,10 +439,17 @@ class SpacecraftLink:
         self._send_ack(cmd.mav_cmd, result, cmd.source_system, cmd.source_component)
 
     def close(self) -> None:
-        """Close the socket (idempotent)."""
+        """Close the socket and the downlink log (idempotent). Frames still on board
+        (store, latency line) are logged as ``unsent``."""
         if not self._closed:
             self._closed = True
             self._sock.close()
+            if self._log is not None:
+                for n, _f in self._store.drain():
+                    self._log.event("unsent", n, self._t_ns)
+                for _tr, n, _f in self._delayed:
+                    self._log.event("unsent", n, self._t_ns)
+                self._log.close()
 
     def __enter__(self) -> SpacecraftLink:
         return self

@@ -2,22 +2,27 @@
 
 Frames are kept as packed MAVLink bytes (their sequence numbers were assigned
 when they were made, so the ground's gap accounting sees no gap once the
-backlog is down). The store is bounded; frames dropped on overflow are counted
-and reported in VLEO_LINK (never silent).
+backlog is down), each with the link's running frame number so that the
+downlink log (:mod:`fsw.comms.downlink_log`) can say what became of it. The
+store is bounded; frames dropped on overflow are counted, reported in VLEO_LINK
+and returned to the caller (never silent).
 """
 
 from __future__ import annotations
 
 from collections import deque
+from typing import Generic, TypeVar
+
+T = TypeVar("T")
 
 
-class FrameStore:
-    """Bounded FIFO of packed frames."""
+class FrameStore(Generic[T]):
+    """Bounded FIFO of stored items (packed frames, or (number, frame) pairs)."""
 
     def __init__(self, capacity: int) -> None:
         if capacity < 1:
             raise ValueError(f"FrameStore capacity must be >= 1, got {capacity}")
-        self._q: deque[bytes] = deque()
+        self._q: deque[T] = deque()
         self.capacity = capacity
         self.dropped_overflow = 0
         self.stored_total = 0
@@ -25,17 +30,25 @@ class FrameStore:
     def __len__(self) -> int:
         return len(self._q)
 
-    def put(self, frame: bytes) -> None:
-        """Append a frame; the oldest one is dropped (and counted) when full."""
+    def put(self, frame: T) -> T | None:
+        """Append a frame; when full the oldest one is dropped, counted and returned."""
+        dropped: T | None = None
         if len(self._q) >= self.capacity:
-            self._q.popleft()
+            dropped = self._q.popleft()
             self.dropped_overflow += 1
         self._q.append(frame)
         self.stored_total += 1
+        return dropped
 
-    def take(self, n: int) -> list[bytes]:
+    def take(self, n: int) -> list[T]:
         """Remove and return up to ``n`` oldest frames."""
-        out: list[bytes] = []
+        out: list[T] = []
         while self._q and len(out) < n:
             out.append(self._q.popleft())
+        return out
+
+    def drain(self) -> list[T]:
+        """Remove and return everything still stored (oldest first)."""
+        out = list(self._q)
+        self._q.clear()
         return out

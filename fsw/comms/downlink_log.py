@@ -1,0 +1,181 @@
+"""The FSW's downlink log: what became of every telemetry frame the link made.
+
+:class:`DownlinkLog` is written by :class:`fsw.comms.link.SpacecraftLink` when
+``LinkConfig.sent_log`` is set (the FSW puts it in its store directory as
+``downlink.jsonl``). It is append-only JSON lines, one object per line, with an
+``ev`` field:
+
+``boot``
+    ``{"ev":"boot","format":1,"sysid":1,"compid":1,"t_ns":T}``: a link was opened
+    (a restarted FSW appends a new boot; frame numbers ``n`` restart at 0).
+``tx``
+    ``{"ev":"tx","n":N,"seq":S,"msgid":M,"crc":C,"t_ns":T}``: frame number ``N``
+    (0, 1, ... per boot; the 32-bit VLEO_LINK ``tx_count`` counts the same) was
+    made with MAVLink sequence number ``S`` (8 bit), message id ``M`` and frame
+    checksum ``C`` (the 16-bit MAVLink CRC of the packed frame) at flight time ``T``
+    and handed to the link at once.
+``store``
+    Same fields: the frame was made during loss of signal (or behind a backlog)
+    and put in the store-and-forward buffer.
+``backlog``
+    ``{"ev":"backlog","n":N,"t_ns":T}``: stored frame ``N`` left the store at ``T``.
+``overflow`` / ``lost_emulated`` / ``send_error`` / ``unsent``
+    ``{"ev":...,"n":N,"t_ns":T}``: frame ``N`` was dropped at the store because it
+    was full (the oldest goes), dropped by the link emulation's loss model, refused
+    by the socket (nobody listening, buffer full), or was still on board (store or
+    latency line) when the link closed.
+
+A frame's fate is its last event. Lines are buffered and written (and flushed)
+once per second of flight time and at close, so the cost is one ``write`` per
+second; :func:`read_downlink_log` reads a file back (a torn last line of a
+killed FSW is ignored and counted).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO
+
+NS_PER_S = 1_000_000_000
+FORMAT = 1
+DROP_EVENTS = ("overflow", "lost_emulated", "send_error", "unsent")
+
+
+def frame_fields(frame: bytes) -> tuple[int, int, int]:
+    """(seq, msgid, crc) of a packed MAVLink 2 (or 1) frame."""
+    if len(frame) >= 12 and frame[0] == 0xFD:
+        n = frame[1]
+        msgid = frame[7] | (frame[8] << 8) | (frame[9] << 16)
+        crc = frame[10 + n] | (frame[11 + n] << 8)
+        return frame[4], msgid, crc
+    if len(frame) >= 8 and frame[0] == 0xFE:
+        n = frame[1]
+        return frame[2], frame[5], frame[6 + n] | (frame[7 + n] << 8)
+    raise ValueError(f"not a MAVLink frame: {frame[:12].hex()}")
+
+
+class DownlinkLog:
+    """Append-only writer of the downlink log (see the module docstring).
+
+    :param path: the ``.jsonl`` file (parent directories are created; an existing
+        file is appended to).
+    :param sysid: MAVLink system id of the link.
+    :param compid: MAVLink component id of the link.
+    :param t_ns: flight time of the boot [ns].
+    """
+
+    def __init__(self, path: Path, sysid: int, compid: int, t_ns: int = 0) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f: IO[str] | None = self.path.open("a", encoding="ascii")
+        self._buf: list[str] = []
+        self._next_flush_ns = (t_ns // NS_PER_S + 1) * NS_PER_S
+        self.lines = 0
+        self._buf.append(f'{{"ev":"boot","format":{FORMAT},"sysid":{sysid},'
+                         f'"compid":{compid},"t_ns":{t_ns}}}\n')
+        self.flush()
+
+    def made(self, n: int, frame: bytes, t_ns: int, stored: bool) -> None:
+        """Frame ``n`` was made at ``t_ns``: handed to the link, or stored."""
+        seq, msgid, crc = frame_fields(frame)
+        ev = "store" if stored else "tx"
+        self._buf.append(f'{{"ev":"{ev}","n":{n},"seq":{seq},"msgid":{msgid},"crc":{crc},'
+                         f'"t_ns":{t_ns}}}\n')
+        if t_ns >= self._next_flush_ns:
+            self._next_flush_ns = (t_ns // NS_PER_S + 1) * NS_PER_S
+            self.flush()
+
+    def event(self, ev: str, n: int, t_ns: int) -> None:
+        """Fate of frame ``n``: ``backlog`` or one of :data:`DROP_EVENTS`."""
+        self._buf.append(f'{{"ev":"{ev}","n":{n},"t_ns":{t_ns}}}\n')
+
+    def flush(self) -> None:
+        """Write the buffered lines and flush the file."""
+        if self._f is None or not self._buf:
+            return
+        self._f.write("".join(self._buf))
+        self.lines += len(self._buf)
+        self._buf.clear()
+        self._f.flush()
+
+    def close(self) -> None:
+        """Flush and close (idempotent)."""
+        if self._f is not None:
+            self.flush()
+            self._f.close()
+            self._f = None
+
+
+@dataclass
+class SentFrame:
+    """One frame of the downlink log, with its fate."""
+
+    boot: int
+    n: int
+    seq: int
+    msgid: int
+    crc: int
+    t_ns: int
+    fate: str  # "tx", "store" (never left), "backlog", or one of DROP_EVENTS
+    fate_t_ns: int
+
+    @property
+    def handed_to_socket(self) -> bool:
+        """True when the link passed the frame to the socket (it should be on the ground)."""
+        return self.fate in ("tx", "backlog")
+
+
+@dataclass
+class DownlinkRecord:
+    """A downlink log read back: frames in the order they were made, per boot."""
+
+    frames: list[SentFrame] = field(default_factory=list)
+    boots: list[dict[str, int]] = field(default_factory=list)
+    bad_lines: int = 0
+
+    def handed(self) -> list[SentFrame]:
+        return [f for f in self.frames if f.handed_to_socket]
+
+
+def read_downlink_log(path: Path) -> DownlinkRecord:
+    """Read a downlink log (see the module docstring). Raises ``FileNotFoundError``,
+    ``ValueError`` for a file that is not a downlink log."""
+    rec = DownlinkRecord()
+    by_n: dict[int, SentFrame] = {}
+    with Path(path).open(encoding="ascii", errors="replace") as f:
+        for lineno, line in enumerate(f, 1):
+            try:
+                d = json.loads(line)
+                ev = d["ev"]
+            except (ValueError, KeyError, TypeError):
+                rec.bad_lines += 1  # a torn last line of a killed FSW
+                continue
+            if ev == "boot":
+                if d.get("format") != FORMAT:
+                    raise ValueError(f"{path}:{lineno}: downlink log format "
+                                     f"{d.get('format')!r}, expected {FORMAT}")
+                rec.boots.append(d)
+                by_n = {}
+                continue
+            if not rec.boots:
+                raise ValueError(f"{path}:{lineno}: no boot line before the first frame")
+            if ev in ("tx", "store"):
+                sf = SentFrame(len(rec.boots) - 1, int(d["n"]), int(d["seq"]),
+                               int(d["msgid"]), int(d["crc"]), int(d["t_ns"]), ev,
+                               int(d["t_ns"]))
+                by_n[sf.n] = sf
+                rec.frames.append(sf)
+            else:
+                sf2 = by_n.get(int(d["n"]))
+                if sf2 is None:
+                    rec.bad_lines += 1
+                    continue
+                sf2.fate = str(ev)
+                sf2.fate_t_ns = int(d["t_ns"])
+    return rec
+
+
+__all__ = ["DROP_EVENTS", "DownlinkLog", "DownlinkRecord", "SentFrame", "frame_fields",
+           "read_downlink_log"]
