@@ -10,6 +10,11 @@ Endpoints: ``/`` console page, ``/static/*`` assets shipped in ground/static,
 ``rate_hz``), ``POST /api/alarm/ack``, ``POST /api/command``, ``POST /api/param`` (PARAM_SET),
 ``POST /api/param/refresh`` (PARAM_REQUEST_LIST),
 ``/api/export?fmt=csv|parquet|tlog&t0_ns=&t1_ns=``, ``/api/history?channel=``.
+
+Engineering page (testbed only, :mod:`ground.engineering`): ``/engineering``,
+``/api/faults/kinds``, ``/api/faults`` (active faults), ``POST /api/faults/inject``
+``{kind, target, duration_s, params, fault_id}`` and ``POST /api/faults/clear``
+``{fault_id}`` (null: all).
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ from urllib.parse import parse_qs, urlparse
 
 from ground import teledict as td
 from ground import wallclock
+from ground.engineering import FaultDesk, FaultDeskError
 from ground.station import CommandRejectedError, GroundStation
 
 STATIC_DIR = Path(__file__).with_name("static")
@@ -41,8 +47,10 @@ class ConsoleServer:
     def __init__(self, station: GroundStation, addr: tuple[str, int],
                  token: str | None = None, rate_hz: float = 10.0,
                  session_s: float = 12 * 3600.0,
-                 stop: threading.Event | None = None) -> None:
+                 stop: threading.Event | None = None,
+                 faults: FaultDesk | None = None) -> None:
         self.station = station
+        self.faults = faults or FaultDesk(None)
         self.token = token or secrets.token_urlsafe(24)
         self.rate_hz = rate_hz
         self.session_s = session_s
@@ -72,6 +80,7 @@ class ConsoleServer:
         self.stop.set()
         self.httpd.shutdown()
         self.httpd.server_close()
+        self.faults.close()
 
     # -- sessions
     def new_session(self) -> str:
@@ -158,6 +167,8 @@ def _make_handler(srv: ConsoleServer) -> type[BaseHTTPRequestHandler]:
                         return self._login_redirect()
                     return self._page("login.html", HTTPStatus.UNAUTHORIZED)
                 return self._page("index.html" if self._authed() else "login.html")
+            if u.path == "/engineering":
+                return self._page("engineering.html" if self._authed() else "login.html")
             if u.path.startswith("/static/"):
                 return self._static(u.path[len("/static/"):])
             if not u.path.startswith("/api/"):
@@ -174,7 +185,19 @@ def _make_handler(srv: ConsoleServer) -> type[BaseHTTPRequestHandler]:
                 return self._export(q)
             if u.path == "/api/history":
                 return self._history(q)
+            if u.path == "/api/faults/kinds":
+                return self._json(200, {"enabled": srv.faults.enabled,
+                                        "kinds": srv.faults.kinds()})
+            if u.path == "/api/faults":
+                return self._fault_request({"op": "list"})
             return self._json(HTTPStatus.NOT_FOUND, {"error": "not found"})
+
+        def _fault_request(self, req: dict[str, Any]) -> None:
+            try:
+                ans = srv.faults.request(req)
+            except FaultDeskError as exc:
+                return self._json(HTTPStatus.CONFLICT, {"ok": False, "error": str(exc)})
+            self._json(200 if ans.get("ok") else HTTPStatus.UNPROCESSABLE_ENTITY, ans)
 
         def _page(self, name: str, code: int = 200) -> None:
             self._send(code, (STATIC_DIR / name).read_bytes(), "text/html; charset=utf-8")
@@ -296,6 +319,25 @@ def _make_handler(srv: ConsoleServer) -> type[BaseHTTPRequestHandler]:
                 except CommandRejectedError as exc:
                     return self._json(HTTPStatus.UNPROCESSABLE_ENTITY, {"error": str(exc)})
                 return self._json(200, {"id": cid})
+            if u.path == "/api/faults/inject":
+                params = body.get("params") or {}
+                dur = body.get("duration_s")
+                if not isinstance(params, dict) or not (
+                        dur is None or (isinstance(dur, (int, float))
+                                        and not isinstance(dur, bool))):
+                    return self._json(HTTPStatus.UNPROCESSABLE_ENTITY, {
+                        "ok": False, "error": "params must be an object and duration_s a "
+                                              "number or null"})
+                req: dict[str, Any] = {"op": "inject", "kind": str(body.get("kind", "")),
+                                       "target": str(body.get("target", "")),
+                                       "duration_s": dur, "params": params}
+                if body.get("fault_id"):
+                    req["fault_id"] = str(body["fault_id"])
+                return self._fault_request(req)
+            if u.path == "/api/faults/clear":
+                fid = body.get("fault_id")
+                return self._fault_request({"op": "clear",
+                                            "fault_id": None if fid in (None, "") else str(fid)})
             return self._json(HTTPStatus.NOT_FOUND, {"error": "not found"})
 
     return Handler
