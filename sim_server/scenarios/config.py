@@ -231,7 +231,7 @@ def load_scenario(source: str | Path, overrides: dict[str, Any] | None = None
         raise ScenarioError(f"{path}: not a UTF-8 text file (byte {exc.start})") from None
     except OSError as exc:
         raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    cfg = copy.deepcopy(DEFAULTS)
+    cfg: dict[str, Any] = copy.deepcopy(DEFAULTS)
     faults = doc.pop("faults", [])
     _merge(cfg, doc, str(path))
     cfg["faults"] = _check_faults(faults, str(path))
