@@ -24,14 +24,16 @@ from __future__ import annotations
 import dataclasses
 import math
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from datetime import datetime
 from pathlib import Path
 
 from fsw.comms.link import GroundCommand, LinkConfig, SpacecraftLink
 from fsw.device_io import DeviceIO, SensorSnapshot
 from fsw.executive import Executive, RateGroup
-from fsw.gnc import GncConfig, GncInputs, GncState, GncTelemetry, gnc_step
+from fsw.gnc import GncInputs, GncState, GncTelemetry, gnc_step
+from fsw.storage import PersistedState, Store, gnc_config
 from ground import teledict
 from vleo_hil.clock import (
     NS_PER_S,
@@ -94,6 +96,20 @@ class FswOptions:
     :param duration_s: stop after this much flight time (None: until stopped).
     :param ground: send telemetry to / take commands from the ground link.
     :param record: write every actuator command (one JSON line each) to this file.
+    :param gnc_overrides: keyword arguments applied over ``GncConfig.from_harness`` (the
+        ``[gnc]`` table of the configuration file, :func:`fsw.storage.load_config`).
+    :param epoch_utc: run epoch replacing the harness's (the file's ``epoch_utc``).
+    :param config_name: the configuration file's name, for error messages.
+    :param store_dir: on-board store directory (:class:`fsw.storage.Store`): the orbit
+        controller's state is restored from it at start (boot in SAFE) and written to it
+        every ``store_period_s`` of flight time, on a ground change of the targets and on
+        a clean exit; also the downlink log ``downlink.jsonl``.
+    :param can_log_dir: write every CAN frame of the FSW side to ``<dir>/<bus>.asc``.
+    :param tick_timeout_s: lockstep: wall seconds without a tick before the leader (the
+        simulator) counts as lost.
+    :param hold_on_leader_loss: lockstep: when the leader is lost, hold safe on the
+        FSW's own real-time clock and resume when ticks return (also from a new
+        simulator); False: stop with an error (the behaviour before issue 9).
     """
 
     lockstep: bool = True
@@ -104,6 +120,21 @@ class FswOptions:
     record: Path | None = None
     tick_timeout_s: float = 30.0
     verbose: bool = False
+    gnc_overrides: Mapping[str, object] = field(default_factory=dict)
+    epoch_utc: datetime | None = None
+    config_name: str = "fsw.toml"
+    store_dir: Path | None = None
+    store_period_s: float = 60.0
+    can_log_dir: Path | None = None
+    hold_on_leader_loss: bool = True
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.store_period_s) and self.store_period_s > 0):
+            raise ValueError(f"FswOptions.store_period_s: must be positive, got "
+                             f"{self.store_period_s!r}")
+        if not (math.isfinite(self.tick_timeout_s) and self.tick_timeout_s > 0):
+            raise ValueError(f"FswOptions.tick_timeout_s: must be positive, got "
+                             f"{self.tick_timeout_s!r}")
 
 
 @dataclass
@@ -129,16 +160,39 @@ class FlightSoftware:
     def __init__(self, harness: Harness, settings: ZenohSettings, options: FswOptions,
                  link_config: LinkConfig | None = None,
                  stop: threading.Event | None = None) -> None:
+        if options.epoch_utc is not None:
+            harness = harness.with_overrides(epoch_utc=options.epoch_utc)
         self.harness = harness
         self.stop = stop or threading.Event()
         self.options = options
+        # configuration first: a bad file fails before any link opens
+        self.gnc_config = gnc_config(harness, options.gnc_overrides, options.config_name)
+        self.store = Store(options.store_dir) if options.store_dir is not None else None
+        self.restored: PersistedState | None = None
+        self.gnc_state = GncState()
+        if self.store is not None:
+            self.restored = self.store.load()
+            if self.restored is not None:
+                self.restored = dataclasses.replace(self.restored,
+                                                    boots=self.restored.boots + 1)
+                self.gnc_state = self.restored.boot_state()
+                r = self.restored
+                print(f"fsw: store {self.store.path}: restored orbit-control state saved at "
+                      f"t = {r.t_ns / NS_PER_S:.1f} s in {r.mode} (boot {r.boots}): "
+                      f"integral {r.orbit_integral_ms!r} m s, a_target {r.a_target_m!r} m, "
+                      f"e_target {r.e_target!r}, thruster {r.thruster_enabled!r}; "
+                      "booting in SAFE", flush=True)
+            else:
+                self.restored = PersistedState(boots=1)
+        self._store_period_ns = round(options.store_period_s * NS_PER_S)
+        self._next_save_ns: int | None = None
+        self._saved_control: tuple[object, ...] | None = None
+        self.leader_losses = 0
         self.session = shared_session(settings)
-        self.io = DeviceIO(harness, settings, options.record)
+        self.io = DeviceIO(harness, settings, options.record, can_log_dir=options.can_log_dir)
         self.time_scales = frames.TimeScales(harness.epoch_utc)
         self.mode = Mode.BOOT
         self.cycles = 0
-        self.gnc_config = GncConfig.from_harness(harness)
-        self.gnc_state = GncState()
         self.last_gnc: GncTelemetry | None = None
         self.events: list[tuple[int, str]] = []
         self._pending: list[GroundCommand] = []
@@ -155,7 +209,9 @@ class FlightSoftware:
             cfg = link_config or LinkConfig(
                 ground_addr=("127.0.0.1", harness.mavlink_port),
                 listen_addr=("127.0.0.1", harness.fsw_command_port),
-                key_file=options.key_file, epoch_utc=harness.epoch_utc)
+                key_file=options.key_file, epoch_utc=harness.epoch_utc,
+                sent_log=(options.store_dir / "downlink.jsonl"
+                          if options.store_dir is not None else None))
             self.link = SpacecraftLink(cfg)
         self._ctrl_period_ns = round(NS_PER_S / harness.control_rate_Hz)
         self._tick_ns = round(NS_PER_S / harness.fsw_rate_Hz)
@@ -190,6 +246,7 @@ class FlightSoftware:
                                            t_ns, self.gnc_config, ground)
         self.last_gnc = tm
         self.mode = tm.mode
+        self._store_step(t_ns)
         self.events.extend((t_ns, e) for e in tm.events)
         for e in tm.events:
             print(f"fsw: t = {t_ns / NS_PER_S:.1f} s: {e}", flush=True)
@@ -248,6 +305,42 @@ class FlightSoftware:
             self.link.publish(TelemetryPoint(t_ns=tm.t_ns, channel=ch, value=float(val),
                                              seq=seq))
 
+    # ------------------------------------------------------------------ on-board store
+    def persisted(self, t_ns: int) -> PersistedState:
+        """What the store holds for the current GNC state (counters over all boots)."""
+        saves = self.store.saves + 1 if self.store is not None else 0
+        return PersistedState.from_gnc(self.gnc_state, t_ns, self.restored,
+                                       leader_losses=self.leader_losses, saves=saves)
+
+    def save_store(self, t_ns: int) -> None:
+        """Write the store now (a failing medium is logged, never fatal)."""
+        if self.store is None:
+            return
+        ps = self.persisted(t_ns)
+        try:
+            self.store.save(ps)
+        except OSError as exc:
+            print(f"fsw: store {self.store.path}: write failed: {exc}", flush=True)
+            return
+        self._saved_control = ps.control_part()[1:]
+
+    def _store_step(self, t_ns: int) -> None:
+        """Periodic write (every ``store_period_s`` of flight time) and a write at once
+        when a ground command changed a target, the thruster enable or the voltage."""
+        if self.store is None:
+            return
+        if self._next_save_ns is None:
+            self._next_save_ns = t_ns + self._store_period_ns
+        g = self.gnc_state
+        changed = (g.a_target_m, g.e_target, g.thruster_enabled,
+                   g.manual_voltage_V) != self._saved_control
+        if t_ns >= self._next_save_ns or (changed and self._saved_control is not None):
+            self.save_store(t_ns)
+            self._next_save_ns = t_ns + self._store_period_ns
+        elif self._saved_control is None:
+            self._saved_control = (g.a_target_m, g.e_target, g.thruster_enabled,
+                                   g.manual_voltage_V)
+
     @property
     def overruns(self) -> int:
         return self.clock.stats.overruns if isinstance(self.clock, RealTimeClock) else 0
@@ -276,6 +369,8 @@ class FlightSoftware:
             if end_ns is not None and t_ns >= end_ns:
                 break
             t_ns += self._tick_ns
+        if self.cycles:
+            self.save_store(t_ns)  # clean exit
         return self.summary(t_ns)
 
     def summary(self, t_ns: int) -> FswSummary:

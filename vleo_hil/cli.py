@@ -94,6 +94,20 @@ def build_parser() -> argparse.ArgumentParser:
     fsw.add_argument("--duration", type=float, metavar="S")
     fsw.add_argument("--record", type=Path, help="write every actuator command to FILE")
     fsw.add_argument("--no-ground", action="store_true", help="no MAVLink link")
+    fsw.add_argument("--config", type=Path, metavar="FILE",
+                     help="on-board configuration (TOML: [gnc] GncConfig fields, epoch_utc, "
+                          "[store] period_s; see docs/fsw.md)")
+    fsw.add_argument("--store", type=Path, metavar="DIR",
+                     help="on-board store: orbit-control state restored at start (boot in "
+                          "SAFE) and saved periodically; the downlink log goes here too")
+    fsw.add_argument("--can-log", type=Path, metavar="DIR",
+                     help="write every CAN frame of the FSW side to DIR/<bus>.asc")
+    fsw.add_argument("--tick-timeout", type=float, default=30.0, metavar="S",
+                     help="lockstep: seconds without a tick before the simulator counts as "
+                          "lost (default 30)")
+    fsw.add_argument("--exit-on-leader-loss", action="store_true",
+                     help="lockstep: stop when the simulator is lost (default: hold safe on "
+                          "the FSW's own clock and resume when ticks return)")
 
     gnd = sub.add_parser("ground", help="run the ground station alone")
     _common(gnd)
@@ -198,13 +212,36 @@ def cmd_fsw_main(args: argparse.Namespace, harness: Harness) -> int:
         harness = harness.with_overrides(
             mavlink_port=args.mavlink_port or harness.mavlink_port,
             fsw_command_port=args.command_port or harness.fsw_command_port)
+    from fsw.storage import ConfigError, FswConfigFile, load_config
+
+    try:
+        conf = load_config(args.config) if args.config is not None else FswConfigFile()
+    except ConfigError as exc:
+        print(f"fsw: {exc}", file=sys.stderr, flush=True)
+        return 2
     stop = _install_stop()
     key = args.key_file if args.key_file and args.key_file.exists() else None
-    opts = FswOptions(lockstep=args.lockstep, speed=args.speed, duration_s=args.duration,
-                      ground=not args.no_ground, key_file=key, record=args.record)
-    if args.record:
-        args.record.parent.mkdir(parents=True, exist_ok=True)
-    fsw = FlightSoftware(harness, _settings(args, harness), opts, stop=stop)
+    # --epoch-utc on the command line wins over the file's epoch_utc
+    epoch = None if getattr(args, "epoch_utc", None) else conf.epoch_utc
+    try:
+        opts = FswOptions(lockstep=args.lockstep, speed=args.speed, duration_s=args.duration,
+                          ground=not args.no_ground, key_file=key, record=args.record,
+                          gnc_overrides=conf.gnc_overrides, epoch_utc=epoch,
+                          config_name=str(args.config or "fsw.toml"), store_dir=args.store,
+                          store_period_s=conf.store_period_s or 60.0,
+                          can_log_dir=args.can_log, tick_timeout_s=args.tick_timeout,
+                          hold_on_leader_loss=not args.exit_on_leader_loss)
+    except ValueError as exc:
+        print(f"fsw: {exc}", file=sys.stderr, flush=True)
+        return 2
+    for d in (args.record.parent if args.record else None, args.store, args.can_log):
+        if d is not None:
+            d.mkdir(parents=True, exist_ok=True)
+    try:
+        fsw = FlightSoftware(harness, _settings(args, harness), opts, stop=stop)
+    except ConfigError as exc:
+        print(f"fsw: {exc}", file=sys.stderr, flush=True)
+        return 2
     print(f"fsw: {len(fsw.io.drivers)} device drivers on {', '.join(fsw.io.links)}; signing "
           f"{'on' if key else 'off'}", flush=True)
     try:
