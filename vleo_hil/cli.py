@@ -14,6 +14,7 @@ import signal
 import sys
 import threading
 from collections.abc import Sequence
+from datetime import UTC, datetime
 from pathlib import Path
 
 from vleo_hil.harness import Harness, HarnessError, load_harness
@@ -34,6 +35,8 @@ def _common(p: argparse.ArgumentParser, zenoh_listen: bool = False) -> None:
     p.add_argument("--harness", metavar="FILE", help="harness TOML (default: the packaged one)")
     p.add_argument("--zenoh-connect", metavar="ENDPOINT",
                    help="Zenoh router to join (default: the harness's zenoh.endpoint)")
+    p.add_argument("--epoch-utc", metavar="ISO",
+                   help="run epoch (UTC, ISO 8601) instead of the harness's run.epoch_utc")
     if zenoh_listen:
         p.add_argument("--zenoh-listen", metavar="ENDPOINT",
                        help="listen as the run's Zenoh router (to run alone)")
@@ -44,6 +47,15 @@ def _ports(p: argparse.ArgumentParser) -> None:
     p.add_argument("--command-port", type=int, help="FSW command UDP port on 127.0.0.1")
     p.add_argument("--key-file", type=Path, default=Path("secrets") / "link.key",
                    help="MAVLink signing key (created by the ground if missing)")
+
+
+def _scenario_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", metavar="ID|FILE",
+                   help="fly a scenario: S1..S5 or a scenario TOML (initial state, "
+                        "spacecraft, environment, noise, [[faults]]; see scenario list)")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="KEY=VALUE",
+                   help="override a scenario parameter, e.g. orbit.attitude0=vnb")
 
 
 PLUGIN_COMMANDS = ("sim_server.aero.cli", "sim_server.scenarios.cli", "vleo_hil.fault_cli",
@@ -73,6 +85,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="aerodynamics: panel-method table (default) or flat plate")
     up.add_argument("--can-log", action="store_true",
                     help="log every CAN frame to <run dir>/<bus>.asc (see canlog decode)")
+    _scenario_args(up)
+    up.add_argument("--restart", default="", metavar="ROLES",
+                    help="comma list of processes (sim, fsw, ground) to restart when they "
+                         "die, e.g. --restart fsw")
+    up.add_argument("--max-restarts", type=int, default=3, metavar="N",
+                    help="restarts per process with --restart (default 3)")
 
     sim = sub.add_parser("sim", help="run the simulator alone")
     _timing(sim)
@@ -86,6 +104,10 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--can-log", type=Path, metavar="DIR",
                      help="write every CAN frame sent and received to DIR/<bus>.asc "
                           "(simulation-time stamps)")
+    _scenario_args(sim)
+    sim.add_argument("--fsw-rejoin", action="store_true",
+                     help="lockstep: a flight software that goes silent may come back "
+                          "(wait for its hello instead of stopping)")
 
     fsw = sub.add_parser("fsw", help="run the flight software alone (as on an OBC)")
     _timing(fsw)
@@ -156,6 +178,16 @@ def _settings(args: argparse.Namespace, harness: Harness) -> ZenohSettings:
                                          listen=False)
 
 
+def _parse_epoch(text: str) -> datetime:
+    try:
+        dt = datetime.fromisoformat(text.replace("Z", "+00:00"))
+    except ValueError:
+        raise HarnessError(f"--epoch-utc: not an ISO 8601 date-time: {text!r}") from None
+    if dt.tzinfo is None:
+        raise HarnessError(f"--epoch-utc: needs a time zone (end it with Z): {text!r}")
+    return dt.astimezone(UTC)
+
+
 def _install_stop() -> threading.Event:
     """SIGINT/SIGTERM set the returned event: every loop ends cleanly."""
     stop = threading.Event()
@@ -168,16 +200,77 @@ def _install_stop() -> threading.Event:
     return stop
 
 
+def cmd_up(args: argparse.Namespace, harness: Harness) -> int:
+    from sim_server.scenarios.config import ScenarioError
+    from vleo_hil.supervisor import ROLES, Supervisor, UpOptions
+
+    restart = tuple(r.strip() for r in args.restart.split(",") if r.strip())
+    bad = [r for r in restart if r not in ROLES]
+    if bad:
+        print(f"vleo-hil: --restart: unknown process {bad[0]!r} (sim, fsw, ground)",
+              file=sys.stderr)
+        return 2
+    if args.overrides and args.scenario is None:
+        print("vleo-hil: --set needs --scenario", file=sys.stderr)
+        return 2
+    opts = UpOptions(harness_path=args.harness, lockstep=args.lockstep, speed=args.speed,
+                     duration_s=args.duration, fidelity=args.fidelity, run_dir=args.run_dir,
+                     console=not args.no_console, http_port=args.http_port,
+                     quiet=args.quiet, aero=args.aero, can_log=args.can_log,
+                     scenario=args.scenario, overrides=tuple(args.overrides),
+                     restart=restart, max_restarts=args.max_restarts)
+    try:
+        sup = Supervisor(harness, opts)
+    except ScenarioError as exc:
+        print(f"vleo-hil: {exc}", file=sys.stderr)
+        return 2
+    return sup.run()
+
+
 def cmd_sim(args: argparse.Namespace, harness: Harness) -> int:
     from drivers.links import LinkError
     from sim_server.server import SimOptions, Simulator
     from vleo_hil.clock import LockstepError
 
+    params = setup = None
+    duration = args.duration
+    if args.scenario is not None:
+        from sim_server.faults import FaultError
+        from sim_server.scenarios.config import (
+            ScenarioError,
+            epoch_of,
+            fault_schedule,
+            load_scenario,
+            parse_override,
+        )
+        from sim_server.scenarios.hil import hil_setup
+        from sim_server.server import SimSetup
+
+        try:
+            cfg = load_scenario(args.scenario, dict(parse_override(t) for t in args.overrides))
+            schedule = fault_schedule(cfg)
+            schedule.check_targets(harness)
+        except (ScenarioError, FaultError) as exc:
+            print(f"sim: {exc}", file=sys.stderr, flush=True)
+            return 2
+        d = hil_setup(cfg)
+        params = d["params"]
+        setup = SimSetup.from_hil(d, faults=schedule)
+        # the scenario's epoch and seed are the run's (the FSW and ground get the
+        # epoch with --epoch-utc from the supervisor)
+        harness = harness.with_overrides(epoch_utc=epoch_of(cfg),
+                                         seed=int(cfg["scenario"]["seed"]))
+        duration = duration if duration is not None else float(d["duration_s"])
+    elif args.overrides:
+        print("sim: --set needs --scenario", file=sys.stderr)
+        return 2
     stop = _install_stop()
-    opts = SimOptions(lockstep=args.lockstep, speed=args.speed, duration_s=args.duration,
+    opts = SimOptions(lockstep=args.lockstep, speed=args.speed, duration_s=duration,
                       fidelity=args.fidelity, fsw_timeout_s=args.fsw_timeout,
-                      can_log_dir=args.can_log, aero=args.aero)
-    sim = Simulator(harness, _settings(args, harness), opts, stop=stop)
+                      can_log_dir=args.can_log, aero=args.aero,
+                      **({"fsw_rejoin": True} if args.fsw_rejoin else {}))
+    sim = Simulator(harness, _settings(args, harness), opts, params=params, stop=stop,
+                    **({"setup": setup} if setup is not None else {}))
     print(f"sim: {len(sim.emulators)} devices on {', '.join(sim.links)}; "
           f"{'lockstep, waiting for the flight software' if opts.lockstep else 'real time'}",
           flush=True)
@@ -319,17 +412,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         if hasattr(args, "func"):  # aero, scenario, fault: the subsystem's own commands
             return int(args.func(args) or 0)
         harness = load_harness(getattr(args, "harness", None))
+        if getattr(args, "epoch_utc", None):
+            harness = harness.with_overrides(epoch_utc=_parse_epoch(args.epoch_utc))
     except HarnessError as exc:
         print(f"vleo-hil: {exc}", file=sys.stderr)
         return 2
     if args.command == "up":
-        from vleo_hil.supervisor import Supervisor, UpOptions
-
-        opts = UpOptions(harness_path=args.harness, lockstep=args.lockstep, speed=args.speed,
-                         duration_s=args.duration, fidelity=args.fidelity, run_dir=args.run_dir,
-                         console=not args.no_console, http_port=args.http_port,
-                         quiet=args.quiet, aero=args.aero, can_log=args.can_log)
-        return Supervisor(harness, opts).run()
+        return cmd_up(args, harness)
     if args.command == "sim":
         return cmd_sim(args, harness)
     if args.command == "fsw":

@@ -59,6 +59,13 @@ class UpOptions:
     key_file: Path = Path("secrets") / "link.key"
     aero: str = "table"
     can_log: bool = False
+    #: a scenario (S1..S5 or a TOML path) and its ``section.key=value`` overrides
+    scenario: str | None = None
+    overrides: tuple[str, ...] = ()
+    #: roles restarted when they die (``sim``, ``fsw``, ``ground``), at most
+    #: ``max_restarts`` times each
+    restart: tuple[str, ...] = ()
+    max_restarts: int = 3
 
 
 @dataclass
@@ -107,6 +114,32 @@ class Supervisor:
         self.http_port = options.http_port if options.http_port is not None else 0
         self.failure: str | None = None
         self.interrupted = False
+        self.restarts: dict[str, int] = {}
+        self.scenario_cfg: dict[str, Any] | None = None
+        if options.scenario is not None:
+            self._load_scenario()
+
+    def _load_scenario(self) -> None:
+        """Read the scenario now, so that a bad file fails before any process starts
+        (:class:`sim_server.scenarios.config.ScenarioError` names the key)."""
+        from sim_server.scenarios.config import load_scenario, parse_override
+
+        assert self.opt.scenario is not None
+        over = dict(parse_override(t) for t in self.opt.overrides)
+        self.scenario_cfg = load_scenario(self.opt.scenario, over)
+        from sim_server.faults import FaultError
+        from sim_server.scenarios.config import ScenarioError, fault_schedule
+
+        try:
+            fault_schedule(self.scenario_cfg).check_targets(self.harness)
+        except FaultError as exc:
+            raise ScenarioError(f"{self.opt.scenario}: {exc}") from None
+        if self.opt.duration_s is None:
+            self.opt.duration_s = float(self.scenario_cfg["scenario"]["duration_s"])
+
+    @property
+    def fsw_config_path(self) -> Path:
+        return self.opt.run_dir / "fsw_config.toml"
 
     # ------------------------------------------------------------------ processes
     def _cmd(self, role: str) -> list[str]:
@@ -114,6 +147,8 @@ class Supervisor:
                 self.zenoh_endpoint]
         if self.opt.harness_path:
             base += ["--harness", self.opt.harness_path]
+        if self.scenario_cfg is not None:
+            base += ["--epoch-utc", str(self.scenario_cfg["orbit"]["epoch_utc"])]
         timing = ["--lockstep"] if self.opt.lockstep else ["--realtime", "--speed",
                                                            str(self.opt.speed)]
         ports = ["--mavlink-port", str(self.mavlink_port), "--command-port",
@@ -125,10 +160,22 @@ class Supervisor:
                 cmd += ["--can-log", str(self.opt.run_dir)]
             if self.opt.duration_s is not None:
                 cmd += ["--duration", str(self.opt.duration_s)]
+            if self.opt.scenario is not None:
+                cmd += ["--scenario", self.opt.scenario]
+                for o in self.opt.overrides:
+                    cmd += ["--set", o]
+            if "fsw" in self.opt.restart:
+                cmd.append("--fsw-rejoin")
             return cmd
         if role == "fsw":
-            return base + timing + ports + key + [
-                "--record", str(self.opt.run_dir / "fsw_commands.jsonl")]
+            cmd = base + timing + ports + key + [
+                "--record", str(self.opt.run_dir / "fsw_commands.jsonl"),
+                "--store", str(self.opt.run_dir / "fsw_store")]
+            if self.opt.can_log:
+                cmd += ["--can-log", str(self.opt.run_dir / "fsw_can")]
+            if self.scenario_cfg is not None:
+                cmd += ["--config", str(self.fsw_config_path)]
+            return cmd
         cmd = base + ports + key + ["--http-port", str(self.http_port), "--archive",
                                     f"sqlite:///{self.opt.run_dir / 'ground.sqlite'}"]
         if not self.opt.console:
@@ -212,6 +259,10 @@ class Supervisor:
         from fsw.comms.signing import ensure_key
 
         ensure_key(self.opt.key_file)
+        if self.scenario_cfg is not None:
+            from sim_server.scenarios.hil import fsw_config_toml
+
+            self.fsw_config_path.write_text(fsw_config_toml(self.scenario_cfg))
         router = open_session(ZenohSettings("router", (), (self.zenoh_endpoint,)))
         sub = router.declare_subscriber("vleo/sim/status", self._on_status)
         wall = WallTimer()
@@ -219,7 +270,8 @@ class Supervisor:
         prev_term = signal.signal(signal.SIGTERM, self._sigint)
         try:
             mode = "lockstep" if self.opt.lockstep else f"real time x{self.opt.speed:g}"
-            self._say(f"[up] vleo-hil testbed: {mode}, harness {self.harness.path}, "
+            scen = f", scenario {self.opt.scenario}" if self.opt.scenario else ""
+            self._say(f"[up] vleo-hil testbed: {mode}, harness {self.harness.path}{scen}, "
                       f"zenoh {self.zenoh_endpoint}, run dir {self.opt.run_dir}")
             for role in ("ground", "fsw", "sim"):
                 self._start(role)
@@ -258,7 +310,6 @@ class Supervisor:
 
     def _check_children(self) -> bool:
         """True when the run is over (finished or a process died)."""
-        sim, fsw = self.children["sim"], self.children["fsw"]
         for role in ROLES:
             c = self.children[role]
             rc = c.proc.poll()
@@ -268,11 +319,21 @@ class Supervisor:
             if finished_ok:
                 continue
             last = "; ".join(list(c.tail)[-3:]) or "no output"
+            n = self.restarts.get(role, 0)
+            if role in self.opt.restart and n < self.opt.max_restarts:
+                self.restarts[role] = n + 1
+                self._say(f"[up] {role} (pid {c.proc.pid}) {_describe_exit(rc)}: restarting "
+                          f"it ({n + 1}/{self.opt.max_restarts}) - last output: {last}")
+                if c.reader is not None:
+                    c.reader.join(timeout=5.0)
+                self._start(role)
+                continue
             self.failure = (f"{role} (pid {c.proc.pid}) {_describe_exit(rc)} "
                             f"- last output: {last}")
             return True
         # Normal end: the simulator reached --duration. In lockstep the FSW follows on
         # the final tick; in real time it has no end of its own and is stopped.
+        sim, fsw = self.children["sim"], self.children["fsw"]
         if sim.proc.poll() == 0:
             if not self.opt.lockstep:
                 return True
@@ -331,9 +392,13 @@ class Supervisor:
             lines.append(f"  ground             {g.get('heartbeats', 0)} heartbeats, "
                          f"{g.get('attitude_messages', 0)} attitude, "
                          f"{g.get('messages_total', 0)} messages, gaps {g.get('gaps', 0)}")
+        if self.restarts:
+            lines.append("  restarts           " + ", ".join(
+                f"{r} {n}" for r, n in sorted(self.restarts.items())))
         lines.append("[up] =======================================================")
         self._say("\n".join(lines))
         summary = {"sim": s, "fsw": f, "ground": g, "failure": self.failure,
-                   "interrupted": self.interrupted}
+                   "interrupted": self.interrupted, "restarts": self.restarts,
+                   "scenario": self.opt.scenario, "overrides": list(self.opt.overrides)}
         (self.opt.run_dir / "summary.json").write_text(json.dumps(summary, indent=2,
                                                                   default=str))

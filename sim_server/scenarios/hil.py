@@ -7,9 +7,11 @@ Zenoh client (scouting off, loopback only), subscribes to ``vleo/sim/truth/state
 (:class:`vleo_hil.messages.TruthState`, published every simulator tick) and keeps one
 sample per ``sample_dt_s``. After the run it reads ``DIR/summary.json``.
 
-Limitation (reported to the integrator): ``up`` has no way yet to set the initial
-conditions of a scenario; the HIL level runs the spine default (MODEL.md section 9
-orbit, osculating elements, body aligned with ECI, wheels at rest: the S1 set-up).
+A scenario reaches the processes through ``vleo-hil up --scenario FILE [--set K=V]``:
+the simulator builds its spacecraft, initial state, environment, noise scale and
+fault schedule from :func:`hil_setup` (``sim --scenario``), and the supervisor writes
+the flight software's on-board configuration (:func:`fsw_config_toml`, read by
+``fsw --config``), so that the FSW never imports the simulator.
 """
 
 from __future__ import annotations
@@ -147,33 +149,68 @@ def truth_rows(truth: list[dict[str, Any]]) -> list[dict[str, float]]:
     return rows
 
 
+def scenario_toml(cfg: dict[str, Any]) -> str:
+    """A loaded configuration written back as a scenario file (every key explicit), so
+    that the processes of a HIL run fly exactly what the caller resolved."""
+    lines = [f"# resolved scenario {cfg['scenario']['id']} (written by the HIL level)"]
+    for section, table in cfg.items():
+        if section == "faults":
+            continue
+        lines += ["", f"[{section}]"]
+        for k, v in table.items():
+            lines.append(f"{k} = {_toml_value(v)}")
+    for f in cfg.get("faults", []):
+        lines += ["", "[[faults]]"]
+        for k, v in f.items():
+            if isinstance(v, dict):
+                inner = ", ".join(f"{pk} = {_toml_value(pv)}" for pk, pv in v.items())
+                lines.append(f"{k} = {{ {inner} }}")
+            else:
+                lines.append(f"{k} = {_toml_value(v)}")
+    return "\n".join(lines) + "\n"
+
+
 def run_hil_scenario(cfg: dict[str, Any], out: Path) -> dict[str, Any]:
-    """``scenario.fidelity = "hil"``: S1 at the spine default initial conditions."""
+    """``scenario.fidelity = "hil"``: the scenario through ``vleo-hil up --scenario``.
+
+    The outputs are what the truth topic carries (attitude error, wind angles, wheel
+    speeds, mean semi-major axis); dipoles, wheel torques and powers are FSW telemetry,
+    in the run's ground archive ``hil_run/ground.sqlite``.
+    """
     from .attitude_sim import attitude_figures
     from .runner import write_csv
 
     s = cfg["scenario"]
-    if s["kind"] != "attitude":
-        raise HilError(
-            f"scenario.fidelity: the HIL level runs only S1-like set-ups so far "
-            f"({s['id']} needs initial conditions that `vleo-hil up` cannot set yet; "
-            "use --fidelity campaign)")
-    res = run_hil(s["duration_s"], out / "hil_run", sample_dt_s=max(1.0, s["output_dt_s"]))
+    if s["kind"] in ("grid_attitude", "requirements"):
+        raise HilError(f"scenario.fidelity: {s['id'] or s['kind']} is a grid of cases; "
+                       "run it at the campaign level (one HIL run per case: `vleo-hil up "
+                       "--scenario FILE --set ...`)")
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "scenario_resolved.toml"
+    path.write_text(scenario_toml(cfg))
+    res = run_hil(s["duration_s"], out / "hil_run", extra_args=("--scenario", str(path)),
+                  sample_dt_s=max(1.0, s["output_dt_s"]))
     if res.returncode != 0 and not res.truth:
         raise HilError("vleo-hil up failed: " + " | ".join(res.output_tail[-5:]))
     rows = truth_rows(res.truth)
     cols = ("t_s", "q_err_deg", "omega_err_dps", "alpha_deg", "beta_deg", "wheel_rpm_1",
             "wheel_rpm_2", "wheel_rpm_3", "wheel_rpm_4", "a_mean_km")
     write_csv(out / "timeseries.csv", rows, cols)
-    for r in rows:
-        r.setdefault("tau_dist_Nm", math.nan)
-        r.setdefault("power_actuators_W", math.nan)
-    figs = attitude_figures(rows, s["settle_threshold_deg"], 6000.0) if rows else {}
-    for k in ("mean_disturbance_torque_Nm", "mean_actuator_power_W"):
-        figs.pop(k, None)  # not in the truth topic
+    figs: dict[str, Any] = {}
+    if s["kind"] == "attitude" and rows:
+        for r in rows:
+            r.setdefault("tau_dist_Nm", math.nan)
+            r.setdefault("power_actuators_W", math.nan)
+        figs = attitude_figures(rows, s["settle_threshold_deg"], 6000.0)
+        for k in ("mean_disturbance_torque_Nm", "mean_actuator_power_W"):
+            figs.pop(k, None)  # not in the truth topic
+    elif rows:
+        figs = {"a_mean_km_start": rows[0]["a_mean_km"], "a_mean_km_end": rows[-1]["a_mean_km"]}
     return {"results": figs, "hil_returncode": res.returncode, "hil_summary": res.summary,
-            "rows": len(rows), "outputs": ["timeseries.csv", "hil_run/summary.json"],
-            "note": "dipole, wheel torque and actuator power are not on the truth topic"}
+            "rows": len(rows), "outputs": ["timeseries.csv", "hil_run/summary.json",
+                                           "scenario_resolved.toml"],
+            "note": "dipole, wheel torque and actuator power are FSW telemetry: see "
+                    "hil_run/ground.sqlite"}
 
 
 def compare_hil_campaign(duration_s: float, run_dir: str | Path, seed: int = 1,
@@ -249,7 +286,7 @@ def hil_setup(cfg: dict[str, Any]) -> dict[str, Any]:
     Keys: ``params`` (SpacecraftParams), ``x0`` (17,), ``epoch_utc``, ``duration_s``,
     ``env_settings`` (EnvironmentConfig fields), ``corotating``, ``gnc_overrides``
     (GncConfig keyword arguments: a_target_m, e_target, thruster_enabled, gains,
-    orbit_law), ``noise_scale``.
+    orbit_law), ``noise_scale``, ``space_weather_scale`` (F10.7 and Ap factors).
     """
     from fsw.control import PRESETS
 
@@ -276,4 +313,48 @@ def hil_setup(cfg: dict[str, Any]) -> dict[str, Any]:
                           "thruster_enabled": bool(c["thruster_enable"]),
                           "gains": PRESETS[c["attitude_preset"]], "orbit_law": _law(cfg)},
         "noise_scale": cfg["sensors"]["noise_scale"],
+        "space_weather_scale": (float(cfg["environment"]["f107_scale"]),
+                                float(cfg["environment"]["ap_scale"])),
     }
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        if not math.isfinite(float(v)):
+            raise HilError(f"not a finite number for the FSW configuration: {v!r}")
+        return repr(float(v)) if isinstance(v, float) else str(v)
+    if isinstance(v, str):
+        return json.dumps(v)  # a TOML basic string is a JSON string
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise HilError(f"cannot write {type(v).__name__} to the FSW configuration")
+
+
+def fsw_config_toml(cfg: dict[str, Any]) -> str:
+    """The flight software's on-board configuration for a scenario (``fsw --config``).
+
+    It carries what an operator would load into the OBC for this mission phase: the
+    epoch, the orbit-control targets and law (57), thruster enable and the attitude
+    gain preset by name. Nothing in it is truth.
+    """
+    import dataclasses
+
+    from .config import epoch_of
+
+    d = hil_setup(cfg)
+    g = d["gnc_overrides"]
+    c = cfg["control"]
+    lines = [f"# FSW configuration written by vleo-hil up for scenario "
+             f"{cfg['scenario']['id']} (fsw --config)",
+             f"epoch_utc = {_toml_value(epoch_of(cfg).isoformat().replace('+00:00', 'Z'))}",
+             "", "[gnc]",
+             f"a_target_m = {_toml_value(float(g['a_target_m']))}",
+             f"e_target = {_toml_value(float(g['e_target']))}",
+             f"thruster_enabled = {_toml_value(bool(g['thruster_enabled']))}",
+             f"gains = {_toml_value(str(c['attitude_preset']))}",
+             "", "[gnc.orbit_law]"]
+    for f in dataclasses.fields(g["orbit_law"]):
+        lines.append(f"{f.name} = {_toml_value(getattr(g['orbit_law'], f.name))}")
+    return "\n".join(lines) + "\n"

@@ -65,3 +65,53 @@ def test_file_with_unknown_key(tmp_path) -> None:
     f.write_text('[scenario]\nkind = "decay"\n[orbit]\nalt = 3\n')
     with pytest.raises(ScenarioError, match=r"orbit\.alt"):
         load_scenario(f)
+
+
+def test_scenario_faults_array_is_validated_and_kept(tmp_path) -> None:
+    from sim_server.scenarios.config import fault_schedule
+
+    p = tmp_path / "f.toml"
+    p.write_text('[scenario]\nid = "S1"\n\n[[faults]]\nkind = "sensor_bias"\ntarget = "gyro"\n'
+                 'start_s = 20.0\nduration_s = 10.0\nparams = { bias = [1e-3, 0, 0] }\n')
+    cfg = load_scenario(p)
+    (f,) = fault_schedule(cfg).faults
+    assert (f.kind, f.target, f.start_ns, f.duration_ns) == ("sensor_bias", "gyro",
+                                                              20_000_000_000, 10_000_000_000)
+    assert load_scenario("S1")["faults"] == []
+
+
+def test_scenario_bad_fault_names_the_file_and_key(tmp_path) -> None:
+    p = tmp_path / "bad.toml"
+    p.write_text('[[faults]]\nkind = "bus_drop"\ntarget = "can0"\nparams = { rate = 1.5 }\n')
+    with pytest.raises(ScenarioError, match=r"bad\.toml: faults\[0\]\.params\.rate"):
+        load_scenario(p)
+
+
+def test_resolved_scenario_file_round_trips(tmp_path) -> None:
+    from sim_server.scenarios.hil import scenario_toml
+
+    cfg = load_scenario("S4", {"spacecraft.eta_c": 0.25, "orbit.attitude0": "vnb"})
+    cfg["faults"] = [{"kind": "density_scale", "target": "atmosphere", "start_s": 5.0,
+                      "params": {"k": 2.5}, "id": "storm"}]
+    p = tmp_path / "r.toml"
+    p.write_text(scenario_toml(cfg))
+    assert load_scenario(p) == cfg
+
+
+def test_fsw_configuration_of_a_scenario_carries_no_truth() -> None:
+    import tomllib
+
+    from sim_server.scenarios.cowell import mean_elements
+    from sim_server.scenarios.hil import fsw_config_toml
+    from sim_server.scenarios.runner import _initial_rv
+
+    cfg = load_scenario("S4")
+    doc = tomllib.loads(fsw_config_toml(cfg))
+    assert set(doc) == {"epoch_utc", "gnc"}
+    g = doc["gnc"]
+    r, v = _initial_rv(cfg)
+    a_mean = mean_elements(r, v, spacecraft_of(cfg).mu_m3ps2)[0]
+    assert g["a_target_m"] == pytest.approx(a_mean + cfg["control"]["delta_a_target_m"])
+    assert g["thruster_enabled"] is True and g["gains"] == cfg["control"]["attitude_preset"]
+    assert g["orbit_law"]["k_a"] == cfg["control"]["k_a"]
+    assert doc["epoch_utc"] == cfg["orbit"]["epoch_utc"]
