@@ -37,7 +37,9 @@ from numpy.typing import NDArray
 
 from fsw import modes, refmodels
 from fsw.control.actuators import (
+    K_MT,
     H_MAX_WHEEL_Nms,
+    M_MAX_Am2,
     allocate_wheels,
     bdot_dipole,
     gyro_damping_dipole,
@@ -46,6 +48,7 @@ from fsw.control.actuators import (
 )
 from fsw.control.attitude import C_RW, TUNED, AttitudeGains, attitude_torque
 from fsw.control.orbit_law import OrbitLawParams, OrbitLawState, voltage_step
+from fsw.control.reference import REFERENCES, reference_error, reference_frame
 from fsw.nav import NavInputs, NavParams, NavState, derived_outputs, init_state, nav_step
 from fsw.nav import models as nm
 from vleo_hil.gnc import frames, quat
@@ -149,8 +152,24 @@ class GncConfig:
     integral_below_deg: float = 5.0
     integral_max_Nm: float = 1e-4
     bdot_gain_Am2sT: float = 2e5
+    #: attitude reference of ACQUIRE/NOMINAL: "vnb" (MODEL.md (5)-(7), default) or "wind"
+    #: (x_B into the estimated co-rotating relative wind: minimum wing torque, see
+    #: fsw.control.reference and docs/fsw_algorithms.md section 4.2).
+    reference: str = "vnb"
+    #: unloading gain k_MT of (47) [1/s] (MODEL.md default 8.7e-4) and the magnetorquer
+    #: dipole limit per axis [A m²] (GST-600: 0.3) used by every dipole law.
+    k_MT_per_s: float = K_MT
+    dipole_max_Am2: float = M_MAX_Am2
 
     def __post_init__(self) -> None:
+        if self.reference not in REFERENCES:
+            raise ValueError(f"GncConfig.reference: one of {REFERENCES}, got "
+                             f"{self.reference!r}")
+        if not (math.isfinite(self.k_MT_per_s) and self.k_MT_per_s >= 0):
+            raise ValueError(f"GncConfig.k_MT_per_s: non-negative, got {self.k_MT_per_s!r}")
+        if not (math.isfinite(self.dipole_max_Am2) and self.dipole_max_Am2 > 0):
+            raise ValueError(f"GncConfig.dipole_max_Am2: positive, got "
+                             f"{self.dipole_max_Am2!r}")
         if not (math.isfinite(self.dt_s) and self.dt_s > 0):
             raise ValueError(f"GncConfig.dt_s: must be positive, got {self.dt_s!r}")
         if self.filter_kind not in ("ekf", "mekf"):
@@ -299,6 +318,10 @@ class GncTelemetry:
     device_ok: tuple[tuple[str, bool], ...]
     command_results: tuple[int, ...]
     events: tuple[str, ...]
+    #: the control reference (GncConfig.reference) and the attitude error q_R2B to it
+    #: (pointing_err_deg is 2 acos|q0| of this; equal to q_VNB2B for "vnb").
+    reference: str = "vnb"
+    q_R2B: Quat = IDENTITY
 
 
 # --------------------------------------------------------------------------- helpers
@@ -604,8 +627,19 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
     # ---- 4. modes
     d = derived_outputs(nav.x, p) if nav is not None else None
     w_hat = nav.x[nm.IW] if nav is not None else w_meas
-    err_deg = math.degrees(quat.angle_rad(d.q_VNB2B)) if d is not None else 180.0
-    rate_err = math.degrees(norm3(d.omega_BV_B_radps)) if d is not None else math.inf
+    q_ref: FloatArray | None = None
+    w_ref: FloatArray | None = None
+    if d is not None and nav is not None:
+        if cfg.reference == "vnb":
+            q_ref, w_ref = d.q_VNB2B, d.omega_BV_B_radps
+        else:
+            r_hat = nav.x[nm.IR]
+            q_R, w_R = reference_frame(cfg.reference, r_hat, nav.x[nm.IV],
+                                       nm.accel_gravity(r_hat, p), p.mu_m3ps2,
+                                       p.omega_earth_radps)
+            q_ref, w_ref = reference_error(nav.x[nm.IQ], nav.x[nm.IW], q_R, w_R)
+    err_deg = math.degrees(quat.angle_rad(q_ref)) if q_ref is not None else 180.0
+    rate_err = math.degrees(norm3(w_ref)) if w_ref is not None else math.inf
     rate = math.degrees(norm3(w_hat)) if w_hat is not None else math.inf
     minp = modes.ModeInputs(nav_healthy=nav is not None, ever_navigated=ever, gyro_ok=gyro_ok,
                             wheels_ok=sum(1 for f in wheels_failed if not f), rate_dps=rate,
@@ -642,20 +676,22 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
                                         wheels_failed, h)
                 hdot, tau_wheels, scale = alloc.hdot_Nm, alloc.tau_B_Nm, alloc.scale
             if B_B is not None and mtq_ok:
-                dipole = gyro_damping_dipole(w_rel, B_B)
+                dipole = gyro_damping_dipole(w_rel, B_B, m_max_Am2=cfg.dipole_max_Am2)
         elif B_B is not None and state.B_prev_B_T is not None and mtq_ok:
-            dipole = bdot_dipole(B_B, _a(state.B_prev_B_T), dt, cfg.bdot_gain_Am2sT)
-    elif d is not None and nav is not None:
-        tau = attitude_torque(d.q_VNB2B, d.omega_BV_B_radps, nav.x[nm.IW], h, cfg.gains)
+            dipole = bdot_dipole(B_B, _a(state.B_prev_B_T), dt, cfg.bdot_gain_Am2sT,
+                                 m_max_Am2=cfg.dipole_max_Am2)
+    elif q_ref is not None and w_ref is not None and nav is not None:
+        tau = attitude_torque(q_ref, w_ref, nav.x[nm.IW], h, cfg.gains)
         if err_deg < cfg.integral_below_deg and cfg.ki_Nms > 0:
-            qv = d.q_VNB2B[1:4] * (1.0 if d.q_VNB2B[0] >= 0 else -1.0)
+            qv = q_ref[1:4] * (1.0 if q_ref[0] >= 0 else -1.0)
             lim = cfg.integral_max_Nm / cfg.ki_Nms
             integ = np.clip(integ + qv * dt, -lim, lim)
             tau = tau - cfg.ki_Nms * integ  # PID extension of (42): constant aero torque
         alloc = allocate_wheels(tau, wheels_failed, h)
         hdot, tau_wheels, scale = alloc.hdot_Nm, alloc.tau_B_Nm, alloc.scale
         if B_B is not None and mtq_ok:
-            dipole = unloading_dipole(B_B, h)
+            dipole = unloading_dipole(B_B, h, k_MT=cfg.k_MT_per_s,
+                                      m_max_Am2=cfg.dipole_max_Am2)
     saturated = bool(np.any(np.abs(h) >= 0.9 * H_MAX_WHEEL_Nms))
     # voltage law (57) on the mean elements; thruster only in NOMINAL
     volt = manual_V if manual_V is not None else state.voltage_V
@@ -706,7 +742,8 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         wheel_scale=float(scale),
         wheels_failed=(wheels_failed[0], wheels_failed[1], wheels_failed[2], wheels_failed[3]),
         wheel_saturated=saturated, dipole_B_Am2=_t3(dipole), failed=failed,
-        device_ok=inputs.device_ok, command_results=tuple(results), events=tuple(events))
+        device_ok=inputs.device_ok, command_results=tuple(results), events=tuple(events),
+        reference=cfg.reference, q_R2B=_t4(q_ref) if q_ref is not None else IDENTITY)
     return new_state, cmds, tm
 
 

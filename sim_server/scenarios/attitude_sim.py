@@ -74,6 +74,10 @@ class AttitudeRunSettings:
     #: aero model of the truth: the (alpha, beta) table (default) or the flat-plate
     #: placeholder (what the HIL simulator uses today, see hil.compare_hil_campaign).
     use_aero_table: bool = True
+    #: further fsw.gnc.GncConfig fields as (name, value) pairs for fsw="gnc_step" (e.g.
+    #: ("reference", "wind"), ("k_MT_per_s", 8.7e-3)); the FSW's dipole limit is always
+    #: the spacecraft's ``dipole_max_Am2``.
+    gnc_options: tuple[tuple[str, Any], ...] = ()
 
 
 def _small_rotation(rng: np.random.Generator, sigma_rad: float) -> FloatArray:
@@ -135,7 +139,8 @@ def run_attitude(x0: FloatArray, epoch_utc: datetime, params: Any, s: AttitudeRu
         from fsw.gnc import GncConfig, initial_state
 
         gkw: dict[str, Any] = {"epoch_utc": epoch_utc, "gains": gains,
-                               "thruster_enabled": bool(s.thruster_on)}
+                               "thruster_enabled": bool(s.thruster_on),
+                               "dipole_max_Am2": float(params.dipole_max_Am2)}
         if s.nav_kind != "mekf":
             gkw["filter_kind"] = s.nav_kind
         if s.a_target_m is not None:
@@ -143,6 +148,7 @@ def run_attitude(x0: FloatArray, epoch_utc: datetime, params: Any, s: AttitudeRu
             gkw["e_target"] = float(s.e_target)
         if s.law is not None:
             gkw["orbit_law"] = s.law
+        gkw.update(dict(s.gnc_options))
         gcfg = GncConfig(**gkw)
         gstate = initial_state()
         gps_ms0 = gps_ms_at(epoch_utc)
