@@ -94,6 +94,8 @@ def run_ground(cfg: GroundConfig, stop: threading.Event,
             if not replay and now >= next_hb:
                 station.send_heartbeat()
                 next_hb = now + 1.0
+        if not replay:
+            station.drain()  # what is still in the socket buffer goes to the archive
     finally:
         if console is not None:
             console.shutdown()

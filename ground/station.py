@@ -201,6 +201,24 @@ class GroundStation:
         self._check_timeouts()
         return n
 
+    def drain(self, quiet_s: float = 0.2, limit_s: float = 10.0) -> int:
+        """Ingest until nothing has arrived for ``quiet_s`` (at most ``limit_s``) [s].
+
+        Called once at shutdown, so that the frames still in the socket buffer and the
+        receiver's queue reach the archive (the supervisor stops the ground last).
+        Returns the frames ingested.
+        """
+        n = 0
+        start = last = wallclock.monotonic_s()
+        while True:
+            got = self.poll()
+            now = wallclock.monotonic_s()
+            if got:
+                n += got
+                last = now
+            elif now - last >= quiet_s or now - start >= limit_s:
+                return n
+
     def _poll_direct(self) -> int:
         assert self.sock is not None
         n = 0
