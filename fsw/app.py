@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 
+from fsw import modes
 from fsw.comms.link import GroundCommand, LinkConfig, SpacecraftLink
 from fsw.device_io import DeviceIO, SensorSnapshot
 from fsw.executive import Executive, RateGroup
@@ -44,7 +45,12 @@ from vleo_hil.clock import (
 )
 from vleo_hil.gnc import frames
 from vleo_hil.harness import Harness
-from vleo_hil.lockstep import FollowerTransport, make_follower_clock
+from vleo_hil.lockstep import (
+    FollowerTransport,
+    HoldoverFollowerClock,
+    make_follower_clock,
+    make_holdover_follower_clock,
+)
 from vleo_hil.messages import (
     AttitudeEstimate,
     FswStatus,
@@ -198,7 +204,15 @@ class FlightSoftware:
         self._pending: list[GroundCommand] = []
         self._transport: FollowerTransport | None = None
         self.clock: Clock
-        if options.lockstep:
+        self._tick_ns = round(NS_PER_S / harness.fsw_rate_Hz)
+        self._epoch = 0
+        self.holding = False
+        if options.lockstep and options.hold_on_leader_loss:
+            self.clock, self._transport = make_holdover_follower_clock(
+                self.session, self.io.tx_counts, self.io.rx_counts, self._pump,
+                self._rx_barrier, self._tick_ns, options.tick_timeout_s, self.stop,
+                log=lambda m: print(f"fsw: {m}", flush=True))
+        elif options.lockstep:
             self.clock, self._transport = make_follower_clock(
                 self.session, self.io.tx_counts, self._rx_barrier, options.tick_timeout_s,
                 self.stop)
@@ -214,7 +228,7 @@ class FlightSoftware:
                           if options.store_dir is not None else None))
             self.link = SpacecraftLink(cfg)
         self._ctrl_period_ns = round(NS_PER_S / harness.control_rate_Hz)
-        self._tick_ns = round(NS_PER_S / harness.fsw_rate_Hz)
+        self._folded = (0, 0)  # GNC transitions and filter resets of earlier time bases
         self._last_attitude: AttitudeEstimate | None = None
         self._last_orbit: OrbitEstimate | None = None
         self.executive = Executive(self._tick_ns, [
@@ -227,6 +241,53 @@ class FlightSoftware:
         now = self.clock.now_ns() if self.cycles else 0
         self.io.wait_rx(counts, now, self.options.tick_timeout_s)
 
+    def _pump(self) -> None:
+        """Receive what is waiting on every link (before a lockstep resync)."""
+        now = max(self.clock.now_ns(), 0) if self.cycles else 0
+        for link in self.io.links.values():
+            link.pump(now)
+
+    # ------------------------------------------------------------------ process faults
+    def _clear_samples(self) -> None:
+        """Forget every device sample (they belong to a lost leader or an old time base)."""
+        old = self.io.sensors
+        self.io.sensors = SensorSnapshot(star_q_B2S=old.star_q_B2S, sun_q_B2S=old.sun_q_B2S,
+                                         mag_q_B2S=old.mag_q_B2S)
+        for d in self.io.drivers:
+            d.last_rx_ns = None
+
+    def enter_holdover(self, t_ns: int) -> None:
+        """The leader is lost: hold safe. Every device counts as failed at once (the
+        leader timeout is far beyond every watchdog timeout), the filter stops (it
+        restarts when measurements return), mode SAFE: no wheel torque, no dipole,
+        thruster off. Nothing is sent on the device buses until ticks return."""
+        self.holding = True
+        self.leader_losses += 1
+        self._clear_samples()
+        never = -(1 << 62)
+        self.gnc_state = dataclasses.replace(
+            self.gnc_state, nav=None, mode=modes.ModeState(Mode.SAFE), ever_navigated=True,
+            t_start_ns=never, last_ns=tuple((k, never) for k, _ in self.gnc_config.timeouts_ns),
+            att_integral_s=(0.0, 0.0, 0.0))
+        print(f"fsw: t = {t_ns / NS_PER_S:.1f} s: simulator lost: holding SAFE on the FSW "
+              f"clock (thruster off, no wheel torque, no dipole) until ticks return",
+              flush=True)
+        self.save_store(t_ns)
+
+    def new_time_base(self, t_ns: int) -> None:
+        """Ticks returned (or a new leader) with a new time: restart the GNC as after a
+        reboot (SAFE, filter and watchdogs from ``t_ns``, orbit-control state kept)."""
+        g = self.gnc_state
+        self._folded = (self._folded[0] + g.transitions, self._folded[1] + g.resets)
+        self.gnc_state = PersistedState.from_gnc(g, max(t_ns, 0)).boot_state()
+        self._clear_samples()
+        self._last_attitude = self._last_orbit = None
+        self._next_save_ns = None
+        self.holding = False
+        print(f"fsw: t = {t_ns / NS_PER_S:.1f} s: ticks back (time base "
+              f"{self._epoch}): restarting GNC in SAFE with the orbit-control state kept",
+              flush=True)
+
     @property
     def cycle_ns(self) -> list[int]:
         return self.executive.cycle_ns
@@ -234,7 +295,8 @@ class FlightSoftware:
     # ------------------------------------------------------------------ rate groups
     def io_group(self, t_ns: int) -> None:
         self.io.receive(t_ns)
-        self.io.poll_due(t_ns)
+        if not self.holding:
+            self.io.poll_due(t_ns)
 
     def gnc_group(self, t_ns: int) -> None:
         """One pure GNC step on the latest samples; commands to every actuator."""
@@ -254,9 +316,10 @@ class FlightSoftware:
             print(f"fsw: t = {t_ns / NS_PER_S:.0f} s {tm.mode.name} err "
                   f"{tm.pointing_err_deg:.3f} deg src {tm.attitude_source} used {tm.used} "
                   f"nis {tuple(round(v, 1) for v in tm.nis)} h {tm.h_RW_Nms}", flush=True)
-        self.io.command_wheel_torques(t_ns, list(cmd.hdot_Nm))
-        self.io.command_dipole(t_ns, list(cmd.dipole_B_Am2))
-        self.io.command_ppu(t_ns, cmd.ppu_voltage_V, cmd.ppu_enable)
+        if not self.holding:
+            self.io.command_wheel_torques(t_ns, list(cmd.hdot_Nm))
+            self.io.command_dipole(t_ns, list(cmd.dipole_B_Am2))
+            self.io.command_ppu(t_ns, cmd.ppu_voltage_V, cmd.ppu_enable)
         if self.link is not None:
             for c, res in zip(ground, tm.command_results, strict=True):
                 self.link.ack(c, res)
@@ -309,7 +372,10 @@ class FlightSoftware:
     def persisted(self, t_ns: int) -> PersistedState:
         """What the store holds for the current GNC state (counters over all boots)."""
         saves = self.store.saves + 1 if self.store is not None else 0
-        return PersistedState.from_gnc(self.gnc_state, t_ns, self.restored,
+        prev = self.restored or PersistedState()
+        prev = dataclasses.replace(prev, transitions=prev.transitions + self._folded[0],
+                                   nav_resets=prev.nav_resets + self._folded[1])
+        return PersistedState.from_gnc(self.gnc_state, t_ns, prev,
                                        leader_losses=self.leader_losses, saves=saves)
 
     def save_store(self, t_ns: int) -> None:
@@ -357,12 +423,23 @@ class FlightSoftware:
         while not stop.is_set():
             try:
                 if not self.clock.sleep_until(t_ns):
-                    if isinstance(self.clock, LockstepClock) and self.clock.final:
+                    if isinstance(self.clock, (LockstepClock, HoldoverFollowerClock)) \
+                            and self.clock.final:
                         self.io.receive(self.clock.now_ns())  # frames of the final tick
                     break
             except StopRequested:
                 break
-            t_ns = self.clock.now_ns() if isinstance(self.clock, LockstepClock) else t_ns
+            if isinstance(self.clock, HoldoverFollowerClock):
+                t_ns = self.clock.now_ns()
+                if self.clock.epoch != self._epoch:
+                    self._epoch = self.clock.epoch
+                    self.new_time_base(t_ns)
+                elif self.clock.lost and not self.holding:
+                    self.enter_holdover(t_ns)
+                elif self.holding and not self.clock.lost:  # same leader, time went on
+                    self.holding = False
+            elif isinstance(self.clock, LockstepClock):
+                t_ns = self.clock.now_ns()
             self.executive.cycle(t_ns)
             self.io.flush()  # real time: the cycle's frames leave now
             self.cycles += 1
