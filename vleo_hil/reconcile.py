@@ -36,8 +36,9 @@ import argparse
 import json
 import sqlite3
 import sys
+from array import array
 from collections import defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -172,7 +173,7 @@ class ReconcileReport:
 
 
 # ---------------------------------------------------------------------- matching
-def match_in_order(sent: Sequence[Any], received: Sequence[Any],
+def match_in_order(sent: Sequence[Any], received: Iterable[Any],
                    lookahead: int = LOOKAHEAD) -> tuple[list[int], list[int], int]:
     """Match ``received`` as a subsequence of ``sent`` (keys compared with ``==``).
 
@@ -220,25 +221,27 @@ def _runs(idx: Iterable[int]) -> list[tuple[int, int]]:
 
 
 # ---------------------------------------------------------------------- downlink
-def _archive_frames(db: Path, sysid: int, compid: int) -> list[tuple[int, int, int]]:
-    from fsw.comms.downlink_log import frame_fields
+def _archive_keys(db: Path, sysid: int, compid: int) -> Iterator[int]:
+    """Frame keys (:func:`fsw.comms.downlink_log.frame_key`) of the archived frames of
+    one MAVLink system/component, in receive order (streamed: a soak archive is big)."""
+    from fsw.comms.downlink_log import frame_fields, frame_key
 
     try:
         con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
-        try:
-            rows = con.execute("SELECT data FROM frames WHERE sysid = ? AND compid = ? "
-                               "ORDER BY rx_index", (sysid, compid)).fetchall()
-        finally:
-            con.close()
     except sqlite3.Error as exc:
         raise ReconcileError(f"archive {db}: {exc}") from None
-    out = []
-    for (data,) in rows:
-        try:
-            out.append(frame_fields(bytes(data)))
-        except (ValueError, IndexError):
-            out.append((-1, -1, -1))  # unparseable: will show as unexpected
-    return out
+    try:
+        cur = con.execute("SELECT data FROM frames WHERE sysid = ? AND compid = ? "
+                          "ORDER BY rx_index", (sysid, compid))
+        for (data,) in cur:
+            try:
+                yield frame_key(*frame_fields(bytes(data)))
+            except (ValueError, IndexError):
+                yield -1  # unparseable: shows as unexpected
+    except sqlite3.Error as exc:
+        raise ReconcileError(f"archive {db}: {exc}") from None
+    finally:
+        con.close()
 
 
 def _archive_gaps(db: Path) -> list[dict[str, int]]:
@@ -265,7 +268,7 @@ def _msg_names() -> dict[int, str]:
 
 def reconcile_downlink(report: ReconcileReport, sent_log: Path, archive: Path) -> None:
     """Fill ``report.downlink`` and ``report.downlink_gaps`` (see the module docstring)."""
-    from fsw.comms.downlink_log import read_downlink_log
+    from fsw.comms.downlink_log import FATES, read_downlink_log
 
     try:
         rec = read_downlink_log(sent_log)
@@ -278,23 +281,27 @@ def reconcile_downlink(report: ReconcileReport, sent_log: Path, archive: Path) -
     if len(ids) > 1:
         raise ReconcileError(f"downlink log {sent_log}: several MAVLink ids {sorted(ids)}")
     sysid, compid = next(iter(ids))
-    arch = _archive_frames(archive, sysid, compid)
-    handed = rec.handed()
-    keys = [(f.seq, f.msgid, f.crc) for f in handed]
-    missing, unexpected, reordered = match_in_order(keys, arch)
-    last_matched = -1
+    handed = rec.handed_index()
+    keys = array("Q", (rec.key[i] for i in handed))
+    archived = [0]
+
+    def counted(it: Iterator[int]) -> Iterator[int]:
+        for k in it:
+            archived[0] += 1
+            yield k
+
+    missing, unexpected, reordered = match_in_order(keys, counted(
+        _archive_keys(archive, sysid, compid)))
     miss_set = set(missing)
-    for i in range(len(handed) - 1, -1, -1):
-        if i not in miss_set:
-            last_matched = i
-            break
-    lost_ids: dict[int, str] = {}  # index into rec.frames -> reason
-    pos = {id(f): k for k, f in enumerate(rec.frames)}
+    last_matched = next((i for i in range(len(handed) - 1, -1, -1) if i not in miss_set), -1)
+    lost_ids: dict[int, str] = {}  # index into the log's frames -> reason
     for i in missing:
-        lost_ids[pos[id(handed[i])]] = "tail" if i > last_matched else "link"
-    for k, f in enumerate(rec.frames):
-        if not f.handed_to_socket:
-            lost_ids[k] = REASONS.get(f.fate, f.fate)
+        lost_ids[handed[i]] = "tail" if i > last_matched else "link"
+    handed_codes = {FATES.index("tx"), FATES.index("backlog")}
+    for k, code in enumerate(rec.fate):
+        if code not in handed_codes:
+            fate = FATES[code]
+            lost_ids[k] = REASONS.get(fate, fate)
     names = _msg_names() if lost_ids else {}
     gaps: list[DownlinkGap] = []
     run: list[int] = []
@@ -302,7 +309,7 @@ def reconcile_downlink(report: ReconcileReport, sent_log: Path, archive: Path) -
     def close_run() -> None:
         if not run:
             return
-        fs = [rec.frames[k] for k in run]
+        fs = [rec.frame(k) for k in run]
         msgs = tuple(sorted({names.get(f.msgid, str(f.msgid)) for f in fs}))
         gaps.append(DownlinkGap(lost_ids[run[0]], fs[0].boot, fs[0].n, fs[-1].n, len(fs),
                                 fs[0].seq, fs[-1].seq, msgs, fs[0].t_ns, fs[-1].t_ns))
@@ -315,8 +322,8 @@ def reconcile_downlink(report: ReconcileReport, sent_log: Path, archive: Path) -
     close_run()
     report.downlink_gaps = gaps
     report.downlink = {
-        "boots": len(rec.boots), "made": len(rec.frames), "handed": len(handed),
-        "archived": len(arch), "matched": len(handed) - len(missing),
+        "boots": len(rec.boots), "made": len(rec), "handed": len(handed),
+        "archived": archived[0], "matched": len(handed) - len(missing),
         "lost": len(lost_ids), "reordered": reordered, "unknown": len(unexpected),
     }
     if unexpected:
@@ -442,7 +449,7 @@ def reconcile_run(run_dir: Path, *, archive: Path | None = None,
         else:
             rep.notes.append(f"no downlink log {sent_log}: downlink checked only by the "
                              "archive's sequence-gap accounting")
-            rep.downlink = {"archived": len(_archive_frames(archive, 1, 1))}
+            rep.downlink = {"archived": sum(1 for _ in _archive_keys(archive, 1, 1))}
     else:
         rep.notes.append(f"no archive {archive}: downlink not reconciled")
     sim_logs = {p.stem: p for p in sorted(Path(sim_can_dir).glob("*.asc"))}

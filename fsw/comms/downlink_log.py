@@ -34,6 +34,7 @@ killed FSW is ignored and counted).
 from __future__ import annotations
 
 import json
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
@@ -108,7 +109,17 @@ class DownlinkLog:
             self._f = None
 
 
-@dataclass
+FATES = ("tx", "store", "backlog", *DROP_EVENTS)
+_FATE_CODE = {f: k for k, f in enumerate(FATES)}
+_HANDED = (_FATE_CODE["tx"], _FATE_CODE["backlog"])
+
+
+def frame_key(seq: int, msgid: int, crc: int) -> int:
+    """One integer for (seq, msgid, crc): what identifies a frame on the ground."""
+    return seq | (msgid << 8) | (crc << 32)
+
+
+@dataclass(frozen=True, slots=True)
 class SentFrame:
     """One frame of the downlink log, with its fate."""
 
@@ -129,21 +140,53 @@ class SentFrame:
 
 @dataclass
 class DownlinkRecord:
-    """A downlink log read back: frames in the order they were made, per boot."""
+    """A downlink log read back: frames in the order they were made, boot after boot.
 
-    frames: list[SentFrame] = field(default_factory=list)
+    Stored as compact arrays (a 7-day log holds some 27 million frames): frame ``i``
+    has ``key[i]`` (:func:`frame_key`), ``t_ns[i]``, ``boot[i]``, ``n[i]``, and its
+    fate ``FATES[fate[i]]`` at ``fate_t_ns[i]``. :meth:`frame` builds one
+    :class:`SentFrame`.
+    """
+
     boots: list[dict[str, int]] = field(default_factory=list)
     bad_lines: int = 0
+    key: array = field(default_factory=lambda: array("Q"))
+    t_ns: array = field(default_factory=lambda: array("q"))
+    boot: array = field(default_factory=lambda: array("i"))
+    n: array = field(default_factory=lambda: array("q"))
+    fate: bytearray = field(default_factory=bytearray)
+    fate_t_ns: array = field(default_factory=lambda: array("q"))
+
+    def __len__(self) -> int:
+        return len(self.key)
+
+    def frame(self, i: int) -> SentFrame:
+        k = self.key[i]
+        return SentFrame(self.boot[i], self.n[i], k & 0xFF, (k >> 8) & 0xFFFFFF, k >> 32,
+                         self.t_ns[i], FATES[self.fate[i]], self.fate_t_ns[i])
+
+    @property
+    def frames(self) -> list[SentFrame]:
+        """Every frame as a :class:`SentFrame` (for small logs; use the arrays for big)."""
+        return [self.frame(i) for i in range(len(self))]
+
+    def handed_index(self) -> array:
+        """Indices of the frames handed to the socket (fate ``tx`` or ``backlog``)."""
+        a, b = _HANDED
+        return array("q", (i for i, f in enumerate(self.fate) if f in (a, b)))
 
     def handed(self) -> list[SentFrame]:
-        return [f for f in self.frames if f.handed_to_socket]
+        return [self.frame(i) for i in self.handed_index()]
 
 
 def read_downlink_log(path: Path) -> DownlinkRecord:
     """Read a downlink log (see the module docstring). Raises ``FileNotFoundError``,
     ``ValueError`` for a file that is not a downlink log."""
     rec = DownlinkRecord()
-    by_n: dict[int, SentFrame] = {}
+    base = 0  # index of frame n = 0 of the current boot
+    boot = -1
+    key, tt, bb, nn, fate, ft = rec.key, rec.t_ns, rec.boot, rec.n, rec.fate, rec.fate_t_ns
+    codes = _FATE_CODE
     with Path(path).open(encoding="ascii", errors="replace") as f:
         for lineno, line in enumerate(f, 1):
             try:
@@ -157,25 +200,33 @@ def read_downlink_log(path: Path) -> DownlinkRecord:
                     raise ValueError(f"{path}:{lineno}: downlink log format "
                                      f"{d.get('format')!r}, expected {FORMAT}")
                 rec.boots.append(d)
-                by_n = {}
+                boot += 1
+                base = len(key)
                 continue
-            if not rec.boots:
+            if boot < 0:
                 raise ValueError(f"{path}:{lineno}: no boot line before the first frame")
-            if ev in ("tx", "store"):
-                sf = SentFrame(len(rec.boots) - 1, int(d["n"]), int(d["seq"]),
-                               int(d["msgid"]), int(d["crc"]), int(d["t_ns"]), ev,
-                               int(d["t_ns"]))
-                by_n[sf.n] = sf
-                rec.frames.append(sf)
-            else:
-                sf2 = by_n.get(int(d["n"]))
-                if sf2 is None:
-                    rec.bad_lines += 1
-                    continue
-                sf2.fate = str(ev)
-                sf2.fate_t_ns = int(d["t_ns"])
+            try:
+                if ev in ("tx", "store"):
+                    n = int(d["n"])
+                    if n != len(key) - base:
+                        raise ValueError(f"frame number {n} out of order")
+                    t = int(d["t_ns"])
+                    key.append(frame_key(int(d["seq"]), int(d["msgid"]), int(d["crc"])))
+                    tt.append(t)
+                    bb.append(boot)
+                    nn.append(n)
+                    fate.append(codes[ev])
+                    ft.append(t)
+                else:
+                    i = base + int(d["n"])
+                    if not base <= i < len(key) or ev not in codes:
+                        raise ValueError(f"event {ev!r} for an unknown frame")
+                    fate[i] = codes[ev]
+                    ft[i] = int(d["t_ns"])
+            except (ValueError, KeyError, TypeError, OverflowError):
+                rec.bad_lines += 1
     return rec
 
 
-__all__ = ["DROP_EVENTS", "DownlinkLog", "DownlinkRecord", "SentFrame", "frame_fields",
-           "read_downlink_log"]
+__all__ = ["DROP_EVENTS", "FATES", "DownlinkLog", "DownlinkRecord", "SentFrame", "frame_fields",
+           "frame_key", "read_downlink_log"]
