@@ -195,6 +195,7 @@ class FlightSoftware:
         self._saved_control: tuple[object, ...] | None = None
         self.leader_losses = 0
         self.session = shared_session(settings)
+        self._settings = settings
         self.io = DeviceIO(harness, settings, options.record, can_log_dir=options.can_log_dir)
         self.time_scales = frames.TimeScales(harness.epoch_utc)
         self.mode = Mode.BOOT
@@ -209,7 +210,8 @@ class FlightSoftware:
         self.holding = False
         if options.lockstep and options.hold_on_leader_loss:
             self.clock, self._transport = make_holdover_follower_clock(
-                self.session, self.io.tx_counts, self.io.rx_counts, self._pump,
+                self.session, lambda: self.io.tx_counts(), lambda: self.io.rx_counts(),
+                self._pump,
                 self._rx_barrier, self._tick_ns, options.tick_timeout_s, self.stop,
                 log=lambda m: print(f"fsw: {m}", flush=True))
         elif options.lockstep:
@@ -242,10 +244,26 @@ class FlightSoftware:
         self.io.wait_rx(counts, now, self.options.tick_timeout_s)
 
     def _pump(self) -> None:
-        """Receive what is waiting on every link (before a lockstep resync)."""
+        """Receive what is waiting on every link (before a lockstep resync). On a new
+        time base (a new simulator) the device links are opened again first: the old
+        simulator's ends are gone (a pty UART hangs up for good)."""
+        if isinstance(self.clock, HoldoverFollowerClock) and self.clock.epoch != self._epoch:
+            self._reopen_links()
         now = max(self.clock.now_ns(), 0) if self.cycles else 0
         for link in self.io.links.values():
             link.pump(now)
+
+    def _reopen_links(self) -> None:
+        """A new DeviceIO on the harness's buses; the command record, digest and count
+        carry on (the reject counters and CAN logs start again)."""
+        old = self.io
+        for link in old.links.values():
+            link.close()
+        new = DeviceIO(self.harness, self._settings, None, can_log_dir=self.options.can_log_dir)
+        new._record, new._digest = old._record, old._digest
+        new.commands_sent = old.commands_sent
+        self.io = new
+        print("fsw: device links opened again for the new simulator", flush=True)
 
     # ------------------------------------------------------------------ process faults
     def _clear_samples(self) -> None:
