@@ -5,8 +5,9 @@ publish a JSON request on ``vleo/sim/fault/inject`` and wait for the simulator's
 answer on ``vleo/sim/fault/ack`` (see :class:`sim_server.faults.FaultInjector`).
 The request is resent every ``--resend-s`` until the answer comes (the simulator
 applies a request once, whatever the number of copies), so no start-up sleep is
-needed. ``fault list --kinds`` prints the vocabulary without a testbed, and
-``fault campaign --plan`` the one-fault-per-kind plan of the campaign.
+needed. ``fault list --kinds`` prints the vocabulary without a testbed, ``fault
+campaign --plan`` the one-fault-per-kind plan of the campaign and ``fault campaign``
+runs it against the closed loop (:mod:`vleo_hil.fault_campaign`).
 
 The integrator wires :func:`add_commands` into the ``vleo-hil`` CLI; each
 sub-command sets ``func`` on the namespace: ``args.func(args)`` returns an exit code
@@ -20,6 +21,7 @@ import json
 import sys
 import threading
 import uuid
+from pathlib import Path
 from typing import Any
 
 from sim_server.faults import (
@@ -27,7 +29,6 @@ from sim_server.faults import (
     INJECT_KEY,
     KINDS,
     FaultError,
-    campaign_plan,
     check_params,
     describe_kinds,
     parse_request,
@@ -75,13 +76,37 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     zenoh_args(c)
     c.set_defaults(func=cmd_clear)
 
-    cp = sub.add_parser("campaign", help="run every fault of the vocabulary once")
+    cp = sub.add_parser(
+        "campaign", help="run every fault of the vocabulary once against the closed loop",
+        description="One lockstep closed-loop run in which the faults of the vocabulary "
+                    "follow each other (each active for --fault-s, then --recover-s of quiet); "
+                    "prints one row per fault: detected by which FSW check and when, mode "
+                    "reaction, recovered, pointing and orbit excursions. Writes campaign.json "
+                    "and campaign.csv to --out. Exit 0 when every fault ran and the table was "
+                    "made, 1 if the run failed, 2 on bad usage. See docs/fault_campaign.md.")
     cp.add_argument("--harness", default=None, metavar="FILE", help="harness TOML")
     cp.add_argument("--plan", action="store_true",
-                    help="print the plan (one fault per kind) and exit")
-    cp.add_argument("--start-s", type=float, default=30.0, help="fault onset [s] (default 30)")
-    cp.add_argument("--fault-duration-s", type=float, default=30.0,
-                    help="fault duration [s] (default 30)")
+                    help="print the plan (one fault per kind, with onsets) and exit")
+    cp.add_argument("--kinds", default=None, metavar="A,B,...",
+                    help="comma-separated fault kinds, in this order (default: all)")
+    cp.add_argument("--out", type=Path, default=Path("runs") / "fault_campaign",
+                    metavar="DIR", help="output directory (default runs/fault_campaign)")
+    cp.add_argument("--fault-s", type=float, default=30.0,
+                    help="simulated seconds each fault is active (default 30)")
+    cp.add_argument("--recover-s", type=float, default=90.0,
+                    help="simulated seconds of quiet after each fault (default 90)")
+    cp.add_argument("--settle-s", type=float, default=240.0,
+                    help="simulated seconds before the first fault (default 240: the FSW is "
+                         "in NOMINAL and pointing well by then)")
+    cp.add_argument("--fidelity", choices=("fast", "full"), default="fast",
+                    help="truth environment of the simulator (default fast)")
+    cp.add_argument("--via", choices=("auto", "scenario", "inject"), default="auto",
+                    help="faults from a scenario file (`up --scenario`) or injected live "
+                         "over Zenoh (default auto: the scenario file when `up` takes it)")
+    cp.add_argument("--timeout", type=float, default=None, metavar="S",
+                    help="wall-clock limit of the run (default none)")
+    cp.add_argument("--json", action="store_true", help="print the result as JSON")
+    cp.add_argument("--verbose", action="store_true", help="echo the testbed's output")
     cp.set_defaults(func=cmd_campaign)
 
 
@@ -228,25 +253,45 @@ def cmd_clear(args: argparse.Namespace) -> int:
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
+    from vleo_hil import fault_campaign as fc
     from vleo_hil.harness import HarnessError, load_harness
 
+    kinds = None if args.kinds is None else tuple(
+        k.strip() for k in args.kinds.split(",") if k.strip())
     try:
-        harness = load_harness(args.harness)
-        plan = campaign_plan(harness, args.start_s, args.fault_duration_s)
-    except (HarnessError, FaultError) as exc:
+        if args.plan:
+            harness = load_harness(args.harness)
+            settle = args.settle_s
+            items = fc.plan_campaign(harness, kinds, args.fault_s, args.recover_s, settle)
+            print(f"fault campaign: {len(items)} faults, each {args.fault_s:g} s then "
+                  f"{args.recover_s:g} s of quiet, from t = {settle:g} s "
+                  f"(run of {items[-1].window_end_s:g} s)")
+            print(f"{'onset':>8}  {'fault':<22} {'target':<30} parameters")
+            for it in items:
+                ps = ", ".join(f"{k}={v}" for k, v in it.params.items())
+                print(f"{it.onset_s:8.0f}  {it.kind:<22} {it.target:<30} {ps or '-'}")
+            return 0
+        settings = fc.CampaignSettings(
+            out=args.out, kinds=kinds, fault_s=args.fault_s, recover_s=args.recover_s,
+            fidelity=args.fidelity, harness=args.harness, via=args.via,
+            settle_s=args.settle_s, timeout_s=args.timeout)
+        res = fc.run_campaign(settings, on_line=print if args.verbose else None)
+    except (HarnessError, FaultError, fc.CampaignError) as exc:
         print(f"fault campaign: {exc}", file=sys.stderr)
         return 2
-    print(f"fault campaign: {len(plan)} faults, each from t = {args.start_s:g} s for "
-          f"{args.fault_duration_s:g} s")
-    print(f"{'fault':<22} {'target':<16} parameters")
-    for f in plan:
-        ps = ", ".join(f"{k}={v}" for k, v in f.params)
-        print(f"{f.kind:<22} {f.target:<16} {ps or '-'}")
-    if args.plan:
-        return 0
-    print("fault campaign: running the plan against the closed loop is not wired yet "
-          "(needs the simulator hooks, docs/faults.md); use --plan", file=sys.stderr)
-    return 2
+    fc.write_outputs(res.rows, args.out, res.meta)
+    if args.json:
+        print(json.dumps({**res.meta, "rows": res.rows}, indent=2, default=str))
+    else:
+        print(f"fault campaign: {len(res.items)} faults via {res.meta['via']}, "
+              f"{res.meta['duration_s']:g} s simulated in {res.meta['wall_time_s']:.0f} s; "
+              f"last NOMINAL entry before the first fault at t = {res.meta['t_nominal_s']} s")
+        print(fc.format_table(res.rows))
+        print(f"fault campaign: wrote {args.out / 'campaign.json'} and "
+              f"{args.out / 'campaign.csv'}")
+    for e in res.errors:
+        print(f"fault campaign: {e}", file=sys.stderr)
+    return 1 if res.errors else 0
 
 
 def main(argv: list[str] | None = None) -> int:

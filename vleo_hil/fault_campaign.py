@@ -1,0 +1,824 @@
+"""Fault campaign: every fault of the vocabulary once against the closed loop, one table.
+
+One lockstep run of ``vleo-hil up`` in which the faults of
+:func:`sim_server.faults.campaign_plan` follow each other: a settling period, then for
+every fault ``fault_s`` seconds active and ``recover_s`` seconds of quiet (the fault's
+*window* is onset to the next onset). The faults reach the simulator either as the
+``[[faults]]`` array of a scenario file (``up --scenario FILE``, when ``up`` offers it)
+or, live, through the fault injector on ``vleo/sim/fault/inject`` at the simulated onset
+(:class:`vleo_hil.fault_cli.FaultClient`; the ack carries the tick at which the fault
+really started, and the window is measured from there).
+
+The verdicts use only what an operator and the truth give:
+
+* the FSW's output lines ``fsw: t = X s: <event>`` (watchdogs ``<key> failed (silent)``,
+  ``navigation reset``, ``mode A -> B (reason)``),
+* the run's ground archive ``ground.sqlite`` (mode, device health mask, failed-wheel
+  mask, NIS of every sensor, attitude source, PPU fault flags, rejected frames, the
+  orbit estimate),
+* the truth topic ``vleo/sim/truth/state`` (true pointing error w.r.t. VNB and the mean
+  semi-major axis, :func:`sim_server.scenarios.hil.truth_rows`).
+
+See docs/fault_campaign.md for how to read the table and the measured table.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import re
+import subprocess
+import sys
+import threading
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim_server.faults import KINDS, TARGET_DEVICE_KINDS, Fault, FaultError, campaign_plan
+from vleo_hil.clock import host_monotonic_s
+from vleo_hil.messages import Mode
+
+NS_PER_S = 1_000_000_000
+TRUTH_KEY = "vleo/sim/truth/state"
+_ENDPOINT_RE = re.compile(r"zenoh (tcp/127\.0\.0\.1:\d+)")
+_EVENT_RE = re.compile(r"fsw: t = (-?[0-9.]+) s: (.*)$")
+_WATCHDOG_RE = re.compile(r"^(\w+) failed \(silent\)$")
+_MODE_RE = re.compile(r"^mode (\w+) -> (\w+)(?: \((.*)\))?$")
+
+#: archive channels the verdicts read.
+ARCHIVE_CHANNELS = (
+    "fsw.mode", "fsw.device_ok_mask", "fsw.wheels_failed_mask", "fsw.rejected_frames",
+    "nav.attitude_source", "nav.nis_gyro", "nav.nis_star_tracker", "nav.nis_sun",
+    "nav.nis_gps", "abep.fault_flags", "orbit.rx_m", "orbit.ry_m", "orbit.rz_m",
+)
+#: nav.attitude_source codes (ground/teledict.py).
+ATTITUDE_SOURCES = {0: "none", 1: "star_tracker", 2: "sun"}
+#: the FSW's watchdog key of each harness device kind (fsw.gnc.GncConfig.from_harness).
+_WATCHDOG_BASE = {"mpu3300": "gyro", "twinkle": "star", "fss": "sun", "m315": "mag",
+                  "oem719": "gps", "gsw600": "wheel", "gst600": "mtq", "ppu": "ppu"}
+
+
+class CampaignError(RuntimeError):
+    """The campaign could not be run (bad settings, the run failed, a fault not injected)."""
+
+
+# --------------------------------------------------------------------------- the plan
+
+
+@dataclass(frozen=True, slots=True)
+class CampaignItem:
+    """One row of the campaign: one fault kind, applied as one or more faults at once.
+
+    :param kind: fault kind (a key of :data:`sim_server.faults.KINDS`).
+    :param faults: the faults of the row (``st_blind`` blinds every star tracker so
+        that the attitude source has to change; every other kind is one fault).
+    :param onset_s: onset [s of simulation time].
+    :param end_s: first instant without the fault [s].
+    :param window_end_s: end of the row's observation window (the next onset) [s].
+    """
+
+    kind: str
+    faults: tuple[Fault, ...]
+    onset_s: float
+    end_s: float
+    window_end_s: float
+
+    @property
+    def target(self) -> str:
+        return "+".join(f.target for f in self.faults)
+
+    @property
+    def params(self) -> dict[str, Any]:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in self.faults[0].params}
+
+
+def plan_campaign(harness: Any, kinds: Sequence[str] | None = None, fault_s: float = 30.0,
+                  recover_s: float = 90.0, settle_s: float = 240.0) -> list[CampaignItem]:
+    """The campaign's rows: the faults of ``campaign_plan(harness)`` one after another.
+
+    Row ``i`` starts at ``settle_s + i (fault_s + recover_s)`` and lasts ``fault_s``.
+
+    :param kinds: fault kinds to run, in this order (None: the whole vocabulary in the
+        order of :data:`~sim_server.faults.KINDS`); an unknown kind or one without a
+        target in the harness raises :class:`CampaignError`.
+    :param fault_s, recover_s, settle_s: [s], positive.
+    """
+    for name, v in (("fault_s", fault_s), ("recover_s", recover_s), ("settle_s", settle_s)):
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise CampaignError(f"{name}: must be a positive number of seconds, got {v!r}")
+    base = {f.kind: f for f in campaign_plan(harness, settle_s, fault_s)}
+    if kinds is None:
+        kinds = list(base)
+    seen: set[str] = set()
+    for k in kinds:
+        if k not in KINDS:
+            raise CampaignError(f"--kinds: unknown fault kind {k!r} (one of {', '.join(KINDS)})")
+        if k not in base:
+            raise CampaignError(f"--kinds: {k} has no fitting target in the harness")
+        if k in seen:
+            raise CampaignError(f"--kinds: {k} given twice")
+        seen.add(k)
+    period = fault_s + recover_s
+    items = []
+    for i, k in enumerate(kinds):
+        onset = settle_s + i * period
+        f0 = base[k]
+        targets = [f0.target]
+        if k == "st_blind":  # one blinded tracker of two changes nothing: blind them all
+            targets = [d.name for d in harness.devices.values()
+                       if d.kind in TARGET_DEVICE_KINDS["star_tracker"]]
+        faults = tuple(
+            Fault.make(k, t, onset, fault_s, f"c_{k}" + (f"_{j}" if len(targets) > 1 else ""),
+                       **dict(f0.params))
+            for j, t in enumerate(targets))
+        items.append(CampaignItem(k, faults, onset, onset + fault_s, onset + period))
+    return items
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise CampaignError(f"cannot write {v!r} to TOML")
+
+
+def scenario_toml(items: Sequence[CampaignItem], duration_s: float, seed: int = 1,
+                  attitude0: str = "vnb", fidelity: str = "fast") -> str:
+    """The campaign as a scenario file for ``vleo-hil up --scenario`` (docs/faults.md
+    "Scenario files"): VNB-aligned start, orbit held (thruster on, no raise), and the
+    ``[[faults]]`` schedule. ``fidelity="fast"``: J2 gravity and the analytic Sun (the
+    scenario's environment wins over ``up --fidelity``); "full": the scenario defaults."""
+    if fidelity not in ("fast", "full"):
+        raise CampaignError(f"fidelity: fast or full, got {fidelity!r}")
+    lines = [
+        "# vleo-hil fault campaign (written by vleo_hil.fault_campaign)",
+        "[scenario]", 'id = "fault_campaign"',
+        'description = "every fault of the vocabulary once, one after another"',
+        'kind = "attitude"', 'fidelity = "hil"', f"duration_s = {float(duration_s)!r}",
+        "output_dt_s = 1.0", f"seed = {int(seed)}", "",
+        "[orbit]", f"attitude0 = {json.dumps(attitude0)}", "",
+        "[control]", "thruster_enable = true", "delta_a_target_m = 0.0", "",
+    ]
+    if fidelity == "fast":
+        lines += ["[environment]", 'gravity_kind = "j2"', 'sun_model = "analytic"', ""]
+    for it in items:
+        for f in it.faults:
+            lines += ["[[faults]]", f"id = {json.dumps(f.fault_id)}",
+                      f"kind = {json.dumps(f.kind)}", f"target = {json.dumps(f.target)}",
+                      f"start_s = {f.start_ns / NS_PER_S!r}"]
+            if f.duration_ns is not None:
+                lines.append(f"duration_s = {f.duration_ns / NS_PER_S!r}")
+            if f.params:
+                ps = ", ".join(f"{k} = {_toml_value(v)}" for k, v in f.params)
+                lines.append(f"params = {{ {ps} }}")
+            lines.append("")
+    return "\n".join(lines)
+
+
+def watchdog_devices(harness: Any) -> dict[str, str]:
+    """FSW watchdog key -> harness device name (``gyro``, ``star1``, ``wheel3``, ...), as
+    :meth:`fsw.gnc.GncConfig.from_harness` numbers them."""
+    counts: dict[str, int] = {}
+    out = {}
+    for dev in harness.devices.values():
+        counts[dev.kind] = counts.get(dev.kind, 0) + 1
+        base = _WATCHDOG_BASE.get(dev.kind)
+        if base is None:
+            continue
+        key = base + (str(counts[dev.kind]) if base in ("star", "sun", "wheel") else "")
+        out[key] = dev.name
+    return out
+
+
+# --------------------------------------------------------------------------- observations
+
+
+@dataclass
+class Observations:
+    """What the campaign saw of one run.
+
+    :param events: FSW event lines as (t [s], text).
+    :param archive: channel -> (t [s], value) arrays from the ground archive.
+    :param truth: :func:`sim_server.scenarios.hil.truth_rows` of the truth samples
+        (1 s apart), plus ``a_mean_m`` and ``r_ECI_m`` per row.
+    :param device_names: harness device names in the order of the FSW's device mask.
+    :param watchdog_keys: FSW watchdog key -> device name.
+    """
+
+    events: list[tuple[float, str]]
+    archive: dict[str, tuple[np.ndarray, np.ndarray]]
+    truth: list[dict[str, float]]
+    device_names: tuple[str, ...]
+    watchdog_keys: dict[str, str] = field(default_factory=dict)
+
+    def channel(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        return self.archive.get(name, (np.zeros(0), np.zeros(0)))
+
+    def value_at(self, name: str, t_s: float) -> float:
+        """The latest archived value at or before ``t_s`` (nan: none yet)."""
+        t, v = self.channel(name)
+        i = int(np.searchsorted(t, t_s, side="right")) - 1
+        return float(v[i]) if i >= 0 else math.nan
+
+
+def parse_event_lines(lines: Iterable[str]) -> list[tuple[float, str]]:
+    """(t [s], event) of every ``fsw: t = X s: <event>`` line (supervisor prefixes
+    such as ``[fsw]`` allowed)."""
+    out = []
+    for line in lines:
+        m = _EVENT_RE.search(line)
+        if m:
+            out.append((float(m.group(1)), m.group(2).strip()))
+    return out
+
+
+def read_archive(path: Path, channels: Sequence[str] = ARCHIVE_CHANNELS
+                 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Channel -> (t [s], value) of the run's ground archive (sorted by time)."""
+    from ground.archive import Archive
+
+    if not Path(path).exists():
+        raise CampaignError(f"no ground archive at {path}")
+    arch = Archive(f"sqlite:///{Path(path).resolve()}")
+    try:
+        rows = arch.samples(channels=channels)
+    finally:
+        arch.close()
+    acc: dict[str, list[tuple[float, float]]] = {c: [] for c in channels}
+    for s in rows:
+        acc[s.channel].append((s.t_ns / NS_PER_S, s.value))
+    return {c: (np.array([a for a, _ in v]), np.array([b for _, b in v]))
+            for c, v in acc.items()}
+
+
+# --------------------------------------------------------------------------- verdicts
+
+
+@dataclass(frozen=True, slots=True)
+class Verdicts:
+    """Thresholds of the verdicts.
+
+    :param pointing_ok_deg: true pointing error below which the loop counts as pointing
+        (the FSW's NOMINAL entry threshold, fsw.modes.ModeLimits.nominal_enter_deg).
+    :param hold_s: how long every recovery condition must hold [s].
+    :param nis_gate: NIS above which the FSW's filter rejects a 3-dof measurement
+        (chi-square at the FSW's gate probability, fsw.nav.params.NavParams).
+    :param nis_min_samples: archived NIS samples above the gate that make a detection
+        (one sample a run is chance at p = 1e-4 per update).
+    """
+
+    pointing_ok_deg: float = 1.0
+    hold_s: float = 10.0
+    nis_gate: float = 21.1
+    nis_min_samples: int = 2
+
+    @classmethod
+    def from_fsw(cls) -> Verdicts:
+        """Thresholds from the FSW's own parameters (read only)."""
+        from fsw.modes import ModeLimits
+        from fsw.nav.ekf import gate_threshold
+        from fsw.nav.params import NavParams
+
+        p = NavParams().gate_probability
+        gate = gate_threshold(p, 3) if p is not None else math.inf
+        return cls(pointing_ok_deg=ModeLimits().nominal_enter_deg, nis_gate=gate)
+
+
+@dataclass(frozen=True, slots=True)
+class Detection:
+    """One FSW check that reacted: ``check`` (what), ``t_s`` (when) [s]."""
+
+    check: str
+    t_s: float
+
+
+_NIS_SENSOR = {"nav.nis_gyro": "gyro", "nav.nis_star_tracker": "star tracker",
+               "nav.nis_sun": "sun", "nav.nis_gps": "GPS"}
+
+
+def detections(obs: Observations, t0_s: float, t1_s: float, v: Verdicts) -> list[Detection]:
+    """Every FSW check that reacted in ``[t0_s, t1_s)``, earliest first."""
+    found: dict[str, float] = {}
+
+    def add(check: str, t: float) -> None:
+        if check not in found or t < found[check]:
+            found[check] = t
+
+    watched: set[str] = set()
+    for te, text in obs.events:
+        if not t0_s <= te < t1_s:
+            continue
+        m = _WATCHDOG_RE.match(text)
+        if m:
+            key = m.group(1)
+            dev = obs.watchdog_keys.get(key, key)
+            watched.add(dev)
+            add(f"wheel failure ({key} watchdog)" if key.startswith("wheel")
+                else f"watchdog {key}", te)
+        elif text.startswith("navigation reset"):
+            add("navigation reset", te)
+        elif (mm := _MODE_RE.match(text)) is not None:
+            add(f"mode {mm.group(1)}->{mm.group(2)}", te)
+    for ch, sensor in _NIS_SENSOR.items():
+        t, val = obs.channel(ch)
+        sel = (t >= t0_s) & (t < t1_s) & (val > v.nis_gate)
+        if int(np.count_nonzero(sel)) >= v.nis_min_samples:
+            add(f"NIS gate {sensor}", float(t[sel][0]))
+    t, val = obs.channel("nav.attitude_source")
+    sel = (t >= t0_s) & (t < t1_s) & (val != 1.0)
+    for code in sorted(set(val[sel].tolist())):
+        name = ATTITUDE_SOURCES.get(int(code), str(code))
+        add(f"attitude source -> {name}", float(t[sel & (val == code)][0]))
+    t, val = obs.channel("abep.fault_flags")
+    sel = (t >= t0_s) & (t < t1_s) & (val != 0.0)
+    for flags in sorted(set(val[sel].astype(int).tolist())):
+        add(f"PPU fault flag 0x{flags:02x}", float(t[sel & (val == flags)][0]))
+    t, val = obs.channel("fsw.rejected_frames")
+    before = obs.value_at("fsw.rejected_frames", t0_s - 1e-9)
+    sel = (t >= t0_s) & (t < t1_s)
+    if np.any(sel):
+        ref = before if math.isfinite(before) else float(val[sel][0])
+        grown = sel & (val > ref)
+        if np.any(grown):
+            n = int(np.max(val[sel]) - ref)
+            add(f"frame checks ({n} rejected)", float(t[grown][0]))
+    t, val = obs.channel("fsw.device_ok_mask")
+    full = (1 << len(obs.device_names)) - 1
+    sel = (t >= t0_s) & (t < t1_s)
+    for i, dev in enumerate(obs.device_names):
+        if dev in watched:
+            continue  # the watchdog already names it
+        bad = sel & ((val.astype(np.int64) & (1 << i)) == 0) & (val.astype(np.int64) <= full)
+        if np.any(bad):
+            add(f"device health {dev}", float(t[bad][0]))
+    return sorted((Detection(c, tt) for c, tt in found.items()),
+                  key=lambda d: (d.t_s, _rank(d.check), d.check))
+
+
+#: order of the checks at equal times: the specific check before its consequences.
+_RANKS = ("watchdog", "wheel failure", "PPU fault flag", "attitude source", "NIS gate",
+          "frame checks", "device health", "navigation reset", "mode")
+
+
+def _rank(check: str) -> int:
+    return next((i for i, r in enumerate(_RANKS) if check.startswith(r)), len(_RANKS))
+
+
+def primary(dets: Sequence[Detection]) -> Detection | None:
+    """The detection of a row: the first specific check; a mode change only when no
+    other check reacted (a mode change is the reaction to a check)."""
+    specific = [d for d in dets if not d.check.startswith("mode ")]
+    return specific[0] if specific else (dets[0] if dets else None)
+
+
+def _healthy_at(obs: Observations, t_s: float, q_err_deg: float, v: Verdicts) -> bool:
+    full = (1 << len(obs.device_names)) - 1
+    return (obs.value_at("fsw.mode", t_s) == float(Mode.NOMINAL)
+            and obs.value_at("fsw.device_ok_mask", t_s) == float(full)
+            and obs.value_at("nav.attitude_source", t_s) == 1.0
+            and q_err_deg < v.pointing_ok_deg)
+
+
+def recovery_s(obs: Observations, end_s: float, window_end_s: float, v: Verdicts
+               ) -> float | None:
+    """Seconds after ``end_s`` from which the loop is back for ``hold_s``: mode NOMINAL,
+    every device healthy, attitude from the star trackers and true pointing error below
+    ``pointing_ok_deg``; None if not within the window."""
+    start: float | None = None
+    for r in obs.truth:
+        t = r["t_s"]
+        if t < end_s or t >= window_end_s:
+            continue
+        if _healthy_at(obs, t, r["q_err_deg"], v):
+            if start is None:
+                start = t
+            if t - start >= v.hold_s:
+                return max(0.0, start - end_s)
+        else:
+            start = None
+    return None
+
+
+def mode_reaction(obs: Observations, t0_s: float, t1_s: float) -> str:
+    """The mode sequence of the FSW's transitions in the window (``-`` if none)."""
+    seq: list[str] = []
+    for t, text in obs.events:
+        m = _MODE_RE.match(text)
+        if m and t0_s <= t < t1_s:
+            if not seq:
+                seq.append(m.group(1))
+            seq.append(m.group(2))
+    return "->".join(seq) if seq else "-"
+
+
+def excursions(obs: Observations, t0_s: float, t1_s: float) -> dict[str, float]:
+    """Max true pointing error [deg], max |Δ mean a| from the value at ``t0_s`` [m] and
+    max position error of the FSW's orbit estimate [m] over ``[t0_s, t1_s)``."""
+    rows = [r for r in obs.truth if t0_s <= r["t_s"] < t1_s]
+    out = {"max_pointing_deg": math.nan, "max_da_mean_m": math.nan,
+           "max_nav_pos_err_m": math.nan}
+    if not rows:
+        return out
+    out["max_pointing_deg"] = max(r["q_err_deg"] for r in rows)
+    a0 = rows[0]["a_mean_km"]
+    out["max_da_mean_m"] = max(abs(r["a_mean_km"] - a0) for r in rows) * 1e3
+    tx, x = obs.channel("orbit.rx_m")
+    _, y = obs.channel("orbit.ry_m")
+    _, z = obs.channel("orbit.rz_m")
+    if len(tx) and len(tx) == len(y) == len(z):
+        idx = {round(t, 3): i for i, t in enumerate(tx.tolist())}
+        errs = []
+        for r in rows:
+            i = idx.get(round(r["t_s"], 3))
+            if i is not None:
+                errs.append(math.dist((x[i], y[i], z[i]),
+                                      (r["r_ECI_m_x"], r["r_ECI_m_y"], r["r_ECI_m_z"])))
+        if errs:
+            out["max_nav_pos_err_m"] = max(errs)
+    return out
+
+
+def analyse(items: Sequence[CampaignItem], obs: Observations, v: Verdicts,
+            baseline: tuple[float, float] | None = None) -> list[dict[str, Any]]:
+    """One table row per item (and a first ``baseline`` row over ``baseline`` (t0, t1)
+    [s], the quiet settled stretch before the first fault, if given)."""
+    rows: list[dict[str, Any]] = []
+    if baseline is not None:
+        b0, b1 = baseline
+        det = detections(obs, b0, b1, v)
+        first = primary(det)
+        rows.append({"fault": "baseline", "target": "-", "params": {},
+                     "onset_s": b0, "end_s": b1, "window_end_s": b1,
+                     "start_mode": _mode_name(obs.value_at("fsw.mode", b0)),
+                     "detected": _fmt_det(first, b0) if first else "none",
+                     "detected_by": first.check if first else None,
+                     "delay_s": None,
+                     "checks": [{"check": d.check, "delay_s": d.t_s - b0} for d in det],
+                     "mode_reaction": mode_reaction(obs, b0, b1),
+                     "recovered": None, "recovery_s": None, **excursions(obs, b0, b1)})
+    for it in items:
+        det = detections(obs, it.onset_s, it.window_end_s, v)
+        first = primary(det)
+        rec = recovery_s(obs, it.end_s, it.window_end_s, v)
+        rows.append({
+            "fault": it.kind, "target": it.target, "params": it.params,
+            "onset_s": it.onset_s, "end_s": it.end_s, "window_end_s": it.window_end_s,
+            "start_mode": _mode_name(obs.value_at("fsw.mode", it.onset_s - 1e-6)),
+            "detected": _fmt_det(first, it.onset_s) if first else "none",
+            "detected_by": first.check if first else None,
+            "delay_s": first.t_s - it.onset_s if first else None,
+            "checks": [{"check": d.check, "delay_s": d.t_s - it.onset_s} for d in det],
+            "mode_reaction": mode_reaction(obs, it.onset_s, it.window_end_s),
+            "recovered": rec is not None, "recovery_s": rec,
+            **excursions(obs, it.onset_s, it.window_end_s)})
+    return rows
+
+
+def _mode_name(v: float) -> str:
+    return Mode(int(v)).name if math.isfinite(v) and int(v) in Mode._value2member_map_ else "?"
+
+
+def _fmt_det(d: Detection, t0_s: float) -> str:
+    return f"{d.check} after {d.t_s - t0_s:.1f} s"
+
+
+# --------------------------------------------------------------------------- output
+
+_COLS = ("fault", "target", "detected", "mode reaction", "recovered", "pointing", "da_mean",
+         "nav |dr|")
+
+
+def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The campaign table as fixed-width text."""
+    cells = []
+    for r in rows:
+        rec = ("-" if r["recovered"] is None else
+               f"yes, {r['recovery_s']:.0f} s" if r["recovered"] else "no")
+        cells.append((r["fault"], r["target"], r["detected"], r["mode_reaction"], rec,
+                      _num(r["max_pointing_deg"], "deg", 2), _num(r["max_da_mean_m"], "m", 1),
+                      _num(r["max_nav_pos_err_m"], "m", 1)))
+    widths = [max(len(c[i]) for c in [_COLS, *cells]) for i in range(len(_COLS))]
+    out = ["  ".join(h.ljust(w) for h, w in zip(_COLS, widths, strict=True))]
+    out.append("  ".join("-" * w for w in widths))
+    out += ["  ".join(c.ljust(w) for c, w in zip(cell, widths, strict=True)) for cell in cells]
+    return "\n".join(out)
+
+
+def format_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The campaign table as a Markdown table (docs/fault_campaign.md)."""
+    head = ("fault", "target", "detected (check, delay after onset)", "other checks",
+            "mode reaction", "recovered (after fault end)", "max pointing [deg]",
+            "max Δa_mean [m]", "max nav |Δr| [m]")
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        rec = ("-" if r["recovered"] is None else
+               f"yes, {r['recovery_s']:.0f} s" if r["recovered"] else "no")
+        others = "; ".join(f"{c['check']} ({c['delay_s']:.1f} s)" for c in r["checks"][1:])
+        out.append("| " + " | ".join((
+            f"`{r['fault']}`", r["target"], r["detected"], others or "-", r["mode_reaction"],
+            rec, _num(r["max_pointing_deg"], "", 2), _num(r["max_da_mean_m"], "", 1),
+            _num(r["max_nav_pos_err_m"], "", 1))) + " |")
+    return "\n".join(out)
+
+
+def _num(x: Any, unit: str, nd: int) -> str:
+    if x is None or not math.isfinite(x):
+        return "-"
+    return f"{x:.{nd}f}" + (f" {unit}" if unit else "")
+
+
+def write_outputs(rows: Sequence[Mapping[str, Any]], out: Path, meta: Mapping[str, Any]
+                  ) -> tuple[Path, Path]:
+    """``campaign.json`` (meta + rows) and ``campaign.csv`` (one line per row) in ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    pj, pc = out / "campaign.json", out / "campaign.csv"
+    pj.write_text(json.dumps({**meta, "rows": list(rows)}, indent=2, default=_jsonable))
+    cols = ("fault", "target", "params", "onset_s", "end_s", "window_end_s", "start_mode",
+            "detected_by", "delay_s", "checks", "mode_reaction", "recovered", "recovery_s",
+            "max_pointing_deg", "max_da_mean_m", "max_nav_pos_err_m")
+    with pc.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for r in rows:
+            w.writerow([json.dumps(r[c]) if c == "params" else
+                        "; ".join(f"{d['check']} @{d['delay_s']:.1f}s" for d in r[c])
+                        if c == "checks" else "" if r[c] is None else r[c] for c in cols])
+    return pj, pc
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return str(x)
+
+
+# --------------------------------------------------------------------------- the run
+
+
+@dataclass
+class RunOutput:
+    """What :func:`run_closed_loop` collected."""
+
+    returncode: int
+    lines: list[str]
+    truth: list[dict[str, Any]]
+    injected: dict[str, dict[str, Any]]
+    errors: list[str]
+    wall_time_s: float
+
+
+def up_supports_scenario(python: str = sys.executable) -> bool:
+    """Whether ``vleo-hil up`` takes ``--scenario FILE`` (the integrator adds it)."""
+    res = subprocess.run([python, "-m", "vleo_hil.cli", "up", "--help"], capture_output=True,
+                         text=True, cwd=str(Path(__file__).resolve().parents[1]), check=False)
+    return "--scenario" in res.stdout
+
+
+def run_closed_loop(duration_s: float, run_dir: Path, extra_args: Sequence[str] = (),
+                    inject: Sequence[CampaignItem] = (), timeout_s: float | None = None,
+                    on_line: Callable[[str], None] | None = None,
+                    python: str = sys.executable) -> RunOutput:
+    """``vleo-hil up --lockstep`` for ``duration_s`` [s]; truth kept every 1 s.
+
+    :param inject: rows whose faults are injected live (``vleo/sim/fault/inject``) when
+        the simulation reaches their onset; the acks' start times land in ``injected``
+        (fault id -> ack). Empty: the faults come from a scenario file in ``extra_args``.
+    :param timeout_s: wall-clock limit [s] (None: none).
+    """
+    from vleo_hil.fault_cli import FaultClient
+    from vleo_hil.messages import TruthState, decode
+    from vleo_hil.zenoh_session import ZenohSettings, open_session
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    cmd = [python, "-m", "vleo_hil.cli", "up", "--lockstep", "--duration", f"{duration_s:g}",
+           "--run-dir", str(run_dir), "--no-console", *extra_args]
+    t_wall0 = host_monotonic_s()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            bufsize=1, cwd=str(Path(__file__).resolve().parents[1]))
+    lines: list[str] = []
+    samples: dict[int, dict[str, Any]] = {}
+    injected: dict[str, dict[str, Any]] = {}
+    errors: list[str] = []
+    lock = threading.Lock()
+    now = {"t_ns": -1}
+    tick = threading.Condition(lock)
+    stop = threading.Event()
+    session: Any = None
+    sub: Any = None
+    worker: threading.Thread | None = None
+
+    def on_sample(sample: Any) -> None:
+        msg = decode(bytes(sample.payload.to_bytes()))
+        if not isinstance(msg, TruthState):
+            return
+        with tick:
+            now["t_ns"] = max(now["t_ns"], msg.t_ns)
+            if msg.t_ns % NS_PER_S == 0:
+                samples[msg.t_ns] = {
+                    "t_s": msg.t_ns / NS_PER_S, "r_ECI_m": msg.r_ECI_m,
+                    "v_ECI_mps": msg.v_ECI_mps, "q_ECI2B": msg.q_ECI2B,
+                    "omega_BN_B_radps": msg.omega_BN_B_radps,
+                    "wheel_speed_rpm": msg.wheel_speed_rpm}
+            tick.notify_all()
+
+    def injector(client: Any) -> None:
+        for it in inject:
+            onset_ns = round(it.onset_s * NS_PER_S)
+            with tick:
+                while now["t_ns"] < onset_ns - NS_PER_S // 10 and not stop.is_set():
+                    tick.wait(0.2)
+            if stop.is_set():
+                return
+            for f in it.faults:
+                req = {"op": "inject", "kind": f.kind, "target": f.target,
+                       "duration_s": (f.duration_ns or 0) / NS_PER_S,
+                       "params": {k: list(v) if isinstance(v, tuple) else v
+                                  for k, v in f.params}, "fault_id": f.fault_id}
+                try:
+                    ans = client.request(req, timeout_s=10.0)
+                except FaultError as exc:
+                    ans = {"ok": False, "error": str(exc)}
+                if ans is None or not ans.get("ok"):
+                    errors.append(f"{f.fault_id}: not injected: "
+                                  + ("no answer from the simulator's fault injector"
+                                     if ans is None else str(ans.get("error"))))
+                else:
+                    injected[f.fault_id] = ans
+
+    client: Any = None
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            line = line.rstrip()
+            lines.append(line)
+            if on_line is not None:
+                on_line(line)
+            if session is None:
+                m = _ENDPOINT_RE.search(line)
+                if m:
+                    session = open_session(ZenohSettings("client", (m.group(1),), ()))
+                    sub = session.declare_subscriber(TRUTH_KEY, on_sample)
+                    if inject:
+                        client = FaultClient(session)
+                        worker = threading.Thread(target=injector, args=(client,),
+                                                  daemon=True)
+                        worker.start()
+            if timeout_s is not None and host_monotonic_s() - t_wall0 > timeout_s:
+                proc.terminate()
+                errors.append(f"the run exceeded {timeout_s:g} s of wall time")
+                break
+        rc = proc.wait()
+    finally:
+        stop.set()
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(timeout=30)
+        if worker is not None:
+            worker.join(timeout=15)
+        if client is not None:
+            client.close()
+        if sub is not None:
+            sub.undeclare()
+        if session is not None:
+            session.close()
+    with lock:
+        truth = [samples[k] for k in sorted(samples)]
+    return RunOutput(rc, lines, truth, injected, errors, host_monotonic_s() - t_wall0)
+
+
+@dataclass(frozen=True, slots=True)
+class CampaignSettings:
+    """Settings of :func:`run_campaign` (times in simulated seconds)."""
+
+    out: Path
+    kinds: tuple[str, ...] | None = None
+    fault_s: float = 30.0
+    recover_s: float = 90.0
+    fidelity: str = "fast"
+    harness: str | None = None
+    #: "auto" (scenario file if ``up`` takes ``--scenario``, else live injection),
+    #: "scenario" or "inject".
+    via: str = "auto"
+    #: settling before the first fault [s]. From a VNB start the FSW's filter resets once
+    #: at ~39 s and re-enters NOMINAL at ~103 s, pointing < 0.1 deg from ~180 s; from the
+    #: ECI-aligned spine default (live injection) NOMINAL comes at ~165 s.
+    settle_s: float = 240.0
+    timeout_s: float | None = None
+
+
+@dataclass
+class CampaignResult:
+    rows: list[dict[str, Any]]
+    items: list[CampaignItem]
+    meta: dict[str, Any]
+    run: RunOutput
+    errors: list[str]
+
+
+def run_campaign(s: CampaignSettings, on_line: Callable[[str], None] | None = None
+                 ) -> CampaignResult:
+    """Plan, run once, analyse; raises :class:`CampaignError` on bad settings."""
+    from sim_server.scenarios.hil import truth_rows
+    from vleo_hil.harness import HarnessError, load_harness
+
+    if s.fidelity not in ("fast", "full"):
+        raise CampaignError(f"--fidelity: fast or full, got {s.fidelity!r}")
+    if s.via not in ("auto", "scenario", "inject"):
+        raise CampaignError(f"--via: auto, scenario or inject, got {s.via!r}")
+    try:
+        harness = load_harness(s.harness)
+    except HarnessError as exc:
+        raise CampaignError(str(exc)) from None
+    via = s.via
+    if via == "auto":
+        via = "scenario" if up_supports_scenario() else "inject"
+    settle = s.settle_s
+    items = plan_campaign(harness, s.kinds, s.fault_s, s.recover_s, settle)
+    duration = items[-1].window_end_s
+    run_dir = s.out / "run"
+    extra = ["--fidelity", s.fidelity]
+    if s.harness:
+        extra += ["--harness", s.harness]
+    if via == "scenario":
+        scen = s.out / "campaign_scenario.toml"
+        s.out.mkdir(parents=True, exist_ok=True)
+        scen.write_text(scenario_toml(items, duration, seed=int(harness.seed),
+                                       fidelity=s.fidelity))
+        extra += ["--scenario", str(scen)]
+        run = run_closed_loop(duration, run_dir, extra, (), s.timeout_s, on_line)
+    else:
+        run = run_closed_loop(duration, run_dir, extra, items, s.timeout_s, on_line)
+        items = [_shift_to_ack(it, run.injected) for it in items]
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "up.log").write_text("\n".join(run.lines) + "\n")
+    errors = list(run.errors)
+    if run.returncode != 0:
+        errors.append(f"vleo-hil up exited with {run.returncode}: "
+                      + " | ".join(run.lines[-5:]))
+    if not run.truth:
+        errors.append("no truth samples received from the simulator")
+    archive = read_archive(run_dir / "ground.sqlite") if (run_dir / "ground.sqlite").exists() \
+        else {}
+    if not archive:
+        errors.append(f"no ground archive in {run_dir}")
+    rows_t = truth_rows(run.truth) if run.truth else []
+    _write_truth(run_dir / "truth.csv", rows_t)
+    obs = Observations(parse_event_lines(run.lines), archive, rows_t,
+                       tuple(harness.devices), watchdog_devices(harness))
+    v = Verdicts.from_fsw()
+    # the quiet stretch before the first fault, from 30 s after the last NOMINAL entry
+    t0 = items[0].onset_s
+    t_nom = max((t for t, e in obs.events if t < t0 and _MODE_RE.match(e)
+                 and e.split(" -> ")[-1].startswith("NOMINAL")), default=None)
+    baseline = None
+    if t_nom is not None and t_nom + 30.0 < t0 - 10.0:
+        baseline = (max(t_nom + 30.0, t0 - 120.0), t0)
+    rows = analyse(items, obs, v, baseline)
+    meta = {"via": via, "fidelity": s.fidelity, "fault_s": s.fault_s,
+            "recover_s": s.recover_s, "settle_s": settle, "duration_s": duration,
+            "t_nominal_s": t_nom, "wall_time_s": run.wall_time_s,
+            "returncode": run.returncode, "errors": errors,
+            "verdicts": dataclasses.asdict(v), "run_dir": str(run_dir)}
+    return CampaignResult(rows, items, meta, run, errors)
+
+
+def _write_truth(path: Path, rows: Sequence[Mapping[str, float]]) -> None:
+    """The truth rows the verdicts used (t, pointing error, mean a, position)."""
+    cols = ("t_s", "q_err_deg", "omega_err_dps", "a_mean_km", "r_ECI_m_x", "r_ECI_m_y",
+            "r_ECI_m_z")
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for r in rows:
+            w.writerow([r[c] for c in cols])
+
+
+def _shift_to_ack(it: CampaignItem, acks: Mapping[str, dict[str, Any]]) -> CampaignItem:
+    """The row with its onset at the tick the simulator really started its first fault."""
+    ack = acks.get(it.faults[0].fault_id)
+    if ack is None or "t_ns" not in ack:
+        return it
+    onset = int(ack["t_ns"]) / NS_PER_S
+    d = onset - it.onset_s
+    return dataclasses.replace(it, onset_s=onset, end_s=it.end_s + d)
+
+
+__all__ = [
+    "ARCHIVE_CHANNELS", "CampaignError", "CampaignItem", "CampaignResult", "CampaignSettings",
+    "Detection", "Observations", "RunOutput", "Verdicts", "analyse", "detections",
+    "excursions", "format_markdown", "format_table", "mode_reaction", "parse_event_lines",
+    "plan_campaign", "primary", "read_archive", "recovery_s", "run_campaign", "run_closed_loop",
+    "scenario_toml", "up_supports_scenario", "watchdog_devices", "write_outputs",
+]
