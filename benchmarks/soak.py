@@ -200,7 +200,7 @@ def report(res: SoakResult) -> str:
 
 
 # ---------------------------------------------------------------------- sent-log cost
-def bench_sent_log(seconds: int) -> dict[str, float]:
+def bench_sent_log(seconds: int, rounds: int = 5) -> dict[str, float]:
     """Cost of LinkConfig.sent_log: one FSW telemetry second, repeated, with and without."""
     import socket
 
@@ -221,24 +221,25 @@ def bench_sent_log(seconds: int) -> dict[str, float]:
         for i in range(12):
             link.publish(m.TelemetryPoint(t, "power.solar_W", float(i), k))
 
-    out: dict[str, float] = {}
+    times: dict[str, list[float]] = {"without": [], "with": []}
+    frames = 0
     with tempfile.TemporaryDirectory() as tmp:
-        for name, log in (("without", None), ("with", Path(tmp) / "downlink.jsonl"),
-                          ("without2", None), ("with2", Path(tmp) / "downlink2.jsonl")):
-            link = SpacecraftLink(LinkConfig(addr, ("127.0.0.1", 0), sent_log=log))
-            t0 = time.perf_counter()
-            for k in range(seconds):
-                second(link, k)
-            dt = time.perf_counter() - t0
-            frames = link.stats["made"]
-            link.close()
-            out[f"{name}_us_per_frame"] = dt / frames * 1e6
-            out["frames"] = frames
+        for r in range(rounds):  # alternating passes; the minimum of each is reported
+            for name in ("without", "with"):
+                log = Path(tmp) / f"downlink{r}.jsonl" if name == "with" else None
+                link = SpacecraftLink(LinkConfig(addr, ("127.0.0.1", 0), sent_log=log))
+                t0 = time.perf_counter()
+                for k in range(seconds):
+                    second(link, k)
+                dt = time.perf_counter() - t0
+                frames = link.stats["made"]
+                link.close()
+                times[name].append(dt / frames * 1e6)
     sink.close()
-    base = min(out["without_us_per_frame"], out["without2_us_per_frame"])
-    cost = min(out["with_us_per_frame"], out["with2_us_per_frame"])
-    out["ratio_with_over_without"] = cost / base
-    out["log_cost_us_per_frame"] = cost - base
+    base, cost = min(times["without"]), min(times["with"])
+    out = {"frames": float(frames), "without_us_per_frame": base, "with_us_per_frame": cost,
+           "ratio_with_over_without": cost / base, "log_cost_us_per_frame": cost - base,
+           "rounds": float(rounds)}
     return out
 
 
@@ -259,11 +260,11 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.bench_sent_log:
         r = bench_sent_log(args.seconds)
-        print(f"downlink log cost: {r['frames']:.0f} frames per pass; without "
-              f"{r['without_us_per_frame']:.2f}/{r['without2_us_per_frame']:.2f} us per frame, "
-              f"with {r['with_us_per_frame']:.2f}/{r['with2_us_per_frame']:.2f} us per frame; "
-              f"ratio {r['ratio_with_over_without']:.3f} "
-              f"(+{r['log_cost_us_per_frame']:.2f} us per frame)")
+        print(f"downlink log cost: {r['frames']:.0f} frames per pass, best of "
+              f"{r['rounds']:.0f} alternating passes: without {r['without_us_per_frame']:.2f} "
+              f"us per frame, with {r['with_us_per_frame']:.2f} us per frame; ratio "
+              f"{r['ratio_with_over_without']:.3f} ({r['log_cost_us_per_frame']:+.2f} us per "
+              "frame)")
         return 0
     res = run_soak(args.hours, args.run_dir, args.sample_s, args.fidelity, args.can_log)
     print(report(res))

@@ -315,3 +315,36 @@ def test_match_in_order_cases() -> None:
     assert rc.match_in_order(sent, list("abXcdefgh")) == ([], [2], 0)
     assert rc.match_in_order(sent, list("abc")) == ([3, 4, 5, 6, 7], [], 0)
     assert rc.match_in_order(list("aaaa"), list("aa")) == ([2, 3], [], 0)
+
+
+# ---------------------------------------------------------------------- soak
+@pytest.mark.slow
+def test_one_hour_soak_loses_nothing_and_memory_stays_flat(tmp_path: Path) -> None:
+    """benchmarks/soak.py for 1 simulated hour at full fidelity: nothing lost, and no
+    process's RSS grows by more than 30 MB from the 20-minute sample to the end (the
+    ground's bounded buffers - 200,000 console samples, 20,000 track points - fill in
+    the first half hour; a leak of one object per frame would be ~40 MB per hour)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("vleo_soak_bench",
+                                                  ROOT / "benchmarks" / "soak.py")
+    assert spec is not None and spec.loader is not None
+    soak = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = soak  # dataclasses look their module up
+    spec.loader.exec_module(soak)
+    (tmp_path / "secrets").mkdir()
+    cwd = Path.cwd()
+    os.chdir(tmp_path)  # the run's signing key goes to <tmp>/secrets
+    try:
+        res = soak.run_soak(1.0, tmp_path / "run", sample_s=600.0, fidelity="full",
+                            say=lambda s: None)
+    finally:
+        os.chdir(cwd)
+    assert res.exit_code == 0, "\n".join(res.tail)
+    assert res.reconcile["ok"] and res.reconcile["lost"] == 0
+    assert res.reconcile["downlink"]["matched"] == res.reconcile["downlink"]["made"] > 100_000
+    mid = next(s for s in res.samples if s.sim_time_s >= 1200.0)
+    end = res.samples[-1]
+    assert end.sim_time_s >= 3000.0
+    for role in ("supervisor", "sim", "fsw", "ground"):
+        assert end.rss_MB[role] - mid.rss_MB[role] < 30.0, (role, mid, end)
