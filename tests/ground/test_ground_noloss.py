@@ -91,3 +91,45 @@ def test_frames_in_flight_at_stop_are_archived_and_reconcile(tmp_path: Path) -> 
     rep = rc.ReconcileReport(str(tmp_path))
     rc.reconcile_downlink(rep, log, db)
     assert rep.downlink_gaps == [] and rep.downlink["matched"] == made
+
+
+def test_fsw_restart_is_not_a_loss_but_frames_lost_after_it_are(tmp_path: Path) -> None:
+    """Two boots of the FSW into one archive: the ground's 8-bit accounting sees a gap at
+    the restart (seq starts again at 0); the reconciliation, which knows the boots, finds
+    none, and still finds a frame removed from the second boot."""
+    from ground.archive import Archive
+    from ground.station import GroundStation
+
+    gp = _free_udp_port()
+    db = tmp_path / "g.sqlite"
+    archive = Archive(f"sqlite:///{db}")
+    st = GroundStation(archive, ("127.0.0.1", gp), ("127.0.0.1", _free_udp_port()), None)
+    st.start_receiver()
+    log = tmp_path / "downlink.jsonl"
+    made = 0
+    try:
+        for boot in range(2):
+            link = SpacecraftLink(LinkConfig(("127.0.0.1", gp), ("127.0.0.1", 0),
+                                             sent_log=log))
+            _burst(link, 7 + boot)  # boot 0 ends at seq 153, not 255: the restart shows
+            made += link.stats["made"]
+            link.close()
+            st.drain()
+        archive.flush()
+        assert len(archive.gaps()) == 1  # the restart, seen by the ground's accounting
+        rep = rc.ReconcileReport(str(tmp_path))
+        rc.reconcile_downlink(rep, log, db)
+        assert rep.downlink["boots"] == 2 and rep.downlink["matched"] == made
+        assert rep.downlink_gaps == []
+        con = sqlite3.connect(db)
+        rx = con.execute("SELECT rx_index FROM frames ORDER BY rx_index").fetchall()[7 * 22 + 30]
+        con.execute("DELETE FROM frames WHERE rx_index = ?", rx)
+        con.commit()
+        con.close()
+        rep = rc.ReconcileReport(str(tmp_path))
+        rc.reconcile_downlink(rep, log, db)
+        assert [(g.reason, g.boot, g.n_first, g.count) for g in rep.downlink_gaps] == [
+            ("link", 1, 30, 1)]
+    finally:
+        st.close()
+        archive.close()
