@@ -5,8 +5,9 @@ every frame received from it is written, as it passes, to a python-can log
 writer (ASC by default, BLF or candump ``.log`` by the file's suffix) with the
 *simulation* time of the link as its time stamp (seconds since the run epoch),
 so a log lines up with the truth and the FSW records, whatever the wall clock
-did. The recorder is itself used where a bus is (``send``, ``recv``,
-``shutdown``; anything else is forwarded).
+did. The file is flushed once per second of simulation time, so a killed
+process loses at most its last second of log. The recorder is itself used
+where a bus is (``send``, ``recv``, ``shutdown``; anything else is forwarded).
 
 :func:`decode_log` turns such a log (or any log python-can reads) back into
 device messages using the harness's node addresses, through
@@ -47,6 +48,7 @@ class CanRecorder:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._writer: Any = can.Logger(str(self.path))
         self.frames = 0
+        self._next_flush_ns = NS_PER_S
         if isinstance(self._writer, can.ASCWriter):
             # ASC times are relative to the first event: anchor them at t = 0.
             self._writer.log_event("vleo-hil: time stamps are simulation seconds", 0.0)
@@ -59,6 +61,12 @@ class CanRecorder:
             is_rx=rx, channel=0)
         self._writer.on_message_received(rec)
         self.frames += 1
+        t_ns = self._now_ns()
+        if t_ns >= self._next_flush_ns:
+            self._next_flush_ns = (t_ns // NS_PER_S + 1) * NS_PER_S
+            f = getattr(self._writer, "file", None)
+            if f is not None:
+                f.flush()
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._bus.send(msg, timeout)

@@ -62,3 +62,25 @@ def test_recorded_run_decodes_to_the_device_messages_at_their_sim_times(
     assert cmd[0].message["voltage_setpoint_V"] == pytest.approx(1500.0)
     assert cmd[0].t_ns == pytest.approx(550_000_000, abs=1e3)
     assert '"device":"ppu"' in cmd[0].as_json() and "PpuCommand" in cmd[0].as_row()
+
+
+def test_log_is_flushed_once_per_simulated_second(tmp_path: Path) -> None:
+    """A killed process keeps its CAN log up to its last simulated second."""
+    ch = f"canlog-flush-{os.getpid()}"
+    now = {"t": 0}
+    path = tmp_path / "can0.asc"
+
+    def tx_lines() -> int:
+        return sum(" Tx " in line for line in path.read_text().splitlines())
+
+    with can.Bus(interface="virtual", channel=ch) as raw:
+        rec = CanRecorder(raw, path, lambda: now["t"])
+        for k in range(10):  # 0.0 .. 0.9 s: still buffered
+            now["t"] = k * 100_000_000
+            rec.send(can.Message(arbitration_id=0x100 + k, data=bytes([k]) * 8))
+        assert tx_lines() == 0
+        now["t"] = 1_000_000_000  # the first frame of the next second flushes the file
+        rec.send(can.Message(arbitration_id=0x200, data=b"\x01"))
+        assert tx_lines() == 11
+        rec.shutdown()
+    assert tx_lines() == 11
