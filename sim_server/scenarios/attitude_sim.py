@@ -179,6 +179,16 @@ def run_attitude(x0: FloatArray, epoch_utc: datetime, params: Any, s: AttitudeRu
             row["power_actuators_W"] = float(np.sum(np.abs(hdot * wheel_w)))
             row["tau_dist_Nm"] = float(np.linalg.norm(tau_dist))
             row["tau_aero_Nm"] = float(np.linalg.norm(out.tau_aero_B_Nm))
+            for i, c in enumerate("xyz"):  # body-axis components (momentum budgets)
+                row[f"tau_aero_B_Nm_{c}"] = float(out.tau_aero_B_Nm[i])
+                row[f"tau_mt_B_Nm_{c}"] = float(out.tau_mt_B_Nm[i])
+                row[f"tau_gg_B_Nm_{c}"] = float(out.tau_gg_B_Nm[i])
+            # total angular momentum (body + wheels) and external torque in ECI axes
+            tau_ext_N = quat.rotate(quat.conjugate(q), out.tau_aero_B_Nm + out.tau_mt_B_Nm
+                                    + out.tau_gg_B_Nm)
+            for i, c in enumerate("xyz"):
+                row[f"H_ECI_Nms_{c}"] = float(out.H_ECI_Nms[i])
+                row[f"tau_ext_ECI_Nm_{c}"] = float(tau_ext_N[i])
             row["a_mean_km"] = orbit.mean_semi_major_axis(r, v) * 1e-3
             for i, c in enumerate("xyz"):
                 row[f"r_ECI_m_{c}"] = float(r[i])
