@@ -27,7 +27,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import can
 import zenoh
@@ -39,7 +39,13 @@ from vleo_hil.clock import WallTimer
 from vleo_hil.harness import BusSpec, DeviceSpec, Harness
 from vleo_hil.zenoh_session import ZenohSettings, shared_session
 
+if TYPE_CHECKING:
+    from sim_server.faults import FaultState
+
 Side = Literal["fsw", "device"]
+
+#: Keys of :attr:`Link.fault_counts` (frames of the link hit by bus faults).
+FAULT_COUNT_KEYS = ("dropped", "corrupted", "delayed", "babbled", "uart_frames_hit")
 
 
 class LinkError(RuntimeError):
@@ -87,6 +93,19 @@ class Link:
         self.rx_count = 0
         self.now_ns = 0
         self.ports: dict[str, DevicePort] = {}
+        self.faults: FaultState | None = None
+        self.fault_step_ns = 0
+        #: what the link's bus faults did (simulator side): frames dropped, corrupted,
+        #: delayed, babbled (both directions), UART bytes changed
+        self.fault_counts: dict[str, int] = dict.fromkeys(FAULT_COUNT_KEYS, 0)
+
+    def attach_faults(self, state: FaultState, step_ns: int) -> None:
+        """Apply the bus faults of ``state`` on this link (simulator side only;
+        docs/faults.md, "Where each layer applies it"). Call before :meth:`port`."""
+        if self.side != "device":
+            raise LinkError(f"link {self.name}: faults act on the simulator side only")
+        self.faults = state
+        self.fault_step_ns = int(step_ns)
 
     def port(self, device: DeviceSpec) -> DevicePort:
         raise NotImplementedError
@@ -172,6 +191,20 @@ class CanLink(Link):
                                     name=f"{spec.name}.devices", rejects=rejects)
         self._tx_nodes: dict[int, CspNode] = {}
         self._by_address: dict[int, DevicePort] = {}
+        self._faulty: _FaultyCanBus | None = None
+        self._rx_line: Any = None
+
+    def attach_faults(self, state: FaultState, step_ns: int) -> None:
+        from sim_server.faults import BusFaults, DelayLine
+
+        super().attach_faults(state, step_ns)
+        if self._tx_nodes:
+            raise LinkError(f"link {self.name}: attach faults before opening ports")
+        node_of = _cfp_src if self._version == 1 else None
+        self._faulty = _FaultyCanBus(self.bus, BusFaults(state, self.name, step_ns, node_of))
+        # every device node sends through the faulted bus; the receiving node keeps
+        # the raw bus (received frames are faulted in pump, after they are counted)
+        self._rx_line = DelayLine()
 
     def port(self, device: DeviceSpec) -> DevicePort:
         if device.address is None:
@@ -182,28 +215,66 @@ class CanLink(Link):
         else:
             node = self._tx_nodes.setdefault(
                 device.address,
-                CspNode(self.bus, device.address, self._version, name=f"{self.name}.{device.name}",
+                CspNode(self._faulty if self._faulty is not None else self.bus,  # type: ignore[arg-type]
+                        device.address, self._version, name=f"{self.name}.{device.name}",
                         rejects=self.rejects),
             )
             dst = self._fsw_address
+        faulty = self._faulty
 
         def send(payload: bytes, port: int) -> int:
             n = node.send(dst, port, payload, sport=port)
-            self.tx_count += n
-            return n
+            if faulty is None:
+                self.tx_count += n
+            return n  # faulted: counted when the frames really leave (flush)
 
         p = DevicePort(device, self.side, send)
         self.ports[device.name] = p
         self._by_address[device.address] = p
         return p
 
+    def _rx_faulted(self, msg: Any, now_ns: int) -> list[Any]:
+        """Received frames (already counted) after the bus faults: what the devices get."""
+        from sim_server.faults import bus_action
+
+        assert self.faults is not None
+        out = list(self._rx_line.due(now_ns))
+        if msg is None:
+            return out
+        node = _cfp_src(msg) if self._version == 1 else None
+        a = bus_action(self.faults, self.name, now_ns, bytes(msg.data), node=node)
+        c = self.fault_counts
+        if a.verdict == "drop":
+            c["dropped"] += 1
+            return out
+        if a.verdict == "corrupt":
+            c["corrupted"] += 1
+            msg = can.Message(arbitration_id=msg.arbitration_id,
+                              is_extended_id=msg.is_extended_id, data=bytearray(a.data),
+                              timestamp=msg.timestamp)
+        if a.delay_ns > 0:
+            c["delayed"] += 1
+            self._rx_line.push(now_ns + a.delay_ns, msg)
+            return out
+        out.append(msg)
+        return out
+
     def pump(self, now_ns: int, timeout_s: float = 0.0) -> int:
         n = 0
         self.now_ns = max(self.now_ns, now_ns)
         msg = self.bus.recv(timeout=timeout_s)
+        if self.faults is not None and msg is None and len(self._rx_line):
+            self._feed(self._rx_faulted(None, now_ns), now_ns)
         while msg is not None:
             n += 1
             self.rx_count += 1
+            self._feed(self._rx_faulted(msg, now_ns) if self.faults is not None else [msg],
+                       now_ns)
+            msg = self.bus.recv(timeout=0.0)
+        return n
+
+    def _feed(self, msgs: list[Any], now_ns: int) -> None:
+        for msg in msgs:
             for pkt in self._rx_node.feed(msg, now_ns):
                 h = pkt.header
                 if self.side == "fsw":
@@ -214,16 +285,53 @@ class CanLink(Link):
                     self.rejects.count(f"{self.name}.csp", "address")
                     continue
                 port.inbox.append(Packet(pkt.payload, h.dport, port.device.name))
-            msg = self.bus.recv(timeout=0.0)
-        return n
 
     def flush(self) -> None:
+        if self._faulty is not None:
+            self.tx_count += self._faulty.release(self.now_ns)
+            for k, v in self._faulty.faults.counts.items():
+                self.fault_counts[k] = self.fault_counts.get(k, 0) - self._faulty.reported.get(
+                    k, 0) + v
+            self._faulty.reported = dict(self._faulty.faults.counts)
         flush = getattr(self.bus, "flush_tx", None)
         if flush is not None:
             flush()
 
     def close(self) -> None:
         self.bus.shutdown()
+
+
+def _cfp_src(msg: Any) -> int:
+    """CSP 1.x source address of a CAN frame (for ``bus_off`` of one node)."""
+    from drivers.csp.cfp import cfp1_fields
+
+    return cfp1_fields(int(msg.arbitration_id))[0]
+
+
+class _FaultyCanBus:
+    """Between the CSP nodes of the simulator's devices and the CAN bus: frames sent in
+    a tick are held, then put through :class:`sim_server.faults.BusFaults` (drop,
+    corrupt, delay, babble) and sent by :meth:`release` (``CanLink.flush``)."""
+
+    def __init__(self, bus: Any, faults: Any) -> None:
+        self.bus = bus
+        self.faults = faults
+        self.pending: list[Any] = []
+        self.reported: dict[str, int] = {}
+        self._babbled_at: int | None = None
+
+    def send(self, msg: Any, timeout: float | None = None) -> None:
+        self.pending.append(msg)
+
+    def release(self, now_ns: int) -> int:
+        """Send the held frames as faulted at ``now_ns``; returns the frames sent."""
+        frames, self.pending = self.pending, []
+        babble = self._babbled_at != now_ns  # junk once per tick, however often flushed
+        self._babbled_at = now_ns
+        out = self.faults.outgoing(now_ns, frames, babble=babble)
+        for m in out:
+            self.bus.send(m)
+        return len(out)
 
 
 class ZenohLink(Link):
@@ -236,6 +344,15 @@ class ZenohLink(Link):
         self._queue: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
         self._subs: list[zenoh.Subscriber] = []
         self._pubs: list[zenoh.Publisher] = []
+        self._tx_pubs: dict[str, zenoh.Publisher] = {}
+        self._line: Any = None
+        self._babbled_at: int | None = None
+
+    def attach_faults(self, state: FaultState, step_ns: int) -> None:
+        from sim_server.faults import DelayLine
+
+        super().attach_faults(state, step_ns)
+        self._line = DelayLine()
 
     def port(self, device: DeviceSpec) -> DevicePort:
         base = f"vleo/link/{self.name}/{device.name}"
@@ -249,17 +366,76 @@ class ZenohLink(Link):
             rx_key, lambda s: self._queue.put((name, bytes(s.payload)))))
         self._pubs.append(pub)
 
+        from sim_server.faults import bus_action
+
+        addr = device.address
+
         def send(payload: bytes, port: int) -> int:
-            pub.put(bytes([port & 0xFF]) + payload)
+            data = bytes([port & 0xFF]) + payload
+            if self.faults is not None:
+                a = bus_action(self.faults, self.name, self.now_ns, data, node=addr)
+                passed = self._fault_verdict(a, data, pub)
+                if passed is None:
+                    return 0
+                data = passed
+            pub.put(data)
             self.tx_count += 1
             return 1
 
+        self._tx_pubs[device.name] = pub
         p = DevicePort(device, self.side, send)
         self.ports[device.name] = p
         return p
 
+    def _fault_verdict(self, a: Any, data: bytes, item: Any) -> bytes | None:
+        """Count a fault verdict; returns the bytes to pass now (None: dropped or held)."""
+        c = self.fault_counts
+        if a.verdict == "drop":
+            c["dropped"] += 1
+            return None
+        if a.verdict == "corrupt":
+            c["corrupted"] += 1
+            data = a.data
+        if a.delay_ns > 0:
+            c["delayed"] += 1
+            self._line.push(self.now_ns + a.delay_ns, (item, data))
+            return None
+        return data
+
+    def advance(self, now_ns: int, flush: bool = False) -> int:
+        self.now_ns = now_ns
+        return 0
+
+    def flush(self) -> None:
+        """Faulted: send the delayed messages now due and the babbling node's junk."""
+        if self.faults is None:
+            return
+        from sim_server.faults import babble_frames
+
+        for item, data in self._line.due(self.now_ns):
+            if isinstance(item, str):  # a delayed received message
+                self._deliver(item, data)
+            else:
+                item.put(data)
+                self.tx_count += 1
+        if self._babbled_at != self.now_ns and self._tx_pubs:
+            self._babbled_at = self.now_ns
+            pubs = list(self._tx_pubs.values())
+            for i, (_, _, junk) in enumerate(babble_frames(self.faults, self.name, self.now_ns,
+                                                           self.fault_step_ns)):
+                pubs[i % len(pubs)].put(junk)
+                self.tx_count += 1
+                self.fault_counts["babbled"] += 1
+
+    def _deliver(self, name: str, data: bytes) -> None:
+        if len(data) < 1:
+            self.rejects.count(f"{self.name}.zenoh", "length")
+        else:
+            self.ports[name].inbox.append(Packet(data[1:], data[0], name))
+
     def pump(self, now_ns: int, timeout_s: float = 0.0) -> int:
         n = 0
+        self.now_ns = max(self.now_ns, now_ns)
         try:
             item = self._queue.get(timeout=timeout_s) if timeout_s > 0 else self._queue.get_nowait()
         except queue.Empty:
@@ -268,10 +444,15 @@ class ZenohLink(Link):
             n += 1
             self.rx_count += 1
             name, data = item
-            if len(data) < 1:
-                self.rejects.count(f"{self.name}.zenoh", "length")
+            if self.faults is not None:
+                from sim_server.faults import bus_action
+
+                a = bus_action(self.faults, self.name, self.now_ns, data)
+                passed = self._fault_verdict(a, data, name)
+                if passed is not None:
+                    self._deliver(name, passed)
             else:
-                self.ports[name].inbox.append(Packet(data[1:], data[0], name))
+                self._deliver(name, data)
             try:
                 item = self._queue.get_nowait()
             except queue.Empty:
@@ -287,11 +468,14 @@ class ZenohLink(Link):
 def open_links(
     harness: Harness, side: Side, settings: ZenohSettings, rejects: RejectCounters,
     csp_version: int = 1, can_log_dir: Path | None = None,
+    faults: FaultState | None = None, step_ns: int | None = None,
 ) -> dict[str, Link]:
     """Open every bus of the harness that has a device on it, for one side.
 
     :param can_log_dir: if given, every CAN frame sent and received is written
         to ``<dir>/<bus>.asc`` with simulation-time stamps.
+    :param faults: the run's fault state (simulator side): each link applies its bus
+        or UART faults (:meth:`Link.attach_faults`; ``step_ns`` default the harness's).
     """
     from drivers.uart.link import UartLink
 
@@ -311,6 +495,8 @@ def open_links(
                 link = UartLink(spec, side, rejects, endpoint, settings)
             else:
                 raise LinkError(f"bus {name}: type {spec.type!r} is not supported")
+            if faults is not None:
+                link.attach_faults(faults, step_ns if step_ns is not None else harness.step_ns)
             links[name] = link
     except BaseException:
         for opened in links.values():

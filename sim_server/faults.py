@@ -722,10 +722,11 @@ def apply_dipole(state: FaultState, device: str, t_ns: int,
     return (d[0], d[1], d[2])
 
 
-#: fault_flags bits the PPU reports under ``ppu_*`` faults.
-PPU_FLAG_TRIP = 0x01
-PPU_FLAG_VOLTAGE_LIMIT = 0x02
-PPU_FLAG_FLAMEOUT = 0x04
+#: fault_flags bits the PPU reports under ``ppu_*`` faults (above the emulator's own
+#: bits 0x01..0x08: set-point clamped, no flow, telemetry over range, power over SA).
+PPU_FLAG_TRIP = 0x10
+PPU_FLAG_VOLTAGE_LIMIT = 0x20
+PPU_FLAG_FLAMEOUT = 0x40
 
 
 @dataclass(frozen=True, slots=True)
@@ -889,8 +890,12 @@ class BusFaults:
         self.line = DelayLine()
         self.counts = {"dropped": 0, "corrupted": 0, "delayed": 0, "babbled": 0}
 
-    def outgoing(self, t_ns: int, frames: Iterable[Any]) -> list[Any]:
-        """Frames (``can.Message``) to send at ``t_ns`` for the ``frames`` sent now."""
+    def outgoing(self, t_ns: int, frames: Iterable[Any], babble: bool = True) -> list[Any]:
+        """Frames (``can.Message``) to send at ``t_ns`` for the ``frames`` sent now.
+
+        ``babble=False`` leaves out the babbling node's junk (a second call in the same
+        tick: the junk of a step is made once).
+        """
         import can
 
         out: list[Any] = list(self.line.due(t_ns))
@@ -909,7 +914,8 @@ class BusFaults:
                 self.line.push(t_ns + a.delay_ns, msg)
                 continue
             out.append(msg)
-        for arb, ext, data in babble_frames(self.state, self.bus, t_ns, self.step_ns):
+        for arb, ext, data in (babble_frames(self.state, self.bus, t_ns, self.step_ns)
+                               if babble else ()):
             self.counts["babbled"] += 1
             out.append(can.Message(arbitration_id=arb, is_extended_id=ext, data=data,
                                    timestamp=t_ns / NS_PER_S))

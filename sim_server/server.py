@@ -36,9 +36,23 @@ from sim_server.devices import (
     PpuEmulator,
     WheelEmulator,
 )
-from sim_server.faults import FaultSchedule
+from sim_server.faults import (
+    FaultInjector,
+    FaultSchedule,
+    FaultState,
+    cog_shift,
+    density_scale,
+    ppu_limits,
+    wheel_limits,
+)
 from sim_server.params import SpacecraftParams
-from sim_server.truth import ActuatorCommands, TruthConfig, TruthModel, TruthOutput
+from sim_server.truth import (
+    ActuatorCommands,
+    TruthConfig,
+    TruthModel,
+    TruthOutput,
+    WheelBearings,
+)
 from vleo_hil.clock import NS_PER_S, LockstepError, RealTimeClock, StopRequested, WallTimer
 from vleo_hil.gnc.orbit import OrbitalElements, state_from_elements
 from vleo_hil.harness import Harness
@@ -89,6 +103,14 @@ class SimSummary:
     served: dict[str, int] = field(default_factory=dict)
     rejected: dict[str, int] = field(default_factory=dict)
     jitter: dict[str, float] = field(default_factory=dict)
+    #: per link, what its faults did: frames dropped, corrupted, delayed, babbled (both
+    #: directions) and UART frames with byte errors (links with no fault hit are left out)
+    bus_faults: dict[str, dict[str, int]] = field(default_factory=dict)
+    faults_active: int = 0       # faults active at the last tick
+    faults_total: int = 0        # faults of the run (schedule + injected)
+    faults_injected: int = 0     # live requests applied (inject, clear, list)
+    fault_requests_rejected: int = 0
+    frames_silenced: dict[str, int] = field(default_factory=dict)  # replies not sent
 
     @property
     def real_time_factor(self) -> float:
@@ -241,8 +263,13 @@ class Simulator:
         self.params = params or SpacecraftParams()
         self.rejects = RejectCounters()
         self.session = shared_session(settings)
+        schedule = self.setup.faults if self.setup.faults is not None else FaultSchedule()
+        schedule.check_targets(harness)  # FaultError (a ValueError) naming the fault
+        #: the run's faults: schedule + live injection; the hooks read it every tick
+        self.faults = FaultState.from_schedule(schedule, seed=harness.seed)
         self.links: dict[str, Link] = open_links(harness, "device", settings, self.rejects,
-                                                 can_log_dir=options.can_log_dir)
+                                                 can_log_dir=options.can_log_dir,
+                                                 faults=self.faults, step_ns=harness.step_ns)
         seeds = np.random.SeedSequence(harness.seed)
         self.emulators: list[DeviceEmulator] = []
         kinds_seen: dict[str, int] = {}
@@ -253,9 +280,12 @@ class Simulator:
                                  f"(have: {', '.join(sorted(EMULATORS))})")
             kinds_seen[dev.kind] = kinds_seen.get(dev.kind, 0) + 1
             port = self.links[dev.bus].port(dev)
-            self.emulators.append(EMULATORS[dev.kind](
+            em = EMULATORS[dev.kind](
                 port, self.rejects, kinds_seen[dev.kind], np.random.default_rng(child),
-                harness.epoch_utc))
+                harness.epoch_utc)
+            em.faults = self.faults
+            em.noise_scale = self.setup.noise_scale
+            self.emulators.append(em)
         self.wheels = [e for e in self.emulators if isinstance(e, WheelEmulator)]
         self.magnetorquer = next((e for e in self.emulators
                                   if isinstance(e, MagnetorquerEmulator)), None)
@@ -280,6 +310,7 @@ class Simulator:
         self.truth = TruthModel(self.params, env, aero=aero,
                                 x0=(st.x0 if st.x0 is not None
                                     else reference_initial_state(self.params)), config=cfg)
+        self.injector = FaultInjector(self.session, self.faults, harness)
         self._truth_pub = self.session.declare_publisher(TRUTH_KEY)
         self._status_pub = self.session.declare_publisher(STATUS_KEY)
         self.step_ns = harness.step_ns
@@ -301,20 +332,42 @@ class Simulator:
             link.flush()
         return {n: link.tx_count for n, link in self.links.items()}
 
-    def _apply_commands(self) -> None:
+    def _apply_truth_faults(self, t_ns: int) -> None:
+        """Truth inputs of the faults active at ``t_ns`` (density factor, CoG shift); the
+        truth refreshes its held aero and thrust terms when a value changes."""
+        self.truth.set_density_factor(density_scale(self.faults, t_ns))
+        self.truth.set_cog_shift(cog_shift(self.faults, t_ns))
+
+    def _apply_commands(self, t_ns: int = 0) -> None:
+        """The commands of the cycle at ``t_ns`` to the truth, through the actuator faults."""
+        st = self.faults
         modes, torques, speeds = [0, 0, 0, 0], [0.0] * 4, [0.0] * 4
+        motor_on, fric, stuck = [True] * 4, [1.0] * 4, [math.nan] * 4
         for w in self.wheels[:4]:
             i = w.index - 1
+            lim = wheel_limits(st, w.name, t_ns)
             modes[i] = int(w.command.mode)
-            torques[i] = w.command.torque_Nm if w.command.mode == WheelMode.TORQUE else 0.0
+            torques[i] = (lim.clip_torque(w.command.torque_Nm)
+                          if w.command.mode == WheelMode.TORQUE else 0.0)
             speeds[i] = w.command.speed_rpm if w.command.mode == WheelMode.SPEED else 0.0
+            if not lim.powered:
+                modes[i] = int(WheelMode.IDLE)
+                motor_on[i] = False
+            fric[i] = lim.friction_scale
+            if lim.stuck:
+                f = st.first(w.name, "wheel_stuck", t_ns)
+                since_s = (t_ns - f.start_ns) / NS_PER_S if f is not None else 0.0
+                stuck[i] = max(0.0, lim.stuck_ramp_s - since_s)
+        self.truth.set_wheel_bearings(WheelBearings(
+            (motor_on[0], motor_on[1], motor_on[2], motor_on[3]),
+            (fric[0], fric[1], fric[2], fric[3]), (stuck[0], stuck[1], stuck[2], stuck[3])))
         dipole = (0.0, 0.0, 0.0)
         if self.magnetorquer is not None:
-            d = self.magnetorquer.dipole_B_Am2
-            dipole = (float(d[0]), float(d[1]), float(d[2]))
+            dipole = self.magnetorquer.produced_dipole_B_Am2(t_ns)
         voltage, enable = 1500.0, False
         if self.ppu is not None:
-            voltage, enable = self.ppu.setpoint_V, self.ppu.enable
+            p = ppu_limits(st, self.ppu.name, t_ns, self.ppu.setpoint_V, self.ppu.enable)
+            voltage, enable = p.voltage_V, p.thrusting
         self.truth.set_commands(ActuatorCommands(
             wheel_mode=(modes[0], modes[1], modes[2], modes[3]),
             wheel_torque_Nm=(torques[0], torques[1], torques[2], torques[3]),
@@ -338,6 +391,15 @@ class Simulator:
         s.frames_rx = {n: link.rx_count for n, link in self.links.items()}
         s.served = {e.name: e.frames_served for e in self.emulators}
         s.rejected = dict(self.rejects.as_pairs())
+        s.bus_faults = {n: dict(link.fault_counts) for n, link in self.links.items()
+                        if any(link.fault_counts.values())}
+        t = self.truth.t_ns
+        s.faults_active = len(self.faults.active_all(t))
+        s.faults_total = len(self.faults.faults)
+        s.faults_injected = len(self.injector.log)
+        s.fault_requests_rejected = self.injector.rejected
+        s.frames_silenced = {e.name: e.frames_silenced for e in self.emulators
+                             if e.frames_silenced}
         if clock is not None:
             s.overruns = clock.stats.overruns
             s.jitter = clock.stats.summary()
@@ -373,7 +435,10 @@ class Simulator:
         wall = WallTimer()
         status_timer = WallTimer()
         t_ns = 0
+        tick = 0
         while True:
+            self.injector.poll(tick, t_ns)  # live faults start at this tick
+            self._apply_truth_faults(t_ns)
             out = self.truth.output()
             for link in self.links.values():
                 link.advance(t_ns)
@@ -401,9 +466,10 @@ class Simulator:
                 break
             for em in self.emulators:
                 em.handle(t_ns)
-            self._apply_commands()
+            self._apply_commands(t_ns)
             self.truth.step(self.step_ns / NS_PER_S)
             t_ns = self.truth.t_ns
+            tick += 1
             if status_timer.elapsed_s() >= opts.status_period_s:
                 status_timer.restart()
                 st = self.status(wall, clock)
@@ -423,6 +489,7 @@ class Simulator:
         copy.deepcopy(self.truth).step(self.step_ns / NS_PER_S)
 
     def close(self) -> None:
+        self.injector.close()
         for pub in self._dev_pubs:
             pub.undeclare()
         for link in self.links.values():

@@ -19,6 +19,14 @@ Environment update scheme (docs/dynamics.md, "Environment update scheme"):
   ``aero_dt_s`` (0: every attitude step) and held in body axes.
 * ``gravity_every_stage=True`` is the reference mode: the full field at every RK4 stage
   (slow; used to measure the error of the scheme above).
+
+Fault inputs (docs/faults.md; set by the simulator from its ``FaultState``):
+:meth:`TruthModel.set_density_factor` (``density_scale``: every density times k, from
+the next step on, cached samples rescaled), :meth:`TruthModel.set_cog_shift`
+(``cog_shift``: added to ``params.dr_cog_B_m`` in the aerodynamic and thrust torques)
+and :meth:`TruthModel.set_wheel_bearings` (``wheel_off`` / ``wheel_stuck`` /
+``wheel_friction``: bearing torques outside the motor's limits, see
+:class:`WheelBearings`).
 """
 
 from __future__ import annotations
@@ -183,6 +191,65 @@ class TruthOutput:
     H_ECI_Nms: FloatArray
 
 
+#: Bearing friction of a wheel, used only by the wheel faults: MODEL.md has no
+#: friction (the wheel's own speed loop compensates it, so ḣ is the commanded motor
+#: torque). Under ``wheel_friction`` k the uncompensated excess (k − 1) τ_f(ω) acts; an
+#: unpowered wheel (``wheel_off``) coasts on k τ_f(ω). τ_f = τ_c + c |ω| against ω:
+#: Coulomb 2e-6 N m plus viscous 2e-8 N m s/rad (1.5e-5 N m at 6000 rpm, 1 % of the
+#: motor's 1.5e-3 N m): an assumption of the size of small-wheel data, docs/faults.md.
+BEARING_COULOMB_Nm = 2e-6
+BEARING_VISCOUS_Nms = 2e-8
+
+
+@dataclass(frozen=True, slots=True)
+class WheelBearings:
+    """Wheel states outside the motor model, per wheel (4 entries each).
+
+    :param motor_on: False: no motor torque (unpowered wheel).
+    :param friction_scale: factor k on the bearing friction τ_f (1: nominal, compensated).
+    :param stuck_remaining_s: seized bearing: time left to bring the wheel to rest [s]
+        (the wheel's momentum goes into the body); NaN: not stuck.
+    """
+
+    motor_on: tuple[bool, bool, bool, bool] = (True, True, True, True)
+    friction_scale: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    stuck_remaining_s: tuple[float, float, float, float] = (math.nan,) * 4
+
+    @property
+    def nominal(self) -> bool:
+        return (all(self.motor_on) and all(k == 1.0 for k in self.friction_scale)
+                and all(math.isnan(r) for r in self.stuck_remaining_s))
+
+
+NOMINAL_BEARINGS = WheelBearings()
+
+
+def bearing_torques_Nm(h_Nms: FloatArray, motor_Nm: FloatArray, bearings: WheelBearings,
+                       I_RW_kgm2: float, dt_s: float) -> FloatArray:
+    """Net wheel torques ḣ [N m] over ``dt_s``: motor torques (already saturated, (45)-(46))
+    with the bearing faults of ``bearings``.
+
+    A seized wheel goes to rest linearly: ḣ = −h / max(remaining, dt) (no motor). Friction
+    never reverses the wheel within a step (|ḣ_f| <= |h| / dt).
+    """
+    out = np.array(motor_Nm, dtype=float)
+    for i in range(4):
+        h = float(h_Nms[i])
+        rem = bearings.stuck_remaining_s[i]
+        if not math.isnan(rem):
+            out[i] = -h / max(rem, dt_s)
+            continue
+        if not bearings.motor_on[i]:
+            out[i] = 0.0
+        k = bearings.friction_scale[i] - (1.0 if bearings.motor_on[i] else 0.0)
+        if k != 0.0 and h != 0.0:
+            w = h / I_RW_kgm2
+            tf = k * (BEARING_COULOMB_Nm + BEARING_VISCOUS_Nms * abs(w))
+            tf = min(tf, abs(h) / dt_s) if k > 0 else tf
+            out[i] -= math.copysign(tf, h)
+    return out
+
+
 @dataclass
 class _Interp:
     """Two samples of a time-interpolated quantity (times in ns)."""
@@ -256,6 +323,10 @@ class TruthModel:
         self._grav_ns = round(self.config.gravity_dt_s * 1e9)
         self._env_ns = round(self.config.env_dt_s * 1e9)
         self._aero_ns = round(self.config.aero_dt_s * 1e9)
+        self._density_k = 1.0
+        self._dcog_B_m = np.zeros(3)
+        self._cog_sign = 1.0 if params.printed_eq55_sign else -1.0
+        self.bearings = NOMINAL_BEARINGS
         self.set_commands(ActuatorCommands())
 
     # ------------------------------------------------------------------ state
@@ -278,6 +349,57 @@ class TruthModel:
             self._t_ns = int(t_ns)
         self._grav.t_b = self._envi.t_b = -1
         self._aero_next_ns = -1
+
+    # ------------------------------------------------------------------ fault inputs
+    @property
+    def density_factor(self) -> float:
+        """Factor on every species density (``density_scale`` fault; 1 nominal)."""
+        return self._density_k
+
+    def set_density_factor(self, k: float) -> None:
+        """Every density (ρ and the species densities) times ``k`` from now on (> 0).
+
+        The cached environment samples are rescaled at once, so the factor acts from the
+        next step, however the samples are spaced; the held aero and thrust terms are
+        refreshed.
+        """
+        k = float(k)
+        if not (math.isfinite(k) and k > 0.0):
+            raise ValueError(f"density factor: must be finite and > 0, got {k!r}")
+        if k == self._density_k:
+            return
+        r = k / self._density_k
+        self._density_k = k
+        self._Es[:, rb.E_RHO] *= r
+        self._envi.a[rb.E_RHO] *= r
+        self._envi.b[rb.E_RHO] *= r
+        self._n_m3 = self._n_m3 * r
+        self._n_next = self._n_next * r
+        self._u[rb.U_RHO] *= r
+        self._aero_next_ns = -1
+        self._thrust_state_dirty = True
+
+    @property
+    def cog_shift_B_m(self) -> FloatArray:
+        """Shift of the centre of gravity added to ``params.dr_cog_B_m`` [m, body]."""
+        return self._dcog_B_m.copy()
+
+    def set_cog_shift(self, dr_B_m: Sequence[float] | FloatArray) -> None:
+        """Move the centre of gravity by ``dr_B_m`` [m, body] from ``params.dr_cog_B_m``
+        (``cog_shift`` fault): aerodynamic torque (39) and thrust lever (55) follow."""
+        d = np.asarray(dr_B_m, dtype=float)
+        if d.shape != (3,) or not np.all(np.isfinite(d)):
+            raise ValueError(f"cog shift: expected 3 finite numbers, got {dr_B_m!r}")
+        if np.array_equal(d, self._dcog_B_m):
+            return
+        self._dcog_B_m = d.copy()
+        self._p[rb.P_DRCOG : rb.P_DRCOG + 3] = self._cog_sign * (
+            np.asarray(self.params.dr_cog_B_m) + d)
+        self._aero_next_ns = -1
+
+    def set_wheel_bearings(self, bearings: WheelBearings) -> None:
+        """Wheel bearing faults for the next steps (see :class:`WheelBearings`)."""
+        self.bearings = bearings
 
     @property
     def last_env_sample(self) -> Any:
@@ -338,7 +460,7 @@ class TruthModel:
         n = np.nan_to_num(np.asarray(s.n_m3, dtype=float), nan=0.0)
         m = np.asarray(s.species_mass_kg, dtype=float)
         E[rb.E_B : rb.E_B + 3] = s.B_ECI_T
-        E[rb.E_RHO] = float(n @ m)  # Σ n_s m_s (38), (51)
+        E[rb.E_RHO] = float(n @ m) * self._density_k  # Σ n_s m_s (38), (51); fault factor
         E[rb.E_WIND : rb.E_WIND + 3] = s.wind_ECI_mps
         E[rb.E_SUN : rb.E_SUN + 3] = s.r_sun_ECI_m
         E[rb.E_ECL] = min(max(float(s.eclipse_factor), 0.0), 1.0)
@@ -355,7 +477,7 @@ class TruthModel:
         else:
             s = self.env.evaluate(t, x[0:3], x[3:6])
             e.a = self._env_vector(s)
-            n_a = np.nan_to_num(np.asarray(s.n_m3, dtype=float), nan=0.0)
+            n_a = np.nan_to_num(np.asarray(s.n_m3, dtype=float), nan=0.0) * self._density_k
             self._quad = False
         e.t_a = t
         e.t_b = t + self._env_ns
@@ -365,7 +487,7 @@ class TruthModel:
         e.b = self._env_vector(s)
         self._Es[1] = e.a
         self._Es[2] = e.b
-        self._n_next = np.nan_to_num(np.asarray(s.n_m3, dtype=float), nan=0.0)
+        self._n_next = np.nan_to_num(np.asarray(s.n_m3, dtype=float), nan=0.0) * self._density_k
         # composition for the exhaust velocity (53): mean over the interval
         self._n_m3 = 0.5 * (n_a + self._n_next)
         self._species_mass_kg = np.asarray(s.species_mass_kg, dtype=float)
@@ -386,7 +508,7 @@ class TruthModel:
         assert self._x is not None
         u_B = rb.relative_velocity_B(self._x, self._u, self._p)
         F, tau = self.aero.force_torque(u_B, float(self._u[rb.U_RHO]),
-                                        np.asarray(self.params.dr_cog_B_m))
+                                        np.asarray(self.params.dr_cog_B_m) + self._dcog_B_m)
         self._u[rb.U_FAERO : rb.U_FAERO + 3] = F
         self._u[rb.U_TAUAERO : rb.U_TAUAERO + 3] = tau
         self._aero_next_ns = self._t_ns + self._aero_ns
@@ -431,6 +553,17 @@ class TruthModel:
                 P.wheel_torque_max_Nm, self._p[rb.P_HMAX], P.I_RW_kgm2,
                 P.wheel_speed_loop_time_s)
             self._x = self._step_full_gravity(dt_s)
+        elif not self.bearings.nominal:
+            # the steps of truth_step_core, with the bearing torques between them
+            P = self.params
+            rb.interp_inputs_core(self._u, fg, g.a, g.b, fe, self._Es, self._quad)
+            motor = wheel_motor_torques_core(
+                self._x[13:17], self._mode, self._torque_cmd, self._speed_cmd, dt_s,
+                P.wheel_torque_max_Nm, self._p[rb.P_HMAX], P.I_RW_kgm2,
+                P.wheel_speed_loop_time_s)
+            self._u[rb.U_HDOT : rb.U_HDOT + 4] = bearing_torques_Nm(
+                self._x[13:17], motor, self.bearings, P.I_RW_kgm2, dt_s)
+            self._x = rb.rk4_step_core(self._x, self._u, self._p, dt_s)
         else:
             self._x = rb.truth_step_core(self._x, self._u, self._p, self._mode,
                                          self._torque_cmd, self._speed_cmd, dt_s, fg, g.a,
@@ -453,7 +586,7 @@ class TruthModel:
         if commands is not None:
             self.set_commands(commands)
         n_left = round(duration_s / dt_s)
-        if self.config.gravity_every_stage:
+        if self.config.gravity_every_stage or not self.bearings.nominal:
             for _ in range(n_left):
                 self.step(dt_s)
             return

@@ -15,10 +15,18 @@ rotate(q_B2S, v_B)`` with ``q_B2S`` from the harness; the FSW undoes it.
 
 Each emulator hands every sample it serves (and every command it accepts) to
 ``monitor`` (the simulator publishes them on ``vleo/sim/dev/<device>``).
+
+Faults (docs/faults.md, "Where each layer applies it"): with ``faults`` set, every
+reply goes through :meth:`DeviceEmulator._deliver`: ``apply_sensor`` on the sample
+(after the noise draws, so a faulted run keeps the nominal noise sequence; ``None``:
+the device stays silent), then ``sensor_frame_bytes`` on the codec's output. Every
+noise σ is multiplied by :meth:`DeviceEmulator.noise_k`: the run's ``noise_scale``
+times ``noise_factor`` of the active ``sensor_noise_scale`` faults.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from datetime import datetime
@@ -32,6 +40,14 @@ from drivers.devices import TWINKLE_PORT, UART_PORT, gps_ms_at
 from drivers.errors import DecodeError, EncodeError, RejectCounters
 from drivers.links import DevicePort
 from sim_server.devices import errors
+from sim_server.faults import (
+    FaultState,
+    apply_dipole,
+    apply_sensor,
+    noise_factor,
+    ppu_limits,
+    sensor_frame_bytes,
+)
 from sim_server.truth import TruthOutput
 from vleo_hil.gnc import frames, quat
 from vleo_hil.messages import (
@@ -68,9 +84,34 @@ class DeviceEmulator:
         self.epoch_utc = epoch_utc
         self.pending_requests = 0
         self.frames_served = 0
+        self.frames_silenced = 0  # replies a fault kept from the wire
         self._seq = 0
         self.q_B2S = np.asarray(port.device.q_B2S, dtype=float)
         self.monitor: Callable[[Message], None] | None = None
+        #: the run's fault state (None: no faults) and the factor on every noise σ
+        self.faults: FaultState | None = None
+        self.noise_scale = 1.0
+
+    def noise_k(self, t_ns: int) -> float:
+        """Factor on the noise σ at ``t_ns``: ``noise_scale`` × active noise faults."""
+        if self.faults is None:
+            return self.noise_scale
+        return self.noise_scale * noise_factor(self.faults, self.name, t_ns)
+
+    def _deliver(self, msg: Message, encode: Callable[[Any, int], bytes], port: int,
+                 t_ns: int) -> bool:
+        """Send one sample through the sensor faults; False: the device stayed silent."""
+        if self.faults is not None:
+            faulted = apply_sensor(self.faults, self.name, t_ns, msg)
+            if faulted is None:
+                return False
+            msg = faulted
+        raw = encode(msg, self._next_seq())
+        if self.faults is not None:
+            raw = sensor_frame_bytes(self.faults, self.name, t_ns, raw)
+        self.port.send(raw, port)
+        self._emit(msg)
+        return True
 
     def _emit(self, msg: Message) -> None:
         if self.monitor is not None:
@@ -93,10 +134,13 @@ class DeviceEmulator:
         """Answer the requests received before this tick with samples of ``truth``."""
         while self.pending_requests:
             self.pending_requests -= 1
-            self._reply(truth)
-            self.frames_served += 1
+            if self._reply(truth):
+                self.frames_served += 1
+            else:
+                self.frames_silenced += 1
 
-    def _reply(self, truth: TruthOutput) -> None:
+    def _reply(self, truth: TruthOutput) -> bool:
+        """Answer one request; False if nothing was sent (a silenced device)."""
         raise NotImplementedError
 
 
@@ -124,21 +168,25 @@ class GyroEmulator(DeviceEmulator):
         elif self._rx(payload) is not None:
             self.pending_requests += 1
 
-    def _reply(self, truth: TruthOutput) -> None:
+    def _reply(self, truth: TruthOutput) -> bool:
+        k = self.noise_k(truth.t_ns)
         if self._last_ns is not None:
             dt = (truth.t_ns - self._last_ns) / 1e9
             if dt > 0:
-                self.bias_radps = errors.gauss_markov_step(self.bias_radps, dt, self.bias,
-                                                           self.rng)
+                # the run's noise_scale scales the bias drift too; a sensor_noise_scale
+                # fault only the white noise (the bias after the fault stays nominal)
+                ks = self.noise_scale
+                gm = self.bias if ks == 1.0 else errors.GaussMarkovParams(
+                    sigma_drift=self.bias.sigma_drift * ks, tau_s=self.bias.tau_s)
+                self.bias_radps = errors.gauss_markov_step(self.bias_radps, dt, gm, self.rng)
         self._last_ns = truth.t_ns
         w = truth.omega_BN_B_radps + self.bias_radps + self.rng.normal(
-            0.0, self.sigma_rate_radps, 3)
+            0.0, self.sigma_rate_radps * k, 3)
         w = np.clip(w, -450 * DEG, 450 * DEG)
         self._counter = (self._counter + 1) & 0xFFFFFFFF
         msg = GyroSample(t_ns=truth.t_ns, omega_B_radps=(float(w[0]), float(w[1]), float(w[2])),
                          temperature_C=20.0, counter=self._counter)
-        self.port.send(mpu3300.encode_sample(msg, self._next_seq()), mpu3300.PORT)
-        self._emit(msg)
+        return self._deliver(msg, mpu3300.encode_sample, mpu3300.PORT, truth.t_ns)
 
 
 class StarTrackerEmulator(DeviceEmulator):
@@ -170,7 +218,7 @@ class StarTrackerEmulator(DeviceEmulator):
         elif self._rx(payload) is not None:
             self.pending_requests += 1
 
-    def _reply(self, truth: TruthOutput) -> None:
+    def _reply(self, truth: TruthOutput) -> bool:
         boresight_ECI = quat.rotate(quat.conjugate(truth.q_ECI2B), self._boresight_B)
         why = errors.star_tracker_blinded(boresight_ECI, truth.r_ECI_m, truth.r_sun_ECI_m,
                                           self.model)
@@ -179,7 +227,7 @@ class StarTrackerEmulator(DeviceEmulator):
             why = "random"
         if why is None:
             q_true = quat.multiply(truth.q_ECI2B, self.q_B2S)  # q_ECI2S = q_ECI2B ∘ q_B2S
-            q = errors.noisy_attitude(q_true, self._sigma, self.rng)
+            q = errors.noisy_attitude(q_true, self._sigma * self.noise_k(truth.t_ns), self.rng)
             q_t = (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
             valid, stars = True, self.stars_when_valid
         else:
@@ -187,8 +235,7 @@ class StarTrackerEmulator(DeviceEmulator):
             q_t, valid, stars = (1.0, 0.0, 0.0, 0.0), False, 0
         msg = StarTrackerSample(t_ns=truth.t_ns, tracker_id=self.index, q_ECI2S=q_t,
                                 valid=valid, star_count=stars)
-        self.port.send(twinkle.encode_solution(msg, self._next_seq()), TWINKLE_PORT)
-        self._emit(msg)
+        return self._deliver(msg, twinkle.encode_solution, TWINKLE_PORT, truth.t_ns)
 
 
 class WheelEmulator(DeviceEmulator):
@@ -199,6 +246,7 @@ class WheelEmulator(DeviceEmulator):
 
     kind = "gsw600"
     speed_quantum_rpm = 0.1
+    TM_MAX_TORQUE_NM = 3e-3
 
     def __init__(self, *a: object, **k: object) -> None:
         super().__init__(*a, **k)  # type: ignore[arg-type]
@@ -225,14 +273,15 @@ class WheelEmulator(DeviceEmulator):
             return
         self.pending_requests += 1
 
-    def _reply(self, truth: TruthOutput) -> None:
+    def _reply(self, truth: TruthOutput) -> bool:
         i = self.index - 1
-        torque = float(truth.wheel_torque_Nm[i])
+        # the telemetry field holds ±3 mN m: a seized bearing's torque is reported clipped
+        torque = min(max(float(truth.wheel_torque_Nm[i]), -self.TM_MAX_TORQUE_NM),
+                     self.TM_MAX_TORQUE_NM)
         speed = errors.quantise(float(truth.wheel_speed_rpm[i]), self.speed_quantum_rpm)
         msg = WheelSample(t_ns=truth.t_ns, wheel_id=self.index, speed_rpm=speed,
                           torque_Nm=torque, current_A=min(abs(torque) / 0.01, 3.0), status=0)
-        self.port.send(gsw600.encode_sample(msg, self._next_seq()), gsw600.PORT)
-        self._emit(msg)
+        return self._deliver(msg, gsw600.encode_sample, gsw600.PORT, truth.t_ns)
 
 
 class GpsEmulator(DeviceEmulator):
@@ -257,24 +306,29 @@ class GpsEmulator(DeviceEmulator):
             return
         self._next_ns = truth.t_ns + self._period_ns
         C = self._ts.C_ECI2ECEF(truth.t_ns)
-        r = frames.r_ECI_to_ECEF(truth.r_ECI_m, C) + self.rng.normal(0.0, self.sigma_r_m, 3)
+        k = self.noise_k(truth.t_ns)
+        r = frames.r_ECI_to_ECEF(truth.r_ECI_m, C) + self.rng.normal(0.0, self.sigma_r_m * k, 3)
         v = frames.v_ECI_to_ECEF(truth.r_ECI_m, truth.v_ECI_mps, C) + self.rng.normal(
-            0.0, self.sigma_v_mps, 3)
+            0.0, self.sigma_v_mps * k, 3)
         gps_ms = self._gps_ms0 + truth.t_ns // 1_000_000
         msg = GpsSample(t_ns=truth.t_ns, r_ECEF_m=(float(r[0]), float(r[1]), float(r[2])),
                         v_ECEF_mps=(float(v[0]), float(v[1]), float(v[2])),
                         gps_week=gps_ms // oem719.MS_PER_WEEK,
                         gps_ms=gps_ms % oem719.MS_PER_WEEK, valid=True, sigma_r_m=self.sigma_r_m)
         try:
-            self.port.send(oem719.encode_bestxyz(msg, sigma_v_mps=self.sigma_v_mps), 0)
+            sent = self._deliver(
+                msg, lambda m, seq: oem719.encode_bestxyz(m, sigma_v_mps=self.sigma_v_mps), 0,
+                truth.t_ns)
         except EncodeError:
             self.rejects.count(f"{self.name}.tx", "range")
             return
-        self.frames_served += 1
-        self._emit(msg)
+        if sent:
+            self.frames_served += 1
+        else:
+            self.frames_silenced += 1
 
-    def _reply(self, truth: TruthOutput) -> None:  # pragma: no cover - streamed device
-        pass
+    def _reply(self, truth: TruthOutput) -> bool:  # pragma: no cover - streamed device
+        return False
 
 
 class _RparamEmulator(DeviceEmulator):
@@ -317,15 +371,17 @@ class SunSensorEmulator(_RparamEmulator):
     codec: ClassVar[Any] = fss
     model = errors.SunSensorErrors()
 
-    def _reply(self, truth: TruthOutput) -> None:
+    def _reply(self, truth: TruthOutput) -> bool:
         sun_ECI = np.asarray(truth.r_sun_ECI_m) - np.asarray(truth.r_ECI_m)
         sun_S = quat.rotate(self.q_B2S, quat.rotate(truth.q_ECI2B, sun_ECI))
-        s, valid = errors.sun_sensor_reading(sun_S, float(truth.eclipse_factor), self.model,
+        k = self.noise_k(truth.t_ns)
+        model = self.model if k == 1.0 else dataclasses.replace(
+            self.model, sigma_rad=self.model.sigma_rad * k)
+        s, valid = errors.sun_sensor_reading(sun_S, float(truth.eclipse_factor), model,
                                              self.rng)
         msg = SunSensorSample(t_ns=truth.t_ns, sensor_id=self.index,
                               sun_S=(float(s[0]), float(s[1]), float(s[2])), valid=valid)
-        self.port.send(fss.encode_sample(msg, self._next_seq()), fss.PORT)
-        self._emit(msg)
+        return self._deliver(msg, fss.encode_sample, fss.PORT, truth.t_ns)
 
 
 class MagnetometerEmulator(_RparamEmulator):
@@ -335,15 +391,14 @@ class MagnetometerEmulator(_RparamEmulator):
     codec: ClassVar[Any] = m315
     sigma_T = 5e-9 / 3
 
-    def _reply(self, truth: TruthOutput) -> None:
-        B_S = errors.magnetometer_reading(quat.rotate(self.q_B2S, truth.B_B_T), self.sigma_T,
-                                          self.rng)
+    def _reply(self, truth: TruthOutput) -> bool:
+        B_S = errors.magnetometer_reading(quat.rotate(self.q_B2S, truth.B_B_T),
+                                          self.sigma_T * self.noise_k(truth.t_ns), self.rng)
         B_S = np.clip(B_S, -m315.MAX_FIELD_T, m315.MAX_FIELD_T)
         msg = MagnetometerSample(t_ns=truth.t_ns, B_S_T=(float(B_S[0]), float(B_S[1]),
                                                          float(B_S[2])),
                                  temperature_C=20.0, status=0)
-        self.port.send(m315.encode_sample(msg, self._next_seq()), m315.PORT)
-        self._emit(msg)
+        return self._deliver(msg, m315.encode_sample, m315.PORT, truth.t_ns)
 
 
 class MagnetorquerEmulator(_RparamEmulator):
@@ -367,14 +422,20 @@ class MagnetorquerEmulator(_RparamEmulator):
                                     gst600.MAX_DIPOLE_AM2)
         self.commands_received += 1
 
-    def _reply(self, truth: TruthOutput) -> None:
+    def produced_dipole_B_Am2(self, t_ns: int) -> tuple[float, float, float]:
+        """The dipole the rods produce [A m²]: the command with open axes at zero."""
+        d = self.dipole_B_Am2
+        if self.faults is None:
+            return (float(d[0]), float(d[1]), float(d[2]))
+        return apply_dipole(self.faults, self.name, t_ns, (float(d[0]), float(d[1]), float(d[2])))
+
+    def _reply(self, truth: TruthOutput) -> bool:
         d = np.asarray(truth.dipole_B_Am2, dtype=float)
         sat = bool(np.any(np.abs(d) >= gst600.MAX_DIPOLE_AM2 - 1e-12))
         msg = MagnetorquerStatus(t_ns=truth.t_ns, dipole_B_Am2=(float(d[0]), float(d[1]),
                                                                 float(d[2])),
                                  status=self.STATUS_SATURATED if sat else 0)
-        self.port.send(gst600.encode_status(msg, self._next_seq()), gst600.PORT)
-        self._emit(msg)
+        return self._deliver(msg, gst600.encode_status, gst600.PORT, truth.t_ns)
 
 
 class PpuEmulator(_RparamEmulator):
@@ -408,8 +469,14 @@ class PpuEmulator(_RparamEmulator):
         self.enable = cmd.enable
         self.commands_received += 1
 
-    def _reply(self, truth: TruthOutput) -> None:
-        faults = 0
+    def limits(self, t_ns: int) -> Any:
+        """:class:`sim_server.faults.PpuState` for the held set-point and enable."""
+        return ppu_limits(self.faults if self.faults is not None else _NO_FAULTS, self.name,
+                          t_ns, self.setpoint_V, self.enable)
+
+    def _reply(self, truth: TruthOutput) -> bool:
+        pl = self.limits(truth.t_ns)
+        faults = pl.fault_flags
         on = bool(truth.thruster_on)
         if self.enable and not self.V_MIN <= self.setpoint_V <= self.V_MAX:
             faults |= self.FAULT_SETPOINT_CLAMPED
@@ -428,10 +495,12 @@ class PpuEmulator(_RparamEmulator):
                 faults |= self.FAULT_TM_OVERRANGE
         msg = PpuTelemetry(t_ns=truth.t_ns, voltage_V=vals["voltage_V"],
                            beam_current_A=vals["beam_current_A"], power_W=vals["power_W"],
-                           enabled=on, fault_flags=faults)
-        self.port.send(ppu.encode_telemetry(msg, self._next_seq()), ppu.PORT)
-        self._emit(msg)
+                           enabled=pl.enabled if pl.fault_flags else on,
+                           fault_flags=faults)
+        return self._deliver(msg, ppu.encode_telemetry, ppu.PORT, truth.t_ns)
 
+
+_NO_FAULTS = FaultState()
 
 EMULATORS: dict[str, type[DeviceEmulator]] = {
     e.kind: e for e in (GyroEmulator, StarTrackerEmulator, WheelEmulator, GpsEmulator,
