@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 from fsw.device_io import DeviceIO
-from sim_server.faults import Fault, FaultSchedule
+from sim_server.faults import KINDS, Fault, FaultSchedule
 from sim_server.params import SpacecraftParams
 from sim_server.server import (
     TRUTH_KEY,
@@ -620,15 +620,82 @@ CASES: dict[str, Callable[[], None]] = {
 
 
 def test_every_kind_has_a_hook_test() -> None:
-    from sim_server.faults import KINDS
-
     assert sorted(CASES) == sorted(KINDS), (
         f"kinds without a hook test: {sorted(set(KINDS) - set(CASES))}; "
         f"tests of unknown kinds: {sorted(set(CASES) - set(KINDS))}")
 
 
-@pytest.mark.parametrize("kind", sorted(__import__("sim_server.faults").faults.KINDS))
+@pytest.mark.parametrize("kind", sorted(KINDS))
 def test_fault_kind_acts_on_the_running_simulator(kind: str) -> None:
     if kind not in CASES:
         pytest.fail(f"fault kind {kind!r} has no hook test (add case_{kind})")
     CASES[kind]()
+
+
+# --------------------------------------------------------------------------- live injection
+
+
+def test_live_injection_through_the_cli_client_acts_at_the_acked_tick() -> None:
+    from vleo_hil.fault_cli import FaultClient
+    from vleo_hil.zenoh_session import open_session
+
+    answers: list[dict[str, Any] | None] = []
+    started: list[threading.Thread] = []
+
+    def inject(settings: ZenohSettings) -> None:
+        session = open_session(ZenohSettings("client", (settings.listen[0],), ()))
+        client = FaultClient(session)
+        try:
+            answers.append(client.request({"op": "inject", "kind": "sensor_off",
+                                           "target": "gyro", "duration_s": 0.5,
+                                           "fault_id": "live1"}, timeout_s=20.0))
+        finally:
+            client.close()
+            session.close()
+
+    def during(sim: Simulator, settings: ZenohSettings, t_ns: int) -> None:
+        if t_ns == round(0.5 * NS) and not started:
+            th = threading.Thread(target=inject, args=(settings,), daemon=True)
+            th.start()
+            started.append(th)
+
+    run = run_probe(4.0, during=during)
+    started[0].join(20.0)
+    ans = answers[0]
+    assert ans is not None and ans["ok"], ans
+    t_ack = ans["t_ns"]
+    assert 0.5 * NS <= t_ack <= 3.0 * NS and ans["fault"]["fault_id"] == "live1"
+    assert ans["tick"] == t_ack // STEP_NS
+    t0 = t_ack / NS
+    assert run.samples("gyro", t0, t0 + 0.5) == []               # silent from the acked tick
+    assert len(run.samples("gyro", t0 - 0.1, t0)) == 1           # answered the tick before
+    assert len(run.samples("gyro", t0 + 0.5, t0 + 0.6)) == 1     # back when it expired
+    assert run.summary.faults_injected == 1 and run.summary.faults_total == 1
+    sched = run.sim.injector.to_schedule()                      # replayable without the CLI
+    assert [(f.kind, f.target, f.start_ns) for f in sched.faults] == [
+        ("sensor_off", "gyro", t_ack)]
+
+
+def test_schedule_targets_are_checked_at_start() -> None:
+    from sim_server.faults import FaultError
+
+    bad = FaultSchedule((Fault.make("st_blind", "gyro", 1.0, None, "b"),))
+    settings = ZenohSettings().with_endpoint(loopback_endpoint(free_tcp_port()), listen=True)
+    with pytest.raises(FaultError, match=r"fault b: target: st_blind needs a star_tracker"):
+        Simulator(make_harness(), settings, SimOptions(lockstep=False, fidelity="fast",
+                                                       aero="flat"),
+                  setup=SimSetup(faults=bad))
+
+
+def test_noise_scale_of_the_setup_scales_every_sensor() -> None:
+    n = nominal()
+    f = run_probe(DUR, SimSetup(x0=X0S["rest"], noise_scale=0.0))
+    # σ = 0: the gyro reads the truth plus its (stationary-start) bias, constant
+    w = vec(f.samples("gyro"), "omega_B_radps")
+    from drivers.codecs.mpu3300 import RATE_SCALE_RADPS
+
+    assert np.ptp(w, axis=0).max() <= 1.0001 * RATE_SCALE_RADPS
+    assert np.ptp(vec(n.samples("gyro"), "omega_B_radps"), axis=0).max() > 1e-3
+    mag = vec(f.samples("magnetometer"), "B_S_T")
+    mag_n = vec(n.samples("magnetometer"), "B_S_T")
+    assert np.abs(np.diff(mag, axis=0)).max() < np.abs(np.diff(mag_n, axis=0)).max()
