@@ -174,29 +174,44 @@ class ReconcileReport:
 
 # ---------------------------------------------------------------------- matching
 def match_in_order(sent: Sequence[Any], received: Iterable[Any],
-                   lookahead: int = LOOKAHEAD) -> tuple[list[int], list[int], int]:
+                   lookahead: int = LOOKAHEAD,
+                   max_far_searches: int = 1000) -> tuple[list[int], list[int], int]:
     """Match ``received`` as a subsequence of ``sent`` (keys compared with ``==``).
 
-    Greedy in order: each received key is looked for ahead of the last match (up to
-    ``lookahead`` entries); the sent entries skipped are missing unless a later
-    received key matches one of them (a reordering). Returns ``(missing, unexpected,
-    reordered)``: indices into ``sent`` never received, indices into ``received``
-    never sent, and the number of reordered matches. ``match[i]`` pairs are implied.
+    Greedy in order: each received key is looked for ahead of the last match, first
+    within ``lookahead`` entries, then (at most ``max_far_searches`` times, so that a
+    stream of foreign frames stays cheap) in the whole rest (an outage longer than the
+    window). The sent entries skipped are missing unless a later received key matches
+    one of them (a reordering). Returns ``(missing, unexpected, reordered)``: indices
+    into ``sent`` never received, indices into ``received`` never sent, and the number
+    of reordered matches.
     """
     pos = 0
+    n = len(sent)
+    far = 0
     skipped: dict[Any, list[int]] = defaultdict(list)
     unexpected: list[int] = []
     reordered = 0
     missing_set: set[int] = set()
     for j, key in enumerate(received):
-        end = min(len(sent), pos + lookahead)
-        k = pos
-        while k < end and sent[k] != key:
-            k += 1
-        if k < end:
-            for s in range(pos, k):
-                skipped[sent[s]].append(s)
-                missing_set.add(s)
+        k = -1
+        end = min(n, pos + lookahead)
+        if pos < n and sent[pos] == key:  # the usual case: the next one
+            k = pos
+        else:
+            try:
+                k = sent.index(key, pos, end)
+            except ValueError:
+                if end < n and far < max_far_searches:
+                    far += 1
+                    try:
+                        k = sent.index(key, end, n)
+                    except ValueError:
+                        k = -1
+        if k >= 0:
+            for i in range(pos, k):
+                skipped[sent[i]].append(i)
+                missing_set.add(i)
             pos = k + 1
             continue
         cand = skipped.get(key)
@@ -205,7 +220,7 @@ def match_in_order(sent: Sequence[Any], received: Iterable[Any],
             reordered += 1
             continue
         unexpected.append(j)
-    missing = sorted(missing_set) + list(range(pos, len(sent)))
+    missing = sorted(missing_set) + list(range(pos, n))
     return missing, unexpected, reordered
 
 

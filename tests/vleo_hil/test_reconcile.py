@@ -319,6 +319,7 @@ def test_match_in_order_cases() -> None:
 
 # ---------------------------------------------------------------------- soak
 @pytest.mark.slow
+@pytest.mark.timeout(3600)
 def test_one_hour_soak_loses_nothing_and_memory_stays_flat(tmp_path: Path) -> None:
     """benchmarks/soak.py for 1 simulated hour at full fidelity: nothing lost, and no
     process's RSS grows by more than 30 MB from the 20-minute sample to the end (the
@@ -348,3 +349,15 @@ def test_one_hour_soak_loses_nothing_and_memory_stays_flat(tmp_path: Path) -> No
     assert end.sim_time_s >= 3000.0
     for role in ("supervisor", "sim", "fsw", "ground"):
         assert end.rss_MB[role] - mid.rss_MB[role] < 30.0, (role, mid, end)
+
+
+def test_match_in_order_across_an_outage_longer_than_the_window() -> None:
+    from array import array
+
+    sent = array("Q", range(10_000))
+    got = list(range(100)) + list(range(5_000, 10_000))  # 4,900 frames lost in a row
+    missing, unexpected, reordered = rc.match_in_order(sent, got, lookahead=1_000)
+    assert missing == list(range(100, 5_000)) and unexpected == [] and reordered == 0
+    # with far searches exhausted, only the window is searched
+    missing, unexpected, _ = rc.match_in_order(sent, got, lookahead=1_000, max_far_searches=0)
+    assert unexpected == list(range(100, 5_100))
