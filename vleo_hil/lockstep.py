@@ -464,10 +464,14 @@ def make_leader(
 
     :param rejoin: a follower silent past ``timeout_s`` (or replaced by a new one that says
         hello) is not an error: see :class:`RejoiningLeader`.
-    :param rx_counts: the simulator's cumulative frames received per link (with
-        ``rejoin``: the barrier counts a new follower's frames from its arrival on; without
-        it the barrier is void for a rejoined follower, whose counts start at 0).
+    :param rx_counts: the simulator's cumulative frames received per link; required with
+        ``rejoin`` (the barrier counts a new follower's frames, which start at 0, on top of
+        what was received before it arrived; the barrier is also what pumps the links).
     """
+    if rejoin and rx_counts is None:
+        raise ValueError("make_leader: rejoin=True needs rx_counts (the simulator's frames "
+                         "received per link, e.g. lambda: {n: l.rx_count for n, l in "
+                         "links.items()}) for the frame barrier of a rejoined follower")
     tr = LeaderTransport(session, stop)
     if rejoin:
         return RejoiningLeader(tr, rx_barrier, timeout_s, stop, rx_counts, log), tr  # type: ignore[arg-type]

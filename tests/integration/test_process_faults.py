@@ -39,9 +39,10 @@ period_s = 5
 class Proc:
     """A child process whose output lines are read as they come."""
 
-    def __init__(self, name: str, args: list[str], cwd: Path) -> None:
+    def __init__(self, name: str, args: list[str], cwd: Path,
+                 prog: tuple[str, ...] = ("-m", "vleo_hil.cli")) -> None:
         self.name = name
-        self.p = subprocess.Popen([sys.executable, "-m", "vleo_hil.cli", *args],
+        self.p = subprocess.Popen([sys.executable, *prog, *args],
                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                   cwd=cwd, env=ENV)
         self.lines: list[str] = []
@@ -103,9 +104,32 @@ def router() -> object:
         yield ep
 
 
-def _sim(ep: str, tmp: Path, duration: float, *extra: str) -> Proc:
-    return Proc("sim", ["sim", "--zenoh-connect", ep, "--lockstep", "--fidelity", "fast",
-                        "--aero", "flat", "--duration", str(duration), *extra], tmp)
+#: ``vleo-hil sim`` with a rejoining leader, for as long as SimOptions has no fsw_rejoin
+#: (the simulator's own ``--fsw-rejoin`` is used once it exists).
+_SIM_REJOIN = """
+import sys
+import sim_server.server as srv
+from vleo_hil import lockstep
+
+def make_leader(session, rx_barrier, timeout_s=30.0, stop=None, **kw):
+    links = rx_barrier.__self__.links
+    return lockstep.make_leader(session, rx_barrier, timeout_s, stop, rejoin=True,
+                                rx_counts=lambda: {n: k.rx_count for n, k in links.items()})
+
+srv.make_leader = make_leader
+from vleo_hil.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def _sim(ep: str, tmp: Path, duration: float, *extra: str, rejoin: bool = False) -> Proc:
+    args = ["sim", "--zenoh-connect", ep, "--lockstep", "--fidelity", "fast", "--aero", "flat",
+            "--duration", str(duration), *extra]
+    if not rejoin:
+        return Proc("sim", args, tmp)
+    if _has_rejoin():
+        return Proc("sim", [*args, "--fsw-rejoin"], tmp)
+    return Proc("sim", args, tmp, prog=("-c", _SIM_REJOIN))
 
 
 def _fsw(ep: str, tmp: Path, *extra: str) -> Proc:
@@ -157,19 +181,22 @@ def _has_rejoin() -> bool:
 
 
 @pytest.mark.timeout(300)
-@pytest.mark.skipif(not _has_rejoin(), reason="SimOptions.fsw_rejoin not there yet")
 def test_fsw_killed_restarts_from_its_store_safe_acquire_nominal(
         tmp_path: Path, router: str) -> None:
-    sim = _sim(router, tmp_path, 900, "--fsw-rejoin", "--fsw-timeout", "5")
+    sim = _sim(router, tmp_path, 900, "--fsw-timeout", "5", rejoin=True)
     fsw1 = _fsw(router, tmp_path)
     procs = [sim, fsw1]
     store = tmp_path / "store" / STORE_FILE
     try:
         fsw1.wait_for(r"mode ACQUIRE -> NOMINAL")
         # wait for a save made in NOMINAL with the law integrating (every 5 s of flight)
+        # (the store is output: it is polled until it holds that, with a deadline)
         saved = None
+        timer = WallTimer()
         while saved is None or saved.mode != "NOMINAL" or saved.orbit_integral_ms == 0.0:
-            fsw1.wait_for(r".", 60)  # any output line is a chance; the store is polled
+            assert timer.elapsed_s() < 120, f"no NOMINAL save with an integral: {saved}"
+            assert fsw1.p.poll() is None, "\n".join(fsw1.lines[-30:])
+            threading.Event().wait(0.1)
             try:
                 saved = decode_state(store.read_bytes())
             except (OSError, ValueError):

@@ -271,3 +271,10 @@ def test_follower_skips_ticks_before_its_deadline_and_never_had_a_leader_waits()
 def test_leader_transport_tells_followers_apart_by_hello_id() -> None:
     assert LeaderTransport._hello_id(b"fsw 0123abcd") == "0123abcd"
     assert LeaderTransport._hello_id(b"fsw") == ""
+
+
+def test_make_leader_with_rejoin_needs_the_simulators_rx_counts() -> None:
+    from vleo_hil.lockstep import make_leader
+
+    with pytest.raises(ValueError, match="rejoin=True needs rx_counts"):
+        make_leader(None, lambda c: None, rejoin=True)  # type: ignore[arg-type]
