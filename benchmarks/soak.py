@@ -64,10 +64,11 @@ class SoakResult:
     reconcile: dict[str, Any] = field(default_factory=dict)
     tail: list[str] = field(default_factory=list)
 
-    def slope_MB_per_day(self, role: str) -> float | None:
-        """Least-squares RSS slope over the samples after the first [MB / simulated day]."""
+    def slope_MB_per_day(self, role: str, from_s: float = 0.0) -> float | None:
+        """Least-squares RSS slope over the samples after the first (and at or after
+        ``from_s`` of simulated time) [MB / simulated day]."""
         pts = [(s.sim_time_s / 86400.0, s.rss_MB[role]) for s in self.samples[1:]
-               if role in s.rss_MB]
+               if role in s.rss_MB and s.sim_time_s >= from_s]
         if len(pts) < 2:
             return None
         n = len(pts)
@@ -181,18 +182,24 @@ def report(res: SoakResult) -> str:
              f"{res.exit_code}, {len(res.samples)} samples"]
     if res.samples:
         a, b = res.samples[0], res.samples[-1]
+        half = b.sim_time_s / 2
         lines.append(f"  {'process':<11} {'RSS start':>10} {'RSS end':>9} {'peak start':>11} "
-                     f"{'peak end':>9} {'slope MB/day':>13} {'7-day extrap.':>14}")
+                     f"{'peak end':>9} {'slope MB/day':>13} {'2nd half':>9} "
+                     f"{'7-day extrap.':>14}")
         for r in ROLES:
             if r not in b.rss_MB:
                 continue
             sl = res.slope_MB_per_day(r)
-            ext = "" if sl is None else f"{b.rss_MB[r] + sl * (7 - b.sim_time_s / 86400):.0f}"
+            sl2 = res.slope_MB_per_day(r, half)
+            use = sl2 if sl2 is not None else sl
+            ext = "" if use is None else f"{b.rss_MB[r] + use * (7 - b.sim_time_s / 86400):.0f}"
             lines.append(f"  {r:<11} {a.rss_MB.get(r, 0):10.1f} {b.rss_MB[r]:9.1f} "
                          f"{a.hwm_MB.get(r, 0):11.1f} {b.hwm_MB.get(r, 0):9.1f} "
-                         f"{'n/a' if sl is None else f'{sl:+.2f}':>13} {ext:>14}")
+                         f"{'n/a' if sl is None else f'{sl:+.2f}':>13} "
+                         f"{'n/a' if sl2 is None else f'{sl2:+.2f}':>9} {ext:>14}")
         lines.append(f"  (start = first progress line at t = {a.sim_time_s:.0f} s, end = "
-                     f"t = {b.sim_time_s:.0f} s; slope fitted after the first sample)")
+                     f"t = {b.sim_time_s:.0f} s; slope fitted after the first sample, and "
+                     f"over the second half, t >= {half:.0f} s, which the extrapolation uses)")
     rc = res.reconcile
     lines.append(f"  reconcile: ok {rc.get('ok')}, lost {rc.get('lost')}, downlink "
                  f"{rc.get('downlink')}")
@@ -257,6 +264,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="measure the downlink log's cost instead of soaking")
     ap.add_argument("--seconds", type=int, default=2000,
                     help="telemetry seconds for --bench-sent-log")
+    ap.add_argument("--report", type=Path, metavar="JSON",
+                    help="print the report of a finished soak from its --json file")
     args = ap.parse_args(argv)
     if args.bench_sent_log:
         r = bench_sent_log(args.seconds)
@@ -266,6 +275,12 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['ratio_with_over_without']:.3f} ({r['log_cost_us_per_frame']:+.2f} us per "
               "frame)")
         return 0
+    if args.report is not None:
+        d = json.loads(args.report.read_text())
+        res = SoakResult(d["hours"], [Sample(**x) for x in d["samples"]], d["exit_code"],
+                         d["wall_s"], d["reconcile"], d["tail"])
+        print(report(res))
+        return 0 if res.exit_code == 0 and res.reconcile.get("ok") else 1
     res = run_soak(args.hours, args.run_dir, args.sample_s, args.fidelity, args.can_log)
     print(report(res))
     if res.exit_code != 0:
