@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import cast
 
 import can
 import pytest
@@ -30,8 +31,9 @@ def test_recorded_run_decodes_to_the_device_messages_at_their_sim_times(
             can.Bus(interface="virtual", channel=ch) as raw_fsw:
         rec = CanRecorder(raw_dev, path, lambda: now["t"])
         fsw = CspNode(raw_fsw, h.fsw_address, name="fsw")
-        wheel = CspNode(rec, wheel2, name="wheel")  # the recorder stands in for the bus
-        p = CspNode(rec, ppu_addr, name="ppu")
+        bus = cast(can.BusABC, rec)  # the recorder stands in for the bus (duck-typed)
+        wheel = CspNode(bus, wheel2, name="wheel")
+        p = CspNode(bus, ppu_addr, name="ppu")
         samples = []
         for k in range(5):
             now["t"] = k * 100_000_000
