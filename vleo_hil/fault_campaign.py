@@ -270,7 +270,8 @@ class Verdicts:
 
     :param pointing_ok_deg: true pointing error below which the loop counts as pointing
         (the FSW's NOMINAL entry threshold, fsw.modes.ModeLimits.nominal_enter_deg).
-    :param hold_s: how long every recovery condition must hold [s].
+    :param hold_s: shortest good stretch at the end of a window that counts as
+        recovered [s].
     :param nis_gate: NIS above which the FSW's filter rejects a 3-dof measurement
         (chi-square at the FSW's gate probability, fsw.nav.params.NavParams).
     :param nis_min_samples: archived NIS samples above the gate that make a detection
@@ -391,22 +392,25 @@ def _healthy_at(obs: Observations, t_s: float, q_err_deg: float, v: Verdicts) ->
 
 def recovery_s(obs: Observations, end_s: float, window_end_s: float, v: Verdicts
                ) -> float | None:
-    """Seconds after ``end_s`` from which the loop is back for ``hold_s``: mode NOMINAL,
-    every device healthy, attitude from the star trackers and true pointing error below
-    ``pointing_ok_deg``; None if not within the window."""
+    """Seconds after ``end_s`` from which the loop is back *and stays back* to the end of
+    the window (at least ``hold_s``): mode NOMINAL, every device healthy, attitude from
+    the star trackers and true pointing error below ``pointing_ok_deg``; None if the
+    window ends before that (or the last good stretch is shorter than ``hold_s``)."""
     start: float | None = None
+    t_last: float | None = None
     for r in obs.truth:
         t = r["t_s"]
         if t < end_s or t >= window_end_s:
             continue
+        t_last = t
         if _healthy_at(obs, t, r["q_err_deg"], v):
             if start is None:
                 start = t
-            if t - start >= v.hold_s:
-                return max(0.0, start - end_s)
         else:
             start = None
-    return None
+    if start is None or t_last is None or t_last - start < v.hold_s:
+        return None
+    return max(0.0, start - end_s)
 
 
 def mode_reaction(obs: Observations, t0_s: float, t1_s: float) -> str:
@@ -539,10 +543,12 @@ def _num(x: Any, unit: str, nd: int) -> str:
 
 def write_outputs(rows: Sequence[Mapping[str, Any]], out: Path, meta: Mapping[str, Any]
                   ) -> tuple[Path, Path]:
-    """``campaign.json`` (meta + rows) and ``campaign.csv`` (one line per row) in ``out``."""
+    """``campaign.json`` (meta + rows), ``campaign.csv`` (one line per row) and
+    ``campaign.md`` (the Markdown table) in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     pj, pc = out / "campaign.json", out / "campaign.csv"
     pj.write_text(json.dumps({**meta, "rows": list(rows)}, indent=2, default=_jsonable))
+    (out / "campaign.md").write_text(format_markdown(rows) + "\n")
     cols = ("fault", "target", "params", "onset_s", "end_s", "window_end_s", "start_mode",
             "detected_by", "delay_s", "checks", "mode_reaction", "recovered", "recovery_s",
             "max_pointing_deg", "max_da_mean_m", "max_nav_pos_err_m")
@@ -698,6 +704,13 @@ def run_closed_loop(duration_s: float, run_dir: Path, extra_args: Sequence[str] 
     return RunOutput(rc, lines, truth, injected, errors, host_monotonic_s() - t_wall0)
 
 
+#: kinds whose damage outlasts the fault, so they get a run of their own (measured,
+#: docs/fault_campaign.md): ``bus_corrupt`` - a corrupted CAN frame that passes the
+#: drivers' checks latches a wrong sequence number / sample time, after which the
+#: drivers drop that device's good frames as stale, long after the fault ended.
+ISOLATED_KINDS: tuple[str, ...] = ("bus_corrupt",)
+
+
 @dataclass(frozen=True, slots=True)
 class CampaignSettings:
     """Settings of :func:`run_campaign` (times in simulated seconds)."""
@@ -716,6 +729,9 @@ class CampaignSettings:
     #: ECI-aligned spine default (live injection) NOMINAL comes at ~165 s.
     settle_s: float = 240.0
     timeout_s: float | None = None
+    #: kinds that get a closed-loop run of their own (lasting damage, see
+    #: :data:`ISOLATED_KINDS`).
+    isolate: tuple[str, ...] = ISOLATED_KINDS
 
 
 @dataclass
@@ -729,8 +745,12 @@ class CampaignResult:
 
 def run_campaign(s: CampaignSettings, on_line: Callable[[str], None] | None = None
                  ) -> CampaignResult:
-    """Plan, run once, analyse; raises :class:`CampaignError` on bad settings."""
-    from sim_server.scenarios.hil import truth_rows
+    """Plan, run, analyse; raises :class:`CampaignError` on bad settings.
+
+    The kinds of ``s.isolate`` (faults that leave lasting damage) each get a run of their
+    own after the shared run of all the others; the rows come back in the order of
+    ``s.kinds`` (a ``baseline`` row per run first).
+    """
     from vleo_hil.harness import HarnessError, load_harness
 
     if s.fidelity not in ("fast", "full"):
@@ -744,24 +764,64 @@ def run_campaign(s: CampaignSettings, on_line: Callable[[str], None] | None = No
     via = s.via
     if via == "auto":
         via = "scenario" if up_supports_scenario() else "inject"
-    settle = s.settle_s
-    items = plan_campaign(harness, s.kinds, s.fault_s, s.recover_s, settle)
+    # validates the kinds and gives the order of the rows
+    order = [it.kind for it in plan_campaign(harness, s.kinds, s.fault_s, s.recover_s,
+                                             s.settle_s)]
+    shared = [k for k in order if k not in s.isolate]
+    groups = ([("run", shared)] if shared else []) + [
+        (f"run_{k}", [k]) for k in order if k in s.isolate]
+    rows: list[dict[str, Any]] = []
+    items: list[CampaignItem] = []
+    runs: list[dict[str, Any]] = []
+    errors: list[str] = []
+    last: RunOutput | None = None
+    v = Verdicts.from_fsw()
+    for name, kinds in groups:
+        g_items = plan_campaign(harness, kinds, s.fault_s, s.recover_s, s.settle_s)
+        g_rows, g_items, g_meta, last = _run_group(harness, g_items, s, via, s.out / name,
+                                                   v, on_line)
+        for r in g_rows:
+            r["run"] = name
+            if r["fault"] == "baseline":
+                r["target"] = name
+        rows += g_rows
+        items += g_items
+        runs.append(g_meta)
+        errors += [f"{name}: {e}" for e in g_meta["errors"]]
+    rank = {k: i for i, k in enumerate(order)}
+    faults = sorted((r for r in rows if r["fault"] != "baseline"), key=lambda r: rank[r["fault"]])
+    rows = [r for r in rows if r["fault"] == "baseline"] + faults
+    items.sort(key=lambda it: rank[it.kind])
+    assert last is not None
+    meta = {"via": via, "fidelity": s.fidelity, "fault_s": s.fault_s,
+            "recover_s": s.recover_s, "settle_s": s.settle_s, "isolated": list(s.isolate),
+            "duration_s": sum(r["duration_s"] for r in runs),
+            "wall_time_s": sum(r["wall_time_s"] for r in runs),
+            "t_nominal_s": runs[0]["t_nominal_s"], "runs": runs, "errors": errors,
+            "verdicts": dataclasses.asdict(v)}
+    return CampaignResult(rows, items, meta, last, errors)
+
+
+def _run_group(harness: Any, items: list[CampaignItem], s: CampaignSettings, via: str,
+               run_dir: Path, v: Verdicts, on_line: Callable[[str], None] | None
+               ) -> tuple[list[dict[str, Any]], list[CampaignItem], dict[str, Any], RunOutput]:
+    """One closed-loop run of ``items`` in ``run_dir`` and its rows."""
+    from sim_server.scenarios.hil import truth_rows
+
     duration = items[-1].window_end_s
-    run_dir = s.out / "run"
     extra = ["--fidelity", s.fidelity]
     if s.harness:
         extra += ["--harness", s.harness]
+    run_dir.mkdir(parents=True, exist_ok=True)
     if via == "scenario":
-        scen = s.out / "campaign_scenario.toml"
-        s.out.mkdir(parents=True, exist_ok=True)
+        scen = run_dir / "campaign_scenario.toml"
         scen.write_text(scenario_toml(items, duration, seed=int(harness.seed),
-                                       fidelity=s.fidelity))
+                                      fidelity=s.fidelity))
         extra += ["--scenario", str(scen)]
         run = run_closed_loop(duration, run_dir, extra, (), s.timeout_s, on_line)
     else:
         run = run_closed_loop(duration, run_dir, extra, items, s.timeout_s, on_line)
         items = [_shift_to_ack(it, run.injected) for it in items]
-    run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "up.log").write_text("\n".join(run.lines) + "\n")
     errors = list(run.errors)
     if run.returncode != 0:
@@ -769,29 +829,41 @@ def run_campaign(s: CampaignSettings, on_line: Callable[[str], None] | None = No
                       + " | ".join(run.lines[-5:]))
     if not run.truth:
         errors.append("no truth samples received from the simulator")
-    archive = read_archive(run_dir / "ground.sqlite") if (run_dir / "ground.sqlite").exists() \
-        else {}
-    if not archive:
+    archive: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    bad_time = 0
+    if (run_dir / "ground.sqlite").exists():
+        archive, bad_time = _in_run(read_archive(run_dir / "ground.sqlite"), duration)
+    else:
         errors.append(f"no ground archive in {run_dir}")
     rows_t = truth_rows(run.truth) if run.truth else []
     _write_truth(run_dir / "truth.csv", rows_t)
     obs = Observations(parse_event_lines(run.lines), archive, rows_t,
                        tuple(harness.devices), watchdog_devices(harness))
-    v = Verdicts.from_fsw()
-    # the quiet stretch before the first fault, from 30 s after the last NOMINAL entry
+    # the quiet stretch before the first fault: its last 60 s, from 30 s after NOMINAL
     t0 = items[0].onset_s
     t_nom = max((t for t, e in obs.events if t < t0 and _MODE_RE.match(e)
                  and e.split(" -> ")[-1].startswith("NOMINAL")), default=None)
     baseline = None
     if t_nom is not None and t_nom + 30.0 < t0 - 10.0:
-        baseline = (max(t_nom + 30.0, t0 - 120.0), t0)
+        baseline = (max(t_nom + 30.0, t0 - 60.0), t0)
     rows = analyse(items, obs, v, baseline)
-    meta = {"via": via, "fidelity": s.fidelity, "fault_s": s.fault_s,
-            "recover_s": s.recover_s, "settle_s": settle, "duration_s": duration,
-            "t_nominal_s": t_nom, "wall_time_s": run.wall_time_s,
-            "returncode": run.returncode, "errors": errors,
-            "verdicts": dataclasses.asdict(v), "run_dir": str(run_dir)}
-    return CampaignResult(rows, items, meta, run, errors)
+    meta = {"run_dir": str(run_dir), "kinds": [it.kind for it in items],
+            "duration_s": duration, "t_nominal_s": t_nom, "baseline_s": baseline,
+            "wall_time_s": run.wall_time_s, "returncode": run.returncode,
+            "archive_samples_outside_run": bad_time, "errors": errors}
+    return rows, items, meta, run
+
+
+def _in_run(archive: dict[str, tuple[np.ndarray, np.ndarray]], duration_s: float
+            ) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], int]:
+    """The archive without samples stamped outside ``[0, duration_s]`` (+1 s), and how
+    many were left out (a bad time stamp reached the ground)."""
+    out, bad = {}, 0
+    for ch, (t, val) in archive.items():
+        ok = (t >= 0.0) & (t <= duration_s + 1.0)
+        bad += int(np.count_nonzero(~ok))
+        out[ch] = (t[ok], val[ok])
+    return out, bad
 
 
 def _write_truth(path: Path, rows: Sequence[Mapping[str, float]]) -> None:
@@ -816,7 +888,8 @@ def _shift_to_ack(it: CampaignItem, acks: Mapping[str, dict[str, Any]]) -> Campa
 
 
 __all__ = [
-    "ARCHIVE_CHANNELS", "CampaignError", "CampaignItem", "CampaignResult", "CampaignSettings",
+    "ARCHIVE_CHANNELS", "ISOLATED_KINDS", "CampaignError", "CampaignItem", "CampaignResult",
+    "CampaignSettings",
     "Detection", "Observations", "RunOutput", "Verdicts", "analyse", "detections",
     "excursions", "format_markdown", "format_table", "mode_reaction", "parse_event_lines",
     "plan_campaign", "primary", "read_archive", "recovery_s", "run_campaign", "run_closed_loop",

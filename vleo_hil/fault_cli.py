@@ -103,6 +103,9 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     cp.add_argument("--via", choices=("auto", "scenario", "inject"), default="auto",
                     help="faults from a scenario file (`up --scenario`) or injected live "
                          "over Zenoh (default auto: the scenario file when `up` takes it)")
+    cp.add_argument("--isolate", default=None, metavar="A,B,...",
+                    help="kinds that get a run of their own because their damage outlasts "
+                         "the fault (default: bus_corrupt; 'none': one run for all)")
     cp.add_argument("--timeout", type=float, default=None, metavar="S",
                     help="wall-clock limit of the run (default none)")
     cp.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -271,10 +274,15 @@ def cmd_campaign(args: argparse.Namespace) -> int:
                 ps = ", ".join(f"{k}={v}" for k, v in it.params.items())
                 print(f"{it.onset_s:8.0f}  {it.kind:<22} {it.target:<30} {ps or '-'}")
             return 0
+        isolate = fc.ISOLATED_KINDS if args.isolate is None else tuple(
+            k.strip() for k in args.isolate.split(",") if k.strip() and k.strip() != "none")
+        unknown = [k for k in isolate if k not in KINDS]
+        if unknown:
+            raise fc.CampaignError(f"--isolate: unknown fault kind {unknown[0]!r}")
         settings = fc.CampaignSettings(
             out=args.out, kinds=kinds, fault_s=args.fault_s, recover_s=args.recover_s,
             fidelity=args.fidelity, harness=args.harness, via=args.via,
-            settle_s=args.settle_s, timeout_s=args.timeout)
+            settle_s=args.settle_s, timeout_s=args.timeout, isolate=isolate)
         res = fc.run_campaign(settings, on_line=print if args.verbose else None)
     except (HarnessError, FaultError, fc.CampaignError) as exc:
         print(f"fault campaign: {exc}", file=sys.stderr)
@@ -283,9 +291,12 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({**res.meta, "rows": res.rows}, indent=2, default=str))
     else:
-        print(f"fault campaign: {len(res.items)} faults via {res.meta['via']}, "
-              f"{res.meta['duration_s']:g} s simulated in {res.meta['wall_time_s']:.0f} s; "
-              f"last NOMINAL entry before the first fault at t = {res.meta['t_nominal_s']} s")
+        print(f"fault campaign: {len(res.items)} faults via {res.meta['via']} in "
+              f"{len(res.meta['runs'])} run(s), {res.meta['duration_s']:g} s simulated in "
+              f"{res.meta['wall_time_s']:.0f} s")
+        for r in res.meta["runs"]:
+            print(f"  {r['run_dir']}: {', '.join(r['kinds'])}; last NOMINAL entry before "
+                  f"the first fault at t = {r['t_nominal_s']} s")
         print(fc.format_table(res.rows))
         print(f"fault campaign: wrote {args.out / 'campaign.json'} and "
               f"{args.out / 'campaign.csv'}")

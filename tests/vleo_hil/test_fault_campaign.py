@@ -198,6 +198,11 @@ def test_recovery_time_and_excursions(harness) -> None:
             r["a_mean_km"] = 6621.0 - 0.025
     assert fc.recovery_s(obs, 90.0, 200.0, v) == pytest.approx(40.0)
     assert fc.recovery_s(obs, 90.0, 135.0, v) is None  # not held for 10 s in the window
+    # back for a while, then lost again (140..145): the recovery is the last good stretch
+    for r in obs.truth:
+        if 140 <= r["t_s"] < 145:
+            r["q_err_deg"] = 1.5
+    assert fc.recovery_s(obs, 90.0, 200.0, v) == pytest.approx(55.0)
     ex = fc.excursions(obs, 60.0, 200.0)
     assert ex["max_pointing_deg"] == pytest.approx(12.0)
     assert ex["max_da_mean_m"] == pytest.approx(25.0)
@@ -223,6 +228,7 @@ def test_outputs_and_table(harness, tmp_path: Path) -> None:
     doc = json.loads(pj.read_text())
     assert doc["via"] == "test" and doc["rows"][1]["target"] == "gyro"
     assert len(pc.read_text().strip().splitlines()) == 3
+    assert (tmp_path / "campaign.md").read_text().startswith("| fault |")
     assert "| `sensor_off` | gyro |" in fc.format_markdown(rows)
 
 
@@ -254,19 +260,19 @@ def _needs_scenario() -> None:
 def test_short_campaign_closed_loop(tmp_path: Path) -> None:
     _needs_scenario()
     res = fc.run_campaign(fc.CampaignSettings(
-        out=tmp_path, kinds=SHORT_KINDS, fault_s=10.0, recover_s=75.0, settle_s=150.0,
+        out=tmp_path, kinds=SHORT_KINDS, fault_s=8.0, recover_s=100.0, settle_s=150.0,
         via="scenario", timeout_s=300.0))
     assert not res.errors, res.errors
     rows = {r["fault"]: r for r in res.rows}
     assert set(SHORT_KINDS) <= set(rows)
     base = rows.get("baseline")
     assert base is not None and base["start_mode"] == "NOMINAL"
-    assert base["max_pointing_deg"] < 1.0
+    assert base["checks"] == []  # the quiet stretch: no check fires without a fault
     for kind, check in EXPECTED_CHECK.items():
         r = rows[kind]
         hits = [c for c in r["checks"] if c["check"].startswith(check)]
         assert hits, (kind, r["checks"])
-        assert 0.0 <= hits[0]["delay_s"] < 10.0, (kind, hits)  # while the fault is active
+        assert 0.0 <= hits[0]["delay_s"] < 8.0, (kind, hits)  # while the fault is active
     for kind in SHORT_KINDS:
         assert rows[kind]["recovered"], (kind, rows[kind])
 
@@ -281,3 +287,19 @@ def test_full_campaign_closed_loop(tmp_path: Path) -> None:
     rows = {r["fault"]: r for r in res.rows}
     for kind, check in EXPECTED_CHECK.items():
         assert any(c["check"].startswith(check) for c in rows[kind]["checks"]), kind
+
+
+def test_archive_samples_outside_the_run_are_left_out() -> None:
+    t = np.array([0.0, 1.0, 2.0, 5.76e8, 3.0])
+    arch, bad = fc._in_run({"fsw.mode": (t, np.array([0.0, 2.0, 3.0, 1.0, 3.0]))}, 10.0)
+    assert bad == 1
+    assert arch["fsw.mode"][0].tolist() == [0.0, 1.0, 2.0, 3.0]
+    assert arch["fsw.mode"][1].tolist() == [0.0, 2.0, 3.0, 3.0]
+
+
+def test_cli_refuses_unknown_isolated_kind(capsys) -> None:
+    from vleo_hil.fault_cli import main
+
+    assert main(["campaign", "--kinds", "wheel_off", "--isolate", "bogus",
+                 "--out", "/nonexistent/x"]) == 2
+    assert "--isolate: unknown fault kind 'bogus'" in capsys.readouterr().err
