@@ -100,10 +100,12 @@ def fsw_cycle(kind: str, n: int) -> list[float]:
     return out
 
 
-def gnc_cycles(kind: str, n: int, star_lag_ns: int = 400_000_000) -> list[float]:
+def gnc_cycles(kind: str, n: int, star_lag_ns: int = 400_000_000,
+               reference: str = "vnb") -> list[float]:
     """Full gnc_step per 1 Hz cycle; samples made from the step's own estimate (VNB hold),
-    tracker samples ``star_lag_ns`` old (as in HIL: 2 Hz, replies one tick after a poll)."""
-    cfg = GncConfig.from_harness(load_harness(), filter_kind=kind)
+    tracker samples ``star_lag_ns`` old (as in HIL: 2 Hz, replies one tick after a poll);
+    ``reference`` is GncConfig.reference ("wind": the wind-aligned frame, its rate too)."""
+    cfg = GncConfig.from_harness(load_harness(), filter_kind=kind, reference=reference)
     ts = frames.TimeScales(cfg.epoch_utc)
     el = orbit.OrbitalElements(6621e3, 0.0, math.radians(96.5), math.radians(296.4), 0, 0, 0)
     r, v = orbit.state_from_elements(el)
@@ -168,13 +170,14 @@ def _measure(cycles: int) -> None:
         print(f"{kind}: FSW cycle wall p50 {c50:.3f} ms ({c50 / b50:.0f}x baseline), p99 "
               f"{c99:.3f} ms ({c99 / b99:.0f}x baseline)  target p99 < 2 ms: {verdict}; "
               f"thread CPU p50 {t50:.3f} ms, p99 {t99:.3f} ms")
-    for kind in ("ekf", "mekf"):
-        gnc_cycles(kind, 50)  # warm-up
+    for kind, ref in (("ekf", "vnb"), ("mekf", "vnb"), ("mekf", "wind")):
+        gnc_cycles(kind, 50, reference=ref)  # warm-up
         CPU.clear()
-        c50, c99 = _percentiles(gnc_cycles(kind, cycles)[5:])
+        c50, c99 = _percentiles(gnc_cycles(kind, cycles, reference=ref)[5:])
         t50, t99 = _percentiles(CPU[5:])
         verdict = "PASS" if c99 < 2.0 else "FAIL"
-        print(f"{kind}: gnc_step wall p50 {c50:.3f} ms ({c50 / b50:.0f}x baseline), p99 "
+        print(f"{kind} ({ref} reference): gnc_step wall p50 {c50:.3f} ms "
+              f"({c50 / b50:.0f}x baseline), p99 "
               f"{c99:.3f} ms ({c99 / b99:.0f}x baseline)  target p99 < 2 ms: {verdict}; "
               f"thread CPU p50 {t50:.3f} ms, p99 {t99:.3f} ms")
 

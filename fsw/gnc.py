@@ -160,6 +160,11 @@ class GncConfig:
     #: dipole limit per axis [A m²] (GST-600: 0.3) used by every dipole law.
     k_MT_per_s: float = K_MT
     dipole_max_Am2: float = M_MAX_Am2
+    #: ACQUIRE/NOMINAL: subtract the commanded unloading torque m × B (measured field) from
+    #: the wheel torque of (42) (feed-forward). Without it the attitude integrator learns
+    #: m × B too, and the filter's torque input counted it twice (aero pitch residual
+    #: 9e-6 N m in the winged 20-min run): docs/fsw_algorithms.md section 2.2.
+    mtq_feedforward: bool = True
 
     def __post_init__(self) -> None:
         if self.reference not in REFERENCES:
@@ -322,6 +327,9 @@ class GncTelemetry:
     #: (pointing_err_deg is 2 acos|q0| of this; equal to q_VNB2B for "vnb").
     reference: str = "vnb"
     q_R2B: Quat = IDENTITY
+    #: |q| of the estimate before the last normalisation (1 for the MEKF by construction;
+    #: the additive EKF's drift, docs/fsw_algorithms.md section 3).
+    q_norm_before: float = 1.0
 
 
 # --------------------------------------------------------------------------- helpers
@@ -386,7 +394,7 @@ def _time_scales(epoch: datetime) -> frames.TimeScales:
 def _nav_params(p: NavParams, sigma_alpha: float | None, sigma_ss: float | None) -> NavParams:
     """The filter parameters of one cycle (cached: NavParams validates on construction)."""
     if sigma_alpha is not None:
-        p = dataclasses.replace(p, sigma_alpha_radps2=sigma_alpha)
+        p = dataclasses.replace(p, sigma_alpha_radps2=sigma_alpha, sigma_alpha_axes_radps2=None)
     if sigma_ss is not None:
         p = dataclasses.replace(p, sigma_ss_rad=sigma_ss)
     return p
@@ -681,7 +689,14 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
             dipole = bdot_dipole(B_B, _a(state.B_prev_B_T), dt, cfg.bdot_gain_Am2sT,
                                  m_max_Am2=cfg.dipole_max_Am2)
     elif q_ref is not None and w_ref is not None and nav is not None:
+        if B_B is not None and mtq_ok:
+            dipole = unloading_dipole(B_B, h, k_MT=cfg.k_MT_per_s,
+                                      m_max_Am2=cfg.dipole_max_Am2)
         tau = attitude_torque(q_ref, w_ref, nav.x[nm.IW], h, cfg.gains)
+        if cfg.mtq_feedforward and B_B is not None:
+            # the wheels take the known unloading torque m × B at once (it is how the
+            # momentum leaves them), so the integrator below sees only aero + gravity
+            tau = tau - cross3(dipole, B_B)
         if err_deg < cfg.integral_below_deg and cfg.ki_Nms > 0:
             qv = q_ref[1:4] * (1.0 if q_ref[0] >= 0 else -1.0)
             lim = cfg.integral_max_Nm / cfg.ki_Nms
@@ -689,9 +704,6 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
             tau = tau - cfg.ki_Nms * integ  # PID extension of (42): constant aero torque
         alloc = allocate_wheels(tau, wheels_failed, h)
         hdot, tau_wheels, scale = alloc.hdot_Nm, alloc.tau_B_Nm, alloc.scale
-        if B_B is not None and mtq_ok:
-            dipole = unloading_dipole(B_B, h, k_MT=cfg.k_MT_per_s,
-                                      m_max_Am2=cfg.dipole_max_Am2)
     saturated = bool(np.any(np.abs(h) >= 0.9 * H_MAX_WHEEL_Nms))
     # voltage law (57) on the mean elements; thruster only in NOMINAL
     volt = manual_V if manual_V is not None else state.voltage_V
@@ -709,9 +721,12 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
     if B_B is not None:
         tau_applied = tau_applied + cross3(dipole, B_B)
     if mode in (Mode.ACQUIRE, Mode.NOMINAL):
-        # the attitude integrator's steady state is the constant disturbance (aero) torque,
-        # τ_d ≈ k_i ∫q_vec: give it to the filter's rate prediction too
+        # the attitude integrator's steady state is the disturbance torque the wheels
+        # counter: τ_d ≈ k_i ∫q_vec, aero + gravity gradient with the feed-forward; without
+        # it, also m × B, which is then not added a second time
         tau_applied = tau_applied + cfg.ki_Nms * integ
+        if not cfg.mtq_feedforward and B_B is not None:
+            tau_applied = tau_applied - cross3(dipole, B_B)
 
     new_state = GncState(
         nav=nav, mode=mstate, ever_navigated=ever, t_last_ns=t_ns, t_start_ns=t_start,
@@ -743,7 +758,8 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         wheels_failed=(wheels_failed[0], wheels_failed[1], wheels_failed[2], wheels_failed[3]),
         wheel_saturated=saturated, dipole_B_Am2=_t3(dipole), failed=failed,
         device_ok=inputs.device_ok, command_results=tuple(results), events=tuple(events),
-        reference=cfg.reference, q_R2B=_t4(q_ref) if q_ref is not None else IDENTITY)
+        reference=cfg.reference, q_R2B=_t4(q_ref) if q_ref is not None else IDENTITY,
+        q_norm_before=float(nav_out.q_norm_before) if nav_out is not None else 1.0)
     return new_state, cmds, tm
 
 

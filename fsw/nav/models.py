@@ -241,15 +241,18 @@ def process_noise_error(dt: float, p: NavParams) -> FloatArray:
     """Process noise Q (15×15) in the error-state coordinates [δr, δv, δθ, δω, δb].
 
     Piecewise-constant random acceleration σ_a and angular acceleration σ_α per step
-    (discrete white-noise acceleration model) and bias random walk σ_bd² Δt.
+    (discrete white-noise acceleration model; σ_α per body axis if
+    ``sigma_alpha_axes_radps2`` is set) and bias random walk σ_bd² Δt.
     """
     Q = np.zeros((15, 15))
-    for sl0, sl1, sig in ((ER, EV, p.sigma_accel_mps2), (ET, EW, p.sigma_alpha_radps2)):
-        s2 = sig * sig
-        Q[sl0, sl0] = 0.25 * s2 * dt**4 * _I3
-        Q[sl0, sl1] = 0.5 * s2 * dt**3 * _I3
-        Q[sl1, sl0] = 0.5 * s2 * dt**3 * _I3
-        Q[sl1, sl1] = s2 * dt**2 * _I3
+    s_alpha = (np.asarray(p.sigma_alpha_axes_radps2, dtype=float)
+               if p.sigma_alpha_axes_radps2 is not None else p.sigma_alpha_radps2)
+    for sl0, sl1, sig in ((ER, EV, p.sigma_accel_mps2), (ET, EW, s_alpha)):
+        S2 = np.diag(np.broadcast_to(np.square(sig), 3))
+        Q[sl0, sl0] = 0.25 * dt**4 * S2
+        Q[sl0, sl1] = 0.5 * dt**3 * S2
+        Q[sl1, sl0] = 0.5 * dt**3 * S2
+        Q[sl1, sl1] = dt**2 * S2
     Q[EB, EB] = p.sigma_bias_drift**2 * dt * _I3
     return Q
 

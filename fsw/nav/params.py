@@ -46,6 +46,9 @@ class NavParams:
     tau_bias_s: float = 600.0
     sigma_accel_mps2: float = 1e-4
     sigma_alpha_radps2: float = 5e-5
+    #: per-body-axis σ_α [rad/s²] replacing the scalar when set (the unmodelled torque of
+    #: the wings acts mainly on pitch; docs/fsw_algorithms.md section 2.2).
+    sigma_alpha_axes_radps2: tuple[float, float, float] | None = None
     sigma_bias_drift: float = 0.015 / 3 * DEG
     sigma_gyro_radps: float = 0.15 / 3 * DEG
     sigma_st_rad: float = 0.03 / 3 * DEG
@@ -93,5 +96,10 @@ class NavParams:
         if self.gate_probability is not None and not (0.0 < self.gate_probability < 1.0):
             raise ValueError(f"NavParams.gate_probability: in (0, 1) or None, got "
                              f"{self.gate_probability!r}")
+        ax = self.sigma_alpha_axes_radps2
+        if ax is not None and (len(ax) != 3 or any(not (math.isfinite(a) and a >= 0)
+                                                   for a in ax)):
+            raise ValueError(f"NavParams.sigma_alpha_axes_radps2: three values >= 0 or None, "
+                             f"got {ax!r}")
         if any(not (math.isfinite(j) and j > 0) for j in self.inertia_kgm2):
             raise ValueError(f"NavParams.inertia_kgm2: positive, got {self.inertia_kgm2!r}")

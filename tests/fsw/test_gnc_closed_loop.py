@@ -82,13 +82,13 @@ class Run:
 def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
                 ground: dict[int, list[Telecommand]] | None = None,
                 config_overrides: dict[str, object] | None = None,
-                wings: bool = True) -> Run:
+                wings: bool = True, dipole_max_Am2: float = 0.3) -> Run:
     faults = faults or Faults()
     harness = load_harness()
     cfg = GncConfig.from_harness(harness, **(config_overrides or {}))
     p = cfg.nav
     rng = np.random.default_rng(seed)
-    params = SpacecraftParams()
+    params = SpacecraftParams(dipole_max_Am2=dipole_max_Am2)
     env = make_environment(harness, "fast", float(duration_s) + 10.0)
     # wings=False: the body plates only (no wing torque from the co-rotating wind, which
     # saturates the wheels after ~48 min of VNB hold, see docs/fsw.md)
@@ -323,11 +323,44 @@ def test_ekf_consistency_20_min() -> None:
     _nees_check(closed_loop(1200), "MEKF 20 min")
 
 
+#: the momentum-closing configuration of docs/fsw_algorithms.md section 4.2 (wind-aligned
+#: reference, 10 × k_MT, 1 A m² torquers in truth and FSW): the wings stay on for 1 h.
+ACCEPT = {"reference": "wind", "k_MT_per_s": 8.7e-3, "dipole_max_Am2": 1.0}
+
+
 @pytest.mark.slow
 def test_ekf_consistency_1_h() -> None:
-    """1 h of VNB hold; body plates only (with the wings the aero torque saturates the
-    wheels after ~48 min, a controllability limit, not an estimator one)."""
-    _nees_check(closed_loop(3600, wings=False), "MEKF 1 h (body plates)")
+    """1 h of hold with the wings (flat-plate aero) in the momentum-closing configuration
+    (with the MODEL.md torquers the wing torque saturates the wheels after ~40 min, a
+    controllability limit, not an estimator one)."""
+    _nees_check(closed_loop(3600, config_overrides=dict(ACCEPT), dipole_max_Am2=1.0),
+                "MEKF 1 h (wings, wind-aligned, 1 A m2)")
+
+
+@pytest.mark.slow
+def test_ekf_vs_mekf_closed_loop_20_min() -> None:
+    """The additive EKF and the MEKF in the same closed loop (S1 from the ECI-aligned start,
+    wings, momentum-closing configuration): consistency, pointing and normalisation drift
+    (docs/fsw_algorithms.md section 3)."""
+    out = {}
+    for kind in ("ekf", "mekf"):
+        run = closed_loop(1200, config_overrides=dict(ACCEPT, filter_kind=kind),
+                          dipole_max_Am2=1.0)
+        n = np.asarray(run.nees)
+        idx = np.arange(600, len(n), 60)
+        e = np.asarray(run.truth_err_deg)
+        settle = settle_time(run.truth_err_deg, 0.5)
+        drift = max(abs(tm.q_norm_before - 1.0) for tm in run.tm)
+        att = np.degrees(np.linalg.norm(np.asarray(run.att_est_err_rad[600:]), axis=1))
+        out[kind] = (float(np.mean(n[idx])), np.mean(np.asarray(run.nees_blocks)[idx], axis=0),
+                     settle, _rms(e[settle:]), _rms(att), drift)
+        print(f"{kind}: NEES {out[kind][0]:.2f} blocks {np.round(out[kind][1], 2)}, settled "
+              f"0.5 deg at {settle} s, VNB error rms after {out[kind][3]:.3f} deg (includes "
+              f"the wind yaw), estimate error rms {out[kind][4]:.4f} deg, max |q|-1 before "
+              f"normalisation {drift:.2e}")
+    assert out["mekf"][5] < 1e-12 < out["ekf"][5]
+    for kind in ("ekf", "mekf"):
+        assert out[kind][2] < 300 and out[kind][4] < 0.015
 
 
 def test_gyro_silent_safe_mode_with_b_dot() -> None:

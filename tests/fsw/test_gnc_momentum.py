@@ -62,6 +62,7 @@ def test_wing_shear_pitch_torque_matches_closed_form() -> None:
         assert abs(AeroTable.load().coefficients(0.0, math.radians(b))[1][1]) > abs(ct[1])
 
 
+@pytest.mark.timeout(900)
 def test_momentum_budget_30_min() -> None:
     """30 min of wind-aligned hold from a VNB start in the acceptance configuration:
     the wheel momentum follows the external torques (conservation), and its secular growth
@@ -104,6 +105,7 @@ def test_momentum_budget_30_min() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3600)
 def test_s1_six_hours_wheels_below_80_percent() -> None:
     """Acceptance of issue 6 item 1: S1 (ECI-aligned start, wheels at rest) for 6 h in
     the acceptance configuration holds the wind-aligned reference with no wheel above
@@ -120,8 +122,13 @@ def test_s1_six_hours_wheels_below_80_percent() -> None:
         m = (t >= h * 3600) & (t < (h + 1) * 3600)
         print(f"hour {h}: max |rpm| {rpm[m].max():.0f}, x-to-wind rms "
               f"{float(np.sqrt(np.mean(x_err[m] ** 2))):.3f} deg")
-    print(f"secular wheel-momentum trend {slope} N m s/s; mean |dipole| "
-          f"{np.abs(_cols(rows, 'dipole_Am2_{}')[after]).mean(axis=0)} A m2")
+    qe = np.array([r["q_err_deg"] for r in rows])
+    print(f"secular momentum trend (ECI, after 600 s) {slope} N m s/s; mean |dipole| "
+          f"{np.abs(_cols(rows, 'dipole_Am2_{}')[after]).mean(axis=0)} A m2; mean unloading "
+          f"torque {_cols(rows, 'tau_mt_B_Nm_{}')[after].mean(axis=0)} N m, mean aero torque "
+          f"{_cols(rows, 'tau_aero_B_Nm_{}')[after].mean(axis=0)} N m; pointing after 600 s: "
+          f"x_B to wind rms {float(np.sqrt(np.mean(x_err[after] ** 2))):.3f} deg, VNB error "
+          f"rms {float(np.sqrt(np.mean(qe[after] ** 2))):.3f} deg (includes the wind yaw)")
     assert rpm[after].max() < 0.8 * 6000
     assert float(np.sqrt(np.mean(x_err[after] ** 2))) < 0.3
     assert x_err[-1] < 1.0
