@@ -63,6 +63,8 @@ class Faults:
     gyro_off_from_s: float | None = None
     #: star-tracker samples taken one control cycle before the GNC step (stamped so)
     star_lag: bool = False
+    #: trackers (ids) that report invalid for the whole run
+    star_ids_off: tuple[int, ...] = ()
 
 
 @dataclass
@@ -120,8 +122,9 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
         for i, m in star_mounts.items():
             qs = quat.multiply(quat.multiply(q_st, m),
                                _exp(rng.normal(size=3) * p.sigma_st_rad))
+            on_i = star_on and i not in faults.star_ids_off
             stars.append(StarTrackerSample(t_ns=t_st, tracker_id=i, q_ECI2S=tuple(qs),
-                                           valid=star_on, star_count=12 if star_on else 0))
+                                           valid=on_i, star_count=12 if on_i else 0))
         s_N = out.r_sun_ECI_m - r
         s_N = s_N / np.linalg.norm(s_N)
         s_B = quat.rotate(q, s_N)
@@ -249,6 +252,27 @@ def test_star_trackers_lost_falls_back_to_sun_sensors_and_recovers() -> None:
     assert 0.05 < _rms(during) < 2.0  # the expected accuracy loss (σ_ss = 0.67 deg)
     assert _rms(after) < 0.015
     assert all(tm.mode != Mode.SAFE for tm in run.tm[300:700])
+
+
+def test_separated_trackers_each_alone_and_both() -> None:
+    """The harness mountings are separated (69° between boresights); the FSW undoes each
+    one: with either tracker alone the attitude estimate stays inside σ_st, and with both
+    (two independent samples per cycle) the estimate error is smaller."""
+    q1, q2 = (np.asarray(q) for q in GncConfig.from_harness(load_harness()).nav.q_B2S_st)
+    z = np.array([0.0, 0.0, 1.0])
+    b1, b2 = quat.rotate(quat.conjugate(q1), z), quat.rotate(quat.conjugate(q2), z)
+    assert math.degrees(math.acos(float(b1 @ b2))) == pytest.approx(69.05, abs=0.1)
+    est = {}
+    for off in ((), (1,), (2,)):
+        run = closed_loop(450, Faults(star_ids_off=off))
+        att = np.degrees(np.linalg.norm(np.asarray(run.att_est_err_rad[250:]), axis=1))
+        est[off] = _rms(att)
+        assert all(tm.attitude_source == "star_tracker" for tm in run.tm[1:])
+        assert settle_time(run.truth_err_deg, 0.5) < 300
+    print(f"estimate error rms (total angle): both {est[()]:.4f} deg, tracker 2 only "
+          f"{est[(1,)]:.4f} deg, tracker 1 only {est[(2,)]:.4f} deg")
+    assert est[(1,)] < 0.02 and est[(2,)] < 0.02
+    assert est[()] < 0.9 * min(est[(1,)], est[(2,)])
 
 
 def test_one_failed_wheel_three_wheels_hold_vnb() -> None:
