@@ -23,6 +23,7 @@ transport's timing. :meth:`Link.advance` tells a link the simulation time
 from __future__ import annotations
 
 import queue
+import threading
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -35,7 +36,7 @@ import zenoh
 from drivers.canlog import CanRecorder
 from drivers.csp.node import CspNode
 from drivers.errors import RejectCounters
-from vleo_hil.clock import WallTimer
+from vleo_hil.clock import StopRequested, WallTimer
 from vleo_hil.harness import BusSpec, DeviceSpec, Harness
 from vleo_hil.zenoh_session import ZenohSettings, shared_session
 
@@ -95,6 +96,8 @@ class Link:
         self.ports: dict[str, DevicePort] = {}
         self.faults: FaultState | None = None
         self.fault_step_ns = 0
+        #: set: the run is stopping; a link stops waiting for a slow reader (UART pty)
+        self.stop_event: threading.Event | None = None
         #: what the link's bus faults did (simulator side): frames dropped, corrupted,
         #: delayed, babbled (both directions), UART bytes changed
         self.fault_counts: dict[str, int] = dict.fromkeys(FAULT_COUNT_KEYS, 0)
@@ -127,9 +130,14 @@ class Link:
         raise NotImplementedError
 
     def wait_rx(self, count: int, now_ns: int, timeout_s: float) -> None:
-        """Pump until ``rx_count >= count`` (the lockstep barrier)."""
+        """Pump until ``rx_count >= count`` (the lockstep barrier).
+
+        Raises :class:`~vleo_hil.clock.StopRequested` once ``stop_event`` is set.
+        """
         timer = WallTimer()
         while self.rx_count < count:
+            if self.stop_event is not None and self.stop_event.is_set():
+                raise StopRequested  # the run is stopping: do not wait for a lost peer
             left = timeout_s - timer.elapsed_s()
             if left <= 0:
                 raise LinkError(

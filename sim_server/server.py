@@ -17,6 +17,7 @@ In real time the clock paces step 2 instead of the FSW's ack.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 from collections.abc import Callable
@@ -78,6 +79,9 @@ class SimOptions:
     :param aero: ``"table"`` (free-molecular panel-method table of sim_server.aero) or
         ``"flat"`` (the flat-plate placeholder).
     :param can_log_dir: write every CAN frame to ``<dir>/<bus>.asc``.
+    :param fsw_rejoin: lockstep: a flight software silent past ``fsw_timeout_s`` is not
+        an error; the simulator waits for a new hello and goes on from its current tick
+        (:class:`vleo_hil.lockstep.RejoiningLeader`; issue 9 process faults).
     """
 
     lockstep: bool = True
@@ -90,6 +94,7 @@ class SimOptions:
     publish_devices: bool = True
     aero: str = "table"
     fsw_start_timeout_s: float = 300.0
+    fsw_rejoin: bool = False
 
 
 @dataclass
@@ -110,6 +115,8 @@ class SimSummary:
     faults_total: int = 0        # faults of the run (schedule + injected)
     faults_injected: int = 0     # live requests applied (inject, clear, list)
     fault_requests_rejected: int = 0
+    fsw_rejoins: int = 0         # flight software processes that joined after the first
+    fsw_losses: int = 0          # times the flight software fell silent (fsw_rejoin)
     frames_silenced: dict[str, int] = field(default_factory=dict)  # replies not sent
 
     @property
@@ -270,6 +277,8 @@ class Simulator:
         self.links: dict[str, Link] = open_links(harness, "device", settings, self.rejects,
                                                  can_log_dir=options.can_log_dir,
                                                  faults=self.faults, step_ns=harness.step_ns)
+        for link in self.links.values():
+            link.stop_event = self.stop
         seeds = np.random.SeedSequence(harness.seed)
         self.emulators: list[DeviceEmulator] = []
         kinds_seen: dict[str, int] = {}
@@ -317,8 +326,10 @@ class Simulator:
         self.leader = None
         self._leader_tr: LeaderTransport | None = None
         if options.lockstep:
-            self.leader, self._leader_tr = make_leader(self.session, self._rx_barrier,
-                                                       options.fsw_timeout_s, self.stop)
+            self.leader, self._leader_tr = make_leader(
+                self.session, self._rx_barrier, options.fsw_timeout_s, self.stop,
+                rejoin=options.fsw_rejoin,
+                rx_counts=lambda: {n: link.rx_count for n, link in self.links.items()})
 
     def _rx_barrier(self, counts: dict[str, int]) -> None:
         for name, n in counts.items():
@@ -400,6 +411,8 @@ class Simulator:
         s.fault_requests_rejected = self.injector.rejected
         s.frames_silenced = {e.name: e.frames_silenced for e in self.emulators
                              if e.frames_silenced}
+        s.fsw_rejoins = int(getattr(self.leader, "rejoins", 0))
+        s.fsw_losses = int(getattr(self.leader, "losses", 0))
         if clock is not None:
             s.overruns = clock.stats.overruns
             s.jitter = clock.stats.summary()
@@ -446,7 +459,7 @@ class Simulator:
                 em.serve(out)
             self._publish_truth(out)
             final = (end_ns is not None and t_ns >= end_ns) or stop.is_set()
-            if final:  # nothing stays on a line after the run: the FSW gets it all
+            if final and not stop.is_set():  # a run's end: the FSW gets every byte
                 for link in self.links.values():
                     link.advance(t_ns, flush=True)
             if self.leader is not None:
@@ -488,11 +501,35 @@ class Simulator:
 
         copy.deepcopy(self.truth).step(self.step_ns / NS_PER_S)
 
-    def close(self) -> None:
-        self.injector.close()
-        for pub in self._dev_pubs:
-            pub.undeclare()
-        for link in self.links.values():
-            link.close()
-        if self._leader_tr is not None:
-            self._leader_tr.close()
+    def close(self, timeout_s: float = 3.0) -> None:
+        """Release the links and Zenoh entities, within ``timeout_s`` of wall time.
+
+        After a stop request (SIGTERM/SIGINT) nothing waits for a flight software that
+        may be gone (no linger on the UART ptys), and whatever does not finish in time is
+        left to process exit: the stop path is bounded even with the Zenoh router gone.
+        """
+        stopping = self.stop.is_set()
+
+        def close_all() -> None:
+            self.injector.close()
+            for pub in self._dev_pubs:
+                with contextlib.suppress(Exception):
+                    pub.undeclare()
+            for link in self.links.values():
+                try:
+                    if stopping and hasattr(link, "paced"):  # a UART: no linger
+                        link.close(linger_s=0.0)  # type: ignore[call-arg]
+                    else:
+                        link.close()
+                except Exception as exc:  # keep closing the others
+                    print(f"sim: closing link {link.name}: {exc}", flush=True)
+            if self._leader_tr is not None:
+                with contextlib.suppress(Exception):
+                    self._leader_tr.close()
+
+        th = threading.Thread(target=close_all, name="sim-close", daemon=True)
+        th.start()
+        th.join(timeout_s)
+        if th.is_alive():
+            print(f"sim: closing did not finish within {timeout_s:g} s; leaving it to exit",
+                  flush=True)

@@ -213,9 +213,13 @@ class UartLink(Link):
         self._clock.t_ns = now_ns
         if self._pty is not None:
             n = self._pty.release_all() if flush else self._pty.pump()
-            if not self._pty.drain(10.0):
-                raise LinkError(f"UART {self.name}: the FSW does not read {self.path} "
-                                f"({self._pty.backlog} bytes pending)")
+            timer = WallTimer()
+            while not self._pty.drain(0.25):  # in slices: a stop request ends the wait
+                if self.stop_event is not None and self.stop_event.is_set():
+                    break
+                if timer.elapsed_s() >= 10.0:
+                    raise LinkError(f"UART {self.name}: the FSW does not read {self.path} "
+                                    f"({self._pty.backlog} bytes pending)")
             self.tx_count += n
             return n
         if self._pacer is not None:

@@ -699,3 +699,17 @@ def test_noise_scale_of_the_setup_scales_every_sensor() -> None:
     mag = vec(f.samples("magnetometer"), "B_S_T")
     mag_n = vec(n.samples("magnetometer"), "B_S_T")
     assert np.abs(np.diff(mag, axis=0)).max() < np.abs(np.diff(mag_n, axis=0)).max()
+
+
+def test_fsw_rejoin_option_makes_a_rejoining_leader() -> None:
+    from vleo_hil.lockstep import RejoiningLeader
+
+    settings = ZenohSettings().with_endpoint(loopback_endpoint(free_tcp_port()), listen=True)
+    for rejoin in (False, True):
+        sim = Simulator(make_harness(), settings, SimOptions(
+            lockstep=True, fidelity="fast", aero="flat", publish_devices=False,
+            fsw_rejoin=rejoin))
+        try:
+            assert isinstance(sim.leader, RejoiningLeader) is rejoin
+        finally:
+            sim.close()
