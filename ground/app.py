@@ -20,6 +20,7 @@ from fsw.comms.visibility import DEFAULT_EPOCH, Station
 from ground import wallclock
 from ground.archive import Archive
 from ground.console import ConsoleServer
+from ground.engineering import FaultDesk
 from ground.station import GroundStation, GroundStats
 
 DEFAULT_KEY_FILE = Path("secrets") / "link.key"
@@ -43,6 +44,9 @@ class GroundConfig:
     replay_url: str | None = None
     replay_speed: float = 10.0
     command_timeout_s: float = 10.0
+    #: the testbed's Zenoh endpoint for the console's engineering page (fault injection,
+    #: ground/engineering.py); None: the page says injection is off
+    zenoh_endpoint: str | None = None
 
 
 def run_ground(cfg: GroundConfig, stop: threading.Event,
@@ -66,7 +70,8 @@ def run_ground(cfg: GroundConfig, stop: threading.Event,
     try:
         if cfg.console:
             console = ConsoleServer(station, cfg.http_addr, cfg.token, cfg.stream_rate_hz,
-                                    stop=threading.Event())
+                                    stop=threading.Event(),
+                                    faults=FaultDesk(cfg.zenoh_endpoint, station))
             console.start()
             say(f"ground console: {console.url}")
         if replay:

@@ -363,7 +363,9 @@ def cmd_ground(args: argparse.Namespace, harness: Harness) -> int:
     cfg = GroundConfig(mavlink_listen=("127.0.0.1", mav), fsw_addr=("127.0.0.1", cmdp),
                        http_addr=("127.0.0.1", http), archive_url=archive,
                        key_file=args.key_file, console=not args.no_console,
-                       epoch_utc=harness.epoch_utc, replay_url=args.replay)
+                       epoch_utc=harness.epoch_utc, replay_url=args.replay,
+                       zenoh_endpoint=None if args.replay else (
+                           args.zenoh_connect or harness.zenoh_endpoint))
 
     def say(text: str) -> None:
         print(text, flush=True)

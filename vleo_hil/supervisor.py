@@ -300,10 +300,29 @@ class Supervisor:
             sub.undeclare()
             router.close()
         self._print_summary(wall.elapsed_s())
+        self._reconcile()
         if self.failure:
             self._say(f"[up] FAILED: {self.failure}")
             return 1
         return 130 if self.interrupted else 0
+
+    def _reconcile(self) -> None:
+        """No loss: the FSW's downlink log against the ground archive and, with
+        ``--can-log``, the simulator's CAN logs against the FSW's (docs/no_loss.md).
+        Written to ``reconcile.json``; a loss is reported, the exit code is the run's."""
+        from vleo_hil.reconcile import ReconcileError, reconcile_run
+
+        try:
+            rep = reconcile_run(self.opt.run_dir, harness_path=self.harness.path)
+        except (ReconcileError, OSError) as exc:
+            self._say(f"[up] reconcile: could not check the run: {exc}")
+            return
+        (self.opt.run_dir / "reconcile.json").write_text(json.dumps(rep.to_dict(), indent=2,
+                                                                   default=str))
+        text = rep.format()
+        if self.opt.quiet and rep.ok:
+            text = text.splitlines()[-1].strip()
+        self._say("[up] " + text.replace("\n", "\n[up] "))
 
     def _sigint(self, signum: int, frame: object) -> None:
         self.interrupted = True

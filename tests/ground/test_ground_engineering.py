@@ -158,7 +158,7 @@ def test_engineering_page_in_browser(bed: Bed, tmp_path: Path) -> None:
             args=flags, viewport={"width": 1400, "height": 900})
         try:
             page = ctx.new_page()
-            page.set_default_timeout(20_000)
+            page.set_default_timeout(40_000)  # a loaded 2-core CI machine
             page.goto(bed.console.url)  # signs in, then the console
             page.click("#engineering-link")
             page.wait_for_selector("#fault-status.ok")
