@@ -39,13 +39,27 @@ class SequenceChecker:
     A number equal to the last accepted one is ``repeated_seq``; one that is
     behind it by less than half the range is ``stale_seq``. Anything ahead
     (by less than half the range) is accepted, so lost frames are tolerated.
+
+    A corrupted frame that passes the frame checks (CSP 1.x over CAN has no CRC) can
+    carry a number far ahead; accepting it would make every later good frame look
+    stale. So ``resync_after`` consecutive stale numbers that advance among themselves
+    are taken as the stream itself: the last of them is accepted and becomes the
+    reference (``resyncs`` counts it). The frames rejected before are still counted.
     """
 
-    def __init__(self, bits: int = 16) -> None:
+    def __init__(self, bits: int = 16, resync_after: int = 3) -> None:
         if bits <= 1:
             raise ValueError(f"SequenceChecker: bits must be > 1, got {bits}")
+        if resync_after < 2:
+            raise ValueError(f"SequenceChecker: resync_after must be >= 2, got {resync_after}")
         self.modulus = 1 << bits
+        self.resync_after = resync_after
         self.last: int | None = None
+        self.resyncs = 0
+        self._behind: list[int] = []  # consecutive stale numbers, each ahead of the previous
+
+    def _ahead(self, seq: int, ref: int) -> bool:
+        return 0 < (seq - ref) % self.modulus < self.modulus // 2
 
     def check(self, seq: int) -> None:
         """Accept ``seq`` or raise :class:`DecodeError`; accepted numbers become the last."""
@@ -56,12 +70,19 @@ class SequenceChecker:
             if d == 0:
                 raise DecodeError("repeated_seq", f"sequence number {seq} repeated")
             if d >= self.modulus // 2:
-                raise DecodeError("stale_seq", f"sequence number {seq} behind {self.last}")
+                if self._behind and not self._ahead(seq, self._behind[-1]):
+                    self._behind.clear()
+                self._behind.append(seq)
+                if len(self._behind) < self.resync_after:
+                    raise DecodeError("stale_seq", f"sequence number {seq} behind {self.last}")
+                self.resyncs += 1
+        self._behind.clear()
         self.last = seq
 
     def reset(self) -> None:
         """Forget the last number (e.g. after a device reboot)."""
         self.last = None
+        self._behind.clear()
 
 
 class Receiver:

@@ -272,3 +272,22 @@ def test_request_roundtrip_for_every_can_device() -> None:
         assert mod.decode_request(req) == tuple(p.name for p in table.params)
         with pytest.raises(DecodeError):
             mod.decode_request(req[:4] + bytes([req[4] ^ 0x5A]) + req[5:])  # checksum changed
+
+
+def test_sequence_resyncs_after_a_corrupted_number_far_ahead() -> None:
+    """A frame that passes the checks with a corrupted sequence number (bit 14 flipped:
+    16384 ahead) must not make the device's good frames stale for the next 16k frames:
+    three consecutive advancing "stale" numbers are the stream itself."""
+    counters = RejectCounters()
+    rx = Receiver("wheel", gsw600.decode_sample, counters)
+    s = WheelSample(t_ns=1, wheel_id=0, speed_rpm=1.0, torque_Nm=0.0, current_A=0.1, status=0)
+    got = [rx(gsw600.encode_sample(s, seq), wheel_id=0) is not None
+           for seq in (100, 101, 101 | 0x4000, 102, 103, 104, 105, 106)]
+    assert got == [True, True, True, False, False, True, True, True]
+    assert counters.by_reason("wheel") == {"stale_seq": 2}
+    assert rx.seq is not None and rx.seq.resyncs == 1 and rx.seq.last == 106
+    # numbers going back and forth are not a stream: no resync on them
+    rx2 = Receiver("wheel", gsw600.decode_sample, RejectCounters())
+    got2 = [rx2(gsw600.encode_sample(s, seq), wheel_id=0) is not None
+            for seq in (500, 400, 300, 401, 350)]
+    assert got2 == [True, False, False, False, False]
