@@ -28,7 +28,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 import can
 import zenoh
@@ -39,9 +39,6 @@ from drivers.errors import RejectCounters
 from vleo_hil.clock import StopRequested, WallTimer
 from vleo_hil.harness import BusSpec, DeviceSpec, Harness
 from vleo_hil.zenoh_session import ZenohSettings, shared_session
-
-if TYPE_CHECKING:
-    from sim_server.faults import FaultState
 
 Side = Literal["fsw", "device"]
 
@@ -94,7 +91,9 @@ class Link:
         self.rx_count = 0
         self.now_ns = 0
         self.ports: dict[str, DevicePort] = {}
-        self.faults: FaultState | None = None
+        #: the run's fault state and the fault model (simulator side; see attach_faults)
+        self.faults: Any = None
+        self.fault_model: Any = None
         self.fault_step_ns = 0
         #: set: the run is stopping; a link stops waiting for a slow reader (UART pty)
         self.stop_event: threading.Event | None = None
@@ -102,12 +101,20 @@ class Link:
         #: delayed, babbled (both directions), UART bytes changed
         self.fault_counts: dict[str, int] = dict.fromkeys(FAULT_COUNT_KEYS, 0)
 
-    def attach_faults(self, state: FaultState, step_ns: int) -> None:
+    def attach_faults(self, state: Any, step_ns: int, model: Any) -> None:
         """Apply the bus faults of ``state`` on this link (simulator side only;
-        docs/faults.md, "Where each layer applies it"). Call before :meth:`port`."""
+        docs/faults.md, "Where each layer applies it"). Call before :meth:`port`.
+
+        :param state: the run's ``sim_server.faults.FaultState``.
+        :param model: the fault model's hooks (the ``sim_server.faults`` module:
+            ``bus_action``, ``babble_frames``, ``uart_bytes``, ``BusFaults``,
+            ``DelayLine``), handed in by the simulator: the drivers never import the
+            simulator (they run on the OBC).
+        """
         if self.side != "device":
             raise LinkError(f"link {self.name}: faults act on the simulator side only")
         self.faults = state
+        self.fault_model = model
         self.fault_step_ns = int(step_ns)
 
     def port(self, device: DeviceSpec) -> DevicePort:
@@ -202,17 +209,16 @@ class CanLink(Link):
         self._faulty: _FaultyCanBus | None = None
         self._rx_line: Any = None
 
-    def attach_faults(self, state: FaultState, step_ns: int) -> None:
-        from sim_server.faults import BusFaults, DelayLine
-
-        super().attach_faults(state, step_ns)
+    def attach_faults(self, state: Any, step_ns: int, model: Any) -> None:
+        super().attach_faults(state, step_ns, model)
         if self._tx_nodes:
             raise LinkError(f"link {self.name}: attach faults before opening ports")
         node_of = _cfp_src if self._version == 1 else None
-        self._faulty = _FaultyCanBus(self.bus, BusFaults(state, self.name, step_ns, node_of))
+        self._faulty = _FaultyCanBus(self.bus, model.BusFaults(state, self.name, step_ns,
+                                                               node_of))
         # every device node sends through the faulted bus; the receiving node keeps
         # the raw bus (received frames are faulted in pump, after they are counted)
-        self._rx_line = DelayLine()
+        self._rx_line = model.DelayLine()
 
     def port(self, device: DeviceSpec) -> DevicePort:
         if device.address is None:
@@ -243,14 +249,13 @@ class CanLink(Link):
 
     def _rx_faulted(self, msg: Any, now_ns: int) -> list[Any]:
         """Received frames (already counted) after the bus faults: what the devices get."""
-        from sim_server.faults import bus_action
-
         assert self.faults is not None
         out = list(self._rx_line.due(now_ns))
         if msg is None:
             return out
         node = _cfp_src(msg) if self._version == 1 else None
-        a = bus_action(self.faults, self.name, now_ns, bytes(msg.data), node=node)
+        a = self.fault_model.bus_action(self.faults, self.name, now_ns, bytes(msg.data),
+                                        node=node)
         c = self.fault_counts
         if a.verdict == "drop":
             c["dropped"] += 1
@@ -318,7 +323,7 @@ def _cfp_src(msg: Any) -> int:
 
 class _FaultyCanBus:
     """Between the CSP nodes of the simulator's devices and the CAN bus: frames sent in
-    a tick are held, then put through :class:`sim_server.faults.BusFaults` (drop,
+    a tick are held, then put through the fault model's ``BusFaults`` (drop,
     corrupt, delay, babble) and sent by :meth:`release` (``CanLink.flush``)."""
 
     def __init__(self, bus: Any, faults: Any) -> None:
@@ -356,11 +361,9 @@ class ZenohLink(Link):
         self._line: Any = None
         self._babbled_at: int | None = None
 
-    def attach_faults(self, state: FaultState, step_ns: int) -> None:
-        from sim_server.faults import DelayLine
-
-        super().attach_faults(state, step_ns)
-        self._line = DelayLine()
+    def attach_faults(self, state: Any, step_ns: int, model: Any) -> None:
+        super().attach_faults(state, step_ns, model)
+        self._line = model.DelayLine()
 
     def port(self, device: DeviceSpec) -> DevicePort:
         base = f"vleo/link/{self.name}/{device.name}"
@@ -374,14 +377,13 @@ class ZenohLink(Link):
             rx_key, lambda s: self._queue.put((name, bytes(s.payload)))))
         self._pubs.append(pub)
 
-        from sim_server.faults import bus_action
-
         addr = device.address
 
         def send(payload: bytes, port: int) -> int:
             data = bytes([port & 0xFF]) + payload
             if self.faults is not None:
-                a = bus_action(self.faults, self.name, self.now_ns, data, node=addr)
+                a = self.fault_model.bus_action(self.faults, self.name, self.now_ns, data,
+                                                node=addr)
                 passed = self._fault_verdict(a, data, pub)
                 if passed is None:
                     return 0
@@ -418,7 +420,7 @@ class ZenohLink(Link):
         """Faulted: send the delayed messages now due and the babbling node's junk."""
         if self.faults is None:
             return
-        from sim_server.faults import babble_frames
+        babble_frames = self.fault_model.babble_frames
 
         for item, data in self._line.due(self.now_ns):
             if isinstance(item, str):  # a delayed received message
@@ -453,9 +455,7 @@ class ZenohLink(Link):
             self.rx_count += 1
             name, data = item
             if self.faults is not None:
-                from sim_server.faults import bus_action
-
-                a = bus_action(self.faults, self.name, self.now_ns, data)
+                a = self.fault_model.bus_action(self.faults, self.name, self.now_ns, data)
                 passed = self._fault_verdict(a, data, name)
                 if passed is not None:
                     self._deliver(name, passed)
@@ -476,14 +476,15 @@ class ZenohLink(Link):
 def open_links(
     harness: Harness, side: Side, settings: ZenohSettings, rejects: RejectCounters,
     csp_version: int = 1, can_log_dir: Path | None = None,
-    faults: FaultState | None = None, step_ns: int | None = None,
+    faults: Any = None, step_ns: int | None = None, fault_model: Any = None,
 ) -> dict[str, Link]:
     """Open every bus of the harness that has a device on it, for one side.
 
     :param can_log_dir: if given, every CAN frame sent and received is written
         to ``<dir>/<bus>.asc`` with simulation-time stamps.
     :param faults: the run's fault state (simulator side): each link applies its bus
-        or UART faults (:meth:`Link.attach_faults`; ``step_ns`` default the harness's).
+        or UART faults through ``fault_model`` (:meth:`Link.attach_faults`; ``step_ns``
+        default the harness's).
     """
     from drivers.uart.link import UartLink
 
@@ -504,7 +505,10 @@ def open_links(
             else:
                 raise LinkError(f"bus {name}: type {spec.type!r} is not supported")
             if faults is not None:
-                link.attach_faults(faults, step_ns if step_ns is not None else harness.step_ns)
+                if fault_model is None:
+                    raise LinkError("open_links: faults need their fault_model")
+                link.attach_faults(faults, step_ns if step_ns is not None else harness.step_ns,
+                                   fault_model)
             links[name] = link
     except BaseException:
         for opened in links.values():

@@ -30,6 +30,7 @@ import numpy as np
 
 from drivers.errors import RejectCounters
 from drivers.links import Link, open_links
+from sim_server import faults as fault_model
 from sim_server.devices import (
     EMULATORS,
     DeviceEmulator,
@@ -276,7 +277,8 @@ class Simulator:
         self.faults = FaultState.from_schedule(schedule, seed=harness.seed)
         self.links: dict[str, Link] = open_links(harness, "device", settings, self.rejects,
                                                  can_log_dir=options.can_log_dir,
-                                                 faults=self.faults, step_ns=harness.step_ns)
+                                                 faults=self.faults, step_ns=harness.step_ns,
+                                                 fault_model=fault_model)
         for link in self.links.values():
             link.stop_event = self.stop
         seeds = np.random.SeedSequence(harness.seed)

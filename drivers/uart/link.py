@@ -161,9 +161,8 @@ class UartLink(Link):
         def send(payload: bytes, port: int) -> int:
             data = framing.frame(payload)
             if self.faults is not None:  # simulator side: byte errors on the line
-                from sim_server.faults import uart_bytes
-
-                faulted = uart_bytes(self.faults, self.name, self._clock.t_ns, data)
+                faulted = self.fault_model.uart_bytes(self.faults, self.name,
+                                                      self._clock.t_ns, data)
                 if faulted != data:
                     self.fault_counts["uart_frames_hit"] += 1
                 data = faulted
