@@ -72,6 +72,17 @@ IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
 NS = 1_000_000_000
 RPM_TO_RADPS = 2.0 * math.pi / 60.0
 DEG = math.pi / 180.0
+#: The FSW's filter parameters (docs/fsw_algorithms.md section 2.2):
+#: σ_a = 1.2e-3 m/s²: the gravity the J2 model omits (EGM2008 to degree 120 minus J2 at
+#: 250 km: σ_u = 1.5e-4 m/s² per axis, correlation time τ ≈ 100 s) as the equivalent
+#: white acceleration over the filter's memory with 1-Hz GPS (σ_gps = 1.5 m):
+#: σ_a = (σ_u⁴ · 2 σ_gps)^(1/5) = 1.1e-3. The nav default 1e-4 left the position and
+#: velocity blocks at NEES 353 / 784 (3 dof) in the full-fidelity 1-h run.
+#: σ_α = 2e-5 rad/s² in NOMINAL: the residual of the wing torque after the integrator and
+#: the magnetorquer feed-forward, (a² σ_g)^(1/3) with a the residual angular acceleration
+#: (worst measured axis: pitch, 5.6e-6 rad/s² with the flat-plate wings in VNB -> 3e-5;
+#: 1.3e-6 with the panel table, wind-aligned -> 1.2e-5).
+NAV_DEFAULTS = NavParams(sigma_accel_mps2=1.2e-3, sigma_alpha_radps2=2e-5)
 #: MAV_RESULT codes returned per ground command.
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED = 0, 1, 2, 3
 
@@ -108,10 +119,8 @@ class GncConfig:
 
     epoch_utc: datetime
     dt_s: float = 1.0
-    #: σ_α = 2e-5 rad/s² (not the nav default 5e-5): with the disturbance torque estimate
-    #: of the attitude integrator in the prediction, 5e-5 made the filter conservative
-    #: (time-averaged NEES 10.8 for 15 dof, 95 % bounds [13.5, 16.5]); 2e-5 gives 14.5.
-    nav: NavParams = field(default_factory=lambda: NavParams(sigma_alpha_radps2=2e-5))
+    #: filter parameters (NAV_DEFAULTS: σ_a and σ_α of the flight environment, see there).
+    nav: NavParams = field(default_factory=lambda: NAV_DEFAULTS)
     filter_kind: str = "mekf"
     gains: AttitudeGains = TUNED
     star_ids: tuple[int, ...] = (1, 2)
@@ -223,7 +232,7 @@ class GncConfig:
                 mag_q = tuple(dev.q_B2S)
         nav = overrides.pop("nav", None)
         if not isinstance(nav, NavParams):
-            nav = NavParams(sigma_alpha_radps2=2e-5)
+            nav = NAV_DEFAULTS
         nav = dataclasses.replace(nav, dt_s=dt_s, q_B2S_st=tuple(q for _, q in stars))
         kw: dict[str, object] = dict(
             epoch_utc=h.epoch_utc, dt_s=dt_s, nav=nav,  # type: ignore[attr-defined]

@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 from scipy.stats import chi2
 
 from fsw.control.actuators import H_MAX_WHEEL_Nms
+from fsw.control.reference import reference_error, reference_frame
 from fsw.gnc import (
     GncCommands,
     GncConfig,
@@ -72,6 +73,8 @@ class Run:
     tm: list[GncTelemetry] = field(default_factory=list)
     cmds: list[GncCommands] = field(default_factory=list)
     truth_err_deg: list[float] = field(default_factory=list)
+    #: truth error to the configured reference (VNB or wind-aligned) [deg]
+    truth_ref_err_deg: list[float] = field(default_factory=list)
     att_est_err_rad: list[FloatArray] = field(default_factory=list)
     pos_err_m: list[FloatArray] = field(default_factory=list)
     nees: list[float] = field(default_factory=list)
@@ -84,14 +87,15 @@ class Run:
 def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
                 ground: dict[int, list[Telecommand]] | None = None,
                 config_overrides: dict[str, object] | None = None,
-                wings: bool = True, dipole_max_Am2: float = 0.3) -> Run:
+                wings: bool = True, dipole_max_Am2: float = 0.3,
+                fidelity: str = "fast") -> Run:
     faults = faults or Faults()
     harness = load_harness()
     cfg = GncConfig.from_harness(harness, **(config_overrides or {}))
     p = cfg.nav
     rng = np.random.default_rng(seed)
     params = SpacecraftParams(dipole_max_Am2=dipole_max_Am2)
-    env = make_environment(harness, "fast", float(duration_s) + 10.0)
+    env = make_environment(harness, fidelity, float(duration_s) + 10.0)
     # wings=False: the body plates only (no wing torque from the co-rotating wind, which
     # saturates the wheels after ~48 min of VNB hold, see docs/fsw.md)
     aero = FlatPlateAero(params.Cd_flat) if wings else FlatPlateAero(
@@ -160,6 +164,9 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
         # ---- truth comparison
         q_err, _ = orbit.attitude_error(q, w, r, v)
         run.truth_err_deg.append(math.degrees(quat.angle_rad(q_err)))
+        q_R, w_R = reference_frame(cfg.reference, r, v, nm.accel_gravity(r, p))
+        run.truth_ref_err_deg.append(math.degrees(quat.angle_rad(
+            reference_error(q, w, q_R, w_R)[0])))
         run.h_max = max(run.h_max, float(np.max(np.abs(out.wheel_speed_rpm))) * 3e-5
                         * 2 * math.pi / 60)
         if state.nav is not None:
@@ -310,12 +317,14 @@ def test_gps_outage_10_min_orbit_control_holds_and_recovers() -> None:
     assert integ[1099] != integ[901]
 
 
-def _nees_check(run: Run, label: str) -> None:
+def _nees_check(run: Run, label: str, velocity: bool = False) -> None:
     """NEES time-averaged over 60-s samples after a 10-min transient (close to independent
     samples), against the two-sided 95 % bounds χ²(k N)/N: the attitude and position
-    blocks (k = 3) must lie inside; the full 15-dof NEES must not exceed its upper bound
-    (not optimistic). The velocity, rate and bias blocks come out conservative: σ_a and
-    σ_α cover the unmodelled drag and aero torque, which are biases, not white noise."""
+    blocks (k = 3) must lie inside (the blocks issue 6 lists), the velocity block too when
+    ``velocity`` (the full-fidelity run, whose unmodelled gravity σ_a is sized for; at
+    fast fidelity the J2 truth leaves only drag and the block is conservative); the full
+    15-dof NEES must not exceed its upper bound (not optimistic). The rate block is
+    conservative (about 1) for any σ_α, docs/fsw_algorithms.md section 2.2."""
     n = np.asarray(run.nees)
     idx = np.arange(600, len(n), 60)
     N = len(idx)
@@ -337,6 +346,8 @@ def _nees_check(run: Run, label: str) -> None:
           f"{pos_rms} m, max {np.abs(pos).max():.2f} m")
     assert mean < hi
     assert lo3 < blocks[0] < hi3 and lo3 < blocks[2] < hi3
+    if velocity:
+        assert lo3 < blocks[1] < hi3
     assert np.all(att_rms < 0.01 / 1.5)  # well inside σ_st = 0.01 deg per axis
     assert np.all(pos_rms < 1.5 / 3)  # inside σ_gps = 1.5 m per axis
     assert np.abs(pos).max() < 3 * 1.5
@@ -354,11 +365,13 @@ ACCEPT = {"reference": "wind", "k_MT_per_s": 8.7e-3, "dipole_max_Am2": 1.0}
 
 @pytest.mark.slow
 def test_ekf_consistency_1_h() -> None:
-    """1 h of hold with the wings (flat-plate aero) in the momentum-closing configuration
+    """1 h of hold at full fidelity (EGM2008 120, DE421: the unmodelled gravity σ_a is sized
+    for) with the wings (flat-plate aero) in the momentum-closing configuration
     (with the MODEL.md torquers the wing torque saturates the wheels after ~40 min, a
     controllability limit, not an estimator one)."""
-    _nees_check(closed_loop(3600, config_overrides=dict(ACCEPT), dipole_max_Am2=1.0),
-                "MEKF 1 h (wings, wind-aligned, 1 A m2)")
+    _nees_check(closed_loop(3600, config_overrides=dict(ACCEPT), dipole_max_Am2=1.0,
+                            fidelity="full"),
+                "MEKF 1 h (full fidelity, wings, wind-aligned, 1 A m2)", velocity=True)
 
 
 @pytest.mark.slow
@@ -372,15 +385,15 @@ def test_ekf_vs_mekf_closed_loop_20_min() -> None:
                           dipole_max_Am2=1.0)
         n = np.asarray(run.nees)
         idx = np.arange(600, len(n), 60)
-        e = np.asarray(run.truth_err_deg)
-        settle = settle_time(run.truth_err_deg, 0.5)
+        e = np.asarray(run.truth_ref_err_deg)
+        settle = settle_time(run.truth_ref_err_deg, 0.5)
         drift = max(abs(tm.q_norm_before - 1.0) for tm in run.tm)
         att = np.degrees(np.linalg.norm(np.asarray(run.att_est_err_rad[600:]), axis=1))
         out[kind] = (float(np.mean(n[idx])), np.mean(np.asarray(run.nees_blocks)[idx], axis=0),
                      settle, _rms(e[settle:]), _rms(att), drift)
         print(f"{kind}: NEES {out[kind][0]:.2f} blocks {np.round(out[kind][1], 2)}, settled "
-              f"0.5 deg at {settle} s, VNB error rms after {out[kind][3]:.3f} deg (includes "
-              f"the wind yaw), estimate error rms {out[kind][4]:.4f} deg, max |q|-1 before "
+              f"0.5 deg at {settle} s, pointing error rms after {out[kind][3]:.3f} deg, "
+              f"estimate error rms {out[kind][4]:.4f} deg, max |q|-1 before "
               f"normalisation {drift:.2e}")
     assert out["mekf"][5] < 1e-12 < out["ekf"][5]
     for kind in ("ekf", "mekf"):
