@@ -158,6 +158,10 @@ class FswSummary:
     cycle_p50_us: float = 0.0
     cycle_p99_us: float = 0.0
     link: dict[str, int] = field(default_factory=dict)
+    #: issue 9: leader (simulator) losses, time bases after the first, boot on the store.
+    leader_losses: int = 0
+    new_time_bases: int = 0
+    boots: int = 0
 
 
 class FlightSoftware:
@@ -478,6 +482,8 @@ class FlightSoftware:
             commands_sent=self.io.commands_sent, command_digest=self.io.command_digest,
             cycle_p50_us=p50, cycle_p99_us=p99,
             link=self.link.stats if self.link is not None else {},
+            leader_losses=self.leader_losses, new_time_bases=self._epoch,
+            boots=self.restored.boots if self.restored is not None else 0,
         )
 
     def close(self) -> None:

@@ -251,3 +251,60 @@ def test_persisted_state_checks_its_values() -> None:
         PersistedState(mode="WARP")
     with pytest.raises(ValueError, match="thruster_enabled"):
         PersistedState(thruster_enabled=1)  # type: ignore[arg-type]
+
+
+_VALUES = ['"x"', '""', "-1", "0", "1", "1e400", "-1e400", "nan", "inf", "1e-300",
+           "123456789012345678901234567890", "true", "false", "[]", "[1, 2]", "[1, 2, 3]",
+           '["a"]', "[[1, 2], [3]]", "{a = 1}", "{}", "1979-05-27T07:32:00Z", "1979-05-27",
+           "07:32:00", '"2012-04-18T00:00:00"', '"paper"', '"tuned"', '"ekf"', '"backcalc"',
+           "0.5", "6e6", "1e-9", "{kp_Nm = [1, 1, 1], kd_Nms = [1, 1, 1]}"]
+
+
+def _mutations(text: str, n: int, seed: int = 9) -> list[str]:
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    lines = text.splitlines()
+    keys = [f.name for f in dataclasses.fields(GncConfig)] + ["period_s", "epoch_utc", "k_i"]
+    out = []
+    for _ in range(n):
+        doc = list(lines)
+        for _ in range(int(rng.integers(1, 4))):
+            i = int(rng.integers(len(doc)))
+            op = int(rng.integers(6))
+            if op == 0 and "=" in doc[i]:
+                doc[i] = doc[i].split("=")[0] + "= " + _VALUES[int(rng.integers(len(_VALUES)))]
+            elif op == 1:
+                del doc[i]
+                if not doc:
+                    doc = [""]
+            elif op == 2:
+                doc.insert(i, doc[i])
+            elif op == 3:
+                doc.insert(i, f"{keys[int(rng.integers(len(keys)))]} = "
+                              f"{_VALUES[int(rng.integers(len(_VALUES)))]}")
+            elif op == 4 and doc[i]:
+                j = int(rng.integers(len(doc[i])))
+                doc[i] = doc[i][:j] + chr(int(rng.integers(32, 127))) + doc[i][j + 1:]
+            else:
+                doc = doc[:i] or [""]
+        out.append("\n".join(doc) + "\n")
+    return out
+
+
+def test_mutated_config_files_give_the_loaders_error_or_a_valid_config(tmp_path: Path) -> None:
+    """500 mutated documents (values of other types, extreme numbers, lines deleted,
+    duplicated, inserted with random keys, characters changed, truncation): each loads
+    into a GncConfig or raises ConfigError, never anything else."""
+    harness = load_harness()
+    p = tmp_path / "fsw.toml"
+    outcomes = {"ok": 0, "error": 0}
+    for doc in _mutations(GOOD, 500):
+        p.write_text(doc)
+        try:
+            gnc_config(harness, load_config(p), str(p))
+            outcomes["ok"] += 1
+        except ConfigError as exc:
+            assert str(exc).startswith(str(p)), exc
+            outcomes["error"] += 1
+    assert outcomes["ok"] > 20 and outcomes["error"] > 100, outcomes

@@ -167,6 +167,8 @@ def test_simulator_killed_fsw_holds_safe_and_resumes_on_a_new_simulator(
     text = "\n".join(fsw.lines)
     assert text.index("leader lost") < text.index("simulator lost") < text.index("ticks back")
     assert "new time base 1" in text
+    fs = fsw.summary()
+    assert fs["leader_losses"] == 1 and fs["new_time_bases"] == 1 and fs["boots"] == 1
     served = sim2.summary()["served"]
     assert isinstance(served, dict) and all(n > 0 for n in served.values()), served
     ps = decode_state((tmp_path / "store" / STORE_FILE).read_bytes())
@@ -225,3 +227,5 @@ def test_fsw_killed_restarts_from_its_store_safe_acquire_nominal(
     assert any("joined" in line for line in sim.lines), sim.lines[-20:]
     final = decode_state(store.read_bytes())
     assert final.boots == 2 and final.a_target_m == 6_621_500.0
+    fs = fsw2.summary()
+    assert fs["boots"] == 2 and fs["leader_losses"] == 0 and fs["mode"] == "NOMINAL"
