@@ -156,6 +156,10 @@ class Link:
     def flush(self) -> None:
         """Put every frame sent so far on the wire (batched transports)."""
 
+    def release_held(self, now_ns: int) -> None:
+        """Deliver received frames a ``bus_delay`` held until ``now_ns`` (simulator side;
+        called once per tick, so they arrive even when no new frame comes)."""
+
     def close(self) -> None:
         pass
 
@@ -285,6 +289,10 @@ class CanLink(Link):
                        now_ns)
             msg = self.bus.recv(timeout=0.0)
         return n
+
+    def release_held(self, now_ns: int) -> None:
+        if self.faults is not None and len(self._rx_line):
+            self._feed(self._rx_line.due(now_ns), now_ns)
 
     def _feed(self, msgs: list[Any], now_ns: int) -> None:
         for msg in msgs:
@@ -436,6 +444,18 @@ class ZenohLink(Link):
                 pubs[i % len(pubs)].put(junk)
                 self.tx_count += 1
                 self.fault_counts["babbled"] += 1
+
+    def release_held(self, now_ns: int) -> None:
+        if self.faults is None or not len(self._line):
+            return
+        keep = []
+        for item, data in self._line.due(now_ns):
+            if isinstance(item, str):
+                self._deliver(item, data)
+            else:
+                keep.append((item, data))  # a held outgoing message: sent by flush
+        for item, data in keep:
+            self._line.push(now_ns, (item, data))
 
     def _deliver(self, name: str, data: bytes) -> None:
         if len(data) < 1:

@@ -479,6 +479,8 @@ class Simulator:
                     link.pump(t_ns)
             if final:
                 break
+            for link in self.links.values():
+                link.release_held(t_ns)  # frames from the FSW a bus_delay held until now
             for em in self.emulators:
                 em.handle(t_ns)
             self._apply_commands(t_ns)
