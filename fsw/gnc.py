@@ -15,9 +15,11 @@ Order inside a cycle:
    fix time to ``t_ns``); the torque of the previous cycle is the prediction input;
 4. mode logic (fsw.modes);
 5. control: SAFE/BOOT rate damping (wheels + ω × B dipole, B-dot without a gyro);
-   ACQUIRE/NOMINAL PD law (42) on the VNB error, allocation (44)-(46) over the healthy
-   wheels, unloading dipole (47)-(49); NOMINAL with the thruster enabled: (57) on the
-   mean elements (integral held when GPS is stale).
+   ACQUIRE/NOMINAL PD law (42) on the error to the reference (VNB, or the wind-aligned
+   frame with ``reference="wind"``) with the integral term and the magnetorquer
+   feed-forward, allocation (44)-(46) over the healthy wheels, unloading dipole
+   (47)-(49); NOMINAL with the thruster enabled: (57) on the mean elements (integral held
+   when GPS is stale).
 
 See docs/fsw.md.
 """
