@@ -34,7 +34,7 @@ from fsw.comms.link import GroundCommand, LinkConfig, SpacecraftLink
 from fsw.device_io import DeviceIO, SensorSnapshot
 from fsw.executive import Executive, RateGroup
 from fsw.gnc import GncInputs, GncState, GncTelemetry, gnc_step
-from fsw.storage import PersistedState, Store, gnc_config
+from fsw.storage import PersistedState, Store, epoch_iso, gnc_config
 from ground import teledict
 from vleo_hil.clock import (
     NS_PER_S,
@@ -182,6 +182,13 @@ class FlightSoftware:
         self.gnc_state = GncState()
         if self.store is not None:
             self.restored = self.store.load()
+            if self.restored is not None and self.restored.epoch_utc not in (
+                    "", epoch_iso(harness.epoch_utc)):
+                print(f"fsw: store {self.store.path}: saved for run epoch "
+                      f"{self.restored.epoch_utc}, this run's is "
+                      f"{epoch_iso(harness.epoch_utc)}: not restored, starting from the "
+                      "configuration's defaults", flush=True)
+                self.restored = None
             if self.restored is not None:
                 self.restored = dataclasses.replace(self.restored,
                                                     boots=self.restored.boots + 1)
@@ -398,7 +405,8 @@ class FlightSoftware:
         prev = dataclasses.replace(prev, transitions=prev.transitions + self._folded[0],
                                    nav_resets=prev.nav_resets + self._folded[1])
         return PersistedState.from_gnc(self.gnc_state, t_ns, prev,
-                                       leader_losses=self.leader_losses, saves=saves)
+                                       leader_losses=self.leader_losses, saves=saves,
+                                       epoch_utc=self.harness.epoch_utc)
 
     def save_store(self, t_ns: int) -> None:
         """Write the store now (a failing medium is logged, never fatal)."""

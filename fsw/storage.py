@@ -277,6 +277,9 @@ class PersistedState:
     :param nav_resets: navigation-filter resets, summed over boots.
     :param leader_losses: lockstep leader losses, summed over boots.
     :param saves: writes of the store, summed over boots.
+    :param epoch_utc: the run epoch the state was flown with (ISO 8601; "" unknown): a
+        store of another run epoch is not restored (its integral belongs to another
+        mission phase).
     """
 
     orbit_integral_ms: float = 0.0
@@ -291,6 +294,7 @@ class PersistedState:
     nav_resets: int = 0
     leader_losses: int = 0
     saves: int = 0
+    epoch_utc: str = ""
 
     def __post_init__(self) -> None:
         for name in ("orbit_integral_ms", "a_target_m", "e_target", "manual_voltage_V"):
@@ -306,13 +310,16 @@ class PersistedState:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ValueError(f"PersistedState.{name}: a non-negative integer, got {v!r}")
+        if not isinstance(self.epoch_utc, str):
+            raise ValueError(f"PersistedState.epoch_utc: a string, got {self.epoch_utc!r}")
         if self.mode not in Mode.__members__:
             raise ValueError(f"PersistedState.mode: one of {', '.join(Mode.__members__)}, "
                              f"got {self.mode!r}")
 
     @classmethod
     def from_gnc(cls, state: GncState, t_ns: int, previous: PersistedState | None = None,
-                 leader_losses: int = 0, saves: int = 0) -> PersistedState:
+                 leader_losses: int = 0, saves: int = 0,
+                 epoch_utc: datetime | None = None) -> PersistedState:
         """The persisted part of a GNC state; counters added to those of earlier boots
         (``previous``: what this boot started from)."""
         prev = previous or cls()
@@ -324,7 +331,8 @@ class PersistedState:
                    transitions=prev.transitions + state.transitions,
                    nav_resets=prev.nav_resets + state.resets,
                    leader_losses=prev.leader_losses + leader_losses,
-                   saves=prev.saves + saves)
+                   saves=prev.saves + saves,
+                   epoch_utc=epoch_iso(epoch_utc) if epoch_utc is not None else prev.epoch_utc)
 
     def boot_state(self) -> GncState:
         """The GNC state of a restart: SAFE (the filter restarts, so the mode logic must
@@ -341,6 +349,11 @@ class PersistedState:
         """The controller state (what a restart restores), for comparisons."""
         return (self.orbit_integral_ms, self.a_target_m, self.e_target, self.thruster_enabled,
                 self.manual_voltage_V)
+
+
+def epoch_iso(epoch: datetime) -> str:
+    """The store's spelling of a run epoch (UTC, ISO 8601, ``Z``)."""
+    return epoch.astimezone(UTC).isoformat().replace("+00:00", "Z")
 
 
 def _canonical(payload: Mapping[str, Any]) -> bytes:
@@ -456,4 +469,4 @@ class Store:
 
 __all__ = ["HARNESS_FIELDS", "STORE_FILE", "STORE_FORMAT", "STORE_VERSION", "ConfigError",
            "FswConfigFile", "PersistedState", "Store", "StoreError", "decode_state",
-           "encode_state", "gnc_config", "load_config", "parse_config", "parse_epoch"]
+           "encode_state", "epoch_iso", "gnc_config", "load_config", "parse_config", "parse_epoch"]

@@ -147,7 +147,8 @@ def _state() -> PersistedState:
     return PersistedState(orbit_integral_ms=-12345.678901234567, a_target_m=6_605_000.5,
                           e_target=0.00123, thruster_enabled=True, manual_voltage_V=None,
                           t_ns=3_600_000_000_000, mode="NOMINAL", boots=2, transitions=7,
-                          nav_resets=1, leader_losses=1, saves=60)
+                          nav_resets=1, leader_losses=1, saves=60,
+                          epoch_utc="2026-03-21T06:00:00Z")
 
 
 def test_store_round_trip_is_exact_and_atomic(tmp_path: Path) -> None:
@@ -230,7 +231,10 @@ def test_persisted_state_from_and_to_gnc_state() -> None:
                  e_target=None, thruster_enabled=False, manual_voltage_V=2000.0,
                  transitions=3, resets=1)
     prev = PersistedState(boots=4, transitions=10, nav_resets=2, leader_losses=1, saves=9)
-    ps = PersistedState.from_gnc(g, 5_000, prev, leader_losses=2, saves=3)
+    ps = PersistedState.from_gnc(g, 5_000, prev, leader_losses=2, saves=3,
+                                 epoch_utc=datetime(2026, 3, 21, 6, tzinfo=UTC))
+    assert ps.epoch_utc == "2026-03-21T06:00:00Z"
+    assert PersistedState.from_gnc(g, 0, ps).epoch_utc == ps.epoch_utc
     assert ps.control_part() == (42.5, 6.6e6, None, False, 2000.0)
     assert (ps.boots, ps.transitions, ps.nav_resets, ps.leader_losses, ps.saves) == \
         (4, 13, 3, 3, 12)

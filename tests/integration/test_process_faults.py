@@ -229,3 +229,35 @@ def test_fsw_killed_restarts_from_its_store_safe_acquire_nominal(
     assert final.boots == 2 and final.a_target_m == 6_621_500.0
     fs = fsw2.summary()
     assert fs["boots"] == 2 and fs["leader_losses"] == 0 and fs["mode"] == "NOMINAL"
+
+
+@pytest.mark.timeout(240)
+def test_a_store_of_another_run_or_a_damaged_one_is_not_restored(
+        tmp_path: Path, router: str) -> None:
+    """A store saved for another run epoch is reported and not restored; a damaged one
+    gives the defaults; neither is a crash, and the FSW then writes its own."""
+    from fsw.storage import PersistedState, encode_state
+
+    (tmp_path / "store").mkdir()
+    store = tmp_path / "store" / STORE_FILE
+    other = encode_state(PersistedState(orbit_integral_ms=5.0, mode="NOMINAL", boots=1,
+                                        epoch_utc="2000-01-01T00:00:00Z"))
+    for content, pattern in (
+            (other, r"saved for run epoch 2000-01-01T00:00:00Z, this run's is \S+: not "
+                    r"restored"),
+            (other[:-20], r"not a store file \(truncated or damaged")):
+        store.write_bytes(content)
+        sim = _sim(router, tmp_path, 3)
+        fsw = _fsw(router, tmp_path)
+        try:
+            fsw.wait_for(pattern, 60)
+            assert sim.finish(120) == 0, "\n".join(sim.lines[-20:])
+            assert fsw.finish(60) == 0, "\n".join(fsw.lines[-20:])
+        finally:
+            fsw.kill()
+            sim.kill()
+        assert fsw.summary()["boots"] == 1
+        ps = decode_state(store.read_bytes())  # its own, from the defaults
+        assert ps.boots == 1 and ps.orbit_integral_ms == 0.0
+        assert ps.epoch_utc not in ("", "2000-01-01T00:00:00Z")
+        assert ps.a_target_m == 6_621_500.0
