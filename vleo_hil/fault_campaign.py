@@ -224,6 +224,18 @@ class Observations:
     def channel(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         return self.archive.get(name, (np.zeros(0), np.zeros(0)))
 
+    def mode_at(self, t_s: float) -> Mode:
+        """The FSW's mode at ``t_s`` from its ``mode A -> B`` lines (BOOT before the
+        first): the FSW's own word, immune to time stamps garbled on the way down."""
+        mode = Mode.BOOT
+        for t, text in self.events:
+            if t > t_s:
+                break
+            m = _MODE_RE.match(text)
+            if m and m.group(2) in Mode.__members__:
+                mode = Mode[m.group(2)]
+        return mode
+
     def value_at(self, name: str, t_s: float) -> float:
         """The latest archived value at or before ``t_s`` (nan: none yet)."""
         t, v = self.channel(name)
@@ -384,7 +396,7 @@ def primary(dets: Sequence[Detection]) -> Detection | None:
 
 def _healthy_at(obs: Observations, t_s: float, q_err_deg: float, v: Verdicts) -> bool:
     full = (1 << len(obs.device_names)) - 1
-    return (obs.value_at("fsw.mode", t_s) == float(Mode.NOMINAL)
+    return (obs.mode_at(t_s) == Mode.NOMINAL
             and obs.value_at("fsw.device_ok_mask", t_s) == float(full)
             and obs.value_at("nav.attitude_source", t_s) == 1.0
             and q_err_deg < v.pointing_ok_deg)
@@ -463,7 +475,7 @@ def analyse(items: Sequence[CampaignItem], obs: Observations, v: Verdicts,
         first = primary(det)
         rows.append({"fault": "baseline", "target": "-", "params": {},
                      "onset_s": b0, "end_s": b1, "window_end_s": b1,
-                     "start_mode": _mode_name(obs.value_at("fsw.mode", b0)),
+                     "start_mode": obs.mode_at(b0).name,
                      "detected": _fmt_det(first, b0) if first else "none",
                      "detected_by": first.check if first else None,
                      "delay_s": None,
@@ -477,7 +489,7 @@ def analyse(items: Sequence[CampaignItem], obs: Observations, v: Verdicts,
         rows.append({
             "fault": it.kind, "target": it.target, "params": it.params,
             "onset_s": it.onset_s, "end_s": it.end_s, "window_end_s": it.window_end_s,
-            "start_mode": _mode_name(obs.value_at("fsw.mode", it.onset_s - 1e-6)),
+            "start_mode": obs.mode_at(it.onset_s - 1e-6).name,
             "detected": _fmt_det(first, it.onset_s) if first else "none",
             "detected_by": first.check if first else None,
             "delay_s": first.t_s - it.onset_s if first else None,
@@ -486,10 +498,6 @@ def analyse(items: Sequence[CampaignItem], obs: Observations, v: Verdicts,
             "recovered": rec is not None, "recovery_s": rec,
             **excursions(obs, it.onset_s, it.window_end_s)})
     return rows
-
-
-def _mode_name(v: float) -> str:
-    return Mode(int(v)).name if math.isfinite(v) and int(v) in Mode._value2member_map_ else "?"
 
 
 def _fmt_det(d: Detection, t0_s: float) -> str:
@@ -732,6 +740,10 @@ class CampaignSettings:
     #: kinds that get a closed-loop run of their own (lasting damage, see
     #: :data:`ISOLATED_KINDS`).
     isolate: tuple[str, ...] = ISOLATED_KINDS
+    #: longest run [s]: from a VNB start the wheels near saturation after ~2600 s (the
+    #: unloading does not keep up with the aero torque), so the campaign is cut into runs
+    #: that end well before (each starts afresh and settles).
+    max_run_s: float = 1500.0
 
 
 @dataclass
@@ -768,8 +780,10 @@ def run_campaign(s: CampaignSettings, on_line: Callable[[str], None] | None = No
     order = [it.kind for it in plan_campaign(harness, s.kinds, s.fault_s, s.recover_s,
                                              s.settle_s)]
     shared = [k for k in order if k not in s.isolate]
-    groups = ([("run", shared)] if shared else []) + [
-        (f"run_{k}", [k]) for k in order if k in s.isolate]
+    groups = [(f"run{i + 1}" if len(chunks) > 1 else "run", c)
+              for chunks in [split_runs(shared, s.settle_s, s.fault_s + s.recover_s,
+                                        s.max_run_s)] for i, c in enumerate(chunks)]
+    groups += [(f"run_{k}", [k]) for k in order if k in s.isolate]
     rows: list[dict[str, Any]] = []
     items: list[CampaignItem] = []
     runs: list[dict[str, Any]] = []
@@ -800,6 +814,24 @@ def run_campaign(s: CampaignSettings, on_line: Callable[[str], None] | None = No
             "t_nominal_s": runs[0]["t_nominal_s"], "runs": runs, "errors": errors,
             "verdicts": dataclasses.asdict(v)}
     return CampaignResult(rows, items, meta, last, errors)
+
+
+def split_runs(kinds: Sequence[str], settle_s: float, period_s: float, max_run_s: float
+               ) -> list[list[str]]:
+    """``kinds`` cut into as few runs as keep each run (settle plus one period per
+    fault) within ``max_run_s``, of near-equal sizes, order kept; at least one fault
+    per run."""
+    if not kinds:
+        return []
+    per_run = max(1, int((max_run_s - settle_s) // period_s))
+    n = -(-len(kinds) // per_run)
+    size, extra = divmod(len(kinds), n)
+    out, i = [], 0
+    for j in range(n):
+        k = size + (1 if j < extra else 0)
+        out.append(list(kinds[i:i + k]))
+        i += k
+    return out
 
 
 def _run_group(harness: Any, items: list[CampaignItem], s: CampaignSettings, via: str,
@@ -889,9 +921,9 @@ def _shift_to_ack(it: CampaignItem, acks: Mapping[str, dict[str, Any]]) -> Campa
 
 __all__ = [
     "ARCHIVE_CHANNELS", "ISOLATED_KINDS", "CampaignError", "CampaignItem", "CampaignResult",
-    "CampaignSettings",
-    "Detection", "Observations", "RunOutput", "Verdicts", "analyse", "detections",
-    "excursions", "format_markdown", "format_table", "mode_reaction", "parse_event_lines",
-    "plan_campaign", "primary", "read_archive", "recovery_s", "run_campaign", "run_closed_loop",
-    "scenario_toml", "up_supports_scenario", "watchdog_devices", "write_outputs",
+    "CampaignSettings", "Detection", "Observations", "RunOutput", "Verdicts", "analyse",
+    "detections", "excursions", "format_markdown", "format_table", "mode_reaction",
+    "parse_event_lines", "plan_campaign", "primary", "read_archive", "recovery_s",
+    "run_campaign", "run_closed_loop", "scenario_toml", "split_runs", "up_supports_scenario",
+    "watchdog_devices", "write_outputs",
 ]

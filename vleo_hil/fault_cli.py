@@ -106,6 +106,9 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     cp.add_argument("--isolate", default=None, metavar="A,B,...",
                     help="kinds that get a run of their own because their damage outlasts "
                          "the fault (default: bus_corrupt; 'none': one run for all)")
+    cp.add_argument("--max-run-s", type=float, default=1500.0, metavar="S",
+                    help="longest closed-loop run; the faults are spread over as many runs "
+                         "as needed (default 1500: the wheels saturate after ~2600 s)")
     cp.add_argument("--timeout", type=float, default=None, metavar="S",
                     help="wall-clock limit of the run (default none)")
     cp.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -282,7 +285,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         settings = fc.CampaignSettings(
             out=args.out, kinds=kinds, fault_s=args.fault_s, recover_s=args.recover_s,
             fidelity=args.fidelity, harness=args.harness, via=args.via,
-            settle_s=args.settle_s, timeout_s=args.timeout, isolate=isolate)
+            settle_s=args.settle_s, timeout_s=args.timeout, isolate=isolate,
+            max_run_s=args.max_run_s)
         res = fc.run_campaign(settings, on_line=print if args.verbose else None)
     except (HarnessError, FaultError, fc.CampaignError) as exc:
         print(f"fault campaign: {exc}", file=sys.stderr)
@@ -297,6 +301,9 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         for r in res.meta["runs"]:
             print(f"  {r['run_dir']}: {', '.join(r['kinds'])}; last NOMINAL entry before "
                   f"the first fault at t = {r['t_nominal_s']} s")
+            if r["archive_samples_outside_run"]:
+                print(f"  note: {r['archive_samples_outside_run']} archived samples stamped "
+                      "outside the run (a garbled time stamp reached the ground) left out")
         print(fc.format_table(res.rows))
         print(f"fault campaign: wrote {args.out / 'campaign.json'} and "
               f"{args.out / 'campaign.csv'}")

@@ -138,14 +138,15 @@ def _obs(harness, t_end: float = 200.0) -> tuple[fc.Observations, np.ndarray]:
     arch["orbit.rx_m"] = (t.copy(), np.full_like(t, 6.621e6 + 3.0))
     arch["orbit.ry_m"] = (t.copy(), np.full_like(t, 4.0))
     arch["orbit.rz_m"] = (t.copy(), np.zeros_like(t))
-    return fc.Observations([], arch, truth, tuple(harness.devices),
+    events = [(0.0, "mode ACQUIRE -> NOMINAL (VNB acquired)")]
+    return fc.Observations(events, arch, truth, tuple(harness.devices),
                            fc.watchdog_devices(harness)), t
 
 
 def test_detections_name_the_check_and_its_delay(harness) -> None:
     obs, t = _obs(harness)
     v = fc.Verdicts()
-    assert fc.detections(obs, 0.0, 200.0, v) == []  # a nominal loop: nothing fires
+    assert fc.detections(obs, 1.0, 200.0, v) == []  # a nominal loop: nothing fires
     obs.events += [(60.4, "gyro failed (silent)"), (61.0, "mode NOMINAL -> SAFE (gyro failed)"),
                    (80.2, "gyro recovered"), (95.0, "mode SAFE -> ACQUIRE (rates damped, "
                                                  "estimator healthy)"),
@@ -180,17 +181,20 @@ def test_detections_name_the_check_and_its_delay(harness) -> None:
     only_mode = [fc.Detection("mode NOMINAL->ACQUIRE", 70.0)]
     assert fc.primary(only_mode) == only_mode[0]
     assert fc.primary([]) is None
-    assert fc.mode_reaction(obs, 0.0, 60.0) == "-"
+    assert fc.mode_reaction(obs, 1.0, 60.0) == "-"
+    assert fc.mode_reaction(obs, 0.0, 60.0) == "ACQUIRE->NOMINAL"
 
 
 def test_recovery_time_and_excursions(harness) -> None:
-    obs, t = _obs(harness)
+    obs, _ = _obs(harness)
     v = fc.Verdicts(hold_s=10.0)
     # fault over [60, 90): SAFE until 100, ACQUIRE until 130, pointing back below 1 deg
     # from 125: recovered at 130, 40 s after the end of the fault
-    mode = obs.archive["fsw.mode"][1]
-    mode[(t >= 62) & (t < 100)] = float(Mode.SAFE)
-    mode[(t >= 100) & (t < 130)] = float(Mode.ACQUIRE)
+    obs.events += [(62.0, "mode NOMINAL -> SAFE (gyro failed)"),
+                   (100.0, "mode SAFE -> ACQUIRE (rates damped, estimator healthy)"),
+                   (130.0, "mode ACQUIRE -> NOMINAL (VNB acquired)")]
+    assert obs.mode_at(61.9) == Mode.NOMINAL and obs.mode_at(62.0) == Mode.SAFE
+    assert obs.mode_at(129.0) == Mode.ACQUIRE and obs.mode_at(130.0) == Mode.NOMINAL
     for r in obs.truth:
         if 61 <= r["t_s"] < 125:
             r["q_err_deg"] = 12.0 - 0.1 * (r["t_s"] - 61)
@@ -303,3 +307,14 @@ def test_cli_refuses_unknown_isolated_kind(capsys) -> None:
     assert main(["campaign", "--kinds", "wheel_off", "--isolate", "bogus",
                  "--out", "/nonexistent/x"]) == 2
     assert "--isolate: unknown fault kind 'bogus'" in capsys.readouterr().err
+
+
+def test_split_runs_keeps_each_run_short() -> None:
+    kinds = [f"k{i}" for i in range(22)]
+    runs = fc.split_runs(kinds, 240.0, 120.0, 1500.0)  # 10 faults fit in one run
+    assert [len(r) for r in runs] == [8, 7, 7]
+    assert [k for r in runs for k in r] == kinds
+    assert all(240.0 + 120.0 * len(r) <= 1500.0 for r in runs)
+    assert fc.split_runs(kinds[:3], 240.0, 120.0, 1e6) == [kinds[:3]]
+    assert fc.split_runs(kinds[:2], 240.0, 120.0, 10.0) == [["k0"], ["k1"]]  # one per run
+    assert fc.split_runs([], 240.0, 120.0, 1500.0) == []
