@@ -154,9 +154,10 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
                        for i in range(4)
                        if not (faults.wheel_dead == i + 1 and t >= faults.wheel_dead_from_s))
         mtq = MagnetorquerStatus(t_ns=t_ns, dipole_B_Am2=tuple(out.dipole_B_Am2), status=0)
+        gyro_in: GyroSample | None = gyro
         if faults.gyro_off_from_s is not None and t >= faults.gyro_off_from_s:
-            gyro = None
-        inputs = GncInputs(gyro=gyro, star=tuple(stars), sun=tuple(suns), mag=mag, gps=gps,
+            gyro_in = None
+        inputs = GncInputs(gyro=gyro_in, star=tuple(stars), sun=tuple(suns), mag=mag, gps=gps,
                            wheels=wheels, magnetorquer=mtq)
         state, cmds, tm = gnc_step(state, inputs, t_ns, cfg, (ground or {}).get(k, []))
         run.tm.append(tm)
@@ -194,7 +195,8 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
             modes_w[faults.wheel_dead - 1] = 0
             torques[faults.wheel_dead - 1] = 0.0
         truth.step(1.0, ActuatorCommands(
-            wheel_mode=tuple(modes_w), wheel_torque_Nm=tuple(torques),
+            wheel_mode=(modes_w[0], modes_w[1], modes_w[2], modes_w[3]),
+            wheel_torque_Nm=(torques[0], torques[1], torques[2], torques[3]),
             dipole_B_Am2=cmds.dipole_B_Am2, thruster_voltage_V=cmds.ppu_voltage_V,
             thruster_enable=cmds.ppu_enable))
     run.state = state
