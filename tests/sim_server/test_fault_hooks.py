@@ -713,3 +713,23 @@ def test_fsw_rejoin_option_makes_a_rejoining_leader() -> None:
             assert isinstance(sim.leader, RejoiningLeader) is rejoin
         finally:
             sim.close()
+
+
+def test_bus_faults_over_the_zenoh_carried_can_bus() -> None:
+    """The default harness's CAN (python-can over Zenoh, batched per tick) takes the same
+    hooks: a dropped window and a babbling node, counted on both sides."""
+    h = make_harness("zenoh")
+    assert h.buses["can0"].interface == "zenoh"
+    n = run_probe(DUR, SimSetup(x0=X0S["rest"]), harness=h)
+    f = run_probe(DUR, SimSetup(x0=X0S["rest"], faults=FaultSchedule((
+        window("bus_drop", "can0"),
+        Fault.make("bus_babble", "can0", 1.6, 0.2, "bab", frames_per_s=100.0)))),
+        harness=make_harness("zenoh"))
+    assert f.samples("gyro", T0 - 0.05, T1) == [] and len(n.samples("gyro", T0, T1)) == 10
+    assert f.samples("gyro", 0, T0) == n.samples("gyro", 0, T0)
+    c = f.summary.bus_faults["can0"]
+    assert c["babbled"] == 20 and c["dropped"] > 0
+    # the FSW read exactly what the simulator put on the wire: the sent count is the
+    # barrier's, so the run completed in lockstep; and the junk came on top
+    assert f.summary.frames_tx["can0"] == f.fsw_rx["can0"]
+    assert n.summary.frames_tx["can0"] == n.fsw_rx["can0"]
