@@ -125,7 +125,7 @@ class SimSummary:
         return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else math.inf
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # eq: x0 is an array
 class SimSetup:
     """The scenario set-up of a run (initial conditions, epoch, environment, noise, faults).
 
