@@ -658,6 +658,8 @@ def test_live_injection_through_the_cli_client_acts_at_the_acked_tick() -> None:
             th = threading.Thread(target=inject, args=(settings,), daemon=True)
             th.start()
             started.append(th)
+        elif started and not answers:
+            threading.Event().wait(0.05)  # hold the lockstep back until the ack is in
 
     run = run_probe(4.0, during=during)
     started[0].join(20.0)
