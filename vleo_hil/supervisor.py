@@ -254,8 +254,31 @@ class Supervisor:
                   f"overruns {st.overruns}")
 
     # ------------------------------------------------------------------ main loop
+    #: what one run writes into its run directory (cleared before a fresh run, so that
+    #: neither a stale on-board store nor an old archive leaks into it)
+    RUN_FILES = ("summary.json", "reconcile.json", "fsw_config.toml", "fsw_commands.jsonl",
+                 "ground.sqlite", "ground.sqlite-wal", "ground.sqlite-shm", "*.asc")
+    RUN_DIRS = ("fsw_store", "fsw_can")
+
+    def _fresh_run_dir(self) -> None:
+        import shutil
+
+        d = self.opt.run_dir
+        old = [p for pat in self.RUN_FILES for p in d.glob(pat)] + [
+            d / n for n in self.RUN_DIRS if (d / n).exists()]
+        if not old:
+            return
+        for p in old:
+            if p.is_dir():
+                shutil.rmtree(p)
+            else:
+                p.unlink()
+        self._say(f"[up] run dir {d} held a previous run: its files were replaced "
+                  "(use --run-dir to keep runs apart)")
+
     def run(self) -> int:
         self.opt.run_dir.mkdir(parents=True, exist_ok=True)
+        self._fresh_run_dir()
         from fsw.comms.signing import ensure_key
 
         ensure_key(self.opt.key_file)
