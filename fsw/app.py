@@ -244,6 +244,7 @@ class FlightSoftware:
         self._folded = (0, 0)  # GNC transitions and filter resets of earlier time bases
         self._last_attitude: AttitudeEstimate | None = None
         self._last_orbit: OrbitEstimate | None = None
+        self._wheel_tm_ns: dict[int, int] = {}
         self.executive = Executive(self._tick_ns, [
             RateGroup("io", self._tick_ns, self.io_group),
             RateGroup("gnc", self._ctrl_period_ns, self.gnc_group),
@@ -311,6 +312,7 @@ class FlightSoftware:
         self.gnc_state = PersistedState.from_gnc(g, max(t_ns, 0)).boot_state()
         self._clear_samples()
         self._last_attitude = self._last_orbit = None
+        self._wheel_tm_ns.clear()
         self._next_save_ns = None
         self.holding = False
         print(f"fsw: t = {t_ns / NS_PER_S:.1f} s: ticks back (time base "
@@ -382,7 +384,11 @@ class FlightSoftware:
         self.link.publish(PpuCommand(t_ns=tm.t_ns, voltage_setpoint_V=tm.voltage_V,
                                      enable=tm.thruster_enabled))
         for w in sorted(self.io.sensors.wheels.values(), key=lambda s: s.wheel_id):
-            if 1 <= w.wheel_id <= 4:  # downlink channels rw0..rw3
+            # downlink channels rw0..rw3; a silent wheel's last sample is not sent again
+            # (VLEO_ACTUATORS carries all four wheels under one time stamp: a stale one
+            # would stamp the others' fresh values with its old time)
+            if 1 <= w.wheel_id <= 4 and w.t_ns > self._wheel_tm_ns.get(w.wheel_id, -1):
+                self._wheel_tm_ns[w.wheel_id] = w.t_ns
                 self.link.publish(dataclasses.replace(w, wheel_id=w.wheel_id - 1))
         seq = self.cycles
         points = [("orbit.a_target_km", tm.a_target_m / 1e3), ("orbit.e_target", tm.e_target)]

@@ -16,6 +16,7 @@ truth topic.
 
 from __future__ import annotations
 
+import itertools
 import math
 import sqlite3
 from pathlib import Path
@@ -97,6 +98,13 @@ def test_star_trackers_lost_wheel_failed_gps_outage_through_processes(tmp_path: 
     mask = _channel(db, "fsw.wheels_failed_mask")
     detect = [t for t, v in mask if t >= 580 and int(v) & 1]
     assert detect and detect[0] < 600, detect[:3]
+    # the silent wheel's last sample is not downlinked again: the other wheels' values
+    # keep their own time stamps (archive order = arrival order)
+    with sqlite3.connect(db) as con:
+        t_rw1 = [t for (t,) in con.execute(
+            "SELECT s.t_ns FROM samples s JOIN channels c ON c.id = s.channel_id "
+            "WHERE c.name = 'rw1.speed_rpm' AND s.t_ns >= 600000000000 ORDER BY s.rx_index")]
+    assert t_rw1 and all(b >= a for a, b in itertools.pairwise(t_rw1))
     held = [e for t, e in err.items() if 700 <= t < 1500]
     assert max(held) < 1.0 and math.sqrt(float(np.mean(np.square(held)))) < 0.5
 
