@@ -42,12 +42,17 @@ def make_harness() -> Harness:
 
 
 def truth_at(t_ns: int, **kw: object) -> TruthOutput:
-    """A plausible truth sample: 250 km, body along ECI rotated, Sun, field, wheels."""
+    """A plausible truth sample: 250 km, body 5 deg off VNB (the star trackers' mountings
+    are chosen clear of Sun and Earth in VNB), Sun, field, wheels."""
+    from vleo_hil.gnc.orbit import q_ECI2VNB
+
     z3 = np.zeros(3)
+    r = np.array([2_944_000.0, -5_930_000.0, 0.0])
+    v = np.array([-100.0, -50.0, 7758.0])
+    off = quat.normalize(np.array([1.0, 0.02, -0.03, 0.02]))  # about 5 deg
     base = dict(
-        t_ns=t_ns, r_ECI_m=np.array([2_944_000.0, -5_930_000.0, 0.0]),
-        v_ECI_mps=np.array([-100.0, -50.0, 7758.0]),
-        q_ECI2B=quat.normalize(np.array([0.9, 0.1, -0.2, 0.3])),
+        t_ns=t_ns, r_ECI_m=r, v_ECI_mps=v,
+        q_ECI2B=quat.normalize(quat.multiply(q_ECI2VNB(r, v), off)),
         omega_BN_B_radps=np.array([0.01, -0.02, 0.005]),
         wheel_speed_rpm=np.array([1000.04, -250.0, 0.0, 3333.33]),
         wheel_torque_Nm=np.array([1e-4, -2e-4, 0.0, 5e-4]), dipole_B_Am2=np.array([0.1, 0.0, -0.2]),
