@@ -506,8 +506,8 @@ def _fmt_det(d: Detection, t0_s: float) -> str:
 
 # --------------------------------------------------------------------------- output
 
-_COLS = ("fault", "target", "detected", "mode reaction", "recovered", "pointing", "da_mean",
-         "nav |dr|")
+_COLS = ("fault", "target", "start", "detected", "mode reaction", "recovered", "pointing",
+         "da_mean", "nav |dr|")
 
 
 def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
@@ -516,7 +516,8 @@ def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
     for r in rows:
         rec = ("-" if r["recovered"] is None else
                f"yes, {r['recovery_s']:.0f} s" if r["recovered"] else "no")
-        cells.append((r["fault"], r["target"], r["detected"], r["mode_reaction"], rec,
+        cells.append((r["fault"], r["target"], r["start_mode"], r["detected"],
+                      r["mode_reaction"], rec,
                       _num(r["max_pointing_deg"], "deg", 2), _num(r["max_da_mean_m"], "m", 1),
                       _num(r["max_nav_pos_err_m"], "m", 1)))
     widths = [max(len(c[i]) for c in [_COLS, *cells]) for i in range(len(_COLS))]
@@ -528,16 +529,17 @@ def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
 
 def format_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
     """The campaign table as a Markdown table (docs/fault_campaign.md)."""
-    head = ("fault", "target", "detected (check, delay after onset)", "other checks",
-            "mode reaction", "recovered (after fault end)", "max pointing [deg]",
-            "max Δa_mean [m]", "max nav |Δr| [m]")
+    head = ("fault", "target", "start mode", "detected (check, delay after onset)",
+            "other checks", "mode reaction", "recovered (after fault end)", "max pointing [deg]",
+            "max Δa_mean [m]", "max nav position error [m]")
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         rec = ("-" if r["recovered"] is None else
                f"yes, {r['recovery_s']:.0f} s" if r["recovered"] else "no")
         others = "; ".join(f"{c['check']} ({c['delay_s']:.1f} s)" for c in r["checks"][1:])
         out.append("| " + " | ".join((
-            f"`{r['fault']}`", r["target"], r["detected"], others or "-", r["mode_reaction"],
+            f"`{r['fault']}`", r["target"], r["start_mode"], r["detected"], others or "-",
+            r["mode_reaction"],
             rec, _num(r["max_pointing_deg"], "", 2), _num(r["max_da_mean_m"], "", 1),
             _num(r["max_nav_pos_err_m"], "", 1))) + " |")
     return "\n".join(out)
