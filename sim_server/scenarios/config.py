@@ -103,6 +103,10 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "k_i": 1.16e-8,
         "antiwindup": "conditional",
         "unloading": True,
+        # attitude reference of the hold: "vnb" (MODEL.md) or "wind" (x_B into the
+        # co-rotating relative wind, docs/fsw_algorithms.md section 4.2)
+        "reference": "vnb",
+        "k_MT_per_s": 8.7e-4,   # unloading gain of (47)
     },
     "campaign": {
         "attitude": "ideal_vnb",
@@ -137,6 +141,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "campaign.fsw": ("gnc_step", "direct"),
     "control.attitude_preset": ("tuned", "paper"),
     "control.antiwindup": ("conditional", "backcalc"),
+    "control.reference": ("vnb", "wind"),
     "sensors.nav_kind": ("ekf", "mekf"),
 }
 
@@ -341,6 +346,8 @@ def validate(cfg: dict[str, Any]) -> None:
     for k in ("f107_scale", "ap_scale"):
         if not cfg["environment"][k] > 0:
             raise ScenarioError(f"environment.{k}: must be > 0")
+    if not cfg["control"]["k_MT_per_s"] > 0:
+        raise ScenarioError("control.k_MT_per_s: must be > 0")
     if cfg["sensors"]["noise_scale"] < 0:
         raise ScenarioError("sensors.noise_scale: must be >= 0")
     c = cfg["campaign"]

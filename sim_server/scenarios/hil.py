@@ -311,7 +311,9 @@ def hil_setup(cfg: dict[str, Any]) -> dict[str, Any]:
         "gnc_overrides": {"a_target_m": a_mean + c["delta_a_target_m"],
                           "e_target": c["e_target"],
                           "thruster_enabled": bool(c["thruster_enable"]),
-                          "gains": PRESETS[c["attitude_preset"]], "orbit_law": _law(cfg)},
+                          "gains": PRESETS[c["attitude_preset"]], "orbit_law": _law(cfg),
+                          "reference": c["reference"], "k_MT_per_s": float(c["k_MT_per_s"]),
+                          "dipole_max_Am2": float(p.dipole_max_Am2)},
         "noise_scale": cfg["sensors"]["noise_scale"],
         "space_weather_scale": (float(cfg["environment"]["f107_scale"]),
                                 float(cfg["environment"]["ap_scale"])),
@@ -354,6 +356,9 @@ def fsw_config_toml(cfg: dict[str, Any]) -> str:
              f"e_target = {_toml_value(float(g['e_target']))}",
              f"thruster_enabled = {_toml_value(bool(g['thruster_enabled']))}",
              f"gains = {_toml_value(str(c['attitude_preset']))}",
+             f"reference = {_toml_value(str(g['reference']))}",
+             f"k_MT_per_s = {_toml_value(float(g['k_MT_per_s']))}",
+             f"dipole_max_Am2 = {_toml_value(float(g['dipole_max_Am2']))}",
              "", "[gnc.orbit_law]"]
     for f in dataclasses.fields(g["orbit_law"]):
         lines.append(f"{f.name} = {_toml_value(getattr(g['orbit_law'], f.name))}")

@@ -265,7 +265,9 @@ def _attitude_settings(cfg: dict[str, Any], thruster: bool, a_target_m: float | 
                                nav_kind=se["nav_kind"], thruster_on=thruster,
                                a_target_m=a_target_m, e_target=c["e_target"],
                                law=_law(cfg) if thruster else None,
-                               unloading=c["unloading"], fsw=cfg["campaign"]["fsw"])
+                               unloading=c["unloading"], fsw=cfg["campaign"]["fsw"],
+                               gnc_options=(("reference", c["reference"]),
+                                            ("k_MT_per_s", float(c["k_MT_per_s"]))))
 
 
 def _env_settings(cfg: dict[str, Any]) -> dict[str, Any]:

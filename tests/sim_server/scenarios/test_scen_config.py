@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
+from fsw.control import PRESETS
 from sim_server.params import SpacecraftParams
 from sim_server.scenarios.config import (
     DEFAULTS,
@@ -114,4 +117,17 @@ def test_fsw_configuration_of_a_scenario_carries_no_truth() -> None:
     assert g["a_target_m"] == pytest.approx(a_mean + cfg["control"]["delta_a_target_m"])
     assert g["thruster_enabled"] is True and g["gains"] == cfg["control"]["attitude_preset"]
     assert g["orbit_law"]["k_a"] == cfg["control"]["k_a"]
+    assert (g["reference"], g["k_MT_per_s"]) == ("vnb", 8.7e-4)  # MODEL.md defaults
+    # the FSW loads what the supervisor writes (fsw --config), errors would name the key
+    import tempfile
+
+    from fsw.storage import gnc_config, load_config
+    from vleo_hil.harness import load_harness
+
+    cfg = load_scenario("S1", {"control.reference": "wind", "control.k_MT_per_s": 8.7e-3})
+    with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as fh:
+        fh.write(fsw_config_toml(cfg))
+    gc = gnc_config(load_harness(), load_config(Path(fh.name)))
+    assert (gc.reference, gc.k_MT_per_s, gc.gains.kp_Nm) == ("wind", 8.7e-3,
+                                                             PRESETS["tuned"].kp_Nm)
     assert doc["epoch_utc"] == cfg["orbit"]["epoch_utc"]
