@@ -778,22 +778,16 @@ def run_campaign(s: CampaignSettings, on_line: Callable[[str], None] | None = No
     via = s.via
     if via == "auto":
         via = "scenario" if up_supports_scenario() else "inject"
-    # validates the kinds and gives the order of the rows
+    plan = campaign_runs(harness, s)
     order = [it.kind for it in plan_campaign(harness, s.kinds, s.fault_s, s.recover_s,
                                              s.settle_s)]
-    shared = [k for k in order if k not in s.isolate]
-    groups = [(f"run{i + 1}" if len(chunks) > 1 else "run", c)
-              for chunks in [split_runs(shared, s.settle_s, s.fault_s + s.recover_s,
-                                        s.max_run_s)] for i, c in enumerate(chunks)]
-    groups += [(f"run_{k}", [k]) for k in order if k in s.isolate]
     rows: list[dict[str, Any]] = []
     items: list[CampaignItem] = []
     runs: list[dict[str, Any]] = []
     errors: list[str] = []
     last: RunOutput | None = None
     v = Verdicts.from_fsw()
-    for name, kinds in groups:
-        g_items = plan_campaign(harness, kinds, s.fault_s, s.recover_s, s.settle_s)
+    for name, g_items in plan:
         g_rows, g_items, g_meta, last = _run_group(harness, g_items, s, via, s.out / name,
                                                    v, on_line)
         for r in g_rows:
@@ -816,6 +810,23 @@ def run_campaign(s: CampaignSettings, on_line: Callable[[str], None] | None = No
             "t_nominal_s": runs[0]["t_nominal_s"], "runs": runs, "errors": errors,
             "verdicts": dataclasses.asdict(v)}
     return CampaignResult(rows, items, meta, last, errors)
+
+
+def campaign_runs(harness: Any, s: CampaignSettings) -> list[tuple[str, list[CampaignItem]]]:
+    """The closed-loop runs of the campaign: (run directory name, its rows). The kinds
+    not isolated share runs of at most ``s.max_run_s``; each kind of ``s.isolate`` has
+    a run of its own. Raises :class:`CampaignError` on bad kinds or times."""
+    order = [it.kind for it in plan_campaign(harness, s.kinds, s.fault_s, s.recover_s,
+                                             s.settle_s)]
+    bad = [k for k in s.isolate if k not in KINDS]
+    if bad:
+        raise CampaignError(f"--isolate: unknown fault kind {bad[0]!r}")
+    shared = [k for k in order if k not in s.isolate]
+    chunks = split_runs(shared, s.settle_s, s.fault_s + s.recover_s, s.max_run_s)
+    groups = [(f"run{i + 1}" if len(chunks) > 1 else "run", c) for i, c in enumerate(chunks)]
+    groups += [(f"run_{k}", [k]) for k in order if k in s.isolate]
+    return [(name, plan_campaign(harness, kinds, s.fault_s, s.recover_s, s.settle_s))
+            for name, kinds in groups]
 
 
 def split_runs(kinds: Sequence[str], settle_s: float, period_s: float, max_run_s: float

@@ -264,29 +264,27 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
     kinds = None if args.kinds is None else tuple(
         k.strip() for k in args.kinds.split(",") if k.strip())
+    isolate = fc.ISOLATED_KINDS if args.isolate is None else tuple(
+        k.strip() for k in args.isolate.split(",") if k.strip() and k.strip() != "none")
     try:
-        if args.plan:
-            harness = load_harness(args.harness)
-            settle = args.settle_s
-            items = fc.plan_campaign(harness, kinds, args.fault_s, args.recover_s, settle)
-            print(f"fault campaign: {len(items)} faults, each {args.fault_s:g} s then "
-                  f"{args.recover_s:g} s of quiet, from t = {settle:g} s "
-                  f"(run of {items[-1].window_end_s:g} s)")
-            print(f"{'onset':>8}  {'fault':<22} {'target':<30} parameters")
-            for it in items:
-                ps = ", ".join(f"{k}={v}" for k, v in it.params.items())
-                print(f"{it.onset_s:8.0f}  {it.kind:<22} {it.target:<30} {ps or '-'}")
-            return 0
-        isolate = fc.ISOLATED_KINDS if args.isolate is None else tuple(
-            k.strip() for k in args.isolate.split(",") if k.strip() and k.strip() != "none")
-        unknown = [k for k in isolate if k not in KINDS]
-        if unknown:
-            raise fc.CampaignError(f"--isolate: unknown fault kind {unknown[0]!r}")
         settings = fc.CampaignSettings(
             out=args.out, kinds=kinds, fault_s=args.fault_s, recover_s=args.recover_s,
             fidelity=args.fidelity, harness=args.harness, via=args.via,
             settle_s=args.settle_s, timeout_s=args.timeout, isolate=isolate,
             max_run_s=args.max_run_s)
+        if args.plan:
+            runs = fc.campaign_runs(load_harness(args.harness), settings)
+            n = sum(len(items) for _, items in runs)
+            print(f"fault campaign: {n} faults in {len(runs)} run(s), each fault "
+                  f"{args.fault_s:g} s then {args.recover_s:g} s of quiet, after "
+                  f"{args.settle_s:g} s of settling")
+            for name, items in runs:
+                print(f"{name}: {items[-1].window_end_s:g} s")
+                print(f"  {'onset':>8}  {'fault':<22} {'target':<30} parameters")
+                for it in items:
+                    ps = ", ".join(f"{k}={v}" for k, v in it.params.items())
+                    print(f"  {it.onset_s:8.0f}  {it.kind:<22} {it.target:<30} {ps or '-'}")
+            return 0
         res = fc.run_campaign(settings, on_line=print if args.verbose else None)
     except (HarnessError, FaultError, fc.CampaignError) as exc:
         print(f"fault campaign: {exc}", file=sys.stderr)

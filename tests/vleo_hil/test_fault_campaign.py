@@ -282,6 +282,7 @@ def test_short_campaign_closed_loop(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3600)  # 4 runs, 3720 s simulated: ~7 min on the loaded machine
 def test_full_campaign_closed_loop(tmp_path: Path) -> None:
     _needs_scenario()
     res = fc.run_campaign(fc.CampaignSettings(out=tmp_path, via="scenario", timeout_s=1800.0))
@@ -318,3 +319,19 @@ def test_split_runs_keeps_each_run_short() -> None:
     assert fc.split_runs(kinds[:3], 240.0, 120.0, 1e6) == [kinds[:3]]
     assert fc.split_runs(kinds[:2], 240.0, 120.0, 10.0) == [["k0"], ["k1"]]  # one per run
     assert fc.split_runs([], 240.0, 120.0, 1500.0) == []
+
+
+def test_campaign_runs_of_the_whole_vocabulary(harness, tmp_path: Path) -> None:
+    runs = fc.campaign_runs(harness, fc.CampaignSettings(out=tmp_path))
+    assert [name for name, _ in runs] == ["run1", "run2", "run3", "run_bus_corrupt"]
+    assert [it.kind for it in runs[-1][1]] == ["bus_corrupt"]
+    kinds = [it.kind for _, items in runs for it in items]
+    assert sorted(kinds) == sorted(KINDS) and len(kinds) == len(KINDS)
+    assert all(items[-1].window_end_s <= 1500.0 for _, items in runs)
+    assert all(items[0].onset_s == 240.0 for _, items in runs)  # each run settles afresh
+    one = fc.campaign_runs(harness, fc.CampaignSettings(
+        out=tmp_path, kinds=("wheel_off", "bus_corrupt"), isolate=()))
+    assert [(n, [it.kind for it in items]) for n, items in one] == [
+        ("run", ["wheel_off", "bus_corrupt"])]
+    with pytest.raises(fc.CampaignError, match="--isolate: unknown fault kind 'x'"):
+        fc.campaign_runs(harness, fc.CampaignSettings(out=tmp_path, isolate=("x",)))
