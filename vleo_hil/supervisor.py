@@ -342,6 +342,13 @@ class Supervisor:
             return
         (self.opt.run_dir / "reconcile.json").write_text(json.dumps(rep.to_dict(), indent=2,
                                                                    default=str))
+        summary_path = self.opt.run_dir / "summary.json"
+        try:
+            summary = json.loads(summary_path.read_text())
+            summary["reconcile"] = {"ok": rep.ok, "checked": rep.checked, "lost": rep.lost}
+            summary_path.write_text(json.dumps(summary, indent=2, default=str))
+        except (OSError, ValueError):
+            pass
         text = rep.format()
         if self.opt.quiet and rep.ok:
             text = text.splitlines()[-1].strip()

@@ -54,6 +54,8 @@ def test_up_flies_the_scenario_initial_state_and_fsw_targets(tmp_path: Path) -> 
     want_km = hil_setup(cfg)["gnc_overrides"]["a_target_m"] / 1e3
     assert tgt[-1][1] == pytest.approx(want_km, abs=1e-6)
     assert res.summary["scenario"] == "S1"
+    # nominal run: every downlink frame the FSW made is in the archive (docs/no_loss.md)
+    assert res.summary["reconcile"] == {"ok": True, "checked": True, "lost": 0}
 
 
 def test_up_refuses_a_bad_scenario_before_starting_anything(tmp_path: Path) -> None:
