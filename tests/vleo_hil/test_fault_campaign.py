@@ -335,3 +335,18 @@ def test_campaign_runs_of_the_whole_vocabulary(harness, tmp_path: Path) -> None:
         ("run", ["wheel_off", "bus_corrupt"])]
     with pytest.raises(fc.CampaignError, match="--isolate: unknown fault kind 'x'"):
         fc.campaign_runs(harness, fc.CampaignSettings(out=tmp_path, isolate=("x",)))
+
+
+@pytest.mark.slow
+def test_live_injection_campaign(tmp_path: Path) -> None:
+    """The same verdicts with the faults injected live over Zenoh (ECI start)."""
+    res = fc.run_campaign(fc.CampaignSettings(
+        out=tmp_path, kinds=("sensor_off", "wheel_off"), fault_s=10.0, recover_s=80.0,
+        settle_s=240.0, via="inject", timeout_s=280.0))
+    assert not res.errors, res.errors
+    rows = {r["fault"]: r for r in res.rows}
+    for kind in ("sensor_off", "wheel_off"):
+        r = rows[kind]
+        # the window starts at the tick the simulator acknowledged (at or after the plan)
+        assert r["onset_s"] >= 240.0 + 90.0 * ("sensor_off", "wheel_off").index(kind)
+        assert any(c["check"].startswith(EXPECTED_CHECK[kind]) for c in r["checks"]), r
