@@ -176,6 +176,14 @@ class GncConfig:
     #: m × B too, and the filter's torque input counted it twice (aero pitch residual
     #: 9e-6 N m in the winged 20-min run): docs/fsw_algorithms.md section 2.2.
     mtq_feedforward: bool = True
+    #: wheel tracking check: a wheel whose momentum change between two of its samples
+    #: departs from the commanded rate × time by more than ``wheel_track_tol_Nms`` plus
+    #: 10 % of the command (plus a quarter of the command change, for the command's
+    #: one-tick latency) in ``wheel_track_cycles`` cycles in a row (or by 50 times that in
+    #: one) is failed and latched (seized bearing, torque limit, friction): allocation
+    #: continues on the others.
+    wheel_track_tol_Nms: float = 2e-6
+    wheel_track_cycles: int = 3
 
     def __post_init__(self) -> None:
         if self.reference not in REFERENCES:
@@ -287,6 +295,13 @@ class GncState:
     transitions: int = 0
     #: ∫ q_vec dt of the VNB error [s].
     att_integral_s: Vec3 = (0.0, 0.0, 0.0)
+    #: wheel tracking check: per wheel (t_ns, h [N m s]) of the last sample used, the
+    #: commanded ḣ of the last two cycles [N m], cycles in a row off the command, and
+    #: the keys of the wheels it failed (latched until the FSW restarts).
+    wheel_h_prev: tuple[tuple[int, float], ...] | None = None
+    wheel_hdot_cmd: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    wheel_off_track: tuple[int, ...] = (0, 0, 0, 0)
+    wheels_latched: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -418,6 +433,54 @@ def initial_state() -> GncState:
 # --------------------------------------------------------------------------- the step
 
 
+def _wheel_tracking(state: GncState, inputs: GncInputs, cfg: GncConfig, silent: set[str],
+                    events: list[str]
+                    ) -> tuple[tuple[tuple[int, float], ...] | None, tuple[int, ...],
+                               tuple[str, ...], FloatArray]:
+    """The wheel tracking check (GncConfig.wheel_track_*): does each wheel's momentum
+    follow the ḣ commanded to it? Compares h(t_k) − h(t_{k−1}) of its two latest samples
+    with ḣ_cmd (t_k − t_{k−1}). Skipped for a silent wheel and near full speed (a
+    saturated wheel stops accelerating by design)."""
+    samples = {w.wheel_id: w for w in inputs.wheels if w.wheel_id in cfg.wheel_ids}
+    prev, cmd = state.wheel_h_prev, state.wheel_hdot_cmd
+    now = tuple((samples[i].t_ns, cfg.wheel_inertia_kgm2 * samples[i].speed_rpm
+                 * RPM_TO_RADPS) if i in samples else
+                (prev[j] if prev is not None else (-1, math.nan))
+                for j, i in enumerate(cfg.wheel_ids))
+    off = list(state.wheel_off_track)
+    latched = list(state.wheels_latched)
+    #: momentum a wheel took unexpectedly over the last interval, for the failing cycle
+    #: (a seizing bearing dumps its momentum into the body) [N m s, wheel axes]
+    dh_unexpected = np.zeros(len(cfg.wheel_ids))
+    if prev is not None and cmd is not None:
+        for j, wid in enumerate(cfg.wheel_ids):
+            key = f"wheel{wid}"
+            (t1, h1), (t0, h0) = now[j], prev[j]
+            if key in latched or key in silent or t1 <= t0 or t0 < 0:
+                continue
+            if max(abs(h0), abs(h1)) > 0.97 * H_MAX_WHEEL_Nms:
+                off[j] = 0
+                continue
+            dt = (t1 - t0) / NS
+            expected = cmd[0][j] * dt
+            tol = (cfg.wheel_track_tol_Nms + 0.1 * abs(cmd[0][j]) * dt
+                   + 0.25 * abs(cmd[0][j] - cmd[1][j]) * dt)
+            resid = abs((h1 - h0) - expected)
+            if resid > tol:
+                # a jump far beyond any command (a bearing seizing dumps the wheel's
+                # momentum within a step) fails the wheel at once
+                off[j] = cfg.wheel_track_cycles if resid > 50.0 * tol else off[j] + 1
+                if off[j] >= cfg.wheel_track_cycles:
+                    latched.append(key)
+                    dh_unexpected[j] = (h1 - h0) - expected
+                    events.append(f"{key} failed (not following its torque command: "
+                                  f"dh {h1 - h0:.3g} N m s, commanded {expected:.3g} N m s "
+                                  f"over {dt:.2f} s)")
+            else:
+                off[j] = 0
+    return now, tuple(off), tuple(sorted(latched)), dh_unexpected
+
+
 def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
              ground: Sequence[GroundRequest] = ()) -> tuple[GncState, GncCommands,
                                                             GncTelemetry]:
@@ -459,7 +522,9 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
     gyro_ok = "gyro" not in fset
     mag_ok = "mag" not in fset and inputs.mag is not None
     mtq_ok = "mtq" not in fset
-    wheels_failed = tuple(f"wheel{i}" in fset for i in cfg.wheel_ids)
+    wheel_h_prev, off_track, latched, dh_unexp = _wheel_tracking(state, inputs, cfg, fset,
+                                                                 events)
+    wheels_failed = tuple(f"wheel{i}" in fset or f"wheel{i}" in latched for i in cfg.wheel_ids)
 
     # ---- 2. ground commands
     mstate = state.mode
@@ -603,6 +668,9 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         p_step = _nav_params(p, cfg.sigma_alpha_slew_radps2 if state.mode.mode != Mode.NOMINAL
                              else None, cfg.sigma_triad_rad if q_sun is not None else None)
         tau_in = _a(state.tau_applied_B_Nm)
+        if np.any(dh_unexp) and dt > 0:
+            # the momentum a failing wheel dumped went into the body over this interval
+            tau_in = tau_in - (C_RW @ dh_unexp) / dt
         out1 = None
         dt2 = dt
         st_main: tuple[FloatArray | None, ...] = tuple(q_st)
@@ -745,7 +813,12 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         B_prev_B_T=_t3(B_B) if B_B is not None else None, orbit=orbit_state,
         a_target_m=a_tgt, e_target=e_tgt, thruster_enabled=thr, manual_voltage_V=manual_V,
         voltage_V=volt, gps_used_ns=gps_used_ns, rejected_cycles=rejected_cycles,
-        resets=resets, transitions=transitions, att_integral_s=_t3(integ))
+        resets=resets, transitions=transitions, att_integral_s=_t3(integ),
+        wheel_h_prev=wheel_h_prev,
+        wheel_hdot_cmd=(tuple(float(x) for x in hdot),
+                        state.wheel_hdot_cmd[0] if state.wheel_hdot_cmd is not None
+                        else tuple(float(x) for x in hdot)),
+        wheel_off_track=off_track, wheels_latched=latched)
     cmds = GncCommands(_t4(hdot), _t3(dipole), float(volt), enable)
     nan15 = (math.nan,) * 15
     tm = GncTelemetry(

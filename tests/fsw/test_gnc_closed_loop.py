@@ -61,6 +61,10 @@ class Faults:
     gps_off: tuple[float, float] | None = None
     wheel_dead: int | None = None  # wheel id silent (and not driven) from t = 0
     wheel_dead_from_s: float = 0.0
+    #: wheel id whose bearing seizes at ``wheel_stuck_from_s``: it keeps reporting, but
+    #: its speed is driven to 0 and it no longer follows torque commands
+    wheel_stuck: int | None = None
+    wheel_stuck_from_s: float = 0.0
     gyro_off_from_s: float | None = None
     #: star-tracker samples taken one control cycle before the GNC step (stamped so)
     star_lag: bool = False
@@ -194,9 +198,13 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
         if faults.wheel_dead is not None and t >= faults.wheel_dead_from_s:
             modes_w[faults.wheel_dead - 1] = 0
             torques[faults.wheel_dead - 1] = 0.0
+        speeds = [0.0, 0.0, 0.0, 0.0]
+        if faults.wheel_stuck is not None and t >= faults.wheel_stuck_from_s:
+            modes_w[faults.wheel_stuck - 1] = 2  # speed mode at 0 rpm: the seized bearing
         truth.step(1.0, ActuatorCommands(
             wheel_mode=(modes_w[0], modes_w[1], modes_w[2], modes_w[3]),
             wheel_torque_Nm=(torques[0], torques[1], torques[2], torques[3]),
+            wheel_speed_rpm=(speeds[0], speeds[1], speeds[2], speeds[3]),
             dipole_B_Am2=cmds.dipole_B_Am2, thruster_voltage_V=cmds.ppu_voltage_V,
             thruster_enable=cmds.ppu_enable))
     run.state = state
@@ -295,6 +303,24 @@ def test_one_failed_wheel_three_wheels_hold_vnb() -> None:
     assert tm.wheels_failed == (False, False, True, False)
     assert tm.mode == Mode.NOMINAL
     assert settle < 400 and _rms(e[settle:]) < 0.3
+
+
+def test_seized_wheel_is_failed_by_the_tracking_check_and_three_wheels_hold() -> None:
+    """Wheel 2 seizes in NOMINAL: it keeps answering (no watchdog), but its momentum no
+    longer follows the commanded ḣ; the tracking check fails it at the momentum dump and
+    the other three hold VNB. In the nominal part no wheel is failed (no false alarm)."""
+    run = closed_loop(700, Faults(wheel_stuck=2, wheel_stuck_from_s=400.0))
+    failed_at = [i for i, t in enumerate(run.tm) if t.wheels_failed[1]]
+    assert failed_at and 400 <= failed_at[0] <= 402, failed_at[:3]
+    # the dumped momentum goes into the filter's torque input: no filter reset, no SAFE
+    assert all(t.mode == Mode.NOMINAL for t in run.tm[380:])
+    assert not any(any(t.wheels_failed) for t in run.tm[:400])
+    events = [e for t in run.tm for e in t.events if "not following" in e]
+    assert len(events) == 1 and events[0].startswith("wheel2 failed")
+    tm = run.tm[-1]
+    assert tm.wheels_failed == (False, True, False, False) and tm.mode == Mode.NOMINAL
+    e = np.asarray(run.truth_err_deg)
+    assert float(np.max(e[450:])) < 1.0 and _rms(e[500:]) < 0.3
 
 
 def test_gps_outage_10_min_orbit_control_holds_and_recovers() -> None:
