@@ -245,6 +245,7 @@ class FlightSoftware:
         self._last_attitude: AttitudeEstimate | None = None
         self._last_orbit: OrbitEstimate | None = None
         self._wheel_tm_ns: dict[int, int] = {}
+        self._ppu_tm_ns = -1
         self.executive = Executive(self._tick_ns, [
             RateGroup("io", self._tick_ns, self.io_group),
             RateGroup("gnc", self._ctrl_period_ns, self.gnc_group),
@@ -313,6 +314,7 @@ class FlightSoftware:
         self._clear_samples()
         self._last_attitude = self._last_orbit = None
         self._wheel_tm_ns.clear()
+        self._ppu_tm_ns = -1
         self._next_save_ns = None
         self.holding = False
         print(f"fsw: t = {t_ns / NS_PER_S:.1f} s: ticks back (time base "
@@ -383,6 +385,10 @@ class FlightSoftware:
         self.link.publish(MagnetorquerCommand(t_ns=tm.t_ns, dipole_B_Am2=tm.dipole_B_Am2))
         self.link.publish(PpuCommand(t_ns=tm.t_ns, voltage_setpoint_V=tm.voltage_V,
                                      enable=tm.thruster_enabled))
+        ppu = self.io.sensors.ppu
+        if ppu is not None and ppu.t_ns > self._ppu_tm_ns:  # voltage, current, fault flags
+            self._ppu_tm_ns = ppu.t_ns
+            self.link.publish(ppu)
         for w in sorted(self.io.sensors.wheels.values(), key=lambda s: s.wheel_id):
             # downlink channels rw0..rw3; a silent wheel's last sample is not sent again
             # (VLEO_ACTUATORS carries all four wheels under one time stamp: a stale one

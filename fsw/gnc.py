@@ -37,6 +37,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from drivers.codecs.ppu import describe_fault_flags
 from fsw import modes, refmodels
 from fsw.control.actuators import (
     K_MT,
@@ -302,6 +303,10 @@ class GncState:
     wheel_hdot_cmd: tuple[tuple[float, ...], tuple[float, ...]] | None = None
     wheel_off_track: tuple[int, ...] = (0, 0, 0, 0)
     wheels_latched: tuple[str, ...] = ()
+    #: fault_flags of the last PPU telemetry (events on change)
+    ppu_flags: int = 0
+    #: whether the last GPS log had a fix (events on change; None before the first)
+    gps_fix: bool | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -506,12 +511,22 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         _fresh(last, "mag", inputs.mag.t_ns)
     gps = inputs.gps if inputs.gps is not None and _fresh(last, "gps", inputs.gps.t_ns) \
         else None
+    gps_fix = state.gps_fix
+    if gps is not None and bool(gps.valid) != gps_fix:
+        if gps_fix is not None or not gps.valid:
+            events.append("gps fix" if gps.valid else "gps no fix (receiver reports no "
+                          "solution: orbit estimate propagated)")
+        gps_fix = bool(gps.valid)
     for w in inputs.wheels:
         _fresh(last, f"wheel{w.wheel_id}", w.t_ns)
     if inputs.magnetorquer is not None:
         _fresh(last, "mtq", inputs.magnetorquer.t_ns)
+    ppu_flags = state.ppu_flags
     if inputs.ppu is not None:
         _fresh(last, "ppu", inputs.ppu.t_ns)
+        ppu_flags = int(inputs.ppu.fault_flags)
+        if ppu_flags != state.ppu_flags:
+            events.append(f"ppu fault flags {describe_fault_flags(ppu_flags)}")
     failed = tuple(sorted(k for k, tmo in cfg.timeouts_ns
                           if t_ns - max(last.get(k, -1), t_start) > tmo))
     for k in sorted(set(failed) - set(state.failed)):
@@ -818,7 +833,8 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         wheel_hdot_cmd=(tuple(float(x) for x in hdot),
                         state.wheel_hdot_cmd[0] if state.wheel_hdot_cmd is not None
                         else tuple(float(x) for x in hdot)),
-        wheel_off_track=off_track, wheels_latched=latched)
+        wheel_off_track=off_track, wheels_latched=latched, ppu_flags=ppu_flags,
+        gps_fix=gps_fix)
     cmds = GncCommands(_t4(hdot), _t3(dipole), float(volt), enable)
     nan15 = (math.nan,) * 15
     tm = GncTelemetry(

@@ -49,6 +49,7 @@ _ENDPOINT_RE = re.compile(r"zenoh (tcp/127\.0\.0\.1:\d+)")
 _EVENT_RE = re.compile(r"fsw: t = (-?[0-9.]+) s: (.*)$")
 _WATCHDOG_RE = re.compile(r"^(\w+) failed \(silent\)$")
 _MODE_RE = re.compile(r"^mode (\w+) -> (\w+)(?: \((.*)\))?$")
+_TRACKING_RE = re.compile(r"^(wheel\d+) failed \(not following its torque command")
 
 #: archive channels the verdicts read.
 ARCHIVE_CHANNELS = (
@@ -340,6 +341,12 @@ def detections(obs: Observations, t0_s: float, t1_s: float, v: Verdicts) -> list
                 else f"watchdog {key}", te)
         elif text.startswith("navigation reset"):
             add("navigation reset", te)
+        elif (mw := _TRACKING_RE.match(text)) is not None:
+            add(f"wheel tracking ({mw.group(1)})", te)
+        elif text.startswith("gps no fix"):
+            add("GPS no-fix monitor", te)
+        elif text.startswith("ppu fault flags") and not text.startswith("ppu fault flags 0x00"):
+            add("PPU fault monitor", te)
         elif (mm := _MODE_RE.match(text)) is not None:
             add(f"mode {mm.group(1)}->{mm.group(2)}", te)
     for ch, sensor in _NIS_SENSOR.items():

@@ -177,3 +177,35 @@ def test_old_tracker_samples_are_brought_to_their_time(mode: str) -> None:
         r, v = step_orbit(r, v, 1.0)
     print(mode, "max attitude error after 5 s", max(errs[5:]), "deg")
     assert max(errs[5:]) < 0.003  # 0.3 σ_st
+
+
+def test_ppu_fault_flags_and_gps_fix_are_reported_on_change() -> None:
+    """The PPU monitor names the fault bits (drivers.codecs.ppu.FAULT_BITS) once per
+    change; a GPS log without a solution is reported once, and its return."""
+    from vleo_hil.messages import GpsSample, PpuTelemetry
+
+    cfg = _cfg()
+
+    def ppu(t: int, flags: int) -> PpuTelemetry:
+        return PpuTelemetry(t_ns=t, voltage_V=0.0, beam_current_A=0.0, power_W=0.0,
+                            enabled=False, fault_flags=flags)
+
+    def gps(t: int, valid: bool) -> GpsSample:
+        return GpsSample(t_ns=t, r_ECEF_m=(6.6e6, 0.0, 0.0) if valid else (0.0, 0.0, 0.0),
+                         v_ECEF_mps=(0.0, 7.7e3, 0.0) if valid else (0.0, 0.0, 0.0),
+                         gps_week=1684, gps_ms=t // 1_000_000, valid=valid, sigma_r_m=1.5)
+
+    s = GncState()
+    feed = [(0, 0, True), (1, 0x10, True), (2, 0x10, False), (3, 0x10, False), (4, 0x60, True),
+            (5, 0, True)]
+    seen = []
+    for k, flags, fix in feed:
+        s, _, tm = gnc_step(s, GncInputs(gyro=_gyro(k * NS), ppu=ppu(k * NS, flags),
+                                         gps=gps(k * NS, fix)), k * NS, cfg)
+        seen.append([e for e in tm.events if e.startswith(("ppu", "gps fix", "gps no fix"))])
+    assert seen[0] == []
+    assert seen[1] == ["ppu fault flags 0x10 (tripped)"]
+    assert seen[2] == ["gps no fix (receiver reports no solution: orbit estimate propagated)"]
+    assert seen[3] == []
+    assert seen[4] == ["gps fix", "ppu fault flags 0x60 (voltage limited, flame-out)"]
+    assert seen[5] == ["ppu fault flags 0x00 (none)"]
