@@ -288,6 +288,7 @@ def hil_setup(cfg: dict[str, Any]) -> dict[str, Any]:
     (GncConfig keyword arguments: a_target_m, e_target, thruster_enabled, gains,
     orbit_law), ``noise_scale``, ``space_weather_scale`` (F10.7 and Ap factors).
     """
+    from drivers.codecs import gst600
     from fsw.control import PRESETS
 
     from .attitude_sim import initial_state
@@ -313,7 +314,9 @@ def hil_setup(cfg: dict[str, Any]) -> dict[str, Any]:
                           "thruster_enabled": bool(c["thruster_enable"]),
                           "gains": PRESETS[c["attitude_preset"]], "orbit_law": _law(cfg),
                           "reference": c["reference"], "k_MT_per_s": float(c["k_MT_per_s"]),
-                          "dipole_max_Am2": float(p.dipole_max_Am2)},
+                          # the harness's magnetorquer is a GST-600: its limit binds
+                          "dipole_max_Am2": min(float(p.dipole_max_Am2),
+                                                gst600.MAX_DIPOLE_AM2)},
         "noise_scale": cfg["sensors"]["noise_scale"],
         "space_weather_scale": (float(cfg["environment"]["f107_scale"]),
                                 float(cfg["environment"]["ap_scale"])),
