@@ -723,9 +723,11 @@ def run_closed_loop(duration_s: float, run_dir: Path, extra_args: Sequence[str] 
 
 #: kinds whose damage outlasts the fault, so they get a run of their own (measured,
 #: docs/fault_campaign.md): ``bus_corrupt`` - a corrupted CAN frame that passes the
-#: drivers' checks latches a wrong sequence number / sample time, after which the
-#: drivers drop that device's good frames as stale, long after the fault ended.
-ISOLATED_KINDS: tuple[str, ...] = ("bus_corrupt",)
+#: drivers' checks can carry a wrong sample time (the sequence check now resynchronises
+#: after three frames, the time stamp is not checked); ``wheel_stuck`` - the FSW's wheel
+#: tracking check latches the seized wheel as failed until the FSW restarts (by
+#: design), so later faults on that wheel would act on a wheel it no longer uses.
+ISOLATED_KINDS: tuple[str, ...] = ("bus_corrupt", "wheel_stuck")
 
 
 @dataclass(frozen=True, slots=True)

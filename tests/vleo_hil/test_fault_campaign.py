@@ -323,8 +323,12 @@ def test_split_runs_keeps_each_run_short() -> None:
 
 def test_campaign_runs_of_the_whole_vocabulary(harness, tmp_path: Path) -> None:
     runs = fc.campaign_runs(harness, fc.CampaignSettings(out=tmp_path))
-    assert [name for name, _ in runs] == ["run1", "run2", "run3", "run_bus_corrupt"]
-    assert [it.kind for it in runs[-1][1]] == ["bus_corrupt"]
+    names = [name for name, _ in runs]
+    assert names[-2:] == ["run_wheel_stuck", "run_bus_corrupt"] or names[-2:] == [
+        "run_bus_corrupt", "run_wheel_stuck"]
+    assert all(n.startswith("run") for n in names) and len(names) >= 4
+    iso = {n: [it.kind for it in items] for n, items in runs[-2:]}
+    assert iso == {"run_wheel_stuck": ["wheel_stuck"], "run_bus_corrupt": ["bus_corrupt"]}
     kinds = [it.kind for _, items in runs for it in items]
     assert sorted(kinds) == sorted(KINDS) and len(kinds) == len(KINDS)
     assert all(items[-1].window_end_s <= 1500.0 for _, items in runs)
