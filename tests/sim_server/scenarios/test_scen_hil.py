@@ -31,19 +31,22 @@ def test_hil_and_campaign_agree_60s(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_hil_and_campaign_agree_6h(tmp_path: Path) -> None:
-    """6 h window (about 20 min of HIL wall time). The campaign truth uses the flat-plate
-    aero placeholder, as the HIL simulator does today. On this model the wheels saturate
-    after about 48 min in both levels (measured over 1 h: 2863 s HIL, 2862 s campaign;
-    position 1.5 m and mean a 9.3 m apart after 1 h), after which the attitude is lost
-    and the tumbling histories differ; the agreement is asserted up to saturation."""
+    """6 h window (about 30 min of HIL wall time). Both levels fly the panel-method aero
+    table. With the MODEL.md torquers the wing torque saturates a wheel after about 34 min
+    in both levels (measured 2046 s HIL, 2045 s campaign; docs/fsw_algorithms.md 4.2),
+    after which the attitude is lost and the tumbling histories differ, so the agreement
+    is asserted up to saturation. Measured (00:07 UTC): position 0.09 m and mean a 0.03 m
+    apart at saturation, pointing rms from 5 to 30 min 0.0732 vs 0.0731 deg, wheel speeds
+    within 5 rpm at 30 min."""
     import math
 
     r = compare_hil_campaign(6 * 3600.0, tmp_path / "hil", settle_after_s=300.0,
-                             settle_until_s=2400.0)
+                             settle_until_s=1800.0)
     t_h, t_c = r["first_wheel_saturation_hil_s"], r["first_wheel_saturation_campaign_s"]
     t_sat = min(t for t in (t_h, t_c, 6 * 3600.0) if t is not None)
     if t_h is not None or t_c is not None:
-        assert t_h is not None and t_c is not None and abs(t_h - t_c) < 120.0
+        assert t_h is not None and t_c is not None and abs(t_h - t_c) < 30.0
+    assert t_sat > 1800.0
     by_t = {round(c["t_s"]): c for c in r["campaign_rows"]}
     dr = da = 0.0
     for h in r["hil_rows"]:
@@ -53,11 +56,11 @@ def test_hil_and_campaign_agree_6h(tmp_path: Path) -> None:
         dr = max(dr, math.dist([h[f"r_ECI_m_{k}"] for k in "xyz"],
                                [c[f"r_ECI_m_{k}"] for k in "xyz"]))
         da = max(da, abs(h["a_mean_km"] - c["a_mean_km"]) * 1e3)
-    assert dr < 10.0
-    assert da < 20.0
-    # attitude: both settled in VNB between 5 and 40 min
-    assert r["pointing_rms_hil_deg"] < 0.5
-    assert r["pointing_rms_campaign_deg"] < 0.5
+    assert dr < 1.0
+    assert da < 1.0
+    # attitude: both settled in VNB between 5 and 30 min, to the same accuracy
+    assert r["pointing_rms_hil_deg"] < 0.2 and r["pointing_rms_campaign_deg"] < 0.2
+    assert abs(r["pointing_rms_hil_deg"] - r["pointing_rms_campaign_deg"]) < 0.02
 
 
 def test_hil_setup_of_s1_is_the_spine_default() -> None:
