@@ -22,13 +22,14 @@ import re
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from vleo_hil.clock import WallTimer
 
 TRUTH_KEY = "vleo/sim/truth/state"
 _ENDPOINT_RE = re.compile(r"zenoh (tcp/127\.0\.0\.1:\d+)")
@@ -65,7 +66,7 @@ def run_hil(duration_s: float, run_dir: str | Path, extra_args: Sequence[str] = 
     run.mkdir(parents=True, exist_ok=True)
     cmd = [python, "-m", "vleo_hil.cli", "up", "--lockstep", "--duration", f"{duration_s:g}",
            "--run-dir", str(run), "--no-console", *extra_args]
-    t0 = time.perf_counter()
+    t0 = WallTimer()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             bufsize=1, cwd=str(Path(__file__).resolve().parents[2]))
     lines: list[str] = []
@@ -96,7 +97,7 @@ def run_hil(duration_s: float, run_dir: str | Path, extra_args: Sequence[str] = 
                     endpoint = m.group(1)
                     session = open_session(ZenohSettings("client", (endpoint,), ()))
                     sub = session.declare_subscriber(TRUTH_KEY, on_sample)
-            if timeout_s is not None and time.perf_counter() - t0 > timeout_s:
+            if timeout_s is not None and t0.elapsed_s() > timeout_s:
                 proc.terminate()
                 raise HilError(f"HIL run exceeded {timeout_s} s; last output: "
                                + " | ".join(lines[-5:]))
@@ -113,7 +114,7 @@ def run_hil(duration_s: float, run_dir: str | Path, extra_args: Sequence[str] = 
     summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     with lock:
         truth = [samples[k] for k in sorted(samples)]
-    return HilResult(rc, summary, truth, lines[-40:], time.perf_counter() - t0, endpoint)
+    return HilResult(rc, summary, truth, lines[-40:], t0.elapsed_s(), endpoint)
 
 
 def truth_rows(truth: list[dict[str, Any]]) -> list[dict[str, float]]:

@@ -20,14 +20,14 @@ import math
 import os
 import platform
 import subprocess
-import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from vleo_hil.clock import WallTimer, host_utc_now
 
 from .config import ScenarioError, apply_dispersion, epoch_of, spacecraft_of
 
@@ -347,13 +347,13 @@ def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
     s = cfg["scenario"]
     kind = s["kind"]
     sid = s["id"] or KIND_COLUMNS[kind]
-    t0 = time.perf_counter()
-    started = datetime.now(UTC).isoformat()
+    t0 = WallTimer()
+    started = host_utc_now().isoformat()
     if s["fidelity"] == "hil":
         from .hil import run_hil_scenario
 
         summary = run_hil_scenario(cfg, out)
-        summary["wall_time_s"] = time.perf_counter() - t0
+        summary["wall_time_s"] = t0.elapsed_s()
         _write_summary(out, cfg, summary, started)
         return summary
     total = s["duration_s"]
@@ -375,7 +375,7 @@ def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
             "grid_attitude); S3/S4 run with the attitude held ideal in VNB")
     with _progress(total, progress, sid) as prog:
         rows, results = runners[kind](cfg, prog)
-    wall = time.perf_counter() - t0
+    wall = t0.elapsed_s()
     cols = COLUMNS[KIND_COLUMNS[kind]]
     name = "grid.csv" if kind in ("grid_attitude", "requirements") else "timeseries.csv"
     write_csv(out / name, rows, cols)

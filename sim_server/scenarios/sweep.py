@@ -19,12 +19,13 @@ from __future__ import annotations
 
 import copy
 import json
-import time
 import traceback
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
+
+from vleo_hil.clock import WallTimer, host_utc_now
 
 from .runner import COLUMNS, KIND_COLUMNS, write_csv
 
@@ -94,14 +95,14 @@ def _pq(v: Any) -> Any:
 def _s2_task(cfg: dict[str, Any], alt_km: float, cog_y_m: float) -> dict[str, Any]:
     from .runner import s2_point
 
-    t0 = time.perf_counter()
+    t0 = WallTimer()
     try:
         row = s2_point(cfg, alt_km, cog_y_m)
         row["status"] = "ok"
     except Exception as exc:  # a failed point stays in the table
         row = {"alt_km": alt_km, "cog_y_m": cog_y_m, "status": "failed",
                "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
-    row["wall_time_s"] = time.perf_counter() - t0
+    row["wall_time_s"] = t0.elapsed_s()
     return row
 
 
@@ -122,7 +123,7 @@ def _mc_task(cfg: dict[str, Any], case: int, out_dir: str) -> dict[str, Any]:
     from .runner import run_scenario
 
     row: dict[str, Any] = {"case": case, "seed": cfg["scenario"]["seed"]}
-    t0 = time.perf_counter()
+    t0 = WallTimer()
     try:
         probe = copy.deepcopy(cfg)
         row.update({f"disp.{k}": (json.dumps(v) if isinstance(v, list) else v)
@@ -133,7 +134,7 @@ def _mc_task(cfg: dict[str, Any], case: int, out_dir: str) -> dict[str, Any]:
     except Exception as exc:
         row["status"] = "failed"
         row["error"] = f"{type(exc).__name__}: {exc}"
-    row["wall_time_s"] = time.perf_counter() - t0
+    row["wall_time_s"] = t0.elapsed_s()
     return row
 
 
@@ -147,8 +148,8 @@ def run_grid(cfg: dict[str, Any], out_dir: str | Path, scheduler: str | None = N
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     kind = cfg["scenario"]["kind"]
-    t0 = time.perf_counter()
-    started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    t0 = WallTimer()
+    started = host_utc_now().strftime("%Y-%m-%dT%H:%M:%SZ")
     with dask_client(scheduler, n_workers) as client:
         if kind == "grid_attitude":
             futs = [client.submit(_s2_task, cfg, float(a), float(y), pure=False)
@@ -168,7 +169,7 @@ def run_grid(cfg: dict[str, Any], out_dir: str | Path, scheduler: str | None = N
             raise ValueError(f"scenario.kind: sweeps exist for S2 (grid_attitude) and S5 "
                              f"(requirements), got {kind!r}; use montecarlo for others")
     _write_table(out, "grid", table, COLUMNS[KIND_COLUMNS[kind]] + ("status",))
-    _write_summary(out, cfg, {"wall_time_s": time.perf_counter() - t0, "rows": len(table),
+    _write_summary(out, cfg, {"wall_time_s": t0.elapsed_s(), "rows": len(table),
                               "engine": "dask", "scheduler": scheduler or "LocalCluster",
                               "workers": n_workers, "outputs": ["grid.csv"],
                               "failed": [r for r in table if r.get("status") != "ok"]},
@@ -197,8 +198,8 @@ def run_montecarlo(cfg: dict[str, Any], out_dir: str | Path, runs: int = 8,
         raise ValueError(f"runs: need at least 1, got {runs}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    t0 = WallTimer()
+    started = host_utc_now().strftime("%Y-%m-%dT%H:%M:%SZ")
     cases = []
     for i in range(runs):
         c = copy.deepcopy(cfg)
@@ -214,7 +215,7 @@ def run_montecarlo(cfg: dict[str, Any], out_dir: str | Path, runs: int = 8,
             r["rerun"] = rerun_command(c, c["scenario"]["seed"],
                                        str(out / f"case_{r['case']:04d}"))
     _write_table(out, "montecarlo", table, ("case", "seed", "status"))
-    _write_summary(out, cfg, {"wall_time_s": time.perf_counter() - t0, "runs": runs,
+    _write_summary(out, cfg, {"wall_time_s": t0.elapsed_s(), "runs": runs,
                               "master_seed": master_seed, "disperse": list(disperse),
                               "engine": "dask", "scheduler": scheduler or "LocalCluster",
                               "workers": n_workers, "outputs": ["montecarlo.csv"],
