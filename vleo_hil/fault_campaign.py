@@ -40,12 +40,10 @@ from typing import Any
 import numpy as np
 
 from sim_server.faults import KINDS, TARGET_DEVICE_KINDS, Fault, FaultError, campaign_plan
-from vleo_hil.clock import host_monotonic_s
+from sim_server.scenarios.hil import toml_value
 from vleo_hil.messages import Mode
 
 NS_PER_S = 1_000_000_000
-TRUTH_KEY = "vleo/sim/truth/state"
-_ENDPOINT_RE = re.compile(r"zenoh (tcp/127\.0\.0\.1:\d+)")
 _EVENT_RE = re.compile(r"fsw: t = (-?[0-9.]+) s: (.*)$")
 _WATCHDOG_RE = re.compile(r"^(\w+) failed \(silent\)$")
 _MODE_RE = re.compile(r"^mode (\w+) -> (\w+)(?: \((.*)\))?$")
@@ -141,18 +139,6 @@ def plan_campaign(harness: Any, kinds: Sequence[str] | None = None, fault_s: flo
     return items
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise CampaignError(f"cannot write {v!r} to TOML")
-
-
 def scenario_toml(items: Sequence[CampaignItem], duration_s: float, seed: int = 1,
                   attitude0: str = "vnb", fidelity: str = "fast") -> str:
     """The campaign as a scenario file for ``vleo-hil up --scenario`` (docs/faults.md
@@ -180,7 +166,7 @@ def scenario_toml(items: Sequence[CampaignItem], duration_s: float, seed: int = 
             if f.duration_ns is not None:
                 lines.append(f"duration_s = {f.duration_ns / NS_PER_S!r}")
             if f.params:
-                ps = ", ".join(f"{k} = {_toml_value(v)}" for k, v in f.params)
+                ps = ", ".join(f"{k} = {toml_value(v)}" for k, v in f.params)
                 lines.append(f"params = {{ {ps} }}")
             lines.append("")
     return "\n".join(lines)
@@ -613,47 +599,32 @@ def run_closed_loop(duration_s: float, run_dir: Path, extra_args: Sequence[str] 
                     inject: Sequence[CampaignItem] = (), timeout_s: float | None = None,
                     on_line: Callable[[str], None] | None = None,
                     python: str = sys.executable) -> RunOutput:
-    """``vleo-hil up --lockstep`` for ``duration_s`` [s]; truth kept every 1 s.
+    """``vleo-hil up --lockstep`` for ``duration_s`` [s]; truth kept every 1 s
+    (:func:`sim_server.scenarios.hil.run_hil`).
 
     :param inject: rows whose faults are injected live (``vleo/sim/fault/inject``) when
         the simulation reaches their onset; the acks' start times land in ``injected``
         (fault id -> ack). Empty: the faults come from a scenario file in ``extra_args``.
     :param timeout_s: wall-clock limit [s] (None: none).
     """
+    from sim_server.scenarios.hil import run_hil
     from vleo_hil.fault_cli import FaultClient
-    from vleo_hil.messages import TruthState, decode
-    from vleo_hil.zenoh_session import ZenohSettings, open_session
 
-    run_dir.mkdir(parents=True, exist_ok=True)
-    cmd = [python, "-m", "vleo_hil.cli", "up", "--lockstep", "--duration", f"{duration_s:g}",
-           "--run-dir", str(run_dir), "--no-console", *extra_args]
-    t_wall0 = host_monotonic_s()
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            bufsize=1, cwd=str(Path(__file__).resolve().parents[1]))
     lines: list[str] = []
-    samples: dict[int, dict[str, Any]] = {}
     injected: dict[str, dict[str, Any]] = {}
     errors: list[str] = []
-    lock = threading.Lock()
     now = {"t_ns": -1}
-    tick = threading.Condition(lock)
+    tick = threading.Condition()
     stop = threading.Event()
-    session: Any = None
-    sub: Any = None
-    worker: threading.Thread | None = None
 
-    def on_sample(sample: Any) -> None:
-        msg = decode(bytes(sample.payload.to_bytes()))
-        if not isinstance(msg, TruthState):
-            return
+    def seen_line(line: str) -> None:
+        lines.append(line)
+        if on_line is not None:
+            on_line(line)
+
+    def on_truth(msg: Any) -> None:
         with tick:
             now["t_ns"] = max(now["t_ns"], msg.t_ns)
-            if msg.t_ns % NS_PER_S == 0:
-                samples[msg.t_ns] = {
-                    "t_s": msg.t_ns / NS_PER_S, "r_ECI_m": msg.r_ECI_m,
-                    "v_ECI_mps": msg.v_ECI_mps, "q_ECI2B": msg.q_ECI2B,
-                    "omega_BN_B_radps": msg.omega_BN_B_radps,
-                    "wheel_speed_rpm": msg.wheel_speed_rpm}
             tick.notify_all()
 
     def injector(client: Any) -> None:
@@ -680,45 +651,26 @@ def run_closed_loop(duration_s: float, run_dir: Path, extra_args: Sequence[str] 
                 else:
                     injected[f.fault_id] = ans
 
-    client: Any = None
-    try:
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            line = line.rstrip()
-            lines.append(line)
-            if on_line is not None:
-                on_line(line)
-            if session is None:
-                m = _ENDPOINT_RE.search(line)
-                if m:
-                    session = open_session(ZenohSettings("client", (m.group(1),), ()))
-                    sub = session.declare_subscriber(TRUTH_KEY, on_sample)
-                    if inject:
-                        client = FaultClient(session)
-                        worker = threading.Thread(target=injector, args=(client,),
-                                                  daemon=True)
-                        worker.start()
-            if timeout_s is not None and host_monotonic_s() - t_wall0 > timeout_s:
-                proc.terminate()
-                errors.append(f"the run exceeded {timeout_s:g} s of wall time")
-                break
-        rc = proc.wait()
-    finally:
-        stop.set()
-        if proc.poll() is None:
-            proc.terminate()
-            proc.wait(timeout=30)
-        if worker is not None:
+    def on_session(session: Any) -> Callable[[], None] | None:
+        if not inject:
+            return None
+        client = FaultClient(session)
+        worker = threading.Thread(target=injector, args=(client,), daemon=True)
+        worker.start()
+
+        def cleanup() -> None:
+            stop.set()
             worker.join(timeout=15)
-        if client is not None:
             client.close()
-        if sub is not None:
-            sub.undeclare()
-        if session is not None:
-            session.close()
-    with lock:
-        truth = [samples[k] for k in sorted(samples)]
-    return RunOutput(rc, lines, truth, injected, errors, host_monotonic_s() - t_wall0)
+
+        return cleanup
+
+    res = run_hil(duration_s, run_dir, extra_args, sample_dt_s=1.0, timeout_s=timeout_s,
+                  python=python, on_line=seen_line, on_truth=on_truth,
+                  on_session=on_session, raise_on_timeout=False)
+    if res.timed_out:
+        errors.append(f"the run exceeded {timeout_s:g} s of wall time")
+    return RunOutput(res.returncode, lines, res.truth, injected, errors, res.wall_time_s)
 
 
 #: kinds whose damage outlasts the fault, so they get a run of their own (measured,

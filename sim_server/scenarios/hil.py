@@ -22,7 +22,7 @@ import re
 import subprocess
 import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,7 +41,7 @@ class HilError(RuntimeError):
 
 @dataclass
 class HilResult:
-    """Outcome of :func:`run_hil`."""
+    """Outcome of :func:`run_hil` (``output_tail``: the last 40 lines of output)."""
 
     returncode: int
     summary: dict[str, Any]
@@ -49,12 +49,26 @@ class HilResult:
     output_tail: list[str] = field(default_factory=list)
     wall_time_s: float = 0.0
     endpoint: str = ""
+    timed_out: bool = False
 
 
 def run_hil(duration_s: float, run_dir: str | Path, extra_args: Sequence[str] = (),
             sample_dt_s: float = 1.0, timeout_s: float | None = None,
-            python: str = sys.executable) -> HilResult:
-    """Run ``vleo-hil up`` in lockstep for ``duration_s`` and collect the truth samples."""
+            python: str = sys.executable, *,
+            on_line: Callable[[str], None] | None = None,
+            on_truth: Callable[[Any], None] | None = None,
+            on_session: Callable[[Any], Callable[[], None] | None] | None = None,
+            raise_on_timeout: bool = True) -> HilResult:
+    """Run ``vleo-hil up`` in lockstep for ``duration_s`` and collect the truth samples
+    (one per ``sample_dt_s``).
+
+    Hooks for callers that do more with the run (the fault campaign): ``on_line`` sees
+    every output line, ``on_truth`` every :class:`~vleo_hil.messages.TruthState` (from
+    the Zenoh callback thread), ``on_session`` the run's Zenoh session once it is open
+    and may return a clean-up called before the session closes. Past ``timeout_s`` of
+    wall time the run is stopped: :class:`HilError`, or with ``raise_on_timeout=False``
+    a result with ``timed_out`` set and what was collected.
+    """
     import zenoh
 
     from vleo_hil.messages import TruthState, decode
@@ -76,10 +90,16 @@ def run_hil(duration_s: float, run_dir: str | Path, extra_args: Sequence[str] = 
     endpoint = ""
     session: Any = None
     sub: Any = None
+    cleanup: Callable[[], None] | None = None
+    timed_out = False
 
     def on_sample(sample: zenoh.Sample) -> None:
         msg = decode(bytes(sample.payload.to_bytes()))
-        if not isinstance(msg, TruthState) or msg.t_ns % every_ns:
+        if not isinstance(msg, TruthState):
+            return
+        if on_truth is not None:
+            on_truth(msg)
+        if msg.t_ns % every_ns:
             return
         with lock:
             samples[msg.t_ns] = {
@@ -89,23 +109,33 @@ def run_hil(duration_s: float, run_dir: str | Path, extra_args: Sequence[str] = 
 
     try:
         assert proc.stdout is not None
-        for line in proc.stdout:
-            lines.append(line.rstrip())
+        for raw in proc.stdout:
+            line = raw.rstrip()
+            lines.append(line)
+            if on_line is not None:
+                on_line(line)
             if session is None:
                 m = _ENDPOINT_RE.search(line)
                 if m:
                     endpoint = m.group(1)
                     session = open_session(ZenohSettings("client", (endpoint,), ()))
                     sub = session.declare_subscriber(TRUTH_KEY, on_sample)
+                    if on_session is not None:
+                        cleanup = on_session(session)
             if timeout_s is not None and t0.elapsed_s() > timeout_s:
                 proc.terminate()
-                raise HilError(f"HIL run exceeded {timeout_s} s; last output: "
-                               + " | ".join(lines[-5:]))
+                if raise_on_timeout:
+                    raise HilError(f"HIL run exceeded {timeout_s} s; last output: "
+                                   + " | ".join(lines[-5:]))
+                timed_out = True
+                break
         rc = proc.wait()
     finally:
         if proc.poll() is None:
             proc.terminate()
             proc.wait(timeout=30)
+        if cleanup is not None:
+            cleanup()
         if sub is not None:
             sub.undeclare()
         if session is not None:
@@ -114,7 +144,7 @@ def run_hil(duration_s: float, run_dir: str | Path, extra_args: Sequence[str] = 
     summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     with lock:
         truth = [samples[k] for k in sorted(samples)]
-    return HilResult(rc, summary, truth, lines[-40:], t0.elapsed_s(), endpoint)
+    return HilResult(rc, summary, truth, lines[-40:], t0.elapsed_s(), endpoint, timed_out)
 
 
 def truth_rows(truth: list[dict[str, Any]]) -> list[dict[str, float]]:
@@ -159,15 +189,15 @@ def scenario_toml(cfg: dict[str, Any]) -> str:
             continue
         lines += ["", f"[{section}]"]
         for k, v in table.items():
-            lines.append(f"{k} = {_toml_value(v)}")
+            lines.append(f"{k} = {toml_value(v)}")
     for f in cfg.get("faults", []):
         lines += ["", "[[faults]]"]
         for k, v in f.items():
             if isinstance(v, dict):
-                inner = ", ".join(f"{pk} = {_toml_value(pv)}" for pk, pv in v.items())
+                inner = ", ".join(f"{pk} = {toml_value(pv)}" for pk, pv in v.items())
                 lines.append(f"{k} = {{ {inner} }}")
             else:
-                lines.append(f"{k} = {_toml_value(v)}")
+                lines.append(f"{k} = {toml_value(v)}")
     return "\n".join(lines) + "\n"
 
 
@@ -324,7 +354,8 @@ def hil_setup(cfg: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _toml_value(v: Any) -> str:
+def toml_value(v: Any) -> str:
+    """One TOML value (bool, number, string, array) as text; non-finite numbers refused."""
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, (int, float)):
@@ -334,7 +365,7 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, str):
         return json.dumps(v)  # a TOML basic string is a JSON string
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
     raise HilError(f"cannot write {type(v).__name__} to the FSW configuration")
 
 
@@ -354,16 +385,16 @@ def fsw_config_toml(cfg: dict[str, Any]) -> str:
     c = cfg["control"]
     lines = [f"# FSW configuration written by vleo-hil up for scenario "
              f"{cfg['scenario']['id']} (fsw --config)",
-             f"epoch_utc = {_toml_value(epoch_of(cfg).isoformat().replace('+00:00', 'Z'))}",
+             f"epoch_utc = {toml_value(epoch_of(cfg).isoformat().replace('+00:00', 'Z'))}",
              "", "[gnc]",
-             f"a_target_m = {_toml_value(float(g['a_target_m']))}",
-             f"e_target = {_toml_value(float(g['e_target']))}",
-             f"thruster_enabled = {_toml_value(bool(g['thruster_enabled']))}",
-             f"gains = {_toml_value(str(c['attitude_preset']))}",
-             f"reference = {_toml_value(str(g['reference']))}",
-             f"k_MT_per_s = {_toml_value(float(g['k_MT_per_s']))}",
-             f"dipole_max_Am2 = {_toml_value(float(g['dipole_max_Am2']))}",
+             f"a_target_m = {toml_value(float(g['a_target_m']))}",
+             f"e_target = {toml_value(float(g['e_target']))}",
+             f"thruster_enabled = {toml_value(bool(g['thruster_enabled']))}",
+             f"gains = {toml_value(str(c['attitude_preset']))}",
+             f"reference = {toml_value(str(g['reference']))}",
+             f"k_MT_per_s = {toml_value(float(g['k_MT_per_s']))}",
+             f"dipole_max_Am2 = {toml_value(float(g['dipole_max_Am2']))}",
              "", "[gnc.orbit_law]"]
     for f in dataclasses.fields(g["orbit_law"]):
-        lines.append(f"{f.name} = {_toml_value(getattr(g['orbit_law'], f.name))}")
+        lines.append(f"{f.name} = {toml_value(getattr(g['orbit_law'], f.name))}")
     return "\n".join(lines) + "\n"
