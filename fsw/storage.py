@@ -36,6 +36,7 @@ from fsw.control.attitude import AttitudeGains
 from fsw.control.orbit_law import OrbitLawParams, OrbitLawState
 from fsw.gnc import GncConfig, GncState
 from fsw.nav import NavParams
+from vleo_hil.clock import parse_utc
 from vleo_hil.messages import Mode
 
 
@@ -163,18 +164,12 @@ def _gains(where: str, v: object) -> AttitudeGains:
 
 def parse_epoch(where: str, v: object) -> datetime:
     """An ISO 8601 date-time with a zone (string or TOML offset date-time) as aware UTC."""
-    if isinstance(v, str):
-        try:
-            dt = datetime.fromisoformat(v.replace("Z", "+00:00"))
-        except ValueError:
-            raise ConfigError(f"{where}: not an ISO 8601 date-time: {v!r}") from None
-    elif isinstance(v, datetime):
-        dt = v
-    else:
+    if not isinstance(v, (str, datetime)):
         raise ConfigError(f"{where}: expected an ISO 8601 date-time, got {v!r}")
-    if dt.tzinfo is None:
-        raise ConfigError(f"{where}: needs a time zone (end it with Z): {v!r}")
-    return dt.astimezone(UTC)
+    try:
+        return parse_utc(v)
+    except ValueError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
 
 
 def parse_config(data: Mapping[str, object], name: str = "fsw.toml") -> FswConfigFile:

@@ -14,7 +14,7 @@ import signal
 import sys
 import threading
 from collections.abc import Sequence
-from datetime import UTC, datetime
+from datetime import datetime
 from pathlib import Path
 
 from vleo_hil.harness import Harness, HarnessError, load_harness
@@ -179,13 +179,12 @@ def _settings(args: argparse.Namespace, harness: Harness) -> ZenohSettings:
 
 
 def _parse_epoch(text: str) -> datetime:
+    from vleo_hil.clock import parse_utc
+
     try:
-        dt = datetime.fromisoformat(text.replace("Z", "+00:00"))
-    except ValueError:
-        raise HarnessError(f"--epoch-utc: not an ISO 8601 date-time: {text!r}") from None
-    if dt.tzinfo is None:
-        raise HarnessError(f"--epoch-utc: needs a time zone (end it with Z): {text!r}")
-    return dt.astimezone(UTC)
+        return parse_utc(text)
+    except ValueError as exc:
+        raise HarnessError(f"--epoch-utc: {exc}") from None
 
 
 def _install_stop() -> threading.Event:

@@ -68,6 +68,27 @@ def host_utc_now() -> datetime:
     return datetime.now(UTC)
 
 
+def parse_utc(value: str | datetime, naive_is_utc: bool = False) -> datetime:
+    """An ISO 8601 date-time (``...Z`` allowed) or a datetime, as an aware UTC datetime
+    (run epochs of harness, scenario, FSW configuration and command line).
+
+    :raises ValueError: not ISO 8601, or without a time zone (unless ``naive_is_utc``);
+        the message is meant to follow the caller's key, e.g. ``run.epoch_utc: ...``.
+    """
+    if isinstance(value, datetime):
+        dt = value
+    else:
+        try:
+            dt = datetime.fromisoformat(str(value).replace("Z", "+00:00"))
+        except ValueError:
+            raise ValueError(f"not an ISO 8601 date-time: {value!r}") from None
+    if dt.tzinfo is None:
+        if not naive_is_utc:
+            raise ValueError(f"needs a time zone (end it with Z for UTC): {value!r}")
+        return dt.replace(tzinfo=UTC)
+    return dt.astimezone(UTC)
+
+
 def host_sleep_s(dt_s: float) -> None:
     """Sleep on the host (pacing of replays and retries); never for synchronisation."""
     if dt_s > 0:

@@ -16,12 +16,12 @@ import math
 import re
 import tomllib
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
+from datetime import datetime
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from vleo_hil.clock import NS_PER_S, seconds_to_ns
+from vleo_hil.clock import NS_PER_S, parse_utc, seconds_to_ns
 
 DEVICE_KINDS: dict[str, str] = {
     "mpu3300": "gyro (InvenSense MPU-3300 on an IMU node)",
@@ -258,16 +258,10 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
     run = doc["run"]
     _no_extra(loc, run, "run", {"epoch_utc", "step_s", "seed"})
     epoch_raw = _get(loc, run, "run", "epoch_utc", (str, datetime))
-    if isinstance(epoch_raw, str):
-        try:
-            epoch = datetime.fromisoformat(epoch_raw.replace("Z", "+00:00"))
-        except ValueError:
-            raise loc.error("run.epoch_utc", f"not an ISO 8601 date-time: {epoch_raw!r}") from None
-    else:
-        epoch = epoch_raw
-    if epoch.tzinfo is None:
-        raise loc.error("run.epoch_utc", "needs a time zone (end it with Z for UTC)")
-    epoch = epoch.astimezone(UTC)
+    try:
+        epoch = parse_utc(epoch_raw)
+    except ValueError as exc:
+        raise loc.error("run.epoch_utc", str(exc)) from None
     step_s = _get(loc, run, "run", "step_s", (int, float),
                   check=lambda v: None if 0 < v <= 60 else f"must be in (0, 60] s, got {v}")
     step_ns = seconds_to_ns(float(step_s))

@@ -31,12 +31,13 @@ import copy
 import dataclasses
 import json
 import tomllib
-from datetime import UTC, datetime
+from datetime import datetime
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from sim_server.params import ParamsError, SpacecraftParams
+from vleo_hil.clock import parse_utc
 
 SCENARIO_IDS = ("S1", "S2", "S3", "S4", "S5")
 
@@ -313,12 +314,10 @@ def apply_dispersion(cfg: dict[str, Any]) -> dict[str, Any]:
 
 def epoch_of(cfg: dict[str, Any]) -> datetime:
     """The run epoch (UTC) of a configuration."""
-    text = cfg["orbit"]["epoch_utc"]
     try:
-        dt = datetime.fromisoformat(text.replace("Z", "+00:00"))
-    except ValueError:
-        raise ScenarioError(f"orbit.epoch_utc: not an ISO time: {text!r}") from None
-    return dt.replace(tzinfo=UTC) if dt.tzinfo is None else dt.astimezone(UTC)
+        return parse_utc(cfg["orbit"]["epoch_utc"], naive_is_utc=True)
+    except ValueError as exc:
+        raise ScenarioError(f"orbit.epoch_utc: {exc}") from None
 
 
 def spacecraft_of(cfg: dict[str, Any]) -> SpacecraftParams:

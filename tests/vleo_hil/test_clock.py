@@ -215,3 +215,21 @@ def test_realtime_stop_ends_sleep() -> None:
 def test_realtime_rejects_bad_speed() -> None:
     with pytest.raises(ValueError, match="speed"):
         RealTimeClock(speed=0.0)
+
+
+def test_parse_utc_zones_and_errors() -> None:
+    from datetime import UTC, datetime, timedelta, timezone
+
+    import pytest
+
+    from vleo_hil.clock import parse_utc
+
+    want = datetime(2012, 4, 18, 0, 0, tzinfo=UTC)
+    assert parse_utc("2012-04-18T00:00:00Z") == want
+    assert parse_utc("2012-04-18T02:00:00+02:00") == want
+    assert parse_utc(datetime(2012, 4, 17, 19, 0, tzinfo=timezone(timedelta(hours=-5)))) == want
+    assert parse_utc("2012-04-18T00:00:00", naive_is_utc=True) == want
+    with pytest.raises(ValueError, match="needs a time zone"):
+        parse_utc("2012-04-18T00:00:00")
+    with pytest.raises(ValueError, match="not an ISO 8601 date-time: 'yesterday'"):
+        parse_utc("yesterday")
