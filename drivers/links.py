@@ -254,6 +254,9 @@ class CanLink(Link):
     def _rx_faulted(self, msg: Any, now_ns: int) -> list[Any]:
         """Received frames (already counted) after the bus faults: what the devices get."""
         assert self.faults is not None
+        if msg is not None and not len(self._rx_line) and not self.faults.active(
+                self.name, None, now_ns):
+            return [msg]  # the usual frame: no fault on this bus, nothing held
         out = list(self._rx_line.due(now_ns))
         if msg is None:
             return out

@@ -898,6 +898,8 @@ class BusFaults:
         """
         import can
 
+        if not len(self.line) and not self.state.active(self.bus, None, t_ns):
+            return list(frames)  # the usual tick: no fault on this bus, nothing held
         out: list[Any] = list(self.line.due(t_ns))
         for msg in frames:
             node = self.node_of(msg) if self.node_of is not None else None
