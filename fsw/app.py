@@ -63,6 +63,11 @@ from vleo_hil.messages import (
 from vleo_hil.zenoh_session import ZenohSettings, shared_session
 
 _AXES = ("x", "y", "z")
+
+
+def _at(values: tuple[float, ...], i: int) -> float:
+    return values[i] if i < len(values) else math.nan
+
 #: GNC telemetry as dictionary channels (TelemetryPoint): the estimator's covariance
 #: diagonal (error state: δr, δv, δθ, δω, δb), NIS per measurement kind, gyro bias, mean
 #: elements, wheel failures. A channel is sent once ground/teledict.py defines it.
@@ -73,6 +78,12 @@ GNC_CHANNELS: tuple[tuple[str, Callable[[GncTelemetry], float]], ...] = (
     *((f"nav.nis_{name}", (lambda tm, i=i: tm.nis[i]))
       for i, name in enumerate(("gyro", "star_tracker", "sun", "gps"))),
     *((f"nav.gyro_bias_{ax}_radps", (lambda tm, i=13 + j: tm.x[i])) for j, ax in enumerate(_AXES)),
+    # the filter's disturbance-torque estimate and its 1σ (absent, hence not sent, without
+    # the disturbance state)
+    *((f"nav.dist_torque_{ax}_Nm", (lambda tm, i=16 + j: _at(tm.x, i)))
+      for j, ax in enumerate(_AXES)),
+    *((f"nav.sigma_dist_{ax}_Nm", (lambda tm, i=15 + j: _at(tm.sigma_err, i)))
+      for j, ax in enumerate(_AXES)),
     ("nav.attitude_source", lambda tm: {"none": 0.0, "star_tracker": 1.0, "sun": 2.0}.get(
         tm.attitude_source, -1.0)),
     ("orbit.a_mean_km", lambda tm: tm.a_mean_m / 1e3),

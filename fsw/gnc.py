@@ -37,6 +37,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from drivers.codecs.gsw600 import TORQUE_LSB_NM
 from drivers.codecs.ppu import describe_fault_flags
 from fsw import modes, refmodels
 from fsw.control.actuators import (
@@ -49,7 +50,7 @@ from fsw.control.actuators import (
     rate_damping_torque,
     unloading_dipole,
 )
-from fsw.control.attitude import C_RW, TUNED, AttitudeGains, attitude_torque
+from fsw.control.attitude import C_RW, TUNED, AttitudeGains, INERTIA_kgm2, attitude_torque
 from fsw.control.orbit_law import OrbitLawParams, OrbitLawState, voltage_step
 from fsw.control.reference import REFERENCES, reference_error, reference_frame
 from fsw.nav import NavInputs, NavParams, NavState, derived_outputs, init_state, nav_step
@@ -81,11 +82,37 @@ DEG = math.pi / 180.0
 #: white acceleration over the filter's memory with 1-Hz GPS (σ_gps = 1.5 m):
 #: σ_a = (σ_u⁴ · 2 σ_gps)^(1/5) = 1.1e-3. The nav default 1e-4 left the position and
 #: velocity blocks at NEES 353 / 784 (3 dof) in the full-fidelity 1-h run.
-#: σ_α = 2e-5 rad/s² in NOMINAL: the residual of the wing torque after the integrator and
-#: the magnetorquer feed-forward, (a² σ_g)^(1/3) with a the residual angular acceleration
-#: (worst measured axis: pitch, 5.6e-6 rad/s² with the flat-plate wings in VNB -> 3e-5;
-#: 1.3e-6 with the panel table, wind-aligned -> 1.2e-5).
-NAV_DEFAULTS = NavParams(sigma_accel_mps2=1.2e-3, sigma_alpha_radps2=2e-5)
+#: Angular acceleration and disturbance torque (docs/fsw_algorithms.md 2.2 and 2.5): the
+#: filter carries the disturbance torque as a first-order Gauss-Markov state, so the white
+#: σ_α of the hold is only what the FSW cannot know about its own actuation: each wheel
+#: receives its torque rounded to the GSW-600 set-point resolution (uniform error,
+#: σ = LSB/√12), through the pyramid to body axes and divided by the inertia.
+SIGMA_ALPHA_HOLD_radps2: tuple[float, float, float] = tuple(  # type: ignore[assignment]
+    float(v) for v in np.sqrt(np.diag(C_RW @ C_RW.T)) * TORQUE_LSB_NM / math.sqrt(12.0)
+    / INERTIA_kgm2)
+#: Disturbance-torque budget per reference attitude: (τ_d [s], stationary σ_d per body
+#: axis [N m]). σ_d is the rms of the aerodynamic torque in that attitude (with margin),
+#: τ_d = 2σ_d²/q from its measured short-term drift q [N² m²/s] (the wing torque
+#: changes with the pointing jitter): VNB, flat-plate wings: pitch 1e-5 mean, 2.6e-5
+#: max, drift 3e-7 N m/√s; roll 4e-7 rms; wind-aligned: pitch 2.7e-8 mean, 2e-8 std,
+#: drift 4e-9 N m/√s. Roll and yaw carry no aerodynamic torque by symmetry (truth below
+#: 1e-10 N m); their 1e-8 N m is the floor that covers the second-order terms of the
+#: actuation (1e-9 is optimistic: rate NEES 2.6 on roll).
+DISTURBANCE_BUDGET: dict[str, tuple[float, tuple[float, float, float]]] = {
+    "vnb": (2e4, (1e-6, 3e-5, 1e-8)),
+    "wind": (300.0, (1e-8, 5e-8, 1e-8)),
+}
+NAV_DEFAULTS = NavParams(sigma_accel_mps2=1.2e-3, sigma_alpha_radps2=2e-5,
+                         sigma_alpha_axes_radps2=SIGMA_ALPHA_HOLD_radps2,
+                         disturbance_tau_s=DISTURBANCE_BUDGET["vnb"][0],
+                         sigma_disturbance_Nm=DISTURBANCE_BUDGET["vnb"][1])
+
+
+def nav_defaults(reference: str = "vnb") -> NavParams:
+    """The FSW's filter parameters for a reference attitude (its disturbance budget)."""
+    tau_d, sigma_d = DISTURBANCE_BUDGET.get(reference, DISTURBANCE_BUDGET["vnb"])
+    return dataclasses.replace(NAV_DEFAULTS, disturbance_tau_s=tau_d,
+                               sigma_disturbance_Nm=sigma_d)
 #: MAV_RESULT codes returned per ground command.
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED = 0, 1, 2, 3
 
@@ -149,6 +176,16 @@ class GncConfig:
     #: σ_α [rad/s²] of the rate prediction outside NOMINAL: slews sweep the aero torque
     #: through 1e-4..2e-4 N m (unknown to the filter), far above the VNB-hold value.
     sigma_alpha_slew_radps2: float = 1e-4
+    #: white σ_α of a degraded hold [rad/s²]: while a wheel is failed, the attitude comes
+    #: from the sun sensors, or the trackers' innovations say the model is off (their
+    #: fading-memory NIS above ``nis_degraded``), and for ``degraded_hold_s`` after, the
+    #: torque model is not trusted to the actuation resolution (the pre-disturbance-state
+    #: hold value, robust in every fault test).
+    sigma_alpha_degraded_radps2: float = 2e-5
+    #: tracker NIS per degree of freedom, fading-memory mean over ``nis_memory_s``.
+    nis_degraded: float = 2.0
+    nis_memory_s: float = 30.0
+    degraded_hold_s: float = 120.0
     #: GPS older than this holds the integral of (57) [s].
     gps_stale_s: float = 5.0
     #: the TRIAD sun-sensor quaternion measurement noise (Sun σ and field-model error) [rad].
@@ -157,6 +194,9 @@ class GncConfig:
     sigma0_star: tuple[float, ...] = (10.0,) * 3 + (0.1,) * 3 + (1e-3,) * 3 + (3e-3,) * 3 + (
         2e-3,) * 3
     sigma0_triad_att_rad: float = 3.0 * DEG
+    #: initial 1σ of the disturbance-torque state (filter option) [N m]: the torque budget
+    #: of the worst attitude (the wings' pitch torque in VNB, 2.6e-5 N m).
+    sigma0_disturbance_Nm: float = 3e-5
     safe_rate_gain_Nms: float = 0.02
     #: integral gain on q_vec of the VNB error [N m/s] (added to (42) below
     #: ``integral_below_deg``; stable for k_i < k_d k_p/(2I) = 2.4e-4) and its torque clamp.
@@ -200,6 +240,11 @@ class GncConfig:
         if self.filter_kind not in ("ekf", "mekf"):
             raise ValueError(f"GncConfig.filter_kind: 'ekf' or 'mekf', got "
                              f"{self.filter_kind!r}")
+        if self.filter_kind == "ekf" and self.nav.disturbance_tau_s is not None:
+            # the paper's 16-state filter has no disturbance state: it takes the
+            # integrator's estimate as a torque input and the white σ_α of the hold
+            object.__setattr__(self, "nav", dataclasses.replace(
+                self.nav, disturbance_tau_s=None, sigma_alpha_axes_radps2=None))
         if len(self.star_ids) != len(self.nav.q_B2S_st):
             raise ValueError(f"GncConfig.star_ids: {len(self.star_ids)} ids for "
                              f"{len(self.nav.q_B2S_st)} mountings in nav.q_B2S_st")
@@ -243,7 +288,7 @@ class GncConfig:
                 mag_q = tuple(dev.q_B2S)
         nav = overrides.pop("nav", None)
         if not isinstance(nav, NavParams):
-            nav = NAV_DEFAULTS
+            nav = nav_defaults(str(overrides.get("reference", "vnb")))
         nav = dataclasses.replace(nav, dt_s=dt_s, q_B2S_st=tuple(q for _, q in stars))
         kw: dict[str, object] = dict(
             epoch_utc=h.epoch_utc, dt_s=dt_s, nav=nav,  # type: ignore[attr-defined]
@@ -283,6 +328,9 @@ class GncState:
     last_ns: tuple[tuple[str, int], ...] = ()
     failed: tuple[str, ...] = ()
     tau_applied_B_Nm: Vec3 = (0.0, 0.0, 0.0)
+    #: wheel momentum in body axes at mid-interval (h + ½ḣΔt), the filter's gyroscopic
+    #: input for the next prediction [N m s].
+    h_wheels_B_Nms: Vec3 = (0.0, 0.0, 0.0)
     B_prev_B_T: Vec3 | None = None
     orbit: OrbitLawState = field(default_factory=OrbitLawState)
     a_target_m: float | None = None
@@ -307,6 +355,10 @@ class GncState:
     ppu_flags: int = 0
     #: whether the last GPS log had a fix (events on change; None before the first)
     gps_fix: bool | None = None
+    #: fading-memory mean of the star-tracker NIS per degree of freedom, and the end of
+    #: the degraded-hold tuning (GncConfig.sigma_alpha_degraded_radps2) [ns].
+    nis_st_avg: float = 1.0
+    degraded_until_ns: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -584,6 +636,11 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
             results.append(DENIED)
 
     # ---- 3. navigation
+    #: the filter estimates the disturbance torque itself (MEKF option): the controller
+    #: takes its feed-forward from that estimate, and the integrator's output is not
+    #: passed to the filter as a known torque (docs/fsw_algorithms.md 2.5)
+    dist_state = cfg.filter_kind == "mekf" and p.n_state == 19
+    degraded_until = state.degraded_until_ns
     nav = state.nav
     w_meas = None if gyro is None or not gyro_ok else _a(gyro.omega_B_radps)
     # body rate for bringing a tracker sample to another time: the filtered estimate
@@ -665,6 +722,9 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         if q0 is not None and r_gps_ECI is not None and v_gps_ECI is not None \
                 and w_meas is not None:
             x0 = np.concatenate((r_gps_ECI, v_gps_ECI, q0, w_meas, np.zeros(3)))
+            if dist_state:
+                x0 = np.concatenate((x0, np.zeros(3)))
+                sig = np.concatenate((sig, [cfg.sigma0_disturbance_Nm] * 3))
             nav = init_state(cfg.filter_kind, x0, sig)
             events.append(f"navigation started ({cfg.filter_kind}, attitude from {source})")
             nav_out = None
@@ -680,9 +740,18 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
                     q_sun = None
             if q_sun is None:
                 s_sun_B, s_N_sun = s_B, s_N
-        p_step = _nav_params(p, cfg.sigma_alpha_slew_radps2 if state.mode.mode != Mode.NOMINAL
-                             else None, cfg.sigma_triad_rad if q_sun is not None else None)
+        # the slews and the settling after them count as degraded too
+        degraded = (state.mode.mode != Mode.NOMINAL or any(wheels_failed)
+                    or all(q is None for q in q_st) or state.nis_st_avg > cfg.nis_degraded)
+        if degraded:
+            degraded_until = t_ns + round(cfg.degraded_hold_s * NS)
+        sigma_alpha = (cfg.sigma_alpha_slew_radps2 if state.mode.mode != Mode.NOMINAL
+                       else cfg.sigma_alpha_degraded_radps2 if t_ns < degraded_until
+                       else None)
+        p_step = _nav_params(p, sigma_alpha, cfg.sigma_triad_rad if q_sun is not None
+                             else None)
         tau_in = _a(state.tau_applied_B_Nm)
+        h_in = _a(state.h_wheels_B_Nms)
         if np.any(dh_unexp) and dt > 0:
             # the momentum a failing wheel dumped went into the body over this interval
             tau_in = tau_in - (C_RW @ dh_unexp) / dt
@@ -690,21 +759,26 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         dt2 = dt
         st_main: tuple[FloatArray | None, ...] = tuple(q_st)
         if split and state.t_last_ns is not None:
-            nav, out1 = nav_step(nav, NavInputs(q_ECI2S_st=tuple(q_st), tau_B_Nm=tau_in),
-                                 p_step, (t_star - state.t_last_ns) / NS)
+            nav, out1 = nav_step(nav, NavInputs(q_ECI2S_st=tuple(q_st), tau_B_Nm=tau_in,
+                                                h_B_Nms=h_in), p_step,
+                                 (t_star - state.t_last_ns) / NS)
             dt2 = (t_ns - t_star) / NS
             st_main = ()
         nav, nav_out = nav_step(nav, NavInputs(
             omega_B_radps=w_meas, q_ECI2S_st=st_main, q_ECI2B_sun=q_sun, s_B_sun=s_sun_B,
             s_ECI_sun=s_N_sun, r_ECEF_gps_m=r_gps_ECEF,
             C_ECI2ECEF=C_now if r_gps_ECEF is not None else None,
-            tau_B_Nm=tau_in), p_step, dt2)
+            tau_B_Nm=tau_in, h_B_Nms=h_in), p_step, dt2)
         if out1 is not None:
             nav_out = dataclasses.replace(
                 nav_out, nis=(nav_out.nis[0], out1.nis[1], *nav_out.nis[2:]),
                 used=(nav_out.used[0], out1.used[1], *nav_out.used[2:]),
                 attitude_source="star_tracker" if out1.used[1] else nav_out.attitude_source)
         source = nav_out.attitude_source
+    nis_st_avg = state.nis_st_avg
+    if nav_out is not None and math.isfinite(nav_out.nis[1]):
+        lam = math.exp(-dt / cfg.nis_memory_s)
+        nis_st_avg = lam * nis_st_avg + (1.0 - lam) * nav_out.nis[1] / 3.0
     gps_used_ns = state.gps_used_ns
     rejected_cycles = state.rejected_cycles
     resets = state.resets
@@ -787,6 +861,8 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
             dipole = unloading_dipole(B_B, h, k_MT=cfg.k_MT_per_s,
                                       m_max_Am2=cfg.dipole_max_Am2)
         tau = attitude_torque(q_ref, w_ref, nav.x[nm.IW], h, cfg.gains)
+        if dist_state:
+            tau = tau - nav.x[nm.ID]  # the wheels counter the estimated disturbance
         if cfg.mtq_feedforward and B_B is not None:
             # the wheels take the known unloading torque m × B at once (it is how the
             # momentum leaves them), so the integrator below sees only aero + gravity
@@ -809,15 +885,17 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
                                        d.nu_mean_rad, a_tgt, e_tgt, dt, cfg.orbit_law,
                                        integrate=enable and fresh_gps)
         volt, unclipped = vc.voltage_V, vc.unclipped_V
-    # net actuator torque on the body (50), the prediction input of the next cycle
-    w_for_tau = w_hat if w_hat is not None else np.zeros(3)
-    tau_applied = tau_wheels - cross3(w_for_tau, C_RW @ h)
+    # net actuator torque on the body (50) without the wheels' gyroscopic term −ω × C h,
+    # which the filter evaluates itself from h (its ∂/∂ω belongs in the Jacobian): the
+    # prediction inputs of the next cycle
+    tau_applied = tau_wheels
+    h_mid_B = C_RW @ (h + 0.5 * cfg.dt_s * hdot)
     if B_B is not None:
         tau_applied = tau_applied + cross3(dipole, B_B)
-    if mode in (Mode.ACQUIRE, Mode.NOMINAL):
-        # the attitude integrator's steady state is the disturbance torque the wheels
-        # counter: τ_d ≈ k_i ∫q_vec, aero + gravity gradient with the feed-forward; without
-        # it, also m × B, which is then not added a second time
+    if mode in (Mode.ACQUIRE, Mode.NOMINAL) and not dist_state:
+        # without the disturbance state, the attitude integrator's steady state stands for
+        # the disturbance torque the wheels counter: τ_d ≈ k_i ∫q_vec, aero + gravity
+        # gradient with the feed-forward; without it, also m × B, then not added twice
         tau_applied = tau_applied + cfg.ki_Nms * integ
         if not cfg.mtq_feedforward and B_B is not None:
             tau_applied = tau_applied - cross3(dipole, B_B)
@@ -825,6 +903,7 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
     new_state = GncState(
         nav=nav, mode=mstate, ever_navigated=ever, t_last_ns=t_ns, t_start_ns=t_start,
         last_ns=tuple(sorted(last.items())), failed=failed, tau_applied_B_Nm=_t3(tau_applied),
+        h_wheels_B_Nms=_t3(h_mid_B),
         B_prev_B_T=_t3(B_B) if B_B is not None else None, orbit=orbit_state,
         a_target_m=a_tgt, e_target=e_tgt, thruster_enabled=thr, manual_voltage_V=manual_V,
         voltage_V=volt, gps_used_ns=gps_used_ns, rejected_cycles=rejected_cycles,
@@ -834,6 +913,7 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
                         state.wheel_hdot_cmd[0] if state.wheel_hdot_cmd is not None
                         else tuple(float(x) for x in hdot)),
         wheel_off_track=off_track, wheels_latched=latched, ppu_flags=ppu_flags,
+        nis_st_avg=nis_st_avg, degraded_until_ns=degraded_until,
         gps_fix=gps_fix)
     cmds = GncCommands(_t4(hdot), _t3(dipole), float(volt), enable)
     nan15 = (math.nan,) * 15

@@ -174,6 +174,12 @@ _NAV_CH: tuple[Channel, ...] = (
     *(Channel(f"nav.gyro_bias_{ax}_radps", "rad/s", f"Estimated gyro bias {ax}",
               "TelemetryPoint", "VLEO_TM_POINT", "value", (-0.005, 0.005), (-0.02, 0.02))
       for ax in "xyz"),
+    # the wing torque in VNB is 1e-5..2.6e-5 N m; the magnetorquers unload at most 1.5e-5
+    *(Channel(f"nav.dist_torque_{ax}_Nm", "N m", f"Estimated disturbance torque {ax}",
+              "TelemetryPoint", "VLEO_TM_POINT", "value", (-1.5e-5, 1.5e-5), (-5e-5, 5e-5))
+      for ax in "xyz"),
+    *(Channel(f"nav.sigma_dist_{ax}_Nm", "N m", f"Disturbance torque 1-sigma {ax}",
+              "TelemetryPoint", "VLEO_TM_POINT", "value") for ax in "xyz"),
 )
 
 _WHEEL_CH: list[Channel] = []

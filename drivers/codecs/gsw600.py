@@ -27,12 +27,15 @@ from vleo_hil.messages import WheelCommand, WheelMode, WheelSample
 PORT = GS_CSP_PORT_RPARAM
 MAX_SPEED_RPM = 6000.0
 MAX_TORQUE_NM = 1.5e-3
+#: resolution of the torque set-point (int16, 0.1 µN m): the wheel receives the command
+#: rounded to it, an actuation error the FSW's filter budgets for (fsw/gnc.py).
+TORQUE_LSB_NM = 1e-7
 
 COMMAND = Table(1, "gsw600.command", [
     Param(0x00, "t_ns", "Q"),
     Param(0x08, "seq", "H"),
     Param(0x0A, "mode", "B", lo=0, hi=2),
-    Param(0x0B, "torque_Nm", "h", scale=1e-7, lo=-MAX_TORQUE_NM, hi=MAX_TORQUE_NM),
+    Param(0x0B, "torque_Nm", "h", scale=TORQUE_LSB_NM, lo=-MAX_TORQUE_NM, hi=MAX_TORQUE_NM),
     Param(0x0D, "speed_rpm", "i", scale=0.01, lo=-MAX_SPEED_RPM, hi=MAX_SPEED_RPM),
 ])
 

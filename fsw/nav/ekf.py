@@ -61,8 +61,9 @@ def vec(z: object, n: int, name: str) -> FloatArray:
 
 
 def check_state(x: object, P: object, n_err: int) -> tuple[FloatArray, FloatArray]:
-    """Validate the 16-state and a covariance of size ``n_err``."""
-    xa = vec(x, 16, "x")
+    """Validate the state and a covariance of size ``n_err``: the 16-state with 15 (MEKF)
+    or 16 (EKF), the 19-state (disturbance torque appended) with 18 (MEKF)."""
+    xa = vec(x, 19 if n_err == 18 else 16, "x")
     Pa = np.asarray(P, dtype=float)
     if Pa.shape != (n_err, n_err):
         raise ValueError(f"P: expected shape ({n_err}, {n_err}), got {Pa.shape}")
@@ -158,16 +159,21 @@ def ekf_predict(
     dt_s: float,
     params: NavParams,
     tau_B_Nm: FloatArray | None = None,
+    h_B_Nms: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Prediction (23)-(29): x⁺ = f(x), P⁺ = F P Fᵀ + W.
 
     W is the error-state process noise mapped to the 16-state (W = T Q Tᵀ, δq = ½Ξ(q)δθ).
-    ``tau_B_Nm``: optional commanded body torque for the rate prediction.
+    ``tau_B_Nm``, ``h_B_Nms``: optional known body torque and wheel momentum for the rate
+    prediction (:func:`fsw.nav.models.angular_accel`).
     """
     x, P = check_state(x, P, 16)
     if not (math.isfinite(dt_s) and dt_s > 0):
         raise ValueError(f"dt_s: must be positive, got {dt_s!r}")
-    xn, F = m.propagate(x, dt_s, params, tau_B_Nm)
+    if params.disturbance_tau_s is not None:
+        raise ValueError("EKF: the disturbance-torque state is an option of the MEKF only "
+                         "(params.disturbance_tau_s must be None)")
+    xn, F = m.propagate(x, dt_s, params, tau_B_Nm, h_B_Nms)
     T = m.error_to_full(xn[m.IQ] / norm3(xn[m.IQ]))
     Pn = F @ P @ F.T + T @ m.process_noise_error(dt_s, params) @ T.T
     return xn, 0.5 * (Pn + Pn.T)

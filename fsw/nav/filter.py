@@ -51,7 +51,7 @@ class NavState:
     def __post_init__(self) -> None:
         if self.kind not in _FUN:
             raise ValueError(f"NavState.kind: 'ekf' or 'mekf', got {self.kind!r}")
-        n = 16 if self.kind == "ekf" else 15
+        n = 16 if self.kind == "ekf" else np.shape(self.x)[0] - 1
         ekf.check_state(self.x, self.P, n)
 
 
@@ -67,7 +67,10 @@ class NavInputs:
     s_ECI_sun: FloatArray | None = None
     r_ECEF_gps_m: FloatArray | None = None
     C_ECI2ECEF: FloatArray | None = None
+    #: known body torque over the step: wheel reaction −C ḣ, m × B, disturbance estimate.
     tau_B_Nm: FloatArray | None = None
+    #: wheel angular momentum in body axes over the step, for the gyroscopic term.
+    h_B_Nms: FloatArray | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,10 +86,12 @@ class NavOutput:
 
 
 def init_state(kind: str, x0: FloatArray, sigma0_err: FloatArray) -> NavState:
-    """Initial state with a diagonal error-state covariance ``sigma0_err`` (15, SI/rad)."""
-    x = ekf.vec(x0, 16, "x0").copy()
+    """Initial state with a diagonal error-state covariance ``sigma0_err`` (15, SI/rad);
+    an MEKF with the disturbance torque takes the 19-state and 18 sigmas."""
+    n = np.shape(x0)[0] if kind == "mekf" and np.shape(x0) == (19,) else 16
+    x = ekf.vec(x0, n, "x0").copy()
     x[m.IQ] = x[m.IQ] / norm3(x[m.IQ])
-    s = ekf.vec(sigma0_err, 15, "sigma0_err")
+    s = ekf.vec(sigma0_err, n - 1, "sigma0_err")
     P15 = np.diag(s**2)
     if kind == "ekf":
         T = m.error_to_full(x[m.IQ])
@@ -95,7 +100,8 @@ def init_state(kind: str, x0: FloatArray, sigma0_err: FloatArray) -> NavState:
 
 
 def error_covariance(state: NavState) -> FloatArray:
-    """15×15 covariance in error-state coordinates (for NEES, telemetry)."""
+    """Covariance in error-state coordinates (for NEES, telemetry): 15×15, or 18×18 for
+    the MEKF with the disturbance torque (its first 15 rows are the common error state)."""
     if state.kind == "mekf":
         return state.P
     Tp = m.full_to_error(state.x[m.IQ] / norm3(state.x[m.IQ]))
@@ -107,7 +113,7 @@ def nav_step(state: NavState, inputs: NavInputs, params: NavParams,
     """Predict over ``dt_s`` (default ``params.dt_s``) and apply the cycle's measurements."""
     f = _FUN[state.kind]
     dt = params.dt_s if dt_s is None else dt_s
-    x, P = f["predict"](state.x, state.P, dt, params, inputs.tau_B_Nm)
+    x, P = f["predict"](state.x, state.P, dt, params, inputs.tau_B_Nm, inputs.h_B_Nms)
     acc = list(state.accepted)
     rej = list(state.rejected)
     nis = [math.nan] * len(MEAS_NAMES)

@@ -1,4 +1,5 @@
-"""Multiplicative (error-state) EKF: the 16-element nominal state, 15 error states.
+"""Multiplicative (error-state) EKF: the 16-element nominal state, 15 error states
+(19 and 18 with the disturbance-torque option, ``NavParams.disturbance_tau_s``).
 
 Same inputs and outputs as :mod:`fsw.nav.ekf` (functions ``mekf_*`` mirror ``ekf_*``),
 but P is 15×15 over ``[δr, δv, δθ, δω, δb]`` with the true attitude
@@ -32,7 +33,7 @@ def _inject_mult(
     xn[0:6] += dx[0:6]
     dth = dx[m.ET]
     xn[m.IQ] = quat.propagate(x[m.IQ], dth, 1.0)  # q ← q̂ ∘ exp(δθ), unit by construction
-    xn[10:16] += dx[9:15]
+    xn[10:] += dx[9:]  # rate, bias (and disturbance)
     # reset Jacobian G = I except I − ½[δθ×] on the attitude block: P ← G P Gᵀ
     M = np.eye(3) - 0.5 * m.skew(dth)
     Pn = P.copy()
@@ -41,22 +42,34 @@ def _inject_mult(
     return xn, Pn, norm3(xn[m.IQ])
 
 
+def _n_err(params: NavParams) -> int:
+    """Error-state size for ``params``: 15, or 18 with the disturbance torque."""
+    return params.n_state - 1
+
+
 def mekf_predict(
     x: FloatArray,
     P: FloatArray,
     dt_s: float,
     params: NavParams,
     tau_B_Nm: FloatArray | None = None,
+    h_B_Nms: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
-    """Prediction: nominal state by (23)-(27) (exponential attitude map), P⁺ = Φ P Φᵀ + Q."""
-    x, P = check_state(x, P, 15)
+    """Prediction: nominal state by (23)-(27) (exponential attitude map), P⁺ = Φ P Φᵀ + Q.
+
+    ``tau_B_Nm``, ``h_B_Nms``: known body torque and wheel momentum, as in
+    :func:`fsw.nav.models.angular_accel`."""
+    x, P = check_state(x, P, _n_err(params))
     if not (math.isfinite(dt_s) and dt_s > 0):
         raise ValueError(f"dt_s: must be positive, got {dt_s!r}")
     if params.attitude != "exp":
         raise ValueError("MEKF: params.attitude must be 'exp' (the additive Euler form is "
                          "an option of the additive EKF only)")
-    xn, F = m.propagate(x, dt_s, params, tau_B_Nm)
-    w_step = x[m.IW] + 0.5 * dt_s * m.angular_accel(x[m.IW], tau_B_Nm, params)[0]
+    xn, F = m.propagate(x, dt_s, params, tau_B_Nm, h_B_Nms)
+    tau = tau_B_Nm
+    if x.shape[0] == 19:
+        tau = x[m.ID] if tau_B_Nm is None else np.asarray(tau_B_Nm, dtype=float) + x[m.ID]
+    w_step = x[m.IW] + 0.5 * dt_s * m.angular_accel(x[m.IW], tau, params, h_B_Nms)[0]
     Phi = m.error_transition(w_step, F, dt_s)
     Pn = Phi @ P @ Phi.T + m.process_noise_error(dt_s, params)
     return xn, 0.5 * (Pn + Pn.T)
@@ -69,7 +82,7 @@ def _quat_update(x: FloatArray, P: FloatArray, z: FloatArray, q_B2S: FloatArray,
     if dq[0] < 0.0:
         dq = -dq
     y = 2.0 * dq[1:]  # small rotation from predicted to measured sensor attitude
-    H = np.zeros((3, 15))
+    H = np.zeros((3, P.shape[0]))
     H[:, m.ET] = quat.to_dcm(q_B2S)  # δθ_S = C_SB δθ_B
     return kalman_update(x, P, y, H, sigma**2 * np.eye(3), NIS_DOF[dof_key], params,
                          _inject_mult)
@@ -80,7 +93,7 @@ def mekf_update_star_tracker(
     params: NavParams, sigma_rad: float | None = None,
 ) -> Update:
     """Star-tracker quaternion update (8), (10)."""
-    x, P = check_state(x, P, 15)
+    x, P = check_state(x, P, _n_err(params))
     z = unit_quat(z_q_ECI2S, "z_q_ECI2S")
     qm = unit_quat(q_B2S, "q_B2S")
     sig = params.sigma_st_rad if sigma_rad is None else sigma_rad
@@ -92,7 +105,7 @@ def mekf_update_sun_quat(
     sigma_rad: float | None = None,
 ) -> Update:
     """Sun-sensor derived attitude quaternion update (9), (11)."""
-    x, P = check_state(x, P, 15)
+    x, P = check_state(x, P, _n_err(params))
     z = unit_quat(z_q_ECI2B, "z_q_ECI2B")
     sig = params.sigma_ss_rad if sigma_rad is None else sigma_rad
     return _quat_update(x, P, z, np.array([1.0, 0, 0, 0]), sig, params, "sun_quat")
@@ -103,12 +116,12 @@ def mekf_update_sun_vector(
     R: FloatArray | None = None,
 ) -> Update:
     """Unit Sun vector update: z = C_BN(q) s_N + n; H_θ = [ŝ_B ×]."""
-    x, P = check_state(x, P, 15)
+    x, P = check_state(x, P, _n_err(params))
     z = unit_vector(z_s_B, "z_s_B")
     s = unit_vector(s_ECI, "s_ECI")
     Rm = cov3(R, params.sigma_ss_rad, "R")
     sb = m.h_sun_vector(x, s)
-    H = np.zeros((3, 15))
+    H = np.zeros((3, P.shape[0]))
     H[:, m.ET] = m.skew(sb)
     return kalman_update(x, P, z - sb, H, Rm, NIS_DOF["sun_vector"], params, _inject_mult)
 
@@ -118,13 +131,13 @@ def mekf_update_gps(
     params: NavParams, R: FloatArray | None = None,
 ) -> Update:
     """GPS position update (12)."""
-    x, P = check_state(x, P, 15)
+    x, P = check_state(x, P, _n_err(params))
     z = vec(z_r_ECEF_m, 3, "z_r_ECEF_m")
     C = np.asarray(C_ECI2ECEF, dtype=float)
     if C.shape != (3, 3) or float(np.abs(C @ C.T - np.eye(3)).max()) > 1e-9:
         raise ValueError("C_ECI2ECEF: expected a 3x3 rotation matrix")
     Rm = cov3(R, params.sigma_gps_m, "R")
-    H = np.zeros((3, 15))
+    H = np.zeros((3, P.shape[0]))
     H[:, m.ER] = C
     return kalman_update(x, P, z - C @ x[m.IR], H, Rm, NIS_DOF["gps"], params, _inject_mult)
 
@@ -134,10 +147,10 @@ def mekf_update_gyro(
     R: FloatArray | None = None,
 ) -> Update:
     """Gyro update (15): z = ω + b + n."""
-    x, P = check_state(x, P, 15)
+    x, P = check_state(x, P, _n_err(params))
     z = vec(z_omega_B_radps, 3, "z_omega_B_radps")
     Rm = cov3(R, params.sigma_gyro_radps, "R")
-    H = np.zeros((3, 15))
+    H = np.zeros((3, P.shape[0]))
     H[:, m.EW] = np.eye(3)
     H[:, m.EB] = np.eye(3)
     return kalman_update(x, P, z - x[m.IW] - x[m.IB], H, Rm, NIS_DOF["gyro"], params,

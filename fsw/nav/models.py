@@ -3,8 +3,10 @@
 State (MODEL.md (19)), 16 elements: ``x = [r_ECI_m(3), v_ECI_mps(3), q_ECI2B(4),
 omega_BN_B_radps(3), b_gyro_B_radps(3)]``. The MEKF error state has 15 elements:
 ``[δr, δv, δθ, δω, δb]`` with the true attitude ``q = q̂ ∘ exp(δθ)`` (δθ a small
-rotation in body axes). Jacobians are analytic; derivations in docs/fsw_algorithms.md
-section 2. The J2 model here is the FSW's own (independent of the simulator).
+rotation in body axes). With ``NavParams.disturbance_tau_s`` the MEKF appends the
+disturbance torque ``tau_dist_B_Nm(3)`` (19 elements, error state ``[…, δd]``, 18).
+Jacobians are analytic; derivations in docs/fsw_algorithms.md section 2. The J2 model
+here is the FSW's own (independent of the simulator).
 """
 
 from __future__ import annotations
@@ -25,12 +27,14 @@ IV = slice(3, 6)
 IQ = slice(6, 10)
 IW = slice(10, 13)
 IB = slice(13, 16)
+ID = slice(16, 19)
 # error-state slices
 ER = slice(0, 3)
 EV = slice(3, 6)
 ET = slice(6, 9)
 EW = slice(9, 12)
 EB = slice(12, 15)
+ED = slice(15, 18)
 
 _I3 = np.eye(3)
 _I6 = np.eye(6)
@@ -157,26 +161,34 @@ def right_jacobian(phi: FloatArray) -> FloatArray:
 
 
 def angular_accel(
-    omega_B_radps: FloatArray, tau_B_Nm: FloatArray | None, p: NavParams
+    omega_B_radps: FloatArray, tau_B_Nm: FloatArray | None, p: NavParams,
+    h_B_Nms: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Angular acceleration [rad/s²] and its Jacobian ∂ω̇/∂ω for the rate prediction.
 
-    ``p.rigid_body``: Euler's equation ω̇ = I⁻¹(τ − ω × Iω), ∂ω̇/∂ω = −I⁻¹([ω×]I − [Iω×]);
-    otherwise the paper's ω̇ = I⁻¹τ (zero without a torque). ``tau_B_Nm`` is the known
-    net actuator torque on the body (None: zero).
+    ``p.rigid_body``: Euler's equation with the wheels' momentum ``h_B_Nms`` (body axes),
+    ω̇ = I⁻¹(τ − ω × (Iω + h)), ∂ω̇/∂ω = −I⁻¹([ω×]I − [(Iω + h)×]); otherwise the
+    paper's ω̇ = I⁻¹τ (zero without a torque). ``tau_B_Nm`` is the known net external
+    and wheel-reaction torque on the body, −C ḣ + m × B (None: zero). The gyroscopic
+    term of the wheels is the filter's, not an input: evaluated at the estimate and
+    passed in, its ∂/∂ω = [h×] would be missing from F, and the rate error would
+    precess at |h|/I (0.04 rad/s at 5 mN m s) unseen (docs/fsw_algorithms.md 2.1).
     """
     inertia = np.asarray(p.inertia_kgm2, dtype=float)
     alpha = np.zeros(3) if tau_B_Nm is None else np.asarray(tau_B_Nm, dtype=float) / inertia
     if not p.rigid_body:
         return alpha, np.zeros((3, 3))
-    Iw = inertia * omega_B_radps
-    alpha = alpha - cross3(omega_B_radps, Iw) / inertia
-    J = -(skew(omega_B_radps) * inertia[None, :] - skew(Iw)) / inertia[:, None]
+    H = inertia * omega_B_radps
+    if h_B_Nms is not None:
+        H = H + np.asarray(h_B_Nms, dtype=float)
+    alpha = alpha - cross3(omega_B_radps, H) / inertia
+    J = -(skew(omega_B_radps) * inertia[None, :] - skew(H)) / inertia[:, None]
     return alpha, J
 
 
 def propagate(
-    x: FloatArray, dt: float, p: NavParams, tau_B_Nm: FloatArray | None = None
+    x: FloatArray, dt: float, p: NavParams, tau_B_Nm: FloatArray | None = None,
+    h_B_Nms: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Prediction (23)-(27) of the 16-state and its Jacobian F = ∂x⁺/∂x (16×16).
 
@@ -187,8 +199,14 @@ def propagate(
     ω⁺ = ω is ``rigid_body=False`` without a torque); b⁺ = b − b Δt/τ_b (27).
     """
     r, v, q, w, b = x[IR], x[IV], x[IQ], x[IW], x[IB]
-    F = np.zeros((16, 16))
-    xn = np.empty(16)
+    n = x.shape[0]
+    F = np.zeros((n, n))
+    xn = np.empty(n)
+    inv_I = 1.0 / np.asarray(p.inertia_kgm2, dtype=float)
+    if n == 19:
+        # the estimated disturbance torque acts like the known torque input
+        d = x[ID]
+        tau_B_Nm = d if tau_B_Nm is None else np.asarray(tau_B_Nm, dtype=float) + d
     if p.translational == "rk4":
         xn[IR], xn[IV], F[0:6, 0:6] = _rk4_translational(r, v, dt, p)
     else:
@@ -198,7 +216,7 @@ def propagate(
         F[IR, IV] = dt * _I3
         F[IV, IR] = gravity_gradient(r, p) * dt
         F[IV, IV] = _I3
-    alpha, J = angular_accel(w, tau_B_Nm, p)
+    alpha, J = angular_accel(w, tau_B_Nm, p, h_B_Nms)
     w_step = w + 0.5 * dt * alpha  # mean rate over the step
     dstep = _I3 + 0.5 * dt * J  # ∂w_step/∂ω
     if p.attitude == "exp":
@@ -206,45 +224,64 @@ def propagate(
         xn[IQ] = quat.multiply(q, dq)  # (25) with the exponential map
         F[IQ, IQ] = qmat_right(dq)
         F[IQ, IW] = qmat_left(q) @ D @ dstep
+        if n == 19:
+            F[IQ, ID] = qmat_left(q) @ D * (0.5 * dt * inv_I)[None, :]
     else:
         Xq = xi(q)
         xn[IQ] = q + 0.5 * dt * (Xq @ w_step)  # (25) as printed
         F[IQ, IQ] = np.eye(4) + 0.5 * dt * qmat_right(np.concatenate(([0.0], w_step)))
         F[IQ, IW] = 0.5 * dt * Xq @ dstep
+        if n == 19:
+            F[IQ, ID] = 0.5 * dt * Xq * (0.5 * dt * inv_I)[None, :]
     xn[IW] = w + alpha * dt  # (26), with Euler's equation if p.rigid_body
     F[IW, IW] = _I3 + dt * J
     fb = 1.0 - dt / p.tau_bias_s
     xn[IB] = fb * b  # (27)
     F[IB, IB] = fb * _I3
+    if n == 19:
+        F[IW, ID] = np.diag(dt * inv_I)  # ∂ω⁺/∂d
+        fd = math.exp(-dt / p.disturbance_tau_s) if p.disturbance_tau_s else 1.0
+        xn[ID] = fd * x[ID]
+        F[ID, ID] = fd * _I3
     return xn, F
 
 
-def error_transition(omega_step: FloatArray, F16: FloatArray, dt: float) -> FloatArray:
-    """Error-state transition Φ (15×15) of the MEKF from the 16-state Jacobian.
+def error_transition(omega_step: FloatArray, F16: FloatArray, dt: float,
+                     p: NavParams | None = None) -> FloatArray:
+    """Error-state transition Φ (15×15, or 18×18 with the disturbance) of the MEKF from the
+    16-state (19-state) Jacobian.
 
-    Translational, rate and bias blocks are those of F; attitude (exponential map with
-    the step's mean rate ``omega_step``): δθ⁺ = C(dq) δθ + J_r(ωΔt) Δt δω with C(dq) the
-    DCM of the step rotation.
+    Translational, rate, bias and disturbance blocks are those of F; attitude
+    (exponential map with the step's mean rate ``omega_step``): δθ⁺ = C(dq) δθ +
+    J_r(ωΔt) Δt δω̄ with C(dq) the DCM of the step rotation and δω̄ = ½(I + Φ_ωω) δω
+    + ½ Δt I⁻¹ δd the error of the mean rate.
     """
     w = omega_step
-    Phi = np.zeros((15, 15))
+    n = F16.shape[0] - 1
+    Phi = np.zeros((n, n))
     Phi[0:6, 0:6] = F16[0:6, 0:6]
     dq = quat.propagate(quat.IDENTITY, w, dt)
     Phi[ET, ET] = quat.to_dcm(dq)
     Phi[EW, EW] = F16[IW, IW]
     Phi[ET, EW] = right_jacobian(w * dt) * dt @ (0.5 * (_I3 + Phi[EW, EW]))
     Phi[EB, EB] = F16[IB, IB]
+    if n == 18:
+        Phi[EW, ED] = F16[IW, ID]
+        Phi[ET, ED] = right_jacobian(w * dt) * dt @ (0.5 * F16[IW, ID])
+        Phi[ED, ED] = F16[ID, ID]
     return Phi
 
 
 def process_noise_error(dt: float, p: NavParams) -> FloatArray:
-    """Process noise Q (15×15) in the error-state coordinates [δr, δv, δθ, δω, δb].
+    """Process noise Q (15×15, 18×18 with the disturbance) in the error-state coordinates
+    [δr, δv, δθ, δω, δb(, δd)].
 
     Piecewise-constant random acceleration σ_a and angular acceleration σ_α per step
     (discrete white-noise acceleration model; σ_α per body axis if
     ``sigma_alpha_axes_radps2`` is set) and bias random walk σ_bd² Δt.
     """
-    Q = np.zeros((15, 15))
+    n = 15 if p.disturbance_tau_s is None else 18
+    Q = np.zeros((n, n))
     s_alpha = (np.asarray(p.sigma_alpha_axes_radps2, dtype=float)
                if p.sigma_alpha_axes_radps2 is not None else p.sigma_alpha_radps2)
     for sl0, sl1, sig in ((ER, EV, p.sigma_accel_mps2), (ET, EW, s_alpha)):
@@ -254,6 +291,10 @@ def process_noise_error(dt: float, p: NavParams) -> FloatArray:
         Q[sl1, sl0] = 0.5 * dt**3 * S2
         Q[sl1, sl1] = dt**2 * S2
     Q[EB, EB] = p.sigma_bias_drift**2 * dt * _I3
+    if p.disturbance_tau_s is not None:
+        # discrete first-order Gauss-Markov: stationary σ_d², Q = σ_d² (1 − e^(−2Δt/τ_d))
+        Q[ED, ED] = np.diag(np.square(p.sigma_disturbance_Nm)) * (
+            1.0 - math.exp(-2.0 * dt / p.disturbance_tau_s))
     return Q
 
 

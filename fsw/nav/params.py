@@ -68,6 +68,12 @@ class NavParams:
     gate_probability: float | None = 0.9999
     #: Earth rotation rate for the co-rotating-atmosphere wind angles [rad/s].
     omega_earth_radps: float = 2.0 * math.pi * 1.00273781191135448 / 86400.0
+    #: disturbance-torque state (MEKF only): None keeps the paper's 16-element state; a
+    #: correlation time [s] appends d_B [N m] (first-order Gauss-Markov, ḋ = −d/τ_d + w)
+    #: to the state, 19 elements and 18 error states (docs/fsw_algorithms.md 2.5).
+    disturbance_tau_s: float | None = None
+    #: stationary σ of each disturbance-torque axis [N m] (body x, y, z).
+    sigma_disturbance_Nm: tuple[float, float, float] = (1e-6, 1e-6, 1e-6)
     #: inertia of the rate prediction [kg m²].
     inertia_kgm2: tuple[float, float, float] = (0.466, 0.432, 0.139)
     #: star-tracker mountings q_B2S (one per tracker).
@@ -77,6 +83,11 @@ class NavParams:
             (math.cos(math.pi / 8), math.sin(math.pi / 8), 0.0, 0.0),
         )
     )
+
+    @property
+    def n_state(self) -> int:
+        """Length of the nominal state: 16, or 19 with the disturbance torque."""
+        return 16 if self.disturbance_tau_s is None else 19
 
     def __post_init__(self) -> None:
         for name in ("dt_s", "mu_m3ps2", "R_E_m", "tau_bias_s", "sigma_gyro_radps",
@@ -101,5 +112,11 @@ class NavParams:
                                                    for a in ax)):
             raise ValueError(f"NavParams.sigma_alpha_axes_radps2: three values >= 0 or None, "
                              f"got {ax!r}")
+        tau_d = self.disturbance_tau_s
+        if tau_d is not None and not (math.isfinite(tau_d) and tau_d > 0):
+            raise ValueError(f"NavParams.disturbance_tau_s: positive or None, got {tau_d!r}")
+        sd = self.sigma_disturbance_Nm
+        if len(sd) != 3 or any(not (math.isfinite(v) and v >= 0) for v in sd):
+            raise ValueError(f"NavParams.sigma_disturbance_Nm: three values >= 0, got {sd!r}")
         if any(not (math.isfinite(j) and j > 0) for j in self.inertia_kgm2):
             raise ValueError(f"NavParams.inertia_kgm2: positive, got {self.inertia_kgm2!r}")

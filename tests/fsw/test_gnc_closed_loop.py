@@ -13,6 +13,7 @@ import pytest
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
+from drivers.codecs.gsw600 import TORQUE_LSB_NM
 from fsw.control.actuators import H_MAX_WHEEL_Nms
 from fsw.control.reference import reference_error, reference_frame
 from fsw.gnc import (
@@ -180,7 +181,7 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
             dth = 2 * dq[1:4] * (1 if dq[0] >= 0 else -1)
             e = np.concatenate((r - x[nm.IR], v - x[nm.IV], dth, w - x[nm.IW],
                                 bias - x[nm.IB]))
-            P = error_covariance(state.nav)
+            P = error_covariance(state.nav)[:15, :15]  # the common error state
             run.nees.append(float(e @ np.linalg.solve(P, e)))
             run.nees_blocks.append(np.array([
                 float(e[i:i + 3] @ np.linalg.solve(P[i:i + 3, i:i + 3], e[i:i + 3]))
@@ -194,7 +195,8 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
             run.pos_err_m.append(np.full(3, math.nan))
         # ---- actuators (a dead wheel is not driven: idle)
         modes_w = [1, 1, 1, 1]
-        torques = list(cmds.hdot_Nm)
+        # each wheel receives its set-point at the GSW-600 interface's resolution
+        torques = [round(t / TORQUE_LSB_NM) * TORQUE_LSB_NM for t in cmds.hdot_Nm]
         if faults.wheel_dead is not None and t >= faults.wheel_dead_from_s:
             modes_w[faults.wheel_dead - 1] = 0
             torques[faults.wheel_dead - 1] = 0.0

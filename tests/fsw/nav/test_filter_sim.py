@@ -50,8 +50,12 @@ class Truth:
     C: np.ndarray
 
 
-def _simulate(seed: int) -> Truth:
+def _simulate(seed: int, p: NavParams = P, h_B: np.ndarray | None = None) -> Truth:
+    """The truth run; with ``p.disturbance_tau_s`` a Gauss-Markov disturbance torque acts
+    (appended to the state), and ``h_B`` is a constant wheel momentum in body axes."""
     rng = np.random.default_rng(seed)
+    n_x = p.n_state
+    h_w = np.zeros(3) if h_B is None else h_B
     el = orbit.OrbitalElements(6621e3, 0.0005, math.radians(96.5), math.radians(296.4),
                                0.0, 0.0, 0.0)
     r, v = orbit.state_from_elements(el)
@@ -61,8 +65,11 @@ def _simulate(seed: int) -> Truth:
     sig_b = P.sigma_bias_drift * math.sqrt(P.tau_bias_s / 2)
     b = rng.normal(size=3) * sig_b
     fb = 1 - DT / P.tau_bias_s
-    xs = np.empty((N + 1, 16))
-    xs[0] = np.concatenate((r, v, q, w, b))
+    sig_d = np.asarray(p.sigma_disturbance_Nm)
+    fd = math.exp(-DT / p.disturbance_tau_s) if p.disturbance_tau_s else 0.0
+    d = rng.normal(size=3) * sig_d if n_x == 19 else np.zeros(3)
+    xs = np.empty((N + 1, n_x))
+    xs[0] = np.concatenate((r, v, q, w, b, d))[:n_x]
     gyro = np.empty((N + 1, 3))
     sun_q = np.empty((N + 1, 4))
     gps = np.empty((N + 1, 3))
@@ -81,13 +88,15 @@ def _simulate(seed: int) -> Truth:
                 k4 = f(r + h * k3[0], v + h * k3[1])
                 r = r + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
                 v = v + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-            alpha = rng.normal(size=3) * P.sigma_alpha_radps2
-            w_new = w + (alpha - np.cross(w, I_B * w) / I_B) * DT
+            alpha = rng.normal(size=3) * p.sigma_alpha_radps2
+            w_new = w + (alpha + (d - np.cross(w, I_B * w + h_w)) / I_B) * DT
             q = quat.multiply(q, _exp(0.5 * (w + w_new) * DT))
             q /= np.linalg.norm(q)
             w = w_new
             b = fb * b + rng.normal(size=3) * P.sigma_bias_drift * math.sqrt(DT)
-        xs[k] = np.concatenate((r, v, q, w, b))
+            if n_x == 19:
+                d = fd * d + rng.normal(size=3) * sig_d * math.sqrt(1 - fd**2)
+        xs[k] = np.concatenate((r, v, q, w, b, d))[:n_x]
         gyro[k] = w + b + rng.normal(size=3) * P.sigma_gyro_radps
         st.append([quat.multiply(quat.multiply(q, mt), _exp(rng.normal(size=3) * P.sigma_st_rad))
                    for mt in mounts])
@@ -107,12 +116,12 @@ SIG0 = np.array([10.0] * 3 + [0.1] * 3 + [math.radians(0.5)] * 3 + [1e-3] * 3
 def _err(xt: np.ndarray, xh: np.ndarray) -> np.ndarray:
     dq = quat.multiply(quat.conjugate(xh[6:10] / np.linalg.norm(xh[6:10])), xt[6:10])
     dq = dq if dq[0] >= 0 else -dq
-    return np.concatenate((xt[0:6] - xh[0:6], 2 * dq[1:], xt[10:16] - xh[10:16]))
+    return np.concatenate((xt[0:6] - xh[0:6], 2 * dq[1:], xt[10:] - xh[10:]))
 
 
 @dataclass
 class Run:
-    err: np.ndarray  # (N, 15), steps 1..N
+    err: np.ndarray  # (N, 15 or 18), steps 1..N
     nees: np.ndarray
     sigma: np.ndarray
     source: list[str]
@@ -121,23 +130,24 @@ class Run:
 
 
 def _run(truth: Truth, kind: str, st_off: tuple[int, int] | None = None,
-         seed: int = 99) -> Run:
+         seed: int = 99, p: NavParams = P, h_B: np.ndarray | None = None) -> Run:
     rng = np.random.default_rng(seed)
-    x0 = truth.x[0].copy()
-    d = rng.normal(size=15) * SIG0
+    x0 = truth.x[0][:p.n_state].copy()
+    sig0 = np.concatenate((SIG0, p.sigma_disturbance_Nm)) if x0.size == 19 else SIG0
+    d = rng.normal(size=sig0.size) * sig0
     x0[0:6] += d[0:6]
     x0[6:10] = quat.multiply(x0[6:10], _exp(d[6:9]))
-    x0[10:16] += d[9:15]
-    s = init_state(kind, x0, SIG0)
+    x0[10:] += d[9:]
+    s = init_state(kind, x0, sig0)
     errs, nees, sig, src, qn, nisg = [], [], [], [], [], []
     for k in range(1, N + 1):
         st_ok = st_off is None or not (st_off[0] <= k < st_off[1])
         inp = NavInputs(omega_B_radps=truth.gyro[k],
                         q_ECI2S_st=tuple(truth.st[k]) if st_ok else (None, None),
                         q_ECI2B_sun=truth.sun_q[k], r_ECEF_gps_m=truth.gps[k],
-                        C_ECI2ECEF=truth.C[k])
-        s, out = nav_step(s, inp, P)
-        e = _err(truth.x[k], s.x)
+                        C_ECI2ECEF=truth.C[k], h_B_Nms=h_B)
+        s, out = nav_step(s, inp, p)
+        e = _err(truth.x[k][:s.x.size], s.x)
         Pe = error_covariance(s)
         errs.append(e)
         nees.append(float(e @ np.linalg.solve(Pe, e)))
@@ -321,3 +331,32 @@ def test_commanded_torque_input_keeps_gyro_consistent(truth: Truth) -> None:
             assert max(err) < 0.02
         else:
             assert s.rejected[0] > steps // 2  # rate changes look like gyro outliers
+
+
+#: a disturbed truth: Gauss-Markov disturbance torque (correlation 600 s) far above the
+#: white angular acceleration, and a constant wheel momentum for the gyroscopic term
+P_DIST = dataclasses.replace(P, sigma_alpha_radps2=1e-6, disturbance_tau_s=600.0,
+                             sigma_disturbance_Nm=(2e-6, 5e-6, 1e-6))
+H_B = np.array([4e-3, -7e-3, 1.1e-2])
+
+
+def test_disturbance_state_consistent_on_a_disturbed_truth() -> None:
+    truth = _simulate(seed=2027, p=P_DIST, h_B=H_B)
+    run = _run(truth, "mekf", p=P_DIST, h_B=H_B)
+    nees = run.nees[600::60]
+    lo, hi = _nees_bounds(nees.size, 18)
+    print(f"MEKF + disturbance: NEES {nees.mean():.2f} (18 dof, 95% [{lo:.2f}, {hi:.2f}])")
+    assert lo <= nees.mean() <= hi
+    # the disturbance torque is estimated to within its own σ (and far inside its prior)
+    e_d = run.err[600:, 15:18]
+    s_d = run.sigma[600:, 15:18]
+    ratio = np.sqrt(np.mean(e_d**2, axis=0) / np.mean(s_d**2, axis=0))
+    assert np.all((ratio > 0.6) & (ratio < 1.4))
+    assert np.all(np.sqrt(np.mean(e_d**2, axis=0)) < 0.3 * np.asarray(P_DIST.sigma_disturbance_Nm))
+    # without the state, the same torque is an unmodelled bias: the 16-state filter with
+    # the same white σ_α is optimistic far beyond its bound
+    p16 = dataclasses.replace(P_DIST, disturbance_tau_s=None)
+    run16 = _run(truth, "mekf", p=p16, h_B=H_B)
+    _, hi15 = _nees_bounds(nees.size, 15)
+    print(f"16-state MEKF on the same truth: NEES {run16.nees[600::60].mean():.1f}")
+    assert run16.nees[600::60].mean() > 3 * hi15

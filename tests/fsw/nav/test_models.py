@@ -298,3 +298,104 @@ def test_derived_mean_elements_near_circular() -> None:
     assert d.e_mean == pytest.approx(math.hypot(ex, ey))
     assert 1e-4 < d.e_mean < 3e-3
     assert (d.argp_mean_rad + d.nu_mean_rad) % (2 * math.pi) == pytest.approx(0.4, abs=1e-9)
+
+
+# ------------------------------------------- wheel momentum and disturbance-torque state
+
+P_DIST = dataclasses.replace(P0, disturbance_tau_s=500.0, sigma_disturbance_Nm=(1e-6, 3e-5, 1e-8))
+H_WHEELS = np.array([4e-3, -7e-3, 1.1e-2])  # N m s, body axes
+STEPS19 = np.concatenate((STEPS16, [1e-7] * 3))
+
+
+def _state19(seed: int) -> np.ndarray:
+    return np.concatenate((_state(seed), [2e-6, -2.5e-5, 4e-7]))
+
+
+def test_angular_accel_with_wheel_momentum() -> None:
+    # Euler's equation with internal momentum, written out: I ω̇ = τ − ω × (Iω + h)
+    w = np.array([0.01, -0.02, 0.005])
+    tau = np.array([1e-5, 2e-5, -3e-5])
+    inertia = np.asarray(P0.inertia_kgm2)
+    alpha, J = m.angular_accel(w, tau, P0, H_WHEELS)
+    np.testing.assert_allclose(alpha, (tau - np.cross(w, inertia * w + H_WHEELS)) / inertia,
+                               rtol=1e-12)
+    Jn = _num_jac(lambda ww: m.angular_accel(ww, tau, P0, H_WHEELS)[0], w, np.full(3, 1e-6))
+    np.testing.assert_allclose(J, Jn, rtol=1e-7, atol=1e-12)
+    # the [h×] part of the Jacobian is the one a torque input evaluated at ω̂ would miss
+    J0 = m.angular_accel(w, tau, P0)[1]
+    np.testing.assert_allclose((J - J0) * inertia[:, None], m.skew(H_WHEELS), atol=1e-15)
+
+
+@pytest.mark.parametrize(("trans", "att"), [("rk4", "exp"), ("euler", "euler")])
+def test_propagation_jacobian_with_disturbance_and_wheels(trans: str, att: str) -> None:
+    p = dataclasses.replace(P_DIST, translational=trans, attitude=att)
+    x = _state19(6)
+    tau = np.array([1e-4, -2e-4, 5e-5])
+    xn, F = m.propagate(x, 1.0, p, tau, H_WHEELS)
+    assert xn.shape == (19,) and F.shape == (19, 19)
+    Fn = _num_jac(lambda xx: m.propagate(xx, 1.0, p, tau, H_WHEELS)[0], x, STEPS19)
+    np.testing.assert_allclose(F, Fn, rtol=1e-5, atol=1e-8)
+    # the disturbance acts as a torque: same ω⁺ as with d added to the input
+    x16 = x[:16]
+    xn16, _ = m.propagate(x16, 1.0, dataclasses.replace(p, disturbance_tau_s=None),
+                          tau + x[16:19], H_WHEELS)
+    np.testing.assert_allclose(xn[:16], xn16, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(xn[16:19], math.exp(-1.0 / 500.0) * x[16:19], rtol=1e-15)
+
+
+def test_error_state_transition_with_disturbance() -> None:
+    x = _state19(7)
+    x[10:13] = [0.05, -0.03, 0.08]
+    tau = np.array([1e-3, -2e-3, 5e-4])
+    xn, F = m.propagate(x, 1.0, P_DIST, tau, H_WHEELS)
+    w_step = x[10:13] + 0.5 * m.angular_accel(x[10:13], tau + x[16:19], P_DIST, H_WHEELS)[0]
+    Phi = m.error_transition(w_step, F, 1.0)
+    assert Phi.shape == (18, 18)
+    steps = np.array([100.0] * 3 + [1.0] * 3 + [1e-6] * 9 + [1e-6] * 3)
+
+    def plus(xx: np.ndarray, d: np.ndarray) -> np.ndarray:
+        y = _boxplus(xx[:16], d[:15])
+        return np.concatenate((y, xx[16:19] + d[15:18]))
+
+    def minus(y: np.ndarray, xx: np.ndarray) -> np.ndarray:
+        return np.concatenate((_boxminus(y[:16], xx[:16]), y[16:19] - xx[16:19]))
+
+    cols = []
+    for j in range(18):
+        e = np.zeros(18)
+        e[j] = steps[j]
+        yp = m.propagate(plus(x, e), 1.0, P_DIST, tau, H_WHEELS)[0]
+        ym = m.propagate(plus(x, -e), 1.0, P_DIST, tau, H_WHEELS)[0]
+        cols.append((minus(yp, xn) - minus(ym, xn)) / (2 * steps[j]))
+    np.testing.assert_allclose(Phi, np.array(cols).T, rtol=1e-5, atol=1e-8)
+
+
+def test_disturbance_process_noise_keeps_its_stationary_sigma() -> None:
+    # discrete first-order Gauss-Markov: f² σ² + Q = σ² for every step length
+    for dt in (0.1, 1.0, 7.0):
+        Q = m.process_noise_error(dt, P_DIST)
+        assert Q.shape == (18, 18)
+        f = math.exp(-dt / P_DIST.disturbance_tau_s)
+        s2 = np.square(P_DIST.sigma_disturbance_Nm)
+        np.testing.assert_allclose(f**2 * s2 + np.diag(Q)[15:18], s2, rtol=1e-12)
+        np.testing.assert_array_equal(Q[:15, :15], m.process_noise_error(dt, P0))
+        assert not Q[:15, 15:].any()
+
+
+def test_disturbance_option_sizes_and_errors() -> None:
+    x = _state19(8)
+    sig = np.concatenate((np.ones(15), [1e-5] * 3))
+    st = init_state("mekf", x, sig)
+    assert st.x.shape == (19,) and st.P.shape == (18, 18)
+    st2, out = nav_step(st, NavInputs(omega_B_radps=x[10:13] + x[13:16], tau_B_Nm=np.zeros(3),
+                                      h_B_Nms=H_WHEELS), P_DIST)
+    assert st2.P.shape == (18, 18) and out.sigma_err.shape == (18,)
+    assert P_DIST.n_state == 19 and P0.n_state == 16
+    with pytest.raises(ValueError, match="MEKF only"):
+        ekf.ekf_predict(_state(8), np.eye(16), 1.0, P_DIST)
+    with pytest.raises(ValueError, match="x: expected 19 elements"):
+        mekf.mekf_predict(_state(8), np.eye(18), 1.0, P_DIST)  # 16-state with the option
+    with pytest.raises(ValueError, match="disturbance_tau_s"):
+        NavParams(disturbance_tau_s=0.0)
+    with pytest.raises(ValueError, match="sigma_disturbance_Nm"):
+        NavParams(sigma_disturbance_Nm=(1e-6, math.nan, 1e-6))
