@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from types import SimpleNamespace
 from typing import Any
 
@@ -26,16 +27,22 @@ def test_gnc_inputs_take_every_latest_sample_in_id_order() -> None:
 
 def test_gnc_channel_names_are_unique() -> None:
     names = [n for n, _ in GNC_CHANNELS]
-    assert len(names) == len(set(names)) == 27
+    assert len(names) == len(set(names)) == 33
     # each getter reads its own element (no late binding of the loop index)
-    tm = SimpleNamespace(sigma_err=tuple(float(i) for i in range(15)),
-                         nis=(10.0, 11.0, 12.0, 13.0), x=tuple(float(i) for i in range(16)))
+    tm = SimpleNamespace(sigma_err=tuple(float(i) for i in range(18)),
+                         nis=(10.0, 11.0, 12.0, 13.0), x=tuple(float(i) for i in range(19)))
     get: dict[str, Any] = dict(GNC_CHANNELS)
     assert get["nav.sigma_r_m_x"](tm) == 0.0
     assert get["nav.sigma_att_rad_z"](tm) == 8.0
     assert get["nav.sigma_bias_radps_z"](tm) == 14.0
     assert get["nav.nis_gps"](tm) == 13.0
     assert get["nav.gyro_bias_y_radps"](tm) == 14.0
+    assert get["nav.dist_torque_z_Nm"](tm) == 18.0
+    assert get["nav.sigma_dist_x_Nm"](tm) == 15.0
+    # the 16-state filter has no disturbance: not a value (the app does not send it)
+    tm16 = SimpleNamespace(sigma_err=tm.sigma_err[:15], nis=tm.nis, x=tm.x[:16])
+    assert math.isnan(get["nav.dist_torque_x_Nm"](tm16))
+    assert math.isnan(get["nav.sigma_dist_z_Nm"](tm16))
 
 
 # --------------------------------------------------------------------------- restart

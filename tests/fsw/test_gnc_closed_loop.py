@@ -347,14 +347,16 @@ def test_gps_outage_10_min_orbit_control_holds_and_recovers() -> None:
     assert integ[1099] != integ[901]
 
 
-def _nees_check(run: Run, label: str, velocity: bool = False) -> None:
+def _nees_check(run: Run, label: str, full_fidelity: bool = False) -> None:
     """NEES time-averaged over 60-s samples after a 10-min transient (close to independent
-    samples), against the two-sided 95 % bounds χ²(k N)/N: the attitude and position
-    blocks (k = 3) must lie inside (the blocks issue 6 lists), the velocity block too when
-    ``velocity`` (the full-fidelity run, whose unmodelled gravity σ_a is sized for; at
-    fast fidelity the J2 truth leaves only drag and the block is conservative); the full
-    15-dof NEES must not exceed its upper bound (not optimistic). The rate block is
-    conservative (about 1) for any σ_α, docs/fsw_algorithms.md section 2.2."""
+    samples), against the two-sided 95 % bounds χ²(k N)/N of the 15-dof error state
+    common to every filter configuration (the MEKF's disturbance state is left out).
+
+    At full fidelity (the unmodelled EGM2008 gravity σ_a is sized for) the full state and
+    every 3-dof block must lie inside their bounds. At fast fidelity the J2 truth leaves
+    only drag, so the velocity block is conservative; there the attitude, position and
+    rate blocks must lie inside and the full state must not be optimistic
+    (docs/fsw_algorithms.md 2.2)."""
     n = np.asarray(run.nees)
     idx = np.arange(600, len(n), 60)
     N = len(idx)
@@ -375,9 +377,10 @@ def _nees_check(run: Run, label: str, velocity: bool = False) -> None:
           f"attitude error rms per axis {att_rms} deg; position error rms per axis "
           f"{pos_rms} m, max {np.abs(pos).max():.2f} m")
     assert mean < hi
-    assert lo3 < blocks[0] < hi3 and lo3 < blocks[2] < hi3
-    if velocity:
-        assert lo3 < blocks[1] < hi3
+    assert lo3 < blocks[0] < hi3 and lo3 < blocks[2] < hi3 and lo3 < blocks[3] < hi3
+    if full_fidelity:
+        assert lo < mean
+        assert np.all((lo3 < blocks) & (blocks < hi3))
     assert np.all(att_rms < 0.01 / 1.5)  # well inside σ_st = 0.01 deg per axis
     assert np.all(pos_rms < 1.5 / 3)  # inside σ_gps = 1.5 m per axis
     assert np.abs(pos).max() < 3 * 1.5
@@ -393,7 +396,6 @@ def test_ekf_consistency_20_min() -> None:
 ACCEPT = {"reference": "wind", "k_MT_per_s": 8.7e-3, "dipole_max_Am2": 1.0}
 
 
-@pytest.mark.slow
 def test_ekf_consistency_1_h() -> None:
     """1 h of hold at full fidelity (EGM2008 120, DE421: the unmodelled gravity σ_a is sized
     for) with the wings (flat-plate aero) in the momentum-closing configuration
@@ -401,10 +403,9 @@ def test_ekf_consistency_1_h() -> None:
     controllability limit, not an estimator one)."""
     _nees_check(closed_loop(3600, config_overrides=dict(ACCEPT), dipole_max_Am2=1.0,
                             fidelity="full"),
-                "MEKF 1 h (full fidelity, wings, wind-aligned, 1 A m2)", velocity=True)
+                "MEKF 1 h (full fidelity, wings, wind-aligned, 1 A m2)", full_fidelity=True)
 
 
-@pytest.mark.slow
 def test_ekf_vs_mekf_closed_loop_20_min() -> None:
     """The additive EKF and the MEKF in the same closed loop (S1 from the ECI-aligned start,
     wings, momentum-closing configuration): consistency, pointing and normalisation drift
