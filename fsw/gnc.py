@@ -91,16 +91,17 @@ SIGMA_ALPHA_HOLD_radps2: tuple[float, float, float] = tuple(  # type: ignore[ass
     float(v) for v in np.sqrt(np.diag(C_RW @ C_RW.T)) * TORQUE_LSB_NM / math.sqrt(12.0)
     / INERTIA_kgm2)
 #: Disturbance-torque budget per reference attitude: (τ_d [s], stationary σ_d per body
-#: axis [N m]). σ_d is the rms of the aerodynamic torque in that attitude (with margin),
-#: τ_d = 2σ_d²/q from its measured short-term drift q [N² m²/s] (the wing torque
-#: changes with the pointing jitter): VNB, flat-plate wings: pitch 1e-5 mean, 2.6e-5
-#: max, drift 3e-7 N m/√s; roll 4e-7 rms; wind-aligned: pitch 2.7e-8 mean, 2e-8 std,
-#: drift 4e-9 N m/√s. Roll and yaw carry no aerodynamic torque by symmetry (truth below
-#: 1e-10 N m); their 1e-8 N m is the floor that covers the second-order terms of the
-#: actuation (1e-9 is optimistic: rate NEES 2.6 on roll).
+#: axis [N m]), from the truth's aerodynamic torque with the panel-method table (the
+#: simulator's model) over 1-h holds (docs/fsw_algorithms.md 2.5). σ_d covers the
+#: largest mean torque of the axis (the wings' skin-friction pitch torque, −2.3e-5 to
+#: −2.9e-5 N m in either attitude), or else the σ whose drift σ_d √(2/τ_d) matches the
+#: torque's measured change over 10-300 s: VNB roll (crosswind on the wings) 3e-6 N m std,
+#: 3e-8..1.5e-7 N m/√s; wind-aligned roll 8e-9 std, 1.4-1.9e-9 N m/√s. Yaw carries no
+#: aerodynamic torque (truth below 1e-13 N m); its 3e-8 N m is a floor for what the
+#: model leaves (at 1e-8 in the wind-aligned hold the yaw rate is optimistic, 1.2-1.3).
 DISTURBANCE_BUDGET: dict[str, tuple[float, tuple[float, float, float]]] = {
-    "vnb": (2e4, (1e-6, 3e-5, 1e-8)),
-    "wind": (300.0, (1e-8, 5e-8, 1e-8)),
+    "vnb": (2e4, (3e-6, 3e-5, 3e-8)),
+    "wind": (2e4, (1e-7, 3e-5, 3e-8)),
 }
 NAV_DEFAULTS = NavParams(sigma_accel_mps2=1.2e-3, sigma_alpha_radps2=2e-5,
                          sigma_alpha_axes_radps2=SIGMA_ALPHA_HOLD_radps2,

@@ -34,7 +34,7 @@ from fsw import modes
 from fsw.control import PRESETS
 from fsw.control.attitude import AttitudeGains
 from fsw.control.orbit_law import OrbitLawParams, OrbitLawState
-from fsw.gnc import GncConfig, GncState
+from fsw.gnc import GncConfig, GncState, nav_defaults
 from fsw.nav import NavParams
 from vleo_hil.clock import parse_utc
 from vleo_hil.messages import Mode
@@ -211,7 +211,8 @@ def parse_config(data: Mapping[str, object], name: str = "fsw.toml") -> FswConfi
         elif k in _NESTED:
             out[k] = _dataclass_from_table(
                 where, _NESTED[k], v, _NAV_HARNESS_FIELDS if k == "nav" else frozenset(),
-                base=NavParams(sigma_alpha_radps2=2e-5) if k == "nav" else None)
+                # the FSW's filter defaults for the configured reference (not NavParams')
+                base=nav_defaults(str(gnc.get("reference", "vnb"))) if k == "nav" else None)
         else:
             out[k] = _value(where, _kind(hints[k]), v)
     try:  # the cross-field checks of GncConfig (harness fields at their defaults)

@@ -27,6 +27,7 @@ from fsw.gnc import (
 )
 from fsw.nav import error_covariance
 from fsw.nav import models as nm
+from sim_server.aero import AeroTable
 from sim_server.dynamics.flat_plate import _DEFAULT_PLATES, FlatPlateAero
 from sim_server.params import SpacecraftParams
 from sim_server.server import make_environment, reference_initial_state
@@ -52,6 +53,10 @@ DEG = math.pi / 180
 def _exp(phi: FloatArray) -> FloatArray:
     n = float(np.linalg.norm(phi))
     return quat.from_axis_angle(phi, n) if n > 0 else quat.IDENTITY.copy()
+
+
+#: magnetometer white noise per axis [T] (MODEL.md section 1: M315, 5e-9 T 3σ)
+SIGMA_MAG_T = 5e-9 / 3
 
 
 @dataclass
@@ -93,7 +98,7 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
                 ground: dict[int, list[Telecommand]] | None = None,
                 config_overrides: dict[str, object] | None = None,
                 wings: bool = True, dipole_max_Am2: float = 0.3,
-                fidelity: str = "fast") -> Run:
+                fidelity: str = "fast", aero_table: bool = False) -> Run:
     faults = faults or Faults()
     harness = load_harness()
     cfg = GncConfig.from_harness(harness, **(config_overrides or {}))
@@ -105,6 +110,8 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
     # saturates the wheels after ~48 min of VNB hold, see docs/fsw.md)
     aero = FlatPlateAero(params.Cd_flat) if wings else FlatPlateAero(
         params.Cd_flat, plates=tuple(p_ for p_ in _DEFAULT_PLATES if p_[2] == (0.0, 0.0, 0.0)))
+    if aero_table:  # the simulator's panel-method table, as in HIL
+        aero = AeroTable.load()
     truth = TruthModel(params, env, aero=aero, x0=reference_initial_state(params))
     ts = frames.TimeScales(harness.epoch_utc)
     star_mounts = {i: np.asarray(q) for i, q in zip(cfg.star_ids, p.q_B2S_st, strict=True)}
@@ -144,7 +151,8 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
             s_S = s_S + rng.normal(size=3) * p.sigma_ss_rad
             s_S = s_S / np.linalg.norm(s_S)
             suns.append(SunSensorSample(t_ns=t_ns, sensor_id=i, sun_S=tuple(s_S), valid=bool(ok)))
-        mag = MagnetometerSample(t_ns=t_ns, B_S_T=tuple(out.B_B_T + rng.normal(size=3) * 5e-8),
+        mag = MagnetometerSample(t_ns=t_ns,
+                                 B_S_T=tuple(out.B_B_T + rng.normal(size=3) * SIGMA_MAG_T),
                                  temperature_C=20.0, status=0)
         C = ts.C_ECI2ECEF(t_ns)
         gps = None
@@ -398,12 +406,13 @@ ACCEPT = {"reference": "wind", "k_MT_per_s": 8.7e-3, "dipole_max_Am2": 1.0}
 
 def test_ekf_consistency_1_h() -> None:
     """1 h of hold at full fidelity (EGM2008 120, DE421: the unmodelled gravity σ_a is sized
-    for) with the wings (flat-plate aero) in the momentum-closing configuration
-    (with the MODEL.md torquers the wing torque saturates the wheels after ~40 min, a
-    controllability limit, not an estimator one)."""
+    for) with the wings (the panel-method aero table, as in HIL) in the momentum-closing
+    configuration (with the MODEL.md torquers the wing torque saturates the wheels after
+    ~40 min, a controllability limit, not an estimator one)."""
     _nees_check(closed_loop(3600, config_overrides=dict(ACCEPT), dipole_max_Am2=1.0,
-                            fidelity="full"),
-                "MEKF 1 h (full fidelity, wings, wind-aligned, 1 A m2)", full_fidelity=True)
+                            fidelity="full", aero_table=True),
+                "MEKF 1 h (full fidelity, aero table, wind-aligned, 1 A m2)",
+                full_fidelity=True)
 
 
 def test_ekf_vs_mekf_closed_loop_20_min() -> None:
