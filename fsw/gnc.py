@@ -241,11 +241,14 @@ class GncConfig:
         if self.filter_kind not in ("ekf", "mekf"):
             raise ValueError(f"GncConfig.filter_kind: 'ekf' or 'mekf', got "
                              f"{self.filter_kind!r}")
-        if self.filter_kind == "ekf" and self.nav.disturbance_tau_s is not None:
-            # the paper's 16-state filter has no disturbance state: it takes the
-            # integrator's estimate as a torque input and the white σ_α of the hold
+        if self.filter_kind == "ekf" or self.nav.disturbance_tau_s is None:
+            # a 16-state filter (the paper's EKF always) has no disturbance state: it takes
+            # the integrator's estimate as a torque input and the scalar white σ_α of the
+            # hold, not the actuation-resolution σ_α that belongs to the disturbance state
+            axes = self.nav.sigma_alpha_axes_radps2
             object.__setattr__(self, "nav", dataclasses.replace(
-                self.nav, disturbance_tau_s=None, sigma_alpha_axes_radps2=None))
+                self.nav, disturbance_tau_s=None,
+                sigma_alpha_axes_radps2=None if axes == SIGMA_ALPHA_HOLD_radps2 else axes))
         if len(self.star_ids) != len(self.nav.q_B2S_st):
             raise ValueError(f"GncConfig.star_ids: {len(self.star_ids)} ids for "
                              f"{len(self.nav.q_B2S_st)} mountings in nav.q_B2S_st")

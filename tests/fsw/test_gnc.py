@@ -10,13 +10,17 @@ from datetime import UTC, datetime
 import numpy as np
 import pytest
 
+from drivers.codecs.gsw600 import TORQUE_LSB_NM
+from fsw.control.attitude import C_RW, INERTIA_kgm2
 from fsw.gnc import (
     ACCEPTED,
     DENIED,
+    DISTURBANCE_BUDGET,
     UNSUPPORTED,
     GncConfig,
     GncInputs,
     GncState,
+    SIGMA_ALPHA_HOLD_radps2,
     Telecommand,
     gnc_step,
     triad_q_ECI2B,
@@ -45,6 +49,30 @@ def test_from_harness_takes_mountings_and_timeouts() -> None:
     assert to["gyro"] == 3 * 100_000_000 + NS  # 10 Hz: three periods + one control cycle
     assert to["gps"] == 4 * NS
     assert {"wheel1", "wheel4", "star1", "sun2", "mag", "mtq", "ppu"} <= set(to)
+
+
+def test_filter_tuning_follows_the_filter_and_the_reference() -> None:
+    h = load_harness()
+    vnb = GncConfig.from_harness(h)
+    wind = GncConfig.from_harness(h, reference="wind")
+    ekf = GncConfig.from_harness(h, filter_kind="ekf")
+    # the MEKF carries the disturbance torque with the budget of its reference attitude
+    assert (vnb.nav.disturbance_tau_s, vnb.nav.sigma_disturbance_Nm) == DISTURBANCE_BUDGET["vnb"]
+    assert (wind.nav.disturbance_tau_s,
+            wind.nav.sigma_disturbance_Nm) == DISTURBANCE_BUDGET["wind"]
+    assert vnb.nav.n_state == 19
+    # its white σ_α in the hold is the wheel set-point rounding: uniform, LSB/√12 per
+    # wheel, through the pyramid (body torque covariance σ² C Cᵀ), over the inertia
+    for i in range(3):
+        var = sum(C_RW[i, j] ** 2 for j in range(4)) * TORQUE_LSB_NM**2 / 12.0
+        assert SIGMA_ALPHA_HOLD_radps2[i] == pytest.approx(math.sqrt(var) / INERTIA_kgm2[i])
+    assert vnb.nav.sigma_alpha_axes_radps2 == SIGMA_ALPHA_HOLD_radps2
+    # the paper's 16-state EKF has no disturbance state and keeps the scalar hold σ_α
+    assert ekf.nav.disturbance_tau_s is None and ekf.nav.n_state == 16
+    assert ekf.nav.sigma_alpha_axes_radps2 is None and ekf.nav.sigma_alpha_radps2 == 2e-5
+    # so does an MEKF configured without it (its σ_α stays the robust scalar one)
+    m16 = GncConfig.from_harness(h, nav=dataclasses.replace(vnb.nav, disturbance_tau_s=None))
+    assert m16.nav.n_state == 16 and m16.nav.sigma_alpha_axes_radps2 is None
 
 
 def test_boot_without_navigation_damps_rates_with_the_gyro() -> None:

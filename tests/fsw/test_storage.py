@@ -77,9 +77,21 @@ def test_config_file_applies_over_the_harness_defaults(tmp_path: Path) -> None:
     # nav: the file's field over the FSW's default; mountings and step from the harness
     assert cfg.nav.sigma_gps_m == 2.0
     assert cfg.nav.sigma_alpha_radps2 == base.nav.sigma_alpha_radps2
+    assert cfg.nav.sigma_accel_mps2 == base.nav.sigma_accel_mps2 == 1.2e-3
     assert cfg.nav.q_B2S_st == base.nav.q_B2S_st and cfg.nav.dt_s == base.nav.dt_s
     # harness-derived fields are the harness's
     assert cfg.timeouts_ns == base.timeouts_ns and cfg.star_ids == base.star_ids
+
+
+def test_nav_table_starts_from_the_fsw_defaults_of_its_reference(tmp_path: Path) -> None:
+    # a [gnc.nav] table changes only its keys: the FSW's filter tuning for the
+    # configured reference (σ_a, disturbance state and budget) stays
+    harness = load_harness()
+    text = '[gnc]\nreference = "wind"\n\n[gnc.nav]\nsigma_gps_m = 2.0\n'
+    cfg = gnc_config(harness, load_config(_write(tmp_path, text)))
+    base = GncConfig.from_harness(harness, reference="wind")
+    assert cfg.nav == dataclasses.replace(base.nav, sigma_gps_m=2.0)
+    assert cfg.nav.disturbance_tau_s is not None
 
 
 def test_empty_config_is_the_harness_default(tmp_path: Path) -> None:
