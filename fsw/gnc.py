@@ -114,6 +114,8 @@ def nav_defaults(reference: str = "vnb") -> NavParams:
     tau_d, sigma_d = DISTURBANCE_BUDGET.get(reference, DISTURBANCE_BUDGET["vnb"])
     return dataclasses.replace(NAV_DEFAULTS, disturbance_tau_s=tau_d,
                                sigma_disturbance_Nm=sigma_d)
+
+
 #: MAV_RESULT codes returned per ground command.
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED = 0, 1, 2, 3
 
@@ -640,9 +642,9 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
             results.append(DENIED)
 
     # ---- 3. navigation
-    #: the filter estimates the disturbance torque itself (MEKF option): the controller
-    #: takes its feed-forward from that estimate, and the integrator's output is not
-    #: passed to the filter as a known torque (docs/fsw_algorithms.md 2.5)
+    # the filter estimates the disturbance torque itself (MEKF option): the controller
+    # takes its feed-forward from that estimate, and the integrator's output is not
+    # passed to the filter as a known torque (docs/fsw_algorithms.md 2.5)
     dist_state = cfg.filter_kind == "mekf" and p.n_state == 19
     degraded_until = state.degraded_until_ns
     nav = state.nav

@@ -67,7 +67,8 @@ class NavInputs:
     s_ECI_sun: FloatArray | None = None
     r_ECEF_gps_m: FloatArray | None = None
     C_ECI2ECEF: FloatArray | None = None
-    #: known body torque over the step: wheel reaction −C ḣ, m × B, disturbance estimate.
+    #: known body torque over the step: wheel reaction −C ḣ and m × B (a 16-state filter
+    #: also gets the attitude integrator's disturbance estimate here).
     tau_B_Nm: FloatArray | None = None
     #: wheel angular momentum in body axes over the step, for the gyroscopic term.
     h_B_Nms: FloatArray | None = None

@@ -246,8 +246,7 @@ def propagate(
     return xn, F
 
 
-def error_transition(omega_step: FloatArray, F16: FloatArray, dt: float,
-                     p: NavParams | None = None) -> FloatArray:
+def error_transition(omega_step: FloatArray, F16: FloatArray, dt: float) -> FloatArray:
     """Error-state transition Φ (15×15, or 18×18 with the disturbance) of the MEKF from the
     16-state (19-state) Jacobian.
 
