@@ -496,32 +496,58 @@ def initial_state() -> GncState:
 # --------------------------------------------------------------------------- the step
 
 
+def _rate_jump_supports_dump(state: GncState, inputs: GncInputs, cfg: GncConfig, j: int,
+                             dh_Nms: float, dt: float) -> bool:
+    """Does the gyro see the body-rate jump a wheel's momentum jump ``dh_Nms`` implies?
+
+    A seizing bearing dumps the wheel's momentum into the body within a step,
+    Δω = −I⁻¹ c_j Δh (0.03 rad/s from 4000 rpm, 35 σ of the gyro); a corrupted speed
+    sample (a flipped bit that passes the frame checks) moves nothing. The measured rate
+    (gyro minus the estimated bias) is compared with the filter's prediction without and
+    with the jump; without a usable gyro or filter the jump is believed."""
+    nav = state.nav
+    gyro = inputs.gyro
+    if nav is None or gyro is None:
+        return True
+    w_prev = nav.x[nm.IW]
+    inertia = cfg.nav.inertia_kgm2
+    w_pred = w_prev + _a(state.tau_applied_B_Nm) / np.asarray(inertia) * dt
+    w_meas = _a(gyro.omega_B_radps) - nav.x[nm.IB]
+    w_dump = w_pred - C_RW[:, j] * dh_Nms / np.asarray(inertia)
+    return bool(norm3(w_meas - w_dump) < norm3(w_meas - w_pred))
+
+
 def _wheel_tracking(state: GncState, inputs: GncInputs, cfg: GncConfig, silent: set[str],
                     events: list[str]
                     ) -> tuple[tuple[tuple[int, float], ...] | None, tuple[int, ...],
-                               tuple[str, ...], FloatArray]:
+                               tuple[str, ...], FloatArray, tuple[int, ...]]:
     """The wheel tracking check (GncConfig.wheel_track_*): does each wheel's momentum
     follow the ḣ commanded to it? Compares h(t_k) − h(t_{k−1}) of its two latest samples
-    with ḣ_cmd (t_k − t_{k−1}). Skipped for a silent wheel and near full speed (a
-    saturated wheel stops accelerating by design)."""
+    with ḣ_cmd (t_k − t_{k−1}). Skipped for a silent wheel, across a gap in its samples
+    (the commands of the gap are not the last one: after a bus outage the first sample
+    is compared with nothing), and near full speed (a saturated wheel stops accelerating
+    by design). A jump far beyond any command fails the wheel at once only if the gyro
+    sees the body-rate jump it implies; otherwise the sample is rejected as corrupted
+    (its wheel id is returned, and its previous sample is kept)."""
     samples = {w.wheel_id: w for w in inputs.wheels if w.wheel_id in cfg.wheel_ids}
     prev, cmd = state.wheel_h_prev, state.wheel_hdot_cmd
-    now = tuple((samples[i].t_ns, cfg.wheel_inertia_kgm2 * samples[i].speed_rpm
-                 * RPM_TO_RADPS) if i in samples else
-                (prev[j] if prev is not None else (-1, math.nan))
-                for j, i in enumerate(cfg.wheel_ids))
+    now = [(samples[i].t_ns, cfg.wheel_inertia_kgm2 * samples[i].speed_rpm * RPM_TO_RADPS)
+           if i in samples else (prev[j] if prev is not None else (-1, math.nan))
+           for j, i in enumerate(cfg.wheel_ids)]
     off = list(state.wheel_off_track)
     latched = list(state.wheels_latched)
+    rejected: list[int] = []
     #: momentum a wheel took unexpectedly over the last interval, for the failing cycle
     #: (a seizing bearing dumps its momentum into the body) [N m s, wheel axes]
     dh_unexpected = np.zeros(len(cfg.wheel_ids))
+    gap_ns = 1.5 * cfg.dt_s * NS
     if prev is not None and cmd is not None:
         for j, wid in enumerate(cfg.wheel_ids):
             key = f"wheel{wid}"
             (t1, h1), (t0, h0) = now[j], prev[j]
             if key in latched or key in silent or t1 <= t0 or t0 < 0:
                 continue
-            if max(abs(h0), abs(h1)) > 0.97 * H_MAX_WHEEL_Nms:
+            if max(abs(h0), abs(h1)) > 0.97 * H_MAX_WHEEL_Nms or t1 - t0 > gap_ns:
                 off[j] = 0
                 continue
             dt = (t1 - t0) / NS
@@ -529,19 +555,27 @@ def _wheel_tracking(state: GncState, inputs: GncInputs, cfg: GncConfig, silent: 
             tol = (cfg.wheel_track_tol_Nms + 0.1 * abs(cmd[0][j]) * dt
                    + 0.25 * abs(cmd[0][j] - cmd[1][j]) * dt)
             resid = abs((h1 - h0) - expected)
-            if resid > tol:
-                # a jump far beyond any command (a bearing seizing dumps the wheel's
-                # momentum within a step) fails the wheel at once
-                off[j] = cfg.wheel_track_cycles if resid > 50.0 * tol else off[j] + 1
-                if off[j] >= cfg.wheel_track_cycles:
-                    latched.append(key)
-                    dh_unexpected[j] = (h1 - h0) - expected
-                    events.append(f"{key} failed (not following its torque command: "
-                                  f"dh {h1 - h0:.3g} N m s, commanded {expected:.3g} N m s "
-                                  f"over {dt:.2f} s)")
+            if resid > 50.0 * tol:
+                # a bearing seizing dumps the wheel's momentum within a step: fail at once,
+                # if the body felt it
+                if not _rate_jump_supports_dump(state, inputs, cfg, j, (h1 - h0) - expected,
+                                                dt):
+                    rejected.append(wid)
+                    now[j] = prev[j]
+                    continue
+                off[j] = cfg.wheel_track_cycles
+            elif resid > tol:
+                off[j] += 1
             else:
                 off[j] = 0
-    return now, tuple(off), tuple(sorted(latched)), dh_unexpected
+            if off[j] >= cfg.wheel_track_cycles:
+                latched.append(key)
+                dh_unexpected[j] = (h1 - h0) - expected
+                events.append(f"{key} failed (not following its torque command: "
+                              f"dh {h1 - h0:.3g} N m s, commanded {expected:.3g} N m s "
+                              f"over {dt:.2f} s)")
+    return (tuple(now), tuple(off), tuple(sorted(latched)), dh_unexpected,
+            tuple(rejected))
 
 
 def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
@@ -595,8 +629,10 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
     gyro_ok = "gyro" not in fset
     mag_ok = "mag" not in fset and inputs.mag is not None
     mtq_ok = "mtq" not in fset
-    wheel_h_prev, off_track, latched, dh_unexp = _wheel_tracking(state, inputs, cfg, fset,
-                                                                 events)
+    wheel_h_prev, off_track, latched, dh_unexp, wheel_bad = _wheel_tracking(
+        state, inputs, cfg, fset, events)
+    for wid in wheel_bad:
+        events.append(f"wheel{wid} sample rejected (momentum jump without a body-rate jump)")
     wheels_failed = tuple(f"wheel{i}" in fset or f"wheel{i}" in latched for i in cfg.wheel_ids)
 
     # ---- 2. ground commands
@@ -844,6 +880,9 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         if wsmp.wheel_id in cfg.wheel_ids:
             h[cfg.wheel_ids.index(wsmp.wheel_id)] = (cfg.wheel_inertia_kgm2 * wsmp.speed_rpm
                                                      * RPM_TO_RADPS)
+    for wid in wheel_bad:  # a rejected sample: the wheel's previous momentum stands
+        k_w = cfg.wheel_ids.index(wid)
+        h[k_w] = wheel_h_prev[k_w][1] if wheel_h_prev is not None else 0.0
     dipole = np.zeros(3)
     hdot = np.zeros(len(cfg.wheel_ids))
     tau_wheels = np.zeros(3)

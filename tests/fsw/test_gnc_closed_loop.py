@@ -76,6 +76,12 @@ class Faults:
     star_lag: bool = False
     #: trackers (ids) that report invalid for the whole run
     star_ids_off: tuple[int, ...] = ()
+    #: (wheel id, t): that wheel's sample at t reports 2000 rpm more than the truth (a
+    #: corrupted speed that passes the frame checks); the wheel itself is unaffected
+    wheel_glitch: tuple[int, float] | None = None
+    #: (wheel id, start, end): the wheel is silent (no samples) in [start, end) but keeps
+    #: executing its last torque command (a bus outage)
+    wheel_gap: tuple[int, float, float] | None = None
 
 
 @dataclass
@@ -121,6 +127,7 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
     cmds: GncCommands | None = None
     run = Run()
     prev: tuple[FloatArray, int] | None = None
+    held_torque = 0.0
     for k in range(duration_s + 1):
         t_ns = k * NS
         t = float(k)
@@ -161,11 +168,14 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
             v_E = frames.v_ECI_to_ECEF(r, v, C) + rng.normal(size=3) * 0.03
             gps = GpsSample(t_ns=t_ns, r_ECEF_m=tuple(r_E), v_ECEF_mps=tuple(v_E), gps_week=0,
                             gps_ms=0, valid=True, sigma_r_m=p.sigma_gps_m)
+        glitch = [2000.0 if faults.wheel_glitch == (i + 1, t) else 0.0 for i in range(4)]
+        gap = faults.wheel_gap
         wheels = tuple(WheelSample(t_ns=t_ns, wheel_id=i + 1,
-                                   speed_rpm=float(out.wheel_speed_rpm[i]), torque_Nm=0.0,
-                                   current_A=0.0, status=0)
+                                   speed_rpm=float(out.wheel_speed_rpm[i]) + glitch[i],
+                                   torque_Nm=0.0, current_A=0.0, status=0)
                        for i in range(4)
-                       if not (faults.wheel_dead == i + 1 and t >= faults.wheel_dead_from_s))
+                       if not (faults.wheel_dead == i + 1 and t >= faults.wheel_dead_from_s)
+                       and not (gap is not None and gap[0] == i + 1 and gap[1] <= t < gap[2]))
         mtq = MagnetorquerStatus(t_ns=t_ns, dipole_B_Am2=tuple(out.dipole_B_Am2), status=0)
         gyro_in: GyroSample | None = gyro
         if faults.gyro_off_from_s is not None and t >= faults.gyro_off_from_s:
@@ -208,6 +218,10 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
         if faults.wheel_dead is not None and t >= faults.wheel_dead_from_s:
             modes_w[faults.wheel_dead - 1] = 0
             torques[faults.wheel_dead - 1] = 0.0
+        if gap is not None and gap[1] <= t < gap[2]:
+            torques[gap[0] - 1] = held_torque  # no command reaches it: the last one holds
+        elif gap is not None:
+            held_torque = torques[gap[0] - 1]
         speeds = [0.0, 0.0, 0.0, 0.0]
         if faults.wheel_stuck is not None and t >= faults.wheel_stuck_from_s:
             modes_w[faults.wheel_stuck - 1] = 2  # speed mode at 0 rpm: the seized bearing
@@ -331,6 +345,25 @@ def test_seized_wheel_is_failed_by_the_tracking_check_and_three_wheels_hold() ->
     assert tm.wheels_failed == (False, True, False, False) and tm.mode == Mode.NOMINAL
     e = np.asarray(run.truth_err_deg)
     assert float(np.max(e[450:])) < 1.0 and _rms(e[500:]) < 0.3
+
+
+def test_corrupted_wheel_sample_and_wheel_gap_do_not_fail_the_wheel() -> None:
+    """A wheel speed 2000 rpm off for one sample (a flipped bit that passes the frame
+    checks) and a wheel silent for 20 s while it keeps spinning (a bus outage) are not
+    a failing wheel: the gyro sees no body-rate jump behind the first, and the check
+    does not compare across the second's gap. (The seized wheel above, whose momentum
+    jump the gyro does see, is still failed at once.)"""
+    run = closed_loop(700, Faults(wheel_glitch=(3, 400.0), wheel_gap=(4, 500.0, 520.0)))
+    assert run.state is not None and run.state.wheels_latched == ()
+    assert not any("not following" in e for t in run.tm for e in t.events)
+    rejected = [(i, e) for i, t in enumerate(run.tm) for e in t.events if "rejected" in e]
+    assert [i for i, _ in rejected] == [400] and rejected[0][1].startswith("wheel3 sample")
+    # the gap is the watchdog's: failed while silent, back afterwards, loop in NOMINAL
+    assert any(t.wheels_failed[3] for t in run.tm[505:520])
+    assert not any(t.wheels_failed[3] for t in run.tm[530:])
+    assert all(t.mode == Mode.NOMINAL for t in run.tm[380:])
+    e = np.asarray(run.truth_err_deg)
+    assert float(np.max(e[380:])) < 0.5
 
 
 def test_gps_outage_10_min_orbit_control_holds_and_recovers() -> None:
