@@ -228,6 +228,13 @@ class GncConfig:
     #: continues on the others.
     wheel_track_tol_Nms: float = 2e-6
     wheel_track_cycles: int = 3
+    #: magnetorquer tracking check: an axis whose reported dipole (GST-600 status)
+    #: matches neither of the last two commands within ``mtq_track_tol_Am2`` plus 5 % in
+    #: ``mtq_track_cycles`` cycles in a row is failed and latched (an open rod); its
+    #: command is then zero, so the feed-forward and the filter's torque input count
+    #: only the dipole that acts.
+    mtq_track_tol_Am2: float = 0.02
+    mtq_track_cycles: int = 3
 
     def __post_init__(self) -> None:
         if self.reference not in REFERENCES:
@@ -365,6 +372,11 @@ class GncState:
     #: the degraded-hold tuning (GncConfig.sigma_alpha_degraded_radps2) [ns].
     nis_st_avg: float = 1.0
     degraded_until_ns: int = 0
+    #: magnetorquer tracking check: the last two dipole commands (newest first), cycles
+    #: in a row off per axis, and the axes it failed (latched until the FSW restarts).
+    dipole_cmd_prev: tuple[Vec3, Vec3] | None = None
+    mtq_off_track: tuple[int, int, int] = (0, 0, 0)
+    mtq_axes_failed: tuple[bool, bool, bool] = (False, False, False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -494,6 +506,31 @@ def initial_state() -> GncState:
 
 
 # --------------------------------------------------------------------------- the step
+
+
+def _mtq_tracking(state: GncState, inputs: GncInputs, cfg: GncConfig, silent: set[str],
+                  events: list[str]) -> tuple[tuple[int, int, int], tuple[bool, bool, bool]]:
+    """The magnetorquer tracking check (GncConfig.mtq_track_*): does each axis produce the
+    dipole commanded to it? Compares a fresh GST-600 status with the last two commands
+    (the status may precede the newest one being applied)."""
+    off = list(state.mtq_off_track)
+    failed = list(state.mtq_axes_failed)
+    m = inputs.magnetorquer
+    cmd = state.dipole_cmd_prev
+    fresh = m is not None and m.t_ns > dict(state.last_ns).get("mtq", -1)
+    if m is None or cmd is None or not fresh or "mtq" in silent:
+        return state.mtq_off_track, state.mtq_axes_failed
+    for i, ax in enumerate("xyz"):
+        if failed[i]:
+            continue
+        rep, c0, c1 = float(m.dipole_B_Am2[i]), cmd[0][i], cmd[1][i]
+        tol = cfg.mtq_track_tol_Am2 + 0.05 * max(abs(c0), abs(c1))
+        off[i] = off[i] + 1 if min(abs(rep - c0), abs(rep - c1)) > tol else 0
+        if off[i] >= cfg.mtq_track_cycles:
+            failed[i] = True
+            events.append(f"mtq axis {ax} failed (not producing its dipole: reports "
+                          f"{rep:.3g} A m2, commanded {c0:.3g} A m2)")
+    return (off[0], off[1], off[2]), (failed[0], failed[1], failed[2])
 
 
 def _rate_jump_supports_dump(state: GncState, inputs: GncInputs, cfg: GncConfig, j: int,
@@ -633,6 +670,8 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         state, inputs, cfg, fset, events)
     for wid in wheel_bad:
         events.append(f"wheel{wid} sample rejected (momentum jump without a body-rate jump)")
+    mtq_off, mtq_failed = _mtq_tracking(state, inputs, cfg, fset, events)
+    mtq_live = np.array([0.0 if f else 1.0 for f in mtq_failed])  # open rods: no dipole
     wheels_failed = tuple(f"wheel{i}" in fset or f"wheel{i}" in latched for i in cfg.wheel_ids)
 
     # ---- 2. ground commands
@@ -897,14 +936,15 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
                                         wheels_failed, h)
                 hdot, tau_wheels, scale = alloc.hdot_Nm, alloc.tau_B_Nm, alloc.scale
             if B_B is not None and mtq_ok:
-                dipole = gyro_damping_dipole(w_rel, B_B, m_max_Am2=cfg.dipole_max_Am2)
+                dipole = mtq_live * gyro_damping_dipole(w_rel, B_B,
+                                                        m_max_Am2=cfg.dipole_max_Am2)
         elif B_B is not None and state.B_prev_B_T is not None and mtq_ok:
-            dipole = bdot_dipole(B_B, _a(state.B_prev_B_T), dt, cfg.bdot_gain_Am2sT,
-                                 m_max_Am2=cfg.dipole_max_Am2)
+            dipole = mtq_live * bdot_dipole(B_B, _a(state.B_prev_B_T), dt,
+                                            cfg.bdot_gain_Am2sT, m_max_Am2=cfg.dipole_max_Am2)
     elif q_ref is not None and w_ref is not None and nav is not None:
         if B_B is not None and mtq_ok:
-            dipole = unloading_dipole(B_B, h, k_MT=cfg.k_MT_per_s,
-                                      m_max_Am2=cfg.dipole_max_Am2)
+            dipole = mtq_live * unloading_dipole(B_B, h, k_MT=cfg.k_MT_per_s,
+                                                 m_max_Am2=cfg.dipole_max_Am2)
         tau = attitude_torque(q_ref, w_ref, nav.x[nm.IW], h, cfg.gains)
         if dist_state:
             tau = tau - nav.x[nm.ID]  # the wheels counter the estimated disturbance
@@ -949,6 +989,9 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         nav=nav, mode=mstate, ever_navigated=ever, t_last_ns=t_ns, t_start_ns=t_start,
         last_ns=tuple(sorted(last.items())), failed=failed, tau_applied_B_Nm=_t3(tau_applied),
         h_wheels_B_Nms=_t3(h_mid_B),
+        dipole_cmd_prev=(_t3(dipole), state.dipole_cmd_prev[0] if state.dipole_cmd_prev
+                         is not None else _t3(dipole)),
+        mtq_off_track=mtq_off, mtq_axes_failed=mtq_failed,
         B_prev_B_T=_t3(B_B) if B_B is not None else None, orbit=orbit_state,
         a_target_m=a_tgt, e_target=e_tgt, thruster_enabled=thr, manual_voltage_V=manual_V,
         voltage_V=volt, gps_used_ns=gps_used_ns, rejected_cycles=rejected_cycles,

@@ -48,6 +48,7 @@ _EVENT_RE = re.compile(r"fsw: t = (-?[0-9.]+) s: (.*)$")
 _WATCHDOG_RE = re.compile(r"^(\w+) failed \(silent\)$")
 _MODE_RE = re.compile(r"^mode (\w+) -> (\w+)(?: \((.*)\))?$")
 _TRACKING_RE = re.compile(r"^(wheel\d+) failed \(not following its torque command")
+_MTQ_TRACKING_RE = re.compile(r"^mtq axis ([xyz]) failed \(not producing its dipole")
 
 #: archive channels the verdicts read.
 ARCHIVE_CHANNELS = (
@@ -329,6 +330,8 @@ def detections(obs: Observations, t0_s: float, t1_s: float, v: Verdicts) -> list
             add("navigation reset", te)
         elif (mw := _TRACKING_RE.match(text)) is not None:
             add(f"wheel tracking ({mw.group(1)})", te)
+        elif (mq := _MTQ_TRACKING_RE.match(text)) is not None:
+            add(f"dipole tracking (mtq {mq.group(1)})", te)
         elif text.startswith("gps no fix"):
             add("GPS no-fix monitor", te)
         elif text.startswith("ppu fault flags") and not text.startswith("ppu fault flags 0x00"):

@@ -82,6 +82,9 @@ class Faults:
     #: (wheel id, start, end): the wheel is silent (no samples) in [start, end) but keeps
     #: executing its last torque command (a bus outage)
     wheel_gap: tuple[int, float, float] | None = None
+    #: (axis 0-2, t): that magnetorquer rod is open from t on (it produces no dipole, and
+    #: the status reports the dipole produced)
+    mtq_axis_off: tuple[int, float] | None = None
 
 
 @dataclass
@@ -223,13 +226,18 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
         elif gap is not None:
             held_torque = torques[gap[0] - 1]
         speeds = [0.0, 0.0, 0.0, 0.0]
+        dipole_cmd = cmds.dipole_B_Am2
+        if faults.mtq_axis_off is not None and t >= faults.mtq_axis_off[1]:
+            d_l = list(dipole_cmd)
+            d_l[faults.mtq_axis_off[0]] = 0.0
+            dipole_cmd = (d_l[0], d_l[1], d_l[2])
         if faults.wheel_stuck is not None and t >= faults.wheel_stuck_from_s:
             modes_w[faults.wheel_stuck - 1] = 2  # speed mode at 0 rpm: the seized bearing
         truth.step(1.0, ActuatorCommands(
             wheel_mode=(modes_w[0], modes_w[1], modes_w[2], modes_w[3]),
             wheel_torque_Nm=(torques[0], torques[1], torques[2], torques[3]),
             wheel_speed_rpm=(speeds[0], speeds[1], speeds[2], speeds[3]),
-            dipole_B_Am2=cmds.dipole_B_Am2, thruster_voltage_V=cmds.ppu_voltage_V,
+            dipole_B_Am2=dipole_cmd, thruster_voltage_V=cmds.ppu_voltage_V,
             thruster_enable=cmds.ppu_enable))
     run.state = state
     return run
@@ -361,6 +369,22 @@ def test_corrupted_wheel_sample_and_wheel_gap_do_not_fail_the_wheel() -> None:
     # the gap is the watchdog's: failed while silent, back afterwards, loop in NOMINAL
     assert any(t.wheels_failed[3] for t in run.tm[505:520])
     assert not any(t.wheels_failed[3] for t in run.tm[530:])
+    assert all(t.mode == Mode.NOMINAL for t in run.tm[380:])
+    e = np.asarray(run.truth_err_deg)
+    assert float(np.max(e[380:])) < 0.5
+
+
+def test_open_magnetorquer_rod_is_failed_and_its_dipole_no_longer_counted() -> None:
+    """The x rod opens at 400 s (the status reports the dipole produced): the tracking
+    check fails the axis within a few cycles, later commands leave it at zero, and the
+    hold is unaffected. No axis is failed before (no false alarm in the slews)."""
+    run = closed_loop(700, Faults(mtq_axis_off=(0, 400.0)))
+    events = [(i, e) for i, t in enumerate(run.tm) for e in t.events if e.startswith("mtq axis")]
+    assert len(events) == 1 and events[0][1].startswith("mtq axis x failed"), events
+    assert 400 < events[0][0] <= 410, events
+    assert run.state is not None and run.state.mtq_axes_failed == (True, False, False)
+    assert all(c.dipole_B_Am2[0] == 0.0 for c in run.cmds[events[0][0]:])
+    assert any(abs(c.dipole_B_Am2[0]) > 0.05 for c in run.cmds[300:400])  # it was in use
     assert all(t.mode == Mode.NOMINAL for t in run.tm[380:])
     e = np.asarray(run.truth_err_deg)
     assert float(np.max(e[380:])) < 0.5

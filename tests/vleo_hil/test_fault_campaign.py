@@ -183,6 +183,13 @@ def test_detections_name_the_check_and_its_delay(harness) -> None:
     assert fc.primary([]) is None
     assert fc.mode_reaction(obs, 1.0, 60.0) == "-"
     assert fc.mode_reaction(obs, 0.0, 60.0) == "ACQUIRE->NOMINAL"
+    # the FSW's actuator tracking checks, by their event lines
+    obs.events += [(130.0, "wheel2 failed (not following its torque command: dh 0.01 N m s, "
+                           "commanded 1e-05 N m s over 1.00 s)"),
+                   (140.0, "mtq axis y failed (not producing its dipole: reports 0 A m2, "
+                           "commanded 0.21 A m2)")]
+    det3 = {d.check: d.t_s for d in fc.detections(obs, 125.0, 150.0, v)}
+    assert det3 == {"wheel tracking (wheel2)": 130.0, "dipole tracking (mtq y)": 140.0}
 
 
 def test_recovery_time_and_excursions(harness) -> None:
@@ -290,7 +297,8 @@ def test_full_campaign_closed_loop(tmp_path: Path) -> None:
     kinds = [r["fault"] for r in res.rows if r["fault"] != "baseline"]
     assert kinds == list(KINDS)
     rows = {r["fault"]: r for r in res.rows}
-    for kind, check in EXPECTED_CHECK.items():
+    for kind, check in {**EXPECTED_CHECK, "mtq_axis_off": "dipole tracking (mtq x)",
+                        "wheel_stuck": "wheel tracking (wheel1)"}.items():
         assert any(c["check"].startswith(check) for c in rows[kind]["checks"]), kind
 
 
