@@ -9,13 +9,13 @@ this is the per-axis form of the NEES test of tests/fsw/test_gnc_closed_loop.py)
 
 from __future__ import annotations
 
-import sqlite3
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from sim_server.scenarios.hil import run_hil
+from vleo_hil.fault_campaign import read_archive
 from vleo_hil.gnc import quat
 
 SCENARIO = """
@@ -28,13 +28,6 @@ attitude0 = "vnb"
 """
 
 
-def _channel(db: Path, name: str) -> dict[float, float]:
-    with sqlite3.connect(db) as con:
-        return {round(t / 1e9, 3): v for t, v in con.execute(
-            "SELECT s.t_ns, s.value FROM samples s JOIN channels c ON c.id = s.channel_id "
-            "WHERE c.name = ?", (name,))}
-
-
 @pytest.mark.timeout(900)
 def test_attitude_and_rate_estimates_are_consistent_in_hil(tmp_path: Path) -> None:
     scen = tmp_path / "consistency.toml"
@@ -42,13 +35,17 @@ def test_attitude_and_rate_estimates_are_consistent_in_hil(tmp_path: Path) -> No
     res = run_hil(1200.0, tmp_path / "run", extra_args=("--fidelity", "fast", "--scenario",
                                                         str(scen)), timeout_s=800)
     assert res.returncode == 0, "\n".join(res.output_tail)
-    db = tmp_path / "run" / "ground.sqlite"
     truth = {round(s["t_s"], 3): s for s in res.truth}
-    q = [_channel(db, f"att.q{i}") for i in range(4)]
-    w = [_channel(db, f"att.omega_{a}_radps") for a in "xyz"]
-    s_att = [_channel(db, f"nav.sigma_att_rad_{a}") for a in "xyz"]
-    s_w = [_channel(db, f"nav.sigma_omega_radps_{a}") for a in "xyz"]
-    mode = _channel(db, "fsw.mode")
+    groups = {"q": [f"att.q{i}" for i in range(4)],
+              "w": [f"att.omega_{a}_radps" for a in "xyz"],
+              "s_att": [f"nav.sigma_att_rad_{a}" for a in "xyz"],
+              "s_w": [f"nav.sigma_omega_radps_{a}" for a in "xyz"], "mode": ["fsw.mode"]}
+    arch = read_archive(tmp_path / "run" / "ground.sqlite",
+                        [n for names in groups.values() for n in names])
+    by_t = {n: {round(float(t), 3): float(v) for t, v in zip(*tv, strict=True)}
+            for n, tv in arch.items()}
+    q, w, s_att, s_w = ([by_t[n] for n in groups[g]] for g in ("q", "w", "s_att", "s_w"))
+    mode = by_t["fsw.mode"]
     e_att, e_w = [], []
     for t in sorted(q[0]):
         if t < 300.0 or t not in truth or mode.get(t) != 3.0 \

@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 from sim_server.scenarios.hil import run_hil, truth_rows
+from vleo_hil.fault_campaign import read_archive
 
 SCENARIO = """
 [scenario]
@@ -58,10 +59,8 @@ duration_s = 600.0
 
 
 def _channel(db: Path, name: str) -> list[tuple[float, float]]:
-    with sqlite3.connect(db) as con:
-        return [(t / 1e9, v) for t, v in con.execute(
-            "SELECT s.t_ns, s.value FROM samples s JOIN channels c ON c.id = s.channel_id "
-            "WHERE c.name = ? ORDER BY s.t_ns", (name,))]
+    t, v = read_archive(db, (name,))[name]
+    return list(zip(t.tolist(), v.tolist(), strict=True))
 
 
 def _between(series: list[tuple[float, float]], t0: float, t1: float) -> list[float]:
