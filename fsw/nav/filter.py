@@ -89,7 +89,7 @@ class NavOutput:
 def init_state(kind: str, x0: FloatArray, sigma0_err: FloatArray) -> NavState:
     """Initial state with a diagonal error-state covariance ``sigma0_err`` (15, SI/rad);
     an MEKF with the disturbance torque takes the 19-state and 18 sigmas."""
-    n = np.shape(x0)[0] if kind == "mekf" and np.shape(x0) == (19,) else 16
+    n = 19 if kind == "mekf" and np.shape(x0) == (19,) else 16
     x = ekf.vec(x0, n, "x0").copy()
     x[m.IQ] = x[m.IQ] / norm3(x[m.IQ])
     s = ekf.vec(sigma0_err, n - 1, "sigma0_err")

@@ -66,10 +66,7 @@ def mekf_predict(
         raise ValueError("MEKF: params.attitude must be 'exp' (the additive Euler form is "
                          "an option of the additive EKF only)")
     xn, F = m.propagate(x, dt_s, params, tau_B_Nm, h_B_Nms)
-    tau = tau_B_Nm
-    if x.shape[0] == 19:
-        tau = x[m.ID] if tau_B_Nm is None else np.asarray(tau_B_Nm, dtype=float) + x[m.ID]
-    w_step = x[m.IW] + 0.5 * dt_s * m.angular_accel(x[m.IW], tau, params, h_B_Nms)[0]
+    w_step = 0.5 * (x[m.IW] + xn[m.IW])  # ω + ½ω̇Δt, the mean rate propagate used
     Phi = m.error_transition(w_step, F, dt_s)
     Pn = Phi @ P @ Phi.T + m.process_noise_error(dt_s, params)
     return xn, 0.5 * (Pn + Pn.T)
