@@ -35,7 +35,7 @@ from fsw.device_io import DeviceIO, SensorSnapshot
 from fsw.executive import Executive, RateGroup
 from fsw.gnc import GncInputs, GncState, GncTelemetry, gnc_step
 from fsw.storage import PersistedState, Store, epoch_iso, gnc_config
-from ground import teledict
+from icd import teledict
 from vleo_hil.clock import (
     NS_PER_S,
     Clock,
@@ -70,7 +70,7 @@ def _at(values: tuple[float, ...], i: int) -> float:
 
 #: GNC telemetry as dictionary channels (TelemetryPoint): the estimator's covariance
 #: diagonal (error state: δr, δv, δθ, δω, δb), NIS per measurement kind, gyro bias, mean
-#: elements, wheel failures. A channel is sent once ground/teledict.py defines it.
+#: elements, wheel failures. A channel is sent once icd/teledict.py defines it.
 GNC_CHANNELS: tuple[tuple[str, Callable[[GncTelemetry], float]], ...] = (
     *((f"nav.sigma_{blk}_{ax}", (lambda tm, i=3 * k + j: tm.sigma_err[i]))
       for k, blk in enumerate(("r_m", "v_mps", "att_rad", "omega_radps", "bias_radps"))

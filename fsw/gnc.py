@@ -133,7 +133,7 @@ class GroundRequest(Protocol):
 @dataclass(frozen=True, slots=True)
 class Telecommand:
     """A plain ground command for in-process callers (name and args as in
-    ground/teledict.py, e.g. ``Telecommand("SET_MODE", {"mode": 3})``)."""
+    icd/teledict.py, e.g. ``Telecommand("SET_MODE", {"mode": 3})``)."""
 
     name: str
     args: Mapping[str, float] = field(default_factory=dict)

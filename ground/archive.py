@@ -1,6 +1,6 @@
 """Telemetry archive: SQLite by default (WAL), PostgreSQL optional.
 
-Tables (schema derived from :mod:`ground.teledict`; ``channels`` holds the
+Tables (schema derived from :mod:`icd.teledict`; ``channels`` holds the
 dictionary itself):
 
 * ``channels(id, name, unit, description, yellow_lo, yellow_hi, red_lo, red_hi, source,
@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ground import teledict as td
+from icd import teledict as td
 
 _SCHEMA = [
     """CREATE TABLE IF NOT EXISTS channels (id INTEGER PRIMARY KEY, name TEXT UNIQUE NOT NULL,

@@ -32,10 +32,10 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, urlparse
 
-from ground import teledict as td
 from ground import wallclock
 from ground.engineering import FaultDesk, FaultDeskError
 from ground.station import CommandRejectedError, GroundStation
+from icd import teledict as td
 
 STATIC_DIR = Path(__file__).with_name("static")
 _COOKIE = "vleo_session"

@@ -1,7 +1,7 @@
 """The vleo-hil MAVLink 2 dialect: XML derived from the dictionary, Python from mavgen.
 
 ``ground/vleo_hil.xml`` includes ``common.xml`` (so every standard
-message works) and adds the custom messages of :data:`ground.teledict.CUSTOM_MESSAGES`
+message works) and adds the custom messages of :data:`icd.teledict.CUSTOM_MESSAGES`
 (ids 42100-42199, MAVLink 2 only) and the vleo-hil ``MAV_CMD`` entries.
 The XML is rendered by :func:`render_xml` from the dictionary; the committed
 file is checked against it by the tests (``python -m ground.dialect`` rewrites it).
@@ -28,7 +28,7 @@ from pathlib import Path
 from types import ModuleType
 from xml.sax.saxutils import escape
 
-from ground import teledict as td
+from icd import teledict as td
 
 XML_PATH = Path(__file__).with_name("vleo_hil.xml")
 DIALECT_NAME = "vleo_hil"
@@ -49,7 +49,7 @@ def _custom_fields(m: td.CustomMessage) -> list[tuple[str, str, str, str]]:
 
 
 def render_xml() -> str:
-    """The dialect XML derived from :mod:`ground.teledict`."""
+    """The dialect XML derived from :mod:`icd.teledict`."""
     lines = ['<?xml version="1.0"?>', "<mavlink>",
              "  <!-- vleo-hil dialect. GENERATED from ground/teledict.py by",
              "       `python -m ground.dialect`; do not edit by hand. -->",

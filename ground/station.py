@@ -31,8 +31,8 @@ import numpy as np
 
 from fsw.comms.visibility import DEFAULT_EPOCH, Pass, Station, predict_passes
 from ground import dialect, wallclock
-from ground import teledict as td
 from ground.archive import Archive
+from icd import teledict as td
 
 MAV_COMP_ID_MISSIONPLANNER = 190
 _MS32 = 1 << 32

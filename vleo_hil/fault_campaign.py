@@ -56,7 +56,7 @@ ARCHIVE_CHANNELS = (
     "nav.attitude_source", "nav.nis_gyro", "nav.nis_star_tracker", "nav.nis_sun",
     "nav.nis_gps", "abep.fault_flags", "orbit.rx_m", "orbit.ry_m", "orbit.rz_m",
 )
-#: nav.attitude_source codes (ground/teledict.py).
+#: nav.attitude_source codes (icd/teledict.py).
 ATTITUDE_SOURCES = {0: "none", 1: "star_tracker", 2: "sun"}
 #: the FSW's watchdog key of each harness device kind (fsw.gnc.GncConfig.from_harness).
 _WATCHDOG_BASE = {"mpu3300": "gyro", "twinkle": "star", "fss": "sun", "m315": "mag",

@@ -36,7 +36,7 @@ from fsw.comms.store import FrameStore
 from fsw.comms.tm_map import TelemetryMapper
 from fsw.comms.visibility import DEFAULT_EPOCH, Station
 from ground import dialect
-from ground import teledict as td
+from icd import teledict as td
 from vleo_hil import messages as m
 
 MAV_COMP_ID_AUTOPILOT1 = 1

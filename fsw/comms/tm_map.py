@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from fsw.comms import geo
-from ground import teledict as td
+from icd import teledict as td
 from vleo_hil import messages as m
 
 _UINT32 = 0xFFFFFFFF
@@ -213,7 +213,7 @@ class TelemetryMapper:
             ch = td.CHANNEL_ID.get(msg.channel)
             if ch is None:
                 raise ValueError(f"TelemetryPoint channel {msg.channel!r} is not in the "
-                                 "telemetry dictionary (ground/teledict.py)")
+                                 "telemetry dictionary (icd/teledict.py)")
             return [self._class_of("VLEO_TM_POINT")(t_ns=t, channel_id=ch,
                                                     seq=msg.seq & _UINT32, value=msg.value)]
         if isinstance(msg, m.SimStatus):

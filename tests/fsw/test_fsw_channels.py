@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from fsw.app import GNC_CHANNELS
-from ground import teledict
+from icd import teledict
 
 
 def test_every_gnc_channel_is_in_the_dictionary() -> None:

@@ -65,7 +65,7 @@ def test_live_values_commands_and_acks(ground: Any) -> None:
         code, snap = _req(ground, "/api/snapshot")
         assert snap["link"]["heartbeats"] > 5 and snap["link"]["mode"] == 1
         vals = {int(k): v for k, v in snap["values"].items()}
-        from ground import teledict as td
+        from icd import teledict as td
 
         assert vals[td.CHANNEL_ID["power.solar_W"]][0] == 60.0
         # hazardous without confirmation: refused on the ground

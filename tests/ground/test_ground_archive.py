@@ -15,10 +15,10 @@ import pytest
 from pymavlink import mavutil
 
 from ground import dialect
-from ground import teledict as td
 from ground.app import GroundConfig, run_ground
 from ground.archive import Archive, ArchiveError
 from ground.station import GroundStation
+from icd import teledict as td
 
 
 def _frames(n: int, start_t_ns: int = 0) -> list[bytes]:

@@ -26,11 +26,12 @@ def test_ground_reads_the_host_clock_only_through_vleo_hil_clock() -> None:
 
 
 def test_fsw_comms_never_reads_the_clock() -> None:
-    assert _offenders(list((ROOT / "fsw" / "comms").rglob("*.py"))) == []
+    files = list((ROOT / "fsw" / "comms").rglob("*.py")) + list((ROOT / "icd").rglob("*.py"))
+    assert _offenders(files) == []
     code = ("import sys, fsw.comms.link; "
-            "print(sorted(m for m in sys.modules if m.startswith('ground')))")
+            "print(sorted(m for m in sys.modules if m.startswith(('ground', 'icd'))))")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
                          text=True, check=True, timeout=60).stdout
     mods = ast.literal_eval(out)  # a printed list of module names
     assert "ground.wallclock" not in mods and "ground.station" not in mods
-    assert "ground.dialect" in mods and "ground.teledict" in mods
+    assert "ground.dialect" in mods and "icd.teledict" in mods

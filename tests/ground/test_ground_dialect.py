@@ -10,7 +10,7 @@ import pymavlink
 import pytest
 
 from ground import dialect
-from ground import teledict as td
+from icd import teledict as td
 
 
 def test_committed_xml_matches_dictionary() -> None:

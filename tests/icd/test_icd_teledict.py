@@ -7,7 +7,7 @@ import re
 
 import pytest
 
-from ground import teledict as td
+from icd import teledict as td
 from vleo_hil import messages as m
 
 
