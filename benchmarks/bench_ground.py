@@ -32,10 +32,10 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from ground import dialect
 from ground.app import GroundConfig, run_ground
 from ground.archive import Archive
 from ground.station import GroundStation
+from icd import dialect
 from icd import teledict as td
 
 

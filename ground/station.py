@@ -30,8 +30,9 @@ from typing import Any
 import numpy as np
 
 from fsw.comms.visibility import DEFAULT_EPOCH, Pass, Station, predict_passes
-from ground import dialect, wallclock
+from ground import wallclock
 from ground.archive import Archive
+from icd import dialect
 from icd import teledict as td
 
 MAV_COMP_ID_MISSIONPLANNER = 190

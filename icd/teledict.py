@@ -7,7 +7,7 @@ parameters with units and ranges, whether it is hazardous).
 
 Derived from this one table:
 
-* the custom MAVLink dialect (:mod:`ground.dialect` renders the XML from
+* the custom MAVLink dialect (:mod:`icd.dialect` renders the XML from
   :data:`CUSTOM_MESSAGES` and :data:`CHANNELS`),
 * the archive schema (the ``channels`` table of :mod:`ground.archive`),
 * the operator console (``/api/dict`` serves :func:`as_json`),

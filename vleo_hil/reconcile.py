@@ -274,7 +274,7 @@ def _archive_gaps(db: Path) -> list[dict[str, int]]:
 
 
 def _msg_names() -> dict[int, str]:
-    from ground import dialect
+    from icd import dialect
 
     ml = dialect.load()
     return {int(k): str(getattr(v, "msgname", getattr(v, "name", k)))

@@ -35,7 +35,7 @@ from fsw.comms.downlink_log import DownlinkLog
 from fsw.comms.store import FrameStore
 from fsw.comms.tm_map import TelemetryMapper
 from fsw.comms.visibility import DEFAULT_EPOCH, Station
-from ground import dialect
+from icd import dialect
 from icd import teledict as td
 from vleo_hil import messages as m
 

@@ -14,10 +14,10 @@ import pyarrow.parquet as pq
 import pytest
 from pymavlink import mavutil
 
-from ground import dialect
 from ground.app import GroundConfig, run_ground
 from ground.archive import Archive, ArchiveError
 from ground.station import GroundStation
+from icd import dialect
 from icd import teledict as td
 
 

@@ -26,12 +26,13 @@ def test_ground_reads_the_host_clock_only_through_vleo_hil_clock() -> None:
 
 
 def test_fsw_comms_never_reads_the_clock() -> None:
-    files = list((ROOT / "fsw" / "comms").rglob("*.py")) + list((ROOT / "icd").rglob("*.py"))
-    assert _offenders(files) == []
+    # icd/mavlink_vleo_hil.py is pymavlink's generated code (its own signing timestamps)
+    icd = [p for p in (ROOT / "icd").rglob("*.py") if p.name != "mavlink_vleo_hil.py"]
+    assert _offenders(list((ROOT / "fsw" / "comms").rglob("*.py")) + icd) == []
     code = ("import sys, fsw.comms.link; "
             "print(sorted(m for m in sys.modules if m.startswith(('ground', 'icd'))))")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
                          text=True, check=True, timeout=60).stdout
     mods = ast.literal_eval(out)  # a printed list of module names
     assert "ground.wallclock" not in mods and "ground.station" not in mods
-    assert "ground.dialect" in mods and "icd.teledict" in mods
+    assert "icd.dialect" in mods and "icd.teledict" in mods

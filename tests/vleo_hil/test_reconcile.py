@@ -21,7 +21,7 @@ from drivers.errors import RejectCounters
 from drivers.links import open_links
 from fsw.comms.downlink_log import read_downlink_log
 from fsw.device_io import DeviceIO
-from ground import dialect
+from icd import dialect
 from vleo_hil import reconcile as rc
 from vleo_hil.cli import main as cli_main
 from vleo_hil.harness import load_harness, parse_harness

@@ -13,7 +13,7 @@ import pytest
 from fsw.comms.downlink_log import DownlinkLog, frame_fields, read_downlink_log
 from fsw.comms.link import LinkConfig, LinkEmulation, SpacecraftLink
 from fsw.comms.visibility import Station
-from ground import dialect
+from icd import dialect
 from vleo_hil import messages as m
 
 NS = 1_000_000_000

@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import common as mavcommon
 
 from fsw.comms.link import LinkConfig, LinkEmulation, SpacecraftLink
 from fsw.comms.visibility import Station
-from ground import dialect
+from icd import dialect
 from vleo_hil import messages as m
 
 KEY = bytes(range(32))

@@ -9,13 +9,22 @@ from pathlib import Path
 import pymavlink
 import pytest
 
-from ground import dialect
+from icd import dialect
 from icd import teledict as td
 
 
 def test_committed_xml_matches_dictionary() -> None:
     assert dialect.XML_PATH.read_text(encoding="utf-8") == dialect.render_xml(), \
-        "ground/vleo_hil.xml is stale: run `python -m ground.dialect`"
+        "icd/vleo_hil.xml is stale: run `python -m icd.dialect`"
+
+
+def test_committed_module_is_what_mavgen_makes(tmp_path: Path) -> None:
+    """The checked-in icd/mavlink_vleo_hil.py (what the FSW imports, so no OBC runs
+    mavgen) is byte for byte mavgen's output for the committed XML and this pymavlink."""
+    generated = dialect.generate(tmp_path / "gen").read_bytes()
+    assert dialect.MODULE_PATH.read_bytes() == generated, \
+        "icd/mavlink_vleo_hil.py is stale: run `python -m icd.dialect`"
+    assert dialect.load().__file__ == str(dialect.MODULE_PATH)
 
 
 def test_ids_in_block_and_unused_by_pymavlink_dialects() -> None:

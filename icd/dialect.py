@@ -1,29 +1,25 @@
 """The vleo-hil MAVLink 2 dialect: XML derived from the dictionary, Python from mavgen.
 
-``ground/vleo_hil.xml`` includes ``common.xml`` (so every standard
+``icd/vleo_hil.xml`` includes ``common.xml`` (so every standard
 message works) and adds the custom messages of :data:`icd.teledict.CUSTOM_MESSAGES`
 (ids 42100-42199, MAVLink 2 only) and the vleo-hil ``MAV_CMD`` entries.
-The XML is rendered by :func:`render_xml` from the dictionary; the committed
-file is checked against it by the tests (``python -m ground.dialect`` rewrites it).
+The XML is rendered by :func:`render_xml` from the dictionary.
 
-:func:`load` runs pymavlink's mavgen on that XML (with the ``common.xml``,
-``standard.xml`` and ``minimal.xml`` that ship inside pymavlink, so no network is
-needed) into a cache directory keyed by the hash of the inputs, and imports the
-generated module. The cache directory is ``$VLEO_HIL_CACHE/mavlink`` or
-``~/.cache/vleo-hil/mavlink``.
+The Python module pymavlink's mavgen makes from that XML (with the ``common.xml``,
+``standard.xml`` and ``minimal.xml`` that ship inside pymavlink) is checked in as
+``icd/mavlink_vleo_hil.py``, so neither the OBC nor the ground runs mavgen; the tests
+check that both committed files match what the dictionary and mavgen give now.
+``python -m icd.dialect`` rewrites both after a dictionary change.
 """
 
 from __future__ import annotations
 
 import contextlib
-import hashlib
-import importlib.util
+import importlib
 import io
 import os
 import shutil
-import sys
 import tempfile
-import threading
 from pathlib import Path
 from types import ModuleType
 from xml.sax.saxutils import escape
@@ -32,9 +28,10 @@ from icd import teledict as td
 
 XML_PATH = Path(__file__).with_name("vleo_hil.xml")
 DIALECT_NAME = "vleo_hil"
+#: the committed mavgen output (module icd.mavlink_vleo_hil)
+MODULE_NAME = "mavlink_vleo_hil"
+MODULE_PATH = Path(__file__).with_name(f"{MODULE_NAME}.py")
 _INCLUDES = ("common.xml", "standard.xml", "minimal.xml")
-_lock = threading.Lock()
-_module: ModuleType | None = None
 
 
 def _custom_fields(m: td.CustomMessage) -> list[tuple[str, str, str, str]]:
@@ -51,8 +48,8 @@ def _custom_fields(m: td.CustomMessage) -> list[tuple[str, str, str, str]]:
 def render_xml() -> str:
     """The dialect XML derived from :mod:`icd.teledict`."""
     lines = ['<?xml version="1.0"?>', "<mavlink>",
-             "  <!-- vleo-hil dialect. GENERATED from ground/teledict.py by",
-             "       `python -m ground.dialect`; do not edit by hand. -->",
+             "  <!-- vleo-hil dialect. GENERATED from icd/teledict.py by",
+             "       `python -m icd.dialect`; do not edit by hand. -->",
              f"  <!-- message id range {td.MSG_ID_FIRST} - {td.MSG_ID_LAST} "
              "(42000-42001 are icarous.xml) -->",
              "  <include>common.xml</include>", "  <version>3</version>",
@@ -96,25 +93,6 @@ def _pymavlink_dialects_dir() -> Path:
     return Path(pymavlink.__file__).parent / "dialects" / "v20"
 
 
-def cache_dir() -> Path:
-    """Where generated dialect modules are kept."""
-    base = os.environ.get("VLEO_HIL_CACHE")
-    root = Path(base) if base else Path.home() / ".cache" / "vleo-hil"
-    return root / "mavlink"
-
-
-def _input_hash() -> str:
-    h = hashlib.sha256()
-    h.update(XML_PATH.read_bytes())
-    src = _pymavlink_dialects_dir()
-    for name in _INCLUDES:
-        h.update((src / name).read_bytes())
-    import pymavlink
-
-    h.update(str(getattr(pymavlink, "__version__", "")).encode())
-    return h.hexdigest()[:16]
-
-
 def generate(out_dir: Path) -> Path:
     """Run mavgen (MAVLink 2, Python 3, validated) on the dialect; return the .py path."""
     from pymavlink.generator import mavgen
@@ -139,33 +117,18 @@ def generate(out_dir: Path) -> Path:
     return final
 
 
+def write_module(path: Path = MODULE_PATH) -> None:
+    """Regenerate the committed dialect module from the committed XML (runs mavgen)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        shutil.copy(generate(Path(tmp)), path)
+
+
 def load() -> ModuleType:
-    """The generated dialect module (generated on first use, then cached)."""
-    global _module
-    with _lock:
-        if _module is not None:
-            return _module
-        d = cache_dir() / _input_hash()
-        py = d / f"{DIALECT_NAME}.py"
-        if not py.exists():
-            try:
-                generate(d)
-            except OSError:  # read-only or missing home: generate in the temp directory
-                d = Path(tempfile.gettempdir()) / f"vleo-hil-mavlink-{os.getuid()}" / d.name
-                py = d / f"{DIALECT_NAME}.py"
-                if not py.exists():
-                    generate(d)
-        modname = f"_vleo_hil_mavlink_{d.name}"
-        spec = importlib.util.spec_from_file_location(modname, py)
-        if spec is None or spec.loader is None:  # pragma: no cover
-            raise RuntimeError(f"cannot import generated dialect {py}")
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[modname] = mod
-        spec.loader.exec_module(mod)
-        _module = mod
-        return mod
+    """The generated dialect module (the committed ``icd.mavlink_vleo_hil``)."""
+    return importlib.import_module(f"icd.{MODULE_NAME}")
 
 
 if __name__ == "__main__":  # pragma: no cover
     write_xml()
-    print(f"wrote {XML_PATH}")
+    write_module()
+    print(f"wrote {XML_PATH} and {MODULE_PATH}")

@@ -1,7 +1,7 @@
 <?xml version="1.0"?>
 <mavlink>
-  <!-- vleo-hil dialect. GENERATED from ground/teledict.py by
-       `python -m ground.dialect`; do not edit by hand. -->
+  <!-- vleo-hil dialect. GENERATED from icd/teledict.py by
+       `python -m icd.dialect`; do not edit by hand. -->
   <!-- message id range 42100 - 42199 (42000-42001 are icarous.xml) -->
   <include>common.xml</include>
   <version>3</version>
