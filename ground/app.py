@@ -15,13 +15,13 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 
-from fsw.comms.signing import ensure_key
 from fsw.comms.visibility import DEFAULT_EPOCH, Station
 from ground import wallclock
 from ground.archive import Archive
 from ground.console import ConsoleServer
 from ground.engineering import FaultDesk
 from ground.station import GroundStation, GroundStats
+from icd.signing import ensure_key
 
 DEFAULT_KEY_FILE = Path("secrets") / "link.key"
 

@@ -279,7 +279,7 @@ class Supervisor:
     def run(self) -> int:
         self.opt.run_dir.mkdir(parents=True, exist_ok=True)
         self._fresh_run_dir()
-        from fsw.comms.signing import ensure_key
+        from icd.signing import ensure_key
 
         ensure_key(self.opt.key_file)
         if self.scenario_cfg is not None:

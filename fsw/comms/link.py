@@ -30,12 +30,11 @@ from typing import Any
 
 import numpy as np
 
-from fsw.comms import signing
 from fsw.comms.downlink_log import DownlinkLog
 from fsw.comms.store import FrameStore
 from fsw.comms.tm_map import TelemetryMapper
 from fsw.comms.visibility import DEFAULT_EPOCH, Station
-from icd import dialect
+from icd import dialect, signing
 from icd import teledict as td
 from vleo_hil import messages as m
 

@@ -33,7 +33,7 @@ import psutil
 import pytest
 from pymavlink.dialects.v20 import common as mavcommon
 
-from fsw.comms.signing import read_key
+from icd.signing import read_key
 
 VLEO = str(Path(sys.executable).with_name("vleo-hil"))
 MAV_CMD_PING = 42153  # vleo-hil dialect: harmless command, acknowledged when accepted

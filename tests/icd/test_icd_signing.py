@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavcommon
 
-from fsw.comms import signing
+from icd import signing
 
 KEY = bytes(range(32))
 
