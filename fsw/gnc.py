@@ -38,7 +38,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drivers.codecs.gsw600 import TORQUE_LSB_NM
-from drivers.codecs.ppu import describe_fault_flags
 from fsw import modes, refmodels
 from fsw.control.actuators import (
     K_MT,
@@ -55,6 +54,7 @@ from fsw.control.orbit_law import OrbitLawParams, OrbitLawState, voltage_step
 from fsw.control.reference import REFERENCES, reference_error, reference_frame
 from fsw.nav import NavInputs, NavParams, NavState, derived_outputs, init_state, nav_step
 from fsw.nav import models as nm
+from icd.faults import describe_fault_flags
 from vleo_hil.gnc import frames, quat
 from vleo_hil.gnc.orbit import cross3, norm3
 from vleo_hil.messages import (

@@ -52,6 +52,7 @@ from typing import Any
 
 import numpy as np
 
+from icd.faults import PPU_FLAG_FLAMEOUT, PPU_FLAG_TRIP, PPU_FLAG_VOLTAGE_LIMIT
 from vleo_hil.gnc import quat
 from vleo_hil.messages import (
     GpsSample,
@@ -721,12 +722,6 @@ def apply_dipole(state: FaultState, device: str, t_ns: int,
         d[f.param("axis")] = 0.0
     return (d[0], d[1], d[2])
 
-
-#: fault_flags bits the PPU reports under ``ppu_*`` faults (above the emulator's own
-#: bits 0x01..0x08: set-point clamped, no flow, telemetry over range, power over SA).
-PPU_FLAG_TRIP = 0x10
-PPU_FLAG_VOLTAGE_LIMIT = 0x20
-PPU_FLAG_FLAMEOUT = 0x40
 
 
 @dataclass(frozen=True, slots=True)

@@ -79,21 +79,3 @@ def decode_telemetry(data: bytes) -> tuple[PpuTelemetry, int]:
                 beam_current_A=v["beam_current_A"], power_W=v["power_W"],
                 enabled=bool(v["enabled"]), fault_flags=v["fault_flags"])
     return msg, int(v["seq"])
-
-
-#: fault_flags bits of the PPU telemetry (the emulator's own conditions and the
-#: injected PPU faults of docs/faults.md), for the FSW's monitor and the ground.
-FAULT_BITS: tuple[tuple[int, str], ...] = (
-    (0x01, "setpoint clamped"), (0x02, "no propellant flow"), (0x04, "telemetry over range"),
-    (0x08, "power above the solar array"), (0x10, "tripped"), (0x20, "voltage limited"),
-    (0x40, "flame-out"))
-
-
-def describe_fault_flags(flags: int) -> str:
-    """``0x30 (tripped, voltage limited)``; unknown bits are shown as such."""
-    names = [n for b, n in FAULT_BITS if flags & b]
-    rest = flags & ~sum(b for b, _ in FAULT_BITS)
-    if rest:
-        names.append(f"unknown bits 0x{rest:x}")
-    return f"0x{flags:02x} ({', '.join(names) or 'none'})"
-

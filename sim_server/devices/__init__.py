@@ -39,6 +39,7 @@ from drivers.codecs.common import Receiver
 from drivers.devices import TWINKLE_PORT, UART_PORT, gps_ms_at
 from drivers.errors import DecodeError, EncodeError, RejectCounters
 from drivers.links import DevicePort
+from icd import faults as icd_faults
 from sim_server.devices import errors
 from sim_server.faults import (
     FaultState,
@@ -448,10 +449,10 @@ class PpuEmulator(_RparamEmulator):
 
     kind = "ppu"
     codec: ClassVar[Any] = ppu
-    FAULT_SETPOINT_CLAMPED = 0x01
-    FAULT_NO_FLOW = 0x02
-    FAULT_TM_OVERRANGE = 0x04
-    FAULT_POWER_OVER_SA = 0x08
+    FAULT_SETPOINT_CLAMPED = icd_faults.PPU_FLAG_SETPOINT_CLAMPED
+    FAULT_NO_FLOW = icd_faults.PPU_FLAG_NO_FLOW
+    FAULT_TM_OVERRANGE = icd_faults.PPU_FLAG_TM_OVERRANGE
+    FAULT_POWER_OVER_SA = icd_faults.PPU_FLAG_POWER_OVER_SA
     V_MIN, V_MAX = 1000.0, 3000.0
 
     def __init__(self, *a: object, **k: object) -> None:

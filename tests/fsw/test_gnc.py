@@ -208,7 +208,7 @@ def test_old_tracker_samples_are_brought_to_their_time(mode: str) -> None:
 
 
 def test_ppu_fault_flags_and_gps_fix_are_reported_on_change() -> None:
-    """The PPU monitor names the fault bits (drivers.codecs.ppu.FAULT_BITS) once per
+    """The PPU monitor names the fault bits (icd.faults.FAULT_BITS) once per
     change; a GPS log without a solution is reported once, and its return."""
     from vleo_hil.messages import GpsSample, PpuTelemetry
 
