@@ -19,9 +19,9 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
 from fsw.nav import models as m
+from fsw.nav.chisquare import chi2_ppf
 from fsw.nav.params import NIS_DOF, NavParams
 from vleo_hil.gnc.orbit import norm3
 
@@ -47,7 +47,7 @@ class Update(NamedTuple):
 @functools.lru_cache(maxsize=64)
 def gate_threshold(probability: float, dof: int) -> float:
     """Chi-square NIS threshold for ``dof`` degrees of freedom at ``probability``."""
-    return float(chi2.ppf(probability, dof))
+    return chi2_ppf(probability, dof)
 
 
 def vec(z: object, n: int, name: str) -> FloatArray:
