@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
 
+from vleo_hil import extras
 from vleo_hil.harness import Harness, HarnessError, load_harness
 from vleo_hil.zenoh_session import ZenohSettings
 
@@ -162,8 +163,9 @@ def build_parser() -> argparse.ArgumentParser:
     for module in PLUGIN_COMMANDS:
         try:
             mod = importlib.import_module(module)
-        except ImportError as exc:  # a subsystem that is not installed yet
-            if exc.name is None or not module.startswith(exc.name):
+        except ImportError as exc:  # a subsystem that is not installed yet, or its extra
+            if exc.name is None or not (module.startswith(exc.name)
+                                        or extras.is_extra_module(exc.name)):
                 raise
             continue
         mod.add_commands(sub)
@@ -200,6 +202,9 @@ def _install_stop() -> threading.Event:
 
 
 def cmd_up(args: argparse.Namespace, harness: Harness) -> int:
+    if (msg := extras.check("up", "sim", "ground")) is not None:
+        print(msg, file=sys.stderr)
+        return 2
     from sim_server.scenarios.config import ScenarioError
     from vleo_hil.supervisor import ROLES, Supervisor, UpOptions
 
@@ -227,6 +232,9 @@ def cmd_up(args: argparse.Namespace, harness: Harness) -> int:
 
 
 def cmd_sim(args: argparse.Namespace, harness: Harness) -> int:
+    if (msg := extras.check("sim", "sim")) is not None:
+        print(msg, file=sys.stderr)
+        return 2
     from drivers.links import LinkError
     from sim_server.server import SimOptions, Simulator
     from vleo_hil.clock import LockstepError
