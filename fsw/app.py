@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import platform
 import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -173,6 +174,9 @@ class FswSummary:
     leader_losses: int = 0
     new_time_bases: int = 0
     boots: int = 0
+    #: where it ran: platform.machine() (x86_64, aarch64 on the OBC or under emulation)
+    machine: str = field(default_factory=platform.machine)
+    python: str = field(default_factory=platform.python_version)
 
 
 class FlightSoftware:
