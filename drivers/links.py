@@ -173,7 +173,11 @@ def _can_kwargs(spec: BusSpec, zenoh_endpoint: str) -> dict[str, Any]:
         return {"interface": "socketcan", "channel": spec.channel, "receive_own_messages": False}
     if spec.interface == "virtual":
         return {"interface": "virtual", "channel": spec.channel, "receive_own_messages": False}
-    raise LinkError(f"bus {spec.name}: unsupported CAN interface {spec.interface!r}")
+    # a lab adapter (pcan, kvaser, slcan, gs_usb, ...): python-can opens it with the
+    # harness's bitrate; a numeric channel is the adapter's index (kvaser, gs_usb)
+    channel: str | int = int(spec.channel) if spec.channel.isdigit() else spec.channel
+    return {"interface": spec.interface, "channel": channel, "bitrate": spec.bitrate_bps,
+            "receive_own_messages": False}
 
 
 class CanLink(Link):

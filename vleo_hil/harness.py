@@ -21,6 +21,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import can
+
 from vleo_hil.clock import NS_PER_S, parse_utc, seconds_to_ns
 
 DEVICE_KINDS: dict[str, str] = {
@@ -34,7 +36,9 @@ DEVICE_KINDS: dict[str, str] = {
     "oem719": "GPS receiver (NovAtel OEM719)",
 }
 BUS_TYPES = ("can", "zenoh", "uart")
-CAN_INTERFACES = ("zenoh", "socketcan", "virtual")
+#: CAN interfaces: python-can's own list (socketcan, pcan, kvaser, slcan, gs_usb, virtual,
+#: ... and "zenoh", the Zenoh-carried bus this package registers as a python-can plugin)
+CAN_INTERFACES: tuple[str, ...] = tuple(sorted(can.interfaces.VALID_INTERFACES | {"zenoh"}))
 UART_INTERFACES = ("pty", "serial", "zenoh")
 #: Bus types each device kind can sit on: CSP/rparam devices need packets (CAN or
 #: Zenoh); the UART devices have a byte-stream framing (SLIP, OEM7) and also run

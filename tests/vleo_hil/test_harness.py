@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from importlib import resources
 from pathlib import Path
 
 import pytest
@@ -64,11 +65,29 @@ def test_unknown_key_and_kind() -> None:
     expect(bad, r"unknown device kind 'mpu9250'", line_of(bad, "mpu9250"))
 
 
+def test_can_interfaces_are_python_cans_own() -> None:
+    """Every interface python-can lists is accepted (the lab adapters of a real OBC),
+    with its channel and bitrate; anything else is an error naming the file and line."""
+    import can
+
+    from vleo_hil.harness import parse_harness
+
+    for iface in sorted(can.interfaces.VALID_INTERFACES):
+        text = DEFAULT.replace('interface = "zenoh"', f'interface = "{iface}"')
+        bus = parse_harness(text).buses["can0"]
+        assert (bus.interface, bus.channel, bus.bitrate_bps) == (iface, "can0", 1_000_000)
+    example = Path(str(resources.files("vleo_hil") / "data" / "harness_obc_example.toml"))
+    h = load_harness(example)
+    assert (h.buses["can0"].interface, h.buses["can0"].bitrate_bps) == ("socketcan", 1_000_000)
+    assert {h.buses[b].interface for b in ("uart1", "uart2", "uart3")} == {"serial"}
+
+
 def test_wrong_types_and_values() -> None:
     bad = DEFAULT.replace("step_s = 0.1", 'step_s = "fast"')
     expect(bad, r"run\.step_s: expected int/float, got 'fast'", line_of(bad, "step_s"))
-    bad = DEFAULT.replace('interface = "zenoh"', 'interface = "slcan"')
-    expect(bad, r"unknown CAN interface 'slcan'", line_of(bad, "slcan"))
+    bad = DEFAULT.replace('interface = "zenoh"', 'interface = "slcann"')
+    expect(bad, r"unknown CAN interface 'slcann' \(one of .*slcan, socketcan",
+           line_of(bad, "slcann"))
     bad = DEFAULT.replace('epoch_utc = "2012-04-18T00:00:00Z"', 'epoch_utc = "yesterday"')
     expect(bad, r"run\.epoch_utc: not an ISO 8601", line_of(bad, "yesterday"))
     bad = DEFAULT.replace("csp_address = 1", "csp_address = 40")
