@@ -8,7 +8,7 @@
 # aarch64 binaries run under qemu-user-static through binfmt_misc (the "F" flag, so the
 # chroot needs no copy of the emulator), and pip inside the rootfs installs the wheel built
 # from this checkout into a venv at /opt/vleo-hil (its base dependencies come as aarch64
-# wheels from the package index, under emulation).
+# wheels the host's pip downloads from the package index).
 #
 # Cached under ${VLEO_HIL_CACHE:-~/.cache/vleo-hil}/obc, each stage keyed by a hash of its
 # inputs: base-<h>.tar (Debian + python3; inputs: suite, mirror, package list), deps-<h>.tar
@@ -83,20 +83,26 @@ in_chroot() {  # in_chroot DIR CMD: run CMD under /bin/sh -ec in the arm64 rootf
 }
 
 if [ ! -s "$DEPS_TAR" ]; then
-    log "stage 2: venv + base dependencies under aarch64 emulation -> $DEPS_TAR"
+    log "stage 2: venv + base dependencies (aarch64 wheels) -> $DEPS_TAR"
     WORK=$CACHE/work-deps-$deps_key
     rm -rf "$WORK"
     mkdir -p "$WORK"
     tar -C "$WORK" -xf "$BASE"
-    cp /etc/resolv.conf "$WORK/etc/resolv.conf"
-    # the host's CA bundle: pip inside must trust what the host's pip trusts
-    cp "${PIP_CERT:-/etc/ssl/certs/ca-certificates.crt}" "$WORK/tmp/host-ca.crt"
+    PYVER=$(chroot "$WORK" /usr/bin/python3 -c 'import sys; print("%d.%d" % sys.version_info[:2])')
+    # The host's pip fetches the aarch64 wheels (native speed); pip inside the rootfs
+    # installs them from that folder only, under emulation.
+    mkdir -p "$WORK/tmp/wheels"
     printf '%s\n' "$DEPS" > "$WORK/tmp/requirements.txt"
+    "$PY" -m pip download --quiet --only-binary=:all: --python-version "$PYVER" \
+        --implementation cp --abi "cp${PYVER/./}" --abi abi3 --abi none \
+        --platform manylinux_2_28_aarch64 --platform manylinux_2_17_aarch64 \
+        --platform manylinux2014_aarch64 --platform linux_aarch64 --platform any \
+        -d "$WORK/tmp/wheels" -r "$WORK/tmp/requirements.txt" >&2
     in_chroot "$WORK" "
         python3 -m venv /opt/vleo-hil
-        /opt/vleo-hil/bin/pip install --quiet --cert /tmp/host-ca.crt --only-binary=:all: \
+        /opt/vleo-hil/bin/pip install --quiet --no-index --find-links /tmp/wheels \
             -r /tmp/requirements.txt
-        rm -rf /root/.cache/pip /tmp/requirements.txt /tmp/host-ca.crt"
+        rm -rf /root/.cache/pip /tmp/requirements.txt /tmp/wheels"
     tar -C "$WORK" -cf "$DEPS_TAR.tmp" .
     mv "$DEPS_TAR.tmp" "$DEPS_TAR"
     rm -rf "$WORK"
@@ -108,7 +114,7 @@ fi
 WHEEL_DIR=$(mktemp -d)
 trap 'rm -rf "$WHEEL_DIR"' EXIT
 log "building the wheel from $ROOT_DIR"
-"$PY" -m pip wheel --quiet --no-deps -w "$WHEEL_DIR" "$ROOT_DIR" >&2
+"$PY" -m pip wheel --quiet --no-deps --no-build-isolation -w "$WHEEL_DIR" "$ROOT_DIR" >&2
 WHEEL=$(ls "$WHEEL_DIR"/vleo_hil-*.whl)
 script_hash=$(sha256sum "$0" | cut -c1-64)
 wheel_hash=$(cd "$WHEEL_DIR" && mkdir x && cd x && "$PY" -m zipfile -e "$WHEEL" . && \
