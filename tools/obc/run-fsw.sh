@@ -63,7 +63,7 @@ trap cleanup EXIT
 
 "$VENV/bin/vleo-hil" ground --harness "$HARNESS" --mavlink-port "$MAV" --command-port "$CMD" \
     --key-file "$RUN_DIR/secrets/link.key" --archive "sqlite:///$RUN_DIR/ground.sqlite" \
-    --http-port 0 > "$RUN_DIR/ground.log" 2>&1 &
+    --no-console > "$RUN_DIR/ground.log" 2>&1 &
 PIDS+=($!)
 for _ in $(seq 1 300); do [ -s "$RUN_DIR/secrets/link.key" ] && break; sleep 0.1; done
 [ -s "$RUN_DIR/secrets/link.key" ] || { echo "run-fsw: the ground made no key" >&2; cat "$RUN_DIR/ground.log" >&2; exit 1; }
