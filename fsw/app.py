@@ -249,8 +249,8 @@ class FlightSoftware:
         self.link: SpacecraftLink | None = None
         if options.ground:
             cfg = link_config or LinkConfig(
-                ground_addr=("127.0.0.1", harness.mavlink_port),
-                listen_addr=("127.0.0.1", harness.fsw_command_port),
+                ground_addr=(harness.ground_host, harness.mavlink_port),
+                listen_addr=(harness.fsw_host, harness.fsw_command_port),
                 key_file=options.key_file, epoch_utc=harness.epoch_utc,
                 sent_log=(options.store_dir / "downlink.jsonl"
                           if options.store_dir is not None else None))

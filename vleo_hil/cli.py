@@ -367,7 +367,7 @@ def cmd_ground(args: argparse.Namespace, harness: Harness) -> int:
     archive = args.archive
     if archive.startswith("sqlite:///"):
         Path(archive[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
-    cfg = GroundConfig(mavlink_listen=("127.0.0.1", mav), fsw_addr=("127.0.0.1", cmdp),
+    cfg = GroundConfig(mavlink_listen=(harness.ground_host, mav), fsw_addr=(harness.fsw_host, cmdp),
                        http_addr=("127.0.0.1", http), archive_url=archive,
                        key_file=args.key_file, console=not args.no_console,
                        epoch_utc=harness.epoch_utc, replay_url=args.replay,

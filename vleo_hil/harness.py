@@ -94,6 +94,10 @@ class Harness:
     http_port: int
     buses: dict[str, BusSpec] = field(default_factory=dict)
     devices: dict[str, DeviceSpec] = field(default_factory=dict)
+    #: MAVLink addresses: the ground station's (telemetry goes there) and the FSW's
+    #: (commands go there); loopback unless the two run on different hosts
+    ground_host: str = "127.0.0.1"
+    fsw_host: str = "127.0.0.1"
 
     def devices_on(self, bus: str) -> list[DeviceSpec]:
         return [d for d in self.devices.values() if d.bus == bus]
@@ -232,6 +236,16 @@ def uart_device_path(spec: BusSpec, zenoh_endpoint: str) -> str:
     return str(Path(tempfile.gettempdir()) / f"vleo-hil-{tag}" / spec.name)
 
 
+def _ipv4(v: str) -> str | None:
+    import ipaddress
+
+    try:
+        ipaddress.IPv4Address(v)
+    except ValueError:
+        return f"not an IPv4 address: {v!r}"
+    return None
+
+
 def load_harness(path: str | Path | None = None) -> Harness:
     """Load and check a harness file (the packaged default when ``path`` is None)."""
     p = Path(path) if path is not None else default_harness_path()
@@ -293,10 +307,13 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
                         f"of the FSW base period {1 / fsw_rate:g} s")
 
     gnd = doc.get("ground", {})
-    _no_extra(loc, gnd, "ground", {"mavlink_port", "fsw_command_port", "http_port"})
+    _no_extra(loc, gnd, "ground", {"mavlink_port", "fsw_command_port", "http_port", "host",
+                                   "fsw_host"})
     mav_port = _get(loc, gnd, "ground", "mavlink_port", int, default=14550, check=_port)
     cmd_port = _get(loc, gnd, "ground", "fsw_command_port", int, default=14551, check=_port)
     http_port = _get(loc, gnd, "ground", "http_port", int, default=8080, check=_port)
+    ground_host = _get(loc, gnd, "ground", "host", str, default="127.0.0.1", check=_ipv4)
+    fsw_host = _get(loc, gnd, "ground", "fsw_host", str, default="127.0.0.1", check=_ipv4)
 
     buses: dict[str, BusSpec] = {}
     for name, b in doc["buses"].items():
@@ -367,5 +384,5 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
         path=path, epoch_utc=epoch, step_ns=step_ns, seed=seed, zenoh_endpoint=endpoint,
         fsw_address=fsw_address, fsw_rate_Hz=fsw_rate, control_rate_Hz=ctrl_rate,
         mavlink_port=mav_port, fsw_command_port=cmd_port, http_port=http_port,
-        buses=buses, devices=devices,
+        buses=buses, devices=devices, ground_host=ground_host, fsw_host=fsw_host,
     )

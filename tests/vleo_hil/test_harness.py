@@ -82,6 +82,16 @@ def test_can_interfaces_are_python_cans_own() -> None:
     assert {h.buses[b].interface for b in ("uart1", "uart2", "uart3")} == {"serial"}
 
 
+def test_mavlink_hosts_default_to_loopback_and_are_checked() -> None:
+    h = parse_harness(DEFAULT)
+    assert (h.ground_host, h.fsw_host) == ("127.0.0.1", "127.0.0.1")
+    two = DEFAULT.replace("[ground]\n", '[ground]\nhost = "10.203.0.1"\nfsw_host = "10.203.0.2"\n')
+    h = parse_harness(two)
+    assert (h.ground_host, h.fsw_host) == ("10.203.0.1", "10.203.0.2")
+    bad = DEFAULT.replace("[ground]\n", '[ground]\nhost = "sim.local"\n')
+    expect(bad, r"ground\.host: not an IPv4 address: 'sim.local'", line_of(bad, "sim.local"))
+
+
 def test_wrong_types_and_values() -> None:
     bad = DEFAULT.replace("step_s = 0.1", 'step_s = "fast"')
     expect(bad, r"run\.step_s: expected int/float, got 'fast'", line_of(bad, "step_s"))

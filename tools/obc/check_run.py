@@ -6,7 +6,8 @@ Reads the ``VLEO-SUMMARY`` lines of RUN_DIR/sim.log and RUN_DIR/fsw.log and fail
 naming each problem) unless: the FSW ran on MACHINE (``platform.machine()``), reached
 ACQUIRE or NOMINAL, accepted frames from every device the simulator served, rejected
 none, and every frame each side sent on each link was received by the other (nothing
-lost). Prints the figures, including the FSW cycle time.
+lost), and (with RUN_DIR/ground.log) the ground received every MAVLink message the FSW
+sent, without gaps. Prints the figures, including the FSW cycle time.
 """
 
 from __future__ import annotations
@@ -61,6 +62,17 @@ def main(run_dir: str, machine: str) -> int:
           f"sim wall {sim.get('wall_time_s')} s, real-time factor "
           f"{sim.get('real_time_factor')}; frames fsw rx {fsw.get('frames_rx')}")
     bad = problems(sim, fsw, machine)
+    if (d / "ground.log").exists():  # the MAVLink downlink: every message made, received
+        gnd = summary(d / "ground.log", "ground")
+        link = fsw.get("link")
+        assert isinstance(link, dict)
+        print(f"check_run: ground received {gnd.get('messages_total')} of the FSW's "
+              f"{link.get('sent')} MAVLink messages, gaps {gnd.get('gaps')}")
+        if gnd.get("messages_total") != link.get("sent") or gnd.get("gaps") \
+                or gnd.get("bad_frames"):
+            bad.append(f"MAVLink: FSW sent {link.get('sent')}, ground received "
+                       f"{gnd.get('messages_total')} (gaps {gnd.get('gaps')}, bad frames "
+                       f"{gnd.get('bad_frames')})")
     for p in bad:
         print(f"check_run: FAIL {p}", file=sys.stderr)
     if not bad:
