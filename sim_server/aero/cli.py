@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sim_server.aero.layouts import DEFAULT_LAYOUT, LAYOUTS
 from vleo_hil.clock import WallTimer
 
 COEFF_NAMES = ("C_Fx", "C_Fy", "C_Fz", "C_taux", "C_tauy", "C_tauz")
@@ -31,6 +32,9 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     b.add_argument("--speed-mps", type=float, default=7750.0,
                    help="relative speed [m/s] (default 7750)")
     src = b.add_mutually_exclusive_group()
+    src.add_argument("--layout", choices=sorted(LAYOUTS), default=None,
+                     help="a packaged wing layout (default: symmetric); the table is "
+                          "written to that layout's packaged file unless --out is given")
     src.add_argument("--geometry", type=Path, default=None,
                      help="platform TOML file (default: the packaged 6U platform)")
     src.add_argument("--mesh", type=Path, default=None,
@@ -49,12 +53,14 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
                    help="wall temperature [K] (default 300)")
     b.add_argument("--no-shadow", action="store_true", help="disable self-shadowing")
     b.add_argument("--out", type=Path, default=None,
-                   help="output .npz (default: the packaged sim_server/aero/data/aero_table.npz)")
+                   help="output .npz (default: the packaged table of the layout)")
     b.set_defaults(func=cmd_build)
 
     p = sub.add_parser("plot", help="draw the six coefficient maps as PNG")
     p.add_argument("--table", type=Path, default=None,
-                   help="table .npz (default: the packaged table)")
+                   help="table .npz (default: the packaged table of --layout)")
+    p.add_argument("--layout", choices=sorted(LAYOUTS), default=DEFAULT_LAYOUT,
+                   help="packaged wing layout whose table to plot (default: symmetric)")
     p.add_argument("--out", type=Path, default=Path("aero_plots"),
                    help="output directory (default ./aero_plots)")
     p.set_defaults(func=cmd_plot)
@@ -86,10 +92,13 @@ def cmd_build(args: argparse.Namespace) -> int:
             print("aero build: --a-ref-m2/--l-ref-m apply to --mesh only; the geometry "
                   "file sets the reference values", file=sys.stderr)
             return 2
-        geom = load_geometry(args.geometry)
+        layout_name = args.layout or DEFAULT_LAYOUT
+        geom = load_geometry(args.geometry, layout=layout_name)
         panels = mesh_geometry(geom, args.panel_size_m)
         inputs["geometry"] = {
-            "file": str(args.geometry) if args.geometry else "platform_6u.toml (packaged)",
+            "file": (str(args.geometry) if args.geometry
+                     else f"{LAYOUTS[layout_name].geometry_file} (packaged)"),
+            "layout": None if args.geometry else layout_name,
             "panel_size_m": args.panel_size_m or geom.panel_size_m,
             "cog_B_m": geom.cog_B_m.tolist(),
             "toml": geom.source_text,
@@ -104,7 +113,8 @@ def cmd_build(args: argparse.Namespace) -> int:
         table = build_table(panels, flow, args.resolution_deg, shadow=not args.no_shadow,
                             progress=bar.update, inputs=inputs)
     table.meta["build_time_s"] = round(timer.elapsed_s(), 3)
-    out = table.save(args.out if args.out is not None else default_table_path())
+    out = table.save(args.out if args.out is not None
+                     else default_table_path(args.layout or DEFAULT_LAYOUT))
     print(f"aero build: wrote {out} in {table.meta['build_time_s']} s")
     return 0
 
@@ -118,7 +128,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
     from sim_server.aero.table import AeroTable
 
-    table = AeroTable.load(args.table)
+    table = AeroTable.load(args.table, layout=args.layout)
     out_dir: Path = args.out
     out_dir.mkdir(parents=True, exist_ok=True)
     A, B = np.meshgrid(table.alpha_deg, table.beta_deg, indexing="ij")

@@ -12,18 +12,18 @@ import itertools
 import math
 import tomllib
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from sim_server.aero.layouts import DEFAULT_LAYOUT, LAYOUTS, geometry_path
 from sim_server.aero.panels import Panels, quads_to_panels
 
 FloatArray = NDArray[np.float64]
 
-DEFAULT_GEOMETRY_FILE = "platform_6u.toml"
+DEFAULT_GEOMETRY_FILE = LAYOUTS[DEFAULT_LAYOUT].geometry_file
 _FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
 _MAX_PANELS = 400_000
 
@@ -252,16 +252,17 @@ def parse_geometry(data: dict[str, Any], source_text: str = "") -> Geometry:
     return geom
 
 
-def load_geometry(path: str | Path | None = None) -> Geometry:
-    """Load and validate a geometry TOML file (default: the packaged 6U platform).
+def load_geometry(path: str | Path | None = None, layout: str = DEFAULT_LAYOUT) -> Geometry:
+    """Load and validate a geometry TOML file (default: the packaged file of ``layout``).
 
     Raises:
         GeometryError: the file is not valid TOML or a key is missing or wrong.
         FileNotFoundError: the file does not exist.
     """
     if path is None:
-        text = (resources.files("sim_server.aero") / "data" / DEFAULT_GEOMETRY_FILE).read_text()
-        where = DEFAULT_GEOMETRY_FILE
+        packaged = geometry_path(layout)
+        text = packaged.read_text(encoding="utf-8")
+        where = packaged.name
     else:
         where = str(path)
         try:

@@ -15,7 +15,6 @@ import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -23,12 +22,12 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from sim_server.aero.layouts import DEFAULT_LAYOUT, table_path
 from sim_server.aero.panels import Panels
 from sim_server.aero.sentman import FlowState, _direct, wind_unit_vector
 
 FloatArray = NDArray[np.float64]
 
-DEFAULT_TABLE_FILE = "aero_table.npz"
 TABLE_FORMAT = "vleo-hil aero table v1"
 
 
@@ -36,9 +35,9 @@ class TableError(ValueError):
     """A table file or a table query is invalid (the text says why)."""
 
 
-def default_table_path() -> Path:
-    """Path of the packaged table ``sim_server/aero/data/aero_table.npz``."""
-    return Path(str(resources.files("sim_server.aero") / "data" / DEFAULT_TABLE_FILE))
+def default_table_path(layout: str = DEFAULT_LAYOUT) -> Path:
+    """Path of a layout's packaged table (default layout: ``aero_table.npz``)."""
+    return table_path(layout)
 
 
 def angle_grid(resolution_deg: float) -> tuple[FloatArray, FloatArray]:
@@ -321,13 +320,13 @@ class AeroTable:
 
     @staticmethod
     def load(path: str | Path | None = None, *, printed_eq39_sign: bool = False,
-             method: str = "cubic") -> AeroTable:
-        """Read a table file (default: the packaged ``aero_table.npz``).
+             method: str = "cubic", layout: str = DEFAULT_LAYOUT) -> AeroTable:
+        """Read a table file (default: the packaged table of ``layout``).
 
         ``printed_eq39_sign`` selects the CoG-offset sign of (39) and ``method`` the
         interpolation (see the class doc).
         """
-        p = default_table_path() if path is None else Path(path)
+        p = default_table_path(layout) if path is None else Path(path)
         try:
             with np.load(p, allow_pickle=False) as z:
                 missing = {"alpha_deg", "beta_deg", "C_F_B", "C_tau_B", "A_ref_m2",

@@ -15,17 +15,33 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from sim_server.aero.layouts import DEFAULT_LAYOUT
+
 FloatArray = NDArray[np.float64]
 
 # 6U body 0.34 (x) x 0.2263 (y) x 0.1 (z) m is approximated by MODEL.md's A_f for the
-# front face; wings 2 x 0.262 x 0.6 m normal to y_B above the +z_B face.
+# front face; wings 0.262 x 0.6 m normal to y_B, placed as the named layout says
+# (sim_server.aero.layouts): symmetric, one on each z_B face, or wings_up, both above +z_B.
 Plate = tuple[float, tuple[float, float, float], tuple[float, float, float]]
-_DEFAULT_PLATES: tuple[Plate, ...] = (
+_BODY_PLATES: tuple[Plate, ...] = (
     (0.03, (1.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
     (0.034, (0.0, 1.0, 0.0), (0.0, 0.0, 0.0)),
     (0.077, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0)),
-    (2 * 0.262 * 0.6, (0.0, 1.0, 0.0), (0.0, 0.0, 0.05 + 0.3)),
 )
+_WING_AREA_M2 = 0.262 * 0.6
+_WING_CENTRE_Z_M = 0.05 + 0.3
+LAYOUT_PLATES: dict[str, tuple[Plate, ...]] = {
+    "symmetric": (
+        *_BODY_PLATES,
+        (_WING_AREA_M2, (0.0, 1.0, 0.0), (0.0, 0.0, _WING_CENTRE_Z_M)),
+        (_WING_AREA_M2, (0.0, 1.0, 0.0), (0.0, 0.0, -_WING_CENTRE_Z_M)),
+    ),
+    "wings_up": (
+        *_BODY_PLATES,
+        (2 * _WING_AREA_M2, (0.0, 1.0, 0.0), (0.0, 0.0, _WING_CENTRE_Z_M)),
+    ),
+}
+_DEFAULT_PLATES = LAYOUT_PLATES[DEFAULT_LAYOUT]
 
 
 class FlatPlateAero:
@@ -33,14 +49,22 @@ class FlatPlateAero:
 
     Args:
         Cd: drag coefficient of every plate (2.2, the classic free-molecular value).
-        plates: (area_m2, unit normal in B, centre of pressure in B [m]) per plate.
+        plates: (area_m2, unit normal in B, centre of pressure in B [m]) per plate
+            (default: the plates of ``layout``).
+        layout: named wing layout (``sim_server.aero.layouts``) when ``plates`` is None.
     """
 
     def __init__(
         self,
         Cd: float = 2.2,
-        plates: tuple[Plate, ...] = _DEFAULT_PLATES,
+        plates: tuple[Plate, ...] | None = None,
+        layout: str = DEFAULT_LAYOUT,
     ) -> None:
+        if plates is None:
+            if layout not in LAYOUT_PLATES:
+                raise ValueError(f"layout: unknown {layout!r} (layouts: "
+                                 f"{', '.join(LAYOUT_PLATES)})")
+            plates = LAYOUT_PLATES[layout]
         if not Cd > 0.0:
             raise ValueError(f"Cd: must be > 0, got {Cd}")
         self.Cd = float(Cd)

@@ -20,6 +20,7 @@ from sim_server.aero import (
     mesh_geometry,
 )
 from sim_server.aero.geometry import DEFAULT_GEOMETRY_FILE, parse_geometry
+from sim_server.aero.layouts import LAYOUTS, LayoutError
 
 DATA = Path(__file__).parents[3] / "sim_server" / "aero" / "data" / DEFAULT_GEOMETRY_FILE
 
@@ -34,19 +35,33 @@ def flow() -> FlowState:
     return FlowState.from_msis()
 
 
-def test_default_geometry_matches_model(doc: dict[str, Any]) -> None:
-    g = load_geometry()
+@pytest.mark.parametrize("layout", sorted(LAYOUTS))
+def test_packaged_geometry_matches_model(layout: str) -> None:
+    g = load_geometry(layout=layout)
     assert g.A_ref_m2 == 0.03 and g.L_ref_m == 0.2
     assert g.intake_area_m2 == pytest.approx(0.01)
     assert g.intake_face == "+x"
     assert np.array_equal(g.cog_B_m, np.zeros(3))
+    assert int(np.argmax(g.body_size_m)) == 0  # x_B is the long axis
     assert len(g.wings) == 2
+    inner_edge_z = []
     for w in g.wings:
         sides = sorted([np.linalg.norm(w.edge1_B_m), np.linalg.norm(w.edge2_B_m)])
         assert sides == pytest.approx([0.262, 0.6])
         assert np.allclose(w.cell_normal_B, [0, -1, 0])  # n_SA,B of MODEL.md
-        assert w.centre_B_m[2] - abs(w.edge2_B_m[2]) / 2 == pytest.approx(0.05)  # on +z face
-    assert int(np.argmax(g.body_size_m)) == 0  # x_B is the long axis
+        assert w.centre_B_m[1] == 0.0  # in the x_B-z_B plane
+        sign = np.sign(w.centre_B_m[2])
+        inner_edge_z.append(w.centre_B_m[2] - sign * abs(w.edge2_B_m[2]) / 2)
+    if layout == "symmetric":  # one on each z face, centred on x_B = 0 (MODEL.md section 1)
+        assert sorted(inner_edge_z) == pytest.approx([-0.05, 0.05])
+        assert all(w.centre_B_m[0] == 0.0 for w in g.wings)
+    else:  # wings_up: both stand on the +z_B face
+        assert inner_edge_z == pytest.approx([0.05, 0.05])
+
+
+def test_unknown_layout_names_the_known_ones() -> None:
+    with pytest.raises(LayoutError, match="symmetric, wings_up"):
+        load_geometry(layout="wings_down")
 
 
 def test_mesh_areas_and_outward_normals() -> None:
@@ -57,7 +72,7 @@ def test_mesh_areas_and_outward_normals() -> None:
     body = np.isin(p.part_id, [p.part_names.index("body"), p.part_names.index("intake")])
     assert p.area_m2[body].sum() == pytest.approx(box_area, rel=1e-12)
     assert p.area_m2[p.part_id == p.part_names.index("intake")].sum() == pytest.approx(0.01)
-    for name in ("wing_fwd", "wing_aft"):
+    for name in ("wing_zenith", "wing_nadir"):
         assert p.area_m2[p.part_id == p.part_names.index(name)].sum() == pytest.approx(
             2 * 0.262 * 0.6)
     # closed surfaces: Σ A n = 0; convex body about the origin: centroid · n > 0
@@ -75,7 +90,7 @@ def test_thick_wing_is_a_closed_thin_box(doc: dict[str, Any]) -> None:
     d = copy.deepcopy(doc)
     d["wing"][0]["thickness_m"] = 0.002
     p = mesh_geometry(parse_geometry(d), 0.05)
-    w = p.part_id == p.part_names.index("wing_fwd")
+    w = p.part_id == p.part_names.index("wing_zenith")
     expect = 2 * (0.262 * 0.6 + 0.262 * 0.002 + 0.6 * 0.002)
     assert p.area_m2[w].sum() == pytest.approx(expect, rel=1e-12)
     np.testing.assert_allclose((p.area_m2[w, None] * p.normal_B[w]).sum(0), 0, atol=1e-15)
@@ -110,7 +125,7 @@ _DELETE = object()
         (["wing", 1, "edge2_B_m"], [0.1, 0.0, 0.6], "wing[1].edge2_B_m"),
         (["wing", 0, "cell_normal_B"], [1.0, 0.0, 0.0], "wing[0].cell_normal_B"),
         (["wing", 0, "thickness_m"], "thin", "wing[0].thickness_m"),
-        (["wing", 1, "name"], "wing_fwd", "wing[1].name"),
+        (["wing", 1, "name"], "wing_zenith", "wing[1].name"),
         (["mass", "cog_B_m"], [0.0, float("nan"), 0.0], "mass.cog_B_m[1]"),
         (["mesh", "panel_size_m"], 1e-5, "mesh.panel_size_m"),
     ],
@@ -140,21 +155,27 @@ def _c(p: Any, a_deg: float, b_deg: float, flow: FlowState) -> np.ndarray:
                                               flow))
 
 
-def test_platform_at_zero_wind_angles(flow: FlowState) -> None:
+@pytest.mark.parametrize("layout", sorted(LAYOUTS))
+def test_platform_at_zero_wind_angles(flow: FlowState, layout: str) -> None:
     """No side force, lift, roll or yaw torque; pitch torque = wing shear × lever arm."""
-    g = load_geometry()
+    g = load_geometry(layout=layout)
     p = mesh_geometry(g, 0.02)
     c = _c(p, 0.0, 0.0, flow)
     scale = abs(c[0])
     assert abs(c[1]) < 1e-12 * scale and abs(c[2]) < 1e-12 * scale
     assert abs(c[3]) < 1e-12 * scale and abs(c[5]) < 1e-12 * scale
     # Edge-on wings (γ = 0 on both faces) feel only the thermal shear Σ_s w_s/(s_s√π)
-    # along the flow, applied at their centroid height z = 0.35 m; the body is symmetric.
+    # along the flow, applied at their centroid heights z = ±0.35 m; the body is symmetric.
     w, s, _ = flow.mixture_arrays()
     shear = float(np.sum(w / (s * math.sqrt(math.pi))))
-    wing_area = 4 * 0.262 * 0.6  # two wings, two faces
-    tau_y = 0.35 * (-shear * wing_area / g.A_ref_m2) / g.L_ref_m
-    assert c[4] == pytest.approx(tau_y, rel=1e-9)
+    one_wing_area = 2 * 0.262 * 0.6  # two faces
+    tau_y = sum(wg.centre_B_m[2] * (-shear * one_wing_area / g.A_ref_m2) / g.L_ref_m
+                for wg in g.wings)
+    if layout == "symmetric":  # the two lever arms cancel (MODEL.md section 1)
+        assert abs(c[4]) < 1e-12 * scale
+    else:
+        assert tau_y == pytest.approx(2 * 0.35 * (-shear * one_wing_area) / 0.03 / 0.2)
+        assert c[4] == pytest.approx(tau_y, rel=1e-9)
     # the symmetric body alone has zero torque
     body = p.select(["body", "intake"])
     cb = _c(body, 0.0, 0.0, flow)

@@ -86,8 +86,10 @@ def test_random_angles_error_bounded_by_grid(
             assert np.all(err <= bound), (method, res, err.max(axis=0), bound)
             rms[method, res] = float(np.sqrt(np.mean(err ** 2)))
     # Shadow edges make the maps piecewise smooth (with small steps where a panel row
-    # enters the shadow): bilinear converges at first order; bicubic gains little there.
-    assert rms["linear", 5.0] < 0.6 * rms["linear", 10.0], rms
+    # enters the shadow): bilinear converges at first order (ratio 0.5), the steps add a
+    # part that does not converge (measured 0.58 with wings_up, 0.65 with the symmetric
+    # default, where the nadir wing adds shadow edges on the body's -z face).
+    assert rms["linear", 5.0] < 0.7 * rms["linear", 10.0], rms
     assert rms["cubic", 5.0] < rms["cubic", 10.0], rms
 
 
