@@ -38,6 +38,7 @@ from sim_server.devices import (
     PpuEmulator,
     WheelEmulator,
 )
+from sim_server.dynamics.flat_plate import FlatPlateAero
 from sim_server.faults import (
     FaultInjector,
     FaultSchedule,
@@ -311,12 +312,15 @@ class Simulator:
         env = make_environment(harness, options.fidelity, options.duration_s,
                                st.env_settings, st.corotating, st.space_weather_scale)
         cfg = TruthConfig(corotating=st.corotating)
-        aero: Any = None  # None: the truth model's flat-plate placeholder
+        aero: Any
         if options.aero == "table":
             from sim_server.aero import AeroTable
 
-            aero = AeroTable.load()  # the panel-method table (issue 4), MODEL.md (38)-(39)
-        elif options.aero != "flat":
+            # the panel-method table of the harness's wing layout, MODEL.md (38)-(39)
+            aero = AeroTable.load(layout=harness.layout)
+        elif options.aero == "flat":
+            aero = FlatPlateAero(self.params.Cd_flat, layout=harness.layout)
+        else:
             raise ValueError(f"unknown aero model {options.aero!r} (table or flat)")
         self.truth = TruthModel(self.params, env, aero=aero,
                                 x0=(st.x0 if st.x0 is not None

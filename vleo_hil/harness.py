@@ -48,6 +48,12 @@ KIND_BUS_TYPES: dict[str, tuple[str, ...]] = {
 MOUNTED_KINDS = ("twinkle", "fss", "m315")
 
 
+#: Named wing layouts of the reference platform (MODEL.md section 1); their geometry
+#: and aerodynamic table files are listed in sim_server/aero/layouts.py.
+WING_LAYOUTS = ("symmetric", "wings_up")
+DEFAULT_WING_LAYOUT = "symmetric"
+
+
 class HarnessError(ValueError):
     """A harness file is invalid; the message names file, line, key and problem."""
 
@@ -90,6 +96,8 @@ class Harness:
     http_port: int
     buses: dict[str, BusSpec] = field(default_factory=dict)
     devices: dict[str, DeviceSpec] = field(default_factory=dict)
+    #: wing layout of the spacecraft the simulator flies (one of WING_LAYOUTS)
+    layout: str = DEFAULT_WING_LAYOUT
 
     def devices_on(self, bus: str) -> list[DeviceSpec]:
         return [d for d in self.devices.values() if d.bus == bus]
@@ -248,7 +256,8 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
     except tomllib.TOMLDecodeError as exc:
         raise HarnessError(f"{path}: invalid TOML: {exc}") from None
     loc = _Locator(text, path)
-    _no_extra(loc, doc, "", {"run", "zenoh", "fsw", "ground", "buses", "devices"})
+    _no_extra(loc, doc, "", {"run", "spacecraft", "zenoh", "fsw", "ground", "buses",
+                             "devices"})
     for section in ("run", "buses", "devices"):
         if section not in doc:
             raise loc.error(section, "missing required table")
@@ -268,6 +277,14 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
     if step_ns < 1_000_000:
         raise loc.error("run.step_s", f"step below 1 ms is not supported: {step_s}")
     seed = _get(loc, run, "run", "seed", int, default=0)
+
+    sc = doc.get("spacecraft", {})
+    if not isinstance(sc, dict):
+        raise loc.error("spacecraft", "must be a table")
+    _no_extra(loc, sc, "spacecraft", {"layout"})
+    layout = _get(loc, sc, "spacecraft", "layout", str, default=DEFAULT_WING_LAYOUT,
+                  check=lambda v: None if v in WING_LAYOUTS
+                  else f"unknown layout {v!r} (layouts: {', '.join(WING_LAYOUTS)})")
 
     zen = doc.get("zenoh", {})
     _no_extra(loc, zen, "zenoh", {"endpoint"})
@@ -363,5 +380,5 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
         path=path, epoch_utc=epoch, step_ns=step_ns, seed=seed, zenoh_endpoint=endpoint,
         fsw_address=fsw_address, fsw_rate_Hz=fsw_rate, control_rate_Hz=ctrl_rate,
         mavlink_port=mav_port, fsw_command_port=cmd_port, http_port=http_port,
-        buses=buses, devices=devices,
+        buses=buses, devices=devices, layout=layout,
     )

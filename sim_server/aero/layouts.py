@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+from vleo_hil.harness import DEFAULT_WING_LAYOUT
+
 
 @dataclass(frozen=True)
 class Layout:
@@ -24,13 +26,14 @@ class Layout:
     description: str
 
 
+#: keyed by the names of vleo_hil.harness.WING_LAYOUTS (a test checks they agree)
 LAYOUTS: dict[str, Layout] = {
     "symmetric": Layout("symmetric", "platform_6u.toml", "aero_table.npz",
                         "one wing on +z_B, one on -z_B (default)"),
     "wings_up": Layout("wings_up", "platform_6u_wings_up.toml", "aero_table_wings_up.npz",
                        "both wings above +z_B (appendage warning case)"),
 }
-DEFAULT_LAYOUT = "symmetric"
+DEFAULT_LAYOUT = DEFAULT_WING_LAYOUT
 
 
 class LayoutError(ValueError):

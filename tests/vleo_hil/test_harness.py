@@ -7,7 +7,14 @@ from pathlib import Path
 
 import pytest
 
-from vleo_hil.harness import HarnessError, default_harness_path, load_harness, parse_harness
+from vleo_hil.harness import (
+    DEFAULT_WING_LAYOUT,
+    WING_LAYOUTS,
+    HarnessError,
+    default_harness_path,
+    load_harness,
+    parse_harness,
+)
 
 DEFAULT = default_harness_path().read_text()
 
@@ -115,3 +122,23 @@ def test_non_utf8_file_is_a_harness_error(tmp_path: Path) -> None:
     p.write_bytes(DEFAULT.replace("MODEL.md", "Gr\u00fc\u00dfe").encode("latin-1"))
     with pytest.raises(HarnessError, match=r"latin1\.toml: not a UTF-8 text file"):
         load_harness(p)
+
+
+def test_wing_layout_by_name() -> None:
+    text = default_harness_path().read_text()
+    assert load_harness().layout == DEFAULT_WING_LAYOUT == "symmetric"
+    h = parse_harness(text.replace('layout = "symmetric"', 'layout = "wings_up"'), "h.toml")
+    assert h.layout == "wings_up"
+    bad = text.replace('layout = "symmetric"', 'layout = "wings_down"')
+    with pytest.raises(HarnessError, match=r"h\.toml:\d+: spacecraft\.layout: unknown layout "
+                       r"'wings_down' \(layouts: symmetric, wings_up\)"):
+        parse_harness(bad, "h.toml")
+
+
+def test_every_wing_layout_has_packaged_files() -> None:
+    """The names the harness accepts are the layouts the simulator has files for."""
+    from sim_server.aero.layouts import LAYOUTS, geometry_path, table_path
+
+    assert tuple(LAYOUTS) == WING_LAYOUTS
+    for name in WING_LAYOUTS:
+        assert geometry_path(name).is_file() and table_path(name).is_file()
