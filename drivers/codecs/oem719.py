@@ -32,8 +32,10 @@ BESTXYZ body (112 bytes)::
 
 followed by a 32-bit CRC, little-endian, over header and body:
 NovAtel's ``CalculateBlockCRC32`` — reflected polynomial 0xEDB88320, initial
-value 0, no final XOR. (This equals ``zlib.crc32(data, 0xFFFFFFFF) ^
-0xFFFFFFFF``; the test checks both.)
+value 0, no final XOR. That is zlib's CRC-32 polynomial and reflection; only the
+initial value and final XOR differ, so it is computed as
+``zlib.crc32(data, 0xFFFFFFFF) ^ 0xFFFFFFFF`` (the tests check it against a
+bit-by-bit CalculateBlockCRC32 and NovAtel's published BESTPOSA example).
 
 Mapping to :class:`GpsSample`: ``valid`` ⇔ both solution statuses are
 SOL_COMPUTED and the position type is not NONE; ``sigma_r_m`` is written to
@@ -46,6 +48,7 @@ from __future__ import annotations
 
 import math
 import struct
+import zlib
 
 from drivers.codecs.common import build, check_finite, check_range
 from drivers.errors import DecodeError, EncodeError, RejectCounters
@@ -83,25 +86,11 @@ _BODY = struct.Struct("<II3d3fII3d3f4sfff8B")
 assert _HEADER.size == HEADER_LEN and _BODY.size == BODY_LEN
 
 
-def _crc_table() -> tuple[int, ...]:
-    out = []
-    for i in range(256):
-        c = i
-        for _ in range(8):
-            c = (c >> 1) ^ 0xEDB88320 if c & 1 else c >> 1
-        out.append(c)
-    return tuple(out)
-
-
-_TABLE = _crc_table()
-
-
 def novatel_crc32(data: bytes) -> int:
     """NovAtel CRC-32 (CalculateBlockCRC32): reflected 0xEDB88320, init 0, no final XOR."""
-    c = 0
-    for b in data:
-        c = ((c >> 8) & 0x00FFFFFF) ^ _TABLE[(c ^ b) & 0xFF]
-    return c
+    # zlib returns ~update(~start): start ~0 makes the register begin at 0, and the
+    # outer XOR undoes zlib's final inversion.
+    return zlib.crc32(data, 0xFFFFFFFF) ^ 0xFFFFFFFF
 
 
 def encode_bestxyz(

@@ -25,10 +25,14 @@ def crc_bitwise(data: bytes) -> int:
     return reg
 
 
-def crc_via_zlib(data: bytes) -> int:
-    # zlib computes ~update(~init); starting from init 0xFFFFFFFF the internal register
-    # starts at 0, and one more inversion undoes zlib's final XOR.
-    return binascii.crc32(data, 0xFFFFFFFF) ^ 0xFFFFFFFF
+# NovAtel's published example (APN-030 "32-Bit CRC and XOR Checksum Computation"): the
+# CRC of an ASCII log covers the characters between '#' and '*'.
+NOVATEL_BESTPOSA = (
+    b"BESTPOSA,COM1,0,65.5,FINESTEERING,1254,412250.000,00000000,4ca6,34084;"
+    b"SOL_COMPUTED,SINGLE,51.11638281392,-114.03823667672,1057.5312,-16.2713,"
+    b'WGS84,1.7067,1.3294,2.6578,"",0.000,0.000,8,8,0,0,0,0,0,0'
+)
+NOVATEL_BESTPOSA_CRC = 0xF8A1C3E1
 
 
 SAMPLE = GpsSample(t_ns=123, r_ECEF_m=(4_000_000.5, -3_000_000.25, 4_500_000.125),
@@ -38,10 +42,21 @@ SAMPLE = GpsSample(t_ns=123, r_ECEF_m=(4_000_000.5, -3_000_000.25, 4_500_000.125
 
 def test_crc_implementations_agree() -> None:
     for data in (b"", b"123456789", bytes(range(256)), b"\xaa\x44\x12\x1c"):
-        assert oem719.novatel_crc32(data) == crc_bitwise(data) == crc_via_zlib(data)
+        assert oem719.novatel_crc32(data) == crc_bitwise(data)
     # the standard CRC-32 of "123456789" is 0xCBF43926; without init/final XOR it differs
     assert binascii.crc32(b"123456789") == 0xCBF43926
     assert oem719.novatel_crc32(b"123456789") != 0xCBF43926
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=300))
+def test_crc_equals_bitwise_on_any_bytes(data: bytes) -> None:
+    assert oem719.novatel_crc32(data) == crc_bitwise(data)
+
+
+def test_crc_matches_novatel_published_example() -> None:
+    assert crc_bitwise(NOVATEL_BESTPOSA) == NOVATEL_BESTPOSA_CRC
+    assert oem719.novatel_crc32(NOVATEL_BESTPOSA) == NOVATEL_BESTPOSA_CRC
 
 
 def test_golden_frame() -> None:
