@@ -5,7 +5,8 @@
 * :func:`dop853` / :func:`dop853_step` — the explicit 12-stage, 8th-order Dormand-Prince
   pair with the combined 5th/3rd-order error estimator of Hairer, Nørsett & Wanner,
   *Solving ODEs I*, 2nd ed., section II.10 (own implementation; the Butcher tableau is
-  the published one, read from SciPy's ``dop853_coefficients`` table rather than retyped).
+  the published one, read from the class attributes of SciPy's public
+  ``scipy.integrate.DOP853`` solver rather than retyped).
   Written with arrays only, so the step can be numba-compiled together with a jitted
   right-hand side.
 * :func:`propagate_orbit` — translational state only (for campaigns), with an
@@ -23,18 +24,20 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.integrate._ivp import dop853_coefficients as _dop
+from scipy.integrate import DOP853 as _DOP853
 
 FloatArray = NDArray[np.float64]
 Rhs = Callable[[float, FloatArray], FloatArray]
 Post = Callable[[FloatArray], FloatArray]
 
 _NS = 12  # stages of the 8th-order solution
-_A = np.ascontiguousarray(_dop.A[:_NS, :_NS], dtype=float)
-_B = np.ascontiguousarray(_dop.B, dtype=float)
-_C = np.ascontiguousarray(_dop.C[:_NS], dtype=float)
-_E3 = np.ascontiguousarray(_dop.E3, dtype=float)
-_E5 = np.ascontiguousarray(_dop.E5, dtype=float)
+# DOP853 keeps the 12-stage tableau (A, C already cut to the stages) and both error rows.
+assert _DOP853.n_stages == _NS
+_A = np.ascontiguousarray(_DOP853.A, dtype=float)
+_B = np.ascontiguousarray(_DOP853.B, dtype=float)
+_C = np.ascontiguousarray(_DOP853.C, dtype=float)
+_E3 = np.ascontiguousarray(_DOP853.E3, dtype=float)
+_E5 = np.ascontiguousarray(_DOP853.E5, dtype=float)
 
 
 def rk4_step(
