@@ -171,7 +171,8 @@ def offline_ratio(n: int = 20000) -> dict[str, float]:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--seconds", type=float, default=10.0, help="per rate (60 for the issue)")
+    ap.add_argument("--seconds", type=float, default=10.0,
+                    help="per rate (60 for the docs/ground.md table)")
     ap.add_argument("--rates", type=float, nargs="+", default=[1000.0, 5000.0])
     a = ap.parse_args()
     print(json.dumps(offline_ratio(), indent=1))

@@ -1,4 +1,4 @@
-"""Speed of the scenario campaign level and of the Dask sweeps (issue 8).
+"""Speed of the scenario campaign level and of the Dask sweeps.
 
     .venv/bin/python benchmarks/bench_scenarios.py            # S3 30 d, S4 3 yr, Dask
     .venv/bin/python benchmarks/bench_scenarios.py --s4-days 30 --skip-dask

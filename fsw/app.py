@@ -126,7 +126,7 @@ class FswOptions:
         simulator) counts as lost.
     :param hold_on_leader_loss: lockstep: when the leader is lost, hold safe on the
         FSW's own real-time clock and resume when ticks return (also from a new
-        simulator); False: stop with an error (the behaviour before issue 9).
+        simulator); False: stop with an error (no rejoining).
     """
 
     lockstep: bool = True
@@ -169,7 +169,7 @@ class FswSummary:
     cycle_p50_us: float = 0.0
     cycle_p99_us: float = 0.0
     link: dict[str, int] = field(default_factory=dict)
-    #: issue 9: leader (simulator) losses, time bases after the first, boot on the store.
+    #: process faults: leader (simulator) losses, time bases after the first, boot on the store.
     leader_losses: int = 0
     new_time_bases: int = 0
     boots: int = 0

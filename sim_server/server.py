@@ -83,7 +83,7 @@ class SimOptions:
     :param can_log_dir: write every CAN frame to ``<dir>/<bus>.asc``.
     :param fsw_rejoin: lockstep: a flight software silent past ``fsw_timeout_s`` is not
         an error; the simulator waits for a new hello and goes on from its current tick
-        (:class:`vleo_hil.lockstep.RejoiningLeader`; issue 9 process faults).
+        (:class:`vleo_hil.lockstep.RejoiningLeader`; process faults).
     """
 
     lockstep: bool = True

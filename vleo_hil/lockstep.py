@@ -7,7 +7,7 @@ Ticks and acks go through the same shared session as the Zenoh-carried buses,
 so for Zenoh links they even arrive in order with the frames; the frame-count
 barrier makes the protocol correct for any transport (SocketCAN included).
 
-Process faults (issue 9, docs/fsw.md "Process faults"):
+Process faults (docs/fsw.md "Process faults"):
 
 * :class:`RejoiningLeader` (``make_leader(..., rejoin=True)``): a follower that goes silent
   is not an error; the leader waits for a hello from a new follower (each follower process
@@ -214,7 +214,7 @@ class _LeaderSide(Protocol):
 
 
 class RejoiningLeader(LockstepLeader):
-    """A lockstep leader whose follower may die and be replaced (issue 9).
+    """A lockstep leader whose follower may die and be replaced.
 
     Waiting for the ack of tick k, the leader polls for hellos: a hello from a follower
     other than the current one (a restarted FSW) makes that one the follower at once; a

@@ -1,4 +1,4 @@
-"""Reference scenarios S1-S5, campaigns and sweeps (issue 8; docs/scenarios.md).
+"""Reference scenarios S1-S5, campaigns and sweeps (docs/scenarios.md).
 
 Public API:
 

@@ -1,4 +1,4 @@
-"""Command line: ``scenario run|list|sweep|montecarlo`` (issue 8).
+"""Command line: ``scenario run|list|sweep|montecarlo``.
 
 The integrator wires :func:`add_commands` into the ``vleo-hil`` CLI; stand-alone:
 ``python -m sim_server.scenarios run S4 --out runs/s4 --duration 172800``. Each

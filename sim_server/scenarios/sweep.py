@@ -1,4 +1,4 @@
-"""Sweeps and Monte Carlo on Dask (``dask.distributed``), issue 8.
+"""Sweeps and Monte Carlo on Dask (``dask.distributed``).
 
 * :func:`run_grid`: the S2 grid (altitude × CoG offset, one task per point) or the S5
   altitude sweep (one task per altitude), gathered into one table ``grid.csv`` /

@@ -107,7 +107,7 @@ def _restart_loop(first_s: int, second_s: int) -> tuple[list[Any], list[Any], An
 
 
 def test_restart_from_the_store_boots_safe_reacquires_and_keeps_the_integral() -> None:
-    """Issue 9: after a restart the FSW comes back in SAFE, reacquires (ACQUIRE) and
+    """After a restart the FSW comes back in SAFE, reacquires (ACQUIRE) and
     returns to NOMINAL with the persisted integral of (57) and its targets; the integral
     is held (not reset, not integrated) until NOMINAL."""
     from vleo_hil.messages import Mode

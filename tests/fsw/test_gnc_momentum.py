@@ -107,9 +107,9 @@ def test_momentum_budget_30_min() -> None:
 @pytest.mark.slow
 @pytest.mark.timeout(3600)
 def test_s1_six_hours_wheels_below_80_percent() -> None:
-    """Acceptance of issue 6 item 1: S1 (ECI-aligned start, wheels at rest) for 6 h in
-    the acceptance configuration holds the wind-aligned reference with no wheel above
-    80 % of 6000 rpm."""
+    """Momentum-budget acceptance (docs/fsw_algorithms.md 4.2): S1 (ECI-aligned start,
+    wheels at rest) for 6 h in the acceptance configuration holds the wind-aligned
+    reference with no wheel above 80 % of 6000 rpm."""
     rows = _run(6 * 3600.0, "eci", ACCEPT_OPTIONS, ACCEPT_DIPOLE_Am2)
     t = np.array([r["t_s"] for r in rows])
     rpm = np.abs(_cols(rows, "wheel_rpm_{}", "1234"))

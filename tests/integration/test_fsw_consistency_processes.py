@@ -1,4 +1,4 @@
-"""Issue 6, estimator consistency through the real processes: the FSW's downlinked
+"""Estimator consistency through the real processes: the FSW's downlinked
 attitude and rate estimates and their 1σ against the simulator's truth topic.
 
 One lockstep run (`vleo-hil up --scenario`, fast fidelity, panel-method aero table,

@@ -1,4 +1,4 @@
-"""Issue 6 fault tests through the real processes: faults from a scenario's [[faults]]
+"""FSW fault tests through the real processes: faults from a scenario's [[faults]]
 act in the simulator, the FSW sees only their consequences on its buses.
 
 One lockstep run (`vleo-hil up --scenario`, fast fidelity, starting in VNB with the

@@ -1,4 +1,4 @@
-"""Process faults through real processes (issue 9): the simulator killed and replaced
+"""Process faults through real processes: the simulator killed and replaced
 while the FSW runs (the FSW holds SAFE on its own clock and resumes on the new
 simulator's time), and the FSW killed (SIGKILL) and restarted with its on-board store
 while the simulator runs (``sim --fsw-rejoin``): SAFE -> ACQUIRE -> NOMINAL with the

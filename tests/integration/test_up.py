@@ -46,7 +46,7 @@ def descendants_alive(pids: list[int]) -> list[int]:
 
 @pytest.mark.timeout(600)
 def test_up_lockstep_600_s_finishes_with_a_summary(tmp_path: Path) -> None:
-    """The issue's acceptance run: 600 simulated seconds, exit 0, a full summary."""
+    """The acceptance run: 600 simulated seconds, exit 0, a full summary."""
     proc, s = run_up(tmp_path, 600, "--fidelity", "full")
     out = proc.stdout
     assert proc.returncode == 0, out[-3000:]

@@ -1,4 +1,4 @@
-"""Security defaults of a whole testbed run (issue 9).
+"""Security defaults of a whole testbed run.
 
 One ``vleo-hil up --lockstep --duration 30 --fidelity fast`` with the default
 configuration (console on); while it runs, the test

@@ -1,5 +1,5 @@
 """vleo_hil.lockstep: a leader that lets a new follower rejoin, a follower that survives
-the loss of its leader (issue 9). In-process queue transports; the Zenoh transports are
+the loss of its leader. In-process queue transports; the Zenoh transports are
 exercised by tests/integration/test_process_faults.py."""
 
 from __future__ import annotations

@@ -88,8 +88,8 @@ def _c_model(t: datetime, lat: float, lon: float, alt: float, sw: SpaceWeather
 def test_pymsis_matches_c_model(sw: SpaceWeather) -> None:
     """pymsis' NRLMSISE-00 is the original single-precision Fortran (float32 output, eps
     6e-8); with log-densities of ~30 its relative agreement with the double-precision C
-    port is ~1e-7 typically and up to a few 1e-5 at worst on this grid, so the brief's
-    1e-6 holds for the median, not for every point (see docs/environment.md).
+    port is ~1e-7 typically and up to a few 1e-5 at worst on this grid, so a 1e-6
+    agreement holds for the median, not for every point (see docs/environment.md).
     Exactly z = 200 km is avoided: there the C port's He differs by 2e-3 (a boundary
     branch of that port; 199.9 and 200.1 km agree to 1e-6)."""
     dates = [datetime(2012, 4, 18, 0, 0), datetime(2013, 1, 7, 13, 47, 11),

@@ -4,7 +4,7 @@ Both start from the spine default (MODEL.md section 9 orbit, body aligned with E
 wheels at rest) and run the same physics; the HIL FSW runs its own GNC over the buses,
 the campaign level calls the FSW algorithms in process with its own sensor noise.
 Default suite: a 60 s window (acquisition in progress; the run costs ~20-30 s of wall
-time with the process start-up). The 6 h window of issue 8 is marked slow.
+time with the process start-up). The 6 h window is marked slow.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """Each scenario end to end in a shortened form: documented columns, finite values,
-summary figures, and the physical sanity checks of issue 8."""
+summary figures, and the physical sanity checks."""
 
 from __future__ import annotations
 
