@@ -10,7 +10,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "docs" / "model.md"
 CODE_DIRS = ("vleo_hil", "fsw", "sim_server", "drivers", "ground", "benchmarks", "tests")
 
