@@ -134,6 +134,9 @@ class FswOptions:
     duration_s: float | None = None
     ground: bool = True
     key_file: Path | None = None
+    #: explicit: run the MAVLink uplink without signatures (no key file). Without it a
+    #: ground link with no key is refused (fail closed, issue 20)
+    unsigned: bool = False
     record: Path | None = None
     tick_timeout_s: float = 30.0
     verbose: bool = False
@@ -146,6 +149,12 @@ class FswOptions:
     hold_on_leader_loss: bool = True
 
     def __post_init__(self) -> None:
+        if self.ground and self.key_file is None and not self.unsigned:
+            raise ValueError("FswOptions: no signing key file for the ground link "
+                             "(give a key file, or unsigned=True / --unsigned to accept "
+                             "unsigned commands)")
+        if self.unsigned and self.key_file is not None:
+            raise ValueError("FswOptions: unsigned=True together with a key file")
         if not (math.isfinite(self.store_period_s) and self.store_period_s > 0):
             raise ValueError(f"FswOptions.store_period_s: must be positive, got "
                              f"{self.store_period_s!r}")

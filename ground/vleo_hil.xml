@@ -128,6 +128,10 @@
       <field type="uint32_t" name="rejected_badsig">Wrong-key commands rejected</field>
       <field type="uint32_t" name="rejected_replay">Replayed commands rejected</field>
       <field type="uint32_t" name="rejected_range">Out-of-range commands rejected</field>
+      <field type="uint32_t" name="uplink_dropped">Uplink datagrams dropped by the kernel (receive buffer full)</field>
+      <field type="uint32_t" name="uplink_errors">Uplink datagrams without a valid frame</field>
+      <field type="uint32_t" name="key_id">First 4 bytes of SHA-256 of the signing key in use (0: unsigned)</field>
+      <field type="uint8_t" name="signing">1: uplink signatures checked; 0: running --unsigned</field>
       <field type="uint32_t" name="backlog">Frames stored for the next contact [link.backlog]</field>
       <field type="uint32_t" name="rejected_total">Commands rejected (all reasons) [link.rejected_cmds]</field>
     </message>

@@ -114,6 +114,9 @@ def build_parser() -> argparse.ArgumentParser:
     _common(fsw)
     _ports(fsw)
     fsw.add_argument("--duration", type=float, metavar="S")
+    fsw.add_argument("--unsigned", action="store_true",
+                     help="accept unsigned MAVLink commands (no key file); without it the "
+                          "FSW refuses to start when --key-file is missing")
     fsw.add_argument("--record", type=Path, help="write every actuator command to FILE")
     fsw.add_argument("--no-ground", action="store_true", help="no MAVLink link")
     fsw.add_argument("--config", type=Path, metavar="FILE",
@@ -312,12 +315,21 @@ def cmd_fsw_main(args: argparse.Namespace, harness: Harness) -> int:
         print(f"fsw: {exc}", file=sys.stderr, flush=True)
         return 2
     stop = _install_stop()
-    key = args.key_file if args.key_file and args.key_file.exists() else None
+    key = None
+    if not args.no_ground and not args.unsigned:
+        if not (args.key_file and args.key_file.exists()):
+            print(f"fsw: signing key {args.key_file} not found: refusing to accept "
+                  "commands unsigned (create it with the ground or `vleo-hil up`, or "
+                  "give --unsigned explicitly)", file=sys.stderr, flush=True)
+            return 2
+        key = args.key_file
     # --epoch-utc on the command line wins over the file's epoch_utc
     epoch = None if getattr(args, "epoch_utc", None) else conf.epoch_utc
     try:
         opts = FswOptions(lockstep=args.lockstep, speed=args.speed, duration_s=args.duration,
-                          ground=not args.no_ground, key_file=key, record=args.record,
+                          ground=not args.no_ground, key_file=key,
+                          unsigned=bool(args.unsigned and not args.no_ground),
+                          record=args.record,
                           gnc_overrides=conf.gnc_overrides, epoch_utc=epoch,
                           config_name=str(args.config or "fsw.toml"), store_dir=args.store,
                           store_period_s=conf.store_period_s or 60.0,
@@ -334,8 +346,12 @@ def cmd_fsw_main(args: argparse.Namespace, harness: Harness) -> int:
     except ConfigError as exc:
         print(f"fsw: {exc}", file=sys.stderr, flush=True)
         return 2
-    print(f"fsw: {len(fsw.io.drivers)} device drivers on {', '.join(fsw.io.links)}; signing "
-          f"{'on' if key else 'off'}", flush=True)
+    link = fsw.link
+    sign = ("no ground link" if link is None else
+            f"signing on (key id {link.key_id})" if link.signing else
+            "signing OFF (--unsigned): unsigned commands are accepted")
+    print(f"fsw: {len(fsw.io.drivers)} device drivers on {', '.join(fsw.io.links)}; {sign}",
+          flush=True)
     try:
         summary = fsw.run()
     except (LockstepError, LinkError) as exc:

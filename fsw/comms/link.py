@@ -40,6 +40,12 @@ from ground import teledict as td
 from vleo_hil import messages as m
 
 MAV_COMP_ID_AUTOPILOT1 = 1
+#: uplink receive buffer: a burst of junk between two polls must not push a command out
+#: (the kernel doubles it and caps it at net.core.rmem_max; drops are counted anyway)
+UPLINK_RCVBUF_BYTES = 1 << 21
+#: datagrams read per poll at most, so that a flood cannot hold the FSW cycle
+UPLINK_DATAGRAMS_PER_POLL = 4096
+_SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40)  # Linux: drop count as ancillary data
 
 
 @dataclass(frozen=True)
@@ -77,6 +83,8 @@ class LinkConfig:
     ground_addr: tuple[str, int] = ("127.0.0.1", 14550)  # where the FSW sends telemetry
     listen_addr: tuple[str, int] = ("127.0.0.1", 14551)  # where the FSW receives commands
     key_file: Path | None = None  # signing key (32 bytes hex or raw); None = signing off
+    #: persisted replay floor (fsw.comms.signing.ReplayFloor); None = beside the key file
+    replay_floor_file: Path | None = None
     system_id: int = 1
     component_id: int = MAV_COMP_ID_AUTOPILOT1
     epoch_utc: datetime = DEFAULT_EPOCH  # run epoch: t_ns = 0 (for ECEF/geodetic output)
@@ -130,12 +138,14 @@ class SpacecraftLink:
         self._ml = dialect.load()
         self._mav = self._ml.MAVLink(None, srcSystem=cfg.system_id,
                                      srcComponent=cfg.component_id)
-        self._rx = self._ml.MAVLink(None, srcSystem=cfg.system_id,
-                                    srcComponent=cfg.component_id)
-        self._rx.robust_parsing = True
         self._map = TelemetryMapper(self._ml, self._mav, cfg.epoch_utc)
         key = signing.read_key(cfg.key_file) if cfg.key_file is not None else None
-        self._verifier = signing.SignatureVerifier(key) if key is not None else None
+        self._verifier: signing.SignatureVerifier | None = None
+        if key is not None:
+            assert cfg.key_file is not None
+            floor = signing.ReplayFloor(cfg.replay_floor_file
+                                        or signing.floor_path(cfg.key_file))
+            self._verifier = signing.SignatureVerifier(key, floor)
         self._emu = cfg.emulation
         self._rng = np.random.default_rng(self._emu.seed if self._emu else 0)
         self._store: FrameStore[tuple[int, bytes]] = FrameStore(
@@ -146,6 +156,13 @@ class SpacecraftLink:
         self._r_t_ns = 0
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 21)
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UPLINK_RCVBUF_BYTES)
+        self.rcvbuf_bytes = self._sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        try:  # the kernel then tells, with every datagram, how many it dropped so far
+            self._sock.setsockopt(socket.SOL_SOCKET, _SO_RXQ_OVFL, 1)
+            self._ovfl = True
+        except OSError:
+            self._ovfl = False
         self._sock.bind(cfg.listen_addr)
         self._sock.setblocking(False)
         self._closed = False
@@ -159,7 +176,7 @@ class SpacecraftLink:
             "rejected_badsig": 0, "rejected_replay": 0, "rejected_range": 0,
             "rejected_unknown": 0, "uplink_frames": 0, "uplink_errors": 0,
             "uplink_dropped_los": 0, "acks_sent": 0, "security_events": 0, "send_errors": 0,
-            "made": 0,
+            "made": 0, "uplink_dropped": 0, "floor_write_errors": 0,
         }
 
     # ------------------------------------------------------------------ status
@@ -169,7 +186,19 @@ class SpacecraftLink:
         s = dict(self._stats)
         s["backlog"] = len(self._store)
         s["dropped_overflow"] = self._store.dropped_overflow
+        if self._verifier is not None:
+            s["floor_write_errors"] = self._verifier.floor_write_errors
         return s
+
+    @property
+    def signing(self) -> bool:
+        """True when uplink frames must carry a valid signature."""
+        return self._verifier is not None
+
+    @property
+    def key_id(self) -> str:
+        """Id of the signing key in use ("" when unsigned)."""
+        return self._verifier.key_id if self._verifier is not None else ""
 
     @property
     def local_addr(self) -> tuple[str, int]:
@@ -219,7 +248,9 @@ class SpacecraftLink:
             rejected_badsig=s["rejected_badsig"] & u32,
             rejected_replay=s["rejected_replay"] & u32,
             rejected_range=(s["rejected_range"] + s["rejected_unknown"]) & u32,
-            rejected_total=rej & u32))
+            rejected_total=rej & u32, uplink_dropped=s["uplink_dropped"] & u32,
+            uplink_errors=s["uplink_errors"] & u32, signing=int(self.signing),
+            key_id=int(self.key_id or "0", 16)))
 
     def _advance(self, t_ns: int) -> None:
         if t_ns > self._t_ns:
@@ -348,16 +379,50 @@ class SpacecraftLink:
         self._stats["security_events"] += 1
         self._downlink(self._map.statustext(self._ml.MAV_SEVERITY_ALERT, f"SEC {text}"))
 
-    def poll_commands(self) -> list[GroundCommand]:
-        """Read every pending uplink datagram; return the verified commands (non-blocking)."""
-        out: list[GroundCommand] = []
+    def _recv(self) -> bytes | None:
+        """One datagram (None: nothing waiting); updates the kernel drop count."""
         while True:
             try:
-                data, _addr = self._sock.recvfrom(65535)
+                if not self._ovfl:
+                    return self._sock.recv(65535)
+                data, anc, _flags, _addr = self._sock.recvmsg(65535, socket.CMSG_SPACE(4))
             except (BlockingIOError, InterruptedError):
-                break
+                return None
             except ConnectionRefusedError:
                 continue
+            for level, typ, payload in anc:
+                if level == socket.SOL_SOCKET and typ == _SO_RXQ_OVFL and len(payload) >= 4:
+                    # cumulative for the socket's life (uint32)
+                    self._stats["uplink_dropped"] = int.from_bytes(payload[:4], "little")
+            return data
+
+    def _parse(self, data: bytes) -> list[Any] | None:
+        """Frames of one datagram, by a parser of its own (None: no valid frame).
+
+        A new parser per datagram: the bytes a datagram leaves (a truncated frame, junk)
+        never reach the next one, so no datagram can spoil the commands that follow."""
+        rx = self._ml.MAVLink(None, srcSystem=self.cfg.system_id,
+                              srcComponent=self.cfg.component_id)
+        rx.robust_parsing = True
+        try:
+            msgs = rx.parse_buffer(data) or []
+        except Exception:  # pymavlink raises bare MAVError/struct errors on junk
+            return None
+        good = [mm for mm in msgs if mm.get_type() != "BAD_DATA"]
+        if not good:
+            return None
+        if len(good) < len(msgs) or rx.buf_len() > 0:
+            self._stats["uplink_errors"] += 1  # valid frames with junk around them
+        return good
+
+    def poll_commands(self) -> list[GroundCommand]:
+        """Read the pending uplink datagrams (at most ``UPLINK_DATAGRAMS_PER_POLL``);
+        return the verified commands (non-blocking)."""
+        out: list[GroundCommand] = []
+        for _ in range(UPLINK_DATAGRAMS_PER_POLL):
+            data = self._recv()
+            if data is None:
+                break
             if self._emu is not None:
                 if not self.in_contact:
                     self._stats["uplink_dropped_los"] += 1
@@ -366,14 +431,10 @@ class SpacecraftLink:
                         self._rng.random() < self._emu.uplink_loss_prob:
                     self._stats["uplink_dropped_los"] += 1
                     continue
-            try:
-                msgs = self._rx.parse_buffer(data) or []
-            except Exception:  # pymavlink raises bare MAVError/struct errors on junk
-                self._stats["uplink_errors"] += 1
-                continue
-            if not msgs:
-                # No MAVLink frame in the datagram (no start byte, or a truncated frame):
-                # counted, so that no bad input goes unseen.
+            msgs = self._parse(data)
+            if msgs is None:
+                # No MAVLink frame in the datagram (no start byte, a truncated frame, a
+                # bad CRC): counted, so that no bad input goes unseen.
                 self._stats["uplink_errors"] += 1
                 continue
             for mm in msgs:
@@ -384,9 +445,6 @@ class SpacecraftLink:
 
     def _handle_uplink(self, mm: Any) -> GroundCommand | None:
         mtype = mm.get_type()
-        if mtype == "BAD_DATA":
-            self._stats["uplink_errors"] += 1
-            return None
         self._stats["uplink_frames"] += 1
         src = f"{mm.get_srcSystem()}/{mm.get_srcComponent()}"
         if self._verifier is not None:

@@ -12,6 +12,16 @@ unsigned, bad signature or replay. It has no clock: a new stream is accepted
 if its timestamp is no more than one minute behind the newest timestamp seen
 from any stream (the spec's rule with the verifier's own "now" being the
 newest authenticated timestamp).
+
+Replay across boots (issue 20): the verifier's floor is persisted
+(:class:`ReplayFloor`, a small JSON file next to the key, mode 0600) per key
+id, the first four bytes of SHA-256 of the key as hex (:func:`key_id`). At
+boot every frame whose timestamp is not newer than the floor of the previous
+boots is a replay, whatever its stream; every accepted frame moves the floor
+(written before the command is acted on). Rotating the key
+(:func:`rotate_key`) gives a new key id with its own floor: frames signed with
+the old key then fail the signature check, and the old key's floor is kept
+in case it comes back.
 """
 
 from __future__ import annotations
@@ -19,6 +29,7 @@ from __future__ import annotations
 import enum
 import hashlib
 import hmac
+import json
 import os
 import secrets
 import struct
@@ -69,6 +80,85 @@ def ensure_key(path: Path) -> bytes:
     return key
 
 
+def key_id(key: bytes) -> str:
+    """Public name of a key: the first 4 bytes of SHA-256(key), hex (not the key)."""
+    return hashlib.sha256(key).digest()[:4].hex()
+
+
+def _write_private(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically, mode 0600 (temporary file + rename)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def rotate_key(path: Path) -> str:
+    """Replace the key at ``path`` by a new random one (hex, mode 0600); return its id.
+
+    The ground and every FSW using the file must be restarted; commands signed with
+    the old key fail the signature check from then on.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+    key = secrets.token_bytes(32)
+    _write_private(path, key.hex() + "\n")
+    return key_id(key)
+
+
+def floor_path(key_file: Path) -> Path:
+    """Default replay-floor file of a key file: ``<key file>.floor`` beside it."""
+    key_file = Path(key_file)
+    return key_file.with_name(key_file.name + ".floor")
+
+
+class ReplayFloor:
+    """Newest accepted signing timestamp per key id, persisted across boots and runs.
+
+    File format: JSON object ``{key id: timestamp (10 µs units)}``, mode 0600,
+    written atomically on every :meth:`raise_to`. A malformed file is an error
+    (:class:`SigningKeyError`), never a silent floor of zero.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self._floors: dict[str, int] = {}
+        try:
+            text = self.path.read_text(encoding="ascii")
+        except FileNotFoundError:
+            return
+        except (OSError, UnicodeDecodeError) as exc:
+            raise SigningKeyError(f"replay floor {self.path}: {exc}") from None
+        try:
+            obj = json.loads(text)
+        except (ValueError, RecursionError):
+            obj = None
+        if not isinstance(obj, dict) or not all(
+                isinstance(k, str) and len(k) == 8 and isinstance(v, int)
+                and not isinstance(v, bool) and 0 <= v < 1 << 48 for k, v in obj.items()):
+            raise SigningKeyError(
+                f"replay floor {self.path}: not a JSON object of key id -> timestamp; "
+                "delete it only if no captured command may be replayed")
+        self._floors = dict(obj)
+
+    def get(self, kid: str) -> int:
+        """Floor of key ``kid`` (0 if never used)."""
+        return self._floors.get(kid, 0)
+
+    def raise_to(self, kid: str, ts: int) -> bool:
+        """Move the floor of ``kid`` up to ``ts`` and write the file; False if the
+        write failed (full disk: the floor in memory still holds for this boot)."""
+        if ts <= self._floors.get(kid, 0):
+            return True
+        self._floors[kid] = ts
+        try:
+            _write_private(self.path, json.dumps(self._floors, sort_keys=True) + "\n")
+        except OSError:
+            return False
+        return True
+
+
 def signature_of(key: bytes, frame_wo_sig: bytes) -> bytes:
     """The 6-byte MAVLink 2 signature of everything up to the signature."""
     return hashlib.sha256(key + frame_wo_sig).digest()[:6]
@@ -93,12 +183,17 @@ class Verdict(enum.Enum):
 class SignatureVerifier:
     """Verifies signed frames and rejects replays, per (link_id, sysid, compid) stream."""
 
-    def __init__(self, key: bytes) -> None:
+    def __init__(self, key: bytes, floor: ReplayFloor | None = None) -> None:
         if len(key) != 32:
             raise SigningKeyError(f"signing key must be 32 bytes, got {len(key)}")
         self._key = key
+        self.key_id = key_id(key)
+        self._floor_store = floor
+        # timestamps not newer than this came before this boot: replays on any stream
+        self.boot_floor = floor.get(self.key_id) if floor is not None else 0
         self._streams: dict[tuple[int, int, int], int] = {}
-        self.newest = 0
+        self.newest = self.boot_floor
+        self.floor_write_errors = 0
 
     def check(self, frame: bytes) -> Verdict:
         """Classify one complete MAVLink frame (bytes as received)."""
@@ -110,6 +205,8 @@ class SignatureVerifier:
         if not hmac.compare_digest(sig, bytes(frame[-6:])):
             return Verdict.BADSIG
         link_id, ts = frame_timestamp(frame)
+        if ts <= self.boot_floor:
+            return Verdict.REPLAY
         stream = (link_id, frame[5], frame[6])
         last = self._streams.get(stream)
         if last is not None:
@@ -119,4 +216,7 @@ class SignatureVerifier:
             return Verdict.REPLAY
         self._streams[stream] = ts
         self.newest = max(self.newest, ts)
+        if self._floor_store is not None and not self._floor_store.raise_to(
+                self.key_id, self.newest):
+            self.floor_write_errors += 1
         return Verdict.OK
