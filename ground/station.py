@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from fsw.comms.signing import key_id as signing_key_id
 from fsw.comms.visibility import DEFAULT_EPOCH, Pass, Station, predict_passes
 from ground import dialect, wallclock
 from ground import teledict as td
@@ -36,6 +37,13 @@ from ground.archive import Archive
 
 MAV_COMP_ID_MISSIONPLANNER = 190
 _MS32 = 1 << 32
+#: downlink time checks (issue 20): a time beyond this is no simulation time of a run
+T_MAX_NS = 100 * 365 * 86_400 * 10**9
+#: and a frame may not be further ahead of the newest sample than this (one LOS gap
+#: of the emulated link is ~1.5 h; a day keeps far-future re-stamping out)
+T_AHEAD_MAX_NS = 86_400 * 10**9
+_MAV_STATE_MAX = 8  # MAV_STATE_FLIGHT_TERMINATION
+_MAV_SEVERITY_MAX = 7  # MAV_SEVERITY_DEBUG
 _RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
                  4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
 
@@ -59,6 +67,12 @@ class GroundStats:
     commands_failed: int = 0
     security_events: int = 0
     samples: int = 0
+    #: issue 20: datagrams from an address other than the FSW's, frames from another
+    #: system/component, frames with a field out of range (time, enum, non-finite)
+    rejected_source: int = 0
+    rejected_sender: int = 0
+    rejected_fields: int = 0
+    rejected_acks: int = 0
     by_type: dict[str, int] = field(default_factory=dict)
 
 
@@ -76,10 +90,15 @@ class GroundStation:
                  fsw_addr: tuple[str, int], key: bytes | None,
                  on_event: Callable[[str], None] | None = None, fsw_system_id: int = 1,
                  station: Station | None = None, epoch_utc: datetime = DEFAULT_EPOCH,
-                 command_timeout_s: float = 10.0) -> None:
+                 command_timeout_s: float = 10.0, fsw_component_id: int = 1,
+                 accept_any_source: bool = False) -> None:
         self.archive = archive
         self.fsw_addr = fsw_addr
         self.fsw_system_id = fsw_system_id
+        self.fsw_component_id = fsw_component_id
+        # Downlink only from the FSW's own socket (it sends from its command port);
+        # accept_any_source only for relays in tests and for replay.
+        self.accept_any_source = accept_any_source
         self.station = station
         self.epoch_utc = epoch_utc
         self.command_timeout_s = command_timeout_s
@@ -90,6 +109,7 @@ class GroundStation:
         self._rx.robust_parsing = True
         self._tx = self._ml.MAVLink(None, srcSystem=255, srcComponent=MAV_COMP_ID_MISSIONPLANNER)
         self.signing = key is not None
+        self.key_id = signing_key_id(key) if key is not None else ""
         if key is not None:
             self._tx.signing.secret_key = key
             self._tx.signing.link_id = 0
@@ -140,6 +160,7 @@ class GroundStation:
         self._param_pending: dict[str, list[dict[str, Any]]] = {}
         self.mode: int | None = None
         self.sc_system_status: int | None = None
+        self._reject_last = -1e9
 
     # ------------------------------------------------------------------ events
     def event(self, kind: str, severity: int, text: str) -> None:
@@ -175,12 +196,14 @@ class GroundStation:
         sock.settimeout(0.05)
         while not self._rx_stop.is_set():
             try:
-                data = sock.recv(65535)
+                data, addr = sock.recvfrom(65535)
             except TimeoutError:
                 continue
             except OSError:
                 if self._rx_stop.is_set():
                     return
+                continue
+            if not self._from_fsw(addr):
                 continue
             self._rxq.append(data)
             self._rx_ready.set()
@@ -223,16 +246,17 @@ class GroundStation:
         assert self.sock is not None
         n = 0
         try:
-            data = self.sock.recv(65535)
+            data, addr = self.sock.recvfrom(65535)
         except (TimeoutError, BlockingIOError):
             self._check_timeouts()
             return 0
         self.sock.setblocking(False)
         try:
             while True:
-                n += self.ingest(data)
+                if self._from_fsw(addr):
+                    n += self.ingest(data)
                 try:
-                    data = self.sock.recv(65535)
+                    data, addr = self.sock.recvfrom(65535)
                 except (BlockingIOError, InterruptedError):
                     break
                 if n > 20_000:
@@ -242,19 +266,73 @@ class GroundStation:
         self._check_timeouts()
         return n
 
+    def _from_fsw(self, addr: Any) -> bool:
+        """True for a datagram from the FSW's address; others are counted and dropped."""
+        if self.accept_any_source or (str(addr[0]), int(addr[1])) == tuple(self.fsw_addr):
+            return True
+        with self.lock:
+            self.stats.rejected_source += 1
+            n = self.stats.rejected_source
+        self._reject_event(f"downlink datagram from {addr[0]}:{addr[1]}, not the FSW "
+                           f"{self.fsw_addr[0]}:{self.fsw_addr[1]}: dropped ({n} so far)")
+        return False
+
+    def _reject_event(self, text: str) -> None:
+        # at most one event a second: a flood must not flood the archive's event table
+        now = wallclock.monotonic_s()
+        if now - self._reject_last >= 1.0:
+            self._reject_last = now
+            self.event("security", 4, text)
+
     def ingest(self, data: bytes) -> int:
-        """Decode one datagram (one or more frames); returns the number of frames."""
+        """Decode one datagram (one or more frames); returns the frames taken.
+
+        Each datagram is parsed on its own (no bytes carried to the next). A frame
+        from another system/component, or with a field out of range, is counted and
+        dropped; nothing in one datagram can stop the ground."""
+        rx = self._ml.MAVLink(None, srcSystem=255, srcComponent=MAV_COMP_ID_MISSIONPLANNER)
+        rx.robust_parsing = True
         try:
-            msgs = self._rx.parse_buffer(data) or []
+            msgs = rx.parse_buffer(data) or []
         except Exception:  # pymavlink raises bare errors on junk
             msgs = []
             with self.lock:
                 self.stats.bad_frames += 1
         self.last_rx_wall = wallclock.monotonic_s()
+        n = 0
         with self.lock:
             for mm in msgs:
-                self._ingest_msg(mm)
-        return len(msgs)
+                try:
+                    n += self._ingest_msg(mm)
+                except Exception as exc:  # a decoder gap must not end the run: counted
+                    self.stats.rejected_fields += 1
+                    self._reject_event(f"downlink {mm.get_type()} not ingested: "
+                                       f"{type(exc).__name__}: {exc}"[:200])
+        return n
+
+    def _invalid(self, mm: Any, mtype: str, t: int) -> str | None:
+        """Why a frame's fields cannot be stored (None: they can)."""
+        if not 0 <= t <= T_MAX_NS:
+            return f"time {t} ns out of range"
+        if self.t_ns and t > self.t_ns + T_AHEAD_MAX_NS:
+            return f"time {t} ns more than {T_AHEAD_MAX_NS // 10**9} s ahead of {self.t_ns}"
+        if mtype == "HEARTBEAT":
+            if mm.custom_mode not in td.MODE_NAMES or not 0 <= mm.system_status <= \
+                    _MAV_STATE_MAX:
+                return f"mode {mm.custom_mode} / state {mm.system_status} unknown"
+        elif mtype == "STATUSTEXT":
+            if not 0 <= mm.severity <= _MAV_SEVERITY_MAX:
+                return f"severity {mm.severity} unknown"
+        elif mtype == "COMMAND_ACK":
+            if mm.result not in _RESULT_NAMES:
+                return f"result {mm.result} unknown"
+        elif mtype == "VLEO_TM_POINT" and not 0 <= mm.channel_id < len(td.CHANNELS):
+            return f"channel {mm.channel_id} unknown"
+        for name in mm.get_fieldnames():
+            v = getattr(mm, name)
+            if isinstance(v, float) and math.isinf(v):
+                return f"{name} infinite"
+        return None
 
     def _msg_time(self, mm: Any, mtype: str) -> int:
         t = getattr(mm, "t_ns", None)
@@ -268,17 +346,28 @@ class GroundStation:
                 t = tu * 1000 if tu is not None else self.t_ns
         return int(t)
 
-    def _ingest_msg(self, mm: Any) -> None:
+    def _ingest_msg(self, mm: Any) -> int:
         mtype = mm.get_type()
         st = self.stats
         if mtype == "BAD_DATA":
             st.bad_frames += 1
-            return
+            return 0
+        key = (mm.get_srcSystem(), mm.get_srcComponent())
+        if key != (self.fsw_system_id, self.fsw_component_id):
+            st.rejected_sender += 1
+            self._reject_event(f"downlink {mtype} from system {key[0]}/{key[1]}, not the "
+                               f"FSW {self.fsw_system_id}/{self.fsw_component_id}: dropped")
+            return 0
+        t = self._msg_time(mm, mtype)
+        why = self._invalid(mm, mtype, t)
+        if why is not None:
+            st.rejected_fields += 1
+            self._reject_event(f"downlink {mtype} rejected: {why}")
+            return 0
         st.messages_total += 1
         st.by_type[mtype] = st.by_type.get(mtype, 0) + 1
         rx = self.rx_index
         self.rx_index += 1
-        key = (mm.get_srcSystem(), mm.get_srcComponent())
         seq = mm.get_seq()
         s = self._streams.get(key)
         if s is None:
@@ -294,15 +383,13 @@ class GroundStation:
                            f"(seq {expected}..{(seq - 1) & 0xFF})")
             s.last_seq = seq
         s.received += 1
-        t = self._msg_time(mm, mtype)
         if t > self.t_ns:
             self.t_ns = t
         self.archive.add_frame(rx, t, key[0], key[1], seq, mm.get_msgId(),
                                bytes(mm.get_msgbuf()))
         if mtype == "VLEO_TM_POINT":
-            if 0 <= mm.channel_id < len(td.CHANNELS):
-                self._sample(mm.channel_id, td.CHANNELS[mm.channel_id], t, mm.value, rx)
-            return
+            self._sample(mm.channel_id, td.CHANNELS[mm.channel_id], t, mm.value, rx)
+            return 1
         for cid, ch in self._fields.get(mtype, ()):
             self._sample(cid, ch, t, getattr(mm, ch.mav_field) * ch.scale, rx)
         if mtype == "HEARTBEAT":
@@ -330,10 +417,12 @@ class GroundStation:
             self._on_ack(mm)
         elif mtype == "PARAM_VALUE":
             self._on_param_value(mm)
+        return 1
 
     def _link_counters(self, mm: Any, s: _Stream) -> None:
         names = ("tx_count", "backlog", "dropped_overflow", "accepted", "rejected_unsigned",
-                 "rejected_badsig", "rejected_replay", "rejected_range", "rejected_total")
+                 "rejected_badsig", "rejected_replay", "rejected_range", "rejected_total",
+                 "uplink_dropped", "uplink_errors", "key_id", "signing")
         prev = self.link["sc_counters"].get("tx_count")
         self.link["sc_counters"] = {n: int(getattr(mm, n)) for n in names}
         if s.tx_offset is None or (prev is not None and mm.tx_count < prev):
@@ -489,8 +578,11 @@ class GroundStation:
                    f"(on board {float(mm.param_value):g})")
 
     def _on_ack(self, mm: Any) -> None:
+        if (mm.target_system, mm.target_component) != (255, MAV_COMP_ID_MISSIONPLANNER):
+            return  # the answer to another ground's command (e.g. a test stream)
         pend = self._pending.get(mm.command)
-        if not pend:
+        if not pend:  # no command of ours waits for it: never marks anything acked
+            self.stats.rejected_acks += 1
             self.event("command", 4, f"unexpected COMMAND_ACK for {mm.command}")
             return
         entry = pend.pop(0)
@@ -577,7 +669,18 @@ class GroundStation:
                     "lost_total": self.link["lost_total"],
                     "security_events": self.stats.security_events,
                     "age_s": None if self.last_rx_wall is None else now - self.last_rx_wall,
-                    "mode": self.mode, "signing": self.signing,
+                    "mode": self.mode,
+                    # the FSW's own word (VLEO_LINK), None until it has said it
+                    "signing": None if "signing" not in self.link["sc_counters"]
+                    else bool(self.link["sc_counters"]["signing"]),
+                    "key_id": None if "key_id" not in self.link["sc_counters"]
+                    else f'{self.link["sc_counters"]["key_id"]:08x}',
+                    "ground_signing": self.signing, "ground_key_id": self.key_id,
+                    "rejected": {"source": self.stats.rejected_source,
+                                 "sender": self.stats.rejected_sender,
+                                 "fields": self.stats.rejected_fields,
+                                 "acks": self.stats.rejected_acks,
+                                 "bad_frames": self.stats.bad_frames},
                     "rx_queue": len(self._rxq), "rx_queue_max": self.rx_queue_max,
                     "sc": self.link["sc_counters"],
                 },

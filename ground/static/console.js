@@ -119,12 +119,19 @@ function updateCommands(cmds) {
       el('td', {}, c.result || '')); tb.appendChild(tr); }
 }
 
+// what the FSW reports in VLEO_LINK, not what the ground assumes
+function signingText(L) {
+  if (L.signing === null || L.signing === undefined) return '? (no VLEO_LINK yet)';
+  if (!L.signing) return 'OFF (FSW --unsigned)';
+  return L.key_id === L.ground_key_id ? `on, key ${L.key_id}` : `on, key ${L.key_id} (ground ${L.ground_key_id || 'unsigned'})`;
+}
+
 function updateLink(s) {
   const dl = document.getElementById('link'); dl.replaceChildren();
   const L = s.link, sc = L.sc || {};
   const items = [['messages', L.messages_total], ['heartbeats', L.heartbeats], ['seq gaps', L.gaps],
     ['frames missing', L.frames_missing], ['lost (tx count)', L.lost_total], ['security events', L.security_events],
-    ['signing', L.signing ? 'on' : 'OFF'], ['SC backlog', sc.backlog ?? '?'], ['SC cmds accepted', sc.accepted ?? '?'],
+    ['signing (FSW)', signingText(L)], ['SC backlog', sc.backlog ?? '?'], ['SC cmds accepted', sc.accepted ?? '?'],
     ['SC rejected', sc.rejected_total ?? '?'], ['last frame', L.age_s === null ? '-' : `${L.age_s.toFixed(1)} s ago`]];
   for (const [k, v] of items) dl.append(el('dt', {}, k), el('dd', {}, String(v)));
   const ul = document.getElementById('passes'); ul.replaceChildren();

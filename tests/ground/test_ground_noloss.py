@@ -34,9 +34,9 @@ def _burst(link: SpacecraftLink, seconds: int, first: int = 0) -> None:
 
 
 def test_frames_in_flight_at_stop_are_archived_and_reconcile(tmp_path: Path) -> None:
-    gp = _free_udp_port()
+    gp, fp = _free_udp_port(), _free_udp_port()
     db = tmp_path / "g.sqlite"
-    cfg = GroundConfig(mavlink_listen=("127.0.0.1", gp), fsw_addr=("127.0.0.1", _free_udp_port()),
+    cfg = GroundConfig(mavlink_listen=("127.0.0.1", gp), fsw_addr=("127.0.0.1", fp),
                        archive_url=f"sqlite:///{db}", key_file=None, console=False,
                        station=None)
     stop = threading.Event()
@@ -78,6 +78,7 @@ def test_frames_in_flight_at_stop_are_archived_and_reconcile(tmp_path: Path) -> 
     relay.close()
     assert len(frames) == made
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.bind(("127.0.0.1", fp))  # the ground takes downlink from the FSW's port only
     for f in frames:
         tx.sendto(f, ("127.0.0.1", gp))
     stop.set()
@@ -103,7 +104,10 @@ def test_fsw_restart_is_not_a_loss_but_frames_lost_after_it_are(tmp_path: Path) 
     gp = _free_udp_port()
     db = tmp_path / "g.sqlite"
     archive = Archive(f"sqlite:///{db}")
-    st = GroundStation(archive, ("127.0.0.1", gp), ("127.0.0.1", _free_udp_port()), None)
+    # each boot's link sends from a new port: this test is about the counters, not the
+    # source check (tests/ground/test_ground_forged_downlink.py)
+    st = GroundStation(archive, ("127.0.0.1", gp), ("127.0.0.1", _free_udp_port()), None,
+                       accept_any_source=True)
     st.start_receiver()
     log = tmp_path / "downlink.jsonl"
     made = 0
