@@ -11,6 +11,15 @@ Endpoints: ``/`` console page, ``/static/*`` assets shipped in ground/static,
 ``POST /api/param/refresh`` (PARAM_REQUEST_LIST),
 ``/api/export?fmt=csv|parquet|tlog&t0_ns=&t1_ns=``, ``/api/history?channel=``.
 
+Cross-origin defence (issue 20): every POST must carry ``Content-Type:
+application/json``, a ``Content-Length`` of at most :data:`MAX_BODY` (else 400 /
+411 / 413 at once), no foreign ``Origin`` or ``Sec-Fetch-Site``, a ``Host`` that
+names the console, and, when signed in by cookie, the session's CSRF token in
+``X-CSRF-Token`` (``GET /api/session`` gives it to the page). Bodies are checked
+against a strict schema (:func:`check_body`: known keys, exact types; a
+``"confirmed": 1`` is refused) before anything is recorded. Sockets time out
+after :data:`READ_TIMEOUT_S`, so a half-sent request holds no thread.
+
 Engineering page (testbed only, :mod:`ground.engineering`): ``/engineering``,
 ``/api/faults/kinds``, ``/api/faults`` (active faults), ``POST /api/faults/inject``
 ``{kind, target, duration_s, params, fault_id}`` and ``POST /api/faults/clear``
@@ -39,6 +48,95 @@ from ground.station import CommandRejectedError, GroundStation
 
 STATIC_DIR = Path(__file__).with_name("static")
 _COOKIE = "vleo_session"
+CSRF_HEADER = "X-CSRF-Token"
+MAX_BODY = 65536  # bytes of a request body
+READ_TIMEOUT_S = 10.0  # a client that sends nothing for this long is dropped
+
+
+class BodyError(ValueError):
+    """A request body that is refused; ``code`` is the HTTP status to answer."""
+
+    def __init__(self, code: int, text: str) -> None:
+        super().__init__(text)
+        self.code = code
+
+
+_NUM = "number"  # int or float, never bool
+_STR = "string"
+_BOOL = "boolean"
+_OBJ = "object"
+_NUMS = "numbers"  # object of name -> number, or list of numbers
+_STR_OR_NULL = "string or null"
+_NUM_OR_NULL = "number or null"
+
+#: POST bodies: path -> {key: (kind, required)}. Unknown keys are refused too: a typo
+#: (``"confirm": true``) must not pass as a command without its field.
+SCHEMAS: dict[str, dict[str, tuple[str, bool]]] = {
+    "/login": {"token": (_STR, True)},
+    "/api/alarm/ack": {"channel": (_STR, True)},
+    "/api/param/refresh": {},
+    "/api/param": {"name": (_STR, True), "value": (_NUM, True)},
+    "/api/command": {"name": (_STR, True), "params": (_NUMS, False),
+                     "confirmed": (_BOOL, False)},
+    "/api/faults/inject": {"kind": (_STR, True), "target": (_STR, True),
+                           "duration_s": (_NUM_OR_NULL, False), "params": (_OBJ, False),
+                           "fault_id": (_STR_OR_NULL, False)},
+    "/api/faults/clear": {"fault_id": (_STR_OR_NULL, False)},
+}
+
+
+def _is_num(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _kind_ok(kind: str, v: Any) -> bool:
+    if kind == _NUM:
+        return _is_num(v)
+    if kind == _STR:
+        return isinstance(v, str)
+    if kind == _BOOL:
+        return isinstance(v, bool)
+    if kind == _OBJ:
+        return isinstance(v, dict)
+    if kind == _STR_OR_NULL:
+        return v is None or isinstance(v, str)
+    if kind == _NUM_OR_NULL:
+        return v is None or _is_num(v)
+    if kind == _NUMS:
+        vals = list(v.values()) if isinstance(v, dict) else v if isinstance(v, list) else None
+        return vals is not None and len(vals) <= 7 and all(_is_num(x) for x in vals) and (
+            not isinstance(v, dict) or all(isinstance(k, str) for k in v))
+    raise AssertionError(kind)
+
+
+def parse_body(raw: bytes) -> dict[str, Any]:
+    """The JSON object of a request body (BodyError 400 otherwise)."""
+    try:
+        obj = json.loads(raw)
+    except (ValueError, RecursionError) as exc:  # UnicodeDecodeError is a ValueError
+        raise BodyError(HTTPStatus.BAD_REQUEST, f"body is not JSON: {exc}"[:200]) from None
+    if not isinstance(obj, dict):
+        raise BodyError(HTTPStatus.BAD_REQUEST, "body must be a JSON object")
+    return obj
+
+
+def check_body(path: str, obj: dict[str, Any]) -> dict[str, Any]:
+    """Check a parsed body against :data:`SCHEMAS` (BodyError 422 naming the key)."""
+    schema = SCHEMAS.get(path)
+    if schema is None:
+        raise BodyError(HTTPStatus.NOT_FOUND, "not found")
+    unknown = sorted(set(obj) - set(schema))
+    if unknown:
+        raise BodyError(HTTPStatus.UNPROCESSABLE_ENTITY, f"unknown key(s) {unknown}")
+    for key, (kind, required) in schema.items():
+        if key not in obj:
+            if required:
+                raise BodyError(HTTPStatus.UNPROCESSABLE_ENTITY, f"{key}: missing")
+            continue
+        if not _kind_ok(kind, obj[key]):
+            raise BodyError(HTTPStatus.UNPROCESSABLE_ENTITY,
+                            f"{key}: must be a {kind}, got {type(obj[key]).__name__}")
+    return obj
 
 
 class ConsoleServer:
@@ -48,14 +146,16 @@ class ConsoleServer:
                  token: str | None = None, rate_hz: float = 10.0,
                  session_s: float = 12 * 3600.0,
                  stop: threading.Event | None = None,
-                 faults: FaultDesk | None = None) -> None:
+                 faults: FaultDesk | None = None,
+                 read_timeout_s: float = READ_TIMEOUT_S) -> None:
         self.station = station
+        self.read_timeout_s = read_timeout_s
         self.faults = faults or FaultDesk(None)
         self.token = token or secrets.token_urlsafe(24)
         self.rate_hz = rate_hz
         self.session_s = session_s
         self.stop = stop or threading.Event()
-        self._sessions: dict[str, float] = {}
+        self._sessions: dict[str, tuple[float, str]] = {}  # sid -> (expiry, CSRF token)
         self._lock = threading.Lock()
         handler = _make_handler(self)
         self.httpd = ThreadingHTTPServer(addr, handler)
@@ -86,20 +186,34 @@ class ConsoleServer:
     def new_session(self) -> str:
         sid = secrets.token_urlsafe(24)
         with self._lock:
-            self._sessions[sid] = wallclock.monotonic_s() + self.session_s
+            self._sessions[sid] = (wallclock.monotonic_s() + self.session_s,
+                                   secrets.token_urlsafe(24))
         return sid
 
     def valid_session(self, sid: str | None) -> bool:
+        return self.csrf_of(sid) is not None
+
+    def csrf_of(self, sid: str | None) -> str | None:
+        """The CSRF token of a live session (None: no such session)."""
         if not sid:
-            return False
+            return None
         with self._lock:
-            exp = self._sessions.get(sid)
-            if exp is None:
-                return False
-            if wallclock.monotonic_s() > exp:
+            ent = self._sessions.get(sid)
+            if ent is None:
+                return None
+            if wallclock.monotonic_s() > ent[0]:
                 del self._sessions[sid]
-                return False
-            return True
+                return None
+            return ent[1]
+
+    @property
+    def port(self) -> int:
+        return int(self.httpd.server_address[1])
+
+    def own_origins(self) -> set[str]:
+        """The origins the console is served from (what a same-origin page sends)."""
+        return {f"http://127.0.0.1:{self.port}", f"http://localhost:{self.port}",
+                f"http://[::1]:{self.port}"}
 
     def check_token(self, tok: str | None) -> bool:
         return bool(tok) and hmac.compare_digest(str(tok).encode(), self.token.encode())
@@ -111,6 +225,7 @@ def _make_handler(srv: ConsoleServer) -> type[BaseHTTPRequestHandler]:
     class Handler(BaseHTTPRequestHandler):
         server_version = "vleo-hil-ground/0.1"
         protocol_version = "HTTP/1.1"
+        timeout = srv.read_timeout_s  # socket timeout: no thread held by a silent client
 
         def log_message(self, format: str, *args: Any) -> None:
             return  # quiet; the archive holds operator actions
@@ -120,11 +235,37 @@ def _make_handler(srv: ConsoleServer) -> type[BaseHTTPRequestHandler]:
             c = SimpleCookie(self.headers.get("Cookie", ""))
             return c[_COOKIE].value if _COOKIE in c else None
 
-        def _authed(self) -> bool:
+        def _bearer(self) -> bool:
             auth = self.headers.get("Authorization", "")
-            if auth.startswith("Bearer ") and srv.check_token(auth[7:]):
-                return True
-            return srv.valid_session(self._session())
+            return auth.startswith("Bearer ") and srv.check_token(auth[7:])
+
+        def _authed(self) -> bool:
+            return self._bearer() or srv.valid_session(self._session())
+
+        def _cross_origin(self) -> str | None:
+            """Why a state-changing request looks cross-origin (None: it does not)."""
+            hosts = self.headers.get_all("Host") or []
+            host = hosts[0] if len(hosts) == 1 else ""
+            if f"http://{host}" not in srv.own_origins():
+                return f"Host {host!r} is not this console"  # DNS rebinding
+            origin = self.headers.get("Origin")
+            if origin is not None and origin not in srv.own_origins():
+                return f"Origin {origin!r} is not this console"
+            site = self.headers.get("Sec-Fetch-Site")
+            if site is not None and site not in ("same-origin", "none"):
+                return f"Sec-Fetch-Site {site!r}"
+            return None
+
+        def _csrf_ok(self) -> bool:
+            if self._bearer():
+                return True  # a script's header, not an ambient browser credential
+            want = srv.csrf_of(self._session())
+            got = self.headers.get(CSRF_HEADER, "")
+            return want is not None and hmac.compare_digest(got.encode(), want.encode())
+
+        def _refuse(self, code: int, text: str) -> None:
+            self.close_connection = True  # the body (if any) was not read
+            self._json(code, {"error": text})
 
         def _send(self, code: int, body: bytes, ctype: str,
                   headers: dict[str, str] | None = None) -> None:
@@ -141,15 +282,32 @@ def _make_handler(srv: ConsoleServer) -> type[BaseHTTPRequestHandler]:
         def _json(self, code: int, obj: Any) -> None:
             self._send(code, json.dumps(obj).encode(), "application/json")
 
-        def _body(self) -> dict[str, Any]:
-            n = int(self.headers.get("Content-Length", "0") or 0)
-            if n > 65536:
-                raise ValueError("request body too large")
-            raw = self.rfile.read(n) if n else b"{}"
-            obj = json.loads(raw or b"{}")
-            if not isinstance(obj, dict):
-                raise ValueError("expected a JSON object")
-            return obj
+        def _body(self, path: str) -> dict[str, Any]:
+            """The checked JSON body of a POST (BodyError: answer with its code)."""
+            ctype = self.headers.get("Content-Type", "").split(";")[0].strip().lower()
+            if ctype != "application/json":
+                raise BodyError(HTTPStatus.UNSUPPORTED_MEDIA_TYPE,
+                                "Content-Type must be application/json")
+            if self.headers.get("Transfer-Encoding"):
+                raise BodyError(HTTPStatus.BAD_REQUEST, "Transfer-Encoding not supported")
+            cl = self.headers.get_all("Content-Length") or []
+            if len(cl) != 1:
+                raise BodyError(HTTPStatus.LENGTH_REQUIRED,
+                                "exactly one Content-Length is required")
+            text = cl[0].strip()
+            if not text.isdigit() or not text.isascii() or len(text) > 12:
+                raise BodyError(HTTPStatus.BAD_REQUEST, f"bad Content-Length {text[:20]!r}")
+            n = int(text)
+            if n > MAX_BODY:
+                raise BodyError(HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
+                                f"body of {n} bytes (at most {MAX_BODY})")
+            try:
+                raw = self.rfile.read(n) if n else b""
+            except TimeoutError:
+                raise BodyError(HTTPStatus.REQUEST_TIMEOUT, "body not sent in time") from None
+            if len(raw) != n:
+                raise BodyError(HTTPStatus.BAD_REQUEST, "body shorter than Content-Length")
+            return check_body(path, parse_body(raw or b"{}"))
 
         def _login_redirect(self) -> None:
             sid = srv.new_session()
@@ -175,6 +333,10 @@ def _make_handler(srv: ConsoleServer) -> type[BaseHTTPRequestHandler]:
                 return self._json(HTTPStatus.NOT_FOUND, {"error": "not found"})
             if not self._authed():
                 return self._json(HTTPStatus.UNAUTHORIZED, {"error": "sign in with the token"})
+            if u.path == "/api/session":
+                # read by the console's own pages (a cross-origin page cannot read it)
+                return self._json(200, {"csrf": srv.csrf_of(self._session()),
+                                        "header": CSRF_HEADER})
             if u.path == "/api/dict":
                 return self._json(200, td.as_json())
             if u.path == "/api/stream":
@@ -279,24 +441,30 @@ def _make_handler(srv: ConsoleServer) -> type[BaseHTTPRequestHandler]:
         # -- POST
         def do_POST(self) -> None:
             u = urlparse(self.path)
+            why = self._cross_origin()
+            if why is not None:
+                return self._refuse(HTTPStatus.FORBIDDEN, f"cross-origin request: {why}")
+            if u.path != "/login" and not self._authed():
+                return self._refuse(HTTPStatus.UNAUTHORIZED, "sign in with the token")
+            if u.path != "/login" and not self._csrf_ok():
+                return self._refuse(HTTPStatus.FORBIDDEN,
+                                    f"missing or wrong {CSRF_HEADER} (GET /api/session)")
+            if u.path not in SCHEMAS:
+                return self._refuse(HTTPStatus.NOT_FOUND, "not found")
+            try:
+                body = self._body(u.path)
+            except BodyError as exc:
+                if u.path == "/login" and exc.code == HTTPStatus.UNPROCESSABLE_ENTITY:
+                    return self._json(HTTPStatus.UNAUTHORIZED, {"error": "wrong token"})
+                return self._refuse(exc.code, str(exc))
             if u.path == "/login":
-                try:
-                    tok = self._body().get("token")
-                except ValueError:
-                    tok = None
-                if srv.check_token(tok):
+                if srv.check_token(body["token"]):
                     sid = srv.new_session()
                     return self._send(200, b'{"ok":true}', "application/json", {
                         "Set-Cookie": f"{_COOKIE}={sid}; HttpOnly; SameSite=Strict; Path=/"})
                 return self._json(HTTPStatus.UNAUTHORIZED, {"error": "wrong token"})
-            if not self._authed():
-                return self._json(HTTPStatus.UNAUTHORIZED, {"error": "sign in with the token"})
-            try:
-                body = self._body()
-            except ValueError as exc:
-                return self._json(HTTPStatus.BAD_REQUEST, {"error": str(exc)})
             if u.path == "/api/alarm/ack":
-                ok = st.ack_alarm(str(body.get("channel", "")))
+                ok = st.ack_alarm(body["channel"])
                 return self._json(200 if ok else 404, {"ok": ok})
             if u.path == "/api/param/refresh":
                 if st.sock is None:
@@ -305,39 +473,29 @@ def _make_handler(srv: ConsoleServer) -> type[BaseHTTPRequestHandler]:
                 return self._json(200, {"ok": True})
             if u.path == "/api/param":
                 try:
-                    cid = st.set_param(str(body.get("name", "")), float(body.get("value", "x")))
+                    cid = st.set_param(body["name"], float(body["value"]))
                 except (CommandRejectedError, ValueError, TypeError) as exc:
                     return self._json(HTTPStatus.UNPROCESSABLE_ENTITY, {"error": str(exc)})
                 return self._json(200, {"id": cid})
             if u.path == "/api/command":
                 try:
-                    params = body.get("params", {})
-                    if not isinstance(params, (dict, list)):
-                        raise CommandRejectedError("params must be an object or a list")
-                    cid = st.send_command(str(body.get("name", "")), params,
-                                          bool(body.get("confirmed", False)))
+                    cid = st.send_command(body["name"], body.get("params", {}),
+                                          body.get("confirmed", False) is True)
                 except CommandRejectedError as exc:
                     return self._json(HTTPStatus.UNPROCESSABLE_ENTITY, {"error": str(exc)})
                 return self._json(200, {"id": cid})
             if u.path == "/api/faults/inject":
-                params = body.get("params") or {}
-                dur = body.get("duration_s")
-                if not isinstance(params, dict) or not (
-                        dur is None or (isinstance(dur, (int, float))
-                                        and not isinstance(dur, bool))):
-                    return self._json(HTTPStatus.UNPROCESSABLE_ENTITY, {
-                        "ok": False, "error": "params must be an object and duration_s a "
-                                              "number or null"})
-                req: dict[str, Any] = {"op": "inject", "kind": str(body.get("kind", "")),
-                                       "target": str(body.get("target", "")),
-                                       "duration_s": dur, "params": params}
+                req: dict[str, Any] = {"op": "inject", "kind": body["kind"],
+                                       "target": body["target"],
+                                       "duration_s": body.get("duration_s"),
+                                       "params": body.get("params") or {}}
                 if body.get("fault_id"):
-                    req["fault_id"] = str(body["fault_id"])
+                    req["fault_id"] = body["fault_id"]
                 return self._fault_request(req)
             if u.path == "/api/faults/clear":
                 fid = body.get("fault_id")
                 return self._fault_request({"op": "clear",
-                                            "fault_id": None if fid in (None, "") else str(fid)})
+                                            "fault_id": None if fid in (None, "") else fid})
             return self._json(HTTPStatus.NOT_FOUND, {"error": "not found"})
 
     return Handler

@@ -6,8 +6,16 @@ window.__eng = eng;
 function el(tag, attrs = {}, text) { const e = document.createElement(tag);
   for (const [k, v] of Object.entries(attrs)) e.setAttribute(k, v); if (text !== undefined) e.textContent = text; return e; }
 
+// every POST carries the session's CSRF token (GET /api/session; a page of another
+// origin cannot read it), and JSON only
+let csrfToken = null;
+async function csrf() {
+  if (csrfToken === null) { const r = await fetch('/api/session'); csrfToken = (await r.json()).csrf || ''; }
+  return csrfToken;
+}
+
 async function api(path, body) {
-  const opt = body === undefined ? {} : { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(body) };
+  const opt = body === undefined ? {} : { method: 'POST', headers: { 'Content-Type': 'application/json', 'X-CSRF-Token': await csrf() }, body: JSON.stringify(body) };
   const r = await fetch(path, opt); const j = await r.json().catch(() => ({}));
   if (!r.ok) throw new Error(j.error || r.statusText); return j;
 }
