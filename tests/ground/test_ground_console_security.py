@@ -256,5 +256,5 @@ def test_page_from_another_port_cannot_command_through_the_signed_in_browser(
         evil.server_close()
     s = Session(ground)
     assert [c["name"] for c in s.commands()] == ["PING"]
-    code, _, body = s.raw("GET", "/api/faults", None, {"Cookie": s.cookie})
+    _code, _, body = s.raw("GET", "/api/faults", None, {"Cookie": s.cookie})
     assert b"bus_off" not in body
