@@ -15,6 +15,10 @@
     ``link``            handed to the socket but never archived (UDP or ingest loss)
     ``tail``            the same, after the last archived frame (the ground stopped
                         before it had them)
+    ``log_cut``         a boot's log has no clean ``end`` (the FSW was killed): its
+                        last buffered second is not in the log, so what the archive
+                        holds beyond the log (or one frame, if nothing) is a loss of
+                        accounting, never NOTHING LOST
 
 (b) **CAN**, per bus of the harness: the frames the simulator sent (its log
     ``<run>/<bus>.asc``, written with ``up --can-log``) with the frames the FSW
@@ -335,11 +339,27 @@ def reconcile_downlink(report: ReconcileReport, sent_log: Path, archive: Path) -
             close_run()
         run.append(k)
     close_run()
+    cut = [b for b, ended in enumerate(rec.ended) if not ended]
+    if cut or rec.bad_lines:
+        # the frames the log lost cannot be checked: at least one per cut boot, or the
+        # archived frames the log does not know, whichever is more
+        b = cut[-1] if cut else len(rec.boots) - 1
+        in_boot = [k for k in range(len(rec)) if rec.boot[k] == b]
+        n0 = len(in_boot)
+        count = max(len(unexpected), len(cut), 1)
+        t_last = rec.t_ns[in_boot[-1]] if in_boot else 0
+        gaps.append(DownlinkGap("log_cut", b, n0, n0 + count - 1, count, 0, 0,
+                                ("unlogged",), t_last, t_last))
+        report.notes.append(
+            f"downlink log cut in boot(s) {cut or [b]} (no clean end: the FSW was killed "
+            f"or crashed; {rec.bad_lines} torn line(s)): frames after its last flush are "
+            "unaccounted and counted as lost")
     report.downlink_gaps = gaps
     report.downlink = {
         "boots": len(rec.boots), "made": len(rec), "handed": len(handed),
         "archived": archived[0], "matched": len(handed) - len(missing),
         "lost": len(lost_ids), "reordered": reordered, "unknown": len(unexpected),
+        "cut_boots": len(cut),
     }
     if unexpected:
         report.notes.append(f"{len(unexpected)} archived frame(s) of sys {sysid}/{compid} are "

@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import queue
+import re
 import signal
 import subprocess
 import sys
@@ -35,6 +36,22 @@ from vleo_hil.zenoh_session import ZenohSettings, free_tcp_port, loopback_endpoi
 
 ROLES = ("sim", "fsw", "ground")
 SUMMARY_PREFIX = "VLEO-SUMMARY "
+_TOKEN_RE = re.compile(r"token=[^\s&\"']+")
+
+
+def redact(line: str) -> str:
+    """A child's output line without secrets (the console token of its sign-in URL):
+    the supervisor keeps the last lines for failure reports and summary.json."""
+    return _TOKEN_RE.sub("token=<redacted>", line)
+
+
+def write_private(path: Path, text: str) -> None:
+    """Write a run file readable by the owner only (0600), atomically."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
 
 
 def free_udp_port() -> int:
@@ -202,9 +219,9 @@ class Supervisor:
                 try:
                     child.summary = json.loads(payload)
                 except ValueError:
-                    child.tail.append(line)
+                    child.tail.append(redact(line))
                 continue
-            child.tail.append(line)
+            child.tail.append(redact(line))
             self.events.put((child.role, line))
 
     def _on_status(self, sample: Any) -> None:
@@ -340,13 +357,13 @@ class Supervisor:
         except (ReconcileError, OSError) as exc:
             self._say(f"[up] reconcile: could not check the run: {exc}")
             return
-        (self.opt.run_dir / "reconcile.json").write_text(json.dumps(rep.to_dict(), indent=2,
-                                                                   default=str))
+        write_private(self.opt.run_dir / "reconcile.json",
+                      json.dumps(rep.to_dict(), indent=2, default=str))
         summary_path = self.opt.run_dir / "summary.json"
         try:
             summary = json.loads(summary_path.read_text())
             summary["reconcile"] = {"ok": rep.ok, "checked": rep.checked, "lost": rep.lost}
-            summary_path.write_text(json.dumps(summary, indent=2, default=str))
+            write_private(summary_path, json.dumps(summary, indent=2, default=str))
         except (OSError, ValueError):
             pass
         text = rep.format()
@@ -449,5 +466,5 @@ class Supervisor:
         summary = {"sim": s, "fsw": f, "ground": g, "failure": self.failure,
                    "interrupted": self.interrupted, "restarts": self.restarts,
                    "scenario": self.opt.scenario, "overrides": list(self.opt.overrides)}
-        (self.opt.run_dir / "summary.json").write_text(json.dumps(summary, indent=2,
-                                                                  default=str))
+        write_private(self.opt.run_dir / "summary.json",
+                      json.dumps(summary, indent=2, default=str))

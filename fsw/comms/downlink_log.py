@@ -25,6 +25,12 @@
     by the socket (nobody listening, buffer full), or was still on board (store or
     latency line) when the link closed.
 
+``end``
+    ``{"ev":"end","n":N,"t_ns":T}``: the link closed cleanly after making ``N``
+    frames in this boot. A boot without it was cut (a SIGKILL, a crash): up to its
+    last buffered second is missing, and the reconciliation reports that as a loss
+    (``log_cut``), never as NOTHING LOST.
+
 A frame's fate is its last event. Lines are buffered and written (and flushed)
 once per second of flight time and at close, so the cost is one ``write`` per
 second; :func:`read_downlink_log` reads a file back (a torn last line of a
@@ -74,6 +80,8 @@ class DownlinkLog:
         self._buf: list[str] = []
         self._next_flush_ns = (t_ns // NS_PER_S + 1) * NS_PER_S
         self.lines = 0
+        self._made = 0
+        self._t_ns = t_ns
         self._buf.append(f'{{"ev":"boot","format":{FORMAT},"sysid":{sysid},'
                          f'"compid":{compid},"t_ns":{t_ns}}}\n')
         self.flush()
@@ -81,6 +89,8 @@ class DownlinkLog:
     def made(self, n: int, frame: bytes, t_ns: int, stored: bool) -> None:
         """Frame ``n`` was made at ``t_ns``: handed to the link, or stored."""
         seq, msgid, crc = frame_fields(frame)
+        self._made += 1
+        self._t_ns = max(self._t_ns, t_ns)
         ev = "store" if stored else "tx"
         self._buf.append(f'{{"ev":"{ev}","n":{n},"seq":{seq},"msgid":{msgid},"crc":{crc},'
                          f'"t_ns":{t_ns}}}\n')
@@ -102,8 +112,9 @@ class DownlinkLog:
         self._f.flush()
 
     def close(self) -> None:
-        """Flush and close (idempotent)."""
+        """Write the ``end`` line, flush and close (idempotent)."""
         if self._f is not None:
+            self._buf.append(f'{{"ev":"end","n":{self._made},"t_ns":{self._t_ns}}}\n')
             self.flush()
             self._f.close()
             self._f = None
@@ -149,6 +160,8 @@ class DownlinkRecord:
     """
 
     boots: list[dict[str, int]] = field(default_factory=list)
+    #: per boot: True when its ``end`` line is there and counts its frames
+    ended: list[bool] = field(default_factory=list)
     bad_lines: int = 0
     key: array = field(default_factory=lambda: array("Q"))
     t_ns: array = field(default_factory=lambda: array("q"))
@@ -200,8 +213,12 @@ def read_downlink_log(path: Path) -> DownlinkRecord:
                     raise ValueError(f"{path}:{lineno}: downlink log format "
                                      f"{d.get('format')!r}, expected {FORMAT}")
                 rec.boots.append(d)
+                rec.ended.append(False)
                 boot += 1
                 base = len(key)
+                continue
+            if ev == "end" and boot >= 0:
+                rec.ended[boot] = d.get("n") == len(key) - base
                 continue
             if boot < 0:
                 raise ValueError(f"{path}:{lineno}: no boot line before the first frame")

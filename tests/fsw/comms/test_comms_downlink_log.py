@@ -98,7 +98,7 @@ def test_log_is_written_once_per_second_of_flight_time(tmp_path: Path) -> None:
         assert len(_lines(log)) == 1 + 18 + 1
     finally:
         link.close()
-    assert len(_lines(log)) == 1 + 20
+    assert len(_lines(log)) == 1 + 20 + 1  # + the clean "end"
 
 
 def test_store_overflow_marked_and_rest_downlinked(tmp_path: Path) -> None:
@@ -195,4 +195,38 @@ def test_writer_appends(tmp_path: Path) -> None:
     w.event("unsent", 0, 5 * NS)
     w.close()
     w.close()
-    assert [d["ev"] for d in _lines(p)] == ["boot", "unsent"]
+    assert [d["ev"] for d in _lines(p)] == ["boot", "unsent", "end"]  # one end, once
+
+
+def test_log_cut_by_a_kill_is_a_loss_not_nothing_lost(tmp_path: Path) -> None:
+    """A SIGKILLed FSW leaves no "end" line and its last buffered second out of the log:
+    the ground archived frames the log never saw. The reconciliation reports the cut
+    boot as a loss (log_cut); a clean close stays NOTHING LOST (tests/ground/
+    test_ground_noloss.py)."""
+    from ground.archive import Archive
+    from ground.station import GroundStation
+    from vleo_hil import reconcile as rc
+
+    db = tmp_path / "g.sqlite"
+    st = GroundStation(Archive(f"sqlite:///{db}"), None, ("127.0.0.1", 9), None)
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    sink.settimeout(2.0)
+    log = tmp_path / "downlink.jsonl"
+    link = SpacecraftLink(LinkConfig(sink.getsockname(), ("127.0.0.1", 0), sent_log=log))
+    for k in range(25):  # 2.4 s of flight time: two flushes, 0.4 s still buffered
+        link.heartbeat(k * NS // 10, m.Mode.SAFE)
+    made = link.stats["made"]
+    for _ in range(made):
+        st.ingest(sink.recv(65535))
+    st.archive.close()
+    # SIGKILL: nothing more reaches the file (the buffer dies with the process)
+    link._log = None  # noqa: SLF001 - what a kill does to the writer
+    link.close()
+    sink.close()
+    rep = rc.ReconcileReport(str(tmp_path))
+    rc.reconcile_downlink(rep, log, db)
+    assert rep.downlink["cut_boots"] == 1
+    assert not rep.ok and "NOTHING LOST" not in rep.format()
+    cut = [g for g in rep.downlink_gaps if g.reason == "log_cut"]
+    assert len(cut) == 1 and cut[0].count == rep.downlink["unknown"] > 0
