@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import hmac
 import json
+import math
 import mimetypes
 import secrets
 import tempfile
@@ -86,7 +87,14 @@ SCHEMAS: dict[str, dict[str, tuple[str, bool]]] = {
 
 
 def _is_num(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
+    """A finite JSON number that fits a double (json also reads NaN, Infinity, 1e999
+    and integers of any length)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:
+        return False
 
 
 def _kind_ok(kind: str, v: Any) -> bool:
@@ -265,7 +273,8 @@ def _make_handler(srv: ConsoleServer) -> type[BaseHTTPRequestHandler]:
 
         def _refuse(self, code: int, text: str) -> None:
             self.close_connection = True  # the body (if any) was not read
-            self._json(code, {"error": text})
+            self._send(code, json.dumps({"error": text}).encode(), "application/json",
+                       {"Connection": "close"})
 
         def _send(self, code: int, body: bytes, ctype: str,
                   headers: dict[str, str] | None = None) -> None:

@@ -296,6 +296,7 @@ class GroundStation:
             msgs = rx.parse_buffer(data) or []
         except Exception:  # pymavlink raises bare errors on junk
             msgs = []
+        if not msgs:  # no frame at all in the datagram: counted as one bad frame
             with self.lock:
                 self.stats.bad_frames += 1
         self.last_rx_wall = wallclock.monotonic_s()
