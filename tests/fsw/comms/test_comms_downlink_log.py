@@ -4,7 +4,10 @@ pymavlink receiver actually got on the socket."""
 from __future__ import annotations
 
 import json
+import signal
 import socket
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -211,18 +214,28 @@ def test_log_cut_by_a_kill_is_a_loss_not_nothing_lost(tmp_path: Path) -> None:
     st = GroundStation(Archive(f"sqlite:///{db}"), None, ("127.0.0.1", 9), None)
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
-    sink.settimeout(2.0)
+    sink.settimeout(5.0)
     log = tmp_path / "downlink.jsonl"
-    link = SpacecraftLink(LinkConfig(sink.getsockname(), ("127.0.0.1", 0), sent_log=log))
-    for k in range(25):  # 2.4 s of flight time: two flushes, 0.4 s still buffered
-        link.heartbeat(k * NS // 10, m.Mode.SAFE)
-    made = link.stats["made"]
+    # a real process makes 2.4 s of flight time's frames (two flushes, 0.4 s still
+    # buffered), tells how many, and SIGKILLs itself
+    script = (
+        "import os, signal, sys\n"
+        "from pathlib import Path\n"
+        "from fsw.comms.link import LinkConfig, SpacecraftLink\n"
+        "from vleo_hil import messages as m\n"
+        f"link = SpacecraftLink(LinkConfig(('127.0.0.1', {sink.getsockname()[1]}), "
+        f"('127.0.0.1', 0), sent_log=Path({str(log)!r})))\n"
+        "for k in range(25):\n"
+        "    link.heartbeat(k * 100_000_000, m.Mode.SAFE)\n"
+        "print(link.stats['made'], flush=True)\n"
+        "os.kill(os.getpid(), signal.SIGKILL)\n")
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    made = int(proc.stdout.split()[0])
     for _ in range(made):
         st.ingest(sink.recv(65535))
     st.archive.close()
-    # SIGKILL: nothing more reaches the file (the buffer dies with the process)
-    link._log = None  # noqa: SLF001 - what a kill does to the writer
-    link.close()
     sink.close()
     rep = rc.ReconcileReport(str(tmp_path))
     rc.reconcile_downlink(rep, log, db)
