@@ -22,7 +22,9 @@ PPU commands. The executive is :class:`fsw.executive.Executive`.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import os
 import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -225,6 +227,8 @@ class FlightSoftware:
         self._next_save_ns: int | None = None
         self._saved_control: tuple[object, ...] | None = None
         self.leader_losses = 0
+        # device frames accepted by DeviceIOs closed at a new time base (this process)
+        self._accepted_before: dict[str, int] = {}
         self.session = shared_session(settings)
         self._settings = settings
         self.io = DeviceIO(harness, settings, options.record, can_log_dir=options.can_log_dir)
@@ -290,6 +294,8 @@ class FlightSoftware:
         """A new DeviceIO on the harness's buses; the command record, digest and count
         carry on (the reject counters and CAN logs start again)."""
         old = self.io
+        for name, n in old.accepted().items():
+            self._accepted_before[name] = self._accepted_before.get(name, 0) + n
         for link in old.links.values():
             link.close()
         new = DeviceIO(self.harness, self._settings, None, can_log_dir=self.options.can_log_dir)
@@ -385,7 +391,34 @@ class FlightSoftware:
                                              v_ECI_mps=(x[3], x[4], x[5]), a_m=tm.a_osc_m,
                                              e=tm.e_osc)
 
+    def accepted(self) -> dict[str, int]:
+        """Device frames accepted in this process (over every DeviceIO it opened)."""
+        acc = dict(self._accepted_before)
+        for name, n in self.io.accepted().items():
+            acc[name] = acc.get(name, 0) + n
+        return acc
+
+    #: per-boot counters in the store directory, rewritten every telemetry second: what
+    #: a killed boot accepted is still known (the supervisor sums the boots, issue 20)
+    COUNTS_FILE = "boot_counts.json"
+
+    def _write_counts(self, t_ns: int) -> None:
+        if self.options.store_dir is None:
+            return
+        path = self.options.store_dir / self.COUNTS_FILE
+        tmp = path.with_name(f".{path.name}.tmp")
+        body = json.dumps({"boot": self.restored.boots if self.restored else 0,
+                           "t_ns": t_ns, "accepted": self.accepted()})
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            with os.fdopen(fd, "w") as f:
+                f.write(body)
+            os.replace(tmp, path)
+        except OSError:
+            pass  # accounting only: a full disk must not stop the flight software
+
     def telemetry_group(self, t_ns: int) -> None:
+        self._write_counts(t_ns)
         if self.link is None:
             return
         self.link.heartbeat(t_ns, self.mode)
@@ -518,7 +551,7 @@ class FlightSoftware:
             flight_time_s=t_ns / NS_PER_S, cycles=self.cycles, overruns=self.overruns,
             mode=self.mode.name,
             frames_tx=self.io.tx_counts(), frames_rx=self.io.rx_counts(),
-            accepted=self.io.accepted(), rejected=dict(self.io.rejects.as_pairs()),
+            accepted=self.accepted(), rejected=dict(self.io.rejects.as_pairs()),
             commands_sent=self.io.commands_sent, command_digest=self.io.command_digest,
             cycle_p50_us=p50, cycle_p99_us=p99,
             link=self.link.stats if self.link is not None else {},

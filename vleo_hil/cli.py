@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
@@ -226,6 +227,9 @@ def cmd_up(args: argparse.Namespace, harness: Harness) -> int:
     except ScenarioError as exc:
         print(f"vleo-hil: {exc}", file=sys.stderr)
         return 2
+    # the run's files (summary.json, archive, logs, stores) are the operator's alone:
+    # the supervisor and every child it starts create them 0600 / 0700 (issue 20)
+    os.umask(0o077)
     return sup.run()
 
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 import json
 import os
 import queue
-import re
 import signal
 import subprocess
 import sys
@@ -36,22 +35,6 @@ from vleo_hil.zenoh_session import ZenohSettings, free_tcp_port, loopback_endpoi
 
 ROLES = ("sim", "fsw", "ground")
 SUMMARY_PREFIX = "VLEO-SUMMARY "
-_TOKEN_RE = re.compile(r"token=[^\s&\"']+")
-
-
-def redact(line: str) -> str:
-    """A child's output line without secrets (the console token of its sign-in URL):
-    the supervisor keeps the last lines for failure reports and summary.json."""
-    return _TOKEN_RE.sub("token=<redacted>", line)
-
-
-def write_private(path: Path, text: str) -> None:
-    """Write a run file readable by the owner only (0600), atomically."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o600)
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
 
 
 def free_udp_port() -> int:
@@ -92,6 +75,8 @@ class Child:
     tail: deque[str] = field(default_factory=lambda: deque(maxlen=20))
     summary: dict[str, Any] | None = None
     reader: threading.Thread | None = None
+    #: device frames accepted by each earlier (dead) boot of this role, oldest first
+    earlier_boots: list[dict[str, int]] = field(default_factory=list)
 
 
 def _die_with_parent() -> None:
@@ -112,6 +97,37 @@ def _describe_exit(rc: int) -> str:
             name = f"signal {-rc}"
         return f"killed by {name}"
     return f"exited with code {rc}"
+
+
+def redact(line: str) -> str:
+    """A child's output line without secrets (the console token of its sign-in URL):
+    the supervisor keeps the last lines for failure reports and summary.json."""
+    import re
+
+    return re.sub(r"token=[^\s&\"']+", "token=<redacted>", line)
+
+
+def dead_boot_counts(c: Child, run_dir: Path) -> dict[str, int]:
+    """A dead FSW boot's accepted device frames, before the next boot rewrites them:
+    from its summary if it wrote one, else from its last per-second counts file."""
+    acc = (c.summary or {}).get("accepted")
+    if acc is None:
+        try:
+            acc = json.loads((run_dir / "fsw_store" / "boot_counts.json").read_text()
+                             )["accepted"]
+        except (OSError, ValueError, KeyError, TypeError):
+            acc = None
+    return {k: v for k, v in acc.items() if isinstance(v, int)} if isinstance(
+        acc, dict) else {}
+
+
+def accepted_all_boots(earlier: list[dict[str, int]], last: dict[str, int]) -> dict[str, int]:
+    """Per-device accepted frames summed over the FSW's boots."""
+    out: dict[str, int] = {}
+    for counts in [*earlier, last]:
+        for dev, n in counts.items():
+            out[dev] = out.get(dev, 0) + n
+    return out
 
 
 class Supervisor:
@@ -357,13 +373,13 @@ class Supervisor:
         except (ReconcileError, OSError) as exc:
             self._say(f"[up] reconcile: could not check the run: {exc}")
             return
-        write_private(self.opt.run_dir / "reconcile.json",
-                      json.dumps(rep.to_dict(), indent=2, default=str))
+        (self.opt.run_dir / "reconcile.json").write_text(json.dumps(rep.to_dict(), indent=2,
+                                                                   default=str))
         summary_path = self.opt.run_dir / "summary.json"
         try:
             summary = json.loads(summary_path.read_text())
             summary["reconcile"] = {"ok": rep.ok, "checked": rep.checked, "lost": rep.lost}
-            write_private(summary_path, json.dumps(summary, indent=2, default=str))
+            summary_path.write_text(json.dumps(summary, indent=2, default=str))
         except (OSError, ValueError):
             pass
         text = rep.format()
@@ -392,7 +408,10 @@ class Supervisor:
                           f"it ({n + 1}/{self.opt.max_restarts}) - last output: {last}")
                 if c.reader is not None:
                     c.reader.join(timeout=5.0)
+                earlier = [*c.earlier_boots, dead_boot_counts(c, self.opt.run_dir)] \
+                    if role == "fsw" else []
                 self._start(role)
+                self.children[role].earlier_boots = earlier
                 continue
             self.failure = (f"{role} (pid {c.proc.pid}) {_describe_exit(rc)} "
                             f"- last output: {last}")
@@ -439,8 +458,12 @@ class Supervisor:
                 f"{b}: tx {s['frames_tx'].get(b, 0)} / rx {s['frames_rx'].get(b, 0)}"
                 for b in sorted(s["frames_tx"])) + " (simulator side; frames on CAN and "
                 "Zenoh links, bytes on UARTs)")
-            lines.append("  per device         sent by emulator / accepted by FSW")
-            acc = f["accepted"] if f else {}
+            earlier = fsw.earlier_boots if fsw else []
+            acc = accepted_all_boots(earlier, f["accepted"] if f else {})
+            if f is not None:  # issue 20: a restart must not hide the earlier boots
+                f["accepted_all_boots"], f["earlier_boots"] = acc, earlier
+            lines.append("  per device         sent by emulator / accepted by FSW"
+                         + (f" (sum of {len(earlier) + 1} boots)" if earlier else ""))
             for dev in s["served"]:
                 lines.append(f"    {dev:<16} {s['served'][dev]:>8} / {acc.get(dev, 0):<8}")
             rej_sim = sum(s["rejected"].values())
@@ -466,5 +489,5 @@ class Supervisor:
         summary = {"sim": s, "fsw": f, "ground": g, "failure": self.failure,
                    "interrupted": self.interrupted, "restarts": self.restarts,
                    "scenario": self.opt.scenario, "overrides": list(self.opt.overrides)}
-        write_private(self.opt.run_dir / "summary.json",
-                      json.dumps(summary, indent=2, default=str))
+        (self.opt.run_dir / "summary.json").write_text(json.dumps(summary, indent=2,
+                                                                  default=str))

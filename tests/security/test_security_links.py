@@ -172,9 +172,19 @@ def test_replay_across_fsw_restart_and_runs(tmp_path: Path) -> None:
     assert rc == 0, out1[-3000:]
     summary = tmp_path / "run1" / "summary.json"
     assert summary.stat().st_mode & 0o777 == 0o600
+    assert (tmp_path / "run1" / "ground.sqlite").stat().st_mode & 0o077 == 0
     assert token not in summary.read_text()
     assert "NOTHING LOST" not in out1.split("reconcile")[-1], out1[-2000:]
     assert "log_cut" in out1 or "log cut" in out1, out1[-2000:]
+    # per-device accepted counts are summed over the two boots (the killed one's from
+    # its last per-second counts file): close to what the simulator served, never above
+    s1 = json.loads(summary.read_text())
+    served, last = s1["sim"]["served"], s1["fsw"]["accepted"]
+    every = s1["fsw"]["accepted_all_boots"]
+    assert len(s1["fsw"]["earlier_boots"]) == 1 and s1["fsw"]["earlier_boots"][0]["gyro"] > 0
+    for dev, n in served.items():
+        assert last[dev] < every[dev] <= n, (dev, last[dev], every[dev], n)
+    assert every["gyro"] >= 0.95 * served["gyro"], (every, served)
 
     run2 = Run(tmp_path, tmp_path / "run2", "--duration", "30")
     try:
