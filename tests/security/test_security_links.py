@@ -108,8 +108,10 @@ class Run:
         req = urllib.request.Request(self.got["base"] + "/api/snapshot",
                                      headers={"Authorization": f"Bearer {self.got['token']}"})
         with urllib.request.urlopen(req, timeout=10) as r:
-            link = json.loads(r.read())["link"]
-        return {**link["sc"], "signing": link["signing"], "key_id": link["key_id"]}
+            snap = json.loads(r.read())
+        link = snap["link"]
+        return {**link["sc"], "signing": link["signing"], "key_id": link["key_id"],
+                "t_ns": snap["t_ns"]}
 
     def until(self, pred: Any, timeout_s: float = 60.0) -> dict[str, Any]:
         end = time.monotonic() + timeout_s
@@ -140,7 +142,7 @@ def _fsw_pid(root: int) -> int:
 @pytest.mark.timeout(420)
 def test_replay_across_fsw_restart_and_runs(tmp_path: Path) -> None:
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    run1 = Run(tmp_path, tmp_path / "run1", "--duration", "400", "--restart", "fsw")
+    run1 = Run(tmp_path, tmp_path / "run1", "--duration", "150", "--restart", "fsw")
     try:
         run1.wait_for(r"\[fsw\] fsw: .*signing on \(key id ([0-9a-f]{8})\)")
         run1.wait_got("cmd_addr")
@@ -152,6 +154,8 @@ def test_replay_across_fsw_restart_and_runs(tmp_path: Path) -> None:
             tx.sendto(f, run1.got["cmd_addr"])
         sc = run1.until(lambda s: s.get("accepted", 0) >= 2)
         assert sc["signing"] is True and sc["rejected_replay"] == 0
+        # the first boot has run a while (its device counts are more than one second's)
+        run1.until(lambda s: s["t_ns"] >= 20 * 10**9)
         os.kill(_fsw_pid(run1.proc.pid), signal.SIGKILL)
         run1.wait_for(r"\[up\] fsw \(pid \d+\) killed by SIGKILL: restarting it")
         run1.wait_for(r"\[fsw\] fsw: .*signing on \(key id")
@@ -186,7 +190,7 @@ def test_replay_across_fsw_restart_and_runs(tmp_path: Path) -> None:
         assert last[dev] < every[dev] <= n, (dev, last[dev], every[dev], n)
     assert every["gyro"] >= 0.95 * served["gyro"], (every, served)
 
-    run2 = Run(tmp_path, tmp_path / "run2", "--duration", "30")
+    run2 = Run(tmp_path, tmp_path / "run2", "--duration", "15")
     try:
         run2.wait_for(r"\[fsw\] fsw: .*signing on")
         run2.wait_got("cmd_addr")
