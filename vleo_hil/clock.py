@@ -23,6 +23,7 @@ pace replays and label outputs, never what time it is in the simulation.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from collections.abc import Callable
@@ -337,3 +338,249 @@ class LockstepLeader:
         self._rx_barrier(counts)
         if len(self.fsw_cycle_ns) < 1_000_000:
             self.fsw_cycle_ns.append(cycle_ns)
+
+
+# ---------------------------------------------------------------------------- time base
+# Real time: the FSW's clock disciplined to a time source (the simulator's SimTime edges,
+# or the GPS receiver's time): docs/fsw.md "Time base". The estimator is a pure step
+# function on (state, one edge); DisciplinedClock is the FSW's clock built on it.
+
+
+@dataclass(frozen=True, slots=True)
+class DisciplineConfig:
+    """Bounds and gains of the clock discipline (all times in FSW/simulation ns).
+
+    :param step_ns: an offset larger than this is stepped out at once (an event), a
+        smaller one slewed out.
+    :param max_rate: bound on the estimated oscillator rate correction (fraction).
+    :param max_slew: bound on the extra rate used to slew an offset out (fraction).
+    :param k_offset: fraction of the measured offset slewed out before the next edge.
+    :param k_rate: fraction of the apparent rate error taken into the rate estimate.
+    :param edge_interval_ns: nominal time between edges (the PPS: 1 s).
+    :param holdover_ns: time without an edge after which the clock is in holdover.
+    """
+
+    step_ns: int = 20_000_000
+    max_rate: float = 1e-3
+    max_slew: float = 2e-3
+    k_offset: float = 0.5
+    k_rate: float = 0.2
+    edge_interval_ns: int = NS_PER_S
+    holdover_ns: int = 3 * NS_PER_S
+
+    def __post_init__(self) -> None:
+        if not (self.step_ns > 0 and self.edge_interval_ns > 0 and self.holdover_ns > 0):
+            raise ValueError("DisciplineConfig: step_ns, edge_interval_ns and holdover_ns "
+                             "must be positive")
+        if not (0 < self.k_offset <= 1 and 0 <= self.k_rate <= 1):
+            raise ValueError("DisciplineConfig: k_offset in (0, 1], k_rate in [0, 1]")
+        if not (0 <= self.max_rate < 0.1 and 0 <= self.max_slew < 0.1):
+            raise ValueError("DisciplineConfig: max_rate and max_slew in [0, 0.1)")
+
+
+@dataclass(frozen=True, slots=True)
+class DisciplineState:
+    """The disciplined clock between edges.
+
+    FSW time at local oscillator reading ``L`` (ns, scaled by the speed factor ``s``):
+    ``T(L) = t_ns + s (L - local_ns) (1 + rate) + s slew min(L - local_ns, D)``, with
+    ``D`` the nominal edge interval in local ns: continuous and increasing in ``L`` (the
+    slew lasts one edge interval, so a lost source cannot make it run away).
+    """
+
+    local_ns: int = 0       # anchor: local oscillator reading [ns]
+    t_ns: int = 0           # FSW time at the anchor [ns]
+    rate: float = 0.0       # oscillator rate correction (estimated)
+    slew: float = 0.0       # extra rate until the next edge (offset removal)
+    locked: bool = False
+    holdover: bool = False
+    epoch: int | None = None  # the time source's time base
+    last_edge_local_ns: int = 0
+    edges: int = 0
+    steps: int = 0
+    holdovers: int = 0
+
+
+def disciplined_time_ns(st: DisciplineState, local_ns: int, speed: float,
+                        cfg: DisciplineConfig) -> int:
+    """FSW time [ns] at local oscillator reading ``local_ns`` (see :class:`DisciplineState`)."""
+    dl = local_ns - st.local_ns
+    d_slew = min(dl, cfg.edge_interval_ns / speed) if dl > 0 else dl
+    return st.t_ns + round(speed * (dl * (1.0 + st.rate) + st.slew * d_slew))
+
+
+def discipline_edge(st: DisciplineState, cfg: DisciplineConfig, speed: float,
+                    local_ns: int, ref_ns: int, epoch: int = 0
+                    ) -> tuple[DisciplineState, int | None, tuple[str, ...]]:
+    """One time edge: the source says it is ``ref_ns`` at local reading ``local_ns``.
+
+    Returns the new state, the offset measured at the edge (source minus FSW clock [ns];
+    None when the clock was not locked to this time base, i.e. nothing to compare) and
+    the events (lock, step, back from holdover). Pure: no clock is read.
+    """
+    if not st.locked or st.epoch != epoch:
+        why = ("time locked" if not st.locked and st.edges == 0 else
+               "time locked again" if not st.locked else "time source restarted")
+        before = disciplined_time_ns(st, local_ns, speed, cfg)
+        new = dataclasses.replace(
+            st, local_ns=local_ns, t_ns=ref_ns, rate=st.rate if st.epoch == epoch else 0.0,
+            slew=0.0, locked=True, holdover=False, epoch=epoch,
+            last_edge_local_ns=local_ns, edges=st.edges + 1,
+            steps=st.steps + (1 if st.edges else 0))
+        ev = f"{why}: t = {ref_ns / NS_PER_S:.3f} s (clock stepped by " \
+             f"{(ref_ns - before) / 1e6:+.1f} ms)"
+        return new, None, (ev,)
+    pred = disciplined_time_ns(st, local_ns, speed, cfg)
+    err = ref_ns - pred
+    events: list[str] = []
+    if st.holdover:
+        gap = (local_ns - st.last_edge_local_ns) * speed / NS_PER_S
+        events.append(f"time source back after {gap:.1f} s: offset {err / 1e6:+.3f} ms")
+    if abs(err) > cfg.step_ns:
+        events.append(f"time step: clock stepped by {err / 1e6:+.1f} ms to t = "
+                      f"{ref_ns / NS_PER_S:.3f} s")
+        new = dataclasses.replace(st, local_ns=local_ns, t_ns=ref_ns, slew=0.0,
+                                  holdover=False, last_edge_local_ns=local_ns,
+                                  edges=st.edges + 1, steps=st.steps + 1)
+        return new, err, tuple(events)
+    span_ns = max((local_ns - st.local_ns) * speed, 1.0)
+    rate = st.rate
+    if not st.holdover:  # an interval spanning a holdover says little about the rate
+        rate = min(max(rate + cfg.k_rate * err / span_ns, -cfg.max_rate), cfg.max_rate)
+    slew = min(max(cfg.k_offset * err / cfg.edge_interval_ns, -cfg.max_slew), cfg.max_slew)
+    new = dataclasses.replace(st, local_ns=local_ns, t_ns=pred, rate=rate, slew=slew,
+                              holdover=False, last_edge_local_ns=local_ns,
+                              edges=st.edges + 1)
+    return new, err, tuple(events)
+
+
+def discipline_check(st: DisciplineState, cfg: DisciplineConfig, speed: float,
+                     local_ns: int) -> tuple[DisciplineState, tuple[str, ...]]:
+    """Between edges: enter holdover when the source has been silent ``holdover_ns``
+    (the clock runs on with its rate estimate, no slew). Pure."""
+    if not st.locked or st.holdover:
+        return st, ()
+    silent_ns = (local_ns - st.last_edge_local_ns) * speed
+    if silent_ns <= cfg.holdover_ns:
+        return st, ()
+    now = disciplined_time_ns(st, local_ns, speed, cfg)
+    new = dataclasses.replace(st, local_ns=local_ns, t_ns=now, slew=0.0, holdover=True,
+                              holdovers=st.holdovers + 1)
+    return new, (f"time source lost: no time edge for {silent_ns / NS_PER_S:.1f} s, "
+                 f"holdover on the FSW oscillator (rate {st.rate * 1e6:+.1f} ppm)",)
+
+
+class DisciplinedClock:
+    """The FSW's real-time clock disciplined to a time source (docs/fsw.md "Time base").
+
+    The host monotonic clock is the FSW's oscillator; :meth:`edge` (any thread) hands in
+    a time edge of the source; :func:`discipline_edge` / :func:`discipline_check` keep the
+    mapping. Until the first edge the clock free-runs from 0 at construction.
+
+    :attr events: time events not yet taken by the FSW (:meth:`take_events`).
+    :attr offsets_ns: offset measured at each edge (source minus FSW clock) [ns].
+    :attr steps: steps so far (lock after the first, time source restarts, big offsets);
+        the FSW re-aligns its executive when it changes.
+    """
+
+    def __init__(self, speed: float = 1.0, config: DisciplineConfig | None = None,
+                 overrun_tolerance_ns: int = 1_000_000,
+                 stop: threading.Event | None = None,
+                 _monotonic_ns: Callable[[], int] = time.monotonic_ns) -> None:
+        if not speed > 0:
+            raise ValueError(f"speed must be positive, got {speed}")
+        self.speed = float(speed)
+        self.config = config or DisciplineConfig()
+        self.tolerance_ns = int(overrun_tolerance_ns)
+        self._mono = _monotonic_ns
+        self._stop = stop or threading.Event()
+        self._lock = threading.Lock()
+        self._edges: list[tuple[int, int, int]] = []
+        self._locked_evt = threading.Event()
+        self.state = DisciplineState(local_ns=_monotonic_ns())
+        self.stats = TimingStats()
+        self.offsets_ns: list[int] = []
+        self.events: list[str] = []
+        self.final = False
+        self._final_pending = False
+
+    def local_ns(self) -> int:
+        """The FSW oscillator's reading now (stamp of a received edge)."""
+        return self._mono()
+
+    def edge(self, ref_ns: int, epoch: int = 0, local_ns: int | None = None,
+             final: bool = False) -> None:
+        """A time edge from the source (thread-safe; applied on the next clock read).
+        ``final``: the source announces the end of the run."""
+        stamp = self._mono() if local_ns is None else local_ns
+        with self._lock:
+            self._edges.append((stamp, int(ref_ns), int(epoch)))
+            if final:
+                self._final_pending = True
+        self._locked_evt.set()
+
+    def _update(self) -> None:
+        with self._lock:
+            edges, self._edges = self._edges, []
+            if self._final_pending:
+                self.final = True
+        cfg, st = self.config, self.state
+        for local, ref, epoch in edges:
+            st, off, ev = discipline_edge(st, cfg, self.speed, local, ref, epoch)
+            if off is not None and len(self.offsets_ns) < 1_000_000:
+                self.offsets_ns.append(off)
+            self.events.extend(ev)
+        st, ev = discipline_check(st, cfg, self.speed, self._mono())
+        self.events.extend(ev)
+        self.state = st
+
+    def take_events(self) -> list[str]:
+        self._update()
+        ev, self.events = self.events, []
+        return ev
+
+    @property
+    def steps(self) -> int:
+        return self.state.steps + (1 if self.state.edges else 0)
+
+    @property
+    def epoch(self) -> int | None:
+        return self.state.epoch
+
+    def wait_lock(self, timeout_s: float) -> bool:
+        """Block until the first edge (True) or ``timeout_s`` / stop (False)."""
+        timer = WallTimer()
+        while not self._locked_evt.wait(0.05):
+            if self._stop.is_set() or timer.elapsed_s() >= timeout_s:
+                return False
+        self._update()
+        return True
+
+    def now_ns(self) -> int:
+        self._update()
+        return disciplined_time_ns(self.state, self._mono(), self.speed, self.config)
+
+    def sleep_until(self, t_ns: int) -> bool:
+        """Block until FSW time ``t_ns``; returns early (True) when the clock stepped, so
+        the caller re-reads the time; False on stop or when the source ended the run."""
+        steps = self.steps
+        first = True
+        while True:
+            if self._stop.is_set():
+                return False
+            now = self.now_ns()
+            if self.final:
+                return False
+            if self.steps != steps:
+                return True
+            late = now - t_ns
+            if late >= 0:
+                if first and late > self.tolerance_ns:
+                    self.stats.overruns += 1
+                self.stats.record(late)
+                return True
+            first = False
+            # wall time to wait; at most 100 ms so an edge's correction is taken in time
+            wait_s = min(-late / self.speed / (1.0 + self.state.rate) / NS_PER_S, 0.1)
+            if self._stop.wait(max(wait_s, 0.0)):
+                return False

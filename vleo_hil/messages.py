@@ -396,10 +396,27 @@ class SimStatus(Message):
     rejected: tuple[tuple[str, int], ...]
 
 
+@dataclass(frozen=True, slots=True)
+class SimTime(Message):
+    """Real time: the simulator's time announcement, as a bench's time message + PPS.
+
+    Published once per simulated second (``t_ns`` a whole second, the PPS edge) the
+    moment the simulator's clock reaches it; the FSW's disciplined clock takes the
+    receive instant on its own oscillator as the edge (docs/fsw.md "Time base").
+    ``epoch`` changes when the simulator's time restarts (a new simulator run);
+    ``speed`` is simulated seconds per wall second; ``seq`` counts edges.
+    """
+
+    seq: int
+    epoch: int
+    speed: float
+
+
 __all__ = [
     "REGISTRY", "AttitudeEstimate", "ClockAck", "ClockTick", "FswStatus", "GpsSample",
     "GyroSample", "MagnetometerSample", "MagnetorquerCommand", "MagnetorquerStatus", "Message",
     "MessageError", "Mode", "OrbitEstimate", "PpuCommand", "PpuTelemetry", "Quat", "SimStatus",
+    "SimTime",
     "StarTrackerSample", "SunSensorSample", "TelemetryPoint", "TruthState", "Vec3",
     "WheelCommand", "WheelMode", "WheelSample", "decode", "encode", "from_dict",
     "message_types",
