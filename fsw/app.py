@@ -39,6 +39,8 @@ from ground import teledict
 from vleo_hil.clock import (
     NS_PER_S,
     Clock,
+    DisciplineConfig,
+    DisciplinedClock,
     LockstepClock,
     RealTimeClock,
     StopRequested,
@@ -46,6 +48,7 @@ from vleo_hil.clock import (
 from vleo_hil.gnc import frames
 from vleo_hil.harness import Harness
 from vleo_hil.lockstep import (
+    SIM_TIME_KEY,
     FollowerTransport,
     HoldoverFollowerClock,
     make_follower_clock,
@@ -55,10 +58,13 @@ from vleo_hil.messages import (
     AttitudeEstimate,
     FswStatus,
     MagnetorquerCommand,
+    MessageError,
     Mode,
     OrbitEstimate,
     PpuCommand,
+    SimTime,
     TelemetryPoint,
+    decode,
 )
 from vleo_hil.zenoh_session import ZenohSettings, shared_session
 
@@ -144,6 +150,9 @@ class FswOptions:
     store_period_s: float = 60.0
     can_log_dir: Path | None = None
     hold_on_leader_loss: bool = True
+    #: real time: wall seconds to wait for the time source before the first cycle (then
+    #: the FSW flies on its own clock from 0 and steps when the source appears)
+    time_lock_timeout_s: float = 30.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.store_period_s) and self.store_period_s > 0):
@@ -173,6 +182,8 @@ class FswSummary:
     leader_losses: int = 0
     new_time_bases: int = 0
     boots: int = 0
+    #: issue 14 real time: the time base and the real-time quality as the FSW saw it
+    realtime: dict[str, object] = field(default_factory=dict)
 
 
 class FlightSoftware:
@@ -241,7 +252,15 @@ class FlightSoftware:
                 self.session, self.io.tx_counts, self._rx_barrier, options.tick_timeout_s,
                 self.stop)
         else:
-            self.clock = RealTimeClock(speed=options.speed, stop=self.stop)
+            # host scheduling delays an edge by wall ms, which is speed x that in
+            # simulated time: the step threshold scales with the speed
+            self.clock = DisciplinedClock(speed=options.speed, stop=self.stop, config=(
+                DisciplineConfig(step_ns=max(20_000_000, round(options.speed * 20e6)))))
+            self.time_source = harness.time_source
+            if self.time_source == "sim":
+                self._time_sub = self.session.declare_subscriber(SIM_TIME_KEY,
+                                                                 self._on_sim_time)
+        self._gps_edge_ns = -1
         self.link: SpacecraftLink | None = None
         if options.ground:
             cfg = link_config or LinkConfig(
@@ -262,6 +281,18 @@ class FlightSoftware:
             RateGroup("gnc", self._ctrl_period_ns, self.gnc_group),
             RateGroup("telemetry", NS_PER_S, self.telemetry_group),
         ])
+
+    def _on_sim_time(self, sample: object) -> None:
+        """Zenoh callback: a SimTime edge, stamped on the FSW oscillator on arrival."""
+        clk = self.clock
+        assert isinstance(clk, DisciplinedClock)
+        local = clk.local_ns()
+        try:
+            msg = decode(bytes(sample.payload))  # type: ignore[attr-defined]
+        except MessageError:
+            return
+        if isinstance(msg, SimTime):
+            clk.edge(msg.t_ns, msg.epoch, local, final=msg.final)
 
     def _rx_barrier(self, counts: dict[str, int]) -> None:
         now = self.clock.now_ns() if self.cycles else 0
@@ -338,7 +369,16 @@ class FlightSoftware:
 
     # ------------------------------------------------------------------ rate groups
     def io_group(self, t_ns: int) -> None:
-        self.io.receive(t_ns)
+        if isinstance(self.clock, DisciplinedClock):
+            local = self.clock.local_ns()
+            self.io.receive(t_ns, self.clock.now_ns())
+            gps = self.io.sensors.gps
+            if self.time_source == "gps" and gps is not None and gps.t_ns > self._gps_edge_ns:
+                # the OBC case: the receiver's GPS time is the time source
+                self._gps_edge_ns = gps.t_ns
+                self.clock.edge(gps.t_ns, 0, local)
+        else:
+            self.io.receive(t_ns)
         if not self.holding:
             self.io.poll_due(t_ns)
 
@@ -462,13 +502,139 @@ class FlightSoftware:
 
     @property
     def overruns(self) -> int:
-        return self.clock.stats.overruns if isinstance(self.clock, RealTimeClock) else 0
+        return self.clock.stats.overruns if isinstance(
+            self.clock, (RealTimeClock, DisciplinedClock)) else 0
 
     def cycle_percentiles(self) -> tuple[float, float]:
         return Executive.percentiles_us(self.executive.cycle_ns)
 
     # ------------------------------------------------------------------ executive
     def run(self) -> FswSummary:
+        if isinstance(self.clock, DisciplinedClock):
+            return self.run_realtime(self.clock)
+        return self.run_lockstep()
+
+    # ------------------------------------------------------------------ real time
+    def _clock_events(self, clk: DisciplinedClock) -> None:
+        for e in clk.take_events():
+            t = clk.now_ns()
+            self.events.append((t, e))
+            print(f"fsw: t = {t / NS_PER_S:.1f} s: {e}", flush=True)
+
+    def _wait_time_source(self, clk: DisciplinedClock) -> bool:
+        """Before the first cycle: wait (bounded) for the time source. The GPS receiver
+        streams its logs unpolled: read them until one gives the time."""
+        timeout = self.options.time_lock_timeout_s
+        if self.time_source == "sim":
+            return clk.wait_lock(timeout)
+        from vleo_hil.clock import WallTimer
+
+        timer = WallTimer()
+        while timer.elapsed_s() < timeout and not self.stop.is_set():
+            local = clk.local_ns()
+            self.io.receive(0)
+            gps = self.io.sensors.gps
+            if gps is not None:
+                self._gps_edge_ns = gps.t_ns
+                clk.edge(gps.t_ns, 0, local)
+                self._clear_samples()
+                return clk.wait_lock(0.0)
+            self.stop.wait(0.005)
+        return False
+
+    #: real time: a clock step back by more than this restarts the GNC (new time base);
+    #: a smaller one only holds the executive until the clock is back at its next tick
+    MAX_BACK_STEP_NS = 2 * NS_PER_S
+
+    def run_realtime(self, clk: DisciplinedClock) -> FswSummary:
+        """The executive on the disciplined clock (docs/fsw.md "Time base").
+
+        Cycle ``t`` runs at FSW time ``t + tick/2``: the samples of simulated time ``t``
+        have arrived and the polls sent reach the devices before their next tick (half
+        a tick of margin either way). A clock step re-aligns the executive to the next
+        tick; time going back (a restarted simulator) is a new time base."""
+        tick = self._tick_ns
+        phase = tick // 2
+        end_ns = None if self.options.duration_s is None else round(
+            self.options.duration_s * NS_PER_S)
+        if not self._wait_time_source(clk):
+            if self.stop.is_set():
+                return self.summary(0)
+            print(f"fsw: no time from the {self.time_source} time source within "
+                  f"{self.options.time_lock_timeout_s:g} s: flying on the FSW clock",
+                  flush=True)
+        self._clock_events(clk)
+
+        def next_tick() -> int:
+            return max(0, (clk.now_ns() - phase) // tick + 1) * tick
+
+        t_ns = next_tick()
+        if end_ns is not None:
+            end_ns += t_ns  # flight time counts from the first cycle
+        steps, epoch = clk.steps, clk.epoch
+        last_t = -1
+        while not self.stop.is_set():
+            ok = clk.sleep_until(t_ns + phase)
+            self._clock_events(clk)
+            if not ok:
+                if clk.final:
+                    print(f"fsw: t = {clk.now_ns() / NS_PER_S:.1f} s: run ending (the "
+                          f"simulator's last time edge): stopping in {self.mode.name}",
+                          flush=True)
+                break
+            if clk.steps != steps:
+                steps = clk.steps
+                new_t = next_tick()
+                restarted = clk.epoch != epoch
+                if restarted or new_t < last_t - self.MAX_BACK_STEP_NS:
+                    # a new time base: a restarted simulator, or time far back
+                    epoch = clk.epoch
+                    self._epoch += 1
+                    self.io.rx_timing.reset_reads()
+                    if restarted and self.time_source == "sim":
+                        self._reopen_links()  # the old simulator's ends are gone
+                    self.new_time_base(new_t)
+                    if end_ns is not None:
+                        end_ns = new_t + (end_ns - max(last_t, 0))
+                    last_t = new_t - tick
+                # a small step back: the next cycle waits until the clock is there again
+                t_ns = max(new_t, last_t + tick)
+                continue
+            self.executive.cycle(t_ns)
+            self.io.flush()
+            self.cycles += 1
+            last_t = t_ns
+            if end_ns is not None and t_ns >= end_ns:
+                break
+            t_ns += tick
+        if self.cycles:
+            self.save_store(last_t)
+        return self.summary(max(last_t, 0))
+
+    def realtime_quality(self) -> dict[str, object]:
+        """Real-time figures of this run as the FSW saw them (summary, issue 14)."""
+        import numpy as np
+
+        clk = self.clock
+        if not isinstance(clk, DisciplinedClock):
+            return {}
+        off = np.abs(np.asarray(clk.offsets_ns[3:] or [0], dtype=float)) / 1e6
+        st = clk.state
+        wake = clk.stats.summary()
+        return {
+            "time_source": self.time_source, "speed": clk.speed,
+            "clock_offset_ms": {"p50": float(np.percentile(off, 50)),
+                                "p99": float(np.percentile(off, 99)),
+                                "max": float(off.max()), "edges": st.edges},
+            "clock_steps": clk.steps, "clock_outliers": st.outliers,
+            "holdovers": st.holdovers, "rate_ppm": st.rate * 1e6,
+            "cycle_start_jitter_us": {k: wake[k] for k in ("p50_us", "p99_us", "max_us")},
+            "overruns": wake["overruns"],
+            "devices": self.io.rx_timing.summary(
+                {d.name: d.port.device.period_ns for d in self.io.drivers}),
+        }
+
+    def run_lockstep(self) -> FswSummary:
         stop = self.stop
         end_ns = None if self.options.duration_s is None else round(
             self.options.duration_s * NS_PER_S)
@@ -515,9 +681,13 @@ class FlightSoftware:
             link=self.link.stats if self.link is not None else {},
             leader_losses=self.leader_losses, new_time_bases=self._epoch,
             boots=self.restored.boots if self.restored is not None else 0,
+            realtime=self.realtime_quality(),
         )
 
     def close(self) -> None:
+        sub = getattr(self, "_time_sub", None)
+        if sub is not None:
+            sub.undeclare()
         if self.link is not None:
             self.link.close()
         self.io.close()

@@ -15,6 +15,7 @@ sensor frame S (``q_ECI2S``, ``sun_S``, ``B_S_T``). The FSW undoes the mounting
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 from dataclasses import dataclass, field
@@ -54,6 +55,64 @@ from vleo_hil.zenoh_session import ZenohSettings
 
 Quat = tuple[float, float, float, float]
 IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
+#: Device kinds whose real part puts its own time on a sample (the Twinkle's solution
+#: time, the OEM7's GPS time): their samples keep it. The others (rparam tables) are
+#: time-tagged by the FSW with the cycle that received them (real time; docs/fsw.md).
+DEVICE_TIME_KINDS = ("twinkle", "oem719")
+
+
+@dataclass
+class RxTiming:
+    """Real time: per device, when the FSW read its frames (FSW clock) and how old they
+    were by the device's time field, for the real-time quality figures."""
+
+    MAX = 200_000
+    periods_ns: dict[str, list[int]] = field(default_factory=dict)
+    ages_ns: dict[str, list[int]] = field(default_factory=dict)
+    last_ns: dict[str, int] = field(default_factory=dict)
+    late: dict[str, int] = field(default_factory=dict)
+
+    def record(self, name: str, read_ns: int, device_ns: int, period_ns: int,
+               bound_ns: int) -> None:
+        prev = self.last_ns.get(name)
+        self.last_ns[name] = read_ns
+        if prev is not None:
+            lst = self.periods_ns.setdefault(name, [])
+            if len(lst) < self.MAX:
+                lst.append(read_ns - prev)
+        age = read_ns - device_ns
+        ages = self.ages_ns.setdefault(name, [])
+        if len(ages) < self.MAX:
+            ages.append(age)
+        if age > bound_ns:
+            self.late[name] = self.late.get(name, 0) + 1
+
+    def reset_reads(self) -> None:
+        """A new time base: intervals across it mean nothing."""
+        self.last_ns.clear()
+
+    def summary(self, nominal_ns: dict[str, int]) -> dict[str, dict[str, float]]:
+        """Per device: frame period p50 [ms] and its jitter (|period - nominal|) p50/p99/
+        max [ms], age at read p50/p99/max [ms], frames later than the bound."""
+        import numpy as np
+
+        out: dict[str, dict[str, float]] = {}
+        for name, nom in nominal_ns.items():
+            per = np.asarray(self.periods_ns.get(name, []), dtype=float)
+            age = np.asarray(self.ages_ns.get(name, []), dtype=float)
+            d: dict[str, float] = {"nominal_ms": nom / 1e6, "late": self.late.get(name, 0)}
+            if per.size:
+                jit = np.abs(per - nom) / 1e6
+                d.update(period_p50_ms=float(np.percentile(per, 50)) / 1e6,
+                         jitter_p50_ms=float(np.percentile(jit, 50)),
+                         jitter_p99_ms=float(np.percentile(jit, 99)),
+                         jitter_max_ms=float(jit.max()))
+            if age.size:
+                d.update(age_p50_ms=float(np.percentile(age, 50)) / 1e6,
+                         age_p99_ms=float(np.percentile(age, 99)) / 1e6,
+                         age_max_ms=float(age.max()) / 1e6)
+            out[name] = d
+        return out
 
 
 @dataclass
@@ -155,6 +214,7 @@ class DeviceIO:
             elif d.kind == "m315":
                 self.sensors.mag_q_B2S = q
         self.commands_sent = 0
+        self.rx_timing = RxTiming()
         self._digest = hashlib.sha256()
         self._record = record.open("w") if record is not None else None
 
@@ -179,13 +239,32 @@ class DeviceIO:
                 link.wait_rx(n, now_ns, timeout_s)
 
     # ------------------------------------------------------------------ cycle
-    def receive(self, t_ns: int) -> None:
-        """Read every link and decode every device into the snapshot."""
+    def receive(self, t_ns: int, read_ns: int | None = None) -> None:
+        """Read every link and decode every device into the snapshot.
+
+        :param read_ns: real time: the FSW clock at the read. Samples of the kinds
+            without a device time (not in :data:`DEVICE_TIME_KINDS`) are then time-tagged
+            with the cycle ``t_ns`` that received them (the FSW's time, not the
+            simulator's), and :attr:`rx_timing` records period and age. None (lockstep):
+            samples as decoded (the receiving cycle's time by construction).
+        """
         for link in self.links.values():
             link.pump(t_ns)
         for d in self.drivers:
             for msg in d.poll():
+                if read_ns is not None:
+                    msg = self._stamp(d, msg, t_ns, read_ns)
                 self.sensors.ingest(msg)
+
+    def _stamp(self, d: DeviceDriver, msg: Message, t_ns: int, read_ns: int) -> Message:
+        period = d.port.device.period_ns
+        # a frame older than one period and one FSW tick at the read is late
+        self.rx_timing.record(d.name, read_ns, msg.t_ns, period,
+                              period + round(1e9 / self.harness.fsw_rate_Hz))
+        if d.port.device.kind in DEVICE_TIME_KINDS:
+            return msg
+        d.last_rx_ns = t_ns
+        return dataclasses.replace(msg, t_ns=t_ns)
 
     def poll_due(self, t_ns: int) -> None:
         """Send the requests of the devices whose period is due at ``t_ns``."""

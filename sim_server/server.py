@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -27,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import zenoh
 
 from drivers.errors import RejectCounters
 from drivers.links import Link, open_links
@@ -58,8 +60,8 @@ from sim_server.truth import (
 from vleo_hil.clock import NS_PER_S, LockstepError, RealTimeClock, StopRequested, WallTimer
 from vleo_hil.gnc.orbit import OrbitalElements, state_from_elements
 from vleo_hil.harness import Harness
-from vleo_hil.lockstep import LeaderTransport, make_leader
-from vleo_hil.messages import SimStatus, TruthState, WheelMode, encode
+from vleo_hil.lockstep import SIM_TIME_KEY, LeaderTransport, make_leader
+from vleo_hil.messages import SimStatus, SimTime, TruthState, WheelMode, encode
 from vleo_hil.zenoh_session import ZenohSettings, shared_session
 
 TRUTH_KEY = "vleo/sim/truth/state"
@@ -96,6 +98,9 @@ class SimOptions:
     aero: str = "table"
     fsw_start_timeout_s: float = 300.0
     fsw_rejoin: bool = False
+    #: real time: simulated intervals (start_s, duration_s) with no SimTime edge (the bench
+    #: test of a time source that drops out: an unplugged PPS line)
+    time_gaps: tuple[tuple[float, float], ...] = ()
 
 
 @dataclass
@@ -119,6 +124,12 @@ class SimSummary:
     fsw_rejoins: int = 0         # flight software processes that joined after the first
     fsw_losses: int = 0          # times the flight software fell silent (fsw_rejoin)
     frames_silenced: dict[str, int] = field(default_factory=dict)  # replies not sent
+    #: real time: SimTime edges published, busy time per tick (p50/p99 [us]) and the speed
+    #: the machine could keep (step / p99 busy time)
+    time_edges: int = 0
+    tick_busy_p50_us: float = 0.0
+    tick_busy_p99_us: float = 0.0
+    max_speed: float = 0.0
 
     @property
     def real_time_factor(self) -> float:
@@ -324,6 +335,13 @@ class Simulator:
         self.injector = FaultInjector(self.session, self.faults, harness)
         self._truth_pub = self.session.declare_publisher(TRUTH_KEY)
         self._status_pub = self.session.declare_publisher(STATUS_KEY)
+        self._time_pub = self.session.declare_publisher(
+            SIM_TIME_KEY, congestion_control=zenoh.CongestionControl.DROP,
+            priority=zenoh.Priority.REAL_TIME, express=True)
+        #: this run's time base (a restarted simulator starts a new one)
+        self.time_epoch = int.from_bytes(os.urandom(4), "big") >> 1
+        self._time_seq = 0
+        self._busy_ns: list[int] = []
         self.step_ns = harness.step_ns
         self.leader = None
         self._leader_tr: LeaderTransport | None = None
@@ -418,7 +436,24 @@ class Simulator:
         if clock is not None:
             s.overruns = clock.stats.overruns
             s.jitter = clock.stats.summary()
+            s.time_edges = self._time_seq
+            if self._busy_ns:
+                b = np.asarray(self._busy_ns[-20_000:], dtype=float)
+                s.tick_busy_p50_us = float(np.percentile(b, 50)) / 1e3
+                s.tick_busy_p99_us = float(np.percentile(b, 99)) / 1e3
+                s.max_speed = self.step_ns / max(float(np.percentile(b, 99)), 1.0)
         return s
+
+    def _publish_time(self, t_ns: int, tick_ns: int, final: bool = False) -> None:
+        """Real time: the PPS edge (the clock reads ``t_ns``) of the tick ``tick_ns``, or
+        the run's last one, unless a bench time gap covers the tick."""
+        t_s = tick_ns / NS_PER_S
+        if not final and any(a <= t_s < a + d for a, d in self.options.time_gaps):
+            return
+        self._time_pub.put(encode(SimTime(t_ns=t_ns, seq=self._time_seq,
+                                          epoch=self.time_epoch, speed=self.options.speed,
+                                          final=final)))
+        self._time_seq += 1
 
     def status(self, wall: WallTimer, clock: RealTimeClock | None) -> SimStatus:
         s = self.summary(wall, clock)
@@ -445,13 +480,24 @@ class Simulator:
                 if waited.elapsed_s() > opts.fsw_start_timeout_s:
                     raise LockstepError(
                         f"no flight software said hello within {opts.fsw_start_timeout_s:.0f} s")
-        else:
-            clock = RealTimeClock(speed=opts.speed, stop=stop)
+        realtime = self.leader is None
         wall = WallTimer()
         status_timer = WallTimer()
+        busy = WallTimer()
         t_ns = 0
         tick = 0
         while True:
+            if realtime and clock is not None:
+                # real time: a tick's samples leave at their time, never before it
+                self._busy_ns.append(busy.elapsed_ns()) if len(self._busy_ns) < 1_000_000 \
+                    else None
+                if not clock.sleep_until(t_ns):
+                    break
+                busy.restart()
+                if t_ns % NS_PER_S == 0:
+                    # the edge says what the simulator's clock reads as it goes out (a
+                    # late tick does not make a late edge: the clock is the time master)
+                    self._publish_time(clock.now_ns(), t_ns)
             self.injector.poll(tick, t_ns)  # live faults start at this tick
             self._apply_truth_faults(t_ns)
             out = self.truth.output()
@@ -470,14 +516,19 @@ class Simulator:
                 except StopRequested:
                     self.leader.tick(t_ns, self._tx_counts(), True)  # tell the FSW: run over
                     break
-            elif clock is not None:
+            else:
                 for link in self.links.values():
                     link.flush()
-                if not clock.sleep_until(t_ns):
-                    final = True
                 for link in self.links.values():
                     link.pump(t_ns)
+                if clock is None:
+                    # the clock starts once tick 0 is out: opening the links (the FSW
+                    # opening its ptys) is not a run of overruns
+                    clock = RealTimeClock(speed=opts.speed, start_ns=t_ns, stop=stop)
+                    busy.restart()
             if final:
+                if realtime and clock is not None:
+                    self._publish_time(clock.now_ns(), t_ns, final=True)  # run ending
                 break
             for link in self.links.values():
                 link.release_held(t_ns)  # frames from the FSW a bus_delay held until now

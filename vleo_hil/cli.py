@@ -108,6 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--fsw-rejoin", action="store_true",
                      help="lockstep: a flight software that goes silent may come back "
                           "(wait for its hello instead of stopping)")
+    sim.add_argument("--time-gap", action="append", default=[], metavar="START:DURATION",
+                     help="real time: publish no time edge for DURATION simulated seconds "
+                          "from START (the bench test of a time source that drops out)")
 
     fsw = sub.add_parser("fsw", help="run the flight software alone (as on an OBC)")
     _timing(fsw)
@@ -127,6 +130,9 @@ def build_parser() -> argparse.ArgumentParser:
     fsw.add_argument("--tick-timeout", type=float, default=30.0, metavar="S",
                      help="lockstep: seconds without a tick before the simulator counts as "
                           "lost (default 30)")
+    fsw.add_argument("--time-lock-timeout", type=float, default=30.0, metavar="S",
+                     help="real time: seconds to wait for the time source before the first "
+                          "cycle (default 30; then the FSW flies on its own clock)")
     fsw.add_argument("--exit-on-leader-loss", action="store_true",
                      help="lockstep: stop when the simulator is lost (default: hold safe on "
                           "the FSW's own clock and resume when ticks return)")
@@ -264,10 +270,15 @@ def cmd_sim(args: argparse.Namespace, harness: Harness) -> int:
         print("sim: --set needs --scenario", file=sys.stderr)
         return 2
     stop = _install_stop()
+    try:
+        gaps = tuple(_time_gap(g) for g in args.time_gap)
+    except ValueError as exc:
+        print(f"sim: --time-gap: {exc}", file=sys.stderr, flush=True)
+        return 2
     opts = SimOptions(lockstep=args.lockstep, speed=args.speed, duration_s=duration,
                       fidelity=args.fidelity, fsw_timeout_s=args.fsw_timeout,
                       can_log_dir=args.can_log, aero=args.aero,
-                      **({"fsw_rejoin": True} if args.fsw_rejoin else {}))
+                      fsw_rejoin=bool(args.fsw_rejoin), time_gaps=gaps)
     sim = Simulator(harness, _settings(args, harness), opts, params=params, stop=stop,
                     **({"setup": setup} if setup is not None else {}))
     print(f"sim: {len(sim.emulators)} devices on {', '.join(sim.links)}; "
@@ -282,6 +293,19 @@ def cmd_sim(args: argparse.Namespace, harness: Harness) -> int:
         sim.close()
     _print_summary("sim", summary)
     return 0
+
+
+def _time_gap(text: str) -> tuple[float, float]:
+    """``START:DURATION`` in simulated seconds (both finite, START >= 0, DURATION > 0)."""
+    import math
+
+    try:
+        a, d = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise ValueError(f"expected START:DURATION in seconds, got {text!r}") from None
+    if not (math.isfinite(a) and math.isfinite(d) and a >= 0 and d > 0):
+        raise ValueError(f"START >= 0 and DURATION > 0 (finite), got {text!r}")
+    return a, d
 
 
 def _print_summary(role: str, summary: object) -> None:
@@ -322,7 +346,8 @@ def cmd_fsw_main(args: argparse.Namespace, harness: Harness) -> int:
                           config_name=str(args.config or "fsw.toml"), store_dir=args.store,
                           store_period_s=conf.store_period_s or 60.0,
                           can_log_dir=args.can_log, tick_timeout_s=args.tick_timeout,
-                          hold_on_leader_loss=not args.exit_on_leader_loss)
+                          hold_on_leader_loss=not args.exit_on_leader_loss,
+                          time_lock_timeout_s=args.time_lock_timeout)
     except ValueError as exc:
         print(f"fsw: {exc}", file=sys.stderr, flush=True)
         return 2

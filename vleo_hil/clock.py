@@ -350,8 +350,9 @@ class LockstepLeader:
 class DisciplineConfig:
     """Bounds and gains of the clock discipline (all times in FSW/simulation ns).
 
-    :param step_ns: an offset larger than this is stepped out at once (an event), a
-        smaller one slewed out.
+    :param step_ns: an offset larger than this on two edges in a row is stepped out (an
+        event); a single such edge is an outlier (ignored, counted); a smaller one is
+        slewed out.
     :param max_rate: bound on the estimated oscillator rate correction (fraction).
     :param max_slew: bound on the extra rate used to slew an offset out (fraction).
     :param k_offset: fraction of the measured offset slewed out before the next edge.
@@ -364,7 +365,7 @@ class DisciplineConfig:
     max_rate: float = 1e-3
     max_slew: float = 2e-3
     k_offset: float = 0.5
-    k_rate: float = 0.2
+    k_rate: float = 0.02
     edge_interval_ns: int = NS_PER_S
     holdover_ns: int = 3 * NS_PER_S
 
@@ -399,6 +400,8 @@ class DisciplineState:
     edges: int = 0
     steps: int = 0
     holdovers: int = 0
+    outliers: int = 0
+    step_pending: bool = False  # the last edge was off by more than step_ns
 
 
 def disciplined_time_ns(st: DisciplineState, local_ns: int, speed: float,
@@ -424,7 +427,7 @@ def discipline_edge(st: DisciplineState, cfg: DisciplineConfig, speed: float,
         before = disciplined_time_ns(st, local_ns, speed, cfg)
         new = dataclasses.replace(
             st, local_ns=local_ns, t_ns=ref_ns, rate=st.rate if st.epoch == epoch else 0.0,
-            slew=0.0, locked=True, holdover=False, epoch=epoch,
+            slew=0.0, locked=True, holdover=False, epoch=epoch, step_pending=False,
             last_edge_local_ns=local_ns, edges=st.edges + 1,
             steps=st.steps + (1 if st.edges else 0))
         ev = f"{why}: t = {ref_ns / NS_PER_S:.3f} s (clock stepped by " \
@@ -436,12 +439,17 @@ def discipline_edge(st: DisciplineState, cfg: DisciplineConfig, speed: float,
     if st.holdover:
         gap = (local_ns - st.last_edge_local_ns) * speed / NS_PER_S
         events.append(f"time source back after {gap:.1f} s: offset {err / 1e6:+.3f} ms")
+    if abs(err) > cfg.step_ns and not st.step_pending and not st.holdover:
+        # one edge far off (a delayed message on a loaded host) is not a time step: the
+        # clock steps only when the next edge agrees
+        return dataclasses.replace(st, step_pending=True, outliers=st.outliers + 1), err, ()
     if abs(err) > cfg.step_ns:
         events.append(f"time step: clock stepped by {err / 1e6:+.1f} ms to t = "
                       f"{ref_ns / NS_PER_S:.3f} s")
         new = dataclasses.replace(st, local_ns=local_ns, t_ns=ref_ns, slew=0.0,
                                   holdover=False, last_edge_local_ns=local_ns,
-                                  edges=st.edges + 1, steps=st.steps + 1)
+                                  edges=st.edges + 1, steps=st.steps + 1,
+                                  step_pending=False)
         return new, err, tuple(events)
     span_ns = max((local_ns - st.local_ns) * speed, 1.0)
     rate = st.rate
@@ -450,7 +458,7 @@ def discipline_edge(st: DisciplineState, cfg: DisciplineConfig, speed: float,
     slew = min(max(cfg.k_offset * err / cfg.edge_interval_ns, -cfg.max_slew), cfg.max_slew)
     new = dataclasses.replace(st, local_ns=local_ns, t_ns=pred, rate=rate, slew=slew,
                               holdover=False, last_edge_local_ns=local_ns,
-                              edges=st.edges + 1)
+                              edges=st.edges + 1, step_pending=False)
     return new, err, tuple(events)
 
 

@@ -44,6 +44,9 @@ KIND_BUS_TYPES: dict[str, tuple[str, ...]] = {
     "fss": ("can", "zenoh"), "m315": ("can", "zenoh"), "ppu": ("can", "zenoh"),
     "twinkle": ("uart", "can", "zenoh"), "oem719": ("uart", "zenoh"),
 }
+#: Real-time time sources of the FSW clock: the simulator's SimTime edges (a bench's time
+#: message + PPS) or the GPS receiver's time (the OBC case: OEM7 log time).
+TIME_SOURCES = ("sim", "gps")
 #: Kinds whose samples are in a sensor frame S mounted on the body by ``q_B2S``.
 MOUNTED_KINDS = ("twinkle", "fss", "m315")
 
@@ -90,6 +93,8 @@ class Harness:
     http_port: int
     buses: dict[str, BusSpec] = field(default_factory=dict)
     devices: dict[str, DeviceSpec] = field(default_factory=dict)
+    #: real time: what the FSW's clock is disciplined to (:data:`TIME_SOURCES`)
+    time_source: str = "sim"
 
     def devices_on(self, bus: str) -> list[DeviceSpec]:
         return [d for d in self.devices.values() if d.bus == bus]
@@ -276,7 +281,10 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
                     else f"not a Zenoh endpoint like tcp/127.0.0.1:7447: {v!r}")
 
     fsw = doc.get("fsw", {})
-    _no_extra(loc, fsw, "fsw", {"csp_address", "rate_Hz", "control_rate_Hz"})
+    _no_extra(loc, fsw, "fsw", {"csp_address", "rate_Hz", "control_rate_Hz", "time_source"})
+    time_source = _get(loc, fsw, "fsw", "time_source", str, default="sim",
+                       check=lambda v: None if v in TIME_SOURCES else
+                       f"one of {', '.join(TIME_SOURCES)}, got {v!r}")
     fsw_address = _get(loc, fsw, "fsw", "csp_address", int, default=1,
                        check=lambda v: None if 0 <= v <= 31 else f"CSP address 0..31, got {v}")
     fsw_rate = float(_get(loc, fsw, "fsw", "rate_Hz", (int, float), default=10.0,
@@ -363,5 +371,5 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
         path=path, epoch_utc=epoch, step_ns=step_ns, seed=seed, zenoh_endpoint=endpoint,
         fsw_address=fsw_address, fsw_rate_Hz=fsw_rate, control_rate_Hz=ctrl_rate,
         mavlink_port=mav_port, fsw_command_port=cmd_port, http_port=http_port,
-        buses=buses, devices=devices,
+        buses=buses, devices=devices, time_source=time_source,
     )

@@ -45,6 +45,8 @@ from vleo_hil.messages import ClockAck, ClockTick, MessageError, decode, encode
 TICK_KEY = "vleo/clock/tick"
 ACK_KEY = "vleo/clock/ack"
 HELLO_KEY = "vleo/clock/hello"
+#: real time: the simulator's SimTime edges (time message + PPS, once per simulated second)
+SIM_TIME_KEY = "vleo/sim/time"
 
 
 def _reliable_pub(session: zenoh.Session, key: str) -> zenoh.Publisher:
@@ -478,6 +480,6 @@ def make_leader(
     return LockstepLeader(tr.publish_tick, tr.wait_ack, rx_barrier, timeout_s), tr  # type: ignore[arg-type]
 
 
-__all__ = ["NS_PER_S", "FollowerTransport", "HoldoverFollowerClock", "LeaderTransport",
-           "RejoiningLeader", "make_follower_clock", "make_holdover_follower_clock",
-           "make_leader"]
+__all__ = ["NS_PER_S", "SIM_TIME_KEY", "FollowerTransport", "HoldoverFollowerClock",
+           "LeaderTransport", "RejoiningLeader", "make_follower_clock",
+           "make_holdover_follower_clock", "make_leader"]

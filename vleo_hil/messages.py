@@ -404,12 +404,14 @@ class SimTime(Message):
     moment the simulator's clock reaches it; the FSW's disciplined clock takes the
     receive instant on its own oscillator as the edge (docs/fsw.md "Time base").
     ``epoch`` changes when the simulator's time restarts (a new simulator run);
-    ``speed`` is simulated seconds per wall second; ``seq`` counts edges.
+    ``speed`` is simulated seconds per wall second; ``seq`` counts edges; ``final``
+    marks the run-ending notice (the last edge of a run of fixed duration).
     """
 
     seq: int
     epoch: int
     speed: float
+    final: bool = False
 
 
 __all__ = [

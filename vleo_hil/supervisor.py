@@ -216,9 +216,15 @@ class Supervisor:
             with self._status_lock:
                 self.status = msg
 
+    def stop_order(self) -> tuple[str, ...]:
+        """Lockstep: sim, fsw, ground (the simulator's final tick ends the FSW's run).
+        Real time: fsw, sim, ground: the FSW stops while its devices still answer, so its
+        summary says the mode it flew in, not a "devices failed" of a vanished simulator."""
+        return ROLES if self.opt.lockstep else ("fsw", "sim", "ground")
+
     def stop_all(self, grace_s: float = 10.0) -> None:
-        """Stop in order sim, fsw, ground: SIGINT, then SIGKILL after the grace time."""
-        for role in ROLES:
+        """Stop in :meth:`stop_order`: SIGINT, then SIGKILL after the grace time."""
+        for role in self.stop_order():
             c = self.children.get(role)
             if c is None or c.proc.poll() is not None:
                 continue
@@ -384,13 +390,11 @@ class Supervisor:
         # the final tick; in real time it has no end of its own and is stopped.
         sim, fsw = self.children["sim"], self.children["fsw"]
         if sim.proc.poll() == 0:
-            if not self.opt.lockstep:
-                return True
-            try:
-                fsw.proc.wait(timeout=30.0)
+            try:  # real time: the FSW ends on the simulator's run-ending time edge
+                fsw.proc.wait(timeout=30.0 if self.opt.lockstep else 10.0)
             except subprocess.TimeoutExpired:
                 self._say("[up] the flight software did not end with the final tick")
-            return fsw.proc.poll() is not None
+            return fsw.proc.poll() is not None or not self.opt.lockstep
         return False
 
     def _drain(self) -> None:

@@ -26,9 +26,11 @@ simulator released for a tick before it runs that cycle.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import queue
 import select
+import termios
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -195,7 +197,9 @@ class UartLink(Link):
             try:
                 n = self._serial.write(data)  # type: ignore[attr-defined]
                 self._serial.flush()  # type: ignore[attr-defined]
-            except (serial.SerialException, OSError):
+            except (serial.SerialException, OSError, termios.error):
+                # the other end went away (flush is tcdrain, which raises termios.error
+                # with EIO on a pty whose master is closed): the bytes are lost
                 self.hung_up = True
                 return
             if n != len(data):
@@ -246,7 +250,7 @@ class UartLink(Link):
                 if not data and timeout_s > 0:
                     select.select([ser.fileno()], [], [], timeout_s)  # type: ignore[attr-defined]
                     data = ser.read(65536)  # type: ignore[attr-defined]
-            except (serial.SerialException, OSError):
+            except (serial.SerialException, OSError, termios.error):
                 # the other end went away (the simulator closed its pty at the end of
                 # a run, or a USB adapter was pulled): no more bytes, say so once
                 self.hung_up = True
@@ -300,7 +304,9 @@ class UartLink(Link):
                     pause.wait(0.02)
             self._pty.close()
         if self._serial is not None:
-            self._serial.close()  # type: ignore[attr-defined]
+            # the other end may be gone: nothing left to close cleanly then
+            with contextlib.suppress(OSError, termios.error):
+                self._serial.close()  # type: ignore[attr-defined]
         if self._zsub is not None:
             self._zsub.undeclare()
         if self._zpub is not None:

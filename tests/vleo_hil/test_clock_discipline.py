@@ -42,7 +42,7 @@ def test_offset_and_rate_follow_the_loop_recursion_and_converge(
     ref += e0_ns  # the source is e0 ahead from here on
     e_ref, rho = float(e0_ns), 0.0
     e_k = None
-    for k in range(80):
+    for k in range(600):
         local += dl
         ref += round(D * (1.0 + drift))
         st, e_k, ev = discipline_edge(st, CFG, speed, local, ref, 7)
@@ -65,7 +65,7 @@ def test_slew_is_bounded_and_time_never_goes_back() -> None:
     ref += 15_000_000  # 15 ms: under the step threshold, slewed out
     dl = round(CFG.edge_interval_ns / speed)
     prev_t = disciplined_time_ns(st, local, speed, CFG)
-    for _ in range(30):
+    for _ in range(200):
         local += dl
         ref += CFG.edge_interval_ns
         st, off, _ = discipline_edge(st, CFG, speed, local, ref, 7)
@@ -77,23 +77,30 @@ def test_slew_is_bounded_and_time_never_goes_back() -> None:
                 (CFG.max_rate + CFG.max_slew) * nominal + 2)
             assert t >= prev_t
             prev_t = t
-    assert off is not None and abs(off) < 50_000  # slewed out within 30 s
+    assert off is not None and abs(off) < 50_000  # slewed out
 
 
-def test_large_offset_steps_with_an_event() -> None:
+def test_one_far_edge_is_an_outlier_two_are_a_step_with_an_event() -> None:
     st = _locked(1.0, 0, 0)
     st, off, ev = discipline_edge(st, CFG, 1.0, NS_PER_S, NS_PER_S + 250_000_000, 7)
+    assert off == 250_000_000 and ev == () and st.outliers == 1 and st.steps == 0
+    assert disciplined_time_ns(st, NS_PER_S, 1.0, CFG) == NS_PER_S  # not followed
+    st, off, ev = discipline_edge(st, CFG, 1.0, 2 * NS_PER_S, 2 * NS_PER_S + 250_000_000, 7)
     assert off == 250_000_000
     assert len(ev) == 1 and "time step" in ev[0] and "+250.0 ms" in ev[0]
     assert st.steps == 1
-    assert disciplined_time_ns(st, NS_PER_S, 1.0, CFG) == NS_PER_S + 250_000_000
+    assert disciplined_time_ns(st, 2 * NS_PER_S, 1.0, CFG) == 2 * NS_PER_S + 250_000_000
+    # an outlier between good edges leaves the loop as it was
+    st2, _, _ = discipline_edge(st, CFG, 1.0, 3 * NS_PER_S, 3 * NS_PER_S + 210_000_000, 7)
+    st3, off, ev = discipline_edge(st2, CFG, 1.0, 4 * NS_PER_S, 4 * NS_PER_S + 250_000_000, 7)
+    assert st2.outliers == 2 and off == 0 and ev == () and st3.steps == 1
 
 
 def test_holdover_runs_on_the_rate_estimate_and_resynchronises() -> None:
     speed, drift = 1.0, 100e-6
     local, ref = 0, 0
     st = _locked(speed, local, ref)
-    for _ in range(60):  # learn the rate
+    for _ in range(600):  # learn the rate
         local += NS_PER_S
         ref += round(NS_PER_S * (1 + drift))
         st, _, _ = discipline_edge(st, CFG, speed, local, ref, 7)
