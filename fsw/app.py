@@ -44,6 +44,8 @@ from vleo_hil.clock import (
     LockstepClock,
     RealTimeClock,
     StopRequested,
+    WallTimer,
+    host_cpu_s,
 )
 from vleo_hil.gnc import frames
 from vleo_hil.harness import Harness
@@ -261,6 +263,7 @@ class FlightSoftware:
                 self._time_sub = self.session.declare_subscriber(SIM_TIME_KEY,
                                                                  self._on_sim_time)
         self._gps_edge_ns = -1
+        self._wall = WallTimer()
         self.link: SpacecraftLink | None = None
         if options.ground:
             cfg = link_config or LinkConfig(
@@ -527,8 +530,6 @@ class FlightSoftware:
         timeout = self.options.time_lock_timeout_s
         if self.time_source == "sim":
             return clk.wait_lock(timeout)
-        from vleo_hil.clock import WallTimer
-
         timer = WallTimer()
         while timer.elapsed_s() < timeout and not self.stop.is_set():
             local = clk.local_ns()
@@ -623,6 +624,7 @@ class FlightSoftware:
         wake = clk.stats.summary()
         return {
             "time_source": self.time_source, "speed": clk.speed,
+            "cpu_s": host_cpu_s(), "wall_s": self._wall.elapsed_s(),
             "clock_offset_ms": {"p50": float(np.percentile(off, 50)),
                                 "p99": float(np.percentile(off, 99)),
                                 "max": float(off.max()), "edges": st.edges},

@@ -57,7 +57,14 @@ from sim_server.truth import (
     TruthOutput,
     WheelBearings,
 )
-from vleo_hil.clock import NS_PER_S, LockstepError, RealTimeClock, StopRequested, WallTimer
+from vleo_hil.clock import (
+    NS_PER_S,
+    LockstepError,
+    RealTimeClock,
+    StopRequested,
+    WallTimer,
+    host_cpu_s,
+)
 from vleo_hil.gnc.orbit import OrbitalElements, state_from_elements
 from vleo_hil.harness import Harness
 from vleo_hil.lockstep import SIM_TIME_KEY, LeaderTransport, make_leader
@@ -130,6 +137,7 @@ class SimSummary:
     tick_busy_p50_us: float = 0.0
     tick_busy_p99_us: float = 0.0
     max_speed: float = 0.0
+    cpu_s: float = 0.0
 
     @property
     def real_time_factor(self) -> float:
@@ -417,7 +425,8 @@ class Simulator:
         self._truth_pub.put(encode(msg))
 
     def summary(self, wall: WallTimer, clock: RealTimeClock | None) -> SimSummary:
-        s = SimSummary(sim_time_s=self.truth.t_ns / NS_PER_S, wall_time_s=wall.elapsed_s())
+        s = SimSummary(sim_time_s=self.truth.t_ns / NS_PER_S, wall_time_s=wall.elapsed_s(),
+                       cpu_s=host_cpu_s())
         s.frames_tx = self._tx_counts()
         s.frames_rx = {n: link.rx_count for n, link in self.links.items()}
         s.served = {e.name: e.frames_served for e in self.emulators}

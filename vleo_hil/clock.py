@@ -90,6 +90,11 @@ def parse_utc(value: str | datetime, naive_is_utc: bool = False) -> datetime:
     return dt.astimezone(UTC)
 
 
+def host_cpu_s() -> float:
+    """CPU seconds this process has used (user + system), for CPU % figures."""
+    return time.process_time()
+
+
 def host_sleep_s(dt_s: float) -> None:
     """Sleep on the host (pacing of replays and retries); never for synchronisation."""
     if dt_s > 0:
@@ -356,7 +361,8 @@ class DisciplineConfig:
     :param max_rate: bound on the estimated oscillator rate correction (fraction).
     :param max_slew: bound on the extra rate used to slew an offset out (fraction).
     :param k_offset: fraction of the measured offset slewed out before the next edge.
-    :param k_rate: fraction of the apparent rate error taken into the rate estimate.
+    :param k_rate: fraction of the apparent rate error taken into the rate estimate (small:
+        edges arrive with a scheduling delay of wall milliseconds, a rate is slow).
     :param edge_interval_ns: nominal time between edges (the PPS: 1 s).
     :param holdover_ns: time without an edge after which the clock is in holdover.
     """
@@ -365,7 +371,7 @@ class DisciplineConfig:
     max_rate: float = 1e-3
     max_slew: float = 2e-3
     k_offset: float = 0.5
-    k_rate: float = 0.02
+    k_rate: float = 0.005
     edge_interval_ns: int = NS_PER_S
     holdover_ns: int = 3 * NS_PER_S
 
@@ -454,7 +460,9 @@ def discipline_edge(st: DisciplineState, cfg: DisciplineConfig, speed: float,
     span_ns = max((local_ns - st.local_ns) * speed, 1.0)
     rate = st.rate
     if not st.holdover:  # an interval spanning a holdover says little about the rate
-        rate = min(max(rate + cfg.k_rate * err / span_ns, -cfg.max_rate), cfg.max_rate)
+        # one late edge (a delayed message) moves the rate by at most k_rate step_ns / 4
+        e_r = min(max(err, -cfg.step_ns / 4), cfg.step_ns / 4)
+        rate = min(max(rate + cfg.k_rate * e_r / span_ns, -cfg.max_rate), cfg.max_rate)
     slew = min(max(cfg.k_offset * err / cfg.edge_interval_ns, -cfg.max_slew), cfg.max_slew)
     new = dataclasses.replace(st, local_ns=local_ns, t_ns=pred, rate=rate, slew=slew,
                               holdover=False, last_edge_local_ns=local_ns,

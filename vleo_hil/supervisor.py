@@ -259,6 +259,85 @@ class Supervisor:
                   f"RTF {st.real_time_factor:6.1f}x  frames {frames}  rejected {rej}  "
                   f"overruns {st.overruns}")
 
+    # ------------------------------------------------------------------ real time
+    #: a run is not real time when the simulator misses more than this fraction of its
+    #: tick deadlines or runs slower than this fraction of the asked speed
+    OVERLOAD_OVERRUN_FRACTION = 0.05
+    OVERLOAD_SPEED_FRACTION = 0.95
+
+    def _check_overload(self) -> None:
+        """Real time: say early (once) when the machine cannot keep the speed."""
+        if self.opt.lockstep or getattr(self, "_overload_said", False):
+            return
+        with self._status_lock:
+            st = self.status
+        if st is None or st.wall_time_s < 4.0:
+            return
+        ticks = max(st.sim_time_s / (self.harness.step_ns / 1e9), 1.0)
+        frac = st.overruns / ticks
+        if (frac > self.OVERLOAD_OVERRUN_FRACTION
+                or st.real_time_factor < self.OVERLOAD_SPEED_FRACTION * self.opt.speed):
+            self._overload_said = True
+            self._say(f"[up] cannot keep x{self.opt.speed:g} real time: sim overran "
+                      f"{100 * frac:.0f} % of ticks, running at x{st.real_time_factor:.1f} "
+                      "(the summary flags the run as not real time)")
+
+    def realtime_verdict(self, s: dict[str, Any] | None,
+                         f: dict[str, Any] | None) -> dict[str, Any]:
+        """Real time: whether the run kept its speed, with the figures it is judged on."""
+        if self.opt.lockstep or not s:
+            return {}
+        ticks = max(int(s.get("ticks") or 0), round(s["sim_time_s"] / (
+            self.harness.step_ns / 1e9)), 1)
+        sim_frac = s.get("overruns", 0) / ticks
+        rtf = s["sim_time_s"] / s["wall_time_s"] if s.get("wall_time_s") else 0.0
+        rt = (f or {}).get("realtime") or {}
+        fsw_frac = rt.get("overruns", 0) / max((f or {}).get("cycles", 0), 1)
+        reasons = []
+        if sim_frac > self.OVERLOAD_OVERRUN_FRACTION:
+            reasons.append(f"sim overran {100 * sim_frac:.1f} % of ticks")
+        if fsw_frac > self.OVERLOAD_OVERRUN_FRACTION:
+            reasons.append(f"fsw overran {100 * fsw_frac:.1f} % of cycles")
+        if rtf < self.OVERLOAD_SPEED_FRACTION * self.opt.speed:
+            reasons.append(f"ran at x{rtf:.2f}")
+        return {"speed": self.opt.speed, "real_time": not reasons, "reasons": reasons,
+                "sim_overrun_fraction": sim_frac, "fsw_overrun_fraction": fsw_frac,
+                "measured_max_speed": s.get("max_speed", 0.0), "real_time_factor": rtf}
+
+    def _realtime_lines(self, s: dict[str, Any], f: dict[str, Any] | None,
+                        v: dict[str, Any]) -> list[str]:
+        rt = (f or {}).get("realtime") or {}
+        lines = []
+        flag = "yes" if v.get("real_time") else "NO (" + "; ".join(v.get("reasons", [])) + ")"
+        lines.append(f"  real time kept     {flag}; machine could keep about "
+                     f"x{v.get('measured_max_speed', 0.0):.1f} (sim tick busy p99 "
+                     f"{s.get('tick_busy_p99_us', 0.0) / 1e3:.1f} ms)")
+        if rt:
+            o = rt["clock_offset_ms"]
+            lines.append(f"  time base          {rt['time_source']}: sim-FSW clock offset "
+                         f"p50 {o['p50']:.3f} p99 {o['p99']:.3f} max {o['max']:.3f} ms "
+                         f"({o['edges']} edges), steps {rt['clock_steps']}, outliers "
+                         f"{rt['clock_outliers']}, holdovers {rt['holdovers']}, rate "
+                         f"{rt['rate_ppm']:+.1f} ppm")
+            j = rt["cycle_start_jitter_us"]
+            lines.append(f"  fsw cycle start    late p50 {j['p50_us'] / 1e3:.2f} p99 "
+                         f"{j['p99_us'] / 1e3:.2f} max {j['max_us'] / 1e3:.2f} ms, "
+                         f"overruns {rt['overruns']}")
+            lines.append("  frame period (FSW) nominal / jitter p50 p99 max [ms] / late")
+            for dev, d in rt["devices"].items():
+                if "jitter_p99_ms" in d:
+                    lines.append(f"    {dev:<16} {d['nominal_ms']:>6.0f} / "
+                                 f"{d['jitter_p50_ms']:.1f} {d['jitter_p99_ms']:.1f} "
+                                 f"{d['jitter_max_ms']:.1f} / {d['late']}")
+        cpu = []
+        if s.get("wall_time_s"):
+            cpu.append(f"sim {100 * s.get('cpu_s', 0.0) / s['wall_time_s']:.0f} %")
+        if rt.get("wall_s"):
+            cpu.append(f"fsw {100 * rt['cpu_s'] / rt['wall_s']:.0f} %")
+        if cpu:
+            lines.append("  CPU                " + ", ".join(cpu))
+        return lines
+
     # ------------------------------------------------------------------ main loop
     #: what one run writes into its run directory (cleared before a fresh run, so that
     #: neither a stale on-board store nor an old archive leaks into it)
@@ -315,6 +394,7 @@ class Supervisor:
                 if progress.elapsed_s() >= 2.0:
                     progress.restart()
                     self._progress()
+                    self._check_overload()
                 if self.interrupted:
                     self._say("[up] interrupted: stopping simulator, flight software, ground")
                     break
@@ -445,6 +525,9 @@ class Supervisor:
             lines.append(f"  ground             {g.get('heartbeats', 0)} heartbeats, "
                          f"{g.get('attitude_messages', 0)} attitude, "
                          f"{g.get('messages_total', 0)} messages, gaps {g.get('gaps', 0)}")
+        verdict = self.realtime_verdict(s, f)
+        if verdict and s:
+            lines.extend(self._realtime_lines(s, f, verdict))
         if self.restarts:
             lines.append("  restarts           " + ", ".join(
                 f"{r} {n}" for r, n in sorted(self.restarts.items())))
@@ -452,6 +535,7 @@ class Supervisor:
         self._say("\n".join(lines))
         summary = {"sim": s, "fsw": f, "ground": g, "failure": self.failure,
                    "interrupted": self.interrupted, "restarts": self.restarts,
-                   "scenario": self.opt.scenario, "overrides": list(self.opt.overrides)}
+                   "scenario": self.opt.scenario, "overrides": list(self.opt.overrides),
+                   "realtime": verdict}
         (self.opt.run_dir / "summary.json").write_text(json.dumps(summary, indent=2,
                                                                   default=str))

@@ -34,7 +34,8 @@ def test_offset_and_rate_follow_the_loop_recursion_and_converge(
 
     Reference: with D the edge interval, e_k the offset measured at edge k and rho_k the
     rate estimate times D, the loop is e_{k+1} = (1 - k_off) e_k + drift D - rho_{k+1},
-    rho_{k+1} = rho_k + k_rate e_k (no bound reached), i.e. e -> 0 and rate -> drift."""
+    rho_{k+1} = rho_k + k_rate e_k (no bound reached, |e| < step_ns / 4), i.e. e -> 0 and
+    rate -> drift."""
     D = CFG.edge_interval_ns
     dl = round(D / speed)  # local ns between edges
     local, ref = 10**12, 50 * NS_PER_S
@@ -42,7 +43,7 @@ def test_offset_and_rate_follow_the_loop_recursion_and_converge(
     ref += e0_ns  # the source is e0 ahead from here on
     e_ref, rho = float(e0_ns), 0.0
     e_k = None
-    for k in range(600):
+    for k in range(3000):
         local += dl
         ref += round(D * (1.0 + drift))
         st, e_k, ev = discipline_edge(st, CFG, speed, local, ref, 7)
@@ -65,7 +66,7 @@ def test_slew_is_bounded_and_time_never_goes_back() -> None:
     ref += 15_000_000  # 15 ms: under the step threshold, slewed out
     dl = round(CFG.edge_interval_ns / speed)
     prev_t = disciplined_time_ns(st, local, speed, CFG)
-    for _ in range(200):
+    for _ in range(1000):
         local += dl
         ref += CFG.edge_interval_ns
         st, off, _ = discipline_edge(st, CFG, speed, local, ref, 7)
@@ -100,7 +101,7 @@ def test_holdover_runs_on_the_rate_estimate_and_resynchronises() -> None:
     speed, drift = 1.0, 100e-6
     local, ref = 0, 0
     st = _locked(speed, local, ref)
-    for _ in range(600):  # learn the rate
+    for _ in range(3000):  # learn the rate
         local += NS_PER_S
         ref += round(NS_PER_S * (1 + drift))
         st, _, _ = discipline_edge(st, CFG, speed, local, ref, 7)
