@@ -58,7 +58,8 @@ def run_hil(duration_s: float, run_dir: str | Path, extra_args: Sequence[str] = 
             on_line: Callable[[str], None] | None = None,
             on_truth: Callable[[Any], None] | None = None,
             on_session: Callable[[Any], Callable[[], None] | None] | None = None,
-            raise_on_timeout: bool = True) -> HilResult:
+            raise_on_timeout: bool = True,
+            timing: Sequence[str] = ("--lockstep",)) -> HilResult:
     """Run ``vleo-hil up`` in lockstep for ``duration_s`` and collect the truth samples
     (one per ``sample_dt_s``).
 
@@ -67,7 +68,8 @@ def run_hil(duration_s: float, run_dir: str | Path, extra_args: Sequence[str] = 
     the Zenoh callback thread), ``on_session`` the run's Zenoh session once it is open
     and may return a clean-up called before the session closes. Past ``timeout_s`` of
     wall time the run is stopped: :class:`HilError`, or with ``raise_on_timeout=False``
-    a result with ``timed_out`` set and what was collected.
+    a result with ``timed_out`` set and what was collected. ``timing``: the ``up`` timing
+    arguments (``("--realtime", "--speed", "5")`` for a real-time run, issue 14).
     """
     import zenoh
 
@@ -78,7 +80,7 @@ def run_hil(duration_s: float, run_dir: str | Path, extra_args: Sequence[str] = 
         raise ValueError(f"duration_s: must be > 0, got {duration_s!r}")
     run = Path(run_dir)
     run.mkdir(parents=True, exist_ok=True)
-    cmd = [python, "-m", "vleo_hil.cli", "up", "--lockstep", "--duration", f"{duration_s:g}",
+    cmd = [python, "-m", "vleo_hil.cli", "up", *timing, "--duration", f"{duration_s:g}",
            "--run-dir", str(run), "--no-console", *extra_args]
     t0 = WallTimer()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,

@@ -1,0 +1,130 @@
+"""Real-time HIL (issue 14): long `up --realtime` runs against the lockstep run of the same
+seed, figures for the README (not a test).
+
+    .venv/bin/python benchmarks/bench_realtime.py --speed 1 --duration 7200
+    .venv/bin/python benchmarks/bench_realtime.py --speed 10 --duration 36000
+    .venv/bin/python benchmarks/bench_realtime.py --speed 1 --duration 600 --no-baseline
+
+For each run it prints and writes (``--out``, JSON):
+
+* whether the FSW reached NOMINAL (first entry time) and stayed there (mode transitions
+  out of NOMINAL after it), navigation resets, devices reported silent;
+* deadline overruns of simulator and FSW, the real-time verdict of the summary;
+* the sim-FSW clock offset p50/p99/max [ms of simulation time], steps, holdovers;
+* per-device frame-period jitter p99 as the FSW saw it; CPU % per process;
+* true pointing error rms after acquisition (from the truth topic, every 1 s, from 60 s
+  after the first NOMINAL entry) and its ratio to the lockstep baseline of the same
+  duration, harness and seed, measured in the same invocation (``--no-baseline`` skips it).
+
+The host load is printed with each run: on a shared machine the figures include it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from sim_server.scenarios.hil import run_hil, truth_rows  # noqa: E402
+from vleo_hil.fault_campaign import parse_event_lines  # noqa: E402
+
+
+def load() -> str:
+    try:
+        return " ".join(f"{x:.1f}" for x in os.getloadavg())
+    except OSError:
+        return "?"
+
+
+def figures(res: Any, settle_s: float) -> dict[str, Any]:
+    """Run figures from the run's output, summary and truth."""
+    events = parse_event_lines(res.lines_all)
+    t_nominal = next((t for t, e in events if "-> NOMINAL" in e), None)
+    left = [t for t, e in events if t_nominal is not None and t > t_nominal
+            and e.startswith("mode NOMINAL ->")]
+    resets = sum(1 for _, e in events if "navigation reset" in e)
+    silent = sorted({e.split()[0] for _, e in events if "failed (silent)" in e})
+    rows = truth_rows(res.truth)
+    t0 = (t_nominal if t_nominal is not None else math.inf) + settle_s
+    err = [r["q_err_deg"] for r in rows if r["t_s"] >= t0]
+    rms = math.sqrt(sum(e * e for e in err) / len(err)) if err else math.nan
+    s = res.summary or {}
+    fsw = s.get("fsw") or {}
+    sim = s.get("sim") or {}
+    rt = fsw.get("realtime") or {}
+    return {
+        "returncode": res.returncode, "wall_s": res.wall_time_s,
+        "t_first_nominal_s": t_nominal, "left_nominal_at_s": left,
+        "final_mode": fsw.get("mode"), "nav_resets": resets, "silent_devices": silent,
+        "overruns": {"sim": sim.get("overruns"), "fsw": fsw.get("overruns")},
+        "verdict": s.get("realtime"),
+        "clock_offset_ms": rt.get("clock_offset_ms"), "clock_steps": rt.get("clock_steps"),
+        "holdovers": rt.get("holdovers"),
+        "cycle_start_jitter_us": rt.get("cycle_start_jitter_us"),
+        "frame_jitter_p99_ms": {d: v.get("jitter_p99_ms") for d, v in
+                                (rt.get("devices") or {}).items()},
+        "cpu_percent": {"sim": 100 * sim.get("cpu_s", 0) / max(sim.get("wall_time_s", 1), 1e-9),
+                        "fsw": 100 * rt.get("cpu_s", 0) / max(rt.get("wall_s", 1), 1e-9)},
+        "pointing_rms_deg": rms, "pointing_samples": len(err),
+    }
+
+
+def run(duration_s: float, timing: tuple[str, ...], fidelity: str, settle_s: float,
+        run_dir: Path) -> dict[str, Any]:
+    lines: list[str] = []
+    print(f"run {' '.join(timing)} --duration {duration_s:g} (load {load()}) ...", flush=True)
+    res = run_hil(duration_s, run_dir, ("--fidelity", fidelity), sample_dt_s=1.0,
+                  on_line=lines.append, timing=timing, raise_on_timeout=False,
+                  timeout_s=duration_s / float(timing[-1] if "--speed" in timing else 1)
+                  * 1.5 + 600 if "--realtime" in timing else None)
+    res.lines_all = lines  # type: ignore[attr-defined]
+    out = figures(res, settle_s)
+    out["load_after"] = load()
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--speed", type=float, default=1.0)
+    ap.add_argument("--duration", type=float, default=600.0)
+    ap.add_argument("--fidelity", choices=("full", "fast"), default="full")
+    ap.add_argument("--settle", type=float, default=60.0,
+                    help="seconds after the first NOMINAL entry before pointing counts")
+    ap.add_argument("--no-baseline", action="store_true", help="skip the lockstep run")
+    ap.add_argument("--out", type=Path, default=None, help="write the figures as JSON")
+    a = ap.parse_args()
+    with tempfile.TemporaryDirectory(prefix="bench_rt_") as tmp:
+        res: dict[str, Any] = {"speed": a.speed, "duration_s": a.duration,
+                               "fidelity": a.fidelity, "load_before": load()}
+        res["realtime"] = run(a.duration, ("--realtime", "--speed", f"{a.speed:g}"),
+                              a.fidelity, a.settle, Path(tmp) / "rt")
+        if not a.no_baseline:
+            res["lockstep"] = run(a.duration, ("--lockstep",), a.fidelity, a.settle,
+                                  Path(tmp) / "ls")
+            b = res["lockstep"]["pointing_rms_deg"]
+            res["pointing_ratio_rt_over_lockstep"] = (
+                res["realtime"]["pointing_rms_deg"] / b if b and b > 0 else math.nan)
+    text = json.dumps(res, indent=2, default=str)
+    print(text)
+    if a.out is not None:
+        a.out.write_text(text)
+    rt = res["realtime"]
+    print(f"\nx{a.speed:g} {a.duration:g} s: NOMINAL at {rt['t_first_nominal_s']} s, left "
+          f"{len(rt['left_nominal_at_s'])}x, nav resets {rt['nav_resets']}, silent "
+          f"{rt['silent_devices'] or 'none'}, overruns {rt['overruns']}, offset "
+          f"{rt['clock_offset_ms']}, pointing rms {rt['pointing_rms_deg']:.4f} deg"
+          + (f" (x{res['pointing_ratio_rt_over_lockstep']:.2f} of lockstep)"
+             if "pointing_ratio_rt_over_lockstep" in res else ""))
+    return 0 if rt["returncode"] == 0 else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
