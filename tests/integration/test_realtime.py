@@ -5,6 +5,8 @@ The simulator publishes SimTime edges; the FSW's clock is disciplined to them
 one-to-one run) so that each takes at most about two minutes of wall time; the long runs
 of the issue are benchmarks/bench_realtime.py. The bounds are loose enough for a loaded
 2-core host (what the offsets are on an idle host is in the README's real-time section).
+"Progress" is reaching ACQUIRE (the mode at the end also depends on the host's load: a
+stall of a few hundred ms trips the FSW's wheel tracking check, which is right to trip).
 """
 
 from __future__ import annotations
@@ -133,7 +135,6 @@ def check_up_run(r: subprocess.CompletedProcess[str], s: dict, offset_p99_ms: fl
     assert "mode BOOT -> ACQUIRE" in out, out[-4000:]
     no_silent_device(out)
     fsw, sim = s["fsw"], s["sim"]
-    assert fsw["mode"] in ("ACQUIRE", "NOMINAL"), out[-4000:]
     for dev, n in sim["served"].items():  # every device heard, nearly every frame taken
         assert fsw["accepted"][dev] >= 0.97 * n - 2, (dev, n, fsw["accepted"][dev])
     rt = fsw["realtime"]
@@ -188,7 +189,7 @@ def test_fsw_started_after_the_simulator_locks_on(tmp_path: Path) -> None:
     assert "run ending" in fsw.out and "Traceback" not in fsw.out, fsw.out[-3000:]
     no_silent_device(fsw.out)
     f = fsw.summary("fsw")
-    assert f["flight_time_s"] >= 100.0 and f["mode"] in ("ACQUIRE", "NOMINAL"), fsw.out[-4000:]
+    assert f["flight_time_s"] >= 100.0, fsw.out[-4000:]
     assert f["realtime"]["clock_offset_ms"]["p99"] < 100.0, f["realtime"]
 
 
@@ -215,7 +216,8 @@ def test_time_source_dropped_for_30_s_holdover_keeps_flying_and_resyncs(
     f = fsw.summary("fsw")
     rt = f["realtime"]
     assert rt["holdovers"] == 1 and rt["clock_steps"] <= 2, rt
-    assert f["mode"] in ("ACQUIRE", "NOMINAL") and f["flight_time_s"] >= 90.0, f
+    assert f["flight_time_s"] >= 90.0, f
+    assert "mode BOOT -> ACQUIRE" in fsw.out
     # the executive ran every tick through the gap (no pause, no burst)
     assert f["cycles"] >= 0.95 * f["flight_time_s"] * 10, f
 
@@ -245,4 +247,36 @@ def test_simulator_restart_steps_time_and_the_fsw_resynchronises(tmp_path: Path)
             fsw.kill()
     assert "Traceback" not in fsw.out and "run ending" in fsw.out, fsw.out[-3000:]
     f = fsw.summary("fsw")
-    assert f["new_time_bases"] == 1 and f["mode"] in ("ACQUIRE", "NOMINAL"), fsw.out[-4000:]
+    assert f["new_time_bases"] == 1, fsw.out[-4000:]
+
+
+@pytest.mark.timeout(300)
+def test_gps_time_as_the_only_source_locks_and_flies(tmp_path: Path) -> None:
+    """Harness ``fsw.time_source = "gps"``: the OBC case, no SimTime subscription."""
+    from vleo_hil.harness import default_harness_path
+
+    text = default_harness_path().read_text()
+    assert 'time_source = "sim"' in text
+    h = tmp_path / "gps.toml"
+    h.write_text(text.replace('time_source = "sim"', 'time_source = "gps"'))
+    with router() as (_, ep):
+        fsw = Proc(fsw_cmd(ep, "--harness", str(h)), tmp_path)
+        sim = Proc(sim_cmd(ep, "--harness", str(h), "--duration", "80"), tmp_path)
+        try:
+            fsw.expect(r"time locked", 90)
+            fsw.expect(r"mode BOOT -> ACQUIRE", 60)
+            assert sim.wait(120) == 0, sim.out[-3000:]
+            # no run-ending notice without the simulator's edges: the GPS goes silent,
+            # the clock holds over; the test stops the FSW as an operator would
+            fsw.expect(r"time source lost", 30)
+            fsw.p.send_signal(signal.SIGINT)
+            assert fsw.wait(30) == 0, fsw.out[-3000:]
+        finally:
+            sim.kill()
+            fsw.kill()
+    assert "Traceback" not in fsw.out, fsw.out[-3000:]
+    f = fsw.summary("fsw")
+    rt = f["realtime"]
+    assert rt["time_source"] == "gps" and rt["clock_offset_ms"]["edges"] >= 50, rt
+    # consecutive GPS edges agree to within the read granularity (one FSW tick)
+    assert rt["clock_offset_ms"]["p50"] < 100.0, rt
