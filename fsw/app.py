@@ -529,7 +529,9 @@ class FlightSoftware:
         streams its logs unpolled: read them until one gives the time."""
         timeout = self.options.time_lock_timeout_s
         if self.time_source == "sim":
-            return clk.wait_lock(timeout)
+            # settle over a few edges (the first one may have come late)
+            return clk.wait_lock(timeout, settle_s=(clk.config.settle_edges + 0.5)
+                                 * clk.config.edge_interval_ns / NS_PER_S / clk.speed)
         timer = WallTimer()
         while timer.elapsed_s() < timeout and not self.stop.is_set():
             local = clk.local_ns()

@@ -365,6 +365,8 @@ class DisciplineConfig:
         edges arrive with a scheduling delay of wall milliseconds, a rate is slow).
     :param edge_interval_ns: nominal time between edges (the PPS: 1 s).
     :param holdover_ns: time without an edge after which the clock is in holdover.
+    :param settle_edges: edges of a time base before one far-off edge counts as an
+        outlier rather than a step.
     """
 
     step_ns: int = 20_000_000
@@ -374,6 +376,7 @@ class DisciplineConfig:
     k_rate: float = 0.005
     edge_interval_ns: int = NS_PER_S
     holdover_ns: int = 3 * NS_PER_S
+    settle_edges: int = 3
 
     def __post_init__(self) -> None:
         if not (self.step_ns > 0 and self.edge_interval_ns > 0 and self.holdover_ns > 0):
@@ -445,9 +448,11 @@ def discipline_edge(st: DisciplineState, cfg: DisciplineConfig, speed: float,
     if st.holdover:
         gap = (local_ns - st.last_edge_local_ns) * speed / NS_PER_S
         events.append(f"time source back after {gap:.1f} s: offset {err / 1e6:+.3f} ms")
-    if abs(err) > cfg.step_ns and not st.step_pending and not st.holdover:
+    if abs(err) > cfg.step_ns and not st.step_pending and not st.holdover \
+            and st.edges >= cfg.settle_edges:
         # one edge far off (a delayed message on a loaded host) is not a time step: the
-        # clock steps only when the next edge agrees
+        # clock steps only when the next edge agrees (at once while settling after a lock:
+        # the locking edge itself may have been the delayed one)
         return dataclasses.replace(st, step_pending=True, outliers=st.outliers + 1), err, ()
     if abs(err) > cfg.step_ns:
         events.append(f"time step: clock stepped by {err / 1e6:+.1f} ms to t = "
@@ -563,13 +568,19 @@ class DisciplinedClock:
     def epoch(self) -> int | None:
         return self.state.epoch
 
-    def wait_lock(self, timeout_s: float) -> bool:
-        """Block until the first edge (True) or ``timeout_s`` / stop (False)."""
+    def wait_lock(self, timeout_s: float, settle_s: float = 0.0) -> bool:
+        """Block until the first edge (True) or ``timeout_s`` / stop (False); then up to
+        ``settle_s`` more until the clock has settled (``settle_edges`` edges)."""
         timer = WallTimer()
         while not self._locked_evt.wait(0.05):
             if self._stop.is_set() or timer.elapsed_s() >= timeout_s:
                 return False
+        settle = WallTimer()
         self._update()
+        while self.state.edges < self.config.settle_edges and settle.elapsed_s() < settle_s:
+            if self._stop.wait(0.02):
+                return False
+            self._update()
         return True
 
     def now_ns(self) -> int:

@@ -81,15 +81,23 @@ def test_slew_is_bounded_and_time_never_goes_back() -> None:
     assert off is not None and abs(off) < 50_000  # slewed out
 
 
+def test_while_settling_a_far_edge_steps_at_once() -> None:
+    st = _locked(1.0, 0, 0)  # the locking edge came 250 ms late
+    st, off, ev = discipline_edge(st, CFG, 1.0, NS_PER_S, NS_PER_S + 250_000_000, 7)
+    assert off == 250_000_000 and st.steps == 1 and "time step" in ev[0]
+
+
 def test_one_far_edge_is_an_outlier_two_are_a_step_with_an_event() -> None:
-    st = _locked(1.0, 0, 0)
+    st = _locked(1.0, -3 * NS_PER_S, -3 * NS_PER_S)
+    for k in (-2, -1, 0):  # settled
+        st, _, _ = discipline_edge(st, CFG, 1.0, k * NS_PER_S, k * NS_PER_S, 7)
     st, off, ev = discipline_edge(st, CFG, 1.0, NS_PER_S, NS_PER_S + 250_000_000, 7)
     assert off == 250_000_000 and ev == () and st.outliers == 1 and st.steps == 0
     assert disciplined_time_ns(st, NS_PER_S, 1.0, CFG) == NS_PER_S  # not followed
     st, off, ev = discipline_edge(st, CFG, 1.0, 2 * NS_PER_S, 2 * NS_PER_S + 250_000_000, 7)
     assert off == 250_000_000
     assert len(ev) == 1 and "time step" in ev[0] and "+250.0 ms" in ev[0]
-    assert st.steps == 1
+    assert st.steps == 1 and st.outliers == 1
     assert disciplined_time_ns(st, 2 * NS_PER_S, 1.0, CFG) == 2 * NS_PER_S + 250_000_000
     # an outlier between good edges leaves the loop as it was
     st2, _, _ = discipline_edge(st, CFG, 1.0, 3 * NS_PER_S, 3 * NS_PER_S + 210_000_000, 7)
