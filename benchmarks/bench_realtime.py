@@ -71,8 +71,7 @@ def figures(res: Any, settle_s: float) -> dict[str, Any]:
         "cycle_start_jitter_us": rt.get("cycle_start_jitter_us"),
         "frame_jitter_p99_ms": {d: v.get("jitter_p99_ms") for d, v in
                                 (rt.get("devices") or {}).items()},
-        "cpu_percent": {"sim": 100 * sim.get("cpu_s", 0) / max(sim.get("wall_time_s", 1), 1e-9),
-                        "fsw": 100 * rt.get("cpu_s", 0) / max(rt.get("wall_s", 1), 1e-9)},
+        "cpu_percent": (s.get("realtime") or {}).get("cpu_percent"),
         "pointing_rms_deg": rms, "pointing_samples": len(err),
     }
 

@@ -282,6 +282,27 @@ class Supervisor:
                       f"{100 * frac:.0f} % of ticks, running at x{st.real_time_factor:.1f} "
                       "(the summary flags the run as not real time)")
 
+    def _sample_cpu(self) -> None:
+        """CPU seconds of each child so far (Linux /proc; elsewhere nothing), kept with
+        the supervisor's wall time, for the CPU % of the summary."""
+        if not hasattr(self, "_cpu"):
+            self._cpu: dict[str, tuple[float, float]] = {}
+            self._cpu_wall = WallTimer()
+        tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+        for role, c in self.children.items():
+            try:
+                fields = Path(f"/proc/{c.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+            except (OSError, IndexError):
+                continue
+            cpu_s = (int(fields[11]) + int(fields[12])) / tick  # utime + stime
+            self._cpu[role] = (cpu_s, self._cpu_wall.elapsed_s())
+
+    def cpu_percent(self) -> dict[str, float]:
+        """CPU % per process over the run (last sample; the first seconds of start-up
+        included)."""
+        return {r: 100.0 * cpu / wall for r, (cpu, wall) in getattr(self, "_cpu", {}).items()
+                if wall > 0}
+
     def realtime_verdict(self, s: dict[str, Any] | None,
                          f: dict[str, Any] | None) -> dict[str, Any]:
         """Real time: whether the run kept its speed, with the figures it is judged on."""
@@ -301,6 +322,7 @@ class Supervisor:
         if rtf < self.OVERLOAD_SPEED_FRACTION * self.opt.speed:
             reasons.append(f"ran at x{rtf:.2f}")
         return {"speed": self.opt.speed, "real_time": not reasons, "reasons": reasons,
+                "cpu_percent": self.cpu_percent(),
                 "sim_overrun_fraction": sim_frac, "fsw_overrun_fraction": fsw_frac,
                 "measured_max_speed": s.get("max_speed", 0.0), "real_time_factor": rtf}
 
@@ -329,13 +351,10 @@ class Supervisor:
                     lines.append(f"    {dev:<16} {d['nominal_ms']:>6.0f} / "
                                  f"{d['jitter_p50_ms']:.1f} {d['jitter_p99_ms']:.1f} "
                                  f"{d['jitter_max_ms']:.1f} / {d['late']}")
-        cpu = []
-        if s.get("wall_time_s"):
-            cpu.append(f"sim {100 * s.get('cpu_s', 0.0) / s['wall_time_s']:.0f} %")
-        if rt.get("wall_s"):
-            cpu.append(f"fsw {100 * rt['cpu_s'] / rt['wall_s']:.0f} %")
+        cpu = self.cpu_percent()
         if cpu:
-            lines.append("  CPU                " + ", ".join(cpu))
+            lines.append("  CPU                " + ", ".join(
+                f"{r} {cpu[r]:.0f} %" for r in ROLES if r in cpu))
         return lines
 
     # ------------------------------------------------------------------ main loop
@@ -395,6 +414,7 @@ class Supervisor:
                     progress.restart()
                     self._progress()
                     self._check_overload()
+                    self._sample_cpu()
                 if self.interrupted:
                     self._say("[up] interrupted: stopping simulator, flight software, ground")
                     break
