@@ -464,10 +464,11 @@ def discipline_edge(st: DisciplineState, cfg: DisciplineConfig, speed: float,
         return new, err, tuple(events)
     span_ns = max((local_ns - st.local_ns) * speed, 1.0)
     rate = st.rate
-    if not st.holdover:  # an interval spanning a holdover says little about the rate
-        # one late edge (a delayed message) moves the rate by at most k_rate step_ns / 4
-        e_r = min(max(err, -cfg.step_ns / 4), cfg.step_ns / 4)
-        rate = min(max(rate + cfg.k_rate * e_r / span_ns, -cfg.max_rate), cfg.max_rate)
+    if not st.holdover and abs(err) <= cfg.step_ns / 4:
+        # only edges near the clock teach the rate: a late edge (a delayed message on a
+        # loaded host) says nothing about the oscillator, and neither does an interval
+        # spanning a holdover
+        rate = min(max(rate + cfg.k_rate * err / span_ns, -cfg.max_rate), cfg.max_rate)
     slew = min(max(cfg.k_offset * err / cfg.edge_interval_ns, -cfg.max_slew), cfg.max_slew)
     new = dataclasses.replace(st, local_ns=local_ns, t_ns=pred, rate=rate, slew=slew,
                               holdover=False, last_edge_local_ns=local_ns,
