@@ -153,3 +153,24 @@ def test_default_pty_path_is_per_run() -> None:
     assert a != b and a.endswith("/uart1")
     assert uart_device_path(BusSpec("u", "uart", "serial", device_path="/dev/ttyS1"), "x") == (
         "/dev/ttyS1")
+
+
+def test_fsw_side_survives_a_closed_pty_without_a_traceback(tmp_path: Path) -> None:
+    """Issue 14: the simulator's pty gone (end of a run), the FSW keeps writing requests and
+    reading: the link marks itself hung up, no exception (write gives EIO here; flush's
+    tcdrain raising termios.error when the master closes mid-drain is caught the same way,
+    a race this test does not force)."""
+    ep = loopback_endpoint(free_tcp_port())
+    s = spec("pty", tmp_path)
+    dev = UartLink(s, "device", RejectCounters(), ep, None)
+    fsw = UartLink(s, "fsw", RejectCounters(), ep, None, open_timeout_s=5.0)
+    f_port = fsw.port(tracker())
+    dev.port(tracker())
+    f_port.send(twinkle.encode_request(1, 1), UART_PORT)
+    assert not fsw.hung_up and fsw.tx_count > 0
+    dev.close(linger_s=0.0)
+    for seq in range(2, 6):  # the other end is gone: every write and read is harmless
+        f_port.send(twinkle.encode_request(1, seq), UART_PORT)
+        assert fsw.pump(0) == 0
+    assert fsw.hung_up
+    fsw.close()  # and so is closing
