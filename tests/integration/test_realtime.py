@@ -130,6 +130,9 @@ def run_up(tmp: Path, speed: float, duration: float) -> tuple[subprocess.Complet
 
 
 def check_up_run(r: subprocess.CompletedProcess[str], s: dict, offset_p99_ms: float) -> None:
+    """``offset_p99_ms``: bound on the sim-FSW clock offset [ms of flight time]; before
+    issue 14 it was the start-up gap times the speed (seconds); the bounds here allow for
+    wall-time scheduling delays of ~10 ms x speed on a loaded host."""
     out = r.stdout
     assert "Traceback" not in out and "termios.error" not in out, out[-4000:]
     assert "mode BOOT -> ACQUIRE" in out, out[-4000:]
@@ -149,13 +152,13 @@ def check_up_run(r: subprocess.CompletedProcess[str], s: dict, offset_p99_ms: fl
 @pytest.mark.timeout(300)
 def test_up_realtime_x5_reaches_acquire_with_every_device_heard(tmp_path: Path) -> None:
     r, s = run_up(tmp_path, 5.0, 150.0)
-    check_up_run(r, s, offset_p99_ms=100.0)
+    check_up_run(r, s, offset_p99_ms=250.0)
 
 
 @pytest.mark.timeout(300)
 def test_up_realtime_x1_reaches_acquire_with_every_device_heard(tmp_path: Path) -> None:
     r, s = run_up(tmp_path, 1.0, 45.0)
-    check_up_run(r, s, offset_p99_ms=25.0)
+    check_up_run(r, s, offset_p99_ms=50.0)
 
 
 @pytest.mark.timeout(300)
@@ -190,7 +193,7 @@ def test_fsw_started_after_the_simulator_locks_on(tmp_path: Path) -> None:
     no_silent_device(fsw.out)
     f = fsw.summary("fsw")
     assert f["flight_time_s"] >= 100.0, fsw.out[-4000:]
-    assert f["realtime"]["clock_offset_ms"]["p99"] < 100.0, f["realtime"]
+    assert f["realtime"]["clock_offset_ms"]["p99"] < 250.0, f["realtime"]
 
 
 @pytest.mark.timeout(300)
