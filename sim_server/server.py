@@ -458,8 +458,8 @@ class Simulator:
         return s
 
     def _publish_time(self, t_ns: int, tick_ns: int, final: bool = False) -> None:
-        """Real time: the PPS edge (the clock reads ``t_ns``) of the tick ``tick_ns``, or
-        the run's last one, unless a bench time gap covers the tick."""
+        """Real time: the PPS edge saying ``t_ns`` at the tick ``tick_ns`` (or the run's
+        last one), unless a bench time gap covers the tick."""
         t_s = tick_ns / NS_PER_S
         if not final and any(a <= t_s < a + d for a, d in self.options.time_gaps):
             return
@@ -508,9 +508,10 @@ class Simulator:
                     break
                 busy.restart()
                 if t_ns % NS_PER_S == 0:
-                    # the edge says what the simulator's clock reads as it goes out (a
-                    # late tick does not make a late edge: the clock is the time master)
-                    self._publish_time(clock.now_ns(), t_ns)
+                    # the edge is the tick's time, sent as the tick is served: the truth is
+                    # the time master (a simulator that falls behind its clock drags the
+                    # FSW with it, as its samples say; the overload is flagged)
+                    self._publish_time(t_ns, t_ns)
             self.injector.poll(tick, t_ns)  # live faults start at this tick
             self._apply_truth_faults(t_ns)
             out = self.truth.output()
@@ -541,7 +542,7 @@ class Simulator:
                     busy.restart()
             if final:
                 if realtime and clock is not None:
-                    self._publish_time(clock.now_ns(), t_ns, final=True)  # run ending
+                    self._publish_time(t_ns, t_ns, final=True)  # the run-ending notice
                 break
             for link in self.links.values():
                 link.release_held(t_ns)  # frames from the FSW a bus_delay held until now
