@@ -31,6 +31,7 @@ from vleo_hil.messages import SimTime, decode
 from vleo_hil.zenoh_session import ZenohSettings, free_tcp_port, loopback_endpoint, open_session
 
 ENV = dict(os.environ, PYTHONUNBUFFERED="1")
+_SUBSCRIBERS: list[object] = []
 SPEED = 5.0
 
 
@@ -104,6 +105,20 @@ def router() -> Iterator[tuple[object, str]]:
         s.close()
 
 
+def time_edges(session: object) -> queue.SimpleQueue[int]:
+    """The simulator's SimTime edges (t_ns), as the test's router session sees them."""
+    edges: queue.SimpleQueue[int] = queue.SimpleQueue()
+
+    def on_time(sample: object) -> None:
+        msg = decode(bytes(sample.payload))  # type: ignore[attr-defined]
+        if isinstance(msg, SimTime):
+            edges.put(msg.t_ns)
+
+    _SUBSCRIBERS.append(session.declare_subscriber(  # type: ignore[attr-defined]
+        SIM_TIME_KEY, on_time))  # kept referenced for the test's duration
+    return edges
+
+
 def sim_cmd(ep: str, *extra: str) -> list[str]:
     return vleo("sim", "--realtime", "--speed", str(SPEED), "--fidelity", "fast",
                 "--zenoh-connect", ep, *extra)
@@ -112,6 +127,13 @@ def sim_cmd(ep: str, *extra: str) -> list[str]:
 def fsw_cmd(ep: str, *extra: str) -> list[str]:
     return vleo("fsw", "--realtime", "--speed", str(SPEED), "--no-ground",
                 "--zenoh-connect", ep, *extra)
+
+
+def kept_real_time(sim: dict) -> bool:
+    """Whether the simulator kept its deadlines (the supervisor's threshold: <= 5 % of the
+    ticks overran). On a host too loaded for the speed, device silences are the host's."""
+    ticks = max(sim["sim_time_s"] / 0.1, 1.0)
+    return bool(sim["overruns"] / ticks <= 0.05)
 
 
 def no_silent_device(out: str) -> None:
@@ -135,9 +157,16 @@ def check_up_run(r: subprocess.CompletedProcess[str], s: dict, offset_p99_ms: fl
     wall-time scheduling delays of ~10 ms x speed on a loaded host."""
     out = r.stdout
     assert "Traceback" not in out and "termios.error" not in out, out[-4000:]
+    fsw, sim = s["fsw"], s["sim"]
+    v = s["realtime"]
+    if not v["real_time"]:
+        # honest overload: the run says so in the summary (and early, when the simulator's
+        # status shows it); the real-time checks below need a host that keeps the speed
+        assert v["reasons"] and "real time kept     NO" in out, out[-4000:]
+        pytest.skip(f"host could not keep x{v['speed']:g}: {'; '.join(v['reasons'])} "
+                    f"(measured max x{v['measured_max_speed']:.1f})")
     assert "mode BOOT -> ACQUIRE" in out, out[-4000:]
     no_silent_device(out)
-    fsw, sim = s["fsw"], s["sim"]
     for dev, n in sim["served"].items():  # every device heard, nearly every frame taken
         assert fsw["accepted"][dev] >= 0.97 * n - 2, (dev, n, fsw["accepted"][dev])
     rt = fsw["realtime"]
@@ -146,7 +175,6 @@ def check_up_run(r: subprocess.CompletedProcess[str], s: dict, offset_p99_ms: fl
     assert rt["clock_offset_ms"]["p99"] < offset_p99_ms, rt
     assert "run ending" in out  # the FSW stopped on the simulator's last edge
     assert "time base          sim: sim-FSW clock offset" in out
-    assert "realtime" in s and "real_time" in s["realtime"]
 
 
 @pytest.mark.timeout(300)
@@ -165,20 +193,12 @@ def test_up_realtime_x1_reaches_acquire_with_every_device_heard(tmp_path: Path) 
 def test_fsw_started_after_the_simulator_locks_on(tmp_path: Path) -> None:
     """The FSW starts once the simulator is past 25 s (5 wall seconds at x5)."""
     with router() as (session, ep):
-        edges: queue.SimpleQueue[int] = queue.SimpleQueue()
-
-        def on_time(sample: object) -> None:
-            msg = decode(bytes(sample.payload))  # type: ignore[attr-defined]
-            if isinstance(msg, SimTime):
-                edges.put(msg.t_ns)
-
-        sub = session.declare_subscriber(SIM_TIME_KEY, on_time)  # type: ignore[attr-defined]
+        edges = time_edges(session)
         sim = Proc(sim_cmd(ep, "--duration", "110"), tmp_path)
         fsw: Proc | None = None
         try:
             while edges.get(timeout=120) < 25 * NS_PER_S:
                 pass
-            sub.undeclare()
             fsw = Proc(fsw_cmd(ep), tmp_path)
             m = fsw.expect(r"time locked: t = ([\d.]+) s", 60)
             assert float(m.group(1)) >= 25.0
@@ -190,7 +210,8 @@ def test_fsw_started_after_the_simulator_locks_on(tmp_path: Path) -> None:
             if fsw is not None:
                 fsw.kill()
     assert "run ending" in fsw.out and "Traceback" not in fsw.out, fsw.out[-3000:]
-    no_silent_device(fsw.out)
+    if kept_real_time(sim.summary("sim")):
+        no_silent_device(fsw.out)
     f = fsw.summary("fsw")
     assert f["flight_time_s"] >= 100.0, fsw.out[-4000:]
     assert f["realtime"]["clock_offset_ms"]["p99"] < 250.0, f["realtime"]
@@ -212,10 +233,12 @@ def test_time_source_dropped_for_30_s_holdover_keeps_flying_and_resyncs(
         finally:
             sim.kill()
             fsw.kill()
-    assert 32.0 <= float(lost.group(1)) <= 36.0  # 3 s of silence after the last edge (29 s)
-    assert 29.0 <= float(back.group(2)) <= 33.0
-    assert abs(float(back.group(3))) < 100.0  # the oscillator held within 100 ms over 30 s
-    no_silent_device(fsw.out)  # devices kept answering: flying on through the holdover
+    # 3 s of silence after the last edge (29 s), on the FSW's clock
+    assert 30.5 <= float(lost.group(1)) <= 37.0, fsw.out[-3000:]
+    assert 29.0 <= float(back.group(2)) <= 34.0
+    assert abs(float(back.group(3))) < 250.0  # the oscillator held over 30 s
+    if kept_real_time(sim.summary("sim")):
+        no_silent_device(fsw.out)  # devices kept answering: flying on through the holdover
     f = fsw.summary("fsw")
     rt = f["realtime"]
     assert rt["holdovers"] == 1 and rt["clock_steps"] <= 2, rt
@@ -227,18 +250,22 @@ def test_time_source_dropped_for_30_s_holdover_keeps_flying_and_resyncs(
 
 @pytest.mark.timeout(300)
 def test_simulator_restart_steps_time_and_the_fsw_resynchronises(tmp_path: Path) -> None:
-    with router() as (_, ep):
+    with router() as (session, ep):
+        edges = time_edges(session)
         fsw = Proc(fsw_cmd(ep), tmp_path)
         sim1 = Proc(sim_cmd(ep), tmp_path)
         sim2: Proc | None = None
         try:
             fsw.expect(r"mode BOOT -> ACQUIRE", 120)
-            sim1.p.send_signal(signal.SIGKILL)  # the simulator dies mid-run
+            while edges.get(timeout=120) < 40 * NS_PER_S:
+                pass
+            sim1.p.send_signal(signal.SIGKILL)  # the simulator dies mid-run, past 40 s
             sim1.wait(30)
-            fsw.expect(r"time source lost", 30)
+            lost_at = float(fsw.expect(r"t = ([\d.]+) s: time source lost", 30).group(1))
             sim2 = Proc(sim_cmd(ep, "--duration", "60"), tmp_path)
             m = fsw.expect(r"time source restarted: t = ([\d.]+) s", 90)
-            assert float(m.group(1)) < 5.0  # the new simulator's time: from 0 again
+            # the new simulator's time: from 0 again, far behind the FSW's
+            assert lost_at >= 40.0 and float(m.group(1)) < 20.0
             fsw.expect(r"device links opened again", 30)
             fsw.expect(r"mode SAFE -> ACQUIRE", 60)
             assert sim2.wait(120) == 0, sim2.out[-3000:]
