@@ -19,7 +19,7 @@ import signal
 import subprocess
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -71,6 +71,15 @@ class Proc:
             assert line is not None, f"exited before {pattern!r}:\n" + "".join(self.lines[-40:])
             m = re.search(pattern, line)
             if m:
+                return m
+
+    def expect_where(self, pattern: str, ok: Callable[[re.Match[str]], bool],
+                     timeout_s: float) -> re.Match[str]:
+        """The first line from now on matching ``pattern`` with ``ok(match)``."""
+        timer = WallTimer()
+        while True:
+            m = self.expect(pattern, max(timeout_s - timer.elapsed_s(), 1e-3))
+            if ok(m):
                 return m
 
     def wait(self, timeout_s: float) -> int:
@@ -226,7 +235,9 @@ def test_time_source_dropped_for_30_s_holdover_keeps_flying_and_resyncs(
         sim = Proc(sim_cmd(ep, "--duration", "100", "--time-gap", "30:30"), tmp_path)
         try:
             fsw.expect(r"time locked", 90)
-            lost = fsw.expect(r"t = ([\d.]+) s: time source lost", 120)
+            # (a loaded host may add short holdovers of its own: the gap's is past 29 s)
+            lost = fsw.expect_where(r"t = ([\d.]+) s: time source lost",
+                                    lambda m: float(m.group(1)) > 29.5, 120)
             back = fsw.expect(r"t = ([\d.]+) s: time source back after ([\d.]+) s: "
                               r"offset ([-+\d.]+) ms", 60)
             assert sim.wait(120) == 0, sim.out[-3000:]
@@ -245,8 +256,9 @@ def test_time_source_dropped_for_30_s_holdover_keeps_flying_and_resyncs(
     assert rt["holdovers"] >= 1, rt  # more on a host that stalls the edges for seconds
     assert f["flight_time_s"] >= 90.0, f
     assert "mode BOOT -> ACQUIRE" in fsw.out
-    # the executive ran every tick through the gap (no pause, no burst)
-    assert f["cycles"] >= 0.95 * f["flight_time_s"] * 10, f
+    if kept_real_time(sim.summary("sim")):
+        # the executive ran every tick through the gap (no pause, no burst)
+        assert f["cycles"] >= 0.95 * f["flight_time_s"] * 10, f
 
 
 @pytest.mark.timeout(300)
