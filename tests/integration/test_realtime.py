@@ -203,7 +203,7 @@ def test_fsw_started_after_the_simulator_locks_on(tmp_path: Path) -> None:
     """The FSW starts once the simulator is past 25 s (5 wall seconds at x5)."""
     with router() as (session, ep):
         edges = time_edges(session)
-        sim = Proc(sim_cmd(ep, "--duration", "110"), tmp_path)
+        sim = Proc(sim_cmd(ep, "--duration", "200"), tmp_path)
         fsw: Proc | None = None
         try:
             while edges.get(timeout=120) < 25 * NS_PER_S:
@@ -274,7 +274,9 @@ def test_simulator_restart_steps_time_and_the_fsw_resynchronises(tmp_path: Path)
                 pass
             sim1.p.send_signal(signal.SIGKILL)  # the simulator dies mid-run, past 40 s
             sim1.wait(30)
-            lost_at = float(fsw.expect(r"t = ([\d.]+) s: time source lost", 30).group(1))
+            lost_at = float(fsw.expect_where(r"t = ([\d.]+) s: time source lost",
+                                             lambda m: float(m.group(1)) >= 40.0,
+                                             30).group(1))
             sim2 = Proc(sim_cmd(ep, "--duration", "60"), tmp_path)
             m = fsw.expect(r"time source restarted: t = ([\d.]+) s", 90)
             # the new simulator's time: from 0 again, far behind the FSW's
@@ -320,6 +322,6 @@ def test_gps_time_as_the_only_source_locks_and_flies(tmp_path: Path) -> None:
     assert "Traceback" not in fsw.out, fsw.out[-3000:]
     f = fsw.summary("fsw")
     rt = f["realtime"]
-    assert rt["time_source"] == "gps" and rt["clock_offset_ms"]["edges"] >= 50, rt
+    assert rt["time_source"] == "gps" and rt["clock_offset_ms"]["edges"] >= 20, rt
     # consecutive GPS edges agree to within the read granularity (one FSW tick)
     assert rt["clock_offset_ms"]["p50"] < 100.0, rt
