@@ -255,9 +255,12 @@ class FlightSoftware:
                 self.stop)
         else:
             # host scheduling delays an edge by wall ms, which is speed x that in
-            # simulated time: the step threshold scales with the speed
+            # simulated time: the step threshold and the holdover delay scale with the
+            # speed (holdover after 3 missed edges, and never under 1 s of wall time)
             self.clock = DisciplinedClock(speed=options.speed, stop=self.stop, config=(
-                DisciplineConfig(step_ns=max(20_000_000, round(options.speed * 20e6)))))
+                DisciplineConfig(step_ns=max(20_000_000, round(options.speed * 20e6)),
+                                 holdover_ns=max(3 * NS_PER_S,
+                                                 round(options.speed * NS_PER_S)))))
             self.time_source = harness.time_source
             if self.time_source == "sim":
                 self._time_sub = self.session.declare_subscriber(SIM_TIME_KEY,
