@@ -12,7 +12,7 @@ import os
 import re
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SKIP_DIRS = {".git", ".venv", ".mypy_cache", ".ruff_cache", ".pytest_cache", ".hypothesis",
              "__pycache__", "node_modules", "vleo_hil.egg-info", "build", "dist", "runs"}
 SUFFIXES = {".py", ".md", ".toml", ".sh", ".cfg", ".txt", ".js", ".html", ".css"}
