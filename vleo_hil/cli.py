@@ -37,6 +37,9 @@ def _common(p: argparse.ArgumentParser, zenoh_listen: bool = False) -> None:
                    help="Zenoh router to join (default: the harness's zenoh.endpoint)")
     p.add_argument("--epoch-utc", metavar="ISO",
                    help="run epoch (UTC, ISO 8601) instead of the harness's run.epoch_utc")
+    p.add_argument("--zenoh-credentials", metavar="FILE",
+                   help="Zenoh credentials (JSON, mode 0600) for a router that "
+                        "authenticates; `vleo-hil up` passes each process its own")
     if zenoh_listen:
         p.add_argument("--zenoh-listen", metavar="ENDPOINT",
                        help="listen as the run's Zenoh router (to run alone)")
@@ -145,6 +148,14 @@ def build_parser() -> argparse.ArgumentParser:
     chk = hsub.add_parser("check", help="validate a harness file")
     chk.add_argument("file", nargs="?", help="harness TOML (default: the packaged one)")
 
+    crd = sub.add_parser("creds", help="print the Zenoh bus arguments of a running testbed "
+                                       "(for can.logger / can.viewer)")
+    crd.add_argument("run_dir", type=Path, metavar="RUN_DIR",
+                     help="the run directory of `vleo-hil up` (default runs/latest)")
+    crd.add_argument("--identity", default="operator",
+                     help="whose credentials (default operator: reads every topic, "
+                          "may request faults, may not publish CAN frames)")
+
     clog = sub.add_parser("canlog", help="CAN logs of a run")
     csub = clog.add_subparsers(dest="canlog_command", required=True)
     dec = csub.add_parser("decode", help="turn a CAN log (ASC, BLF, candump) into device "
@@ -176,6 +187,32 @@ def _settings(args: argparse.Namespace, harness: Harness) -> ZenohSettings:
         return ZenohSettings().with_endpoint(listen, listen=True)
     return ZenohSettings().with_endpoint(args.zenoh_connect or harness.zenoh_endpoint,
                                          listen=False)
+
+
+def cmd_creds(args: argparse.Namespace) -> int:
+    """``vleo-hil creds RUN_DIR``: the ``--bus-kwargs`` python-can's tools need."""
+    import shlex
+
+    from vleo_hil.zenoh_session import CREDENTIALS_DIR, CredentialsError, load_credentials
+
+    path = args.run_dir / CREDENTIALS_DIR / f"{args.identity}.json"
+    try:
+        creds = load_credentials(path)
+    except CredentialsError as exc:
+        print(f"vleo-hil: {exc}", file=sys.stderr)
+        return 2
+    # the password stays in the file (0600): a command line is visible to every user
+    print(f"-i zenoh -c can0 --bus-kwargs zenoh_endpoint={creds.endpoint} "
+          f"zenoh_credentials={shlex.quote(str(path.resolve()))}")
+    return 0
+
+
+def _use_credentials(args: argparse.Namespace) -> None:
+    from vleo_hil.zenoh_session import load_credentials, set_process_credentials
+
+    path = getattr(args, "zenoh_credentials", None)
+    if path:
+        set_process_credentials(load_credentials(path))
 
 
 def _parse_epoch(text: str) -> datetime:
@@ -401,6 +438,15 @@ def cmd_canlog_decode(args: argparse.Namespace, harness: Harness) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from vleo_hil.zenoh_session import CredentialsError
+
+    if args.command == "creds":
+        return cmd_creds(args)
+    try:
+        _use_credentials(args)
+    except CredentialsError as exc:
+        print(f"vleo-hil: --zenoh-credentials: {exc}", file=sys.stderr)
+        return 2
     try:
         if args.command == "harness":
             h = load_harness(args.file)

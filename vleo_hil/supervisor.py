@@ -31,7 +31,14 @@ from typing import Any, TextIO
 from vleo_hil.clock import WallTimer
 from vleo_hil.harness import Harness
 from vleo_hil.messages import MessageError, SimStatus, decode
-from vleo_hil.zenoh_session import ZenohSettings, free_tcp_port, loopback_endpoint, open_session
+from vleo_hil.zenoh_session import (
+    ZenohSettings,
+    free_tcp_port,
+    loopback_endpoint,
+    make_run_credentials,
+    open_session,
+    run_acl,
+)
 
 ROLES = ("sim", "fsw", "ground")
 SUMMARY_PREFIX = "VLEO-SUMMARY "
@@ -144,7 +151,8 @@ class Supervisor:
     # ------------------------------------------------------------------ processes
     def _cmd(self, role: str) -> list[str]:
         base = [sys.executable, "-m", "vleo_hil.cli", role, "--zenoh-connect",
-                self.zenoh_endpoint]
+                self.zenoh_endpoint, "--zenoh-credentials",
+                str(self.opt.run_dir / "zenoh" / f"{role}.json")]
         if self.opt.harness_path:
             base += ["--harness", self.opt.harness_path]
         if self.scenario_cfg is not None:
@@ -286,7 +294,7 @@ class Supervisor:
             from sim_server.scenarios.hil import fsw_config_toml
 
             self.fsw_config_path.write_text(fsw_config_toml(self.scenario_cfg))
-        router = open_session(ZenohSettings("router", (), (self.zenoh_endpoint,)))
+        router = self._open_router()
         sub = router.declare_subscriber("vleo/sim/status", self._on_status)
         wall = WallTimer()
         prev = signal.signal(signal.SIGINT, self._sigint)
@@ -328,6 +336,14 @@ class Supervisor:
             self._say(f"[up] FAILED: {self.failure}")
             return 1
         return 130 if self.interrupted else 0
+
+    def _open_router(self) -> Any:
+        """The run's Zenoh router: per-run credentials (``RUN_DIR/zenoh``), anonymous
+        sessions refused, per-key ACLs (:func:`vleo_hil.zenoh_session.run_acl`)."""
+        cdir = make_run_credentials(self.opt.run_dir, self.zenoh_endpoint)
+        return open_session(ZenohSettings(
+            "router", (), (self.zenoh_endpoint,), auth_dictionary_file=str(cdir / "users.txt"),
+            acl_json=json.dumps(run_acl())))
 
     def _reconcile(self) -> None:
         """No loss: the FSW's downlink log against the ground archive and, with

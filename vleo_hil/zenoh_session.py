@@ -8,22 +8,174 @@ Topology used by ``vleo-hil up``: the supervisor opens a *router* listening on
 a free loopback port picked for the run; the simulator, the flight software and
 the ground station connect to it as *clients*. A process started alone
 (``vleo-hil sim``) listens itself when told ``--zenoh-listen``.
+
+Authentication (docs/security.md, "Zenoh"): ``vleo-hil up`` makes per-run
+credentials (:func:`make_run_credentials`) in ``RUN_DIR/zenoh/`` (0700, files
+0600): one ``user:password`` dictionary for its router and one JSON file per
+identity (``sim``, ``fsw``, ``ground``, ``operator``). The router refuses a
+session without valid credentials and applies per-key ACLs (:func:`run_acl`).
+A child gets its file with ``--zenoh-credentials FILE`` (or the environment
+variable ``VLEO_ZENOH_CREDENTIALS``); every session the process opens then
+authenticates with it. Another program (an OBC prototype, a script) joins with::
+
+    from vleo_hil.zenoh_session import ZenohSettings, load_credentials, open_session
+    creds = load_credentials("runs/latest/zenoh/operator.json")
+    session = open_session(ZenohSettings("client", (creds.endpoint,)), credentials=creds)
 """
 
 from __future__ import annotations
 
 import atexit
 import json
+import os
+import secrets
 import socket
+import stat
 import threading
 from dataclasses import dataclass, replace
-from typing import Literal
+from pathlib import Path
+from typing import Any, Literal
 
 import zenoh
 
 ZenohMode = Literal["router", "peer", "client"]
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+CREDENTIALS_ENV = "VLEO_ZENOH_CREDENTIALS"
+#: the identities of one run: its three processes and the operator's own tools
+#: (``can.logger``, ``vleo-hil fault``)
+RUN_IDENTITIES = ("sim", "fsw", "ground", "operator")
+CREDENTIALS_DIR = "zenoh"
+
+
+class CredentialsError(ValueError):
+    """A Zenoh credentials file is missing, unsafe or malformed."""
+
+
+@dataclass(frozen=True, slots=True)
+class ZenohCredentials:
+    """One identity's ``usrpwd`` credentials and the router they are for."""
+
+    user: str
+    password: str
+    endpoint: str | None = None
+
+    def __repr__(self) -> str:  # never print the password
+        return f"ZenohCredentials(user={self.user!r}, endpoint={self.endpoint!r})"
+
+
+def _check_private(path: Path) -> os.stat_result:
+    """The file is ours and nobody else can read or write it (fail closed)."""
+    try:
+        st = path.stat()
+    except OSError as exc:
+        raise CredentialsError(f"{path}: cannot read the credentials: {exc}") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise CredentialsError(f"{path}: not a regular file")
+    if st.st_uid != os.getuid():
+        raise CredentialsError(f"{path}: owned by uid {st.st_uid}, not by us")
+    if st.st_mode & 0o077:
+        raise CredentialsError(f"{path}: readable or writable by group/others "
+                               f"(mode {stat.S_IMODE(st.st_mode):o}; chmod 600)")
+    return st
+
+
+def load_credentials(path: str | os.PathLike[str]) -> ZenohCredentials:
+    """Read a credentials file written by :func:`make_run_credentials` (JSON with
+    ``user``, ``password`` and ``endpoint``); it must be ours and mode 0600."""
+    p = Path(path)
+    _check_private(p)
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise CredentialsError(f"{p}: not a credentials file: {exc}") from None
+    if not isinstance(doc, dict):
+        raise CredentialsError(f"{p}: not a credentials file (expected a JSON object)")
+    user, password, endpoint = doc.get("user"), doc.get("password"), doc.get("endpoint")
+    if not isinstance(user, str) or not user or not isinstance(password, str) or not password:
+        raise CredentialsError(f"{p}: user and password must be non-empty strings")
+    if endpoint is not None and not isinstance(endpoint, str):
+        raise CredentialsError(f"{p}: endpoint must be a string")
+    return ZenohCredentials(user, password, endpoint)
+
+
+def _write_private(path: Path, text: str) -> None:
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.write(text)
+
+
+def make_run_credentials(run_dir: Path, endpoint: str) -> Path:
+    """Fresh per-run credentials in ``run_dir/zenoh`` (0700): ``users.txt`` (the
+    router's dictionary) and ``<identity>.json`` per :data:`RUN_IDENTITIES`, all
+    0600 and created exclusively. A directory left by an earlier run of ours is
+    replaced; one that is not ours (or not a directory) stops the run."""
+    import shutil
+
+    d = run_dir / CREDENTIALS_DIR
+    if d.is_symlink() or (d.exists() and not d.is_dir()):
+        raise CredentialsError(f"{d}: exists and is not a directory")
+    if d.exists():
+        st = d.stat()
+        if st.st_uid != os.getuid():
+            raise CredentialsError(f"{d}: owned by uid {st.st_uid}, not by us")
+        shutil.rmtree(d)
+    d.mkdir(mode=0o700)
+    os.chmod(d, 0o700)  # mkdir's mode is masked by the umask
+    users = []
+    for ident in RUN_IDENTITIES:
+        pw = secrets.token_urlsafe(24)
+        users.append(f"{ident}:{pw}\n")
+        _write_private(d / f"{ident}.json",
+                       json.dumps({"user": ident, "password": pw, "endpoint": endpoint}))
+    _write_private(d / "users.txt", "".join(users))
+    return d
+
+
+_DEFAULT_CREDS: list[ZenohCredentials | None] = [None]
+
+
+def set_process_credentials(creds: ZenohCredentials | None) -> None:
+    """Every session this process opens without credentials of its own uses these
+    (a child of ``vleo-hil up`` gets them with ``--zenoh-credentials``)."""
+    _DEFAULT_CREDS[0] = creds
+
+
+def process_credentials() -> ZenohCredentials | None:
+    """The process's credentials: :func:`set_process_credentials`, else the file
+    named by ``$VLEO_ZENOH_CREDENTIALS``, else none (anonymous)."""
+    if _DEFAULT_CREDS[0] is None and os.environ.get(CREDENTIALS_ENV):
+        _DEFAULT_CREDS[0] = load_credentials(os.environ[CREDENTIALS_ENV])
+    return _DEFAULT_CREDS[0]
+
+
+#: who may publish what on a run's router (everything else is open to every
+#: authenticated identity): truth, status, device monitor and lockstep ticks come
+#: only from the simulator, lockstep acks and hellos only from the FSW, fault
+#: requests only from the ground (console) and the operator, CAN and device links
+#: only from the simulator and the FSW.
+_PUBLISHERS: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
+    (("vleo/sim/truth/**", "vleo/sim/status", "vleo/sim/dev/**", "vleo/sim/fault/ack",
+      "vleo/clock/tick"), ("sim",)),
+    (("vleo/clock/ack", "vleo/clock/hello"), ("fsw",)),
+    (("vleo/sim/fault/inject",), ("ground", "operator")),
+    (("vleo/can/**", "vleo/link/**"), ("sim", "fsw")),
+)
+
+
+def run_acl() -> dict[str, Any]:
+    """Zenoh ``access_control`` for a run's router (see :data:`_PUBLISHERS`)."""
+    rules, subjects, policies = [], [], []
+    for ident in RUN_IDENTITIES:
+        subjects.append({"id": ident, "usernames": [ident]})
+    for i, (keys, owners) in enumerate(_PUBLISHERS):
+        others = [x for x in RUN_IDENTITIES if x not in owners]
+        rid = f"only-{'-'.join(owners)}-{i}"
+        rules.append({"id": rid, "permission": "deny", "flows": ["ingress"],
+                      "messages": ["put", "delete"], "key_exprs": list(keys)})
+        policies.append({"rules": [rid], "subjects": others})
+    return {"enabled": True, "default_permission": "allow", "rules": rules,
+            "subjects": subjects, "policies": policies}
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,6 +205,8 @@ class ZenohSettings:
     tls_cert: str | None = None
     tls_key: str | None = None
     tls_mutual: bool = False
+    #: ``access_control`` for a router (:func:`run_acl`), as Zenoh's JSON
+    acl_json: str | None = None
 
     def with_endpoint(self, endpoint: str, *, listen: bool) -> ZenohSettings:
         if listen:
@@ -88,6 +242,8 @@ def make_config(settings: ZenohSettings) -> zenoh.Config:
     usrpwd: dict[str, str] = {}
     if settings.user is not None and settings.password is not None:
         usrpwd.update(user=settings.user, password=settings.password)
+    elif settings.auth_dictionary_file is None and (pc := process_credentials()) is not None:
+        usrpwd.update(user=pc.user, password=pc.password)
     if settings.auth_dictionary_file is not None:
         usrpwd["dictionary_file"] = settings.auth_dictionary_file
     if usrpwd:
@@ -103,6 +259,8 @@ def make_config(settings: ZenohSettings) -> zenoh.Config:
         tls["enable_mtls"] = True
     if tls:
         cfg.insert_json5("transport/link/tls", json.dumps(tls))
+    if settings.acl_json is not None:
+        cfg.insert_json5("access_control", settings.acl_json)
     return cfg
 
 
@@ -110,9 +268,22 @@ _LOCK = threading.Lock()
 _SHARED: dict[ZenohSettings, zenoh.Session] = {}
 
 
-def open_session(settings: ZenohSettings) -> zenoh.Session:
-    """Open a new Zenoh session (the caller closes it)."""
-    return zenoh.open(make_config(settings))
+def with_credentials(settings: ZenohSettings,
+                     credentials: ZenohCredentials | None) -> ZenohSettings:
+    if credentials is None:
+        return settings
+    return replace(settings, user=credentials.user, password=credentials.password)
+
+
+def open_session(settings: ZenohSettings,
+                 credentials: ZenohCredentials | None = None) -> zenoh.Session:
+    """Open a new Zenoh session (the caller closes it).
+
+    ``credentials`` (:func:`load_credentials`) authenticate it to a run's router;
+    without them the process's credentials apply (:func:`process_credentials`),
+    and without those the session is anonymous, which a ``vleo-hil up`` router
+    refuses (``zenoh.ZError``)."""
+    return zenoh.open(make_config(with_credentials(settings, credentials)))
 
 
 def shared_session(settings: ZenohSettings) -> zenoh.Session:

@@ -9,6 +9,12 @@ channel, as on a real wire. Code only ever sees ``can.Bus``::
     bus = can.Bus(interface="zenoh", channel="can0",
                   zenoh_endpoint="tcp/127.0.0.1:7447")
 
+A testbed started by ``vleo-hil up`` refuses anonymous sessions: give the run's
+credentials file (``vleo-hil creds RUN_DIR`` prints the arguments)::
+
+    python -m can.logger -i zenoh -c can0 --bus-kwargs \
+        zenoh_endpoint=tcp/127.0.0.1:PORT zenoh_credentials=RUN_DIR/zenoh/operator.json
+
 Semantics kept from a real CAN bus: total order of frames from one sender,
 no loss (reliable transport, blocking congestion control, unbounded receive
 queue), a node does not receive its own frames unless
@@ -41,7 +47,14 @@ from typing import Any
 import can
 import zenoh
 
-from vleo_hil.zenoh_session import DEFAULT_ENDPOINT, ZenohSettings, shared_session
+from vleo_hil.zenoh_session import (
+    DEFAULT_ENDPOINT,
+    ZenohCredentials,
+    ZenohSettings,
+    load_credentials,
+    shared_session,
+    with_credentials,
+)
 
 _HEADER = struct.Struct("<QIdBB")
 _FD_LENGTHS = frozenset({0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64})
@@ -136,6 +149,10 @@ class ZenohCanBus(can.BusABC):
     :param receive_own_messages: deliver this instance's own frames back to it.
     :param tx_batch: keep sent frames until :meth:`flush_tx` (or ``batch_max``
         frames) and publish them as one sample; order is kept.
+    :param zenoh_credentials: a credentials file (``RUN_DIR/zenoh/<identity>.json``,
+        mode 0600) or :class:`~vleo_hil.zenoh_session.ZenohCredentials`; without it
+        the process's credentials apply (``--zenoh-credentials``,
+        ``$VLEO_ZENOH_CREDENTIALS``), and an authenticating router refuses the bus.
     """
 
     def __init__(
@@ -149,13 +166,21 @@ class ZenohCanBus(can.BusABC):
         fd: bool = True,
         tx_batch: bool = False,
         batch_max: int = 256,
+        zenoh_credentials: str | ZenohCredentials | None = None,
         **kwargs: Any,
     ) -> None:
         self.channel_info = f"zenoh CAN {channel} via {zenoh_endpoint}"
         self.channel = str(channel)
         listen = zenoh_mode == "router"
-        self._settings = ZenohSettings().with_endpoint(zenoh_endpoint, listen=listen)
-        self._session = shared_session(self._settings)
+        try:
+            creds = (load_credentials(zenoh_credentials)
+                     if isinstance(zenoh_credentials, (str, os.PathLike)) else zenoh_credentials)
+            self._settings = with_credentials(
+                ZenohSettings().with_endpoint(zenoh_endpoint, listen=listen), creds)
+            self._session = shared_session(self._settings)
+        except (ValueError, zenoh.ZError) as exc:  # bad file, or the router refused us
+            raise can.CanInitializationError(
+                f"zenoh CAN {channel} via {zenoh_endpoint}: {exc}") from None
         # Unique per process and instance; the pid keeps processes apart.
         self._sender_id = (os.getpid() << 24) | next(_sender_ids)
         self._receive_own = receive_own_messages
