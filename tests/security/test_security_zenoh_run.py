@@ -1,0 +1,239 @@
+"""Zenoh is authenticated by default in ``vleo-hil up`` (issue 20, class 4).
+
+In process: per-run credentials are private files, the router refuses anonymous and
+wrongly authenticated sessions, and its ACLs drop a fake lockstep tick or truth sample
+from any identity but the simulator's while the real ones go through.
+
+Through the real processes: a running ``vleo-hil up`` refuses an anonymous Zenoh
+client; ``vleo-hil creds RUN_DIR`` prints the bus arguments with which python-can's
+``can.logger`` (its real entry point) receives the run's CAN frames; without them
+``can.logger`` is refused.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from vleo_hil.clock import WallTimer
+from vleo_hil.zenoh_session import (
+    RUN_IDENTITIES,
+    CredentialsError,
+    ZenohSettings,
+    free_tcp_port,
+    load_credentials,
+    loopback_endpoint,
+    make_config,
+    make_run_credentials,
+    open_session,
+    run_acl,
+)
+
+
+def _anonymous(ep: str) -> zenoh.Session:
+    cfg = make_config(ZenohSettings("client", (ep,)))
+    cfg.insert_json5("connect/timeout_ms", "1500")
+    return zenoh.open(cfg)
+
+
+# ---------------------------------------------------------------- credentials files
+def test_run_credentials_are_private_and_distinct(tmp_path: Path) -> None:
+    d = make_run_credentials(tmp_path, "tcp/127.0.0.1:1")
+    assert (d.stat().st_mode & 0o777) == 0o700
+    pws = set()
+    for ident in RUN_IDENTITIES:
+        p = d / f"{ident}.json"
+        assert (p.stat().st_mode & 0o777) == 0o600
+        c = load_credentials(p)
+        assert c.user == ident and c.endpoint == "tcp/127.0.0.1:1"
+        assert c.password not in repr(c)
+        pws.add(c.password)
+    assert len(pws) == len(RUN_IDENTITIES)
+    assert (d / "users.txt").stat().st_mode & 0o777 == 0o600
+    # a second run makes new passwords
+    d2 = make_run_credentials(tmp_path, "tcp/127.0.0.1:1")
+    assert load_credentials(d2 / "sim.json").password not in pws
+
+
+def test_credentials_file_readable_by_others_is_refused(tmp_path: Path) -> None:
+    d = make_run_credentials(tmp_path, "tcp/127.0.0.1:1")
+    (d / "fsw.json").chmod(0o644)
+    with pytest.raises(CredentialsError, match="group/others"):
+        load_credentials(d / "fsw.json")
+    (tmp_path / "bad.json").write_text("[1]")
+    (tmp_path / "bad.json").chmod(0o600)
+    with pytest.raises(CredentialsError, match="JSON object"):
+        load_credentials(tmp_path / "bad.json")
+
+
+def test_credentials_dir_that_is_a_symlink_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "zenoh").symlink_to(tmp_path / "elsewhere")
+    with pytest.raises(CredentialsError, match="not a directory"):
+        make_run_credentials(tmp_path, "tcp/127.0.0.1:1")
+
+
+# ---------------------------------------------------------------- router + ACL
+@pytest.fixture
+def run_router(tmp_path: Path) -> Iterator[tuple[zenoh.Session, str, Path]]:
+    ep = loopback_endpoint(free_tcp_port())
+    d = make_run_credentials(tmp_path, ep)
+    router = open_session(ZenohSettings("router", (), (ep,),
+                                        auth_dictionary_file=str(d / "users.txt"),
+                                        acl_json=json.dumps(run_acl())))
+    yield router, ep, d
+    router.close()
+
+
+def test_router_refuses_anonymous_and_foreign_credentials(
+        run_router: tuple[zenoh.Session, str, Path], tmp_path: Path) -> None:
+    _, ep, d = run_router
+    with pytest.raises(zenoh.ZError):
+        _anonymous(ep)
+    (tmp_path / "other").mkdir()
+    other = make_run_credentials(tmp_path / "other", ep)
+    cfg = make_config(ZenohSettings("client", (ep,)))
+    creds = load_credentials(other / "sim.json")  # right user name, another run's password
+    cfg.insert_json5("transport/auth/usrpwd", json.dumps({"user": creds.user,
+                                                           "password": creds.password}))
+    cfg.insert_json5("connect/timeout_ms", "1500")
+    with pytest.raises(zenoh.ZError):
+        zenoh.open(cfg)
+
+
+@pytest.mark.parametrize(("key", "owner", "intruders"), [
+    ("vleo/clock/tick", "sim", ("fsw", "ground", "operator")),
+    ("vleo/sim/truth/state", "sim", ("fsw", "ground", "operator")),
+    ("vleo/clock/ack", "fsw", ("sim", "ground", "operator")),
+    ("vleo/sim/fault/inject", "ground", ("fsw", "sim")),
+    ("vleo/can/can0", "fsw", ("ground", "operator")),
+])
+def test_acl_only_the_owner_publishes(run_router: tuple[zenoh.Session, str, Path], key: str,
+                                      owner: str, intruders: tuple[str, ...]) -> None:
+    router, ep, d = run_router
+    got: list[bytes] = []
+    heard = threading.Event()
+
+    def on(sample: zenoh.Sample) -> None:
+        got.append(bytes(sample.payload))
+        if bytes(sample.payload) == b"real":
+            heard.set()
+
+    sub = router.declare_subscriber(key, on)
+    sessions = {who: open_session(ZenohSettings("client", (ep,)),
+                                  credentials=load_credentials(d / f"{who}.json"))
+                for who in (owner, *intruders)}
+    try:
+        # the intruders publish first, every round: when the owner's sample has
+        # arrived (same router, one queue) the intruders' earlier ones would have too
+        for _ in range(200):
+            for who in intruders:
+                sessions[who].put(key, b"fake-" + who.encode())
+            sessions[owner].put(key, b"real")
+            if heard.wait(0.05):
+                break
+        for who in intruders:
+            sessions[who].put(key, b"fake-" + who.encode())
+        sessions[owner].put(key, b"real")
+        n_real = got.count(b"real")
+        for _ in range(100):
+            if got.count(b"real") > n_real:
+                break
+            heard.clear()
+            heard.wait(0.05)
+    finally:
+        sub.undeclare()
+        for s in sessions.values():
+            s.close()
+    assert b"real" in got
+    assert not [g for g in got if g.startswith(b"fake")], got
+
+
+# ---------------------------------------------------------------- a real `vleo-hil up`
+def _vleo(*args: str) -> list[str]:
+    return [sys.executable, "-m", "vleo_hil.cli", *args]
+
+
+def test_up_refuses_anonymous_and_can_logger_attaches_with_creds(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    sup = subprocess.Popen(
+        _vleo("up", "--lockstep", "--duration", "3600", "--fidelity", "fast", "--no-console",
+              "--run-dir", str(run_dir)),
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    lines: list[str] = []
+    started = threading.Event()
+    endpoint: list[str] = []
+
+    def read() -> None:
+        assert sup.stdout is not None
+        for line in sup.stdout:
+            lines.append(line)
+            m = re.search(r"zenoh (tcp/127\.0\.0\.1:\d+)", line)
+            if m and not endpoint:
+                endpoint.append(m.group(1))
+            if line.startswith("[sim] sim:"):  # the simulator is on the bus
+                started.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        assert started.wait(120), "".join(lines[-20:])
+        ep = endpoint[0]
+        with pytest.raises(zenoh.ZError):
+            _anonymous(ep)
+
+        out = subprocess.run(_vleo("creds", str(run_dir)), capture_output=True, text=True,
+                             timeout=60)
+        assert out.returncode == 0, out.stderr
+        args = out.stdout.split()
+        assert args[:4] == ["-i", "zenoh", "-c", "can0"]
+        assert f"zenoh_endpoint={ep}" in args
+        # the password never appears on the command line
+        pw = load_credentials(run_dir / "zenoh" / "operator.json").password
+        assert pw not in out.stdout
+
+        # without credentials: refused, a clear error, no frames
+        anon = subprocess.run([sys.executable, "-m", "can.logger", "-i", "zenoh", "-c", "can0",
+                               "--bus-kwargs", f"zenoh_endpoint={ep}"],
+                              capture_output=True, text=True, timeout=120,
+                              env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        assert anon.returncode != 0
+        assert "Unable to connect" in anon.stderr + anon.stdout
+
+        # with them: frames (the simulator and FSW talk on can0 every tick)
+        log = subprocess.Popen([sys.executable, "-m", "can.logger", *args],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                               env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        frames = 0
+        timer = WallTimer()
+        try:
+            assert log.stdout is not None
+            for line in log.stdout:
+                if re.search(r"ID:\s*[0-9a-fA-F]+", line):
+                    frames += 1
+                if frames >= 50 or timer.elapsed_s() > 120:
+                    break
+        finally:
+            log.terminate()
+            log.wait(timeout=30)
+        assert frames >= 50
+    finally:
+        sup.send_signal(signal.SIGINT)
+        try:
+            sup.wait(timeout=120)
+        finally:
+            if sup.poll() is None:
+                os.killpg(sup.pid, signal.SIGKILL)
+                sup.wait()
+        reader.join(timeout=10)
+    assert sup.returncode == 130, "".join(lines[-30:])
