@@ -188,7 +188,9 @@ class FlightSoftware:
         self.options = options
         # configuration first: a bad file fails before any link opens
         self.gnc_config = gnc_config(harness, options.gnc_overrides, options.config_name)
-        self.store = Store(options.store_dir) if options.store_dir is not None else None
+        law = self.gnc_config.orbit_law
+        self.store = (Store(options.store_dir, voltage_range_V=(law.phi_min_V, law.phi_max_V))
+                      if options.store_dir is not None else None)
         self.restored: PersistedState | None = None
         self.gnc_state = GncState()
         if self.store is not None:

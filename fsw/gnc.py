@@ -615,6 +615,17 @@ def _wheel_tracking(state: GncState, inputs: GncInputs, cfg: GncConfig, silent: 
             tuple(rejected))
 
 
+#: orbit targets the FSW accepts (ground command SET_ORBIT_TARGET and the on-board
+#: store): semi-major axis above 100 km and below 2000 km altitude, near-circular
+A_TARGET_MIN_M = 6478e3
+A_TARGET_MAX_M = 8378e3
+E_TARGET_MAX = 0.1
+
+
+def orbit_target_ok(a_m: float, e: float) -> bool:
+    return A_TARGET_MIN_M < a_m <= A_TARGET_MAX_M and 0.0 <= e < E_TARGET_MAX
+
+
 def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
              ground: Sequence[GroundRequest] = ()) -> tuple[GncState, GncCommands,
                                                             GncTelemetry]:
@@ -702,7 +713,7 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
                     results.append(ACCEPTED)
             elif name == "SET_ORBIT_TARGET":
                 a_new, e_new = float(args["a_target_km"]) * 1e3, float(args["e_target"])
-                if not (a_new > 6478e3 and 0.0 <= e_new < 0.1):
+                if not orbit_target_ok(a_new, e_new):
                     results.append(DENIED)
                 else:
                     a_tgt, e_tgt, manual_V = a_new, e_new, None

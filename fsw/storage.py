@@ -34,10 +34,18 @@ from fsw import modes
 from fsw.control import PRESETS
 from fsw.control.attitude import AttitudeGains
 from fsw.control.orbit_law import OrbitLawParams, OrbitLawState
-from fsw.gnc import GncConfig, GncState, nav_defaults
+from fsw.gnc import (
+    A_TARGET_MAX_M,
+    A_TARGET_MIN_M,
+    E_TARGET_MAX,
+    GncConfig,
+    GncState,
+    nav_defaults,
+)
 from fsw.nav import NavParams
 from vleo_hil.clock import parse_utc
 from vleo_hil.messages import Mode
+from vleo_hil.textload import NestingError, loads_json, loads_toml
 
 
 class ConfigError(ValueError):
@@ -234,9 +242,11 @@ def load_config(path: str | Path) -> FswConfigFile:
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{p}: not UTF-8 text (byte {exc.start})") from None
     try:
-        data = tomllib.loads(text)
+        data = loads_toml(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    except NestingError as exc:
+        raise ConfigError(f"{p}: {exc}") from None
     return dataclasses.replace(parse_config(data, str(p)), path=p)
 
 
@@ -255,6 +265,8 @@ def gnc_config(harness: object, cfg: FswConfigFile | Mapping[str, object] | None
 STORE_FORMAT = "vleo-hil fsw store"
 STORE_VERSION = 1
 STORE_FILE = "orbit_state.json"
+#: bound of the integral of (57) a store may hold: 1000 km of a error for a year
+MAX_ORBIT_INTEGRAL_MS = 1e6 * 3.2e7
 
 
 @dataclass(frozen=True, slots=True)
@@ -299,6 +311,20 @@ class PersistedState:
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"PersistedState.{name}: a finite number, got {v!r}")
+        # ranges: what the FSW itself could have saved (a valid CRC over absurd values
+        # must not steer the orbit controller)
+        if self.a_target_m is not None and not A_TARGET_MIN_M < self.a_target_m <= A_TARGET_MAX_M:
+            raise ValueError(f"PersistedState.a_target_m: must lie in ({A_TARGET_MIN_M:g}, "
+                             f"{A_TARGET_MAX_M:g}] m, got {self.a_target_m!r}")
+        if self.e_target is not None and not 0.0 <= self.e_target < E_TARGET_MAX:
+            raise ValueError(f"PersistedState.e_target: must lie in [0, {E_TARGET_MAX:g}), "
+                             f"got {self.e_target!r}")
+        if self.manual_voltage_V is not None and not self.manual_voltage_V >= 0.0:
+            raise ValueError(f"PersistedState.manual_voltage_V: must be >= 0, got "
+                             f"{self.manual_voltage_V!r}")
+        if abs(self.orbit_integral_ms) > MAX_ORBIT_INTEGRAL_MS:
+            raise ValueError(f"PersistedState.orbit_integral_ms: |value| above "
+                             f"{MAX_ORBIT_INTEGRAL_MS:g} m s, got {self.orbit_integral_ms!r}")
         if self.thruster_enabled is not None and not isinstance(self.thruster_enabled, bool):
             raise ValueError(f"PersistedState.thruster_enabled: a bool or None, got "
                              f"{self.thruster_enabled!r}")
@@ -371,10 +397,12 @@ class StoreError(ValueError):
     """A store file that cannot be used (the message says why)."""
 
 
-def decode_state(raw: bytes) -> PersistedState:
-    """Parse and verify a store file (StoreError on any damage)."""
+def decode_state(raw: bytes, voltage_range_V: tuple[float, float] | None = None
+                 ) -> PersistedState:
+    """Parse and verify a store file (StoreError on any damage or value out of range;
+    ``voltage_range_V``: the configuration's voltage envelope for the manual set-point)."""
     try:
-        doc = json.loads(raw.decode("ascii"))
+        doc = loads_json(raw.decode("ascii"))
     except (UnicodeDecodeError, ValueError) as exc:
         raise StoreError(f"not a store file (truncated or damaged: {exc})") from None
     if not isinstance(doc, dict):
@@ -398,9 +426,15 @@ def decode_state(raw: bytes) -> PersistedState:
     if set(payload) != names:
         raise StoreError(f"fields {sorted(set(payload) ^ names)} missing or unknown")
     try:
-        return PersistedState(**payload)
+        state = PersistedState(**payload)
     except (TypeError, ValueError) as exc:
         raise StoreError(f"bad value: {exc}") from None
+    v = state.manual_voltage_V
+    if v is not None and voltage_range_V is not None and not (
+            voltage_range_V[0] <= v <= voltage_range_V[1]):
+        raise StoreError(f"bad value: PersistedState.manual_voltage_V: {v!r} V outside the "
+                         f"configured envelope [{voltage_range_V[0]:g}, {voltage_range_V[1]:g}] V")
+    return state
 
 
 class Store:
@@ -408,14 +442,36 @@ class Store:
 
     :param directory: where ``orbit_state.json`` lives.
     :param log: where messages go (a corrupt file is reported here, never raised).
+    :param voltage_range_V: the configuration's voltage envelope (a stored manual
+        voltage outside it is refused).
+
+    A file that cannot be used is moved aside to ``orbit_state.json.corrupt-N`` (the
+    first free N) before the next save, so the evidence is kept, never overwritten.
     """
 
-    def __init__(self, directory: str | Path, log: typing.Callable[[str], None] = print
-                 ) -> None:
+    def __init__(self, directory: str | Path, log: typing.Callable[[str], None] = print,
+                 voltage_range_V: tuple[float, float] | None = None) -> None:
         self.dir = Path(directory)
         self.path = self.dir / STORE_FILE
         self._log = log
+        self._voltage_range_V = voltage_range_V
         self.saves = 0
+        self.backup: Path | None = None
+
+    def _keep_corrupt(self) -> str:
+        """Move the unusable file aside; what happened, for the log line."""
+        for n in range(1, 1000):
+            dst = self.path.with_name(f"{self.path.name}.corrupt-{n}")
+            try:
+                os.link(self.path, dst)  # never replaces an existing backup
+            except FileExistsError:
+                continue
+            except OSError as exc:
+                return f"; could not keep a backup ({exc.strerror or exc})"
+            os.unlink(self.path)
+            self.backup = dst
+            return f"; kept as {dst.name}"
+        return "; 999 backups already, this one is not kept"
 
     def load(self) -> PersistedState | None:
         """The persisted state, or None (message logged) if missing or unusable."""
@@ -430,10 +486,11 @@ class Store:
                       "from the configuration's defaults")
             return None
         try:
-            return decode_state(raw)
+            return decode_state(raw, self._voltage_range_V)
         except StoreError as exc:
+            kept = self._keep_corrupt()
             self._log(f"fsw: store {self.path}: {exc}; starting from the configuration's "
-                      "defaults")
+                      f"defaults{kept}")
             return None
 
     def save(self, state: PersistedState) -> None:

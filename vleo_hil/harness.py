@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from vleo_hil.clock import NS_PER_S, parse_utc, seconds_to_ns
+from vleo_hil.textload import NestingError, loads_toml
 
 DEVICE_KINDS: dict[str, str] = {
     "mpu3300": "gyro (InvenSense MPU-3300 on an IMU node)",
@@ -252,9 +253,11 @@ def load_harness(path: str | Path | None = None) -> Harness:
 def parse_harness(text: str, path: str = "<harness>") -> Harness:
     """Parse harness TOML text; raises :class:`HarnessError` with file:line."""
     try:
-        doc = tomllib.loads(text)
+        doc = loads_toml(text)
     except tomllib.TOMLDecodeError as exc:
         raise HarnessError(f"{path}: invalid TOML: {exc}") from None
+    except NestingError as exc:
+        raise HarnessError(f"{path}: {exc}") from None
     loc = _Locator(text, path)
     _no_extra(loc, doc, "", {"run", "spacecraft", "zenoh", "fsw", "ground", "buses",
                              "devices"})
@@ -276,7 +279,8 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
     step_ns = seconds_to_ns(float(step_s))
     if step_ns < 1_000_000:
         raise loc.error("run.step_s", f"step below 1 ms is not supported: {step_s}")
-    seed = _get(loc, run, "run", "seed", int, default=0)
+    seed = _get(loc, run, "run", "seed", int, default=0,
+                check=lambda v: None if 0 <= v < 2**63 else f"must be in [0, 2**63), got {v}")
 
     sc = doc.get("spacecraft", {})
     if not isinstance(sc, dict):

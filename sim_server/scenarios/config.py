@@ -30,6 +30,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
+import math
 import tomllib
 from datetime import datetime
 from importlib import resources
@@ -38,6 +39,7 @@ from typing import Any
 
 from sim_server.params import ParamsError, SpacecraftParams
 from vleo_hil.clock import parse_utc
+from vleo_hil.textload import NestingError, loads_toml
 
 SCENARIO_IDS = ("S1", "S2", "S3", "S4", "S5")
 
@@ -147,8 +149,78 @@ _CHOICES: dict[str, tuple[str, ...]] = {
 }
 
 
+#: closed ranges ``(low, high)`` of numeric keys (None: unbounded on that side); checked
+#: at load for every file and ``--set``, so a bad number fails naming its key before a
+#: run starts. Steps and durations are strictly positive (:data:`_POSITIVE`).
+_RANGES: dict[str, tuple[float | None, float | None]] = {
+    "scenario.duration_s": (0.0, 100 * 365.25 * 86400.0),
+    "scenario.output_dt_s": (0.0, 365.25 * 86400.0),
+    "scenario.seed": (0, 2**63 - 1),
+    "scenario.settle_threshold_deg": (0.0, 180.0),
+    "orbit.i_deg": (0.0, 180.0),
+    "orbit.raan_deg": (0.0, 360.0),
+    "orbit.argp_deg": (0.0, 360.0),
+    "orbit.arglat_deg": (0.0, 360.0),
+    "environment.gravity_degree": (0, 120),
+    "environment.f107_scale": (0.0, 10.0),
+    "environment.ap_scale": (0.0, 10.0),
+    "sensors.noise_scale": (0.0, 100.0),
+    "sensors.truth_dt_s": (0.0, 3600.0),
+    "control.delta_a_target_m": (0.0, 1e6),
+    "control.e_target": (0.0, 0.05),
+    "control.k_a": (0.0, None),
+    "control.k_e": (0.0, None),
+    "control.k_i": (0.0, None),
+    "control.k_MT_per_s": (0.0, None),
+    "campaign.samples_per_orbit": (4, 360),
+    "campaign.cowell_dt_s": (0.0, 60.0),
+    "campaign.stop_alt_km": (0.0, 2000.0),
+    "campaign.max_da_per_step_m": (0.0, 1e6),
+    "sweep.impulse_years": (0.0, 100.0),
+    "sweep.epochs": (1, 100_000),
+}
+_POSITIVE = frozenset({"scenario.duration_s", "scenario.output_dt_s", "sensors.truth_dt_s",
+                       "control.k_MT_per_s", "campaign.cowell_dt_s",
+                       "campaign.max_da_per_step_m", "sweep.impulse_years",
+                       "environment.f107_scale", "environment.ap_scale"})
+
+
+def _check_range(key: str, value: float) -> None:
+    lo, hi = _RANGES.get(key, (None, None))
+    if lo is not None and (value <= lo if key in _POSITIVE else value < lo):
+        rel = ">" if key in _POSITIVE else ">="
+        raise ScenarioError(f"{key}: must be {rel} {lo:g}, got {value!r}")
+    if hi is not None and value > hi:
+        raise ScenarioError(f"{key}: must be <= {hi:g}, got {value!r}")
+
+
+def _check_finite_list(key: str, value: list[Any], depth: int = 0) -> None:
+    """Numbers inside a list value are finite; nesting is bounded (a list of lists at most)."""
+    if depth > 2:
+        raise ScenarioError(f"{key}: nested too deeply")
+    for x in value:
+        if isinstance(x, float) and not math.isfinite(x):
+            raise ScenarioError(f"{key}: non-finite number {x!r}")
+        if isinstance(x, list):
+            _check_finite_list(key, x, depth + 1)
+        elif isinstance(x, dict):
+            raise ScenarioError(f"{key}: expected a list of values, got a table")
+
+
 def _check_value(key: str, default: Any, value: Any) -> Any:
-    """``value`` coerced to the type of ``default`` or ScenarioError naming ``key``."""
+    """``value`` coerced to the type of ``default`` (finite, in :data:`_RANGES`) or
+    ScenarioError naming ``key``."""
+    out = _check_type(key, default, value)
+    if isinstance(out, float) and not math.isfinite(out):
+        raise ScenarioError(f"{key}: expected a finite number, got {value!r}")
+    if isinstance(out, (int, float)) and not isinstance(out, bool):
+        _check_range(key, out)
+    if isinstance(out, list):
+        _check_finite_list(key, out)
+    return out
+
+
+def _check_type(key: str, default: Any, value: Any) -> Any:
     if isinstance(default, bool):
         if not isinstance(value, bool):
             raise ScenarioError(f"{key}: expected true/false, got {value!r}")
@@ -207,7 +279,9 @@ def parse_override(text: str) -> tuple[str, Any]:
     key = key.strip()
     raw = raw.strip()
     try:
-        value = tomllib.loads(f"v = {raw}")["v"]
+        value = loads_toml(f"v = {raw}", max_depth=4)["v"]
+    except NestingError:
+        raise ScenarioError(f"{key}: value nested too deeply") from None
     except tomllib.TOMLDecodeError:
         value = raw  # bare string, e.g. campaign.method=cowell
     return key, value
@@ -227,8 +301,9 @@ def load_scenario(source: str | Path, overrides: dict[str, Any] | None = None
     src = str(source)
     path = scenario_path(src) if src.upper() in SCENARIO_IDS else Path(src)
     try:
-        with path.open("rb") as fh:
-            doc = tomllib.load(fh)
+        doc = loads_toml(path.read_bytes().decode("utf-8"))
+    except NestingError as exc:
+        raise ScenarioError(f"{path}: {exc}") from None
     except FileNotFoundError:
         raise ScenarioError(f"{path}: scenario file not found") from None
     except tomllib.TOMLDecodeError as exc:
