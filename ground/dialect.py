@@ -10,7 +10,12 @@ file is checked against it by the tests (``python -m ground.dialect`` rewrites i
 ``standard.xml`` and ``minimal.xml`` that ship inside pymavlink, so no network is
 needed) into a cache directory keyed by the hash of the inputs, and imports the
 generated module. The cache directory is ``$VLEO_HIL_CACHE/mavlink`` or
-``~/.cache/vleo-hil/mavlink``.
+``~/.cache/vleo-hil/mavlink``. Code is imported from it only when the module file
+and its directory are ours and writable by nobody else (:func:`_trusted`); when the
+cache cannot be used (read-only home, a directory of another user) the module is
+generated into a fresh private temporary directory (``mkdtemp``, 0700) for this
+process: never a predictable shared path, never a module this process did not
+write or check.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import importlib.util
 import io
 import os
 import shutil
+import stat
 import sys
 import tempfile
 import threading
@@ -119,7 +125,7 @@ def generate(out_dir: Path) -> Path:
     """Run mavgen (MAVLink 2, Python 3, validated) on the dialect; return the .py path."""
     from pymavlink.generator import mavgen
 
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
     with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
         work = Path(tmp)
         shutil.copy(XML_PATH, work / f"{DIALECT_NAME}.xml")
@@ -135,8 +141,35 @@ def generate(out_dir: Path) -> Path:
         if ok is False or not py.exists():
             raise RuntimeError(f"mavgen failed on {XML_PATH}:\n{log.getvalue()}")
         final = out_dir / f"{DIALECT_NAME}.py"
+        os.chmod(py, 0o644)  # whatever the umask: writable by us only (see _trusted)
         os.replace(py, final)  # atomic: concurrent processes never see half a file
     return final
+
+
+def _trusted(path: Path) -> bool:
+    """``path`` is ours, no symlink, and closed to writes by group and others."""
+    try:
+        st = path.lstat()
+    except OSError:
+        return False
+    return st.st_uid == os.getuid() and not st.st_mode & 0o022 and not stat.S_ISLNK(st.st_mode)
+
+
+def _cache_ok(d: Path, py: Path) -> bool:
+    """The module, its directory and the cache directory are :func:`_trusted`: nobody
+    else can have put code there."""
+    return all(_trusted(p) for p in (d.parent, d, py)) and stat.S_ISREG(py.lstat().st_mode)
+
+
+def _import(py: Path, name: str) -> ModuleType:
+    modname = f"_vleo_hil_mavlink_{name}"
+    spec = importlib.util.spec_from_file_location(modname, py)
+    if spec is None or spec.loader is None:  # pragma: no cover
+        raise RuntimeError(f"cannot import generated dialect {py}")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[modname] = mod
+    spec.loader.exec_module(mod)
+    return mod
 
 
 def load() -> ModuleType:
@@ -145,25 +178,21 @@ def load() -> ModuleType:
     with _lock:
         if _module is not None:
             return _module
-        d = cache_dir() / _input_hash()
+        h = _input_hash()
+        d = cache_dir() / h
         py = d / f"{DIALECT_NAME}.py"
-        if not py.exists():
-            try:
+        try:
+            if not py.exists():
                 generate(d)
-            except OSError:  # read-only or missing home: generate in the temp directory
-                d = Path(tempfile.gettempdir()) / f"vleo-hil-mavlink-{os.getuid()}" / d.name
-                py = d / f"{DIALECT_NAME}.py"
-                if not py.exists():
-                    generate(d)
-        modname = f"_vleo_hil_mavlink_{d.name}"
-        spec = importlib.util.spec_from_file_location(modname, py)
-        if spec is None or spec.loader is None:  # pragma: no cover
-            raise RuntimeError(f"cannot import generated dialect {py}")
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[modname] = mod
-        spec.loader.exec_module(mod)
-        _module = mod
-        return mod
+            usable = _cache_ok(d, py)
+        except OSError:  # read-only or missing home
+            usable = False
+        if not usable:
+            # a fresh private directory of this process (mkdtemp: 0700, unpredictable)
+            d = Path(tempfile.mkdtemp(prefix="vleo-hil-mavlink-")) / h
+            py = generate(d)
+        _module = _import(py, d.name)
+        return _module
 
 
 if __name__ == "__main__":  # pragma: no cover

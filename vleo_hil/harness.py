@@ -227,14 +227,21 @@ def _mounting(loc: _Locator, d: dict[str, Any], pre: str,
 
 def uart_device_path(spec: BusSpec, zenoh_endpoint: str) -> str:
     """Where the FSW opens a UART bus: ``device`` of the harness, or for an emulated
-    pty without one, a per-run symlink ``<tmp>/vleo-hil-<endpoint>/<bus>`` the
-    simulator creates (the endpoint's port is unique per run)."""
+    pty without one, a symlink ``<base>/vleo-hil-<uid>/<endpoint>-<bus>`` the simulator
+    creates (the endpoint's port is unique per run). ``<base>`` is the user's private
+    ``$XDG_RUNTIME_DIR`` when there is one, else the temporary directory; either way
+    the ``vleo-hil-<uid>`` directory must be ours and mode 0700, or the run stops
+    (:func:`drivers.uart.pty_link.private_dir`)."""
     if spec.device_path:
         return spec.device_path
+    import os
     import tempfile
 
     tag = re.sub(r"[^A-Za-z0-9]+", "_", zenoh_endpoint).strip("_")
-    return str(Path(tempfile.gettempdir()) / f"vleo-hil-{tag}" / spec.name)
+    run = os.environ.get("XDG_RUNTIME_DIR", "")
+    base = Path(run) if run and Path(run).is_dir() and Path(run).stat().st_uid == os.getuid() \
+        else Path(tempfile.gettempdir())
+    return str(base / f"vleo-hil-{os.getuid()}" / f"{tag}-{spec.name}")
 
 
 def load_harness(path: str | Path | None = None) -> Harness:

@@ -95,6 +95,7 @@ class UartLink(Link):
         self._zsub: zenoh.Subscriber | None = None
         self._zpub: zenoh.Publisher | None = None
         self._symlink: Path | None = None
+        self._created: list[Path] = []
         self._framing: _Framing | None = None
         self._port: DevicePort | None = None
         self.paced = side == "device"
@@ -125,26 +126,32 @@ class UartLink(Link):
 
     # ------------------------------------------------------------------ opening
     def _make_symlink(self, target: str) -> None:
+        from drivers.uart.pty_link import LinkPathError, place_symlink
+
         link = Path(self.path)
         try:
-            link.parent.mkdir(parents=True, exist_ok=True)
-            if link.is_symlink() or link.exists():
-                link.unlink()
-            os.symlink(target, link)
-        except OSError as exc:
-            raise LinkError(f"bus {self.name}: cannot link {link} to the pty {target}: "
-                            f"{exc}") from None
+            self._created = place_symlink(link, target,
+                                          private_parent=not self.spec.device_path)
+        except LinkPathError as exc:
+            raise LinkError(f"bus {self.name}: cannot link the pty {target}: {exc}") from None
         self._symlink = link
 
     def _open_serial(self, timeout_s: float) -> object:
         import serial
 
+        from drivers.uart.pty_link import LinkPathError, check_pty_link
+
         timer = WallTimer()
         pause = threading.Event()
+        emulated = self.spec.interface == "pty" and not self.spec.device_path
         while True:
             try:
+                if emulated and not check_pty_link(Path(self.path)):
+                    raise OSError(f"{self.path} does not exist yet")
                 return serial.Serial(self.path, self.spec.baud, timeout=0, write_timeout=5.0,
                                      exclusive=False)
+            except LinkPathError as exc:
+                raise LinkError(f"bus {self.name}: {exc}") from None
             except (serial.SerialException, OSError) as exc:
                 if timer.elapsed_s() >= timeout_s:
                     raise LinkError(f"bus {self.name}: cannot open {self.path} "
@@ -305,9 +312,7 @@ class UartLink(Link):
             self._zsub.undeclare()
         if self._zpub is not None:
             self._zpub.undeclare()
-        if self._symlink is not None:
-            try:
-                self._symlink.unlink()
-                self._symlink.parent.rmdir()
-            except OSError:
-                pass
+        if self._symlink is not None and self._pty is not None:
+            from drivers.uart.pty_link import remove_symlink
+
+            remove_symlink(self._symlink, self._pty.slave_path, self._created)

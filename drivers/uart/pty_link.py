@@ -19,11 +19,115 @@ Bytes from the FSW (commands) are read unpaced with :meth:`PtyLink.read`.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
+import stat
 import tty
 from collections import deque
+from pathlib import Path
 from typing import Protocol
+
+
+class LinkPathError(OSError):
+    """A path for the pty symlink that is not safe to use (another user's, not private,
+    or already there): the run stops instead of using it."""
+
+
+def check_private_dir(d: Path) -> None:
+    """``d`` is a real directory (no symlink), ours, and closed to group and others."""
+    try:
+        st = d.lstat()
+    except OSError as exc:
+        raise LinkPathError(f"{d}: {exc.strerror or exc}") from None
+    if not stat.S_ISDIR(st.st_mode):
+        raise LinkPathError(f"{d}: not a directory (a symlink or a file is never followed)")
+    if st.st_uid != os.getuid():
+        raise LinkPathError(f"{d}: owned by uid {st.st_uid}, not by us: refusing to use it")
+    if st.st_mode & 0o077:
+        raise LinkPathError(f"{d}: open to group/others (mode {stat.S_IMODE(st.st_mode):o}): "
+                            "refusing to use it")
+
+
+def private_dir(d: Path) -> Path:
+    """Create ``d`` (mode 0700) or check that the existing one is ours and private."""
+    try:
+        d.mkdir(mode=0o700)
+    except FileExistsError:
+        pass
+    except OSError as exc:
+        raise LinkPathError(f"{d}: cannot create: {exc.strerror or exc}") from None
+    check_private_dir(d)
+    return d
+
+
+def _is_our_stale_link(p: Path) -> bool:
+    """A symlink of ours to a pty that no longer exists (left by a killed run)."""
+    try:
+        st = p.lstat()
+    except OSError:
+        return False
+    return (stat.S_ISLNK(st.st_mode) and st.st_uid == os.getuid()
+            and os.readlink(p).startswith("/dev/pts/") and not p.exists())
+
+
+def place_symlink(link: Path, target: str, *, private_parent: bool) -> list[Path]:
+    """Make ``link`` point to the pty ``target``; return the directories created.
+
+    ``private_parent``: the parent is the run's own directory (created 0700 or checked
+    ours and private). Otherwise (a harness ``device`` path) missing parents are
+    created and remembered so that only they are removed at the end. Nothing that is
+    already at ``link`` is replaced, except a dangling symlink of ours to a pty."""
+    created: list[Path] = []
+    if private_parent:  # per-user, kept (another run of ours may be using it)
+        private_dir(link.parent)
+    else:
+        missing = [q for q in [link.parent, *link.parent.parents] if not q.exists()]
+        for q in reversed(missing):
+            try:
+                q.mkdir(mode=0o700)
+            except OSError as exc:
+                raise LinkPathError(f"{q}: cannot create: {exc.strerror or exc}") from None
+            created.append(q)
+    if _is_our_stale_link(link):
+        link.unlink()
+    try:
+        os.symlink(target, link)
+    except FileExistsError:
+        raise LinkPathError(f"{link}: already exists and is not ours to replace") from None
+    except OSError as exc:
+        raise LinkPathError(f"{link}: {exc.strerror or exc}") from None
+    return created
+
+
+def check_pty_link(link: Path) -> bool:
+    """FSW side, before opening an emulated pty by its per-run path: False while the
+    simulator has not made it yet; LinkPathError if the directory is not ours and
+    private or the link is not ours (someone else would be feeding the FSW)."""
+    if not link.parent.exists():
+        return False
+    check_private_dir(link.parent)
+    try:
+        st = link.lstat()
+    except FileNotFoundError:
+        return False
+    if not stat.S_ISLNK(st.st_mode) or st.st_uid != os.getuid():
+        raise LinkPathError(f"{link}: not a symlink of ours to a pty: refusing to open it")
+    return True
+
+
+def remove_symlink(link: Path, target: str, created: list[Path]) -> None:
+    """Undo :func:`place_symlink`: the link if it still is ours to ``target``, then the
+    directories the run created, deepest first, if empty. Nothing else is touched."""
+    try:
+        st = link.lstat()
+        if stat.S_ISLNK(st.st_mode) and st.st_uid == os.getuid() and os.readlink(link) == target:
+            link.unlink()
+    except OSError:
+        pass
+    for d in sorted(created, key=lambda q: len(q.parts), reverse=True):
+        with contextlib.suppress(OSError):
+            d.rmdir()  # only when empty
 
 
 class Clock(Protocol):

@@ -72,7 +72,7 @@ def test_up_rejects_a_bad_set_before_starting_anything(tmp_path: Path) -> None:
 
 
 def test_deeply_nested_override_value_is_a_scenario_error() -> None:
-    with pytest.raises(ScenarioError, match="spacecraft.dr_cog_B_m"):
+    with pytest.raises(ScenarioError, match=r"spacecraft\.dr_cog_B_m"):
         load_scenario("S4", dict([parse_override("spacecraft.dr_cog_B_m=" + "[" * 5000
                                                  + "]" * 5000)]))
 
@@ -92,7 +92,7 @@ def test_harness_check_rejects_a_negative_seed(tmp_path: Path) -> None:
     bad = re.sub(r"(?m)^seed\s*=.*$", "seed = -7", text, count=1)
     p = tmp_path / "h.toml"
     p.write_text(bad)
-    with pytest.raises(HarnessError, match="run.seed"):
+    with pytest.raises(HarnessError, match=r"run\.seed"):
         load_harness(p)
     out = _vleo("harness", "check", str(p))
     assert out.returncode == 2 and "run.seed" in out.stderr and "Traceback" not in out.stderr

@@ -97,7 +97,7 @@ def run_router(tmp_path: Path) -> Iterator[tuple[zenoh.Session, str, Path]]:
 
 def test_router_refuses_anonymous_and_foreign_credentials(
         run_router: tuple[zenoh.Session, str, Path], tmp_path: Path) -> None:
-    _, ep, d = run_router
+    _, ep, _d = run_router
     with pytest.raises(zenoh.ZError):
         _anonymous(ep)
     (tmp_path / "other").mkdir()

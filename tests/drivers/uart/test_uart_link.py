@@ -150,6 +150,6 @@ def test_one_device_per_line_and_missing_pty_is_a_clear_error(tmp_path: Path) ->
 def test_default_pty_path_is_per_run() -> None:
     a = uart_device_path(BusSpec("uart1", "uart", "pty"), "tcp/127.0.0.1:7447")
     b = uart_device_path(BusSpec("uart1", "uart", "pty"), "tcp/127.0.0.1:7448")
-    assert a != b and a.endswith("/uart1")
+    assert a != b and a.endswith("-uart1")
     assert uart_device_path(BusSpec("u", "uart", "serial", device_path="/dev/ttyS1"), "x") == (
         "/dev/ttyS1")
