@@ -467,14 +467,50 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command == "up":
         return cmd_up(args, harness)
     if args.command == "sim":
-        return cmd_sim(args, harness)
+        return _run_role("sim", cmd_sim, args, harness)
     if args.command == "fsw":
-        return cmd_fsw_main(args, harness)
+        return _run_role("fsw", cmd_fsw_main, args, harness)
     if args.command == "canlog":
         return cmd_canlog_decode(args, harness)
     if args.command == "ground":
-        return cmd_ground(args, harness)
+        return _run_role("ground", cmd_ground, args, harness)
     raise AssertionError(args.command)  # pragma: no cover
+
+
+#: exit code of a role process that failed on an unexpected exception
+EXIT_INTERNAL_ERROR = 70
+#: seconds a failing role process gives its Zenoh sessions to close before it leaves anyway
+EXIT_GRACE_S = 5.0
+
+
+def _run_role(role: str, fn: object, args: argparse.Namespace, harness: Harness) -> int:
+    """Run a role; an unexpected exception (after Zenoh is open, Zenoh's threads would
+    keep the process alive) ends the process within :data:`EXIT_GRACE_S` with
+    :data:`EXIT_INTERNAL_ERROR` and the traceback on stderr, so the supervisor sees it die."""
+    import os
+    import traceback
+    from collections.abc import Callable
+
+    assert callable(fn)
+    run: Callable[[argparse.Namespace, Harness], int] = fn
+    try:
+        return run(args, harness)
+    except Exception as exc:
+        traceback.print_exc()
+        print(f"{role}: internal error ({type(exc).__name__}: {exc}): exiting", file=sys.stderr,
+              flush=True)
+        # leave even if closing the sessions hangs
+        killer = threading.Timer(EXIT_GRACE_S, os._exit, args=(EXIT_INTERNAL_ERROR,))
+        killer.daemon = True
+        killer.start()
+        from vleo_hil.zenoh_session import close_shared
+
+        try:
+            close_shared()
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(EXIT_INTERNAL_ERROR)
 
 
 if __name__ == "__main__":

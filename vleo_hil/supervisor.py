@@ -16,6 +16,7 @@ The supervisor
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import queue
@@ -73,6 +74,10 @@ class UpOptions:
     #: ``max_restarts`` times each
     restart: tuple[str, ...] = ()
     max_restarts: int = 3
+    #: a child seen stopped (SIGSTOP) this long, or in lockstep a tick unanswered (or an
+    #: answered tick not followed) this long, is hung: ended, and named (watchdog.py)
+    stop_timeout_s: float = 5.0
+    hang_timeout_s: float = 20.0
 
 
 @dataclass
@@ -122,6 +127,13 @@ class Supervisor:
         self.failure: str | None = None
         self.interrupted = False
         self.restarts: dict[str, int] = {}
+        #: children ended by the watch, and why (named in the summary)
+        self.hung: dict[str, str] = {}
+        self._ended_by_watch: set[str] = set()
+        from vleo_hil.watchdog import ChildWatch
+
+        self.watch = ChildWatch(options.lockstep, options.stop_timeout_s,
+                                options.hang_timeout_s)
         self.scenario_cfg: dict[str, Any] | None = None
         if options.scenario is not None:
             self._load_scenario()
@@ -199,6 +211,8 @@ class Supervisor:
         child.reader = threading.Thread(target=self._read, args=(child,), daemon=True,
                                         name=f"read-{role}")
         child.reader.start()
+        if role in self.children:  # a restart: the lockstep protocol starts over
+            self.watch.reset()
         self.children[role] = child
 
     def _read(self, child: Child) -> None:
@@ -290,12 +304,14 @@ class Supervisor:
         from fsw.comms.signing import ensure_key
 
         ensure_key(self.opt.key_file)
+        self._reserve_summary()
         if self.scenario_cfg is not None:
             from sim_server.scenarios.hil import fsw_config_toml
 
             self.fsw_config_path.write_text(fsw_config_toml(self.scenario_cfg))
         router = self._open_router()
         sub = router.declare_subscriber("vleo/sim/status", self._on_status)
+        watch_subs = self._watch_protocol(router)
         wall = WallTimer()
         prev = signal.signal(signal.SIGINT, self._sigint)
         prev_term = signal.signal(signal.SIGTERM, self._sigint)
@@ -320,7 +336,7 @@ class Supervisor:
                 if self.interrupted:
                     self._say("[up] interrupted: stopping simulator, flight software, ground")
                     break
-                dead = self._check_children()
+                dead = self._check_hung() or self._check_children()
                 if dead:
                     break
             self.stop_all()
@@ -329,13 +345,62 @@ class Supervisor:
             signal.signal(signal.SIGINT, prev)
             signal.signal(signal.SIGTERM, prev_term)
             sub.undeclare()
+            for s in watch_subs:
+                s.undeclare()
             router.close()
-        self._print_summary(wall.elapsed_s())
-        self._reconcile()
+        try:
+            self._print_summary(wall.elapsed_s())
+            self._reconcile()
+        finally:  # whatever happened to the files, the verdict is said
+            if self.failure:
+                self._say(f"[up] FAILED: {self.failure}")
         if self.failure:
-            self._say(f"[up] FAILED: {self.failure}")
             return 1
         return 130 if self.interrupted else 0
+
+    # ------------------------------------------------------------------ hangs (watchdog.py)
+    def _watch_protocol(self, router: Any) -> list[Any]:
+        from vleo_hil.lockstep import ACK_KEY, TICK_KEY
+
+        if not self.opt.lockstep:
+            return []
+        return [router.declare_subscriber(TICK_KEY, self.watch.on_tick),
+                router.declare_subscriber(ACK_KEY, self.watch.on_ack)]
+
+    def _live_pids(self) -> dict[str, int]:
+        return {r: c.proc.pid for r, c in self.children.items() if c.proc.poll() is None}
+
+    def _check_hung(self) -> bool:
+        """End a hung child (SIGKILL: a stopped one takes no other signal); the next
+        :meth:`_check_children` restarts it or fails the run naming it. Never True
+        itself: the run's end is decided there."""
+        v = self.watch.verdict(self._live_pids())
+        if v is None:
+            return False
+        role, why = v
+        c = self.children[role]
+        self.hung[role] = why
+        self._ended_by_watch.add(role)
+        self._say(f"[up] {role} (pid {c.proc.pid}) {why}: ending it")
+        with contextlib.suppress(ProcessLookupError):
+            c.proc.kill()
+        with contextlib.suppress(subprocess.TimeoutExpired):  # SIGKILL is not refused
+            c.proc.wait(timeout=10.0)
+        return False
+
+    def _exit_reason(self, role: str, rc: int) -> str:
+        """Why a child ended: the watch's verdict if it ended it, else its exit; when
+        another child is stopped or owes the lockstep an answer right now, that one is
+        named first (the failure of this one follows from it)."""
+        if role in self._ended_by_watch:
+            self._ended_by_watch.discard(role)
+            return self.hung[role]
+        others = {r: p for r, p in self._live_pids().items() if r != role}
+        b = self.watch.blame(others)
+        if b is not None:
+            self.hung[b[0]] = b[1]
+            return (f"{_describe_exit(rc)}, after {b[0]} (pid {others[b[0]]}) {b[1]}")
+        return _describe_exit(rc)
 
     def _open_router(self) -> Any:
         """The run's Zenoh router: per-run credentials (``RUN_DIR/zenoh``), anonymous
@@ -356,13 +421,16 @@ class Supervisor:
         except (ReconcileError, OSError) as exc:
             self._say(f"[up] reconcile: could not check the run: {exc}")
             return
-        (self.opt.run_dir / "reconcile.json").write_text(json.dumps(rep.to_dict(), indent=2,
-                                                                   default=str))
+        try:
+            (self.opt.run_dir / "reconcile.json").write_text(json.dumps(rep.to_dict(), indent=2,
+                                                                       default=str))
+        except OSError as exc:
+            self._say(f"[up] reconcile: cannot write reconcile.json: {exc.strerror or exc}")
         summary_path = self.opt.run_dir / "summary.json"
         try:
             summary = json.loads(summary_path.read_text())
             summary["reconcile"] = {"ok": rep.ok, "checked": rep.checked, "lost": rep.lost}
-            summary_path.write_text(json.dumps(summary, indent=2, default=str))
+            self._write_summary(summary)
         except (OSError, ValueError):
             pass
         text = rep.format()
@@ -387,14 +455,20 @@ class Supervisor:
             n = self.restarts.get(role, 0)
             if role in self.opt.restart and n < self.opt.max_restarts:
                 self.restarts[role] = n + 1
-                self._say(f"[up] {role} (pid {c.proc.pid}) {_describe_exit(rc)}: restarting "
+                why = self._exit_reason(role, rc)
+                self._say(f"[up] {role} (pid {c.proc.pid}) {why}: restarting "
                           f"it ({n + 1}/{self.opt.max_restarts}) - last output: {last}")
                 if c.reader is not None:
                     c.reader.join(timeout=5.0)
                 self._start(role)
                 continue
-            self.failure = (f"{role} (pid {c.proc.pid}) {_describe_exit(rc)} "
-                            f"- last output: {last}")
+            why = self._exit_reason(role, rc)
+            culprit = next((r for r in self.hung if r != role), None)
+            if culprit is not None:  # name who hung first
+                self.failure = (f"{culprit} {self.hung[culprit]}; then {role} (pid "
+                                f"{c.proc.pid}) {why} - last output: {last}")
+            else:
+                self.failure = (f"{role} (pid {c.proc.pid}) {why} - last output: {last}")
             return True
         # Normal end: the simulator reached --duration. In lockstep the FSW follows on
         # the final tick; in real time it has no end of its own and is stopped.
@@ -405,9 +479,59 @@ class Supervisor:
             try:
                 fsw.proc.wait(timeout=30.0)
             except subprocess.TimeoutExpired:
-                self._say("[up] the flight software did not end with the final tick")
+                self._end_hung_after_final(fsw)
             return fsw.proc.poll() is not None
         return False
+
+    # ------------------------------------------------------------------ summary.json
+    #: bytes kept for summary.json from the start of a run, so that it can be written
+    #: on a full disk (it is overwritten in place; JSON allows the trailing blanks)
+    SUMMARY_RESERVE = 256 * 1024
+
+    def _reserve_summary(self) -> None:
+        path = self.opt.run_dir / "summary.json"
+        placeholder = json.dumps({"failure": "the supervisor did not finish the run"})
+        try:
+            with open(path, "w") as f:
+                f.write(placeholder + " " * (self.SUMMARY_RESERVE - len(placeholder) - 1)
+                        + "\n")
+                f.flush()
+                os.fsync(f.fileno())
+        except OSError as exc:
+            self._say(f"[up] cannot reserve {path}: {exc.strerror or exc}")
+
+    def _write_summary(self, summary: dict[str, Any]) -> None:
+        """summary.json, always valid JSON: written into the space reserved at the start
+        (no new blocks needed on a full disk), else as a new file; a failure is said."""
+        path = self.opt.run_dir / "summary.json"
+        text = json.dumps(summary, indent=2, default=str)
+        data = text.encode()
+        try:
+            if path.exists() and path.stat().st_size >= len(data) + 1:
+                size = path.stat().st_size
+                with open(path, "r+b") as f:
+                    f.write(data + b" " * (size - len(data) - 1) + b"\n")
+                    f.flush()
+                    os.fsync(f.fileno())
+            else:
+                tmp = path.with_name(path.name + ".tmp")
+                tmp.write_bytes(data + b"\n")
+                os.replace(tmp, path)
+        except OSError as exc:
+            self._say(f"[up] cannot write {path}: {exc.strerror or exc}")
+            if self.failure is None:
+                self.failure = f"supervisor: cannot write {path}: {exc.strerror or exc}"
+
+    def _end_hung_after_final(self, fsw: Child) -> None:
+        """The FSW did not exit within 30 s of the final tick: it hangs (at exit, in a
+        loop); ended, and the run fails naming it instead of waiting forever."""
+        why = "hung: did not exit within 30 s of the final tick"
+        self._say(f"[up] fsw (pid {fsw.proc.pid}) {why}: ending it")
+        self.hung["fsw"] = why
+        fsw.proc.kill()
+        fsw.proc.wait()
+        last = "; ".join(list(fsw.tail)[-3:]) or "no output"
+        self.failure = f"fsw (pid {fsw.proc.pid}) {why} - last output: {last}"
 
     def _drain(self) -> None:
         while True:
@@ -464,6 +588,6 @@ class Supervisor:
         self._say("\n".join(lines))
         summary = {"sim": s, "fsw": f, "ground": g, "failure": self.failure,
                    "interrupted": self.interrupted, "restarts": self.restarts,
+                   "hung": self.hung,
                    "scenario": self.opt.scenario, "overrides": list(self.opt.overrides)}
-        (self.opt.run_dir / "summary.json").write_text(json.dumps(summary, indent=2,
-                                                                  default=str))
+        self._write_summary(summary)
