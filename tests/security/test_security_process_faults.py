@@ -122,7 +122,8 @@ def test_sigstop_of_the_fsw_is_reported_as_the_fsw_hanging(tmp_path: Path) -> No
 
 @pytest.mark.timeout(400)
 def test_sigstop_of_the_fsw_with_restart_fsw_ends_normally(tmp_path: Path) -> None:
-    up = _Up("--lockstep", "--duration", "20", "--fidelity", "fast", "--no-console",
+    # long enough that the stop lands well before the final tick on a fast machine
+    up = _Up("--lockstep", "--duration", "90", "--fidelity", "fast", "--no-console",
              "--restart", "fsw", "--run-dir", str(tmp_path))
     cont = None
     try:
@@ -136,7 +137,7 @@ def test_sigstop_of_the_fsw_with_restart_fsw_ends_normally(tmp_path: Path) -> No
     assert re.search(r"\[up\] fsw \(pid \d+\) hung: stopped .*: restarting it", up.text)
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["restarts"] == {"fsw": 1} and s["failure"] is None
-    assert s["sim"]["sim_time_s"] == pytest.approx(20.0)
+    assert s["sim"]["sim_time_s"] == pytest.approx(90.0)
 
 
 @pytest.fixture
