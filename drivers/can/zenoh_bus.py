@@ -32,6 +32,13 @@ frame sent since the last :meth:`ZenohCanBus.flush_tx` (or since the batch
 filled), concatenated in order: a lockstep testbed sends a tick's frames as one
 sample instead of dozens, which is what makes it fast. Malformed samples are
 counted in ``rejected`` and dropped whole.
+
+Freshness: every sample carries, as its Zenoh attachment, the sender's sample
+number (u64 little endian, from 0 per bus instance). A receiver drops and counts
+(``replayed``, also in ``rejected``) a sample whose number is not above the last
+one it took from that sender, and one without a number: a captured sample
+published again is never taken as fresh. (Who may publish at all is the router's
+ACL: only the simulator and the FSW, docs/security.md "Zenoh".)
 """
 
 from __future__ import annotations
@@ -59,6 +66,9 @@ from vleo_hil.zenoh_session import (
 _HEADER = struct.Struct("<QIdBB")
 _FD_LENGTHS = frozenset({0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64})
 _EXT, _RTR, _ERR, _FD, _BRS, _ESI = (1 << i for i in range(6))
+_SEQ = struct.Struct("<Q")
+#: senders whose last sample number a bus keeps (a restarted process is a new sender)
+_MAX_SENDERS = 1024
 
 KEY_PREFIX = "vleo/can"
 _sender_ids = itertools.count(1)
@@ -191,6 +201,11 @@ class ZenohCanBus(can.BusABC):
         self._pending: list[bytes] = []
         self._lock = threading.Lock()
         self.rejected = 0
+        #: samples dropped as replays (number not above the sender's last, or none)
+        self.replayed = 0
+        self._tx_seq = 0
+        self._tx_lock = threading.Lock()
+        self._rx_seq: dict[int, int] = {}
         key = f"{KEY_PREFIX}/{self.channel}"
         self._pub = self._session.declare_publisher(
             key,
@@ -209,6 +224,22 @@ class ZenohCanBus(can.BusABC):
             with self._lock:
                 self.rejected += 1
             return
+        att = sample.attachment
+        raw = bytes(att) if att is not None else b""
+        sender0 = frames[0][0]
+        with self._lock:
+            if len(raw) != _SEQ.size or any(s != sender0 for s, _ in frames):
+                self.replayed += 1
+                self.rejected += 1
+                return
+            (seq,) = _SEQ.unpack(raw)
+            if seq <= self._rx_seq.get(sender0, -1):
+                self.replayed += 1
+                self.rejected += 1
+                return
+            if sender0 not in self._rx_seq and len(self._rx_seq) >= _MAX_SENDERS:
+                self._rx_seq.pop(next(iter(self._rx_seq)))  # the oldest sender
+            self._rx_seq[sender0] = seq
         for sender, msg in frames:
             if sender == self._sender_id and not self._receive_own:
                 continue
@@ -231,7 +262,7 @@ class ZenohCanBus(can.BusABC):
             raise can.CanOperationError("this bus was opened with fd=False")
         raw = encode_frame(self._sender_id, msg)
         if not self._batch:
-            self._pub.put(raw)
+            self._put(raw)
             return
         self._pending.append(raw)
         if len(self._pending) >= self._batch_max:
@@ -240,8 +271,15 @@ class ZenohCanBus(can.BusABC):
     def flush_tx(self) -> None:
         """Publish the frames kept by ``tx_batch`` as one sample (no-op when empty)."""
         if self._pending:
-            self._pub.put(b"".join(self._pending))
+            self._put(b"".join(self._pending))
             self._pending.clear()
+
+    def _put(self, payload: bytes) -> None:
+        # numbered and published under one lock: the numbers go out in order
+        with self._tx_lock:
+            seq = self._tx_seq
+            self._tx_seq += 1
+            self._pub.put(payload, attachment=_SEQ.pack(seq))
 
     def shutdown(self) -> None:
         if self._is_shutdown:

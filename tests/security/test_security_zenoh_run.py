@@ -237,3 +237,58 @@ def test_up_refuses_anonymous_and_can_logger_attaches_with_creds(tmp_path: Path)
                 sup.wait()
         reader.join(timeout=10)
     assert sup.returncode == 130, "".join(lines[-30:])
+
+
+# ---------------------------------------------------------------- CAN replay
+def test_replayed_can_sample_is_not_taken_as_fresh() -> None:
+    """A sample captured off ``vleo/can/can0`` and published again (payload and sample
+    number as captured) is dropped and counted by the receiving bus; so is one without a
+    number; the sender's next real frame still arrives."""
+    import can
+
+    from drivers.can.zenoh_bus import ZenohCanBus
+
+    ep = loopback_endpoint(free_tcp_port())
+    router = open_session(ZenohSettings("router", (), (ep,)))
+    captured: list[tuple[bytes, bytes | None]] = []
+    got_one = threading.Event()
+
+    def capture(sample: zenoh.Sample) -> None:
+        att = sample.attachment
+        captured.append((bytes(sample.payload), bytes(att) if att is not None else None))
+        got_one.set()
+
+    cap = router.declare_subscriber("vleo/can/can0", capture)
+    tx = ZenohCanBus("can0", zenoh_endpoint=ep)
+    rx = ZenohCanBus("can0", zenoh_endpoint=ep)
+    attacker = open_session(ZenohSettings("client", (ep,)))
+    try:
+        msg = can.Message(arbitration_id=0x123, data=b"\x01\x02", is_extended_id=False)
+        for _ in range(100):  # until the subscription is in place
+            tx.send(msg)
+            if got_one.wait(0.05):
+                break
+        first = rx.recv(timeout=10.0)
+        assert first is not None and bytes(first.data) == b"\x01\x02"
+        while rx.recv(timeout=0.2) is not None:  # the warm-up copies
+            pass
+        payload, att = captured[0]
+        assert att is not None and len(att) == 8
+        attacker.put("vleo/can/can0", payload, attachment=att)  # replay, number as captured
+        attacker.put("vleo/can/can0", payload)  # no number at all
+        timer = WallTimer()
+        while rx.replayed < 2 and timer.elapsed_s() < 20:
+            assert rx.recv(timeout=0.05) is None  # nothing of the attacker's gets through
+        assert rx.replayed == 2 and rx.rejected == 2
+        tx.send(can.Message(arbitration_id=0x124, data=b"\x09", is_extended_id=False))
+        fresh = rx.recv(timeout=10.0)
+        assert fresh is not None and fresh.arbitration_id == 0x124
+    finally:
+        cap.undeclare()
+        tx.shutdown()
+        rx.shutdown()
+        attacker.close()
+        from vleo_hil.zenoh_session import close_shared
+
+        close_shared()
+        router.close()
