@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -58,7 +59,7 @@ class _Up:
                     if rx.search(line):
                         return line
                 left = timeout_s - timer.elapsed_s()
-                if left <= 0 or self.proc.poll() is not None and not self._reader.is_alive():
+                if left <= 0 or (self.proc.poll() is not None and not self._reader.is_alive()):
                     raise AssertionError(f"no {pattern!r} in:\n" + "".join(self.lines[-40:]))
                 self._seen.wait(min(left, 1.0))
 
@@ -89,10 +90,8 @@ def _stop_fsw_for(up: _Up, seconds: float) -> threading.Timer:
     os.kill(pid, signal.SIGSTOP)
 
     def cont() -> None:
-        try:
+        with contextlib.suppress(ProcessLookupError):
             os.kill(pid, signal.SIGCONT)
-        except ProcessLookupError:
-            pass
 
     t = threading.Timer(seconds, cont)
     t.start()
