@@ -72,7 +72,12 @@ def run_hil(duration_s: float, run_dir: str | Path, extra_args: Sequence[str] = 
     import zenoh
 
     from vleo_hil.messages import TruthState, decode
-    from vleo_hil.zenoh_session import ZenohSettings, open_session
+    from vleo_hil.zenoh_session import (
+        CREDENTIALS_DIR,
+        ZenohSettings,
+        load_credentials,
+        open_session,
+    )
 
     if not (duration_s > 0 and math.isfinite(duration_s)):
         raise ValueError(f"duration_s: must be > 0, got {duration_s!r}")
@@ -118,7 +123,10 @@ def run_hil(duration_s: float, run_dir: str | Path, extra_args: Sequence[str] = 
                 m = _ENDPOINT_RE.search(line)
                 if m:
                     endpoint = m.group(1)
-                    session = open_session(ZenohSettings("client", (endpoint,), ()))
+                    # the run's router authenticates: join as its operator
+                    creds = load_credentials(run / CREDENTIALS_DIR / "operator.json")
+                    session = open_session(ZenohSettings("client", (endpoint,), ()),
+                                           credentials=creds)
                     sub = session.declare_subscriber(TRUTH_KEY, on_sample)
                     if on_session is not None:
                         cleanup = on_session(session)
