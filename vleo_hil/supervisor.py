@@ -77,7 +77,7 @@ class UpOptions:
     #: a child seen stopped (SIGSTOP) this long, or in lockstep a tick unanswered (or an
     #: answered tick not followed) this long, is hung: ended, and named (watchdog.py)
     stop_timeout_s: float = 5.0
-    hang_timeout_s: float = 20.0
+    hang_timeout_s: float = 45.0
 
 
 @dataclass

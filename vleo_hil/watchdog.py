@@ -10,7 +10,8 @@ noticed (the simulator, whose lockstep wait times out when the FSW is stopped).
   ``stop_timeout_s`` is a hang of that process;
 * in lockstep, the run's own protocol seen on the router (``vleo/clock/tick`` from
   the simulator, ``vleo/clock/ack`` from the FSW): a tick not acknowledged for
-  ``hang_timeout_s`` is a hang of the FSW; an acknowledged tick followed by no new
+  ``hang_timeout_s`` is a hang of the FSW (judged from the FSW's first ack on, so a
+  slowly booting FSW is not ended); an acknowledged tick followed by no new
   tick for ``hang_timeout_s`` is a hang of the simulator.
 
 :meth:`ChildWatch.verdict` names the hung role and why; the supervisor ends that
@@ -54,7 +55,7 @@ class ChildWatch:
     """See module docstring. Feed :meth:`on_tick` / :meth:`on_ack` from Zenoh."""
 
     def __init__(self, lockstep: bool, stop_timeout_s: float = 5.0,
-                 hang_timeout_s: float = 60.0) -> None:
+                 hang_timeout_s: float = 45.0) -> None:
         self.lockstep = lockstep
         self.stop_timeout_s = stop_timeout_s
         self.hang_timeout_s = hang_timeout_s
@@ -119,6 +120,8 @@ class ChildWatch:
             idle = ls.tick_timer.elapsed_s()
             if idle < self.hang_timeout_s:
                 return None
+            if ls.acked_seq < 0:
+                return None  # a (re)starting FSW is judged from its first ack on
             if ls.acked_seq < ls.tick_seq:
                 return "fsw", (f"hung: tick {ls.tick_seq} not acknowledged for {idle:.0f} s "
                                "(lockstep)")
@@ -134,7 +137,8 @@ class ChildWatch:
         if self.lockstep and "fsw" in pids:
             with self._lock:
                 ls = self._ls
-                if ls.tick_timer is not None and ls.acked_seq < ls.tick_seq and not ls.final:
+                if (ls.tick_timer is not None and 0 <= ls.acked_seq < ls.tick_seq
+                        and not ls.final):
                     idle = ls.tick_timer.elapsed_s()
                     if idle >= 1.0:
                         return "fsw", (f"hung: tick {ls.tick_seq} not acknowledged for "

@@ -191,12 +191,15 @@ def test_watch_names_the_fsw_for_an_unanswered_tick_and_the_sim_for_a_missing_on
     pids = {"sim": os.getpid(), "fsw": os.getpid()}
     assert w.verdict(pids) is None  # no tick yet: nothing to judge
     w.on_tick(_tick(1))
-    v = w.verdict(pids)
-    assert v is not None and v[0] == "fsw" and "tick 1 not acknowledged" in v[1]
+    assert w.verdict(pids) is None  # no ack yet: a booting FSW is not judged
     w.on_ack(_ack(1))
     v = w.verdict(pids)
     assert v is not None and v[0] == "sim" and "no tick" in v[1]
-    w.on_tick(_tick(2, final=True))
+    w.on_tick(_tick(2))
+    v = w.verdict(pids)
+    assert v is not None and v[0] == "fsw" and "tick 2 not acknowledged" in v[1]
+    w.on_ack(_ack(2))
+    w.on_tick(_tick(3, final=True))
     assert w.verdict(pids) is None  # the final tick: the run is ending
     w.reset()
     assert w.verdict(pids) is None
