@@ -166,7 +166,7 @@ _RANGES: dict[str, tuple[float | None, float | None]] = {
     "environment.ap_scale": (0.0, 10.0),
     "sensors.noise_scale": (0.0, 100.0),
     "sensors.truth_dt_s": (0.0, 3600.0),
-    "control.delta_a_target_m": (0.0, 1e6),
+    "control.delta_a_target_m": (-1e6, 1e6),
     "control.e_target": (0.0, 0.05),
     "control.k_a": (0.0, None),
     "control.k_e": (0.0, None),
