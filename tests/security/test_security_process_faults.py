@@ -223,3 +223,30 @@ def test_watch_sees_a_stopped_process() -> None:
         child.kill()
         child.wait()
     assert process_state(child.pid) is None
+
+
+@pytest.mark.timeout(300)
+def test_a_child_raising_after_zenoh_is_open_exits_and_the_run_fails_naming_it(
+        tmp_path: Path) -> None:
+    """The simulator's Zenoh session is open when its UART link refuses the harness
+    ``device`` path (a file is already there): the simulator exits (code 70, no hang),
+    ``up --duration 5`` ends with FAILED naming the simulator, and summary.json says so."""
+    from vleo_hil.harness import default_harness_path
+
+    taken = tmp_path / "ttyST"
+    taken.write_text("someone's file")
+    text = default_harness_path().read_text()
+    old = '[buses.uart1]\ntype = "uart"\ninterface = "pty"\n'
+    assert old in text
+    h = tmp_path / "harness.toml"
+    h.write_text(text.replace(old, old + f'device = "{taken}"\n', 1))
+    up = _Up("--lockstep", "--duration", "5", "--fidelity", "fast", "--no-console",
+             "--harness", str(h), "--run-dir", str(tmp_path / "run"))
+    rc = up.finish(240)
+    assert rc == 1, up.text[-3000:]
+    failed = up.wait_for(r"\[up\] FAILED:", 1)
+    assert re.search(r"FAILED: sim \(pid \d+\) exited with code 70", failed), failed
+    assert "already exists" in up.text
+    assert taken.read_text() == "someone's file"
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["failure"].startswith("sim")
