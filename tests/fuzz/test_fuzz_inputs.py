@@ -82,6 +82,7 @@ def _toml_docs(rng: np.random.Generator, seed_text: str, n: int) -> list[str]:
     return out
 
 
+@pytest.mark.timeout(7200)  # the 100k runs
 @pytest.mark.parametrize("n", N)
 def test_harness_loader(n: int) -> None:
     rng = np.random.default_rng(2001)
@@ -117,6 +118,7 @@ def _check_accepted(cfg: dict[str, Any]) -> None:
     assert 0.0 <= cfg["orbit"]["i_deg"] <= 180.0
 
 
+@pytest.mark.timeout(7200)  # the 100k runs
 @pytest.mark.parametrize("n", N)
 def test_scenario_overrides(n: int) -> None:
     rng = np.random.default_rng(2002)
@@ -141,6 +143,7 @@ def test_scenario_overrides(n: int) -> None:
     assert ok + bad == n and ok > 0 and bad > 0
 
 
+@pytest.mark.timeout(7200)  # the 100k runs
 @pytest.mark.parametrize("n", N)
 def test_scenario_documents(tmp_path: Path, n: int) -> None:
     rng = np.random.default_rng(2003)
@@ -180,6 +183,7 @@ def _resigned(rng: np.random.Generator) -> bytes:
                        "crc32": f"{zlib.crc32(body):08x}", "payload": payload}).encode()
 
 
+@pytest.mark.timeout(7200)  # the 100k runs
 @pytest.mark.parametrize("n", N)
 def test_store_decoder(n: int) -> None:
     rng = np.random.default_rng(2004)

@@ -292,3 +292,14 @@ def test_replayed_can_sample_is_not_taken_as_fresh() -> None:
 
         close_shared()
         router.close()
+
+
+def test_creds_command_refuses_a_missing_or_unsafe_file(tmp_path: Path) -> None:
+    out = subprocess.run(_vleo("creds", str(tmp_path)), capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 2 and "cannot read the credentials" in out.stderr
+    d = make_run_credentials(tmp_path, "tcp/127.0.0.1:9")
+    (d / "operator.json").chmod(0o640)
+    out = subprocess.run(_vleo("creds", str(tmp_path)), capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 2 and "group/others" in out.stderr and out.stdout == ""
