@@ -32,10 +32,14 @@ import numpy as np
 from fsw.comms.visibility import DEFAULT_EPOCH, Pass, Station, predict_passes
 from ground import dialect, wallclock
 from ground import teledict as td
+from ground.alarms import AlarmTable
 from ground.archive import Archive
+from vleo_hil.messages import Mode
 
 MAV_COMP_ID_MISSIONPLANNER = 190
 _MS32 = 1 << 32
+MAV_RESULT_IN_PROGRESS = 5
+_MODE_NAMES = tuple(x.name for x in sorted(Mode, key=int))
 _RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
                  4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
 
@@ -55,7 +59,8 @@ class GroundStats:
     frames_missing: int = 0
     bad_frames: int = 0
     commands_sent: int = 0
-    commands_acked: int = 0
+    commands_acked: int = 0  # IN_PROGRESS: verified on board
+    commands_executed: int = 0  # final ACCEPTED
     commands_failed: int = 0
     security_events: int = 0
     samples: int = 0
@@ -125,11 +130,12 @@ class GroundStation:
         self.latest: dict[int, tuple[float, int, int]] = {}
         self.sample_seq = 0
         self.recent: deque[tuple[int, int, int, float]] = deque(maxlen=200_000)
-        self.alarms: dict[int, dict[str, Any]] = {}
+        self.alarms = AlarmTable()
         self.events: deque[dict[str, Any]] = deque(maxlen=500)
         self.event_seq = 0
         self.commands: deque[dict[str, Any]] = deque(maxlen=200)
         self._pending: dict[int, list[dict[str, Any]]] = {}
+        self._ack_reason: dict[int, str] = {}  # mav_cmd -> reason text of the coming ack
         self.track: deque[tuple[int, float, float, float]] = deque(maxlen=20_000)
         self.link: dict[str, Any] = {"sc_counters": {}, "lost_total": 0}
         self.last_rx_wall: float | None = None
@@ -324,6 +330,8 @@ class GroundStation:
             if text.startswith("SEC "):
                 st.security_events += 1
                 self.event("security", mm.severity, text[4:])
+            elif text.startswith("CMD "):
+                self._on_cmd_text(text)
             else:
                 self.event("statustext", mm.severity, text)
         elif mtype == "COMMAND_ACK":
@@ -350,38 +358,23 @@ class GroundStation:
         value = float(value)
         if math.isnan(value):
             return  # never-set field of a group message: nothing to store
-        level = ch.level(value) if (ch.yellow or ch.red) else 0
+        level = 0
+        if ch.yellow or ch.red:
+            level, ev = self.alarms.update(cid, ch, value, t)
+            if ev is not None:
+                self.event("alarm", ev[0], ev[1])
         self.latest[cid] = (value, t, level)
         self.sample_seq += 1
         self.recent.append((self.sample_seq, cid, t, value))
         self.archive.add_sample(t, cid, value, rx)
         self.stats.samples += 1
-        a = self.alarms.get(cid)
-        if level > 0:
-            if a is None or a["state"] == "cleared" or level > a["level"]:
-                self.event("alarm", 2 if level == 2 else 4,
-                           f"{ch.name} = {value:.6g} {ch.unit} "
-                           f"{'RED' if level == 2 else 'YELLOW'}")
-                self.alarms[cid] = {"channel": ch.name, "level": level, "value": value,
-                                    "t_ns": t, "acked": False, "state": "active"}
-            else:
-                a["value"] = value
-        elif a is not None and a["state"] == "active":
-            if a["acked"]:
-                del self.alarms[cid]
-            else:
-                a["state"] = "cleared"
 
     def ack_alarm(self, name: str) -> bool:
         """Operator acknowledgement of the alarm on channel ``name``."""
         cid = td.CHANNEL_ID.get(name)
         with self.lock:
-            a = self.alarms.get(cid) if cid is not None else None
-            if a is None:
+            if cid is None or not self.alarms.ack(cid):
                 return False
-            a["acked"] = True
-            if a["state"] == "cleared":
-                del self.alarms[cid]  # type: ignore[arg-type]
             self.event("operator", 6, f"alarm on {name} acknowledged")
         return True
 
@@ -488,24 +481,48 @@ class GroundStation:
                    f"#{entry['id']} PARAM_SET {name} {entry['status']} "
                    f"(on board {float(mm.param_value):g})")
 
+    def _on_cmd_text(self, text: str) -> None:
+        """``CMD <mav_cmd> <reason>``: the FSW's reason, sent just before its final ack."""
+        head, _, reason = text[4:].partition(" ")
+        try:
+            self._ack_reason[int(head)] = reason
+        except ValueError:
+            self.event("statustext", 6, text)
+
     def _on_ack(self, mm: Any) -> None:
         pend = self._pending.get(mm.command)
         if not pend:
             self.event("command", 4, f"unexpected COMMAND_ACK for {mm.command}")
             return
-        entry = pend.pop(0)
         result = int(mm.result)
         rname = _RESULT_NAMES.get(result, str(result))
-        entry["result"] = rname
+        entry = pend[0]
+        if result == MAV_RESULT_IN_PROGRESS:
+            # verified and range-checked on board; the outcome follows after the FSW's step
+            if entry["status"] == "sent":
+                entry["status"] = "acked"
+                entry["result"] = rname
+                entry["sent_wall"] = wallclock.monotonic_s()  # time-out restarts
+                self.stats.commands_acked += 1
+                self.archive.update_command(entry["id"], "acked", result, rname)
+            return
+        pend.pop(0)
+        reason = self._ack_reason.pop(int(mm.command), "")
+        mode = getattr(mm, "result_param2", -1)
+        if entry["name"] == "SET_MODE" and 0 <= mode < len(_MODE_NAMES):
+            entry["mode"] = _MODE_NAMES[mode]
         if result == 0:
-            entry["status"] = "acked"
-            self.stats.commands_acked += 1
+            entry["status"] = "executed"
+            self.stats.commands_executed += 1
         else:
             entry["status"] = "failed"
             self.stats.commands_failed += 1
-        self.archive.update_command(entry["id"], entry["status"], result, rname)
+        entry["result"] = rname
+        entry["reason"] = reason
+        text = rname + (f": {reason}" if reason else "")
+        self.archive.update_command(entry["id"], entry["status"], result, text)
         self.event("command", 6 if result == 0 else 4,
-                   f"#{entry['id']} {entry['name']} {entry['status']} ({rname})")
+                   f"#{entry['id']} {entry['name']} {entry['status']} ({text})")
 
     def _check_timeouts(self) -> None:
         now = wallclock.monotonic_s()
@@ -563,8 +580,7 @@ class GroundStation:
                 "sample_cursor": self.sample_seq,
                 "values": {str(c): [v, t, lvl] for c, (v, t, lvl) in self.latest.items()},
                 "new": {str(c): pts for c, pts in new.items()},
-                "alarms": sorted(self.alarms.values(), key=lambda a: (-a["level"],
-                                                                      a["channel"])),
+                "alarms": self.alarms.as_json(),
                 "events": [e for e in self.events if e["i"] > event_cursor][-200:],
                 "commands": [{k: v for k, v in c.items() if k != "sent_wall"}
                              for c in list(self.commands)[-50:]],
