@@ -365,8 +365,9 @@ class FlightSoftware:
             self.io.command_dipole(t_ns, list(cmd.dipole_B_Am2))
             self.io.command_ppu(t_ns, cmd.ppu_voltage_V, cmd.ppu_enable)
         if self.link is not None:
-            for c, res in zip(ground, tm.command_results, strict=True):
-                self.link.ack(c, res)
+            reasons = tm.command_reasons or ("",) * len(ground)
+            for c, res, why in zip(ground, tm.command_results, reasons, strict=True):
+                self.link.ack(c, res, why, tm.mode if c.name == "SET_MODE" else None)
         if tm.nav_valid:
             x = tm.x
             self._last_attitude = AttitudeEstimate(

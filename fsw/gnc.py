@@ -117,7 +117,7 @@ def nav_defaults(reference: str = "vnb") -> NavParams:
 
 
 #: MAV_RESULT codes returned per ground command.
-ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED = 0, 1, 2, 3
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 
 
 class GroundRequest(Protocol):
@@ -128,6 +128,12 @@ class GroundRequest(Protocol):
 
     @property
     def args(self) -> Mapping[str, float]: ...
+
+
+def _cannot_point_reason(inp: modes.ModeInputs) -> str:
+    """Why a ground SET_MODE to a pointing mode was refused (see modes.can_point)."""
+    return ("no navigation" if not inp.nav_healthy else "gyro failed" if not inp.gyro_ok
+            else "fewer than 3 wheels" if inp.wheels_ok < 3 else "mode not allowed")
 
 
 @dataclass(frozen=True, slots=True)
@@ -424,6 +430,8 @@ class GncTelemetry:
     device_ok: tuple[tuple[str, bool], ...]
     command_results: tuple[int, ...]
     events: tuple[str, ...]
+    #: per command, why it got its result (downlinked with the ack); "" when nothing to say
+    command_reasons: tuple[str, ...] = ()
     #: the control reference (GncConfig.reference) and the attitude error q_R2B to it
     #: (pointing_err_deg is 2 acos|q0| of this; equal to q_VNB2B for "vnb").
     reference: str = "vnb"
@@ -682,9 +690,11 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
     manual_V = state.manual_voltage_V
     orbit_state = state.orbit
     results: list[int] = []
+    reasons: list[str] = []  # per command: why (downlinked with the ack, docs/ground.md)
     pending_modes: list[tuple[int, Mode]] = []
     for cmd in ground:
         name, args = cmd.name, cmd.args
+        why = ""
         try:
             if name == "SET_MODE":
                 pending_modes.append((len(results), Mode(int(args["mode"]))))
@@ -692,29 +702,38 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
             elif name == "THRUSTER_ENABLE":
                 thr = bool(round(float(args["enable"])))
                 results.append(ACCEPTED)
-                events.append(f"thruster {'enabled' if thr else 'disabled'} by ground")
+                why = f"thruster {'enabled' if thr else 'disabled'}"
+                events.append(f"{why} by ground")
             elif name == "SET_VOLTAGE":
                 v = float(args["voltage_V"])
-                if not (cfg.orbit_law.phi_min_V <= v <= cfg.orbit_law.phi_max_V):
+                lo_V, hi_V = cfg.orbit_law.phi_min_V, cfg.orbit_law.phi_max_V
+                if not (lo_V <= v <= hi_V):
                     results.append(DENIED)
+                    why = f"{v:g} V outside [{lo_V:g}, {hi_V:g}] V"
                 else:
                     manual_V = v
                     results.append(ACCEPTED)
+                    why = f"voltage {v:g} V"
             elif name == "SET_ORBIT_TARGET":
                 a_new, e_new = float(args["a_target_km"]) * 1e3, float(args["e_target"])
                 if not (a_new > 6478e3 and 0.0 <= e_new < 0.1):
                     results.append(DENIED)
+                    why = "a <= 6478 km or e outside [0, 0.1)"
                 else:
                     a_tgt, e_tgt, manual_V = a_new, e_new, None
                     orbit_state = OrbitLawState()
                     results.append(ACCEPTED)
+                    why = f"target a={a_new / 1e3:.1f} km e={e_new:.4g}"
                     events.append(f"orbit target a={a_new / 1e3:.1f} km e={e_new:.4g}")
             elif name == "PING":
                 results.append(ACCEPTED)
             else:
                 results.append(UNSUPPORTED)
-        except (KeyError, ValueError):
+                why = f"unknown command {name}"
+        except (KeyError, ValueError) as exc:
             results.append(DENIED)
+            why = f"bad argument {exc}"
+        reasons.append(why)
 
     # ---- 3. navigation
     # the filter estimates the disturbance torque itself (MEKF option): the controller
@@ -904,9 +923,19 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
     for idx, target in pending_modes:
         mstate, res = modes.ground_mode(mstate, target, minp)
         results[idx] = res
+        reasons[idx] = "" if res == ACCEPTED else _cannot_point_reason(minp)
         events.append(f"ground SET_MODE {target.name}: result {res}")
     old_mode = mstate.mode
     mstate, reason = modes.next_mode(mstate, minp, cfg.limits)
+    for idx, target in pending_modes:
+        # the ack tells the outcome of the whole step: a mode the automatic transitions
+        # left again in the same cycle is reported FAILED with their reason
+        if results[idx] == ACCEPTED:
+            if mstate.mode != target:
+                results[idx] = FAILED
+                reasons[idx] = f"-> {mstate.mode.name}" + (f": {reason}" if reason else "")
+            else:
+                reasons[idx] = f"-> {mstate.mode.name}"
     if mstate.mode != old_mode or (pending_modes and mstate.mode != state.mode.mode):
         events.append(f"mode {state.mode.mode.name} -> {mstate.mode.name}"
                       + (f" ({reason})" if reason else ""))
@@ -1026,6 +1055,7 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         wheels_failed=(wheels_failed[0], wheels_failed[1], wheels_failed[2], wheels_failed[3]),
         wheel_saturated=saturated, dipole_B_Am2=_t3(dipole), failed=failed,
         device_ok=inputs.device_ok, command_results=tuple(results), events=tuple(events),
+        command_reasons=tuple(reasons),
         reference=cfg.reference, q_R2B=_t4(q_ref) if q_ref is not None else IDENTITY,
         q_norm_before=float(nav_out.q_norm_before) if nav_out is not None else 1.0)
     return new_state, cmds, tm

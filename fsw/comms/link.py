@@ -422,21 +422,36 @@ class SpacecraftLink:
                            mm.get_srcComponent())
             return None
         self._stats["commands_accepted"] += 1
+        # verified and range-checked: IN_PROGRESS now, the outcome with ack() after the step
+        self._send_ack(mm.command, self._ml.MAV_RESULT_IN_PROGRESS, mm.get_srcSystem(),
+                       mm.get_srcComponent())
         return GroundCommand(cdef.name, cdef.mav_cmd, args, tuple(float(p) for p in params),
                              cdef.hazardous, mm.get_srcSystem(), mm.get_srcComponent(),
                              mm.confirmation, self._verifier is not None)
 
-    def _send_ack(self, command: int, result: int, sys_id: int, comp_id: int) -> None:
+    def _send_ack(self, command: int, result: int, sys_id: int, comp_id: int,
+                  result_param2: int = 0) -> None:
         self._stats["acks_sent"] += 1
-        self._downlink(self._mav.command_ack_encode(command, result, 100, 0, sys_id, comp_id))
+        self._downlink(self._mav.command_ack_encode(command, result, 100, result_param2,
+                                                    sys_id, comp_id))
 
-    def ack(self, cmd: GroundCommand, result: int) -> None:
-        """COMMAND_ACK for ``cmd`` with a MAV_RESULT (0 accepted, 2 denied, 4 failed...)."""
+    def ack(self, cmd: GroundCommand, result: int, reason: str = "",
+            mode: m.Mode | None = None) -> None:
+        """Final COMMAND_ACK for ``cmd`` with a MAV_RESULT (0 accepted, 2 denied, 4 failed...).
+
+        ``reason`` (why, or what came of it) goes down first as STATUSTEXT
+        ``CMD <mav_cmd> <reason>``; ``mode`` (the mode after the command, for SET_MODE)
+        rides in the ack's ``result_param2``. The ground joins both to the command.
+        """
         if isinstance(result, bool) or not isinstance(result, int) or not 0 <= result <= 255:
             raise ValueError(f"ack result must be a MAV_RESULT integer, got {result!r}")
         if cmd.name == "PARAM_SET":
             return  # answered with PARAM_VALUE already (PARAM protocol has no ACK)
-        self._send_ack(cmd.mav_cmd, result, cmd.source_system, cmd.source_component)
+        if reason:
+            sev = self._ml.MAV_SEVERITY_INFO if result == 0 else self._ml.MAV_SEVERITY_WARNING
+            self._downlink(self._map.statustext(sev, f"CMD {cmd.mav_cmd} {reason}"))
+        self._send_ack(cmd.mav_cmd, result, cmd.source_system, cmd.source_component,
+                       -1 if mode is None else int(mode))
 
     def close(self) -> None:
         """Close the socket and the downlink log (idempotent). Frames still on board

@@ -16,6 +16,7 @@ from fsw.gnc import (
     ACCEPTED,
     DENIED,
     DISTURBANCE_BUDGET,
+    FAILED,
     UNSUPPORTED,
     GncConfig,
     GncInputs,
@@ -117,8 +118,12 @@ def test_ground_commands_results_and_effects() -> None:
             Telecommand("PING"), Telecommand("FOO"), Telecommand("SET_MODE", {}),
             Telecommand("SET_MODE", {"mode": 1})]
     s, cmd, tm = gnc_step(GncState(), GncInputs(), 0, cfg, cmds)
+    # SET_MODE SAFE before any navigation: the step ends in BOOT, and the ack says so
     assert tm.command_results == (ACCEPTED, DENIED, ACCEPTED, DENIED, ACCEPTED, ACCEPTED,
-                                  UNSUPPORTED, DENIED, ACCEPTED)
+                                  UNSUPPORTED, DENIED, FAILED)
+    assert tm.command_reasons[3] == "5000 V outside [1000, 3000] V"
+    assert tm.command_reasons[6] == "unknown command FOO"
+    assert tm.command_reasons[8] == "-> BOOT: no navigation" and tm.mode.name == "BOOT"
     assert tm.a_target_m == 6600e3 and tm.e_target == 0.001
     assert s.thruster_enabled and s.manual_voltage_V == 2000.0
     assert cmd.ppu_voltage_V == 2000.0

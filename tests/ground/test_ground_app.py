@@ -37,7 +37,7 @@ def _pump(link: Any, seconds: float, t0_ns: int = 0, hz: float = 50.0) -> int:
         link.publish(m.AttitudeEstimate(t, (1.0, 0, 0, 0), (0.001, 0, 0), (1.0, 0, 0, 0)))
         link.publish(m.TelemetryPoint(t, "power.solar_W", 60.0, t // 10**7))
         for c in link.poll_commands():
-            link.ack(c, 0)
+            link.ack(c, 0, f"done {c.name}")
         t += int(1e9 / hz)
         time.sleep(1.0 / hz)
     return t
@@ -85,15 +85,18 @@ def test_live_values_commands_and_acks(ground: Any) -> None:
         assert link.stats["commands_accepted"] == 1  # signed by the ground, verified on board
         code, snap = _req(ground, "/api/snapshot")
         c = next(x for x in snap["commands"] if x["id"] == cid)
-        assert c["status"] == "acked" and c["result"] == "ACCEPTED"
+        # IN_PROGRESS (verified on board), then the outcome with the FSW's reason
+        assert c["status"] == "executed" and c["result"] == "ACCEPTED"
+        assert c["reason"] == "done SET_VOLTAGE"
         # the archive holds the command with its outcome and the command events
         from ground.archive import Archive
 
         a = Archive(f"sqlite:///{ground.archive_path}")
         row = next(r for r in a.commands() if r[0] == cid)
-        assert row[2] == "SET_VOLTAGE" and row[4] == "acked" and row[5] == 0
+        assert row[2] == "SET_VOLTAGE" and row[4] == "executed" and row[5] == 0
+        assert row[6] == "ACCEPTED: done SET_VOLTAGE"
         assert json.loads(row[3]) == {"voltage_V": 1800.0}
-        assert any(e[2] == "command" and "acked" in e[4] for e in a.events())
+        assert any(e[2] == "command" and "executed" in e[4] for e in a.events())
     finally:
         link.close()
 

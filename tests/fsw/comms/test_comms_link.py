@@ -119,10 +119,14 @@ def test_signed_command_accepted_and_acked(keyfile: Path) -> None:
         cmds = _poll(link)
         assert [c.name for c in cmds] == ["SET_VOLTAGE"]
         assert cmds[0].args == {"voltage_V": 1500.0} and cmds[0].hazardous
-        link.ack(cmds[0], 0)
-        acks = [x for x in g.recv_all() if x.get_type() == "COMMAND_ACK"]
-        assert len(acks) == 1 and acks[0].command == 42151 and acks[0].result == 0
-        assert acks[0].target_system == 255
+        link.ack(cmds[0], 0, "voltage 1500 V")
+        got = [x for x in g.recv_all() if x.get_type() in ("COMMAND_ACK", "STATUSTEXT")]
+        # IN_PROGRESS once verified, then the reason and the outcome after the FSW's step
+        assert [x.get_type() for x in got] == ["COMMAND_ACK", "STATUSTEXT", "COMMAND_ACK"]
+        acks = [got[0], got[2]]
+        assert [a.result for a in acks] == [mavcommon.MAV_RESULT_IN_PROGRESS, 0]
+        assert all(a.command == 42151 and a.target_system == 255 for a in acks)
+        assert got[1].text == "CMD 42151 voltage 1500 V"
         assert link.stats["commands_accepted"] == 1
     finally:
         link.close()
