@@ -400,6 +400,20 @@ def cmd_canlog_decode(args: argparse.Namespace, harness: Harness) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; output piped into a reader that quits (``| head``) ends quietly."""
+    try:
+        rc = _main(argv)
+        sys.stdout.flush()  # a broken pipe shows here, not at interpreter exit
+        return rc
+    except BrokenPipeError:
+        import os
+
+        # stdout is gone: point it at /dev/null so the final flush cannot fail again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+
+
+def _main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command == "harness":
