@@ -151,10 +151,10 @@ def _make_handler(srv: ConsoleServer) -> type[BaseHTTPRequestHandler]:
                 raise ValueError("expected a JSON object")
             return obj
 
-        def _login_redirect(self) -> None:
+        def _login_redirect(self, location: str = "/") -> None:
             sid = srv.new_session()
             self._send(HTTPStatus.SEE_OTHER, b"", "text/plain", {
-                "Location": "/",
+                "Location": location,
                 "Set-Cookie": f"{_COOKIE}={sid}; HttpOnly; SameSite=Strict; Path=/"})
 
         # -- GET
@@ -168,6 +168,10 @@ def _make_handler(srv: ConsoleServer) -> type[BaseHTTPRequestHandler]:
                     return self._page("login.html", HTTPStatus.UNAUTHORIZED)
                 return self._page("index.html" if self._authed() else "login.html")
             if u.path == "/engineering":
+                if "token" in q:  # the same sign-in as "/", back to this page
+                    if srv.check_token(q["token"][0]):
+                        return self._login_redirect("/engineering")
+                    return self._page("login.html", HTTPStatus.UNAUTHORIZED)
                 return self._page("engineering.html" if self._authed() else "login.html")
             if u.path.startswith("/static/"):
                 return self._static(u.path[len("/static/"):])
