@@ -21,7 +21,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--listen", type=_addr, default=("127.0.0.1", 14550))
     ap.add_argument("--fsw", type=_addr, default=("127.0.0.1", 14551))
     ap.add_argument("--http", type=_addr, default=("127.0.0.1", 8080))
-    ap.add_argument("--archive", default="sqlite:///runs/ground.sqlite")
+    ap.add_argument("--archive", default=None,
+                    help="archive URL (default: one per run, runs/ground/<run id>.sqlite)")
     ap.add_argument("--key", type=Path, default=DEFAULT_KEY_FILE)
     ap.add_argument("--no-signing", action="store_true")
     ap.add_argument("--no-console", action="store_true")

@@ -9,6 +9,7 @@ instead of listening on UDP.
 
 from __future__ import annotations
 
+import secrets
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -18,7 +19,7 @@ from pathlib import Path
 from fsw.comms.signing import ensure_key
 from fsw.comms.visibility import DEFAULT_EPOCH, Station
 from ground import wallclock
-from ground.archive import Archive
+from ground.archive import Archive, RunInfo
 from ground.console import ConsoleServer
 from ground.engineering import FaultDesk
 from ground.station import GroundStation, GroundStats
@@ -33,7 +34,8 @@ class GroundConfig:
     mavlink_listen: tuple[str, int] = ("127.0.0.1", 14550)
     fsw_addr: tuple[str, int] = ("127.0.0.1", 14551)
     http_addr: tuple[str, int] = ("127.0.0.1", 8080)  # port 0 = pick a free one
-    archive_url: str = "sqlite:///runs/ground.sqlite"
+    #: None: one archive per run, ``runs/ground/<run_id>.sqlite``
+    archive_url: str | None = None
     key_file: Path | None = None  # created (random, 0600) if missing; None = signing off
     console: bool = True
     station: Station | None = field(default_factory=Station)  # pass prediction; None = off
@@ -47,6 +49,25 @@ class GroundConfig:
     #: the testbed's Zenoh endpoint for the console's engineering page (fault injection,
     #: ground/engineering.py); None: the page says injection is off
     zenoh_endpoint: str | None = None
+    #: run metadata for the archive's run table (ground.archive.RunInfo); run_id None =
+    #: a random one
+    run_id: str | None = None
+    harness: str = ""
+    harness_sha256: str = ""
+    seed: int = 0
+    #: stock tools' port (pymavlink URL, e.g. udpout:127.0.0.1:14550): downlink mirrored,
+    #: their signed uplink forwarded to the FSW (ground/mavlink_out.py); None = off
+    mavlink_out: str | None = None
+
+
+def software_version() -> str:
+    """Installed vleo-hil version (package metadata)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("vleo-hil")
+    except metadata.PackageNotFoundError:
+        return "unknown"
 
 
 def run_ground(cfg: GroundConfig, stop: threading.Event,
@@ -60,8 +81,15 @@ def run_ground(cfg: GroundConfig, stop: threading.Event,
     key = ensure_key(cfg.key_file) if cfg.key_file is not None else None
     if key is None:
         say("ground: signing OFF (no key file): commands are sent unsigned")
-    archive = Archive(cfg.archive_url)
     replay = cfg.replay_url is not None
+    run_id = cfg.run_id or secrets.token_hex(6)
+    # a replay reads its source and archives nothing: the live archive stays as it was
+    url = ("sqlite://:memory:" if replay else
+           cfg.archive_url or f"sqlite:///{Path('runs') / 'ground' / (run_id + '.sqlite')}")
+    archive = Archive(url)
+    archive.begin_run(RunInfo(run_id, cfg.epoch_utc, cfg.harness, cfg.harness_sha256,
+                              software_version(), cfg.seed, cfg.replay_url),
+                      wallclock.utc_now())
     station = GroundStation(archive, None if replay else cfg.mavlink_listen, cfg.fsw_addr,
                             key, say, cfg.fsw_system_id, cfg.station, cfg.epoch_utc,
                             cfg.command_timeout_s)
@@ -82,6 +110,7 @@ def run_ground(cfg: GroundConfig, stop: threading.Event,
             replay_thread.start()
         else:
             station.start_receiver()
+            say(f"ground: archive {url} (run {run_id})")
             say(f"ground: MAVLink on udp {cfg.mavlink_listen[0]}:{cfg.mavlink_listen[1]}, "
                 f"commands to {cfg.fsw_addr[0]}:{cfg.fsw_addr[1]}")
         next_flush = next_hb = wallclock.monotonic_s()
@@ -107,6 +136,7 @@ def run_ground(cfg: GroundConfig, stop: threading.Event,
         if replay_thread is not None:
             replay_thread.join(timeout=2.0)
         with station.lock:
+            archive.end_run(wallclock.utc_now())
             archive.close()
         station.close()
     return station.stats
@@ -114,7 +144,7 @@ def run_ground(cfg: GroundConfig, stop: threading.Event,
 
 def _replay(station: GroundStation, url: str, speed: float, stop: threading.Event,
             say: Callable[[str], None]) -> None:
-    src = Archive(url)
+    src = Archive(url, read_only=url.startswith("sqlite://"))
     say(f"ground: replaying {url} at {speed:g}x")
     t_first: int | None = None
     w0 = wallclock.monotonic_s()

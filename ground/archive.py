@@ -22,6 +22,7 @@ URLs: ``sqlite:///relative/path.sqlite``, ``sqlite:////abs/path.sqlite``,
 
 from __future__ import annotations
 
+import calendar
 import csv
 import json
 import sqlite3
@@ -29,6 +30,7 @@ import struct
 import threading
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -52,7 +54,44 @@ _SCHEMA = [
        params TEXT, status TEXT, result INTEGER, text TEXT)""",
     """CREATE TABLE IF NOT EXISTS gaps (t_ns BIGINT, rx_index BIGINT, sysid INTEGER,
        compid INTEGER, expected INTEGER, got INTEGER, missing INTEGER)""",
+    # one row per run (ground start): ties t_ns to UTC; rx_index range separates runs
+    """CREATE TABLE IF NOT EXISTS runs (run_id TEXT PRIMARY KEY, epoch_utc TEXT NOT NULL,
+       harness TEXT, harness_sha256 TEXT, software_version TEXT, seed BIGINT,
+       start_t_ns BIGINT, end_t_ns BIGINT, start_wall_utc TEXT, end_wall_utc TEXT,
+       first_rx_index BIGINT, last_rx_index BIGINT, replay_of TEXT)""",
+    """CREATE TABLE IF NOT EXISTS severities (severity INTEGER PRIMARY KEY, name TEXT,
+       meaning TEXT)""",
+    """CREATE VIEW IF NOT EXISTS samples_named AS SELECT s.t_ns, c.name AS channel,
+       s.value, c.unit, s.rx_index, c.mav_msg FROM samples s JOIN channels c
+       ON c.id = s.channel_id""",
 ]
+
+#: Event severities: MAVLink MAV_SEVERITY numbering (0 most severe); what the ground
+#: logs at each level. Stored in the ``severities`` table of every archive.
+SEVERITIES: tuple[tuple[int, str, str], ...] = (
+    (0, "EMERGENCY", "spacecraft unusable"),
+    (1, "ALERT", "security event (SEC ... STATUSTEXT: rejected uplink frame)"),
+    (2, "CRITICAL", "red limit alarm"),
+    (3, "ERROR", "FSW error report"),
+    (4, "WARNING", "yellow limit alarm, sequence gap or lost frames, command failed or "
+                   "not acknowledged"),
+    (5, "NOTICE", "link state changes"),
+    (6, "INFO", "command sent/acked/executed, operator action (alarm ack), replay"),
+    (7, "DEBUG", "diagnostics"),
+)
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """Run metadata for the ``runs`` table (``epoch_utc`` makes t_ns absolute)."""
+
+    run_id: str
+    epoch_utc: datetime
+    harness: str = ""
+    harness_sha256: str = ""
+    software_version: str = ""
+    seed: int = 0
+    replay_of: str | None = None
 
 
 class ArchiveError(RuntimeError):
@@ -85,18 +124,27 @@ def _parse_url(url: str) -> tuple[str, str]:
 class Archive:
     """Buffered writer and reader of the archive (one writer thread, many readers)."""
 
-    def __init__(self, url: str) -> None:
+    def __init__(self, url: str, read_only: bool = False) -> None:
+        """Open (and create) the archive; ``read_only`` opens an existing SQLite file
+        without writing anything (export, replay source)."""
         self.url = url
+        self.read_only = read_only
         self.kind, target = _parse_url(url)
         self._lock = threading.RLock()
         self._samples: list[tuple[int, int, float, int]] = []
         self._frames: list[tuple[int, int, int, int, int, int, bytes]] = []
         if self.kind == "sqlite":
-            if target != ":memory:":
-                Path(target).parent.mkdir(parents=True, exist_ok=True)
-            self._db: Any = sqlite3.connect(target, check_same_thread=False)
-            self._db.execute("PRAGMA journal_mode=WAL")
-            self._db.execute("PRAGMA synchronous=NORMAL")
+            if read_only:
+                if not Path(target).is_file():
+                    raise ArchiveError(f"no archive at {target}")
+                self._db: Any = sqlite3.connect(f"file:{Path(target).resolve()}?mode=ro",
+                                                uri=True, check_same_thread=False)
+            else:
+                if target != ":memory:":
+                    Path(target).parent.mkdir(parents=True, exist_ok=True)
+                self._db = sqlite3.connect(target, check_same_thread=False)
+                self._db.execute("PRAGMA journal_mode=WAL")
+                self._db.execute("PRAGMA synchronous=NORMAL")
             self._ph = "?"
             blob = "BLOB"
         else:
@@ -110,10 +158,17 @@ class Archive:
                 raise ArchiveError(f"cannot connect to {url}: {exc}") from None
             self._ph = "%s"
             blob = "BYTEA"
+        if read_only:
+            self._cmd_id = self._rx_base = 0
+            return
         with self._lock:
             cur = self._db.cursor()
             for stmt in _SCHEMA:
+                if self.kind == "postgresql":
+                    stmt = stmt.replace("CREATE VIEW IF NOT EXISTS", "CREATE OR REPLACE VIEW")
                 cur.execute(stmt.format(blob=blob))
+            cur.execute("DELETE FROM severities")
+            cur.executemany(self._q("INSERT INTO severities VALUES (?,?,?)"), SEVERITIES)
             self._sync_channels(cur)
             self._db.commit()
         self._cmd_id = self._scalar("SELECT COALESCE(MAX(id), 0) FROM commands")
@@ -144,6 +199,50 @@ class Archive:
                 "red_lo, red_hi, source, mav_msg) VALUES (?,?,?,?,?,?,?,?,?,?)"),
                 (i, c.name, c.unit, c.description, y[0], y[1], r[0], r[1], c.source,
                  c.mav_msg))
+
+    # ------------------------------------------------------------------ runs
+    def begin_run(self, info: RunInfo, start_wall_utc: datetime | None = None) -> None:
+        """Add the run's row (at ground start); :meth:`end_run` completes it."""
+        self._run_id = info.run_id
+        self._exec("INSERT INTO runs (run_id, epoch_utc, harness, harness_sha256, "
+                   "software_version, seed, start_wall_utc, first_rx_index, replay_of) "
+                   "VALUES (?,?,?,?,?,?,?,?,?)",
+                   (info.run_id, info.epoch_utc.isoformat(), info.harness,
+                    info.harness_sha256, info.software_version, int(info.seed),
+                    None if start_wall_utc is None else start_wall_utc.isoformat(),
+                    self._rx_base, info.replay_of))
+        with self._lock:
+            self._db.commit()
+
+    def end_run(self, end_wall_utc: datetime | None = None) -> None:
+        """Record the run's sim-time span and receive-index range (at ground stop)."""
+        rid = getattr(self, "_run_id", None)
+        if rid is None:
+            return
+        self.flush()
+        lo = self._rx_base
+        rows = self._rows("SELECT MIN(t_ns), MAX(t_ns), MAX(rx_index) FROM frames "
+                          "WHERE rx_index >= ?", (lo,))
+        t0, t1, rx1 = rows[0] if rows else (None, None, None)
+        self._exec("UPDATE runs SET start_t_ns = ?, end_t_ns = ?, last_rx_index = ?, "
+                   "end_wall_utc = ? WHERE run_id = ?",
+                   (t0, t1, rx1, None if end_wall_utc is None else end_wall_utc.isoformat(),
+                    rid))
+        with self._lock:
+            self._db.commit()
+
+    def runs(self) -> list[dict[str, Any]]:
+        """Rows of the run table, oldest first (none for an archive made before it)."""
+        if not self._rows("SELECT name FROM sqlite_master WHERE name = 'runs'"
+                          if self.kind == "sqlite" else
+                          "SELECT table_name FROM information_schema.tables "
+                          "WHERE table_name = 'runs'"):
+            return []
+        cols = ("run_id", "epoch_utc", "harness", "harness_sha256", "software_version",
+                "seed", "start_t_ns", "end_t_ns", "start_wall_utc", "end_wall_utc",
+                "first_rx_index", "last_rx_index", "replay_of")
+        rows = self._rows(f"SELECT {', '.join(cols)} FROM runs ORDER BY first_rx_index")
+        return [dict(zip(cols, r, strict=True)) for r in rows]
 
     # ------------------------------------------------------------------ writes
     def add_sample(self, t_ns: int, channel_id: int, value: float, rx_index: int) -> None:
@@ -201,7 +300,8 @@ class Archive:
     def close(self) -> None:
         """Flush and close."""
         with self._lock:
-            self.flush()
+            if not self.read_only:
+                self.flush()
             self._db.close()
 
     # ------------------------------------------------------------------ reads
@@ -231,13 +331,19 @@ class Archive:
                                   "t_ns <= ? ORDER BY rx_index", (t0_ns, t1_ns)):
             yield int(t), bytes(data)
 
-    def events(self, kind: str | None = None) -> list[tuple[int, int, str, int, str]]:
-        """All events (optionally of one kind) in time order."""
-        if kind is None:
-            rows = self._rows("SELECT * FROM events ORDER BY t_ns, rx_index")
-        else:
-            rows = self._rows("SELECT * FROM events WHERE kind = ? ORDER BY t_ns, rx_index",
-                              (kind,))
+    def events(self, kind: str | Iterable[str] | None = None,
+               max_severity: int | None = None) -> list[tuple[int, int, str, int, str]]:
+        """Events in time order: of one kind (source) or several, and/or at least as
+        severe as ``max_severity`` (MAV_SEVERITY: 0 most severe, :data:`SEVERITIES`)."""
+        sql, args = "SELECT * FROM events WHERE 1 = 1", list[Any]()
+        if kind is not None:
+            kinds = [kind] if isinstance(kind, str) else list(kind)
+            sql += f" AND kind IN ({','.join('?' * len(kinds))})"
+            args += kinds
+        if max_severity is not None:
+            sql += " AND severity <= ?"
+            args.append(int(max_severity))
+        rows = self._rows(sql + " ORDER BY t_ns, rx_index", args)
         return [(int(a), int(b), str(c), int(d), str(e)) for a, b, c, d, e in rows]
 
     def gaps(self) -> list[tuple[int, int, int, int, int, int, int]]:
@@ -251,7 +357,7 @@ class Archive:
 
     def count(self, table: str) -> int:
         """Row count of one table."""
-        if table not in ("samples", "frames", "events", "commands", "gaps", "channels"):
+        if table not in ("samples", "frames", "events", "commands", "gaps", "channels", "runs"):
             raise ArchiveError(f"no table {table!r}")
         return self._scalar(f"SELECT COUNT(*) FROM {table}")
 
@@ -285,15 +391,23 @@ class Archive:
         pq.write_table(table, path)
         return len(rows)
 
-    def export_tlog(self, path: Path, t0_ns: int = 0, t1_ns: int = 2**63 - 1) -> int:
-        """Write frames as a MAVLink .tlog (8-byte big-endian µs stamp = sim time + frame).
+    def export_tlog(self, path: Path, t0_ns: int = 0, t1_ns: int = 2**63 - 1,
+                    epoch_utc: datetime | None = None) -> int:
+        """Write frames as a MAVLink .tlog: 8-byte big-endian stamp [µs since 1970 UTC] =
+        run epoch (``epoch_utc``, else the run table's) + sim time, then the frame.
 
         Readable by ``mavlogdump.py`` and MAVProxy.
         """
+        if epoch_utc is None:
+            runs = self.runs()
+            epoch_utc = (datetime.fromisoformat(runs[-1]["epoch_utc"]) if runs
+                         else datetime(1970, 1, 1, tzinfo=UTC))
+        e = epoch_utc.astimezone(UTC)
+        epoch_us = (calendar.timegm(e.timetuple()) * 1_000_000 + e.microsecond)
         n = 0
         with open(path, "wb") as f:
             for t, data in self.frames(t0_ns, t1_ns):
-                f.write(struct.pack(">Q", t // 1000))
+                f.write(struct.pack(">Q", epoch_us + t // 1000))
                 f.write(data)
                 n += 1
         return n

@@ -1,6 +1,7 @@
 """The one place in ground/ that reads the wall clock.
 
-Used only for: HTTP session expiry, pacing the console stream (10 Hz) and the
+Used only for: the wall-clock start and end of a run in the archive's run table,
+HTTP session expiry, pacing the console stream (10 Hz) and the
 ground HEARTBEAT (1 Hz), link staleness shown to the operator, replay pacing,
 and the MAVLink 2 signing timestamp (the signing spec defines it as wall time:
 10 µs units since 2015-01-01 00:00 UTC). Telemetry data are never stamped
@@ -9,7 +10,9 @@ with it: the archive stores the message's simulation time and a receive index.
 
 from __future__ import annotations
 
-from vleo_hil.clock import host_monotonic_s, host_sleep_s, host_unix_time_s
+from datetime import datetime
+
+from vleo_hil.clock import host_monotonic_s, host_sleep_s, host_unix_time_s, host_utc_now
 
 _SIGNING_EPOCH_UNIX_s = 1420070400  # 2015-01-01T00:00:00Z
 
@@ -27,3 +30,8 @@ def signing_timestamp_10us() -> int:
 def sleep_s(dt: float) -> None:
     """Sleep ``dt`` seconds (replay pacing)."""
     host_sleep_s(dt)
+
+
+def utc_now() -> datetime:
+    """Wall-clock UTC now (the run table's wall start and end only)."""
+    return host_utc_now()

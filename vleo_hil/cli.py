@@ -59,7 +59,7 @@ def _scenario_args(p: argparse.ArgumentParser) -> None:
 
 
 PLUGIN_COMMANDS = ("sim_server.aero.cli", "sim_server.scenarios.cli", "vleo_hil.fault_cli",
-                   "vleo_hil.reconcile")
+                   "vleo_hil.reconcile", "ground.export")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -91,6 +91,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "die, e.g. --restart fsw")
     up.add_argument("--max-restarts", type=int, default=3, metavar="N",
                     help="restarts per process with --restart (default 3)")
+    up.add_argument("--mavlink-out", metavar="URL",
+                    help="MAVLink port for stock tools (pymavlink URL, e.g. "
+                         "udpout:127.0.0.1:14550): the downlink mirrored to MAVProxy, QGC or a "
+                         "script, their signed uplink to the FSW through the same checks")
 
     sim = sub.add_parser("sim", help="run the simulator alone")
     _timing(sim)
@@ -135,8 +139,14 @@ def build_parser() -> argparse.ArgumentParser:
     _common(gnd)
     _ports(gnd)
     gnd.add_argument("--http-port", type=int, help="console port on 127.0.0.1 (0 = free)")
-    gnd.add_argument("--archive", default="sqlite:///runs/ground.sqlite",
-                     help="archive URL: sqlite:///PATH or postgresql://...")
+    gnd.add_argument("--archive", default=None,
+                     help="archive URL: sqlite:///PATH or postgresql://... (default: one "
+                          "per run, runs/ground/<run id>.sqlite)")
+    gnd.add_argument("--run-id", help="run id for the archive's run table (default: random)")
+    gnd.add_argument("--seed", type=int, help="the run's seed (default: the harness's)")
+    gnd.add_argument("--mavlink-out", metavar="URL",
+                     help="port for stock tools (pymavlink URL, e.g. udpout:127.0.0.1:14550): "
+                          "downlink mirrored, their signed uplink forwarded to the FSW")
     gnd.add_argument("--no-console", action="store_true")
     gnd.add_argument("--replay", metavar="URL", help="replay an archived run")
 
@@ -217,7 +227,8 @@ def cmd_up(args: argparse.Namespace, harness: Harness) -> int:
                      console=not args.no_console, http_port=args.http_port,
                      quiet=args.quiet, aero=args.aero, can_log=args.can_log,
                      scenario=args.scenario, overrides=tuple(args.overrides),
-                     restart=restart, max_restarts=args.max_restarts)
+                     restart=restart, max_restarts=args.max_restarts,
+                     mavlink_out=args.mavlink_out)
     try:
         sup = Supervisor(harness, opts)
     except ScenarioError as exc:
@@ -357,14 +368,23 @@ def cmd_ground(args: argparse.Namespace, harness: Harness) -> int:
     cmdp = args.command_port or harness.fsw_command_port
     http = args.http_port if args.http_port is not None else harness.http_port
     archive = args.archive
-    if archive.startswith("sqlite:///"):
+    if archive is not None and archive.startswith("sqlite:///"):
         Path(archive[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
+    import hashlib
+
+    try:
+        h_sha = hashlib.sha256(Path(harness.path).read_bytes()).hexdigest()
+    except OSError:
+        h_sha = ""
     cfg = GroundConfig(mavlink_listen=("127.0.0.1", mav), fsw_addr=("127.0.0.1", cmdp),
                        http_addr=("127.0.0.1", http), archive_url=archive,
                        key_file=args.key_file, console=not args.no_console,
                        epoch_utc=harness.epoch_utc, replay_url=args.replay,
                        zenoh_endpoint=None if args.replay else (
-                           args.zenoh_connect or harness.zenoh_endpoint))
+                           args.zenoh_connect or harness.zenoh_endpoint),
+                       run_id=args.run_id, harness=str(harness.path), harness_sha256=h_sha,
+                       seed=harness.seed if args.seed is None else args.seed,
+                       mavlink_out=args.mavlink_out)
 
     def say(text: str) -> None:
         print(text, flush=True)

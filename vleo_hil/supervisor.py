@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import queue
+import secrets
 import signal
 import subprocess
 import sys
@@ -66,6 +67,8 @@ class UpOptions:
     #: ``max_restarts`` times each
     restart: tuple[str, ...] = ()
     max_restarts: int = 3
+    #: ground's port for stock tools (pymavlink URL); None = off
+    mavlink_out: str | None = None
 
 
 @dataclass
@@ -113,6 +116,7 @@ class Supervisor:
         self.command_port = free_udp_port()
         self.http_port = options.http_port if options.http_port is not None else 0
         self.failure: str | None = None
+        self.run_id = secrets.token_hex(6)  # the archive's run table (ground --run-id)
         self.interrupted = False
         self.restarts: dict[str, int] = {}
         self.scenario_cfg: dict[str, Any] | None = None
@@ -177,10 +181,18 @@ class Supervisor:
                 cmd += ["--config", str(self.fsw_config_path)]
             return cmd
         cmd = base + ports + key + ["--http-port", str(self.http_port), "--archive",
-                                    f"sqlite:///{self.opt.run_dir / 'ground.sqlite'}"]
+                                    f"sqlite:///{self.opt.run_dir / 'ground.sqlite'}",
+                                    "--run-id", self.run_id, "--seed", str(self._seed())]
+        if self.opt.mavlink_out:
+            cmd += ["--mavlink-out", self.opt.mavlink_out]
         if not self.opt.console:
             cmd.append("--no-console")
         return cmd
+
+    def _seed(self) -> int:
+        if self.scenario_cfg is not None:
+            return int(self.scenario_cfg["scenario"]["seed"])
+        return self.harness.seed
 
     def _start(self, role: str) -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1")

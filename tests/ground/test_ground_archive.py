@@ -121,30 +121,34 @@ def test_replay_through_run_ground(tmp_path: Path) -> None:
     th = threading.Thread(target=lambda: res.setdefault("s", run_ground(cfg, stop,
                                                                         events.append)))
     th.start()
-    end = time.monotonic() + 20
-    while time.monotonic() < end and not Path(tmp_path / "dst.sqlite").exists():
-        time.sleep(0.05)
-    while time.monotonic() < end:
-        if Archive(f"sqlite:///{tmp_path}/dst.sqlite").count("events") >= 1:
-            break
-        time.sleep(0.05)
-    # the replayed run is visible in the console
     import json
     import urllib.request
 
-    base = next(e for e in events if "console:" in e).split()[-1].split("/?")[0]
-    req = urllib.request.Request(base + "/api/snapshot", headers={"Authorization": "Bearer t"})
-    with urllib.request.urlopen(req, timeout=5) as r:
-        snap = json.loads(r.read())
+    src_size = (tmp_path / "src.sqlite").stat().st_size
+    end = time.monotonic() + 20
+    snap: dict[str, Any] = {"events": []}
+    while time.monotonic() < end:
+        base = next((e for e in events if "console:" in e), None)
+        if base is not None:
+            base = base.split()[-1].split("/?")[0]
+            req = urllib.request.Request(base + "/api/snapshot",
+                                         headers={"Authorization": "Bearer t"})
+            with urllib.request.urlopen(req, timeout=5) as r:
+                snap = json.loads(r.read())
+            if any("replay finished" in e["text"] for e in snap["events"]):
+                break
+        time.sleep(0.05)
+    # the replayed run is visible in the console, and nothing was written anywhere:
+    # not into the configured (live) archive, not into the source
+    assert not (tmp_path / "dst.sqlite").exists()
+    assert (tmp_path / "src.sqlite").stat().st_size == src_size
     assert snap["values"][str(td.CHANNEL_ID["power.solar_W"])][0] == 64.0
     assert any("replay finished: 50 frames" in e["text"] for e in snap["events"])
     stop.set()
     th.join(10)
-    src = [(s.t_ns, s.channel, s.value) for s in Archive(src_url).samples()]
-    dst = [(s.t_ns, s.channel, s.value) for s in
-           Archive(f"sqlite:///{tmp_path}/dst.sqlite").samples()]
-    assert dst == src and len(src) == 25 * 8
-    assert res["s"].messages_total == 50 and res["s"].gaps == 0
+    assert not (tmp_path / "dst.sqlite").exists()
+    assert len(Archive(src_url).samples()) == 25 * 8
+    assert res["s"].messages_total == 50 and res["s"].gaps == 0 and res["s"].samples == 25 * 8
 
 
 def test_bad_urls() -> None:
