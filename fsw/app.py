@@ -256,6 +256,7 @@ class FlightSoftware:
         self._last_attitude: AttitudeEstimate | None = None
         self._last_orbit: OrbitEstimate | None = None
         self._wheel_tm_ns: dict[int, int] = {}
+        self._raw_tm_ns: dict[str, int] = {}  # raw sensor samples downlinked, by type
         self._ppu_tm_ns = -1
         self.executive = Executive(self._tick_ns, [
             RateGroup("io", self._tick_ns, self.io_group),
@@ -325,6 +326,7 @@ class FlightSoftware:
         self._clear_samples()
         self._last_attitude = self._last_orbit = None
         self._wheel_tm_ns.clear()
+        self._raw_tm_ns.clear()
         self._ppu_tm_ns = -1
         self._next_save_ns = None
         self.holding = False
@@ -401,6 +403,11 @@ class FlightSoftware:
         if ppu is not None and ppu.t_ns > self._ppu_tm_ns:  # voltage, current, fault flags
             self._ppu_tm_ns = ppu.t_ns
             self.link.publish(ppu)
+        # raw sensors as mapped (HIGHRES_IMU, GPS_RAW_INT): the newest sample, once
+        for raw in (self.io.sensors.gyro, self.io.sensors.mag, self.io.sensors.gps):
+            if raw is not None and raw.t_ns > self._raw_tm_ns.get(type(raw).__name__, -1):
+                self._raw_tm_ns[type(raw).__name__] = raw.t_ns
+                self.link.publish(raw)
         for w in sorted(self.io.sensors.wheels.values(), key=lambda s: s.wheel_id):
             # downlink channels rw0..rw3; a silent wheel's last sample is not sent again
             # (VLEO_ACTUATORS carries all four wheels under one time stamp: a stale one

@@ -22,6 +22,7 @@ from ground import wallclock
 from ground.archive import Archive, RunInfo
 from ground.console import ConsoleServer
 from ground.engineering import FaultDesk
+from ground.mavlink_out import MavlinkOut
 from ground.station import GroundStation, GroundStats
 
 DEFAULT_KEY_FILE = Path("secrets") / "link.key"
@@ -95,7 +96,13 @@ def run_ground(cfg: GroundConfig, stop: threading.Event,
                             cfg.command_timeout_s)
     console: ConsoleServer | None = None
     replay_thread: threading.Thread | None = None
+    out: MavlinkOut | None = None
     try:
+        if cfg.mavlink_out and not replay:
+            out = MavlinkOut(cfg.mavlink_out, station)
+            station.mirror = out.mirror
+            say(f"ground: stock-tool MAVLink port {cfg.mavlink_out} (downlink mirrored, "
+                "signed uplink forwarded to the FSW)")
         if cfg.console:
             console = ConsoleServer(station, cfg.http_addr, cfg.token, cfg.stream_rate_hz,
                                     stop=threading.Event(),
@@ -131,6 +138,9 @@ def run_ground(cfg: GroundConfig, stop: threading.Event,
         if not replay:
             station.drain()  # what is still in the socket buffer goes to the archive
     finally:
+        if out is not None:
+            station.mirror = None
+            out.close()
         if console is not None:
             console.shutdown()
         if replay_thread is not None:

@@ -48,6 +48,11 @@ def _custom_fields(m: td.CustomMessage) -> list[tuple[str, str, str, str]]:
     return fields
 
 
+#: The dialect's own number (``<dialect>``); common.xml and the other dialects shipped
+#: with pymavlink use 0-2 (a test checks them all).
+DIALECT_NUMBER = 42
+
+
 def render_xml() -> str:
     """The dialect XML derived from :mod:`ground.teledict`."""
     lines = ['<?xml version="1.0"?>', "<mavlink>",
@@ -56,7 +61,8 @@ def render_xml() -> str:
              f"  <!-- message id range {td.MSG_ID_FIRST} - {td.MSG_ID_LAST} "
              "(42000-42001 are icarous.xml) -->",
              "  <include>common.xml</include>", "  <version>3</version>",
-             "  <dialect>0</dialect>", "  <enums>", '    <enum name="MAV_CMD">']
+             f"  <dialect>{DIALECT_NUMBER}</dialect>", "  <enums>",
+             '    <enum name="MAV_CMD">']
     for c in td.COMMANDS:
         if c.standard:
             continue

@@ -146,6 +146,8 @@ class GroundStation:
         self._param_pending: dict[str, list[dict[str, Any]]] = {}
         self.mode: int | None = None
         self.sc_system_status: int | None = None
+        #: stock-tool port (ground.mavlink_out.MavlinkOut.mirror): every received frame
+        self.mirror: Callable[[bytes, Any, int], None] | None = None
 
     # ------------------------------------------------------------------ events
     def event(self, kind: str, severity: int, text: str) -> None:
@@ -303,8 +305,10 @@ class GroundStation:
         t = self._msg_time(mm, mtype)
         if t > self.t_ns:
             self.t_ns = t
-        self.archive.add_frame(rx, t, key[0], key[1], seq, mm.get_msgId(),
-                               bytes(mm.get_msgbuf()))
+        buf = bytes(mm.get_msgbuf())
+        self.archive.add_frame(rx, t, key[0], key[1], seq, mm.get_msgId(), buf)
+        if self.mirror is not None:
+            self.mirror(buf, mm, t)
         if mtype == "VLEO_TM_POINT":
             if 0 <= mm.channel_id < len(td.CHANNELS):
                 self._sample(mm.channel_id, td.CHANNELS[mm.channel_id], t, mm.value, rx)
@@ -432,6 +436,38 @@ class GroundStation:
             self.event("command", 6, f"sent #{cid} {name} {json.dumps(args)}")
         self._send(self._tx.command_long_encode(self.fsw_system_id, 1, cdef.mav_cmd, 0, *p7))
         return cid
+
+    def fields_of(self, mtype: str) -> list[tuple[int, td.Channel]]:
+        """(channel id, channel) of the dictionary fields carried by message ``mtype``."""
+        return self._fields.get(mtype, [])
+
+    def forward_uplink(self, frame: bytes, mm: Any) -> None:
+        """Send a stock tool's frame to the FSW unchanged (it verifies it as any uplink);
+        a COMMAND_LONG of the dictionary enters the command history."""
+        if self.sock is None:
+            return
+        if mm.get_type() == "COMMAND_LONG":
+            cdef = td.COMMAND_BY_ID.get(int(mm.command))
+            name = cdef.name if cdef is not None else f"MAV_CMD {int(mm.command)}"
+            raw = (mm.param1, mm.param2, mm.param3, mm.param4, mm.param5, mm.param6,
+                   mm.param7)
+            args = ({p.name: float(v) for p, v in zip(cdef.params, raw, strict=False)}
+                    if cdef is not None else {})
+            src = f"{mm.get_srcSystem()}/{mm.get_srcComponent()}"
+            with self.lock:
+                cid = self.archive.add_command(self.t_ns, name, args, "sent",
+                                               f"via mavlink-out from {src}")
+                entry = {"id": cid, "name": name, "params": args, "status": "sent",
+                         "result": None, "t_ns": self.t_ns,
+                         "sent_wall": wallclock.monotonic_s(), "mav_cmd": int(mm.command),
+                         "source": f"mavlink-out {src}"}
+                self.commands.append(entry)
+                self._pending.setdefault(int(mm.command), []).append(entry)
+                self.stats.commands_sent += 1
+                self.event("command", 6, f"sent #{cid} {name} {json.dumps(args)} "
+                           f"(mavlink-out, {src}, {'signed' if frame[2] & 1 else 'UNSIGNED'})")
+        with self._tx_lock:
+            self.sock.sendto(frame, self.fsw_addr)
 
     def request_params(self) -> None:
         """Ask the FSW for its parameter list (PARAM_REQUEST_LIST, signed)."""

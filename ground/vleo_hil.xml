@@ -5,7 +5,7 @@
   <!-- message id range 42100 - 42199 (42000-42001 are icarous.xml) -->
   <include>common.xml</include>
   <version>3</version>
-  <dialect>0</dialect>
+  <dialect>42</dialect>
   <enums>
     <enum name="MAV_CMD">
       <entry value="42150" name="VLEO_CMD_THRUSTER_ENABLE" hasLocation="false" isDestination="false">

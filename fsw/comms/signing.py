@@ -33,12 +33,31 @@ class SigningKeyError(ValueError):
     """A signing key file is missing, unreadable or malformed."""
 
 
+PASSPHRASE_PREFIX = b"passphrase:"
+
+
+def key_from_passphrase(passphrase: str) -> bytes:
+    """The 32-byte key of a passphrase as MAVProxy's ``signing key`` derives it:
+    SHA-256 of the ASCII passphrase (one word: MAVProxy takes its first argument)."""
+    if not passphrase or not passphrase.isascii() or any(c.isspace() for c in passphrase):
+        raise SigningKeyError("signing passphrase: one word of ASCII characters, no spaces")
+    return hashlib.sha256(passphrase.encode("ascii")).digest()
+
+
 def read_key(path: Path) -> bytes:
-    """Read a 32-byte key: the file holds 64 hex digits or exactly 32 raw bytes."""
+    """Read a 32-byte key: the file holds 64 hex digits, exactly 32 raw bytes, or
+    ``passphrase:WORD`` (key = :func:`key_from_passphrase`, so that a stock MAVProxy
+    with ``signing key WORD`` can command)."""
     try:
         data = Path(path).read_bytes()
     except OSError as exc:
         raise SigningKeyError(f"signing key {path}: {exc.strerror}") from None
+    if data.startswith(PASSPHRASE_PREFIX):
+        try:
+            word = data[len(PASSPHRASE_PREFIX):].decode("ascii").strip()
+        except UnicodeDecodeError:
+            raise SigningKeyError(f"signing key {path}: passphrase is not ASCII") from None
+        return key_from_passphrase(word)
     text = data.strip()
     if len(text) == 64:
         try:

@@ -32,6 +32,15 @@ def test_ids_in_block_and_unused_by_pymavlink_dialects() -> None:
     assert all(td.MSG_ID_FIRST <= c <= td.MSG_ID_LAST for c in cmd_ids)
 
 
+def test_dialect_number_is_its_own() -> None:
+    numbers = set()
+    for xml in (Path(pymavlink.__file__).parent / "dialects" / "v20").glob("*.xml"):
+        numbers |= {int(x) for x in re.findall(r"<dialect>(\d+)</dialect>", xml.read_text())}
+    assert 0 in numbers  # common.xml: the pattern does match
+    assert dialect.DIALECT_NUMBER not in numbers
+    assert f"<dialect>{dialect.DIALECT_NUMBER}</dialect>" in dialect.render_xml()
+
+
 def test_generation_in_fresh_cache(tmp_path: Path) -> None:
     py = dialect.generate(tmp_path / "gen")
     text = py.read_text()
