@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from fsw.comms import geo
 from fsw.comms.visibility import DEFAULT_EPOCH, Pass, Station, predict_passes
 from ground import dialect, wallclock
 from ground import teledict as td
@@ -140,6 +141,7 @@ class GroundStation:
         self.link: dict[str, Any] = {"sc_counters": {}, "lost_total": 0}
         self.last_rx_wall: float | None = None
         self.passes: list[Pass] = []
+        self.predicted_track: list[tuple[int, float, float, bool]] = []
         self._orbit: tuple[int, np.ndarray, np.ndarray] | None = None
         self._pass_t_ns: int | None = None
         self.params: dict[str, dict[str, Any]] = {}  # PARAM_VALUE: name -> value, index
@@ -589,8 +591,20 @@ class GroundStation:
             return
         self._pass_t_ns = t
         passes = predict_passes(self.station, r, v, t, self.epoch_utc, horizon_s, 30.0)
+        # predicted ground track for the map: 3 h at 60 s, flagged inside a pass
+        step_s, n = 60.0, 180
+        rs = geo.propagate_two_body(r, v, step_s, n)
+        track = []
+        for i in range(n + 1):
+            ti = t + round(i * step_s * 1e9)
+            era = geo.earth_rotation_angle_rad(geo.julian_date(self.epoch_utc, ti))
+            lat, lon, _h = geo.ecef_to_geodetic(geo.eci_to_ecef(rs[i], era))
+            inside = any(p.aos_t_ns <= ti <= p.los_t_ns for p in passes)
+            track.append((ti, round(math.degrees(lat), 3), round(math.degrees(lon), 3),
+                          inside))
         with self.lock:
             self.passes = passes
+            self.predicted_track = track
 
     # ------------------------------------------------------------------ console view
     def snapshot(self, sample_cursor: int, event_cursor: int, track_cursor: int,
@@ -633,6 +647,8 @@ class GroundStation:
                     "rx_queue": len(self._rxq), "rx_queue_max": self.rx_queue_max,
                     "sc": self.link["sc_counters"],
                 },
+                "epoch_unix_s": self.epoch_utc.timestamp(),
+                "predicted_track": self.predicted_track,
                 "passes": [{"aos_t_ns": p.aos_t_ns, "los_t_ns": p.los_t_ns,
                             "max_el_deg": p.max_elevation_deg} for p in self.passes[:6]],
                 "station": None if self.station is None else {

@@ -25,18 +25,22 @@ async function api(path, body) {
 async function init() {
   state.dict = await api('/api/dict');
   for (const ch of state.dict.channels) state.byId[ch.id] = ch;
+  const first = await api('/api/snapshot'); state.epoch = first.epoch_unix_s || 0;
   const byName = Object.fromEntries(state.dict.channels.map(c => [c.name, c]));
   const box = document.getElementById('plots');
   for (const [title, names] of PLOTS) {
-    const cv = el('canvas', { width: 520, height: 190, 'data-title': title }); box.appendChild(cv);
+    const div = el('div'); box.appendChild(div);
     const chans = names.map(n => byName[n]);
-    const p = new Plot(cv, title, chans, { windowS: title === 'Altitude history' ? 6 * 3600 : 600 });
+    const p = new Plot(div, title, chans, { windowS: title === 'Altitude history' ? 6 * 3600 : 600, epoch: state.epoch });
     p.ids = chans.map(c => c.id); state.plots.push(p);
   }
-  setupCommands(); setupExport(); setupParams();
-  // altitude history from the archive (the stream only carries what arrives after load)
-  try { const h = await api('/api/history?channel=pos.alt_km'); const p = state.plots.find(x => x.title === 'Altitude history');
-    for (const [t, v] of h.points) p.push(0, t / 1e9, v); } catch (e) { /* empty archive */ }
+  setupCommands(); setupExport(); setupParams(); setupEventFilter();
+  try { state.coast = (await (await fetch('/static/vendor/coastline_110m.json')).json()).lines; } catch (e) { state.coast = []; }
+  // history from the archive (the stream only carries what arrives after load); the plots
+  // merge it with the live samples in time order
+  for (const p of state.plots) p.ids.forEach(async (cid, i) => {
+    try { const h = await api(`/api/history?channel=${encodeURIComponent(state.byId[cid].name)}`);
+      for (const [t, v] of h.points) p.push(i, t / 1e9, v); } catch (e) { /* empty archive */ } });
   const es = new EventSource('/api/stream');
   es.onmessage = ev => { apply(JSON.parse(ev.data)); };
   es.onerror = () => { setBadge('link-status', 'console stream lost', 'bad'); };
@@ -45,7 +49,8 @@ async function init() {
   requestAnimationFrame(drawLoop);
 }
 
-function drawLoop() { for (const p of state.plots) p.draw(); drawTrack(); requestAnimationFrame(drawLoop); }
+function drawLoop() { for (const p of state.plots) p.draw(); if (state.trackDirty) { state.trackDirty = false; drawTrack(); }
+  requestAnimationFrame(drawLoop); }
 
 function setBadge(id, text, cls) { const b = document.getElementById(id); b.textContent = text;
   b.className = 'badge ' + (cls || ''); }
@@ -53,7 +58,8 @@ function setBadge(id, text, cls) { const b = document.getElementById(id); b.text
 function apply(s) {
   state.frames++; state.rateCount++; state.lastSnap = s;
   const tNow = s.t_ns;
-  document.getElementById('simtime').textContent = `t = ${(tNow / 1e9).toFixed(1)} s`;
+  const tS = tNow / 1e9;
+  document.getElementById('simtime').textContent = `${fmtUTC(state.epoch + tS, true)} UTC  MET ${fmtMET(tS)}`;
   const mode = s.link.mode === null ? '?' : (state.dict.modes[s.link.mode] || s.link.mode);
   setBadge('mode', `mode: ${mode}`);
   const age = s.link.age_s;
@@ -66,6 +72,7 @@ function apply(s) {
   updateAlarms(s.alarms); updateEvents(s.events); updateCommands(s.commands); updateLink(s);
   updateParams(s.params);
   for (const x of s.track) state.track.push(x); if (state.track.length > 20000) state.track.splice(0, 5000);
+  if (s.track.length || !state.trackDrawn) { state.trackDirty = true; state.trackDrawn = true; }
 }
 
 function updateValues(s, tNow, linkAge) {
@@ -93,9 +100,15 @@ function updateAlarms(alarms) {
   for (const a of alarms) {
     seen.add(a.channel);
     let li = ul.querySelector(`li[data-channel="${a.channel}"]`);
-    if (!li) { li = el('li', { 'data-channel': a.channel }); li.appendChild(el('span', { class: 'txt' })); ul.appendChild(li); }
-    li.className = (a.level === 2 ? 'red' : 'yellow') + (a.acked ? ' acked' : '');
-    li.firstChild.textContent = `${a.level === 2 ? 'RED' : 'YELLOW'} ${a.channel} = ${fmtNum(a.value)} (${a.state}${a.acked ? ', acked' : ''})`;
+    if (!li) { li = el('li', { 'data-channel': a.channel });
+      li.append(el('span', { class: 'lvl' }), el('span', { class: 'txt' }), el('span', { class: 'count' }), el('span', { class: 'when muted' }));
+      ul.appendChild(li); }
+    li.className = (a.level === 2 ? 'red' : 'yellow') + (a.acked ? ' acked' : '') + ` ${a.state}`;
+    li.dataset.count = a.count;
+    li.querySelector('.lvl').textContent = a.level === 2 ? 'RED' : 'YELLOW';
+    li.querySelector('.txt').textContent = ` ${a.channel} = ${fmtNum(a.value)} ${a.unit} (${a.state}${a.acked ? ', acked' : ''})`;
+    li.querySelector('.count').textContent = a.count > 1 ? ` \u00d7${a.count}` : '';
+    li.querySelector('.when').textContent = ` since ${fmtUTC(state.epoch + a.first_t_ns / 1e9)}`;
     let b = li.querySelector('button.ack');
     if (!a.acked && !b) { b = el('button', { class: 'ack', 'data-channel': a.channel }, 'Ack');
       b.onclick = () => api('/api/alarm/ack', { channel: a.channel }).catch(e => alert(e.message)); li.appendChild(b); }
@@ -104,19 +117,36 @@ function updateAlarms(alarms) {
   for (const li of [...ul.querySelectorAll('li[data-channel]')]) if (!seen.has(li.dataset.channel)) li.remove();
 }
 
+const SEVERITY = ['EMERGENCY', 'ALERT', 'CRITICAL', 'ERROR', 'WARNING', 'NOTICE', 'INFO', 'DEBUG'];
+function setupEventFilter() {
+  const sev = document.getElementById('ev-severity'), kind = document.getElementById('ev-kind');
+  SEVERITY.forEach((n, i) => sev.appendChild(el('option', { value: i }, `${i} ${n}${i < 7 ? ' and worse' : ' (all)'}`)));
+  sev.value = 7;
+  for (const k of ['all', 'alarm', 'security', 'command', 'gap', 'link', 'operator', 'statustext'])
+    kind.appendChild(el('option', { value: k }, k));
+  const apply = () => { for (const li of document.querySelectorAll('#events li')) filterEvent(li); };
+  sev.onchange = apply; kind.onchange = apply;
+}
+function filterEvent(li) {
+  const sev = +document.getElementById('ev-severity').value, kind = document.getElementById('ev-kind').value;
+  li.hidden = +li.dataset.severity > sev || (kind !== 'all' && li.dataset.kind !== kind);
+}
+
 function updateEvents(events) {
   const ol = document.getElementById('events');
-  for (const e of events) { const li = el('li', { class: `sev-${e.severity} kind-${e.kind}` },
-    `${(e.t_ns / 1e9).toFixed(1)} s [${e.kind}] ${e.text}`); ol.insertBefore(li, ol.firstChild); }
-  while (ol.children.length > 300) ol.removeChild(ol.lastChild);
+  for (const e of events) { const li = el('li', { class: `sev-${e.severity} kind-${e.kind}`, 'data-severity': e.severity, 'data-kind': e.kind },
+    `${fmtUTC(state.epoch + e.t_ns / 1e9)} ${SEVERITY[e.severity] || e.severity} [${e.kind}] ${e.text}`);
+    filterEvent(li); ol.insertBefore(li, ol.firstChild); }
+  while (ol.children.length > 500) ol.removeChild(ol.lastChild);
 }
 
 function updateCommands(cmds) {
   const sig = JSON.stringify(cmds); if (sig === state.cmdSig) return; state.cmdSig = sig;
   const tb = document.querySelector('#cmd-history tbody'); tb.replaceChildren();
   for (const c of cmds.slice().reverse()) { const tr = el('tr', { 'data-id': c.id, 'data-status': c.status });
-    tr.append(el('td', {}, c.id), el('td', {}, `${c.name} ${JSON.stringify(c.params)}`), el('td', { class: c.status }, c.status),
-      el('td', {}, c.result || '')); tb.appendChild(tr); }
+    const why = [c.result, c.mode ? `mode ${c.mode}` : '', c.reason].filter(Boolean).join(' \u2013 ');
+    tr.append(el('td', {}, c.id), el('td', { title: c.source || 'console' }, `${c.name} ${JSON.stringify(c.params)}`),
+      el('td', { class: c.status }, c.status), el('td', { class: 'why' }, why)); tb.appendChild(tr); }
 }
 
 function updateLink(s) {
@@ -131,21 +161,49 @@ function updateLink(s) {
   if (!s.station) ul.appendChild(el('li', { class: 'muted' }, 'no station configured'));
   else if (!s.passes.length) ul.appendChild(el('li', { class: 'muted' }, 'no pass predicted (need orbit)'));
   for (const p of s.passes) { const now = p.aos_t_ns <= s.t_ns && s.t_ns <= p.los_t_ns;
-    ul.appendChild(el('li', {}, `${now ? 'NOW ' : ''}AOS ${(p.aos_t_ns / 1e9).toFixed(0)} s, LOS ${(p.los_t_ns / 1e9).toFixed(0)} s, max el ${p.max_el_deg.toFixed(1)} deg`)); }
+    ul.appendChild(el('li', {}, `${now ? 'NOW ' : ''}AOS ${fmtUTC(state.epoch + p.aos_t_ns / 1e9)}, LOS ${fmtUTC(state.epoch + p.los_t_ns / 1e9)} UTC, max el ${p.max_el_deg.toFixed(1)}\u00b0`)); }
+}
+
+function footprint(lat0, lon0, altKm, maskDeg) {
+  // station visibility circle: Earth central angle where elevation = mask at this altitude
+  const R = 6378.137, eps = maskDeg * Math.PI / 180;
+  const lam = Math.acos(R * Math.cos(eps) / (R + altKm)) - eps, p1 = lat0 * Math.PI / 180, l1 = lon0 * Math.PI / 180, out = [];
+  for (let k = 0; k <= 72; k++) { const b = k * 5 * Math.PI / 180;
+    const p2 = Math.asin(Math.sin(p1) * Math.cos(lam) + Math.cos(p1) * Math.sin(lam) * Math.cos(b));
+    const l2 = l1 + Math.atan2(Math.sin(b) * Math.sin(lam) * Math.cos(p1), Math.cos(lam) - Math.sin(p1) * Math.sin(p2));
+    out.push([((l2 * 180 / Math.PI + 540) % 360) - 180, p2 * 180 / Math.PI]); }
+  return out;
 }
 
 function drawTrack() {
-  const cv = document.getElementById('track'), ctx = cv.getContext('2d'), W = cv.width, H = cv.height;
-  ctx.clearRect(0, 0, W, H); ctx.strokeStyle = '#2a3340'; ctx.lineWidth = 1; ctx.fillStyle = '#7b8794'; ctx.font = '10px sans-serif';
+  const cv = document.getElementById('track'), ctx = cv.getContext('2d');
+  const W = cv.clientWidth || 720, H = Math.round(W / 2);
+  if (cv.width !== W || cv.height !== H) { cv.width = W; cv.height = H; }
+  ctx.fillStyle = '#0b1622'; ctx.fillRect(0, 0, W, H);
   const X = lon => (lon + 180) / 360 * W, Y = lat => (90 - lat) / 180 * H;
-  for (let lon = -180; lon <= 180; lon += 30) { ctx.beginPath(); ctx.moveTo(X(lon), 0); ctx.lineTo(X(lon), H); ctx.stroke(); }
-  for (let lat = -90; lat <= 90; lat += 30) { ctx.beginPath(); ctx.moveTo(0, Y(lat)); ctx.lineTo(W, Y(lat)); ctx.stroke(); ctx.fillText(`${lat}`, 2, Y(lat) - 2); }
-  const s = state.lastSnap;
-  if (s && s.station) { ctx.fillStyle = '#e5c07b'; ctx.fillRect(X(s.station.lon_deg) - 3, Y(s.station.lat_deg) - 3, 6, 6); }
-  ctx.fillStyle = '#61afef'; const tr = state.track;
-  for (let i = 0; i < tr.length; i++) { ctx.fillRect(X(tr[i][2]) - 1, Y(tr[i][1]) - 1, 2, 2); }
-  if (tr.length) { const p = tr[tr.length - 1]; ctx.fillStyle = '#e06c75'; ctx.beginPath(); ctx.arc(X(p[2]), Y(p[1]), 4, 0, 7); ctx.fill();
-    ctx.fillText(`${p[1].toFixed(2)}, ${p[2].toFixed(2)}  ${p[3].toFixed(1)} km`, 8, H - 6); }
+  const line = (pts, close) => { ctx.beginPath(); let prev = null;
+    for (const [lon, lat] of pts) { if (prev === null || Math.abs(lon - prev) > 180) ctx.moveTo(X(lon), Y(lat)); else ctx.lineTo(X(lon), Y(lat)); prev = lon; }
+    if (close) ctx.closePath(); ctx.stroke(); };
+  ctx.strokeStyle = '#1d2b3a'; ctx.lineWidth = 1; ctx.fillStyle = '#7b8794'; ctx.font = '11px system-ui, sans-serif';
+  for (let lon = -180; lon <= 180; lon += 30) { ctx.beginPath(); ctx.moveTo(X(lon), 0); ctx.lineTo(X(lon), H); ctx.stroke();
+    if (lon > -180 && lon < 180) ctx.fillText(`${lon}\u00b0`, X(lon) + 2, H - 4); }
+  for (let lat = -60; lat <= 60; lat += 30) { ctx.beginPath(); ctx.moveTo(0, Y(lat)); ctx.lineTo(W, Y(lat)); ctx.stroke(); ctx.fillText(`${lat}\u00b0`, 2, Y(lat) - 2); }
+  ctx.strokeStyle = '#5c7a99'; ctx.lineWidth = 1.2; for (const c of state.coast || []) line(c, false);
+  state.coastDrawn = (state.coast || []).length;
+  const s = state.lastSnap, tr = state.track, alt = tr.length ? tr[tr.length - 1][3] : 250;
+  if (s && s.predicted_track && s.predicted_track.length) {
+    ctx.setLineDash([4, 4]); ctx.strokeStyle = '#4b5563'; ctx.lineWidth = 1; line(s.predicted_track.map(p => [p[2], p[1]]), false);
+    ctx.setLineDash([]); ctx.strokeStyle = '#98c379'; ctx.lineWidth = 3; let seg = [];
+    for (const p of s.predicted_track) { if (p[3]) seg.push([p[2], p[1]]); else if (seg.length) { line(seg, false); seg = []; } }
+    if (seg.length) line(seg, false); }
+  if (s && s.station) { ctx.strokeStyle = '#e5c07b'; ctx.lineWidth = 1.2; line(footprint(s.station.lat_deg, s.station.lon_deg, alt, s.station.mask_deg), true);
+    ctx.fillStyle = '#e5c07b'; ctx.fillRect(X(s.station.lon_deg) - 4, Y(s.station.lat_deg) - 4, 8, 8);
+    ctx.fillText(`station (mask ${s.station.mask_deg}\u00b0)`, X(s.station.lon_deg) + 6, Y(s.station.lat_deg) - 6); }
+  ctx.fillStyle = '#61afef';
+  for (let i = 0; i < tr.length; i++) ctx.fillRect(X(tr[i][2]) - 1, Y(tr[i][1]) - 1, 2, 2);
+  if (tr.length) { const p = tr[tr.length - 1]; ctx.fillStyle = '#e06c75'; ctx.beginPath(); ctx.arc(X(p[2]), Y(p[1]), 5, 0, 7); ctx.fill();
+    ctx.fillStyle = '#d8dee9'; ctx.fillText(`${p[1].toFixed(2)}\u00b0, ${p[2].toFixed(2)}\u00b0  ${p[3].toFixed(1)} km`, 8, 14); }
+  ctx.fillStyle = '#7b8794'; ctx.fillText('coastlines: Natural Earth 1:110m (public domain)', W - 290, 14);
 }
 
 function setupCommands() {

@@ -1,68 +1,118 @@
-// Small canvas time-series plot: several signals, yellow/red limit lines. No dependencies.
+// Time-series plots on uPlot (vendored: static/vendor, see SOURCES.md).
+// x = UTC (bottom axis) and mission elapsed time (top axis, from the run epoch);
+// history and live samples are merged into one time-ordered table per plot;
+// drag to zoom (x), wheel to zoom, shift+wheel to pan, double-click or "live" to follow.
 'use strict';
 const PALETTE = ['#61afef', '#98c379', '#c678dd', '#56b6c2', '#d19a66', '#e06c75', '#abb2bf'];
+const LIMIT_COLOURS = { yellow: '#e5c07b', red: '#e06c75' };
 
-class Series {
-  constructor(name, cap) { this.name = name; this.t = new Float64Array(cap); this.v = new Float64Array(cap);
-    this.n = 0; this.head = 0; this.cap = cap; }
-  push(t, v) { this.t[this.head] = t; this.v[this.head] = v; this.head = (this.head + 1) % this.cap;
-    if (this.n < this.cap) this.n++; }
-  *points() { const s = (this.head - this.n + this.cap) % this.cap;
-    for (let i = 0; i < this.n; i++) { const k = (s + i) % this.cap; yield [this.t[k], this.v[k]]; } }
-}
+function fmt(v) { if (v === null || v === undefined || !isFinite(v)) return '-'; const a = Math.abs(v);
+  if (a === 0) return '0'; if (a >= 1e5 || a < 1e-3) return v.toExponential(3); return (+v.toPrecision(6)).toString(); }
+function pad2(n) { return String(n).padStart(2, '0'); }
+function fmtUTC(s, withDate) { const d = new Date(s * 1000);
+  const hms = `${pad2(d.getUTCHours())}:${pad2(d.getUTCMinutes())}:${pad2(d.getUTCSeconds())}`;
+  return withDate ? `${d.getUTCFullYear()}-${pad2(d.getUTCMonth() + 1)}-${pad2(d.getUTCDate())} ${hms}` : hms; }
+function fmtMET(s) { const neg = s < 0; s = Math.abs(s); const d = Math.floor(s / 86400); s -= d * 86400;
+  const h = Math.floor(s / 3600), m = Math.floor((s - h * 3600) / 60), sec = s - h * 3600 - m * 60;
+  return `${neg ? '-' : ''}${d ? d + 'd ' : ''}${pad2(h)}:${pad2(m)}:${pad2(Math.floor(sec))}`; }
 
 class Plot {
-  // channels: [{name, unit, yellow, red}]
-  constructor(canvas, title, channels, opts = {}) {
-    this.c = canvas; this.ctx = canvas.getContext('2d'); this.title = title;
-    this.channels = channels; this.windowS = opts.windowS || 600; this.dirty = true;
-    this.series = channels.map(ch => new Series(ch.name, opts.cap || 4000));
+  // channels: [{name, unit, yellow, red}]; opts: {windowS, epoch (unix s of t_ns = 0), cap}
+  constructor(box, title, channels, opts = {}) {
+    this.box = box; this.title = title; this.channels = channels; this.windowS = opts.windowS || 600;
+    this.epoch = opts.epoch || 0; this.cap = opts.cap || 20000; this.follow = true; this.dirty = true;
+    this.t = []; this.cols = channels.map(() => []); this.lastDraw = 0;
+    box.classList.add('plot'); box.dataset.title = title;
+    const head = document.createElement('div'); head.className = 'plot-head';
+    const h = document.createElement('span'); h.className = 'plot-title'; h.textContent = title;
+    this.liveBtn = document.createElement('button'); this.liveBtn.className = 'live'; this.liveBtn.textContent = 'live';
+    this.liveBtn.title = 'follow the newest data again'; this.liveBtn.hidden = true;
+    this.liveBtn.onclick = () => this.setFollow(true);
+    head.append(h, this.liveBtn); box.appendChild(head);
+    this.holder = document.createElement('div'); this.holder.className = 'plot-body'; box.appendChild(this.holder);
+    const limits = this.limits();
+    const series = [{ label: 'UTC / MET', value: (u, v) => v === null ? '-' : `${fmtUTC(v, true)}  MET ${fmtMET(v - this.epoch)}` }]
+      .concat(channels.map((ch, i) => ({ label: `${ch.name} [${ch.unit}]`, stroke: PALETTE[i % PALETTE.length], width: 1.5,
+        spanGaps: true, points: { show: false }, value: (u, v) => fmt(v) })));
+    const axisStyle = { stroke: '#9aa5b1', grid: { stroke: '#253040', width: 1 }, ticks: { stroke: '#253040', width: 1 },
+      font: '12px system-ui, sans-serif', labelFont: '12px system-ui, sans-serif' };
+    const opts2 = {
+      width: 400, height: 200, series, legend: { live: true },
+      tzDate: ts => uPlot.tzDate(new Date(ts * 1e3), 'Etc/UTC'),
+      scales: { x: { time: true }, y: { range: (u, lo, hi) => this.yRange(lo, hi, limits) } },
+      cursor: { drag: { x: true, y: false, setScale: true }, bind: { dblclick: () => () => { this.setFollow(true); return null; } } },
+      axes: [
+        Object.assign({ scale: 'x', side: 2, space: 90, label: 'UTC', labelSize: 18, size: 44,
+          values: (u, splits) => splits.map((s, i) => i === 0 ? `${fmtUTC(s)}\n${fmtUTC(s, true).slice(0, 10)}` : fmtUTC(s)) },
+        axisStyle),
+        Object.assign({ scale: 'x', side: 0, space: 90, label: 'mission elapsed time', labelSize: 18,
+          values: (u, splits) => splits.map(s => fmtMET(s - this.epoch)) }, axisStyle),
+        Object.assign({ scale: 'y', side: 3, size: 70, values: (u, splits) => splits.map(fmt) }, axisStyle),
+      ],
+      hooks: {
+        draw: [u => this.drawLimits(u, limits)],
+        setSelect: [u => { if (u.select.width > 0) this.setFollow(false); }],
+      },
+    };
+    this.u = new uPlot(opts2, this.data(), this.holder);
+    this.u.over.addEventListener('wheel', ev => this.wheel(ev), { passive: false });
+    new ResizeObserver(() => this.resize()).observe(this.box);
+    this.resize();
   }
-  push(i, tS, v) { this.series[i].push(tS, v); this.dirty = true; }
-  draw() {
-    if (!this.dirty) return; this.dirty = false;
-    const ctx = this.ctx, W = this.c.width, H = this.c.height, L = 52, R = 8, T = 16, B = 18;
-    ctx.clearRect(0, 0, W, H);
-    let tmax = -Infinity, t0 = Infinity, vmin = Infinity, vmax = -Infinity;
-    for (const s of this.series) if (s.n) { tmax = Math.max(tmax, s.t[(s.head - 1 + s.cap) % s.cap]);
-      t0 = Math.min(t0, s.t[(s.head - s.n + s.cap) % s.cap]); }
-    if (!isFinite(tmax)) { ctx.fillStyle = '#7b8794'; ctx.fillText(this.title + ' (no data)', L, T); return; }
-    const tmin = Math.max(t0, tmax - this.windowS);
-    for (const s of this.series) for (const [t, v] of s.points()) if (t >= tmin) {
-      vmin = Math.min(vmin, v); vmax = Math.max(vmax, v); }
-    const limits = [];
-    for (const ch of this.channels) {
-      for (const [lvl, col] of [['yellow', '#e5c07b'], ['red', '#e06c75']]) {
-        const lim = ch[lvl]; if (!lim) continue;
-        for (const x of lim) if (isFinite(x) && !limits.some(l => l.v === x && l.col === col)) limits.push({v: x, col});
-      }
-    }
-    // show limits only if they are near the data (within 3x the data span)
-    const span0 = Math.max(vmax - vmin, Math.abs(vmax) * 1e-3, 1e-12);
-    const shown = limits.filter(l => l.v > vmin - 3 * span0 && l.v < vmax + 3 * span0);
-    for (const l of shown) { vmin = Math.min(vmin, l.v); vmax = Math.max(vmax, l.v); }
-    if (vmax - vmin < 1e-12) { vmin -= 1; vmax += 1; }
-    const pad = 0.05 * (vmax - vmin); vmin -= pad; vmax += pad;
-    const X = t => L + (t - tmin) / (tmax - tmin || 1) * (W - L - R);
-    const Y = v => T + (vmax - v) / (vmax - vmin) * (H - T - B);
-    ctx.strokeStyle = '#2a3340'; ctx.fillStyle = '#7b8794'; ctx.font = '10px sans-serif'; ctx.lineWidth = 1;
-    for (let k = 0; k <= 4; k++) { const v = vmin + k * (vmax - vmin) / 4, y = Y(v);
-      ctx.beginPath(); ctx.moveTo(L, y); ctx.lineTo(W - R, y); ctx.stroke();
-      ctx.fillText(fmt(v), 2, y + 3); }
-    ctx.fillText(`${fmt(tmin)} s`, L, H - 4); ctx.fillText(`${fmt(tmax)} s`, W - R - 60, H - 4);
-    ctx.setLineDash([5, 4]);
-    for (const l of shown) { ctx.strokeStyle = l.col; ctx.beginPath(); ctx.moveTo(L, Y(l.v)); ctx.lineTo(W - R, Y(l.v)); ctx.stroke(); }
-    ctx.setLineDash([]); ctx.lineWidth = 1.5;
-    this.series.forEach((s, i) => { ctx.strokeStyle = PALETTE[i % PALETTE.length]; ctx.beginPath(); let first = true;
-      for (const [t, v] of s.points()) { if (t < tmin) continue; const x = X(t), y = Y(v);
-        if (first) { ctx.moveTo(x, y); first = false; } else ctx.lineTo(x, y); }
-      ctx.stroke(); });
-    ctx.fillStyle = '#d8dee9'; ctx.fillText(this.title, L, 11);
-    let x = L + ctx.measureText(this.title).width + 12;
-    this.channels.forEach((ch, i) => { ctx.fillStyle = PALETTE[i % PALETTE.length];
-      const lab = `${ch.name} [${ch.unit}]`; ctx.fillText(lab, x, 11); x += ctx.measureText(lab).width + 10; });
+  limits() { const out = [];
+    for (const ch of this.channels) for (const lvl of ['yellow', 'red']) { const lim = ch[lvl]; if (!lim) continue;
+      for (const v of lim) if (v !== null && isFinite(v) && !out.some(l => l.v === v && l.lvl === lvl)) out.push({ v, lvl }); }
+    return out; }
+  yRange(lo, hi, limits) {
+    if (lo === null || hi === null) return [0, 1];
+    const span = Math.max(hi - lo, Math.abs(hi) * 1e-3, 1e-12);
+    // limit lines are shown when they lie near the data (within 3 spans)
+    for (const l of limits) if (l.v > lo - 3 * span && l.v < hi + 3 * span) { lo = Math.min(lo, l.v); hi = Math.max(hi, l.v); }
+    if (hi - lo < 1e-12) { lo -= 1; hi += 1; }
+    return uPlot.rangeNum(lo, hi, 0.08, true); }
+  drawLimits(u, limits) {
+    const ctx = u.ctx, { left, top, width, height } = u.bbox; ctx.save(); ctx.setLineDash([6, 4]); ctx.lineWidth = 1;
+    for (const l of limits) { const y = u.valToPos(l.v, 'y', true); if (y < top || y > top + height) continue;
+      ctx.strokeStyle = LIMIT_COLOURS[l.lvl]; ctx.beginPath(); ctx.moveTo(left, y); ctx.lineTo(left + width, y); ctx.stroke(); }
+    ctx.restore(); }
+  setFollow(on) { this.follow = on; this.liveBtn.hidden = on; this.dirty = true; if (on) this.draw(true); }
+  wheel(ev) {
+    ev.preventDefault(); const u = this.u, x = u.scales.x; if (x.min === null || x.max === null) return;
+    const span = x.max - x.min;
+    if (ev.shiftKey) { const d = span * 0.1 * Math.sign(ev.deltaY || ev.deltaX); u.setScale('x', { min: x.min + d, max: x.max + d }); }
+    else { const at = u.posToVal(ev.offsetX, 'x'), k = ev.deltaY < 0 ? 0.8 : 1.25;
+      u.setScale('x', { min: at - (at - x.min) * k, max: at + (x.max - at) * k }); }
+    this.setFollow(false); }
+  resize() {
+    // two passes: a new width can rewrap the legend, which changes the room for the chart
+    const w = Math.max(200, this.box.clientWidth - 12);
+    for (let pass = 0; pass < 2 && this.u; pass++) {
+      const legend = this.box.querySelector('.u-legend'), head = this.box.querySelector('.plot-head');
+      const h = Math.max(100, this.box.clientHeight - (legend ? legend.offsetHeight : 0) - (head ? head.offsetHeight : 0) - 10);
+      if (this.u.width !== w || this.u.height !== h) this.u.setSize({ width: w, height: h }); else break;
+    } }
+  // samples: t in seconds of sim time; stored as unix seconds (UTC axis)
+  push(i, tS, v) {
+    const x = this.epoch + tS, t = this.t; let k = t.length;
+    if (k && x <= t[k - 1]) { // out of order (history after live, backlog): binary search
+      let lo = 0, hi = k; while (lo < hi) { const mid = (lo + hi) >> 1; if (t[mid] < x) lo = mid + 1; else hi = mid; }
+      k = lo; }
+    if (k < t.length && t[k] === x) { this.cols[i][k] = v; }
+    else { t.splice(k, 0, x); this.cols.forEach((c, j) => c.splice(k, 0, j === i ? v : null)); }
+    if (t.length > this.cap) { const n = t.length - this.cap; t.splice(0, n); this.cols.forEach(c => c.splice(0, n)); }
+    this.dirty = true; }
+  data() { return [this.t, ...this.cols]; }
+  draw(force) {
+    const now = performance.now(); if (!this.dirty || (!force && now - this.lastDraw < 150)) return;
+    this.dirty = false; this.lastDraw = now; const u = this.u;
+    this.box.classList.toggle('nodata', !this.t.length);
+    if (this.follow && this.t.length) {
+      const tmax = this.t[this.t.length - 1], tmin = Math.max(this.t[0], tmax - this.windowS);
+      u.setData(this.data(), false); u.setScale('x', { min: tmin, max: tmax > tmin ? tmax : tmin + 1 });
+    } else u.setData(this.data(), false);
+    this.resize(); // the legend's values may have rewrapped it
   }
+  // for tests: is the merged series time-ordered?
+  monotonic() { for (let k = 1; k < this.t.length; k++) if (!(this.t[k] > this.t[k - 1])) return false; return true; }
 }
-function fmt(v) { const a = Math.abs(v); if (a === 0) return '0';
-  if (a >= 1e5 || a < 1e-3) return v.toExponential(2); return (+v.toPrecision(5)).toString(); }
-window.Plot = Plot; window.fmtNum = fmt;
+window.Plot = Plot; window.fmtNum = fmt; window.fmtUTC = fmtUTC; window.fmtMET = fmtMET;
