@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -41,21 +42,32 @@ class CanRecorder:
     :param now_ns: simulation time of the link [ns since the run epoch].
     """
 
-    def __init__(self, bus: can.BusABC, path: Path, now_ns: Callable[[], int]) -> None:
+    def __init__(self, bus: can.BusABC, path: Path, now_ns: Callable[[], int],
+                 epoch_utc: datetime | None = None) -> None:
         self._bus = bus
         self._now_ns = now_ns
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._writer: Any = can.Logger(str(self.path))
+        # ASC: stamps = run epoch (Unix s) + sim time, so that the header dates are the run
+        # epoch while the file's times (relative to the first event) stay sim seconds;
+        # BLF and candump logs hold absolute stamps: sim seconds there
+        asc = self.path.suffix.lower() == ".asc"
+        self._epoch_s = (epoch_utc.astimezone(UTC).timestamp()
+                         if asc and epoch_utc is not None else 0.0)
+        self._writer: Any = (_RunEpochASCWriter(str(self.path), self._epoch_s) if asc
+                             else can.Logger(str(self.path)))
         self.frames = 0
         self._next_flush_ns = NS_PER_S
         if isinstance(self._writer, can.ASCWriter):
-            # ASC times are relative to the first event: anchor them at t = 0.
-            self._writer.log_event("vleo-hil: time stamps are simulation seconds", 0.0)
+            # ASC times are relative to the first event: anchor them at t = 0 (the epoch),
+            # so the file's times are simulation seconds
+            self._writer.log_event("vleo-hil: time stamps are simulation seconds since "
+                                   "the run epoch (header dates, UTC)", self._epoch_s)
 
     def _log(self, msg: can.Message, rx: bool) -> None:
         rec = can.Message(
-            timestamp=self._now_ns() / NS_PER_S, arbitration_id=msg.arbitration_id,
+            timestamp=self._epoch_s + self._now_ns() / NS_PER_S,
+            arbitration_id=msg.arbitration_id,
             is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
             is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=bytes(msg.data),
             is_rx=rx, channel=0)
@@ -86,6 +98,18 @@ class CanRecorder:
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._bus, name)
+
+
+class _RunEpochASCWriter(can.ASCWriter):
+    """ASC writer whose header dates (``date``, ``Begin Triggerblock``) are the run epoch
+    in UTC, not the host's clock or 1970."""
+
+    def __init__(self, file: str, epoch_s: float) -> None:
+        self._epoch_dt = datetime.fromtimestamp(epoch_s, UTC)
+        super().__init__(file)
+
+    def _format_header_datetime(self, dt: datetime) -> str:
+        return super()._format_header_datetime(self._epoch_dt)
 
 
 @dataclass(frozen=True, slots=True)

@@ -193,7 +193,7 @@ class CanLink(Link):
         self.recorder: CanRecorder | None = None
         if log_dir is not None:
             self.recorder = CanRecorder(raw, Path(log_dir) / f"{spec.name}.asc",
-                                        lambda: self.now_ns)
+                                        lambda: self.now_ns, harness.epoch_utc)
             self.bus: Any = self.recorder
         else:
             self.bus = raw

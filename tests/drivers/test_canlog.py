@@ -29,7 +29,7 @@ def test_recorded_run_decodes_to_the_device_messages_at_their_sim_times(
     path = tmp_path / f"can0{suffix}"
     with can.Bus(interface="virtual", channel=ch) as raw_dev, \
             can.Bus(interface="virtual", channel=ch) as raw_fsw:
-        rec = CanRecorder(raw_dev, path, lambda: now["t"])
+        rec = CanRecorder(raw_dev, path, lambda: now["t"], h.epoch_utc)
         fsw = CspNode(raw_fsw, h.fsw_address, name="fsw")
         bus = cast(can.BusABC, rec)  # the recorder stands in for the bus (duck-typed)
         wheel = CspNode(bus, wheel2, name="wheel")
@@ -58,6 +58,10 @@ def test_recorded_run_decodes_to_the_device_messages_at_their_sim_times(
     assert [e.message["speed_rpm"] for e in wheel_entries] == [s.speed_rpm for s in samples]
     # stamps are simulation seconds: the frame of sample k was sent at k * 0.1 s
     assert [e.t_ns for e in wheel_entries] == pytest.approx([s.t_ns for s in samples], abs=1e3)
+    if suffix == ".asc":  # the header is dated at the run epoch (UTC), not 1970 or today
+        head = path.read_text().splitlines()[:4]
+        want = h.epoch_utc.strftime("%b %d %H:%M:%S")
+        assert want in head[0] and want in head[3] and h.epoch_utc.strftime("%Y") in head[3]
     assert all(e.entry == "telemetry" and e.kind == "gsw600" for e in wheel_entries)
     cmd = [e for e in entries if e.device == "ppu"]
     assert len(cmd) == 1 and cmd[0].entry == "command"
