@@ -265,7 +265,11 @@ class FlightSoftware:
         ])
 
     def _rx_barrier(self, counts: dict[str, int]) -> None:
-        now = self.clock.now_ns() if self.cycles else 0
+        # stamped with the tick being delivered (the simulator sent them at that time),
+        # not the previous one: the two sides' CAN logs agree
+        now = getattr(self.clock, "arriving_ns", None)
+        if now is None:
+            now = self.clock.now_ns() if self.cycles else 0
         self.io.wait_rx(counts, now, self.options.tick_timeout_s)
 
     def _pump(self) -> None:

@@ -248,6 +248,7 @@ class LockstepClock:
         self._rx_barrier = rx_barrier
         self.timeout_s = timeout_s
         self._t_ns = -1
+        self.arriving_ns: int | None = None  # tick whose frames the barrier waits for
         self._seq = -1
         self._acked = True
         self.final = False
@@ -282,6 +283,7 @@ class LockstepClock:
                 raise LockstepError(f"tick sequence jumped from {self._seq} to {seq}")
             if tick_ns < self._t_ns:
                 raise LockstepError(f"simulation time went back: {tick_ns} < {self._t_ns}")
+            self.arriving_ns = tick_ns  # the barrier's frames were sent at this tick
             self._rx_barrier(counts)
             self._seq, self._t_ns, self.final = seq, tick_ns, final
             self._acked = False

@@ -333,6 +333,7 @@ class HoldoverFollowerClock:
         self._stop = stop or threading.Event()
         self._log = log
         self._t_ns = -1
+        self.arriving_ns: int | None = None  # tick whose frames the barrier waits for
         self._seq = -1
         self._acked = True
         self._rx_off: dict[str, int] = {}
@@ -394,6 +395,7 @@ class HoldoverFollowerClock:
             self._resync(seq, tick_ns, counts, "new leader" if seq <= self._seq
                          else f"tick sequence jumped from {self._seq} to {seq}")
         else:
+            self.arriving_ns = tick_ns  # the barrier's frames were sent at this tick
             self._rx_barrier({k: n + self._rx_off.get(k, 0) for k, n in counts.items()})
         self._seq, self._t_ns, self.final = seq, tick_ns, final
         self._acked = False

@@ -87,8 +87,9 @@ def test_real_run_reconciles_with_nothing_lost(real_run: Path) -> None:
     assert can0["sim->fsw"]["matched"] == summary["fsw"]["frames_rx"]["can0"]
     assert can0["fsw->sim"]["matched"] == summary["sim"]["frames_rx"]["can0"]
     assert rep.archive_gaps == []
-    step = round(load_harness(None).step_ns)
-    assert can0["sim->fsw"]["latency_min_ns"] == can0["sim->fsw"]["latency_max_ns"] == -step
+    # both sides stamp a frame with the tick it was sent in: no latency in lockstep
+    assert can0["sim->fsw"]["latency_min_ns"] == can0["sim->fsw"]["latency_max_ns"] == 0
+    assert can0["fsw->sim"]["latency_min_ns"] == can0["fsw->sim"]["latency_max_ns"] == 0
 
 
 def test_cli_exit_codes(real_run: Path, tmp_path: Path,
@@ -193,9 +194,9 @@ def test_can_frame_removed_on_the_fsw_side_is_found(real_run: Path, tmp_path: Pa
     assert (g.bus, g.direction, g.kind, g.can_id, g.count) == ("can0", "sim->fsw", "missing",
                                                                can_id, 1)
     assert g.device == _device_of(can_id)
-    # the gap is located at the simulator's send time; the FSW's log stamps a frame
-    # with the tick before (it receives in the barrier, before its clock advances)
-    assert g.t_first_ns == g.t_last_ns == t_ns - rep.can["can0"]["sim->fsw"]["latency_min_ns"]
+    # the gap is located at the simulator's send time, which the FSW's log agrees with
+    assert rep.can["can0"]["sim->fsw"]["latency_min_ns"] == 0
+    assert g.t_first_ns == g.t_last_ns == t_ns
     assert rep.can["can0"]["sim->fsw"]["missing"] == 1
 
 
@@ -212,9 +213,8 @@ def test_can_frame_the_simulator_never_sent_is_unexpected(real_run: Path,
     rep = rc.reconcile_run(run)
     (g,) = rep.can_gaps
     assert (g.direction, g.kind, g.can_id) == ("sim->fsw", "unexpected", int(m.group(2), 16))
-    # located at the FSW's receive stamp: one tick before the simulator's send time
-    step = load_harness(None).step_ns
-    assert g.t_first_ns == round(float(m.group(1)) * NS) - step
+    # located at the FSW's receive stamp, the simulator's send time (same tick)
+    assert g.t_first_ns == round(float(m.group(1)) * NS)
 
 
 def test_corrupted_and_late_frames_are_found(real_run: Path, tmp_path: Path) -> None:
