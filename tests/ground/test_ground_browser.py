@@ -165,6 +165,16 @@ def test_console_in_browser(ground: Any, page: Any) -> None:
         ARTIFACTS.mkdir(exist_ok=True)
         page.screenshot(path=str(ARTIFACTS / "console.png"), full_page=True)
         assert (ARTIFACTS / "console.png").stat().st_size > 10_000
+        # at 1400 px the telemetry table's age column is inside its panel (not clipped)
+        page.set_viewport_size({"width": 1400, "height": 900})
+        page.wait_for_timeout(500)
+        age = page.locator("#values thead th").last.bounding_box()
+        panel = page.locator("#values-panel").bounding_box()
+        assert age["x"] + age["width"] <= panel["x"] + panel["width"] + 0.5
+        outcome = page.locator("#cmd-history thead th").last.bounding_box()
+        side = page.locator("#command-panel").bounding_box()
+        assert outcome["x"] + outcome["width"] <= side["x"] + side["width"] + 0.5
+        page.screenshot(path=str(ARTIFACTS / "console_1400.png"))
         # /engineering?token= signs in and lands on the engineering page
         page.context.clear_cookies()
         page.goto(ground.base_url + "/engineering?token=" + ground.token)
