@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
@@ -112,12 +113,18 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--fsw-rejoin", action="store_true",
                      help="lockstep: a flight software that goes silent may come back "
                           "(wait for its hello instead of stopping)")
+    sim.add_argument("--time-gap", action="append", default=[], metavar="START:DURATION",
+                     help="real time: publish no time edge for DURATION simulated seconds "
+                          "from START (the bench test of a time source that drops out)")
 
     fsw = sub.add_parser("fsw", help="run the flight software alone (as on an OBC)")
     _timing(fsw)
     _common(fsw)
     _ports(fsw)
     fsw.add_argument("--duration", type=float, metavar="S")
+    fsw.add_argument("--unsigned", action="store_true",
+                     help="accept unsigned MAVLink commands (no key file); without it the "
+                          "FSW refuses to start when --key-file is missing")
     fsw.add_argument("--record", type=Path, help="write every actuator command to FILE")
     fsw.add_argument("--no-ground", action="store_true", help="no MAVLink link")
     fsw.add_argument("--config", type=Path, metavar="FILE",
@@ -131,6 +138,9 @@ def build_parser() -> argparse.ArgumentParser:
     fsw.add_argument("--tick-timeout", type=float, default=30.0, metavar="S",
                      help="lockstep: seconds without a tick before the simulator counts as "
                           "lost (default 30)")
+    fsw.add_argument("--time-lock-timeout", type=float, default=30.0, metavar="S",
+                     help="real time: seconds to wait for the time source before the first "
+                          "cycle (default 30; then the FSW flies on its own clock)")
     fsw.add_argument("--exit-on-leader-loss", action="store_true",
                      help="lockstep: stop when the simulator is lost (default: hold safe on "
                           "the FSW's own clock and resume when ticks return)")
@@ -234,6 +244,9 @@ def cmd_up(args: argparse.Namespace, harness: Harness) -> int:
     except ScenarioError as exc:
         print(f"vleo-hil: {exc}", file=sys.stderr)
         return 2
+    # the run's files (summary.json, archive, logs, stores) are the operator's alone:
+    # the supervisor and every child it starts create them 0600 / 0700 (issue 20)
+    os.umask(0o077)
     return sup.run()
 
 
@@ -275,10 +288,15 @@ def cmd_sim(args: argparse.Namespace, harness: Harness) -> int:
         print("sim: --set needs --scenario", file=sys.stderr)
         return 2
     stop = _install_stop()
+    try:
+        gaps = tuple(_time_gap(g) for g in args.time_gap)
+    except ValueError as exc:
+        print(f"sim: --time-gap: {exc}", file=sys.stderr, flush=True)
+        return 2
     opts = SimOptions(lockstep=args.lockstep, speed=args.speed, duration_s=duration,
                       fidelity=args.fidelity, fsw_timeout_s=args.fsw_timeout,
                       can_log_dir=args.can_log, aero=args.aero,
-                      **({"fsw_rejoin": True} if args.fsw_rejoin else {}))
+                      fsw_rejoin=bool(args.fsw_rejoin), time_gaps=gaps)
     sim = Simulator(harness, _settings(args, harness), opts, params=params, stop=stop,
                     **({"setup": setup} if setup is not None else {}))
     print(f"sim: {len(sim.emulators)} devices on {', '.join(sim.links)}; "
@@ -293,6 +311,19 @@ def cmd_sim(args: argparse.Namespace, harness: Harness) -> int:
         sim.close()
     _print_summary("sim", summary)
     return 0
+
+
+def _time_gap(text: str) -> tuple[float, float]:
+    """``START:DURATION`` in simulated seconds (both finite, START >= 0, DURATION > 0)."""
+    import math
+
+    try:
+        a, d = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise ValueError(f"expected START:DURATION in seconds, got {text!r}") from None
+    if not (math.isfinite(a) and math.isfinite(d) and a >= 0 and d > 0):
+        raise ValueError(f"START >= 0 and DURATION > 0 (finite), got {text!r}")
+    return a, d
 
 
 def _print_summary(role: str, summary: object) -> None:
@@ -323,17 +354,27 @@ def cmd_fsw_main(args: argparse.Namespace, harness: Harness) -> int:
         print(f"fsw: {exc}", file=sys.stderr, flush=True)
         return 2
     stop = _install_stop()
-    key = args.key_file if args.key_file and args.key_file.exists() else None
+    key = None
+    if not args.no_ground and not args.unsigned:
+        if not (args.key_file and args.key_file.exists()):
+            print(f"fsw: signing key {args.key_file} not found: refusing to accept "
+                  "commands unsigned (create it with the ground or `vleo-hil up`, or "
+                  "give --unsigned explicitly)", file=sys.stderr, flush=True)
+            return 2
+        key = args.key_file
     # --epoch-utc on the command line wins over the file's epoch_utc
     epoch = None if getattr(args, "epoch_utc", None) else conf.epoch_utc
     try:
         opts = FswOptions(lockstep=args.lockstep, speed=args.speed, duration_s=args.duration,
-                          ground=not args.no_ground, key_file=key, record=args.record,
+                          ground=not args.no_ground, key_file=key,
+                          unsigned=bool(args.unsigned and not args.no_ground),
+                          record=args.record,
                           gnc_overrides=conf.gnc_overrides, epoch_utc=epoch,
                           config_name=str(args.config or "fsw.toml"), store_dir=args.store,
                           store_period_s=conf.store_period_s or 60.0,
                           can_log_dir=args.can_log, tick_timeout_s=args.tick_timeout,
-                          hold_on_leader_loss=not args.exit_on_leader_loss)
+                          hold_on_leader_loss=not args.exit_on_leader_loss,
+                          time_lock_timeout_s=args.time_lock_timeout)
     except ValueError as exc:
         print(f"fsw: {exc}", file=sys.stderr, flush=True)
         return 2
@@ -345,8 +386,12 @@ def cmd_fsw_main(args: argparse.Namespace, harness: Harness) -> int:
     except ConfigError as exc:
         print(f"fsw: {exc}", file=sys.stderr, flush=True)
         return 2
-    print(f"fsw: {len(fsw.io.drivers)} device drivers on {', '.join(fsw.io.links)}; signing "
-          f"{'on' if key else 'off'}", flush=True)
+    link = fsw.link
+    sign = ("no ground link" if link is None else
+            f"signing on (key id {link.key_id})" if link.signing else
+            "signing OFF (--unsigned): unsigned commands are accepted")
+    print(f"fsw: {len(fsw.io.drivers)} device drivers on {', '.join(fsw.io.links)}; {sign}",
+          flush=True)
     try:
         summary = fsw.run()
     except (LockstepError, LinkError) as exc:

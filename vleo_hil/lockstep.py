@@ -7,7 +7,7 @@ Ticks and acks go through the same shared session as the Zenoh-carried buses,
 so for Zenoh links they even arrive in order with the frames; the frame-count
 barrier makes the protocol correct for any transport (SocketCAN included).
 
-Process faults (issue 9, docs/fsw.md "Process faults"):
+Process faults (docs/fsw.md "Process faults"):
 
 * :class:`RejoiningLeader` (``make_leader(..., rejoin=True)``): a follower that goes silent
   is not an error; the leader waits for a hello from a new follower (each follower process
@@ -45,6 +45,8 @@ from vleo_hil.messages import ClockAck, ClockTick, MessageError, decode, encode
 TICK_KEY = "vleo/clock/tick"
 ACK_KEY = "vleo/clock/ack"
 HELLO_KEY = "vleo/clock/hello"
+#: real time: the simulator's SimTime edges (time message + PPS, once per simulated second)
+SIM_TIME_KEY = "vleo/sim/time"
 
 
 def _reliable_pub(session: zenoh.Session, key: str) -> zenoh.Publisher:
@@ -214,7 +216,7 @@ class _LeaderSide(Protocol):
 
 
 class RejoiningLeader(LockstepLeader):
-    """A lockstep leader whose follower may die and be replaced (issue 9).
+    """A lockstep leader whose follower may die and be replaced.
 
     Waiting for the ack of tick k, the leader polls for hellos: a hello from a follower
     other than the current one (a restarted FSW) makes that one the follower at once; a
@@ -480,6 +482,6 @@ def make_leader(
     return LockstepLeader(tr.publish_tick, tr.wait_ack, rx_barrier, timeout_s), tr  # type: ignore[arg-type]
 
 
-__all__ = ["NS_PER_S", "FollowerTransport", "HoldoverFollowerClock", "LeaderTransport",
-           "RejoiningLeader", "make_follower_clock", "make_holdover_follower_clock",
-           "make_leader"]
+__all__ = ["NS_PER_S", "SIM_TIME_KEY", "FollowerTransport", "HoldoverFollowerClock",
+           "LeaderTransport", "RejoiningLeader", "make_follower_clock",
+           "make_holdover_follower_clock", "make_leader"]

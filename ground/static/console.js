@@ -16,8 +16,16 @@ const PLOTS = [
 function el(tag, attrs = {}, text) { const e = document.createElement(tag);
   for (const [k, v] of Object.entries(attrs)) e.setAttribute(k, v); if (text !== undefined) e.textContent = text; return e; }
 
+// every POST carries the session's CSRF token (GET /api/session; a page of another
+// origin cannot read it), and JSON only
+let csrfToken = null;
+async function csrf() {
+  if (csrfToken === null) { const r = await fetch('/api/session'); csrfToken = (await r.json()).csrf || ''; }
+  return csrfToken;
+}
+
 async function api(path, body) {
-  const opt = body === undefined ? {} : { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(body) };
+  const opt = body === undefined ? {} : { method: 'POST', headers: { 'Content-Type': 'application/json', 'X-CSRF-Token': await csrf() }, body: JSON.stringify(body) };
   const r = await fetch(path, opt); const j = await r.json().catch(() => ({}));
   if (!r.ok) throw new Error(j.error || r.statusText); return j;
 }
@@ -149,12 +157,19 @@ function updateCommands(cmds) {
       el('td', { class: c.status }, c.status), el('td', { class: 'why' }, why)); tb.appendChild(tr); }
 }
 
+// what the FSW reports in VLEO_LINK, not what the ground assumes
+function signingText(L) {
+  if (L.signing === null || L.signing === undefined) return '? (no VLEO_LINK yet)';
+  if (!L.signing) return 'OFF (FSW --unsigned)';
+  return L.key_id === L.ground_key_id ? `on, key ${L.key_id}` : `on, key ${L.key_id} (ground ${L.ground_key_id || 'unsigned'})`;
+}
+
 function updateLink(s) {
   const dl = document.getElementById('link'); dl.replaceChildren();
   const L = s.link, sc = L.sc || {};
   const items = [['messages', L.messages_total], ['heartbeats', L.heartbeats], ['seq gaps', L.gaps],
     ['frames missing', L.frames_missing], ['lost (tx count)', L.lost_total], ['security events', L.security_events],
-    ['signing', L.signing ? 'on' : 'OFF'], ['SC backlog', sc.backlog ?? '?'], ['SC cmds accepted', sc.accepted ?? '?'],
+    ['signing (FSW)', signingText(L)], ['SC backlog', sc.backlog ?? '?'], ['SC cmds accepted', sc.accepted ?? '?'],
     ['SC rejected', sc.rejected_total ?? '?'], ['last frame', L.age_s === null ? '-' : `${L.age_s.toFixed(1)} s ago`]];
   for (const [k, v] of items) dl.append(el('dt', {}, k), el('dd', {}, String(v)));
   const ul = document.getElementById('passes'); ul.replaceChildren();
