@@ -296,6 +296,7 @@ class FlightSoftware:
         self._last_attitude: AttitudeEstimate | None = None
         self._last_orbit: OrbitEstimate | None = None
         self._wheel_tm_ns: dict[int, int] = {}
+        self._raw_tm_ns: dict[str, int] = {}  # raw sensor samples downlinked, by type
         self._ppu_tm_ns = -1
         self.executive = Executive(self._tick_ns, [
             RateGroup("io", self._tick_ns, self.io_group),
@@ -316,7 +317,11 @@ class FlightSoftware:
             clk.edge(msg.t_ns, msg.epoch, local, final=msg.final)
 
     def _rx_barrier(self, counts: dict[str, int]) -> None:
-        now = self.clock.now_ns() if self.cycles else 0
+        # stamped with the tick being delivered (the simulator sent them at that time),
+        # not the previous one: the two sides' CAN logs agree
+        now = getattr(self.clock, "arriving_ns", None)
+        if now is None:
+            now = self.clock.now_ns() if self.cycles else 0
         self.io.wait_rx(counts, now, self.options.tick_timeout_s)
 
     def _pump(self) -> None:
@@ -379,6 +384,7 @@ class FlightSoftware:
         self._clear_samples()
         self._last_attitude = self._last_orbit = None
         self._wheel_tm_ns.clear()
+        self._raw_tm_ns.clear()
         self._ppu_tm_ns = -1
         self._next_save_ns = None
         self.holding = False
@@ -428,8 +434,9 @@ class FlightSoftware:
             self.io.command_dipole(t_ns, list(cmd.dipole_B_Am2))
             self.io.command_ppu(t_ns, cmd.ppu_voltage_V, cmd.ppu_enable)
         if self.link is not None:
-            for c, res in zip(ground, tm.command_results, strict=True):
-                self.link.ack(c, res)
+            reasons = tm.command_reasons or ("",) * len(ground)
+            for c, res, why in zip(ground, tm.command_results, reasons, strict=True):
+                self.link.ack(c, res, why, tm.mode if c.name == "SET_MODE" else None)
         if tm.nav_valid:
             x = tm.x
             self._last_attitude = AttitudeEstimate(
@@ -490,6 +497,11 @@ class FlightSoftware:
         if ppu is not None and ppu.t_ns > self._ppu_tm_ns:  # voltage, current, fault flags
             self._ppu_tm_ns = ppu.t_ns
             self.link.publish(ppu)
+        # raw sensors as mapped (HIGHRES_IMU, GPS_RAW_INT): the newest sample, once
+        for raw in (self.io.sensors.gyro, self.io.sensors.mag, self.io.sensors.gps):
+            if raw is not None and raw.t_ns > self._raw_tm_ns.get(type(raw).__name__, -1):
+                self._raw_tm_ns[type(raw).__name__] = raw.t_ns
+                self.link.publish(raw)
         for w in sorted(self.io.sensors.wheels.values(), key=lambda s: s.wheel_id):
             # downlink channels rw0..rw3; a silent wheel's last sample is not sent again
             # (VLEO_ACTUATORS carries all four wheels under one time stamp: a stale one
