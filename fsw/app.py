@@ -22,7 +22,9 @@ PPU commands. The executive is :class:`fsw.executive.Executive`.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import os
 import platform
 import threading
 from collections.abc import Callable, Mapping
@@ -40,13 +42,18 @@ from icd import teledict
 from vleo_hil.clock import (
     NS_PER_S,
     Clock,
+    DisciplineConfig,
+    DisciplinedClock,
     LockstepClock,
     RealTimeClock,
     StopRequested,
+    WallTimer,
+    host_cpu_s,
 )
 from vleo_hil.gnc import frames
 from vleo_hil.harness import Harness
 from vleo_hil.lockstep import (
+    SIM_TIME_KEY,
     FollowerTransport,
     HoldoverFollowerClock,
     make_follower_clock,
@@ -56,10 +63,13 @@ from vleo_hil.messages import (
     AttitudeEstimate,
     FswStatus,
     MagnetorquerCommand,
+    MessageError,
     Mode,
     OrbitEstimate,
     PpuCommand,
+    SimTime,
     TelemetryPoint,
+    decode,
 )
 from vleo_hil.zenoh_session import ZenohSettings, shared_session
 
@@ -127,7 +137,7 @@ class FswOptions:
         simulator) counts as lost.
     :param hold_on_leader_loss: lockstep: when the leader is lost, hold safe on the
         FSW's own real-time clock and resume when ticks return (also from a new
-        simulator); False: stop with an error (the behaviour before issue 9).
+        simulator); False: stop with an error (no rejoining).
     """
 
     lockstep: bool = True
@@ -135,6 +145,9 @@ class FswOptions:
     duration_s: float | None = None
     ground: bool = True
     key_file: Path | None = None
+    #: explicit: run the MAVLink uplink without signatures (no key file). Without it a
+    #: ground link with no key is refused (fail closed, issue 20)
+    unsigned: bool = False
     record: Path | None = None
     tick_timeout_s: float = 30.0
     verbose: bool = False
@@ -145,8 +158,17 @@ class FswOptions:
     store_period_s: float = 60.0
     can_log_dir: Path | None = None
     hold_on_leader_loss: bool = True
+    #: real time: wall seconds to wait for the time source before the first cycle (then
+    #: the FSW flies on its own clock from 0 and steps when the source appears)
+    time_lock_timeout_s: float = 30.0
 
     def __post_init__(self) -> None:
+        if self.ground and self.key_file is None and not self.unsigned:
+            raise ValueError("FswOptions: no signing key file for the ground link "
+                             "(give a key file, or unsigned=True / --unsigned to accept "
+                             "unsigned commands)")
+        if self.unsigned and self.key_file is not None:
+            raise ValueError("FswOptions: unsigned=True together with a key file")
         if not (math.isfinite(self.store_period_s) and self.store_period_s > 0):
             raise ValueError(f"FswOptions.store_period_s: must be positive, got "
                              f"{self.store_period_s!r}")
@@ -170,10 +192,12 @@ class FswSummary:
     cycle_p50_us: float = 0.0
     cycle_p99_us: float = 0.0
     link: dict[str, int] = field(default_factory=dict)
-    #: issue 9: leader (simulator) losses, time bases after the first, boot on the store.
+    #: process faults: leader (simulator) losses, time bases after the first, boot on the store.
     leader_losses: int = 0
     new_time_bases: int = 0
     boots: int = 0
+    #: issue 14 real time: the time base and the real-time quality as the FSW saw it
+    realtime: dict[str, object] = field(default_factory=dict)
     #: where it ran: platform.machine() (x86_64, aarch64 on the OBC or under emulation)
     machine: str = field(default_factory=platform.machine)
     python: str = field(default_factory=platform.python_version)
@@ -192,7 +216,9 @@ class FlightSoftware:
         self.options = options
         # configuration first: a bad file fails before any link opens
         self.gnc_config = gnc_config(harness, options.gnc_overrides, options.config_name)
-        self.store = Store(options.store_dir) if options.store_dir is not None else None
+        law = self.gnc_config.orbit_law
+        self.store = (Store(options.store_dir, voltage_range_V=(law.phi_min_V, law.phi_max_V))
+                      if options.store_dir is not None else None)
         self.restored: PersistedState | None = None
         self.gnc_state = GncState()
         if self.store is not None:
@@ -220,6 +246,8 @@ class FlightSoftware:
         self._next_save_ns: int | None = None
         self._saved_control: tuple[object, ...] | None = None
         self.leader_losses = 0
+        # device frames accepted by DeviceIOs closed at a new time base (this process)
+        self._accepted_before: dict[str, int] = {}
         self.session = shared_session(settings)
         self._settings = settings
         self.io = DeviceIO(harness, settings, options.record, can_log_dir=options.can_log_dir)
@@ -245,7 +273,19 @@ class FlightSoftware:
                 self.session, self.io.tx_counts, self._rx_barrier, options.tick_timeout_s,
                 self.stop)
         else:
-            self.clock = RealTimeClock(speed=options.speed, stop=self.stop)
+            # host scheduling delays an edge by wall ms, which is speed x that in
+            # simulated time: the step threshold and the holdover delay scale with the
+            # speed (holdover after 3 missed edges, and never under 1 s of wall time)
+            self.clock = DisciplinedClock(speed=options.speed, stop=self.stop, config=(
+                DisciplineConfig(step_ns=max(20_000_000, round(options.speed * 20e6)),
+                                 holdover_ns=max(3 * NS_PER_S,
+                                                 round(options.speed * NS_PER_S)))))
+            self.time_source = harness.time_source
+            if self.time_source == "sim":
+                self._time_sub = self.session.declare_subscriber(SIM_TIME_KEY,
+                                                                 self._on_sim_time)
+        self._gps_edge_ns = -1
+        self._wall = WallTimer()
         self.link: SpacecraftLink | None = None
         if options.ground:
             cfg = link_config or LinkConfig(
@@ -260,6 +300,7 @@ class FlightSoftware:
         self._last_attitude: AttitudeEstimate | None = None
         self._last_orbit: OrbitEstimate | None = None
         self._wheel_tm_ns: dict[int, int] = {}
+        self._raw_tm_ns: dict[str, int] = {}  # raw sensor samples downlinked, by type
         self._ppu_tm_ns = -1
         self.executive = Executive(self._tick_ns, [
             RateGroup("io", self._tick_ns, self.io_group),
@@ -267,8 +308,24 @@ class FlightSoftware:
             RateGroup("telemetry", NS_PER_S, self.telemetry_group),
         ])
 
+    def _on_sim_time(self, sample: object) -> None:
+        """Zenoh callback: a SimTime edge, stamped on the FSW oscillator on arrival."""
+        clk = self.clock
+        assert isinstance(clk, DisciplinedClock)
+        local = clk.local_ns()
+        try:
+            msg = decode(bytes(sample.payload))  # type: ignore[attr-defined]
+        except MessageError:
+            return
+        if isinstance(msg, SimTime):
+            clk.edge(msg.t_ns, msg.epoch, local, final=msg.final)
+
     def _rx_barrier(self, counts: dict[str, int]) -> None:
-        now = self.clock.now_ns() if self.cycles else 0
+        # stamped with the tick being delivered (the simulator sent them at that time),
+        # not the previous one: the two sides' CAN logs agree
+        now = getattr(self.clock, "arriving_ns", None)
+        if now is None:
+            now = self.clock.now_ns() if self.cycles else 0
         self.io.wait_rx(counts, now, self.options.tick_timeout_s)
 
     def _pump(self) -> None:
@@ -285,6 +342,8 @@ class FlightSoftware:
         """A new DeviceIO on the harness's buses; the command record, digest and count
         carry on (the reject counters and CAN logs start again)."""
         old = self.io
+        for name, n in old.accepted().items():
+            self._accepted_before[name] = self._accepted_before.get(name, 0) + n
         for link in old.links.values():
             link.close()
         new = DeviceIO(self.harness, self._settings, None, can_log_dir=self.options.can_log_dir)
@@ -329,6 +388,7 @@ class FlightSoftware:
         self._clear_samples()
         self._last_attitude = self._last_orbit = None
         self._wheel_tm_ns.clear()
+        self._raw_tm_ns.clear()
         self._ppu_tm_ns = -1
         self._next_save_ns = None
         self.holding = False
@@ -342,7 +402,16 @@ class FlightSoftware:
 
     # ------------------------------------------------------------------ rate groups
     def io_group(self, t_ns: int) -> None:
-        self.io.receive(t_ns)
+        if isinstance(self.clock, DisciplinedClock):
+            local = self.clock.local_ns()
+            self.io.receive(t_ns, self.clock.now_ns())
+            gps = self.io.sensors.gps
+            if self.time_source == "gps" and gps is not None and gps.t_ns > self._gps_edge_ns:
+                # the OBC case: the receiver's GPS time is the time source
+                self._gps_edge_ns = gps.t_ns
+                self.clock.edge(gps.t_ns, 0, local)
+        else:
+            self.io.receive(t_ns)
         if not self.holding:
             self.io.poll_due(t_ns)
 
@@ -369,8 +438,9 @@ class FlightSoftware:
             self.io.command_dipole(t_ns, list(cmd.dipole_B_Am2))
             self.io.command_ppu(t_ns, cmd.ppu_voltage_V, cmd.ppu_enable)
         if self.link is not None:
-            for c, res in zip(ground, tm.command_results, strict=True):
-                self.link.ack(c, res)
+            reasons = tm.command_reasons or ("",) * len(ground)
+            for c, res, why in zip(ground, tm.command_results, reasons, strict=True):
+                self.link.ack(c, res, why, tm.mode if c.name == "SET_MODE" else None)
         if tm.nav_valid:
             x = tm.x
             self._last_attitude = AttitudeEstimate(
@@ -380,7 +450,34 @@ class FlightSoftware:
                                              v_ECI_mps=(x[3], x[4], x[5]), a_m=tm.a_osc_m,
                                              e=tm.e_osc)
 
+    def accepted(self) -> dict[str, int]:
+        """Device frames accepted in this process (over every DeviceIO it opened)."""
+        acc = dict(self._accepted_before)
+        for name, n in self.io.accepted().items():
+            acc[name] = acc.get(name, 0) + n
+        return acc
+
+    #: per-boot counters in the store directory, rewritten every telemetry second: what
+    #: a killed boot accepted is still known (the supervisor sums the boots, issue 20)
+    COUNTS_FILE = "boot_counts.json"
+
+    def _write_counts(self, t_ns: int) -> None:
+        if self.options.store_dir is None:
+            return
+        path = self.options.store_dir / self.COUNTS_FILE
+        tmp = path.with_name(f".{path.name}.tmp")
+        body = json.dumps({"boot": self.restored.boots if self.restored else 0,
+                           "t_ns": t_ns, "accepted": self.accepted()})
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            with os.fdopen(fd, "w") as f:
+                f.write(body)
+            os.replace(tmp, path)
+        except OSError:
+            pass  # accounting only: a full disk must not stop the flight software
+
     def telemetry_group(self, t_ns: int) -> None:
+        self._write_counts(t_ns)
         if self.link is None:
             return
         self.link.heartbeat(t_ns, self.mode)
@@ -404,6 +501,11 @@ class FlightSoftware:
         if ppu is not None and ppu.t_ns > self._ppu_tm_ns:  # voltage, current, fault flags
             self._ppu_tm_ns = ppu.t_ns
             self.link.publish(ppu)
+        # raw sensors as mapped (HIGHRES_IMU, GPS_RAW_INT): the newest sample, once
+        for raw in (self.io.sensors.gyro, self.io.sensors.mag, self.io.sensors.gps):
+            if raw is not None and raw.t_ns > self._raw_tm_ns.get(type(raw).__name__, -1):
+                self._raw_tm_ns[type(raw).__name__] = raw.t_ns
+                self.link.publish(raw)
         for w in sorted(self.io.sensors.wheels.values(), key=lambda s: s.wheel_id):
             # downlink channels rw0..rw3; a silent wheel's last sample is not sent again
             # (VLEO_ACTUATORS carries all four wheels under one time stamp: a stale one
@@ -466,13 +568,140 @@ class FlightSoftware:
 
     @property
     def overruns(self) -> int:
-        return self.clock.stats.overruns if isinstance(self.clock, RealTimeClock) else 0
+        return self.clock.stats.overruns if isinstance(
+            self.clock, (RealTimeClock, DisciplinedClock)) else 0
 
     def cycle_percentiles(self) -> tuple[float, float]:
         return Executive.percentiles_us(self.executive.cycle_ns)
 
     # ------------------------------------------------------------------ executive
     def run(self) -> FswSummary:
+        if isinstance(self.clock, DisciplinedClock):
+            return self.run_realtime(self.clock)
+        return self.run_lockstep()
+
+    # ------------------------------------------------------------------ real time
+    def _clock_events(self, clk: DisciplinedClock) -> None:
+        for e in clk.take_events():
+            t = clk.now_ns()
+            self.events.append((t, e))
+            print(f"fsw: t = {t / NS_PER_S:.1f} s: {e}", flush=True)
+
+    def _wait_time_source(self, clk: DisciplinedClock) -> bool:
+        """Before the first cycle: wait (bounded) for the time source. The GPS receiver
+        streams its logs unpolled: read them until one gives the time."""
+        timeout = self.options.time_lock_timeout_s
+        if self.time_source == "sim":
+            # settle over a few edges (the first one may have come late)
+            return clk.wait_lock(timeout, settle_s=(clk.config.settle_edges + 0.5)
+                                 * clk.config.edge_interval_ns / NS_PER_S / clk.speed)
+        timer = WallTimer()
+        while timer.elapsed_s() < timeout and not self.stop.is_set():
+            local = clk.local_ns()
+            self.io.receive(0)
+            gps = self.io.sensors.gps
+            if gps is not None:
+                self._gps_edge_ns = gps.t_ns
+                clk.edge(gps.t_ns, 0, local)
+                self._clear_samples()
+                return clk.wait_lock(0.0)
+            self.stop.wait(0.005)
+        return False
+
+    #: real time: a clock step back by more than this restarts the GNC (new time base);
+    #: a smaller one only holds the executive until the clock is back at its next tick
+    MAX_BACK_STEP_NS = 2 * NS_PER_S
+
+    def run_realtime(self, clk: DisciplinedClock) -> FswSummary:
+        """The executive on the disciplined clock (docs/fsw.md "Time base").
+
+        Cycle ``t`` runs at FSW time ``t + tick/2``: the samples of simulated time ``t``
+        have arrived and the polls sent reach the devices before their next tick (half
+        a tick of margin either way). A clock step re-aligns the executive to the next
+        tick; time going back (a restarted simulator) is a new time base."""
+        tick = self._tick_ns
+        phase = tick // 2
+        end_ns = None if self.options.duration_s is None else round(
+            self.options.duration_s * NS_PER_S)
+        if not self._wait_time_source(clk):
+            if self.stop.is_set():
+                return self.summary(0)
+            print(f"fsw: no time from the {self.time_source} time source within "
+                  f"{self.options.time_lock_timeout_s:g} s: flying on the FSW clock",
+                  flush=True)
+        self._clock_events(clk)
+
+        def next_tick() -> int:
+            return max(0, (clk.now_ns() - phase) // tick + 1) * tick
+
+        t_ns = next_tick()
+        if end_ns is not None:
+            end_ns += t_ns  # flight time counts from the first cycle
+        steps, epoch = clk.steps, clk.epoch
+        last_t = -1
+        while not self.stop.is_set():
+            ok = clk.sleep_until(t_ns + phase)
+            self._clock_events(clk)
+            if not ok:
+                if clk.final:
+                    print(f"fsw: t = {clk.now_ns() / NS_PER_S:.1f} s: run ending (the "
+                          f"simulator's last time edge): stopping in {self.mode.name}",
+                          flush=True)
+                break
+            if clk.steps != steps:
+                steps = clk.steps
+                new_t = next_tick()
+                restarted = clk.epoch != epoch
+                if restarted or new_t < last_t - self.MAX_BACK_STEP_NS:
+                    # a new time base: a restarted simulator, or time far back
+                    epoch = clk.epoch
+                    self._epoch += 1
+                    self.io.rx_timing.reset_reads()
+                    if restarted and self.time_source == "sim":
+                        self._reopen_links()  # the old simulator's ends are gone
+                    self.new_time_base(new_t)
+                    if end_ns is not None:
+                        end_ns = new_t + (end_ns - max(last_t, 0))
+                    last_t = new_t - tick
+                # a small step back: the next cycle waits until the clock is there again
+                t_ns = max(new_t, last_t + tick)
+                continue
+            self.executive.cycle(t_ns)
+            self.io.flush()
+            self.cycles += 1
+            last_t = t_ns
+            if end_ns is not None and t_ns >= end_ns:
+                break
+            t_ns += tick
+        if self.cycles:
+            self.save_store(last_t)
+        return self.summary(max(last_t, 0))
+
+    def realtime_quality(self) -> dict[str, object]:
+        """Real-time figures of this run as the FSW saw them (summary, issue 14)."""
+        import numpy as np
+
+        clk = self.clock
+        if not isinstance(clk, DisciplinedClock):
+            return {}
+        off = np.abs(np.asarray(clk.offsets_ns[3:] or [0], dtype=float)) / 1e6
+        st = clk.state
+        wake = clk.stats.summary()
+        return {
+            "time_source": self.time_source, "speed": clk.speed,
+            "cpu_s": host_cpu_s(), "wall_s": self._wall.elapsed_s(),
+            "clock_offset_ms": {"p50": float(np.percentile(off, 50)),
+                                "p99": float(np.percentile(off, 99)),
+                                "max": float(off.max()), "edges": st.edges},
+            "clock_steps": clk.steps, "clock_outliers": st.outliers,
+            "holdovers": st.holdovers, "rate_ppm": st.rate * 1e6,
+            "cycle_start_jitter_us": {k: wake[k] for k in ("p50_us", "p99_us", "max_us")},
+            "overruns": wake["overruns"],
+            "devices": self.io.rx_timing.summary(
+                {d.name: d.port.device.period_ns for d in self.io.drivers}),
+        }
+
+    def run_lockstep(self) -> FswSummary:
         stop = self.stop
         end_ns = None if self.options.duration_s is None else round(
             self.options.duration_s * NS_PER_S)
@@ -513,15 +742,19 @@ class FlightSoftware:
             flight_time_s=t_ns / NS_PER_S, cycles=self.cycles, overruns=self.overruns,
             mode=self.mode.name,
             frames_tx=self.io.tx_counts(), frames_rx=self.io.rx_counts(),
-            accepted=self.io.accepted(), rejected=dict(self.io.rejects.as_pairs()),
+            accepted=self.accepted(), rejected=dict(self.io.rejects.as_pairs()),
             commands_sent=self.io.commands_sent, command_digest=self.io.command_digest,
             cycle_p50_us=p50, cycle_p99_us=p99,
             link=self.link.stats if self.link is not None else {},
             leader_losses=self.leader_losses, new_time_bases=self._epoch,
             boots=self.restored.boots if self.restored is not None else 0,
+            realtime=self.realtime_quality(),
         )
 
     def close(self) -> None:
+        sub = getattr(self, "_time_sub", None)
+        if sub is not None:
+            sub.undeclare()
         if self.link is not None:
             self.link.close()
         self.io.close()

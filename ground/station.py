@@ -29,14 +29,27 @@ from typing import Any
 
 import numpy as np
 
+from fsw.comms import geo
 from fsw.comms.visibility import DEFAULT_EPOCH, Pass, Station, predict_passes
 from ground import wallclock
+from ground.alarms import AlarmTable
 from ground.archive import Archive
 from icd import dialect
 from icd import teledict as td
+from icd.signing import key_id as signing_key_id
+from vleo_hil.messages import Mode
 
 MAV_COMP_ID_MISSIONPLANNER = 190
 _MS32 = 1 << 32
+MAV_RESULT_IN_PROGRESS = 5
+_MODE_NAMES = tuple(x.name for x in sorted(Mode, key=int))
+#: downlink time checks (issue 20): a time beyond this is no simulation time of a run
+T_MAX_NS = 100 * 365 * 86_400 * 10**9
+#: and a frame may not be further ahead of the newest sample than this (one LOS gap
+#: of the emulated link is ~1.5 h; a day keeps far-future re-stamping out)
+T_AHEAD_MAX_NS = 86_400 * 10**9
+_MAV_STATE_MAX = 8  # MAV_STATE_FLIGHT_TERMINATION
+_MAV_SEVERITY_MAX = 7  # MAV_SEVERITY_DEBUG
 _RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
                  4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
 
@@ -56,10 +69,17 @@ class GroundStats:
     frames_missing: int = 0
     bad_frames: int = 0
     commands_sent: int = 0
-    commands_acked: int = 0
+    commands_acked: int = 0  # IN_PROGRESS: verified on board
+    commands_executed: int = 0  # final ACCEPTED
     commands_failed: int = 0
     security_events: int = 0
     samples: int = 0
+    #: issue 20: datagrams from an address other than the FSW's, frames from another
+    #: system/component, frames with a field out of range (time, enum, non-finite)
+    rejected_source: int = 0
+    rejected_sender: int = 0
+    rejected_fields: int = 0
+    rejected_acks: int = 0
     by_type: dict[str, int] = field(default_factory=dict)
 
 
@@ -77,10 +97,15 @@ class GroundStation:
                  fsw_addr: tuple[str, int], key: bytes | None,
                  on_event: Callable[[str], None] | None = None, fsw_system_id: int = 1,
                  station: Station | None = None, epoch_utc: datetime = DEFAULT_EPOCH,
-                 command_timeout_s: float = 10.0) -> None:
+                 command_timeout_s: float = 10.0, fsw_component_id: int = 1,
+                 accept_any_source: bool = False) -> None:
         self.archive = archive
         self.fsw_addr = fsw_addr
         self.fsw_system_id = fsw_system_id
+        self.fsw_component_id = fsw_component_id
+        # Downlink only from the FSW's own socket (it sends from its command port);
+        # accept_any_source only for relays in tests and for replay.
+        self.accept_any_source = accept_any_source
         self.station = station
         self.epoch_utc = epoch_utc
         self.command_timeout_s = command_timeout_s
@@ -91,6 +116,7 @@ class GroundStation:
         self._rx.robust_parsing = True
         self._tx = self._ml.MAVLink(None, srcSystem=255, srcComponent=MAV_COMP_ID_MISSIONPLANNER)
         self.signing = key is not None
+        self.key_id = signing_key_id(key) if key is not None else ""
         if key is not None:
             self._tx.signing.secret_key = key
             self._tx.signing.link_id = 0
@@ -126,21 +152,27 @@ class GroundStation:
         self.latest: dict[int, tuple[float, int, int]] = {}
         self.sample_seq = 0
         self.recent: deque[tuple[int, int, int, float]] = deque(maxlen=200_000)
-        self.alarms: dict[int, dict[str, Any]] = {}
+        self.alarms = AlarmTable()
         self.events: deque[dict[str, Any]] = deque(maxlen=500)
         self.event_seq = 0
         self.commands: deque[dict[str, Any]] = deque(maxlen=200)
         self._pending: dict[int, list[dict[str, Any]]] = {}
+        self._ack_reason: dict[int, str] = {}  # mav_cmd -> reason text of the coming ack
+        self._tool_sources: set[tuple[int, int]] = set()  # --mavlink-out commanders
         self.track: deque[tuple[int, float, float, float]] = deque(maxlen=20_000)
         self.link: dict[str, Any] = {"sc_counters": {}, "lost_total": 0}
         self.last_rx_wall: float | None = None
         self.passes: list[Pass] = []
+        self.predicted_track: list[tuple[int, float, float, bool]] = []
         self._orbit: tuple[int, np.ndarray, np.ndarray] | None = None
         self._pass_t_ns: int | None = None
         self.params: dict[str, dict[str, Any]] = {}  # PARAM_VALUE: name -> value, index
         self._param_pending: dict[str, list[dict[str, Any]]] = {}
         self.mode: int | None = None
         self.sc_system_status: int | None = None
+        #: stock-tool port (ground.mavlink_out.MavlinkOut.mirror): every received frame
+        self.mirror: Callable[[bytes, Any, int], None] | None = None
+        self._reject_last = -1e9
 
     # ------------------------------------------------------------------ events
     def event(self, kind: str, severity: int, text: str) -> None:
@@ -176,12 +208,14 @@ class GroundStation:
         sock.settimeout(0.05)
         while not self._rx_stop.is_set():
             try:
-                data = sock.recv(65535)
+                data, addr = sock.recvfrom(65535)
             except TimeoutError:
                 continue
             except OSError:
                 if self._rx_stop.is_set():
                     return
+                continue
+            if not self._from_fsw(addr):
                 continue
             self._rxq.append(data)
             self._rx_ready.set()
@@ -224,16 +258,17 @@ class GroundStation:
         assert self.sock is not None
         n = 0
         try:
-            data = self.sock.recv(65535)
+            data, addr = self.sock.recvfrom(65535)
         except (TimeoutError, BlockingIOError):
             self._check_timeouts()
             return 0
         self.sock.setblocking(False)
         try:
             while True:
-                n += self.ingest(data)
+                if self._from_fsw(addr):
+                    n += self.ingest(data)
                 try:
-                    data = self.sock.recv(65535)
+                    data, addr = self.sock.recvfrom(65535)
                 except (BlockingIOError, InterruptedError):
                     break
                 if n > 20_000:
@@ -243,19 +278,74 @@ class GroundStation:
         self._check_timeouts()
         return n
 
+    def _from_fsw(self, addr: Any) -> bool:
+        """True for a datagram from the FSW's address; others are counted and dropped."""
+        if self.accept_any_source or (str(addr[0]), int(addr[1])) == tuple(self.fsw_addr):
+            return True
+        with self.lock:
+            self.stats.rejected_source += 1
+            n = self.stats.rejected_source
+        self._reject_event(f"downlink datagram from {addr[0]}:{addr[1]}, not the FSW "
+                           f"{self.fsw_addr[0]}:{self.fsw_addr[1]}: dropped ({n} so far)")
+        return False
+
+    def _reject_event(self, text: str) -> None:
+        # at most one event a second: a flood must not flood the archive's event table
+        now = wallclock.monotonic_s()
+        if now - self._reject_last >= 1.0:
+            self._reject_last = now
+            self.event("security", 4, text)
+
     def ingest(self, data: bytes) -> int:
-        """Decode one datagram (one or more frames); returns the number of frames."""
+        """Decode one datagram (one or more frames); returns the frames taken.
+
+        Each datagram is parsed on its own (no bytes carried to the next). A frame
+        from another system/component, or with a field out of range, is counted and
+        dropped; nothing in one datagram can stop the ground."""
+        rx = self._ml.MAVLink(None, srcSystem=255, srcComponent=MAV_COMP_ID_MISSIONPLANNER)
+        rx.robust_parsing = True
         try:
-            msgs = self._rx.parse_buffer(data) or []
+            msgs = rx.parse_buffer(data) or []
         except Exception:  # pymavlink raises bare errors on junk
             msgs = []
+        if not msgs:  # no frame at all in the datagram: counted as one bad frame
             with self.lock:
                 self.stats.bad_frames += 1
         self.last_rx_wall = wallclock.monotonic_s()
+        n = 0
         with self.lock:
             for mm in msgs:
-                self._ingest_msg(mm)
-        return len(msgs)
+                try:
+                    n += self._ingest_msg(mm)
+                except Exception as exc:  # a decoder gap must not end the run: counted
+                    self.stats.rejected_fields += 1
+                    self._reject_event(f"downlink {mm.get_type()} not ingested: "
+                                       f"{type(exc).__name__}: {exc}"[:200])
+        return n
+
+    def _invalid(self, mm: Any, mtype: str, t: int) -> str | None:
+        """Why a frame's fields cannot be stored (None: they can)."""
+        if not 0 <= t <= T_MAX_NS:
+            return f"time {t} ns out of range"
+        if self.t_ns and t > self.t_ns + T_AHEAD_MAX_NS:
+            return f"time {t} ns more than {T_AHEAD_MAX_NS // 10**9} s ahead of {self.t_ns}"
+        if mtype == "HEARTBEAT":
+            if mm.custom_mode not in td.MODE_NAMES or not 0 <= mm.system_status <= \
+                    _MAV_STATE_MAX:
+                return f"mode {mm.custom_mode} / state {mm.system_status} unknown"
+        elif mtype == "STATUSTEXT":
+            if not 0 <= mm.severity <= _MAV_SEVERITY_MAX:
+                return f"severity {mm.severity} unknown"
+        elif mtype == "COMMAND_ACK":
+            if mm.result not in _RESULT_NAMES:
+                return f"result {mm.result} unknown"
+        elif mtype == "VLEO_TM_POINT" and not 0 <= mm.channel_id < len(td.CHANNELS):
+            return f"channel {mm.channel_id} unknown"
+        for name in mm.get_fieldnames():
+            v = getattr(mm, name)
+            if isinstance(v, float) and math.isinf(v):
+                return f"{name} infinite"
+        return None
 
     def _msg_time(self, mm: Any, mtype: str) -> int:
         t = getattr(mm, "t_ns", None)
@@ -269,17 +359,28 @@ class GroundStation:
                 t = tu * 1000 if tu is not None else self.t_ns
         return int(t)
 
-    def _ingest_msg(self, mm: Any) -> None:
+    def _ingest_msg(self, mm: Any) -> int:
         mtype = mm.get_type()
         st = self.stats
         if mtype == "BAD_DATA":
             st.bad_frames += 1
-            return
+            return 0
+        key = (mm.get_srcSystem(), mm.get_srcComponent())
+        if key != (self.fsw_system_id, self.fsw_component_id):
+            st.rejected_sender += 1
+            self._reject_event(f"downlink {mtype} from system {key[0]}/{key[1]}, not the "
+                               f"FSW {self.fsw_system_id}/{self.fsw_component_id}: dropped")
+            return 0
+        t = self._msg_time(mm, mtype)
+        why = self._invalid(mm, mtype, t)
+        if why is not None:
+            st.rejected_fields += 1
+            self._reject_event(f"downlink {mtype} rejected: {why}")
+            return 0
         st.messages_total += 1
         st.by_type[mtype] = st.by_type.get(mtype, 0) + 1
         rx = self.rx_index
         self.rx_index += 1
-        key = (mm.get_srcSystem(), mm.get_srcComponent())
         seq = mm.get_seq()
         s = self._streams.get(key)
         if s is None:
@@ -295,15 +396,15 @@ class GroundStation:
                            f"(seq {expected}..{(seq - 1) & 0xFF})")
             s.last_seq = seq
         s.received += 1
-        t = self._msg_time(mm, mtype)
         if t > self.t_ns:
             self.t_ns = t
-        self.archive.add_frame(rx, t, key[0], key[1], seq, mm.get_msgId(),
-                               bytes(mm.get_msgbuf()))
+        buf = bytes(mm.get_msgbuf())
+        self.archive.add_frame(rx, t, key[0], key[1], seq, mm.get_msgId(), buf)
+        if self.mirror is not None:
+            self.mirror(buf, mm, t)
         if mtype == "VLEO_TM_POINT":
-            if 0 <= mm.channel_id < len(td.CHANNELS):
-                self._sample(mm.channel_id, td.CHANNELS[mm.channel_id], t, mm.value, rx)
-            return
+            self._sample(mm.channel_id, td.CHANNELS[mm.channel_id], t, mm.value, rx)
+            return 1
         for cid, ch in self._fields.get(mtype, ()):
             self._sample(cid, ch, t, getattr(mm, ch.mav_field) * ch.scale, rx)
         if mtype == "HEARTBEAT":
@@ -325,16 +426,20 @@ class GroundStation:
             if text.startswith("SEC "):
                 st.security_events += 1
                 self.event("security", mm.severity, text[4:])
+            elif text.startswith("CMD "):
+                self._on_cmd_text(text)
             else:
                 self.event("statustext", mm.severity, text)
         elif mtype == "COMMAND_ACK":
             self._on_ack(mm)
         elif mtype == "PARAM_VALUE":
             self._on_param_value(mm)
+        return 1
 
     def _link_counters(self, mm: Any, s: _Stream) -> None:
         names = ("tx_count", "backlog", "dropped_overflow", "accepted", "rejected_unsigned",
-                 "rejected_badsig", "rejected_replay", "rejected_range", "rejected_total")
+                 "rejected_badsig", "rejected_replay", "rejected_range", "rejected_total",
+                 "uplink_dropped", "uplink_errors", "key_id", "signing")
         prev = self.link["sc_counters"].get("tx_count")
         self.link["sc_counters"] = {n: int(getattr(mm, n)) for n in names}
         if s.tx_offset is None or (prev is not None and mm.tx_count < prev):
@@ -351,38 +456,23 @@ class GroundStation:
         value = float(value)
         if math.isnan(value):
             return  # never-set field of a group message: nothing to store
-        level = ch.level(value) if (ch.yellow or ch.red) else 0
+        level = 0
+        if ch.yellow or ch.red:
+            level, ev = self.alarms.update(cid, ch, value, t)
+            if ev is not None:
+                self.event("alarm", ev[0], ev[1])
         self.latest[cid] = (value, t, level)
         self.sample_seq += 1
         self.recent.append((self.sample_seq, cid, t, value))
         self.archive.add_sample(t, cid, value, rx)
         self.stats.samples += 1
-        a = self.alarms.get(cid)
-        if level > 0:
-            if a is None or a["state"] == "cleared" or level > a["level"]:
-                self.event("alarm", 2 if level == 2 else 4,
-                           f"{ch.name} = {value:.6g} {ch.unit} "
-                           f"{'RED' if level == 2 else 'YELLOW'}")
-                self.alarms[cid] = {"channel": ch.name, "level": level, "value": value,
-                                    "t_ns": t, "acked": False, "state": "active"}
-            else:
-                a["value"] = value
-        elif a is not None and a["state"] == "active":
-            if a["acked"]:
-                del self.alarms[cid]
-            else:
-                a["state"] = "cleared"
 
     def ack_alarm(self, name: str) -> bool:
         """Operator acknowledgement of the alarm on channel ``name``."""
         cid = td.CHANNEL_ID.get(name)
         with self.lock:
-            a = self.alarms.get(cid) if cid is not None else None
-            if a is None:
+            if cid is None or not self.alarms.ack(cid):
                 return False
-            a["acked"] = True
-            if a["state"] == "cleared":
-                del self.alarms[cid]  # type: ignore[arg-type]
             self.event("operator", 6, f"alarm on {name} acknowledged")
         return True
 
@@ -441,6 +531,40 @@ class GroundStation:
         self._send(self._tx.command_long_encode(self.fsw_system_id, 1, cdef.mav_cmd, 0, *p7))
         return cid
 
+    def fields_of(self, mtype: str) -> list[tuple[int, td.Channel]]:
+        """(channel id, channel) of the dictionary fields carried by message ``mtype``."""
+        return self._fields.get(mtype, [])
+
+    def forward_uplink(self, frame: bytes, mm: Any) -> None:
+        """Send a stock tool's frame to the FSW unchanged (it verifies it as any uplink);
+        a COMMAND_LONG of the dictionary enters the command history."""
+        if self.sock is None:
+            return
+        if mm.get_type() == "COMMAND_LONG":
+            cdef = td.COMMAND_BY_ID.get(int(mm.command))
+            name = cdef.name if cdef is not None else f"MAV_CMD {int(mm.command)}"
+            raw = (mm.param1, mm.param2, mm.param3, mm.param4, mm.param5, mm.param6,
+                   mm.param7)
+            args = ({p.name: float(v) for p, v in zip(cdef.params, raw, strict=False)}
+                    if cdef is not None else {})
+            src = f"{mm.get_srcSystem()}/{mm.get_srcComponent()}"
+            with self.lock:
+                # the FSW's acks to this tool update the history too
+                self._tool_sources.add((mm.get_srcSystem(), mm.get_srcComponent()))
+                cid = self.archive.add_command(self.t_ns, name, args, "sent",
+                                               f"via mavlink-out from {src}")
+                entry = {"id": cid, "name": name, "params": args, "status": "sent",
+                         "result": None, "t_ns": self.t_ns,
+                         "sent_wall": wallclock.monotonic_s(), "mav_cmd": int(mm.command),
+                         "source": f"mavlink-out {src}"}
+                self.commands.append(entry)
+                self._pending.setdefault(int(mm.command), []).append(entry)
+                self.stats.commands_sent += 1
+                self.event("command", 6, f"sent #{cid} {name} {json.dumps(args)} "
+                           f"(mavlink-out, {src}, {'signed' if frame[2] & 1 else 'UNSIGNED'})")
+        with self._tx_lock:
+            self.sock.sendto(frame, self.fsw_addr)
+
     def request_params(self) -> None:
         """Ask the FSW for its parameter list (PARAM_REQUEST_LIST, signed)."""
         self._send(self._tx.param_request_list_encode(self.fsw_system_id, 1))
@@ -489,24 +613,52 @@ class GroundStation:
                    f"#{entry['id']} PARAM_SET {name} {entry['status']} "
                    f"(on board {float(mm.param_value):g})")
 
+    def _on_cmd_text(self, text: str) -> None:
+        """``CMD <mav_cmd> <reason>``: the FSW's reason, sent just before its final ack."""
+        head, _, reason = text[4:].partition(" ")
+        try:
+            self._ack_reason[int(head)] = reason
+        except ValueError:
+            self.event("statustext", 6, text)
+
     def _on_ack(self, mm: Any) -> None:
+        target = (mm.target_system, mm.target_component)
+        if target != (255, MAV_COMP_ID_MISSIONPLANNER) and target not in self._tool_sources:
+            return  # the answer to another ground's command (e.g. a test stream)
         pend = self._pending.get(mm.command)
-        if not pend:
+        if not pend:  # no command of ours waits for it: never marks anything acked
+            self.stats.rejected_acks += 1
             self.event("command", 4, f"unexpected COMMAND_ACK for {mm.command}")
             return
-        entry = pend.pop(0)
         result = int(mm.result)
         rname = _RESULT_NAMES.get(result, str(result))
-        entry["result"] = rname
+        entry = pend[0]
+        if result == MAV_RESULT_IN_PROGRESS:
+            # verified and range-checked on board; the outcome follows after the FSW's step
+            if entry["status"] == "sent":
+                entry["status"] = "acked"
+                entry["result"] = rname
+                entry["sent_wall"] = wallclock.monotonic_s()  # time-out restarts
+                self.stats.commands_acked += 1
+                self.archive.update_command(entry["id"], "acked", result, rname)
+            return
+        pend.pop(0)
+        reason = self._ack_reason.pop(int(mm.command), "")
+        mode = getattr(mm, "result_param2", -1)
+        if entry["name"] == "SET_MODE" and 0 <= mode < len(_MODE_NAMES):
+            entry["mode"] = _MODE_NAMES[mode]
         if result == 0:
-            entry["status"] = "acked"
-            self.stats.commands_acked += 1
+            entry["status"] = "executed"
+            self.stats.commands_executed += 1
         else:
             entry["status"] = "failed"
             self.stats.commands_failed += 1
-        self.archive.update_command(entry["id"], entry["status"], result, rname)
+        entry["result"] = rname
+        entry["reason"] = reason
+        text = rname + (f": {reason}" if reason else "")
+        self.archive.update_command(entry["id"], entry["status"], result, text)
         self.event("command", 6 if result == 0 else 4,
-                   f"#{entry['id']} {entry['name']} {entry['status']} ({rname})")
+                   f"#{entry['id']} {entry['name']} {entry['status']} ({text})")
 
     def _check_timeouts(self) -> None:
         now = wallclock.monotonic_s()
@@ -537,8 +689,20 @@ class GroundStation:
             return
         self._pass_t_ns = t
         passes = predict_passes(self.station, r, v, t, self.epoch_utc, horizon_s, 30.0)
+        # predicted ground track for the map: 3 h at 60 s, flagged inside a pass
+        step_s, n = 60.0, 180
+        rs = geo.propagate_two_body(r, v, step_s, n)
+        track = []
+        for i in range(n + 1):
+            ti = t + round(i * step_s * 1e9)
+            era = geo.earth_rotation_angle_rad(geo.julian_date(self.epoch_utc, ti))
+            lat, lon, _h = geo.ecef_to_geodetic(geo.eci_to_ecef(rs[i], era))
+            inside = any(p.aos_t_ns <= ti <= p.los_t_ns for p in passes)
+            track.append((ti, round(math.degrees(lat), 3), round(math.degrees(lon), 3),
+                          inside))
         with self.lock:
             self.passes = passes
+            self.predicted_track = track
 
     # ------------------------------------------------------------------ console view
     def snapshot(self, sample_cursor: int, event_cursor: int, track_cursor: int,
@@ -564,8 +728,7 @@ class GroundStation:
                 "sample_cursor": self.sample_seq,
                 "values": {str(c): [v, t, lvl] for c, (v, t, lvl) in self.latest.items()},
                 "new": {str(c): pts for c, pts in new.items()},
-                "alarms": sorted(self.alarms.values(), key=lambda a: (-a["level"],
-                                                                      a["channel"])),
+                "alarms": self.alarms.as_json(),
                 "events": [e for e in self.events if e["i"] > event_cursor][-200:],
                 "commands": [{k: v for k, v in c.items() if k != "sent_wall"}
                              for c in list(self.commands)[-50:]],
@@ -578,10 +741,23 @@ class GroundStation:
                     "lost_total": self.link["lost_total"],
                     "security_events": self.stats.security_events,
                     "age_s": None if self.last_rx_wall is None else now - self.last_rx_wall,
-                    "mode": self.mode, "signing": self.signing,
+                    "mode": self.mode,
+                    # the FSW's own word (VLEO_LINK), None until it has said it
+                    "signing": None if "signing" not in self.link["sc_counters"]
+                    else bool(self.link["sc_counters"]["signing"]),
+                    "key_id": None if "key_id" not in self.link["sc_counters"]
+                    else f'{self.link["sc_counters"]["key_id"]:08x}',
+                    "ground_signing": self.signing, "ground_key_id": self.key_id,
+                    "rejected": {"source": self.stats.rejected_source,
+                                 "sender": self.stats.rejected_sender,
+                                 "fields": self.stats.rejected_fields,
+                                 "acks": self.stats.rejected_acks,
+                                 "bad_frames": self.stats.bad_frames},
                     "rx_queue": len(self._rxq), "rx_queue_max": self.rx_queue_max,
                     "sc": self.link["sc_counters"],
                 },
+                "epoch_unix_s": self.epoch_utc.timestamp(),
+                "predicted_track": self.predicted_track,
                 "passes": [{"aos_t_ns": p.aos_t_ns, "los_t_ns": p.los_t_ns,
                             "max_el_deg": p.max_elevation_deg} for p in self.passes[:6]],
                 "station": None if self.station is None else {

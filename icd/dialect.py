@@ -45,6 +45,11 @@ def _custom_fields(m: td.CustomMessage) -> list[tuple[str, str, str, str]]:
     return fields
 
 
+#: The dialect's own number (``<dialect>``); common.xml and the other dialects shipped
+#: with pymavlink use 0-2 (a test checks them all).
+DIALECT_NUMBER = 42
+
+
 def render_xml() -> str:
     """The dialect XML derived from :mod:`icd.teledict`."""
     lines = ['<?xml version="1.0"?>', "<mavlink>",
@@ -53,7 +58,8 @@ def render_xml() -> str:
              f"  <!-- message id range {td.MSG_ID_FIRST} - {td.MSG_ID_LAST} "
              "(42000-42001 are icarous.xml) -->",
              "  <include>common.xml</include>", "  <version>3</version>",
-             "  <dialect>0</dialect>", "  <enums>", '    <enum name="MAV_CMD">']
+             f"  <dialect>{DIALECT_NUMBER}</dialect>", "  <enums>",
+             '    <enum name="MAV_CMD">']
     for c in td.COMMANDS:
         if c.standard:
             continue
@@ -97,7 +103,7 @@ def generate(out_dir: Path) -> Path:
     """Run mavgen (MAVLink 2, Python 3, validated) on the dialect; return the .py path."""
     from pymavlink.generator import mavgen
 
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
     with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
         work = Path(tmp)
         shutil.copy(XML_PATH, work / f"{DIALECT_NAME}.xml")
@@ -113,6 +119,7 @@ def generate(out_dir: Path) -> Path:
         if ok is False or not py.exists():
             raise RuntimeError(f"mavgen failed on {XML_PATH}:\n{log.getvalue()}")
         final = out_dir / f"{DIALECT_NAME}.py"
+        os.chmod(py, 0o644)  # whatever the umask: writable by us only
         os.replace(py, final)  # atomic: concurrent processes never see half a file
     return final
 

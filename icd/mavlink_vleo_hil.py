@@ -6823,22 +6823,22 @@ class MAVLink_vleo_link_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_VLEO_LINK
     msgname = "VLEO_LINK"
-    fieldnames = ["t_ns", "tx_count", "dropped_overflow", "accepted", "rejected_unsigned", "rejected_badsig", "rejected_replay", "rejected_range", "backlog", "rejected_total"]
-    ordered_fieldnames = ["t_ns", "tx_count", "dropped_overflow", "accepted", "rejected_unsigned", "rejected_badsig", "rejected_replay", "rejected_range", "backlog", "rejected_total"]
-    fieldtypes = ["uint64_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t"]
+    fieldnames = ["t_ns", "tx_count", "dropped_overflow", "accepted", "rejected_unsigned", "rejected_badsig", "rejected_replay", "rejected_range", "uplink_dropped", "uplink_errors", "key_id", "signing", "backlog", "rejected_total"]
+    ordered_fieldnames = ["t_ns", "tx_count", "dropped_overflow", "accepted", "rejected_unsigned", "rejected_badsig", "rejected_replay", "rejected_range", "uplink_dropped", "uplink_errors", "key_id", "backlog", "rejected_total", "signing"]
+    fieldtypes = ["uint64_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint8_t", "uint32_t", "uint32_t"]
     fielddisplays_by_name: Dict[str, str] = {}
     fieldenums_by_name: Dict[str, str] = {}
     fieldunits_by_name: Dict[str, str] = {"t_ns": "ns"}
-    native_format = bytearray(b"<QIIIIIIIII")
-    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
-    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
-    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
-    crc_extra = 185
-    unpacker = struct.Struct("<QIIIIIIIII")
+    native_format = bytearray(b"<QIIIIIIIIIIIIB")
+    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 13, 11, 12]
+    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+    crc_extra = 113
+    unpacker = struct.Struct("<QIIIIIIIIIIIIB")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, t_ns: int, tx_count: int, dropped_overflow: int, accepted: int, rejected_unsigned: int, rejected_badsig: int, rejected_replay: int, rejected_range: int, backlog: int, rejected_total: int):
+    def __init__(self, t_ns: int, tx_count: int, dropped_overflow: int, accepted: int, rejected_unsigned: int, rejected_badsig: int, rejected_replay: int, rejected_range: int, uplink_dropped: int, uplink_errors: int, key_id: int, signing: int, backlog: int, rejected_total: int):
         MAVLink_message.__init__(self, MAVLink_vleo_link_message.id, MAVLink_vleo_link_message.msgname)
         self._fieldnames = MAVLink_vleo_link_message.fieldnames
         self._instance_field = MAVLink_vleo_link_message.instance_field
@@ -6851,11 +6851,15 @@ class MAVLink_vleo_link_message(MAVLink_message):
         self.rejected_badsig = rejected_badsig
         self.rejected_replay = rejected_replay
         self.rejected_range = rejected_range
+        self.uplink_dropped = uplink_dropped
+        self.uplink_errors = uplink_errors
+        self.key_id = key_id
+        self.signing = signing
         self.backlog = backlog
         self.rejected_total = rejected_total
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.t_ns, self.tx_count, self.dropped_overflow, self.accepted, self.rejected_unsigned, self.rejected_badsig, self.rejected_replay, self.rejected_range, self.backlog, self.rejected_total), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.t_ns, self.tx_count, self.dropped_overflow, self.accepted, self.rejected_unsigned, self.rejected_badsig, self.rejected_replay, self.rejected_range, self.uplink_dropped, self.uplink_errors, self.key_id, self.backlog, self.rejected_total, self.signing), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -17824,7 +17828,7 @@ class MAVLink(object):
         """
         self.send(self.vleo_tm_point_encode(t_ns, channel_id, seq, value), force_mavlink1=force_mavlink1)
 
-    def vleo_link_encode(self, t_ns: int, tx_count: int, dropped_overflow: int, accepted: int, rejected_unsigned: int, rejected_badsig: int, rejected_replay: int, rejected_range: int, backlog: int, rejected_total: int) -> MAVLink_vleo_link_message:
+    def vleo_link_encode(self, t_ns: int, tx_count: int, dropped_overflow: int, accepted: int, rejected_unsigned: int, rejected_badsig: int, rejected_replay: int, rejected_range: int, uplink_dropped: int, uplink_errors: int, key_id: int, signing: int, backlog: int, rejected_total: int) -> MAVLink_vleo_link_message:
         """
         Spacecraft side of the link: counters for gap accounting and security.
 
@@ -17836,13 +17840,17 @@ class MAVLink(object):
         rejected_badsig           : Wrong-key commands rejected (type:uint32_t)
         rejected_replay           : Replayed commands rejected (type:uint32_t)
         rejected_range            : Out-of-range commands rejected (type:uint32_t)
+        uplink_dropped            : Uplink datagrams dropped by the kernel (receive buffer full) (type:uint32_t)
+        uplink_errors             : Uplink datagrams without a valid frame (type:uint32_t)
+        key_id                    : First 4 bytes of SHA-256 of the signing key in use (0: unsigned) (type:uint32_t)
+        signing                   : 1: uplink signatures checked; 0: running --unsigned (type:uint8_t)
         backlog                   : Frames stored for the next contact [link.backlog] (type:uint32_t)
         rejected_total            : Commands rejected (all reasons) [link.rejected_cmds] (type:uint32_t)
 
         """
-        return MAVLink_vleo_link_message(t_ns, tx_count, dropped_overflow, accepted, rejected_unsigned, rejected_badsig, rejected_replay, rejected_range, backlog, rejected_total)
+        return MAVLink_vleo_link_message(t_ns, tx_count, dropped_overflow, accepted, rejected_unsigned, rejected_badsig, rejected_replay, rejected_range, uplink_dropped, uplink_errors, key_id, signing, backlog, rejected_total)
 
-    def vleo_link_send(self, t_ns: int, tx_count: int, dropped_overflow: int, accepted: int, rejected_unsigned: int, rejected_badsig: int, rejected_replay: int, rejected_range: int, backlog: int, rejected_total: int, force_mavlink1: bool = False) -> None:
+    def vleo_link_send(self, t_ns: int, tx_count: int, dropped_overflow: int, accepted: int, rejected_unsigned: int, rejected_badsig: int, rejected_replay: int, rejected_range: int, uplink_dropped: int, uplink_errors: int, key_id: int, signing: int, backlog: int, rejected_total: int, force_mavlink1: bool = False) -> None:
         """
         Spacecraft side of the link: counters for gap accounting and security.
 
@@ -17854,11 +17862,15 @@ class MAVLink(object):
         rejected_badsig           : Wrong-key commands rejected (type:uint32_t)
         rejected_replay           : Replayed commands rejected (type:uint32_t)
         rejected_range            : Out-of-range commands rejected (type:uint32_t)
+        uplink_dropped            : Uplink datagrams dropped by the kernel (receive buffer full) (type:uint32_t)
+        uplink_errors             : Uplink datagrams without a valid frame (type:uint32_t)
+        key_id                    : First 4 bytes of SHA-256 of the signing key in use (0: unsigned) (type:uint32_t)
+        signing                   : 1: uplink signatures checked; 0: running --unsigned (type:uint8_t)
         backlog                   : Frames stored for the next contact [link.backlog] (type:uint32_t)
         rejected_total            : Commands rejected (all reasons) [link.rejected_cmds] (type:uint32_t)
 
         """
-        self.send(self.vleo_link_encode(t_ns, tx_count, dropped_overflow, accepted, rejected_unsigned, rejected_badsig, rejected_replay, rejected_range, backlog, rejected_total), force_mavlink1=force_mavlink1)
+        self.send(self.vleo_link_encode(t_ns, tx_count, dropped_overflow, accepted, rejected_unsigned, rejected_badsig, rejected_replay, rejected_range, uplink_dropped, uplink_errors, key_id, signing, backlog, rejected_total), force_mavlink1=force_mavlink1)
 
     def vleo_att_err_encode(self, t_ns: int, q_VNB2B_0: float, q_VNB2B_1: float, q_VNB2B_2: float, q_VNB2B_3: float, pointing_err_deg: float) -> MAVLink_vleo_att_err_message:
         """

@@ -24,6 +24,7 @@ from typing import Any
 import can
 
 from vleo_hil.clock import NS_PER_S, parse_utc, seconds_to_ns
+from vleo_hil.textload import NestingError, loads_toml
 
 DEVICE_KINDS: dict[str, str] = {
     "mpu3300": "gyro (InvenSense MPU-3300 on an IMU node)",
@@ -48,8 +49,17 @@ KIND_BUS_TYPES: dict[str, tuple[str, ...]] = {
     "fss": ("can", "zenoh"), "m315": ("can", "zenoh"), "ppu": ("can", "zenoh"),
     "twinkle": ("uart", "can", "zenoh"), "oem719": ("uart", "zenoh"),
 }
+#: Real-time time sources of the FSW clock: the simulator's SimTime edges (a bench's time
+#: message + PPS) or the GPS receiver's time (the OBC case: OEM7 log time).
+TIME_SOURCES = ("sim", "gps")
 #: Kinds whose samples are in a sensor frame S mounted on the body by ``q_B2S``.
 MOUNTED_KINDS = ("twinkle", "fss", "m315")
+
+
+#: Named wing layouts of the reference platform (MODEL.md section 1); their geometry
+#: and aerodynamic table files are listed in sim_server/aero/layouts.py.
+WING_LAYOUTS = ("symmetric", "wings_up")
+DEFAULT_WING_LAYOUT = "symmetric"
 
 
 class HarnessError(ValueError):
@@ -94,6 +104,10 @@ class Harness:
     http_port: int
     buses: dict[str, BusSpec] = field(default_factory=dict)
     devices: dict[str, DeviceSpec] = field(default_factory=dict)
+    #: wing layout of the spacecraft the simulator flies (one of WING_LAYOUTS)
+    layout: str = DEFAULT_WING_LAYOUT
+    #: real time: what the FSW's clock is disciplined to (:data:`TIME_SOURCES`)
+    time_source: str = "sim"
     #: MAVLink addresses: the ground station's (telemetry goes there) and the FSW's
     #: (commands go there); loopback unless the two run on different hosts
     ground_host: str = "127.0.0.1"
@@ -226,14 +240,21 @@ def _mounting(loc: _Locator, d: dict[str, Any], pre: str,
 
 def uart_device_path(spec: BusSpec, zenoh_endpoint: str) -> str:
     """Where the FSW opens a UART bus: ``device`` of the harness, or for an emulated
-    pty without one, a per-run symlink ``<tmp>/vleo-hil-<endpoint>/<bus>`` the
-    simulator creates (the endpoint's port is unique per run)."""
+    pty without one, a symlink ``<base>/vleo-hil-<uid>/<endpoint>-<bus>`` the simulator
+    creates (the endpoint's port is unique per run). ``<base>`` is the user's private
+    ``$XDG_RUNTIME_DIR`` when there is one, else the temporary directory; either way
+    the ``vleo-hil-<uid>`` directory must be ours and mode 0700, or the run stops
+    (:func:`drivers.uart.pty_link.private_dir`)."""
     if spec.device_path:
         return spec.device_path
+    import os
     import tempfile
 
     tag = re.sub(r"[^A-Za-z0-9]+", "_", zenoh_endpoint).strip("_")
-    return str(Path(tempfile.gettempdir()) / f"vleo-hil-{tag}" / spec.name)
+    run = os.environ.get("XDG_RUNTIME_DIR", "")
+    base = Path(run) if run and Path(run).is_dir() and Path(run).stat().st_uid == os.getuid() \
+        else Path(tempfile.gettempdir())
+    return str(base / f"vleo-hil-{os.getuid()}" / f"{tag}-{spec.name}")
 
 
 def _ipv4(v: str) -> str | None:
@@ -262,11 +283,14 @@ def load_harness(path: str | Path | None = None) -> Harness:
 def parse_harness(text: str, path: str = "<harness>") -> Harness:
     """Parse harness TOML text; raises :class:`HarnessError` with file:line."""
     try:
-        doc = tomllib.loads(text)
+        doc = loads_toml(text)
     except tomllib.TOMLDecodeError as exc:
         raise HarnessError(f"{path}: invalid TOML: {exc}") from None
+    except NestingError as exc:
+        raise HarnessError(f"{path}: {exc}") from None
     loc = _Locator(text, path)
-    _no_extra(loc, doc, "", {"run", "zenoh", "fsw", "ground", "buses", "devices"})
+    _no_extra(loc, doc, "", {"run", "spacecraft", "zenoh", "fsw", "ground", "buses",
+                             "devices"})
     for section in ("run", "buses", "devices"):
         if section not in doc:
             raise loc.error(section, "missing required table")
@@ -285,7 +309,16 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
     step_ns = seconds_to_ns(float(step_s))
     if step_ns < 1_000_000:
         raise loc.error("run.step_s", f"step below 1 ms is not supported: {step_s}")
-    seed = _get(loc, run, "run", "seed", int, default=0)
+    seed = _get(loc, run, "run", "seed", int, default=0,
+                check=lambda v: None if 0 <= v < 2**63 else f"must be in [0, 2**63), got {v}")
+
+    sc = doc.get("spacecraft", {})
+    if not isinstance(sc, dict):
+        raise loc.error("spacecraft", "must be a table")
+    _no_extra(loc, sc, "spacecraft", {"layout"})
+    layout = _get(loc, sc, "spacecraft", "layout", str, default=DEFAULT_WING_LAYOUT,
+                  check=lambda v: None if v in WING_LAYOUTS
+                  else f"unknown layout {v!r} (layouts: {', '.join(WING_LAYOUTS)})")
 
     zen = doc.get("zenoh", {})
     _no_extra(loc, zen, "zenoh", {"endpoint"})
@@ -294,7 +327,10 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
                     else f"not a Zenoh endpoint like tcp/127.0.0.1:7447: {v!r}")
 
     fsw = doc.get("fsw", {})
-    _no_extra(loc, fsw, "fsw", {"csp_address", "rate_Hz", "control_rate_Hz"})
+    _no_extra(loc, fsw, "fsw", {"csp_address", "rate_Hz", "control_rate_Hz", "time_source"})
+    time_source = _get(loc, fsw, "fsw", "time_source", str, default="sim",
+                       check=lambda v: None if v in TIME_SOURCES else
+                       f"one of {', '.join(TIME_SOURCES)}, got {v!r}")
     fsw_address = _get(loc, fsw, "fsw", "csp_address", int, default=1,
                        check=lambda v: None if 0 <= v <= 31 else f"CSP address 0..31, got {v}")
     fsw_rate = float(_get(loc, fsw, "fsw", "rate_Hz", (int, float), default=10.0,
@@ -384,5 +420,6 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
         path=path, epoch_utc=epoch, step_ns=step_ns, seed=seed, zenoh_endpoint=endpoint,
         fsw_address=fsw_address, fsw_rate_Hz=fsw_rate, control_rate_Hz=ctrl_rate,
         mavlink_port=mav_port, fsw_command_port=cmd_port, http_port=http_port,
-        buses=buses, devices=devices, ground_host=ground_host, fsw_host=fsw_host,
+        buses=buses, devices=devices, layout=layout, time_source=time_source,
+        ground_host=ground_host, fsw_host=fsw_host,
     )
