@@ -11,7 +11,7 @@ import ast
 from collections import Counter
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 #: package -> the top-level packages it must never import
 FORBIDDEN: dict[str, frozenset[str]] = {
@@ -21,8 +21,14 @@ FORBIDDEN: dict[str, frozenset[str]] = {
 }
 
 
+def test_no_test_module_at_the_tests_root() -> None:
+    """pytest puts a test module's folder on sys.path; for tests/ itself, tests/drivers,
+    tests/fsw ... would then shadow the packages of the same names (namespace packages)."""
+    assert sorted(p.name for p in (ROOT / "tests").glob("test_*.py")) == []
+
+
 def test_test_module_names_are_unique() -> None:
-    names = Counter(p.name for p in Path(__file__).parent.rglob("test_*.py"))
+    names = Counter(p.name for p in (ROOT / "tests").rglob("test_*.py"))
     assert [n for n, c in names.items() if c > 1] == []
 
 
