@@ -51,7 +51,7 @@ from fsw.control.actuators import (
     unloading_dipole,
 )
 from fsw.control.attitude import C_RW, TUNED, AttitudeGains, INERTIA_kgm2, attitude_torque
-from fsw.control.orbit_law import OrbitLawParams, OrbitLawState, voltage_step
+from fsw.control.orbit_law import OrbitLawParams, OrbitLawState, law_elements, voltage_step
 from fsw.control.reference import REFERENCES, reference_error, reference_frame
 from fsw.nav import NavInputs, NavParams, NavState, derived_outputs, init_state, nav_step
 from fsw.nav import models as nm
@@ -960,14 +960,14 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         alloc = allocate_wheels(tau, wheels_failed, h)
         hdot, tau_wheels, scale = alloc.hdot_Nm, alloc.tau_B_Nm, alloc.scale
     saturated = bool(np.any(np.abs(h) >= 0.9 * H_MAX_WHEEL_Nms))
-    # voltage law (57) on the mean elements; thruster only in NOMINAL
+    # voltage law (57) on the elements of cfg.orbit_law.elements; thruster only in NOMINAL
     volt = manual_V if manual_V is not None else state.voltage_V
     unclipped = volt
     enable = bool(thr and mode == Mode.NOMINAL)
     if d is not None and manual_V is None:
         fresh_gps = gps_used_ns is not None and (t_ns - gps_used_ns) / NS <= cfg.gps_stale_s
-        orbit_state, vc = voltage_step(orbit_state, d.a_mean_m, d.e_mean, d.argp_mean_rad,
-                                       d.nu_mean_rad, a_tgt, e_tgt, dt, cfg.orbit_law,
+        orbit_state, vc = voltage_step(orbit_state, *law_elements(d, cfg.orbit_law),
+                                       a_tgt, e_tgt, dt, cfg.orbit_law,
                                        integrate=enable and fresh_gps)
         volt, unclipped = vc.voltage_V, vc.unclipped_V
     # net actuator torque on the body (50) without the wheels' gyroscopic term −ω × C h,

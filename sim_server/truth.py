@@ -695,6 +695,7 @@ def build_truth_model(
     duration_s: float = 0.0,
     config: TruthConfig | None = None,
     use_aero_table: bool = True,
+    layout: str | None = None,
     **env_settings: Any,
 ) -> TruthModel:
     """Truth model on the real environment (:mod:`sim_server.environment`) and aero table.
@@ -706,6 +707,7 @@ def build_truth_model(
         duration_s: planned run length [s] (the environment checks its data coverage).
         config: update scheme (its ``corotating`` is passed to the environment).
         use_aero_table: True: ``sim_server.aero.AeroTable.load()``; False: flat plate.
+        layout: named wing layout (``sim_server.aero.layouts``; None: the default).
         **env_settings: further :class:`sim_server.environment.EnvironmentConfig` fields
             (``gravity_kind``, ``gravity_degree``, ``sun_model``, ...).
     """
@@ -718,7 +720,7 @@ def build_truth_model(
     if use_aero_table:
         from sim_server.aero import AeroTable
 
-        aero = AeroTable.load()
+        aero = AeroTable.load(**({"layout": layout} if layout else {}))
     else:
-        aero = FlatPlateAero(params.Cd_flat)
+        aero = FlatPlateAero(params.Cd_flat, **({"layout": layout} if layout else {}))
     return TruthModel(params, env, aero, x0=x0, config=cfg)

@@ -259,6 +259,8 @@ def cmd_sim(args: argparse.Namespace, harness: Harness) -> int:
         # epoch with --epoch-utc from the supervisor)
         harness = harness.with_overrides(epoch_utc=epoch_of(cfg),
                                          seed=int(cfg["scenario"]["seed"]))
+        if cfg["spacecraft"]["layout"]:  # the scenario's wing layout, else the harness's
+            harness = harness.with_overrides(layout=cfg["spacecraft"]["layout"])
         duration = duration if duration is not None else float(d["duration_s"])
     elif args.overrides:
         print("sim: --set needs --scenario", file=sys.stderr)

@@ -10,18 +10,28 @@
   integration / clamping);
 * ``"backcalc"``: back-calculation, İ = (ā − â) + (φ_sat − φ_unsat)/(k_i T_t).
 
-The targets (ā, ē) are inputs (ground-settable). Feed mean elements
-(``fsw.nav.derived_outputs``: ``a_mean_m``, ``e_mean``, ``argp_mean_rad``,
-``nu_mean_rad``) so that the J2 short-period oscillations of the osculating a (±10 km,
-±85 V) and e (to 2.1e-3, up to 270 V) do not drive the voltage.
+The targets (ā, ē) are inputs (ground-settable). The element source is
+``OrbitLawParams.elements`` (:func:`law_elements` picks them from the navigation's derived
+outputs):
+
+* ``"mean"`` (default): first-order J2 mean elements (``fsw.nav.derived_outputs``:
+  ``a_mean_m``, ``e_mean``, ``argp_mean_rad``, ``nu_mean_rad``), so that the J2
+  short-period oscillations of the osculating a (±10 km, ±85 V) and e (to 2.1e-3, up to
+  270 V) do not drive the voltage;
+* ``"osculating"``: the osculating elements of r̂, v̂ (MODEL.md section 8, the paper's
+  choice), which puts those oscillations on the voltage (docs/scenarios.md).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 from vleo_hil.gnc.orbit import MU_EARTH_m3ps2
+
+#: element sources of the law (the first is the default)
+LAW_ELEMENTS = ("mean", "osculating")
 
 
 @dataclass(frozen=True, slots=True)
@@ -38,8 +48,13 @@ class OrbitLawParams:
     antiwindup: str = "conditional"
     #: tracking time constant of the back-calculation [s].
     t_track_s: float = 86400.0
+    #: element source (one of LAW_ELEMENTS), see the module doc
+    elements: str = LAW_ELEMENTS[0]
 
     def __post_init__(self) -> None:
+        if self.elements not in LAW_ELEMENTS:
+            raise ValueError(f"OrbitLawParams.elements: one of {LAW_ELEMENTS}, got "
+                             f"{self.elements!r}")
         if self.antiwindup not in ("conditional", "backcalc"):
             raise ValueError(f"OrbitLawParams.antiwindup: 'conditional' or 'backcalc', got "
                              f"{self.antiwindup!r}")
@@ -63,6 +78,16 @@ class VoltageCommand:
     voltage_V: float
     unclipped_V: float
     saturated: bool
+
+
+def law_elements(derived: Any, params: OrbitLawParams) -> tuple[float, float, float, float]:
+    """(â, ê, ω̂, ν̂) for :func:`voltage_step` from the navigation's derived outputs
+    (``fsw.nav.filter.DerivedNav``: its mean fields or its osculating ``elements``)."""
+    if params.elements == "osculating":
+        el = derived.elements
+        return float(el.a_m), float(el.e), float(el.argp_rad), float(el.nu_rad)
+    return (float(derived.a_mean_m), float(derived.e_mean), float(derived.argp_mean_rad),
+            float(derived.nu_mean_rad))
 
 
 def _finite(name: str, v: float) -> float:

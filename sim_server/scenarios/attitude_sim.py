@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fsw.control import PRESETS, allocate_wheels, attitude_torque, unloading_dipole
-from fsw.control.orbit_law import OrbitLawParams, OrbitLawState, voltage_step
+from fsw.control.orbit_law import OrbitLawParams, OrbitLawState, law_elements, voltage_step
 from fsw.gnc import gnc_step
 from fsw.nav.filter import NavInputs, derived_outputs, init_state, nav_step
 from fsw.nav.params import NavParams
@@ -78,6 +78,8 @@ class AttitudeRunSettings:
     #: ("reference", "wind"), ("k_MT_per_s", 8.7e-3)); the FSW's dipole limit is always
     #: the spacecraft's ``dipole_max_Am2``.
     gnc_options: tuple[tuple[str, Any], ...] = ()
+    #: named wing layout of the truth's aero model (sim_server.aero.layouts)
+    layout: str = "symmetric"
 
 
 def _small_rotation(rng: np.random.Generator, sigma_rad: float) -> FloatArray:
@@ -98,7 +100,8 @@ def run_attitude(x0: FloatArray, epoch_utc: datetime, params: Any, s: AttitudeRu
     truth = build_truth_model(params, epoch_utc, x0, duration_s=s.duration_s + 10.0,
                               config=TruthConfig(corotating=env_settings.pop("corotating",
                                                                              True)),
-                              use_aero_table=s.use_aero_table, **env_settings)
+                              use_aero_table=s.use_aero_table, layout=s.layout,
+                              **env_settings)
     atm = getattr(truth.env, "atmosphere", None)
     if atm is not None and sw_scale != (1.0, 1.0):
         atm.space_weather = ScaledSpaceWeather(atm.space_weather, *sw_scale)
@@ -241,8 +244,8 @@ def run_attitude(x0: FloatArray, epoch_utc: datetime, params: Any, s: AttitudeRu
             if s.unloading else np.zeros(3)
         # -------- orbit control (57)
         if s.thruster_on and s.law is not None and s.a_target_m is not None:
-            law_state, vc = voltage_step(law_state, d.a_mean_m, d.e_mean, d.argp_mean_rad,
-                                         d.nu_mean_rad, s.a_target_m, s.e_target, 1.0, s.law)
+            law_state, vc = voltage_step(law_state, *law_elements(d, s.law), s.a_target_m,
+                                         s.e_target, 1.0, s.law)
             voltage = vc.voltage_V
         cmds = ActuatorCommands(
             wheel_mode=(1, 1, 1, 1),

@@ -112,7 +112,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         print(f"scenario: {exc}", file=sys.stderr)
         return 2
-    table = run_grid(cfg, args.out, scheduler=args.scheduler, n_workers=args.workers)
+    table = run_grid(cfg, args.out, scheduler=args.scheduler, n_workers=args.workers,
+                     progress=not args.quiet)
     failed = [r for r in table if r.get("status") != "ok"]
     print(f"sweep: {len(table)} points, {len(failed)} failed -> {args.out}")
     return 1 if failed else 0

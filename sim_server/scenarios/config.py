@@ -12,9 +12,14 @@ Sections (units in the key names, MODEL.md numbers in the comments of the TOML f
 * ``[orbit]`` initial orbit (MODEL.md section 9): epoch_utc, a_m, e, i_deg, raan_deg,
   argp_deg, arglat_deg; initial attitude ``attitude0`` ("eci" or "vnb").
 * ``[environment]`` gravity_kind, gravity_degree, corotating, f107_scale, ap_scale.
-* ``[spacecraft]`` every :class:`~sim_server.params.SpacecraftParams` field.
+* ``[spacecraft]`` every :class:`~sim_server.params.SpacecraftParams` field, and
+  ``layout``: the named wing layout (``sim_server.aero.layouts``: "symmetric", the
+  default, or "wings_up"); empty: the default layout at the campaign level, the
+  harness's ``[spacecraft] layout`` at the HIL level.
 * ``[sensors]`` noise_scale (multiplies every 3σ figure of MODEL.md section 1).
-* ``[control]`` attitude gain preset, orbit-law gains and targets (57).
+* ``[control]`` attitude gain preset, orbit-law gains and targets (57), and
+  ``law_elements``: the elements the law is fed, "mean" (default, first-order J2 mean
+  elements) or "osculating" (MODEL.md section 8: the elements of r̂, v̂).
 * ``[campaign]`` attitude ("ideal_vnb" or "simulated"), fsw for the simulated attitude
   ("gnc_step": fsw.gnc.gnc_step on generated device messages, or "direct": the FSW
   algorithms chained here), method ("averaged" or "cowell"),
@@ -145,6 +150,28 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "control.reference": ("vnb", "wind"),
     "sensors.nav_kind": ("ekf", "mekf"),
 }
+
+
+def _add_layout_and_law_element_keys() -> None:
+    """The keys of issue 15 that are not SpacecraftParams fields: the wing layout by name
+    and the orbit law's element source (both checked against their one list of names)."""
+    from fsw.control.orbit_law import LAW_ELEMENTS
+    from vleo_hil.harness import WING_LAYOUTS
+
+    DEFAULTS["spacecraft"]["layout"] = ""
+    _CHOICES["spacecraft.layout"] = ("", *WING_LAYOUTS)
+    DEFAULTS["control"]["law_elements"] = LAW_ELEMENTS[0]
+    _CHOICES["control.law_elements"] = tuple(LAW_ELEMENTS)
+
+
+_add_layout_and_law_element_keys()
+
+
+def layout_of(cfg: dict[str, Any]) -> str:
+    """The wing layout a campaign-level run flies (the default layout if unset)."""
+    from vleo_hil.harness import DEFAULT_WING_LAYOUT
+
+    return str(cfg["spacecraft"].get("layout") or DEFAULT_WING_LAYOUT)
 
 
 def _check_value(key: str, default: Any, value: Any) -> Any:
@@ -323,7 +350,8 @@ def epoch_of(cfg: dict[str, Any]) -> datetime:
 def spacecraft_of(cfg: dict[str, Any]) -> SpacecraftParams:
     """SpacecraftParams of the configuration (errors name the key)."""
     try:
-        return SpacecraftParams.from_mapping(dict(cfg["spacecraft"]))
+        return SpacecraftParams.from_mapping(
+            {k: v for k, v in cfg["spacecraft"].items() if k != "layout"})
     except ParamsError as exc:
         raise ScenarioError(f"spacecraft.{exc}") from None
 

@@ -5,8 +5,9 @@ every stage, plus the aerodynamic force (38) and the thrust (51)-(56) at the VNB
 attitude from the full environment (:class:`sim_server.environment.Environment`:
 NRLMSISE-00 at every step, co-rotating flow (40)), held over the step. The orbit law
 (57) is called at every step with the mean elements of the true state (first-order J2
-osculating-to-mean corrections, :mod:`vleo_hil.gnc.orbit`) as the FSW would with ideal
-navigation. Used to measure the error of :mod:`.orbit_avg` (docs/scenarios.md) and as
+osculating-to-mean corrections, :mod:`vleo_hil.gnc.orbit`), or with its osculating
+elements (``OrbitLawParams.elements``), as the FSW would with ideal navigation. Used to
+measure the error of :mod:`.orbit_avg` (docs/scenarios.md) and as
 ``campaign.method = "cowell"``.
 """
 
@@ -106,7 +107,12 @@ def propagate_cowell(
         a_m, e, w, nu = mean_elements(r, v, mu)
         phi = params.voltage_nominal_V
         if law is not None:
-            st, cmd = voltage_step(st, a_m, e, w, nu, a_target_m, e_target, dt_s, law)  # (57)
+            if law.elements == "osculating":
+                el = orbit.elements_from_state(r, v, mu)
+                x_law = (el.a_m, el.e, el.argp_rad, el.nu_rad)
+            else:
+                x_law = (a_m, e, w, nu)
+            st, cmd = voltage_step(st, *x_law, a_target_m, e_target, dt_s, law)  # (57)
             phi = cmd.voltage_V
         C = vnb_dcm(r, v)
         v_rel = v - np.cross(w_E, r) if corotating else v

@@ -1,4 +1,10 @@
-"""Scenario figures (PNG, matplotlib Agg backend)."""
+"""Scenario figures (PNG, matplotlib Agg backend).
+
+Every figure has a title naming the scenario and the wing layout it flew; values that span
+decades (density, drag, pointing and rate errors, disturbance torque) are on log axes; the
+thresholds are drawn (150 km re-entry, settle threshold, target a, voltage envelope,
+wheel-speed and dipole limits); vector panels have x/y/z legends.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +12,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+#: the stop altitude of MODEL.md section 9 (re-entry), drawn when a run has no config
+REENTRY_KM = 150.0
 
 
 def _plt() -> Any:
@@ -18,144 +27,315 @@ def _plt() -> Any:
 
 
 def _col(rows: list[dict[str, Any]], key: str) -> np.ndarray:
-    return np.array([float(r[key]) if r.get(key) is not None else np.nan for r in rows])
+    out = []
+    for r in rows:
+        v = r.get(key)
+        try:
+            out.append(float(v) if v is not None and v != "" else np.nan)
+        except (TypeError, ValueError):
+            out.append(np.nan)
+    return np.array(out)
 
 
-def _lines(path: Path, x: np.ndarray, series: list[tuple[str, np.ndarray]], xlabel: str,
-           title: str, logy: bool = False) -> str:
+def _positive(y: np.ndarray) -> np.ndarray:
+    """``y`` with non-positive values as NaN (for log axes)."""
+    y = np.array(y, dtype=float)
+    y[~(y > 0)] = np.nan
+    return y
+
+
+def _layout_label(cfg: dict[str, Any] | None) -> str:
+    if cfg is None:
+        return ""
+    from .config import layout_of
+
+    return f"layout {layout_of(cfg)}"
+
+
+def _title(base: str, cfg: dict[str, Any] | None, extra: str = "") -> str:
+    parts = [p for p in (_layout_label(cfg), extra) if p]
+    return base + (f" ({', '.join(parts)})" if parts else "")
+
+
+def _save(fig: Any, path: Path) -> str:
     plt = _plt()
-    n = len(series)
-    fig, axes = plt.subplots(n, 1, figsize=(8, 2.2 * n + 0.6), sharex=True, squeeze=False)
-    for ax, (label, y) in zip(axes[:, 0], series, strict=True):
-        ax.plot(x, y, lw=0.8)
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-        if logy:
-            ax.set_yscale("log")
-    axes[-1, 0].set_xlabel(xlabel)
-    axes[0, 0].set_title(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path.name
 
 
+def _hline(ax: Any, y: float, label: str, color: str = "k") -> None:
+    ax.axhline(y, color=color, ls="--", lw=0.8, label=label)
+
+
+def _attitude(rows: list[dict[str, Any]], out: Path, cfg: dict[str, Any] | None,
+              sid: str) -> list[str]:
+    plt = _plt()
+    t = _col(rows, "t_s")
+    thr = float(cfg["scenario"]["settle_threshold_deg"]) if cfg else 1.0
+    preset = cfg["control"]["attitude_preset"] if cfg else ""
+    fig, ax = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
+    ax[0].semilogy(t, _positive(_col(rows, "q_err_deg")), lw=0.8, label="|q err|")
+    _hline(ax[0], thr, f"settle threshold {thr:g} deg", "r")
+    ax[0].set_ylabel("attitude error to VNB [deg]")
+    ax[0].legend(fontsize=7)
+    ax[1].semilogy(t, _positive(_col(rows, "omega_err_dps")), lw=0.8)
+    ax[1].set_ylabel("|ω err| [deg/s]")
+    ax[2].plot(t, _col(rows, "alpha_deg"), lw=0.8, label="α")
+    ax[2].plot(t, _col(rows, "beta_deg"), lw=0.8, label="β")
+    ax[2].set_ylabel("wind angles [deg]")
+    ax[2].legend(fontsize=7)
+    ax[2].set_xlabel("t [s]")
+    for a in ax:
+        a.grid(alpha=0.3, which="both")
+    ax[0].set_title(_title(f"{sid} attitude", cfg, f"preset {preset}" if preset else ""))
+    names = [_save(fig, out / "attitude.png")]
+
+    fig, ax = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
+    for i in range(1, 5):
+        ax[0].plot(t, _col(rows, f"wheel_rpm_{i}"), lw=0.8, label=f"RW{i}")
+    if cfg is not None:
+        from .config import spacecraft_of
+
+        p = spacecraft_of(cfg)
+        for s in (1, -1):
+            ax[0].axhline(s * p.wheel_speed_max_rpm, color="r", ls="--", lw=0.8,
+                          label="speed limit" if s > 0 else None)
+            ax[1].axhline(s * p.dipole_max_Am2, color="r", ls="--", lw=0.8,
+                          label="dipole limit" if s > 0 else None)
+    ax[0].set_ylabel("wheel speed [rpm]")
+    ax[0].legend(ncol=5, fontsize=7)
+    for c in "xyz":
+        ax[1].plot(t, _col(rows, f"dipole_Am2_{c}"), lw=0.8, label=c)
+        ax[2].plot(t, _col(rows, f"tau_rw_Nm_{c}"), lw=0.8, label=c)
+    ax[1].set_ylabel("dipole m_B [A m²]")
+    ax[2].set_ylabel("wheel torque τ_RW,B [N m]")
+    ax[1].legend(ncol=4, fontsize=7)
+    ax[2].legend(ncol=3, fontsize=7)
+    ax[2].set_xlabel("t [s]")
+    for a in ax:
+        a.grid(alpha=0.3)
+    ax[0].set_title(_title(f"{sid} actuators", cfg))
+    names.append(_save(fig, out / "actuators.png"))
+    return names
+
+
+def _decay(rows: list[dict[str, Any]], out: Path, cfg: dict[str, Any] | None,
+           sid: str) -> list[str]:
+    plt = _plt()
+    d = _col(rows, "t_s") / 86400.0
+    stop = float(cfg["campaign"]["stop_alt_km"]) if cfg else REENTRY_KM
+    fig, ax = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
+    ax[0].plot(d, _col(rows, "alt_mean_km"), lw=0.9, label="orbit-mean altitude")
+    _hline(ax[0], stop, f"re-entry {stop:g} km", "r")
+    ax[0].set_ylabel("mean altitude [km]")
+    ax[0].legend(fontsize=7)
+    ax[1].semilogy(d, _positive(_col(rows, "rho_kgm3")), lw=0.8)
+    ax[1].set_ylabel("ρ [kg/m³]")
+    ax[2].semilogy(d, _positive(_col(rows, "drag_N")), lw=0.8)
+    ax[2].set_ylabel("drag [N]")
+    ax[2].set_xlabel("t [days]")
+    for a in ax:
+        a.grid(alpha=0.3, which="both")
+    ax[0].set_title(_title(f"{sid} unpropelled decay", cfg))
+    return [_save(fig, out / "decay.png")]
+
+
+def _maintenance(rows: list[dict[str, Any]], results: dict[str, Any], out: Path,
+                 cfg: dict[str, Any] | None, sid: str) -> list[str]:
+    plt = _plt()
+    keys = [("a_km", "mean a [km]", False), ("e", "mean e", False),
+            ("voltage_V", "φ [V]", False), ("mdot_ugs", "ṁ [µg/s]", False),
+            ("drag_N", "drag [N]", True), ("thrust_N", "thrust [N]", True),
+            ("power_abep_W", "P_ABEP [W]", False), ("power_sa_W", "P_SA [W]", False)]
+    fig, axes = plt.subplots(len(keys), 1, figsize=(8, 15), sharex=True)
+    for diss in (0, 1):
+        sub = [r for r in rows if int(r["dissociation"]) == diss]
+        if not sub:
+            continue
+        d = _col(sub, "t_s") / 86400.0
+        for ax, (k, lab, logy) in zip(axes, keys, strict=True):
+            y = _col(sub, k)
+            ax.plot(d, _positive(y) if logy else y, lw=0.8,
+                    label="full dissociation" if diss else "no dissociation")
+            ax.set_ylabel(lab, fontsize=8)
+            if logy:
+                ax.set_yscale("log")
+            ax.grid(alpha=0.3, which="both")
+    if "a_target_km" in results:
+        _hline(axes[0], float(results["a_target_km"]), "target a", "r")
+    if cfg is not None:
+        from .config import spacecraft_of
+
+        p = spacecraft_of(cfg)
+        axes[2].axhline(p.voltage_min_V, color="r", ls=":", lw=0.8, label="φ envelope")
+        axes[2].axhline(p.voltage_max_V, color="r", ls=":", lw=0.8)
+        axes[1].axhline(cfg["control"]["e_target"], color="r", ls="--", lw=0.8,
+                        label="target e")
+        axes[2].legend(fontsize=7)
+    axes[0].legend(fontsize=7)
+    axes[-1].set_xlabel("t [days]")
+    law = cfg["control"]["law_elements"] if cfg else ""
+    axes[0].set_title(_title(f"{sid} orbit maintenance", cfg,
+                             f"law on {law} elements" if law else ""))
+    return [_save(fig, out / "maintenance.png")]
+
+
+def grid_failed(r: dict[str, Any]) -> bool:
+    """Whether control failed at an S2 grid point (wheel saturation or a failed task)."""
+    return r.get("status", "ok") != "ok" or bool(r.get("wheel_saturation"))
+
+
+def _grid_attitude(rows: list[dict[str, Any]], out: Path, cfg: dict[str, Any] | None,
+                   sid: str) -> list[str]:
+    """The paper's Fig. 6: altitude × CoG offset maps, blank where control failed."""
+    plt = _plt()
+    from matplotlib.colors import LogNorm, Normalize
+
+    alts = sorted({float(r["alt_km"]) for r in rows})
+    cogs = sorted({float(r["cog_y_m"]) for r in rows})
+    panels = [("mean_disturbance_torque_Nm", "mean |τ_dist| [N m]", True),
+              ("mean_actuator_power_W", "mean actuator power [W]", True),
+              ("pointing_rms_deg", "rms pointing error [deg]", True)]
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.6))
+    for ax, (key, lab, logc) in zip(axes, panels, strict=True):
+        z = np.full((len(cogs), len(alts)), np.nan)
+        failed = np.zeros_like(z, dtype=bool)
+        for r in rows:
+            i, j = cogs.index(float(r["cog_y_m"])), alts.index(float(r["alt_km"]))
+            if grid_failed(r):
+                failed[i, j] = True
+                continue
+            v = r.get(key)
+            z[i, j] = float(v) if v is not None else np.nan
+        ok = z[np.isfinite(z) & (z > 0)] if logc else z[np.isfinite(z)]
+        norm: Any = None
+        if ok.size:
+            lo, hi = float(ok.min()), float(ok.max())
+            if logc:
+                norm = LogNorm(lo / 1.5 if hi / lo < 1.5 else lo, hi * 1.5 if hi / lo < 1.5
+                               else hi)
+            else:
+                norm = Normalize(lo, hi if hi > lo else lo + 1.0)
+        im = ax.imshow(np.ma.masked_invalid(z), origin="lower", aspect="auto",
+                       cmap="viridis", norm=norm,
+                       extent=(-0.5, len(alts) - 0.5, -0.5, len(cogs) - 0.5))
+        for i in range(len(cogs)):
+            for j in range(len(alts)):
+                if failed[i, j]:
+                    ax.text(j, i, "failed\n(saturation)", ha="center", va="center",
+                            fontsize=7, color="r")
+                elif np.isfinite(z[i, j]):
+                    ax.text(j, i, f"{z[i, j]:.2g}", ha="center", va="center", fontsize=7,
+                            color="w")
+        ax.set_xticks(range(len(alts)), [f"{a:g}" for a in alts])
+        ax.set_yticks(range(len(cogs)), [f"{c * 100:g}" for c in cogs])
+        ax.set_xlabel("mean altitude [km]")
+        ax.set_ylabel("CoG offset along y_B [cm]")
+        ax.set_title(lab, fontsize=9)
+        if ok.size:
+            fig.colorbar(im, ax=ax, fraction=0.046)
+    dur = f"{cfg['scenario']['duration_s'] / 3600:g} h each" if cfg else ""
+    fig.suptitle(_title(f"{sid} disturbance and actuator effort vs altitude and CoG offset "
+                        "(blank: control failed)", cfg, dur), fontsize=10)
+    return [_save(fig, out / "cog_sweep.png")]
+
+
+def _requirements(rows: list[dict[str, Any]], out: Path, cfg: dict[str, Any] | None,
+                  sid: str) -> list[str]:
+    plt = _plt()
+    fig, axes = plt.subplots(2, 2, figsize=(10, 8))
+    eta_p = sorted({r["eta_prod"] for r in rows})
+    eta_c = sorted({r["eta_c"] for r in rows})
+    r_itk = sorted({r["r_itk"] for r in rows})
+
+    def pick(**kw: float) -> list[dict[str, Any]]:
+        sel = [r for r in rows if all(r[k] == v for k, v in kw.items())]
+        return sorted({r["alt_km"]: r for r in sel}.values(), key=lambda r: r["alt_km"])
+
+    for ep in eta_p:
+        s = pick(eta_prod=ep, eta_c=eta_c[0], r_itk=r_itk[0])
+        axes[0, 0].semilogy(_col(s, "alt_km"), _col(s, "power_abep_W"), label=f"{ep:g}")
+    if cfg is not None:
+        from .config import spacecraft_of
+
+        p = spacecraft_of(cfg)
+        axes[0, 0].axhline(p.P_max_W, color="r", ls="--", lw=0.8, label="P_max solar")
+        axes[1, 1].axhline(p.voltage_max_V, color="r", ls=":", lw=0.8, label="φ_max")
+    axes[0, 0].set_ylabel("P for drag compensation [W]")
+    axes[0, 0].legend(title="η_c η_T", fontsize=7)
+    for ec in eta_c:
+        s = pick(eta_prod=eta_p[0], eta_c=ec, r_itk=r_itk[0])
+        axes[0, 1].semilogy(_col(s, "alt_km"), _col(s, "mdot_ugs"), label=f"{ec:g}")
+        axes[1, 1].plot(_col(s, "alt_km"), _col(s, "voltage_nodiss_V"), label=f"{ec:g}")
+        axes[1, 1].plot(_col(s, "alt_km"), _col(s, "voltage_diss_V"), "--")
+    axes[0, 1].set_ylabel("ṁ_thr [µg/s]")
+    axes[0, 1].legend(title="η_c", fontsize=7)
+    axes[1, 1].set_ylabel("φ for drag compensation [V] (-- dissociated)")
+    axes[1, 1].set_yscale("log")
+    axes[1, 1].legend(title="η_c", fontsize=7)
+    for ri in r_itk:
+        s = pick(eta_prod=eta_p[0], eta_c=eta_c[0], r_itk=ri)
+        axes[1, 0].semilogy(_col(s, "alt_km"), _col(s, "n_thr_m3"), label=f"{ri:g}")
+    axes[1, 0].set_ylabel("n_n in thruster [m⁻³]")
+    axes[1, 0].legend(title="r_itk", fontsize=7)
+    for a in axes.flat:
+        a.set_xlabel("mean altitude [km]")
+        a.grid(alpha=0.3, which="both")
+    fig.suptitle(_title(f"{sid} propulsion requirements vs altitude", cfg))
+    return [_save(fig, out / "requirements.png")]
+
+
+def detail_figure(rows: list[dict[str, Any]], out: Path, cfg: dict[str, Any] | None,
+                  sid: str, t0_s: float, period_s: float) -> str:
+    """The paper's Fig. 8: mass flow, voltage, drag and thrust over the detail orbits."""
+    plt = _plt()
+    keys = [("mdot_ugs", "ṁ_thr [µg/s]"), ("voltage_V", "φ [V]"), ("drag_N", "drag [N]"),
+            ("thrust_N", "thrust [N]")]
+    fig, axes = plt.subplots(len(keys), 1, figsize=(8, 9), sharex=True)
+    for diss in (0, 1):
+        sub = [r for r in rows if int(r.get("dissociation", 0)) == diss]
+        if not sub:
+            continue
+        x = (_col(sub, "t_s") - t0_s) / period_s
+        for ax, (k, lab) in zip(axes, keys, strict=True):
+            ax.plot(x, _col(sub, k), lw=0.9,
+                    label="full dissociation" if diss else "no dissociation")
+            ax.set_ylabel(lab)
+            ax.grid(alpha=0.3)
+    if cfg is not None:
+        from .config import spacecraft_of
+
+        p = spacecraft_of(cfg)
+        axes[1].axhline(p.voltage_min_V, color="r", ls=":", lw=0.8, label="φ envelope")
+        axes[1].axhline(p.voltage_max_V, color="r", ls=":", lw=0.8)
+    for a in axes[:2]:
+        a.legend(fontsize=7)
+    axes[-1].set_xlabel(f"orbits after day {t0_s / 86400:.2f}")
+    law = cfg["control"]["law_elements"] if cfg else ""
+    axes[0].set_title(_title(f"{sid} detail window, full-fidelity Cowell", cfg,
+                             f"law on {law} elements" if law else ""))
+    return _save(fig, out / "detail.png")
+
+
 def make_figures(kind: str, rows: list[dict[str, Any]], results: dict[str, Any],
-                 out: Path) -> list[str]:
+                 out: Path, cfg: dict[str, Any] | None = None) -> list[str]:
     """Write the figures of a scenario kind into ``out``; returns the file names."""
     if not rows:
         return []
-    names: list[str] = []
+    sid = (cfg["scenario"]["id"] if cfg else "") or {
+        "attitude": "S1", "grid_attitude": "S2", "decay": "S3", "maintenance": "S4",
+        "requirements": "S5"}.get(kind, kind)
     if kind == "attitude":
-        t = _col(rows, "t_s")
-        names.append(_lines(out / "attitude.png", t, [
-            ("q err [deg]", _col(rows, "q_err_deg")),
-            ("ω err [deg/s]", _col(rows, "omega_err_dps")),
-            ("α [deg]", _col(rows, "alpha_deg")), ("β [deg]", _col(rows, "beta_deg"))],
-            "t [s]", "S1 attitude acquisition"))
-        plt = _plt()
-        fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-        for i in range(1, 5):
-            ax[0].plot(t, _col(rows, f"wheel_rpm_{i}"), lw=0.8, label=f"RW{i}")
-        ax[0].set_ylabel("wheel [rpm]")
-        ax[0].legend(ncol=4, fontsize=7)
-        for c in "xyz":
-            ax[1].plot(t, _col(rows, f"dipole_Am2_{c}"), lw=0.8, label=c)
-            ax[2].plot(t, _col(rows, f"tau_rw_Nm_{c}"), lw=0.8, label=c)
-        ax[1].set_ylabel("dipole [A m²]")
-        ax[2].set_ylabel("τ_RW [N m]")
-        ax[2].set_xlabel("t [s]")
-        for a in ax:
-            a.grid(alpha=0.3)
-        fig.tight_layout()
-        fig.savefig(out / "actuators.png", dpi=110)
-        plt.close(fig)
-        names.append("actuators.png")
-    elif kind == "decay":
-        d = _col(rows, "t_s") / 86400.0
-        names.append(_lines(out / "decay.png", d, [
-            ("mean alt [km]", _col(rows, "alt_mean_km")),
-            ("ρ [kg/m³]", _col(rows, "rho_kgm3")), ("drag [N]", _col(rows, "drag_N"))],
-            "t [days]", "S3 unpropelled decay"))
-    elif kind == "maintenance":
-        plt = _plt()
-        keys = [("a_km", "mean a [km]"), ("e", "mean e"), ("voltage_V", "φ [V]"),
-                ("mdot_ugs", "ṁ [µg/s]"), ("drag_N", "D [N]"), ("thrust_N", "T [N]"),
-                ("power_abep_W", "P_ABEP [W]"), ("power_sa_W", "P_SA [W]")]
-        fig, axes = plt.subplots(len(keys), 1, figsize=(8, 15), sharex=True)
-        for diss in (0, 1):
-            sub = [r for r in rows if int(r["dissociation"]) == diss]
-            if not sub:
-                continue
-            d = _col(sub, "t_s") / 86400.0
-            for ax, (k, lab) in zip(axes, keys, strict=True):
-                ax.plot(d, _col(sub, k), lw=0.8,
-                        label="full dissociation" if diss else "no dissociation")
-                ax.set_ylabel(lab, fontsize=8)
-                ax.grid(alpha=0.3)
-        axes[0].legend(fontsize=7)
-        axes[-1].set_xlabel("t [days]")
-        axes[0].set_title("S4 orbit maintenance")
-        fig.tight_layout()
-        fig.savefig(out / "maintenance.png", dpi=110)
-        plt.close(fig)
-        names.append("maintenance.png")
-    elif kind == "grid_attitude":
-        plt = _plt()
-        fig, axes = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
-        alts = sorted({r["alt_km"] for r in rows})
-        for alt in alts:
-            sub = sorted((r for r in rows if r["alt_km"] == alt), key=lambda r: r["cog_y_m"])
-            y = _col(sub, "cog_y_m") * 100
-            axes[0].plot(y, _col(sub, "mean_disturbance_torque_Nm"), "o-", label=f"{alt:g} km")
-            axes[1].plot(y, _col(sub, "mean_actuator_power_W"), "o-")
-            axes[2].plot(y, _col(sub, "pointing_rms_deg"), "o-")
-        axes[0].set_ylabel("mean |τ_dist| [N m]")
-        axes[1].set_ylabel("mean P_act [W]")
-        axes[2].set_ylabel("rms pointing [deg]")
-        axes[2].set_xlabel("CoG offset y_B [cm]")
-        axes[0].legend()
-        for a in axes:
-            a.grid(alpha=0.3)
-        fig.tight_layout()
-        fig.savefig(out / "cog_sweep.png", dpi=110)
-        plt.close(fig)
-        names.append("cog_sweep.png")
-    elif kind == "requirements":
-        plt = _plt()
-        fig, axes = plt.subplots(2, 2, figsize=(10, 8))
-        eta_p = sorted({r["eta_prod"] for r in rows})
-        eta_c = sorted({r["eta_c"] for r in rows})
-        r_itk = sorted({r["r_itk"] for r in rows})
+        return _attitude(rows, out, cfg, sid)
+    if kind == "decay":
+        return _decay(rows, out, cfg, sid)
+    if kind == "maintenance":
+        return _maintenance(rows, results, out, cfg, sid)
+    if kind == "grid_attitude":
+        return _grid_attitude(rows, out, cfg, sid)
+    if kind == "requirements":
+        return _requirements(rows, out, cfg, sid)
+    return []
 
-        def pick(**kw: float) -> list[dict[str, Any]]:
-            sel = [r for r in rows if all(r[k] == v for k, v in kw.items())]
-            return sorted({r["alt_km"]: r for r in sel}.values(), key=lambda r: r["alt_km"])
-
-        for ep in eta_p:
-            s = pick(eta_prod=ep, eta_c=eta_c[0], r_itk=r_itk[0])
-            axes[0, 0].semilogy(_col(s, "alt_km"), _col(s, "power_abep_W"), label=f"{ep:g}")
-        axes[0, 0].set_ylabel("P for drag compensation [W]")
-        axes[0, 0].legend(title="η_c η_T", fontsize=7)
-        for ec in eta_c:
-            s = pick(eta_prod=eta_p[0], eta_c=ec, r_itk=r_itk[0])
-            axes[0, 1].semilogy(_col(s, "alt_km"), _col(s, "mdot_ugs"), label=f"{ec:g}")
-            axes[1, 1].plot(_col(s, "alt_km"), _col(s, "voltage_nodiss_V"), label=f"{ec:g}")
-            axes[1, 1].plot(_col(s, "alt_km"), _col(s, "voltage_diss_V"), "--")
-        axes[0, 1].set_ylabel("ṁ_thr [µg/s]")
-        axes[0, 1].legend(title="η_c", fontsize=7)
-        axes[1, 1].set_ylabel("φ for drag compensation [V] (-- dissociated)")
-        axes[1, 1].set_yscale("log")
-        for ri in r_itk:
-            s = pick(eta_prod=eta_p[0], eta_c=eta_c[0], r_itk=ri)
-            axes[1, 0].semilogy(_col(s, "alt_km"), _col(s, "n_thr_m3"), label=f"{ri:g}")
-        axes[1, 0].set_ylabel("n_n in thruster [m⁻³]")
-        axes[1, 0].legend(title="r_itk", fontsize=7)
-        for a in axes.flat:
-            a.set_xlabel("mean altitude [km]")
-            a.grid(alpha=0.3)
-        fig.tight_layout()
-        fig.savefig(out / "requirements.png", dpi=110)
-        plt.close(fig)
-        names.append("requirements.png")
-    return names

@@ -46,6 +46,7 @@ from sim_server.environment.atmosphere import _PYMSIS_COLS, SPECIES_MASS_kg
 from sim_server.environment.spaceweather import MsisIndices, SpaceWeather
 from sim_server.environment.sun import SunModel, eclipse_factor
 from sim_server.params import SpacecraftParams
+from vleo_hil.gnc import orbit
 from vleo_hil.gnc.frames import OMEGA_EARTH_radps, TimeScales, ecef_to_geodetic
 
 FloatArray = NDArray[np.float64]
@@ -363,9 +364,16 @@ def propagate_averaged(
         volts = np.full(K, params.voltage_nominal_V)
         if law is not None:
             for k in range(K):
-                a_hat = st.a_m + adot_prev * (tk[k] - st.t_s)
-                u_k = (st.u_rad + ud * frac[k] * T_orb) % (2.0 * math.pi)
-                law_state, cmd = voltage_step(law_state, a_hat, e, argp, u_k - argp,
+                drift = adot_prev * (tk[k] - st.t_s)
+                if law.elements == "osculating":
+                    # the law sees the osculating orbit at the point (J2 short-period
+                    # terms of states_on_orbit), as the FSW would from r̂, v̂
+                    el = orbit.elements_from_state(r[k], v[k], mu)
+                    a_k, e_k, w_k, nu_k = el.a_m + drift, el.e, el.argp_rad, el.nu_rad
+                else:
+                    u_k = (st.u_rad + ud * frac[k] * T_orb) % (2.0 * math.pi)
+                    a_k, e_k, w_k, nu_k = st.a_m + drift, e, argp, u_k - argp
+                law_state, cmd = voltage_step(law_state, a_k, e_k, w_k, nu_k,
                                               a_target_m, e_target, dt / K, law)  # (57)
                 volts[k] = cmd.voltage_V
         pf = vnb_forces(s, params, aero, volts, thruster_on, sampler.corotating)

@@ -65,7 +65,9 @@ def requirements_at_altitude(cfg: dict[str, Any], alt_km: float, params: Spacecr
                              epoch_utc: datetime, aero: AeroTable | None = None
                              ) -> dict[str, Any]:
     """All S5 results at one mean altitude [km] (see the module docstring)."""
-    aero = aero if aero is not None else AeroTable.load()
+    from .config import layout_of
+
+    aero = aero if aero is not None else AeroTable.load(layout=layout_of(cfg))
     env = cfg["environment"]
     sampler = OrbitSampler(epoch_utc, env["f107_scale"], env["ap_scale"], env["sun_model"],
                            env["corotating"])

@@ -29,7 +29,7 @@ import numpy as np
 
 from vleo_hil.clock import WallTimer, host_utc_now
 
-from .config import ScenarioError, apply_dispersion, epoch_of, spacecraft_of
+from .config import ScenarioError, apply_dispersion, epoch_of, layout_of, spacecraft_of
 
 COLUMNS: dict[str, tuple[str, ...]] = {
     "S1": ("t_s", "q_err_deg", "omega_err_dps", "alpha_deg", "beta_deg", "wheel_rpm_1",
@@ -170,7 +170,8 @@ def _law(cfg: dict[str, Any]) -> Any:
     p = spacecraft_of(cfg)
     return OrbitLawParams(k_a=c["k_a"], k_e=c["k_e"], k_i=c["k_i"],
                           phi0_V=p.voltage_nominal_V, phi_min_V=p.voltage_min_V,
-                          phi_max_V=p.voltage_max_V, antiwindup=c["antiwindup"])
+                          phi_max_V=p.voltage_max_V, antiwindup=c["antiwindup"],
+                          elements=c["law_elements"])
 
 
 # ---------------------------------------------------------------------------- kinds
@@ -187,7 +188,7 @@ def run_orbit_case(cfg: dict[str, Any], thruster_on: bool, law_on: bool,
     env = cfg["environment"]
     c = cfg["campaign"]
     dur = cfg["scenario"]["duration_s"]
-    aero = AeroTable.load()
+    aero = AeroTable.load(layout=layout_of(cfg))
     a_target = cfg["orbit"]["a_m"] + cfg["control"]["delta_a_target_m"]
     e_target = cfg["control"]["e_target"]
     law = _law(cfg) if law_on else None
@@ -266,6 +267,7 @@ def _attitude_settings(cfg: dict[str, Any], thruster: bool, a_target_m: float | 
                                a_target_m=a_target_m, e_target=c["e_target"],
                                law=_law(cfg) if thruster else None,
                                unloading=c["unloading"], fsw=cfg["campaign"]["fsw"],
+                               layout=layout_of(cfg),
                                gnc_options=(("reference", c["reference"]),
                                             ("k_MT_per_s", float(c["k_MT_per_s"]))))
 
@@ -324,7 +326,7 @@ def _s5(cfg: dict[str, Any], prog: Progress) -> tuple[list[dict[str, Any]], dict
     from .requirements import grid_rows, requirements_at_altitude
 
     p = spacecraft_of(cfg)
-    aero = AeroTable.load()
+    aero = AeroTable.load(layout=layout_of(cfg))
     alts = sorted(set(float(a) for a in cfg["sweep"]["alt_km"])
                   | set(float(a) for a in cfg["sweep"]["impulse_alt_km"]))
     results = []
@@ -381,7 +383,7 @@ def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
     write_csv(out / name, rows, cols)
     from .figures import make_figures
 
-    figs = make_figures(kind, rows, results, out)
+    figs = make_figures(kind, rows, results, out, cfg)
     summary = {"results": results, "dispersion": dispersed, "wall_time_s": wall,
                "rows": len(rows), "figures": figs, "outputs": [name]}
     _write_summary(out, cfg, summary, started)

@@ -139,9 +139,24 @@ def _mc_task(cfg: dict[str, Any], case: int, out_dir: str) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------------ drivers
+def _gather(client: Any, futs: list[Any], progress: bool, desc: str) -> list[Any]:
+    """Results of ``futs`` in submission order, with a tqdm bar over finished tasks."""
+    if not progress:
+        return list(client.gather(futs))
+    from dask.distributed import as_completed
+    from tqdm import tqdm
+
+    with tqdm(total=len(futs), unit="point", desc=desc, dynamic_ncols=True) as bar:
+        for _ in as_completed(futs):
+            bar.update(1)
+    return list(client.gather(futs))
+
+
 def run_grid(cfg: dict[str, Any], out_dir: str | Path, scheduler: str | None = None,
-             n_workers: int = 2) -> list[dict[str, Any]]:
-    """S2 or S5 grid on Dask; writes ``grid.csv``/``grid.parquet`` and summary.json."""
+             n_workers: int = 2, progress: bool = False) -> list[dict[str, Any]]:
+    """S2 or S5 grid on Dask; writes ``grid.csv``/``grid.parquet``, the figures and
+    summary.json (``progress``: a bar over the finished grid points)."""
+    from .figures import make_figures
     from .requirements import grid_rows
     from .runner import _write_summary
 
@@ -154,13 +169,12 @@ def run_grid(cfg: dict[str, Any], out_dir: str | Path, scheduler: str | None = N
         if kind == "grid_attitude":
             futs = [client.submit(_s2_task, cfg, float(a), float(y), pure=False)
                     for a in cfg["sweep"]["alt_km"] for y in cfg["sweep"]["cog_y_m"]]
-            rows = client.gather(futs)
-            table = rows
+            table = _gather(client, futs, progress, f"{cfg['scenario']['id'] or 'S2'} grid")
         elif kind == "requirements":
             alts = sorted({float(a) for a in cfg["sweep"]["alt_km"]}
                           | {float(a) for a in cfg["sweep"]["impulse_alt_km"]})
             futs = [client.submit(_s5_task, cfg, a, pure=False) for a in alts]
-            res = client.gather(futs)
+            res = _gather(client, futs, progress, f"{cfg['scenario']['id'] or 'S5'} grid")
             ok = [r for r in res if r["status"] == "ok"]
             table = grid_rows(ok, cfg) + [r for r in res if r["status"] != "ok"]
             for r in table:
@@ -169,9 +183,10 @@ def run_grid(cfg: dict[str, Any], out_dir: str | Path, scheduler: str | None = N
             raise ValueError(f"scenario.kind: sweeps exist for S2 (grid_attitude) and S5 "
                              f"(requirements), got {kind!r}; use montecarlo for others")
     _write_table(out, "grid", table, COLUMNS[KIND_COLUMNS[kind]] + ("status",))
+    figs = make_figures(kind, table, {}, out, cfg)
     _write_summary(out, cfg, {"wall_time_s": t0.elapsed_s(), "rows": len(table),
                               "engine": "dask", "scheduler": scheduler or "LocalCluster",
-                              "workers": n_workers, "outputs": ["grid.csv"],
+                              "workers": n_workers, "outputs": ["grid.csv"], "figures": figs,
                               "failed": [r for r in table if r.get("status") != "ok"]},
                    started)
     return table
