@@ -139,16 +139,28 @@ def _mc_task(cfg: dict[str, Any], case: int, out_dir: str) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------------ drivers
-def _gather(client: Any, futs: list[Any], progress: bool, desc: str) -> list[Any]:
-    """Results of ``futs`` in submission order, with a tqdm bar over finished tasks."""
-    if not progress:
-        return list(client.gather(futs))
+def _gather(client: Any, futs: list[Any], progress: bool, desc: str,
+            partial: Path | None = None) -> list[Any]:
+    """Results of ``futs`` in submission order, with a tqdm bar over finished tasks;
+    each finished row is also appended to ``partial`` (JSON lines), so that a long grid
+    stopped early keeps the points it has."""
     from dask.distributed import as_completed
-    from tqdm import tqdm
 
-    with tqdm(total=len(futs), unit="point", desc=desc, dynamic_ncols=True) as bar:
-        for _ in as_completed(futs):
-            bar.update(1)
+    bar: Any = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(futs), unit="point", desc=desc, dynamic_ncols=True)
+    try:
+        for fut in as_completed(futs):
+            if partial is not None:
+                with partial.open("a") as fh:
+                    fh.write(json.dumps(fut.result(), default=str) + "\n")
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
     return list(client.gather(futs))
 
 
@@ -169,7 +181,8 @@ def run_grid(cfg: dict[str, Any], out_dir: str | Path, scheduler: str | None = N
         if kind == "grid_attitude":
             futs = [client.submit(_s2_task, cfg, float(a), float(y), pure=False)
                     for a in cfg["sweep"]["alt_km"] for y in cfg["sweep"]["cog_y_m"]]
-            table = _gather(client, futs, progress, f"{cfg['scenario']['id'] or 'S2'} grid")
+            table = _gather(client, futs, progress, f"{cfg['scenario']['id'] or 'S2'} grid",
+                            out / "grid_partial.jsonl")
         elif kind == "requirements":
             alts = sorted({float(a) for a in cfg["sweep"]["alt_km"]}
                           | {float(a) for a in cfg["sweep"]["impulse_alt_km"]})
