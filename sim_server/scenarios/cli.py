@@ -33,6 +33,9 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     _common(r)
     r.add_argument("--fidelity", choices=("hil", "campaign"), help="scenario.fidelity")
     r.add_argument("--seed", type=int, help="scenario.seed (re-run one Monte-Carlo case)")
+    r.add_argument("--detail", metavar="DAY:ORBITS",
+                   help="after the campaign, fly ORBITS revolutions from its state at DAY "
+                        "at full fidelity (Cowell, full environment) into DIR/detail")
     r.set_defaults(func=_cmd_run)
 
     ls = sub.add_parser("list", help="list the packaged scenarios")
@@ -83,10 +86,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     try:
         cfg = _load(args)
+        window = None
+        if args.detail is not None:
+            from .detail import check_window, parse_window
+
+            window = parse_window(args.detail)
+            check_window(cfg, *window)
+        summary = run_scenario(cfg, args.out, progress=not args.quiet, detail=window)
     except ScenarioError as exc:
         print(f"scenario: {exc}", file=sys.stderr)
         return 2
-    summary = run_scenario(cfg, args.out, progress=not args.quiet)
     print(json.dumps({"out": str(args.out), "wall_time_s": round(summary["wall_time_s"], 2),
                       "results": summary.get("results")}, default=str))
     return 0

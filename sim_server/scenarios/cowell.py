@@ -77,8 +77,13 @@ def propagate_cowell(
     f107_scale: float = 1.0, ap_scale: float = 1.0, corotating: bool = True,
     sun_model: str = "de421", stop_alt_km: float = 0.0,
     progress: Callable[[float], None] | None = None,
+    law_state0: OrbitLawState | None = None,
+    t0_s: float = 0.0,
 ) -> list[dict[str, float]]:
     """Rows every ``output_dt_s`` (see the module docstring for the model).
+
+    ``law_state0``: the law's integral at the start (a window handed over by a campaign);
+    ``t0_s``: added to the rows' ``t_s`` (``epoch_utc`` is the window's own start).
 
     ``alt_mean_km`` is the mean geodetic altitude of the output samples of the last
     revolution (a running orbit mean); the run stops when it falls below
@@ -96,7 +101,7 @@ def propagate_cowell(
     n = round(duration_s / dt_s)
     every = max(1, round(output_dt_s / dt_s))
     w_E = np.array([0.0, 0.0, OMEGA_EARTH_radps])
-    st = OrbitLawState()
+    st = law_state0 if law_state0 is not None else OrbitLawState()
     dr = np.asarray(params.dr_cog_B_m)
     n_sa = np.asarray(params.n_SA_B)
     rows: list[dict[str, float]] = []
@@ -126,7 +131,7 @@ def propagate_cowell(
             d = s.r_sun_ECI_m - r
             n_sun_B = C @ (d / np.linalg.norm(d))
             rows.append({
-                "t_s": j * dt_s, "a_km": a_m * 1e-3, "alt_km": h * 1e-3, "e": e,
+                "t_s": t0_s + j * dt_s, "a_km": a_m * 1e-3, "alt_km": h * 1e-3, "e": e,
                 "e_err": e - e_target, "rho_kgm3": float(s.rho_kgm3),
                 "n_O_m3": float(s.n_m3[0]), "n_N2_m3": float(s.n_m3[1]),
                 "n_O2_m3": float(s.n_m3[2]), "drag_N": float(-F_B[0]),

@@ -291,25 +291,31 @@ def detail_figure(rows: list[dict[str, Any]], out: Path, cfg: dict[str, Any] | N
                   sid: str, t0_s: float, period_s: float) -> str:
     """The paper's Fig. 8: mass flow, voltage, drag and thrust over the detail orbits."""
     plt = _plt()
-    keys = [("mdot_ugs", "ṁ_thr [µg/s]"), ("voltage_V", "φ [V]"), ("drag_N", "drag [N]"),
-            ("thrust_N", "thrust [N]")]
+    keys = [("mdot_ugs", "ṁ_thr [µg/s]", 1.0), ("voltage_V", "φ [V]", 1.0),
+            ("drag_N", "drag [mN]", 1e3), ("thrust_N", "thrust [mN]", 1e3)]
     fig, axes = plt.subplots(len(keys), 1, figsize=(8, 9), sharex=True)
+    phi = _col(rows, "voltage_V")
     for diss in (0, 1):
         sub = [r for r in rows if int(r.get("dissociation", 0)) == diss]
         if not sub:
             continue
         x = (_col(sub, "t_s") - t0_s) / period_s
-        for ax, (k, lab) in zip(axes, keys, strict=True):
-            ax.plot(x, _col(sub, k), lw=0.9,
+        for ax, (k, lab, scale) in zip(axes, keys, strict=True):
+            ax.plot(x, _col(sub, k) * scale, lw=0.9,
                     label="full dissociation" if diss else "no dissociation")
             ax.set_ylabel(lab)
             ax.grid(alpha=0.3)
-    if cfg is not None:
+    if cfg is not None and np.isfinite(phi).any():
         from .config import spacecraft_of
 
         p = spacecraft_of(cfg)
-        axes[1].axhline(p.voltage_min_V, color="r", ls=":", lw=0.8, label="φ envelope")
-        axes[1].axhline(p.voltage_max_V, color="r", ls=":", lw=0.8)
+        lo, hi = float(np.nanmin(phi)), float(np.nanmax(phi))
+        pad = max(20.0, 0.1 * (hi - lo))
+        # the envelope is drawn where the voltage comes near it; the axis follows the data
+        for lim in (p.voltage_min_V, p.voltage_max_V):
+            if lo - pad <= lim <= hi + pad:
+                axes[1].axhline(lim, color="r", ls=":", lw=0.8, label="φ envelope")
+        axes[1].set_ylim(lo - pad, hi + pad)
     for a in axes[:2]:
         a.legend(fontsize=7)
     axes[-1].set_xlabel(f"orbits after day {t0_s / 86400:.2f}")

@@ -28,6 +28,7 @@ semi-major axis is periodic (no secular term outside resonances), see docs.
 
 from __future__ import annotations
 
+import copy
 import functools
 import math
 from collections.abc import Callable
@@ -315,6 +316,9 @@ class AveragedResult:
     stopped_reason: str
     n_steps: int
     impulse_Ns: float = 0.0
+    #: copy of the state at the start of the first step at or after ``snapshot_s`` (the
+    #: hand-over point of a detail window), None if not asked or not reached
+    snapshot: MeanState | None = None
 
 
 def propagate_averaged(
@@ -333,6 +337,7 @@ def propagate_averaged(
     progress: Callable[[float], None] | None = None,
     J2: float = 1.0826358191967e-3,
     short_period: bool = True,
+    snapshot_s: float | None = None,
 ) -> AveragedResult:
     """Propagate the mean elements over ``duration_s`` (see the module docstring).
 
@@ -348,7 +353,10 @@ def propagate_averaged(
     impulse = 0.0
     adot_prev = 0.0
     frac = (np.arange(K) + 0.5) / K
+    snapshot: MeanState | None = None
     while st.t_s < duration_s - 1e-6:
+        if snapshot is None and snapshot_s is not None and st.t_s >= snapshot_s:
+            snapshot = copy.deepcopy(st)
         e = math.hypot(st.ex, st.ey)
         Od, wd, Md = j2_secular_rates(st.a_m, e, st.i_rad, mu, J2, params.R_earth_m)
         ud = wd + Md
@@ -428,7 +436,7 @@ def propagate_averaged(
         if st.a_m < params.R_earth_m + 80e3:
             reason = "reentry"
             break
-    return AveragedResult(rows, st, reason, nstep, impulse)
+    return AveragedResult(rows, st, reason, nstep, impulse, snapshot)
 
 
 def utc_at(epoch_utc: datetime, t_s: float) -> datetime:

@@ -176,8 +176,13 @@ def _law(cfg: dict[str, Any]) -> Any:
 
 # ---------------------------------------------------------------------------- kinds
 def run_orbit_case(cfg: dict[str, Any], thruster_on: bool, law_on: bool,
-                   progress: Callable[[float], None] | None = None) -> dict[str, Any]:
-    """Orbit-only campaign run (attitude ideal in VNB) by ``campaign.method``."""
+                   progress: Callable[[float], None] | None = None,
+                   snapshot_s: float | None = None) -> dict[str, Any]:
+    """Orbit-only campaign run (attitude ideal in VNB) by ``campaign.method``.
+
+    ``snapshot_s``: also return (key ``snapshot``) the averaged state at the start of the
+    first step at or after it, the hand-over point of a detail window (:mod:`.detail`).
+    """
     from sim_server.aero import AeroTable
 
     from .cowell import propagate_cowell
@@ -199,8 +204,12 @@ def run_orbit_case(cfg: dict[str, Any], thruster_on: bool, law_on: bool,
         res = propagate_averaged(_mean_state(cfg), dur, p, sampler, aero, law, a_target,
                                  e_target, thruster_on, c["samples_per_orbit"],
                                  c["stop_alt_km"], c["max_da_per_step_m"], progress,
-                                 J2=p.J2)
-        return {"rows": res.rows, "reason": res.stopped_reason, "a_target_m": a_target}
+                                 J2=p.J2, snapshot_s=snapshot_s)
+        return {"rows": res.rows, "reason": res.stopped_reason, "a_target_m": a_target,
+                "snapshot": res.snapshot}
+    if snapshot_s is not None:
+        raise ScenarioError("campaign.method: a detail window starts from the averaged "
+                            "campaign's state; use campaign.method = \"averaged\"")
     r0, v0 = _initial_rv(cfg)
     rows = propagate_cowell(r0, v0, epoch, dur, p, aero, law, a_target, e_target,
                             thruster_on, c["cowell_dt_s"], cfg["scenario"]["output_dt_s"],
@@ -210,8 +219,12 @@ def run_orbit_case(cfg: dict[str, Any], thruster_on: bool, law_on: bool,
     return {"rows": rows, "reason": "duration", "a_target_m": a_target}
 
 
-def _s3(cfg: dict[str, Any], prog: Progress) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    out = run_orbit_case(cfg, thruster_on=False, law_on=False, progress=prog)
+def _s3(cfg: dict[str, Any], prog: Progress, handover: dict[str, Any] | None = None
+        ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    snap = None if handover is None else handover["t_s"]
+    out = run_orbit_case(cfg, thruster_on=False, law_on=False, progress=prog, snapshot_s=snap)
+    if handover is not None:
+        handover["cases"]["no_dissociation"] = _handover_case(cfg, out)
     rows = out["rows"]
     alt = np.array([r["alt_mean_km"] for r in rows])
     t = np.array([r["t_s"] for r in rows])
@@ -235,7 +248,14 @@ def _offset(prog: Callable[[float], None], base_s: float) -> Callable[[float], N
     return f
 
 
-def _s4(cfg: dict[str, Any], prog: Progress) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+def _handover_case(cfg: dict[str, Any], out: dict[str, Any]) -> dict[str, Any]:
+    """What a detail window takes from one campaign case (:func:`.detail.run_detail`)."""
+    return {"cfg": cfg, "snapshot": out["snapshot"], "a_target_m": out["a_target_m"],
+            "rows": out["rows"]}
+
+
+def _s4(cfg: dict[str, Any], prog: Progress, handover: dict[str, Any] | None = None
+        ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     from .orbit_avg import result_summary_s4
 
     rows: list[dict[str, Any]] = []
@@ -246,7 +266,11 @@ def _s4(cfg: dict[str, Any], prog: Progress) -> tuple[list[dict[str, Any]], dict
         sub["spacecraft"]["dissociation"] = bool(diss)
         base = j * cfg["scenario"]["duration_s"]
         out = run_orbit_case(sub, thruster_on=cfg["control"]["thruster_enable"], law_on=True,
-                             progress=_offset(prog, base))
+                             progress=_offset(prog, base),
+                             snapshot_s=None if handover is None else handover["t_s"])
+        if handover is not None:
+            handover["cases"]["dissociation" if diss else "no_dissociation"] = \
+                _handover_case(sub, out)
         for r in out["rows"]:
             r["dissociation"] = int(bool(diss))
         rows.extend(out["rows"])
@@ -339,9 +363,13 @@ def _s5(cfg: dict[str, Any], prog: Progress) -> tuple[list[dict[str, Any]], dict
                                      "impulse_years": cfg["sweep"]["impulse_years"]}
 
 
-def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
-                 ) -> dict[str, Any]:
-    """Run ``cfg`` and write the outputs into ``out_dir``; returns the summary dict."""
+def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True,
+                 detail: tuple[float, float] | None = None) -> dict[str, Any]:
+    """Run ``cfg`` and write the outputs into ``out_dir``; returns the summary dict.
+
+    ``detail = (day, orbits)``: after the campaign, restart from its state at ``day`` a
+    full-fidelity run of ``orbits`` revolutions per case into ``out_dir/detail``
+    (:func:`.detail.run_detail`; campaign kinds decay and maintenance)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cfg = copy.deepcopy(cfg)
@@ -351,6 +379,12 @@ def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
     sid = s["id"] or KIND_COLUMNS[kind]
     t0 = WallTimer()
     started = host_utc_now().isoformat()
+    handover: dict[str, Any] | None = None
+    if detail is not None:
+        from .detail import check_window
+
+        check_window(cfg, *detail)
+        handover = {"t_s": float(detail[0]) * 86400.0, "cases": {}}
     if s["fidelity"] == "hil":
         from .hil import run_hil_scenario
 
@@ -365,8 +399,9 @@ def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
         total *= len(cfg["sweep"]["alt_km"]) * len(cfg["sweep"]["cog_y_m"])
     runners: dict[str, Callable[[dict[str, Any], Progress],
                                 tuple[list[dict[str, Any]], dict[str, Any]]]] = {
-        "attitude": lambda c, pr: attitude_case(c, pr), "grid_attitude": _s2, "decay": _s3,
-        "maintenance": _s4, "requirements": _s5}
+        "attitude": lambda c, pr: attitude_case(c, pr), "grid_attitude": _s2,
+        "decay": lambda c, pr: _s3(c, pr, handover),
+        "maintenance": lambda c, pr: _s4(c, pr, handover), "requirements": _s5}
     if kind in ("attitude", "grid_attitude") and cfg["campaign"]["attitude"] != "simulated":
         raise ScenarioError(
             f"campaign.attitude: {sid} ({kind}) needs 'simulated' (the attitude is its "
@@ -386,6 +421,14 @@ def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
     figs = make_figures(kind, rows, results, out, cfg)
     summary = {"results": results, "dispersion": dispersed, "wall_time_s": wall,
                "rows": len(rows), "figures": figs, "outputs": [name]}
+    if handover is not None:
+        from .detail import run_detail
+
+        d = run_detail(handover, out / "detail", float(detail[1]),  # type: ignore[index]
+                       progress=progress)
+        summary["detail"] = {"dir": "detail", "start_t_s": d["start_t_s"],
+                             "outputs": d["outputs"], "figures": d["figures"]}
+        summary["outputs"].append("detail/summary.json")
     _write_summary(out, cfg, summary, started)
     return summary
 
