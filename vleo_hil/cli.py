@@ -237,12 +237,11 @@ def cmd_sim(args: argparse.Namespace, harness: Harness) -> int:
         from sim_server.faults import FaultError
         from sim_server.scenarios.config import (
             ScenarioError,
-            epoch_of,
             fault_schedule,
             load_scenario,
             parse_override,
         )
-        from sim_server.scenarios.hil import hil_setup
+        from sim_server.scenarios.hil import hil_setup, scenario_harness
         from sim_server.server import SimSetup
 
         try:
@@ -255,12 +254,9 @@ def cmd_sim(args: argparse.Namespace, harness: Harness) -> int:
         d = hil_setup(cfg)
         params = d["params"]
         setup = SimSetup.from_hil(d, faults=schedule)
-        # the scenario's epoch and seed are the run's (the FSW and ground get the
-        # epoch with --epoch-utc from the supervisor)
-        harness = harness.with_overrides(epoch_utc=epoch_of(cfg),
-                                         seed=int(cfg["scenario"]["seed"]))
-        if cfg["spacecraft"]["layout"]:  # the scenario's wing layout, else the harness's
-            harness = harness.with_overrides(layout=cfg["spacecraft"]["layout"])
+        # the scenario's epoch, seed and wing layout are the run's (the FSW and ground
+        # get the epoch with --epoch-utc from the supervisor)
+        harness = scenario_harness(cfg, harness)
         duration = duration if duration is not None else float(d["duration_s"])
     elif args.overrides:
         print("sim: --set needs --scenario", file=sys.stderr)

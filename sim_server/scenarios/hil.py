@@ -354,6 +354,18 @@ def hil_setup(cfg: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def scenario_harness(cfg: dict[str, Any], harness: Any) -> Any:
+    """The harness the simulator runs a scenario with: the scenario's epoch and seed, and
+    its wing layout (``spacecraft.layout``) if it names one, else the harness's own
+    ``[spacecraft] layout``."""
+    from .config import epoch_of
+
+    h = harness.with_overrides(epoch_utc=epoch_of(cfg), seed=int(cfg["scenario"]["seed"]))
+    if cfg["spacecraft"].get("layout"):
+        h = h.with_overrides(layout=str(cfg["spacecraft"]["layout"]))
+    return h
+
+
 def toml_value(v: Any) -> str:
     """One TOML value (bool, number, string, array) as text; non-finite numbers refused."""
     if isinstance(v, bool):
