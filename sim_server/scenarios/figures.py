@@ -8,6 +8,7 @@ wheel-speed and dipole limits); vector panels have x/y/z legends.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -26,15 +27,16 @@ def _plt() -> Any:
     return plt
 
 
+def _num(v: Any) -> float:
+    """A cell as a float (None, empty or non-numeric: NaN)."""
+    try:
+        return float(v) if v is not None and v != "" else math.nan
+    except (TypeError, ValueError):
+        return math.nan
+
+
 def _col(rows: list[dict[str, Any]], key: str) -> np.ndarray:
-    out = []
-    for r in rows:
-        v = r.get(key)
-        try:
-            out.append(float(v) if v is not None and v != "" else np.nan)
-        except (TypeError, ValueError):
-            out.append(np.nan)
-    return np.array(out)
+    return np.array([_num(r.get(key)) for r in rows])
 
 
 def _positive(y: np.ndarray) -> np.ndarray:
@@ -108,9 +110,9 @@ def _attitude(rows: list[dict[str, Any]], out: Path, cfg: dict[str, Any] | None,
     ax[0].legend(ncol=5, fontsize=7)
     for c in "xyz":
         ax[1].plot(t, _col(rows, f"dipole_Am2_{c}"), lw=0.8, label=c)
-        ax[2].plot(t, _col(rows, f"tau_rw_Nm_{c}"), lw=0.8, label=c)
+        ax[2].plot(t, _col(rows, f"tau_rw_Nm_{c}") * 1e3, lw=0.8, label=c)
     ax[1].set_ylabel("dipole m_B [A m²]")
-    ax[2].set_ylabel("wheel torque τ_RW,B [N m]")
+    ax[2].set_ylabel("wheel torque τ_RW,B [mN m]")
     ax[1].legend(ncol=4, fontsize=7)
     ax[2].legend(ncol=3, fontsize=7)
     ax[2].set_xlabel("t [s]")
@@ -207,8 +209,7 @@ def _grid_attitude(rows: list[dict[str, Any]], out: Path, cfg: dict[str, Any] | 
             if grid_failed(r):
                 failed[i, j] = True
                 continue
-            v = r.get(key)
-            z[i, j] = float(v) if v is not None else np.nan
+            z[i, j] = _num(r.get(key))
         ok = z[np.isfinite(z) & (z > 0)] if logc else z[np.isfinite(z)]
         norm: Any = None
         if ok.size:
@@ -221,14 +222,17 @@ def _grid_attitude(rows: list[dict[str, Any]], out: Path, cfg: dict[str, Any] | 
         im = ax.imshow(np.ma.masked_invalid(z), origin="lower", aspect="auto",
                        cmap="viridis", norm=norm,
                        extent=(-0.5, len(alts) - 0.5, -0.5, len(cogs) - 0.5))
+        box = {"boxstyle": "round,pad=0.2", "fc": "white", "alpha": 0.75, "lw": 0}
         for i in range(len(cogs)):
             for j in range(len(alts)):
                 if failed[i, j]:
-                    ax.text(j, i, "failed\n(saturation)", ha="center", va="center",
+                    ax.text(j, i, "failed\n(wheel saturation)", ha="center", va="center",
                             fontsize=7, color="r")
                 elif np.isfinite(z[i, j]):
                     ax.text(j, i, f"{z[i, j]:.2g}", ha="center", va="center", fontsize=7,
-                            color="w")
+                            bbox=box)
+                else:  # e.g. the rms after settling of a point that never settled
+                    ax.text(j, i, "not settled", ha="center", va="center", fontsize=7)
         ax.set_xticks(range(len(alts)), [f"{a:g}" for a in alts])
         ax.set_yticks(range(len(cogs)), [f"{c * 100:g}" for c in cogs])
         ax.set_xlabel("mean altitude [km]")
@@ -236,7 +240,7 @@ def _grid_attitude(rows: list[dict[str, Any]], out: Path, cfg: dict[str, Any] | 
         ax.set_title(lab, fontsize=9)
         if ok.size:
             fig.colorbar(im, ax=ax, fraction=0.046)
-    dur = f"{cfg['scenario']['duration_s'] / 3600:g} h each" if cfg else ""
+    dur = f"{cfg['scenario']['duration_s'] / 3600:.3g} h each" if cfg else ""
     fig.suptitle(_title(f"{sid} disturbance and actuator effort vs altitude and CoG offset "
                         "(blank: control failed)", cfg, dur), fontsize=10)
     return [_save(fig, out / "cog_sweep.png")]
@@ -268,8 +272,10 @@ def _requirements(rows: list[dict[str, Any]], out: Path, cfg: dict[str, Any] | N
     for ec in eta_c:
         s = pick(eta_prod=eta_p[0], eta_c=ec, r_itk=r_itk[0])
         axes[0, 1].semilogy(_col(s, "alt_km"), _col(s, "mdot_ugs"), label=f"{ec:g}")
-        axes[1, 1].plot(_col(s, "alt_km"), _col(s, "voltage_nodiss_V"), label=f"{ec:g}")
-        axes[1, 1].plot(_col(s, "alt_km"), _col(s, "voltage_diss_V"), "--")
+        (ln,) = axes[1, 1].plot(_col(s, "alt_km"), _col(s, "voltage_nodiss_V"),
+                                label=f"{ec:g}")
+        axes[1, 1].plot(_col(s, "alt_km"), _col(s, "voltage_diss_V"), "--",
+                        color=ln.get_color())
     axes[0, 1].set_ylabel("ṁ_thr [µg/s]")
     axes[0, 1].legend(title="η_c", fontsize=7)
     axes[1, 1].set_ylabel("φ for drag compensation [V] (-- dissociated)")

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sim_server.aero import AeroTable
 from sim_server.scenarios import load_scenario, run_scenario
 from sim_server.scenarios.cli import main
 from sim_server.scenarios.config import ScenarioError, epoch_of, spacecraft_of
@@ -57,7 +58,7 @@ def test_detail_writes_summary_timeseries_and_figure(s4_detail: tuple[Path, dict
 
 
 def test_detail_starts_from_the_campaign_state_at_day(s4_detail: tuple[Path, dict]) -> None:
-    out, cfg = s4_detail
+    out, _ = s4_detail
     d = json.loads((out / "detail" / "summary.json").read_text())
     camp = _rows(out / "timeseries.csv")
     for name, diss in (("no_dissociation", False), ("dissociation", True)):
@@ -83,7 +84,7 @@ def test_detail_starts_from_the_campaign_state_at_day(s4_detail: tuple[Path, dic
             _mean_state(sub), st["t_s"], p,
             OrbitSampler(epoch_of(sub), env["f107_scale"], env["ap_scale"],
                          env["sun_model"], env["corotating"]),
-            __import__("sim_server.aero", fromlist=["AeroTable"]).AeroTable.load(),
+            AeroTable.load(),
             _law(sub), st["a_target_m"], 0.0, True, sub["campaign"]["samples_per_orbit"],
             J2=p.J2)
         assert res.final.law.integral_ms == pytest.approx(st["law_integral_ms"], rel=1e-9)
