@@ -711,6 +711,7 @@ def build_truth_model(
         **env_settings: further :class:`sim_server.environment.EnvironmentConfig` fields
             (``gravity_kind``, ``gravity_degree``, ``sun_model``, ...).
     """
+    from sim_server.aero.layouts import DEFAULT_LAYOUT
     from sim_server.environment import Environment, EnvironmentConfig
 
     cfg = config if config is not None else TruthConfig()
@@ -720,7 +721,7 @@ def build_truth_model(
     if use_aero_table:
         from sim_server.aero import AeroTable
 
-        aero = AeroTable.load(**({"layout": layout} if layout else {}))
+        aero = AeroTable.load(layout=layout or DEFAULT_LAYOUT)
     else:
-        aero = FlatPlateAero(params.Cd_flat, **({"layout": layout} if layout else {}))
+        aero = FlatPlateAero(params.Cd_flat, layout=layout or DEFAULT_LAYOUT)
     return TruthModel(params, env, aero, x0=x0, config=cfg)

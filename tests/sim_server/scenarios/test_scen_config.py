@@ -30,7 +30,8 @@ def test_packaged_scenarios_load(sid: str) -> None:
 
 def test_every_spacecraft_field_is_overridable() -> None:
     names = {f for f in SpacecraftParams.__dataclass_fields__}
-    assert names == set(DEFAULTS["spacecraft"])
+    # plus the wing layout by name (not a SpacecraftParams field: it selects the aero model)
+    assert names | {"layout"} == set(DEFAULTS["spacecraft"])
 
 
 def test_dotted_override_vector_and_scalar() -> None:

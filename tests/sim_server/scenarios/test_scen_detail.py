@@ -142,3 +142,21 @@ def test_cli_bad_window_exit_code(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert main(["run", "S4", "--duration", "86400", "--detail", "3:1", "--out",
                  str(tmp_path), "--quiet"]) == 2
     assert "DAY must lie" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_s4_full_campaign_hands_day_300_to_the_detail_level(tmp_path: Path) -> None:
+    """The 3-year S4 campaign and 3 detail orbits from day 300 (a few minutes of CPU)."""
+    assert main(["run", "S4", "--detail", "300:3", "--out", str(tmp_path), "--quiet"]) == 0
+    d = json.loads((tmp_path / "detail" / "summary.json").read_text())
+    camp = _rows(tmp_path / "timeseries.csv")
+    for name, diss in (("no_dissociation", "0"), ("dissociation", "1")):
+        st = d["start"][name]
+        row = next(r for r in camp if r["dissociation"] == diss
+                   and float(r["t_s"]) == st["t_s"])
+        assert 300 * 86400.0 <= st["t_s"] < 300 * 86400.0 + st["period_s"]
+        assert st["a_m"] == pytest.approx(float(row["a_km"]) * 1e3, rel=1e-12)
+        cas = d["results"][name]
+        assert cas["voltage_V"]["mean"] == pytest.approx(float(row["voltage_V"]), abs=20.0)
+        assert cas["drag_N"]["mean"] == pytest.approx(float(row["drag_N"]), rel=0.1)
+    assert (tmp_path / "detail" / "detail.png").stat().st_size > 10_000

@@ -59,3 +59,39 @@ def test_montecarlo_rerun_alone_and_failure_report(scheduler: str, tmp_path: Pat
     assert t2[0]["status"] == "failed" and t2[0]["seed"] == 4
     assert "1950" in t2[0]["error"]  # the error names the offending epoch
     assert "--seed 4" in t2[0]["rerun"]
+
+
+def test_s2_grid_on_dask_matches_serial_and_writes_the_figure(scheduler: str,
+                                                              tmp_path: Path) -> None:
+    ov = {"scenario.duration_s": 30.0, "sweep.alt_km": [250.0], "sweep.cog_y_m": [0.0, 0.03],
+          "spacecraft.layout": "wings_up"}
+    cfg = load_scenario("S2", ov)
+    table = run_grid(cfg, tmp_path / "dask", scheduler=scheduler)
+    assert [r["status"] for r in table] == ["ok", "ok"]
+    run_scenario(cfg, tmp_path / "serial", progress=False)
+    with (tmp_path / "serial" / "grid.csv").open() as fh:
+        serial = list(csv.DictReader(fh))
+    for d, s in zip(table, serial, strict=True):
+        assert d["mean_disturbance_torque_Nm"] == pytest.approx(
+            float(s["mean_disturbance_torque_Nm"]), rel=1e-12)
+    assert (tmp_path / "dask" / "cog_sweep.png").stat().st_size > 10_000
+    with (tmp_path / "dask" / "grid_partial.jsonl").open() as fh:
+        assert sum(1 for _ in fh) == 2  # every finished point, as it finished
+
+
+@pytest.mark.parametrize("layout", ["symmetric", "wings_up"])
+def test_s2_full_grid_from_the_cli(layout: str, tmp_path: Path) -> None:
+    """The paper's Fig. 6 grid (3 altitudes × 4 CoG offsets, 4.5 h each; hours of CPU).
+    The issue's premises: at 250 km without CoG offset the symmetric platform holds and
+    wings_up saturates its wheels."""
+    from sim_server.scenarios.cli import main
+
+    out = tmp_path / layout
+    assert main(["sweep", "S2", "--out", str(out), "--set", f"spacecraft.layout={layout}",
+                 "--quiet"]) in (0, 1)
+    with (out / "grid.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 12 and all(r["status"] == "ok" for r in rows)
+    at = {(float(r["alt_km"]), float(r["cog_y_m"])): r for r in rows}
+    assert at[(250.0, 0.0)]["wheel_saturation"] == ("1" if layout == "wings_up" else "0")
+    assert (out / "cog_sweep.png").stat().st_size > 10_000
