@@ -195,7 +195,7 @@ def run_detail(handover: dict[str, Any], out_dir: Path, orbits: float,
     write_csv(out / "timeseries.csv", rows, cols)
     t0 = min(s["t_s"] for s in starts.values())
     period = float(np.mean([s["period_s"] for s in starts.values()]))
-    fig = detail_figure(rows, out, first, first["scenario"]["id"] or "detail", t0, period)
+    fig = detail_figure(rows, out, first, first["scenario"]["id"] or "detail", period)
     summary = {"results": results, "start": starts, "campaign_at_start": campaign_at,
                "start_t_s": t0, "orbits": orbits, "level": "cowell (full environment)",
                "output_dt_s": first["campaign"]["cowell_dt_s"], "rows": len(rows),

@@ -204,8 +204,10 @@ def _grid_attitude(rows: list[dict[str, Any]], out: Path, cfg: dict[str, Any] | 
     for ax, (key, lab, logc) in zip(axes, panels, strict=True):
         z = np.full((len(cogs), len(alts)), np.nan)
         failed = np.zeros_like(z, dtype=bool)
+        present = np.zeros_like(z, dtype=bool)
         for r in rows:
             i, j = cogs.index(float(r["cog_y_m"])), alts.index(float(r["alt_km"]))
+            present[i, j] = True
             if grid_failed(r):
                 failed[i, j] = True
                 continue
@@ -231,8 +233,11 @@ def _grid_attitude(rows: list[dict[str, Any]], out: Path, cfg: dict[str, Any] | 
                 elif np.isfinite(z[i, j]):
                     ax.text(j, i, f"{z[i, j]:.2g}", ha="center", va="center", fontsize=7,
                             bbox=box)
-                else:  # e.g. the rms after settling of a point that never settled
+                elif present[i, j]:  # e.g. the rms after settling of a point never settled
                     ax.text(j, i, "not settled", ha="center", va="center", fontsize=7)
+                else:
+                    ax.text(j, i, "not run", ha="center", va="center", fontsize=7,
+                            color="0.5")
         ax.set_xticks(range(len(alts)), [f"{a:g}" for a in alts])
         ax.set_yticks(range(len(cogs)), [f"{c * 100:g}" for c in cogs])
         ax.set_xlabel("mean altitude [km]")
@@ -294,18 +299,23 @@ def _requirements(rows: list[dict[str, Any]], out: Path, cfg: dict[str, Any] | N
 
 
 def detail_figure(rows: list[dict[str, Any]], out: Path, cfg: dict[str, Any] | None,
-                  sid: str, t0_s: float, period_s: float) -> str:
-    """The paper's Fig. 8: mass flow, voltage, drag and thrust over the detail orbits."""
+                  sid: str, period_s: float) -> str:
+    """The paper's Fig. 8: mass flow, voltage, drag and thrust over the detail orbits
+    (each case from its own hand-over time: the averaged steps of the two cases end at
+    different times)."""
     plt = _plt()
     keys = [("mdot_ugs", "ṁ_thr [µg/s]", 1.0), ("voltage_V", "φ [V]", 1.0),
             ("drag_N", "drag [mN]", 1e3), ("thrust_N", "thrust [mN]", 1e3)]
     fig, axes = plt.subplots(len(keys), 1, figsize=(8, 9), sharex=True)
     phi = _col(rows, "voltage_V")
+    starts = []
     for diss in (0, 1):
         sub = [r for r in rows if int(r.get("dissociation", 0)) == diss]
         if not sub:
             continue
-        x = (_col(sub, "t_s") - t0_s) / period_s
+        t = _col(sub, "t_s")
+        starts.append(f"{t[0] / 86400:.2f}")
+        x = (t - t[0]) / period_s
         for ax, (k, lab, scale) in zip(axes, keys, strict=True):
             ax.plot(x, _col(sub, k) * scale, lw=0.9,
                     label="full dissociation" if diss else "no dissociation")
@@ -324,7 +334,7 @@ def detail_figure(rows: list[dict[str, Any]], out: Path, cfg: dict[str, Any] | N
         axes[1].set_ylim(lo - pad, hi + pad)
     for a in axes[:2]:
         a.legend(fontsize=7)
-    axes[-1].set_xlabel(f"orbits after day {t0_s / 86400:.2f}")
+    axes[-1].set_xlabel(f"orbits after the hand-over (day {' / '.join(starts)})")
     law = cfg["control"]["law_elements"] if cfg else ""
     axes[0].set_title(_title(f"{sid} detail window, full-fidelity Cowell", cfg,
                              f"law on {law} elements" if law else ""))
