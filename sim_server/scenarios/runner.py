@@ -224,7 +224,8 @@ def _s3(cfg: dict[str, Any], prog: Progress, handover: dict[str, Any] | None = N
     snap = None if handover is None else handover["t_s"]
     out = run_orbit_case(cfg, thruster_on=False, law_on=False, progress=prog, snapshot_s=snap)
     if handover is not None:
-        handover["cases"]["no_dissociation"] = _handover_case(cfg, out)
+        name = "dissociation" if cfg["spacecraft"]["dissociation"] else "no_dissociation"
+        handover["cases"][name] = _handover_case(cfg, out)
     rows = out["rows"]
     alt = np.array([r["alt_mean_km"] for r in rows])
     t = np.array([r["t_s"] for r in rows])
