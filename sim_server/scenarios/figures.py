@@ -246,8 +246,9 @@ def _grid_attitude(rows: list[dict[str, Any]], out: Path, cfg: dict[str, Any] | 
         if ok.size:
             fig.colorbar(im, ax=ax, fraction=0.046)
     dur = f"{cfg['scenario']['duration_s'] / 3600:.3g} h each" if cfg else ""
-    fig.suptitle(_title(f"{sid} disturbance and actuator effort vs altitude and CoG offset "
-                        "(blank: control failed)", cfg, dur), fontsize=10)
+    fig.suptitle(_title(f"{sid} disturbance and actuator effort vs altitude and CoG offset",
+                        cfg, f"{dur}; blank: control failed" if dur
+                        else "blank: control failed"), fontsize=10)
     return [_save(fig, out / "cog_sweep.png")]
 
 
