@@ -153,7 +153,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
 
 
 def _add_layout_and_law_element_keys() -> None:
-    """The keys of issue 15 that are not SpacecraftParams fields: the wing layout by name
+    """The keys that are not SpacecraftParams fields: the wing layout by name
     and the orbit law's element source (both checked against their one list of names)."""
     from fsw.control.orbit_law import LAW_ELEMENTS
     from vleo_hil.harness import WING_LAYOUTS

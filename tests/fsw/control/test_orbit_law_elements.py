@@ -1,4 +1,4 @@
-"""The orbit law's element source (OrbitLawParams.elements, issue 15): mean elements by
+"""The orbit law's element source (OrbitLawParams.elements): mean elements by
 default, osculating elements of r̂, v̂ on request, checked against the analytic
 conversions of vleo_hil.gnc.orbit and the J2 short-period term of the averaged model."""
 

@@ -1,4 +1,4 @@
-"""Campaign to detail (issue 15): ``scenario run S4 --detail DAY:ORBITS`` restarts a
+"""Campaign to detail: ``scenario run S4 --detail DAY:ORBITS`` restarts a
 full-environment Cowell window from the averaged campaign's state at DAY."""
 
 from __future__ import annotations

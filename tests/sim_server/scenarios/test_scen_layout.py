@@ -1,4 +1,4 @@
-"""Issue 15 scenario keys: ``spacecraft.layout`` (the named wing layout, campaign and HIL
+"""Scenario keys ``spacecraft.layout`` (the named wing layout, campaign and HIL
 levels) and ``control.law_elements`` (the orbit law's element source, scenario and FSW
 configuration)."""
 

@@ -82,8 +82,8 @@ def test_s2_grid_on_dask_matches_serial_and_writes_the_figure(scheduler: str,
 @pytest.mark.parametrize("layout", ["symmetric", "wings_up"])
 def test_s2_full_grid_from_the_cli(layout: str, tmp_path: Path) -> None:
     """The paper's Fig. 6 grid (3 altitudes × 4 CoG offsets, 4.5 h each; hours of CPU).
-    The issue's premises: at 250 km without CoG offset the symmetric platform holds and
-    wings_up saturates its wheels."""
+    The premises of the symmetric default: at 250 km without CoG offset the symmetric
+    platform holds and wings_up saturates its wheels."""
     from sim_server.scenarios.cli import main
 
     out = tmp_path / layout
