@@ -83,7 +83,10 @@ def start_state(case: dict[str, Any]) -> dict[str, Any]:
 
     snap = case["snapshot"]
     if snap is None:
-        raise ScenarioError("--detail: the campaign ended (re-entry) before DAY")
+        end = case["rows"][-1]["t_s"] / 86400.0 if case["rows"] else 0.0
+        raise ScenarioError(f"--detail: the campaign has no step starting at or after DAY "
+                            f"(its last step starts at day {end:.3f}: re-entry, or DAY in "
+                            "the last orbit of the run)")
     p = spacecraft_of(case["cfg"])
     r, v = osculating_from_mean(snap.a_m, snap.ex, snap.ey, snap.i_rad, snap.raan_rad,
                                 snap.u_rad, p.mu_m3ps2)

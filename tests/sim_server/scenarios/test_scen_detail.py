@@ -138,6 +138,13 @@ def test_bad_window_is_refused(sid: str, day: float, orbits: float, needle: str)
         check_window(cfg, day, orbits)
 
 
+def test_window_in_the_last_orbit_is_reported(tmp_path: Path) -> None:
+    cfg = load_scenario("S4", {"scenario.duration_s": 86400.0,
+                               "scenario.dissociation_cases": [False]})
+    with pytest.raises(ScenarioError, match="no step starting at or after DAY"):
+        run_scenario(cfg, tmp_path, progress=False, detail=(86000.0 / 86400.0, 1.0))
+
+
 def test_cli_bad_window_exit_code(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["run", "S4", "--duration", "86400", "--detail", "3:1", "--out",
                  str(tmp_path), "--quiet"]) == 2
