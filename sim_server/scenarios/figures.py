@@ -245,7 +245,10 @@ def _grid_attitude(rows: list[dict[str, Any]], out: Path, cfg: dict[str, Any] | 
         ax.set_title(lab, fontsize=9)
         if ok.size:
             fig.colorbar(im, ax=ax, fraction=0.046)
-    dur = f"{cfg['scenario']['duration_s'] / 3600:.3g} h each" if cfg else ""
+    dur = ""
+    if cfg is not None:
+        d_s = float(cfg["scenario"]["duration_s"])
+        dur = f"{d_s / 3600:.3g} h each" if d_s >= 3600 else f"{d_s:g} s each"
     fig.suptitle(_title(f"{sid} disturbance and actuator effort vs altitude and CoG offset",
                         cfg, f"{dur}; blank: control failed" if dur
                         else "blank: control failed"), fontsize=10)
