@@ -28,6 +28,7 @@ semi-major axis is periodic (no secular term outside resonances), see docs.
 
 from __future__ import annotations
 
+import copy
 import functools
 import math
 from collections.abc import Callable
@@ -46,6 +47,7 @@ from sim_server.environment.atmosphere import _PYMSIS_COLS, SPECIES_MASS_kg
 from sim_server.environment.spaceweather import MsisIndices, SpaceWeather
 from sim_server.environment.sun import SunModel, eclipse_factor
 from sim_server.params import SpacecraftParams
+from vleo_hil.gnc import orbit
 from vleo_hil.gnc.frames import OMEGA_EARTH_radps, TimeScales, ecef_to_geodetic
 
 FloatArray = NDArray[np.float64]
@@ -314,6 +316,9 @@ class AveragedResult:
     stopped_reason: str
     n_steps: int
     impulse_Ns: float = 0.0
+    #: copy of the state at the start of the first step at or after ``snapshot_s`` (the
+    #: hand-over point of a detail window), None if not asked or not reached
+    snapshot: MeanState | None = None
 
 
 def propagate_averaged(
@@ -332,6 +337,7 @@ def propagate_averaged(
     progress: Callable[[float], None] | None = None,
     J2: float = 1.0826358191967e-3,
     short_period: bool = True,
+    snapshot_s: float | None = None,
 ) -> AveragedResult:
     """Propagate the mean elements over ``duration_s`` (see the module docstring).
 
@@ -347,7 +353,10 @@ def propagate_averaged(
     impulse = 0.0
     adot_prev = 0.0
     frac = (np.arange(K) + 0.5) / K
+    snapshot: MeanState | None = None
     while st.t_s < duration_s - 1e-6:
+        if snapshot is None and snapshot_s is not None and st.t_s >= snapshot_s:
+            snapshot = copy.deepcopy(st)
         e = math.hypot(st.ex, st.ey)
         Od, wd, Md = j2_secular_rates(st.a_m, e, st.i_rad, mu, J2, params.R_earth_m)
         ud = wd + Md
@@ -363,9 +372,16 @@ def propagate_averaged(
         volts = np.full(K, params.voltage_nominal_V)
         if law is not None:
             for k in range(K):
-                a_hat = st.a_m + adot_prev * (tk[k] - st.t_s)
-                u_k = (st.u_rad + ud * frac[k] * T_orb) % (2.0 * math.pi)
-                law_state, cmd = voltage_step(law_state, a_hat, e, argp, u_k - argp,
+                drift = adot_prev * (tk[k] - st.t_s)
+                if law.elements == "osculating":
+                    # the law sees the osculating orbit at the point (J2 short-period
+                    # terms of states_on_orbit), as the FSW would from r̂, v̂
+                    el = orbit.elements_from_state(r[k], v[k], mu)
+                    a_k, e_k, w_k, nu_k = el.a_m + drift, el.e, el.argp_rad, el.nu_rad
+                else:
+                    u_k = (st.u_rad + ud * frac[k] * T_orb) % (2.0 * math.pi)
+                    a_k, e_k, w_k, nu_k = st.a_m + drift, e, argp, u_k - argp
+                law_state, cmd = voltage_step(law_state, a_k, e_k, w_k, nu_k,
                                               a_target_m, e_target, dt / K, law)  # (57)
                 volts[k] = cmd.voltage_V
         pf = vnb_forces(s, params, aero, volts, thruster_on, sampler.corotating)
@@ -420,7 +436,7 @@ def propagate_averaged(
         if st.a_m < params.R_earth_m + 80e3:
             reason = "reentry"
             break
-    return AveragedResult(rows, st, reason, nstep, impulse)
+    return AveragedResult(rows, st, reason, nstep, impulse, snapshot)
 
 
 def utc_at(epoch_utc: datetime, t_s: float) -> datetime:

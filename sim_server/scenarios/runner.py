@@ -29,7 +29,7 @@ import numpy as np
 
 from vleo_hil.clock import WallTimer, host_utc_now
 
-from .config import ScenarioError, apply_dispersion, epoch_of, spacecraft_of
+from .config import ScenarioError, apply_dispersion, epoch_of, layout_of, spacecraft_of
 
 COLUMNS: dict[str, tuple[str, ...]] = {
     "S1": ("t_s", "q_err_deg", "omega_err_dps", "alpha_deg", "beta_deg", "wheel_rpm_1",
@@ -170,13 +170,19 @@ def _law(cfg: dict[str, Any]) -> Any:
     p = spacecraft_of(cfg)
     return OrbitLawParams(k_a=c["k_a"], k_e=c["k_e"], k_i=c["k_i"],
                           phi0_V=p.voltage_nominal_V, phi_min_V=p.voltage_min_V,
-                          phi_max_V=p.voltage_max_V, antiwindup=c["antiwindup"])
+                          phi_max_V=p.voltage_max_V, antiwindup=c["antiwindup"],
+                          elements=c["law_elements"])
 
 
 # ---------------------------------------------------------------------------- kinds
 def run_orbit_case(cfg: dict[str, Any], thruster_on: bool, law_on: bool,
-                   progress: Callable[[float], None] | None = None) -> dict[str, Any]:
-    """Orbit-only campaign run (attitude ideal in VNB) by ``campaign.method``."""
+                   progress: Callable[[float], None] | None = None,
+                   snapshot_s: float | None = None) -> dict[str, Any]:
+    """Orbit-only campaign run (attitude ideal in VNB) by ``campaign.method``.
+
+    ``snapshot_s``: also return (key ``snapshot``) the averaged state at the start of the
+    first step at or after it, the hand-over point of a detail window (:mod:`.detail`).
+    """
     from sim_server.aero import AeroTable
 
     from .cowell import propagate_cowell
@@ -187,7 +193,7 @@ def run_orbit_case(cfg: dict[str, Any], thruster_on: bool, law_on: bool,
     env = cfg["environment"]
     c = cfg["campaign"]
     dur = cfg["scenario"]["duration_s"]
-    aero = AeroTable.load()
+    aero = AeroTable.load(layout=layout_of(cfg))
     a_target = cfg["orbit"]["a_m"] + cfg["control"]["delta_a_target_m"]
     e_target = cfg["control"]["e_target"]
     law = _law(cfg) if law_on else None
@@ -198,8 +204,12 @@ def run_orbit_case(cfg: dict[str, Any], thruster_on: bool, law_on: bool,
         res = propagate_averaged(_mean_state(cfg), dur, p, sampler, aero, law, a_target,
                                  e_target, thruster_on, c["samples_per_orbit"],
                                  c["stop_alt_km"], c["max_da_per_step_m"], progress,
-                                 J2=p.J2)
-        return {"rows": res.rows, "reason": res.stopped_reason, "a_target_m": a_target}
+                                 J2=p.J2, snapshot_s=snapshot_s)
+        return {"rows": res.rows, "reason": res.stopped_reason, "a_target_m": a_target,
+                "snapshot": res.snapshot}
+    if snapshot_s is not None:
+        raise ScenarioError("campaign.method: a detail window starts from the averaged "
+                            "campaign's state; use campaign.method = \"averaged\"")
     r0, v0 = _initial_rv(cfg)
     rows = propagate_cowell(r0, v0, epoch, dur, p, aero, law, a_target, e_target,
                             thruster_on, c["cowell_dt_s"], cfg["scenario"]["output_dt_s"],
@@ -209,8 +219,13 @@ def run_orbit_case(cfg: dict[str, Any], thruster_on: bool, law_on: bool,
     return {"rows": rows, "reason": "duration", "a_target_m": a_target}
 
 
-def _s3(cfg: dict[str, Any], prog: Progress) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    out = run_orbit_case(cfg, thruster_on=False, law_on=False, progress=prog)
+def _s3(cfg: dict[str, Any], prog: Progress, handover: dict[str, Any] | None = None
+        ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    snap = None if handover is None else handover["t_s"]
+    out = run_orbit_case(cfg, thruster_on=False, law_on=False, progress=prog, snapshot_s=snap)
+    if handover is not None:
+        name = "dissociation" if cfg["spacecraft"]["dissociation"] else "no_dissociation"
+        handover["cases"][name] = _handover_case(cfg, out)
     rows = out["rows"]
     alt = np.array([r["alt_mean_km"] for r in rows])
     t = np.array([r["t_s"] for r in rows])
@@ -234,7 +249,14 @@ def _offset(prog: Callable[[float], None], base_s: float) -> Callable[[float], N
     return f
 
 
-def _s4(cfg: dict[str, Any], prog: Progress) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+def _handover_case(cfg: dict[str, Any], out: dict[str, Any]) -> dict[str, Any]:
+    """What a detail window takes from one campaign case (:func:`.detail.run_detail`)."""
+    return {"cfg": cfg, "snapshot": out["snapshot"], "a_target_m": out["a_target_m"],
+            "rows": out["rows"]}
+
+
+def _s4(cfg: dict[str, Any], prog: Progress, handover: dict[str, Any] | None = None
+        ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     from .orbit_avg import result_summary_s4
 
     rows: list[dict[str, Any]] = []
@@ -245,7 +267,11 @@ def _s4(cfg: dict[str, Any], prog: Progress) -> tuple[list[dict[str, Any]], dict
         sub["spacecraft"]["dissociation"] = bool(diss)
         base = j * cfg["scenario"]["duration_s"]
         out = run_orbit_case(sub, thruster_on=cfg["control"]["thruster_enable"], law_on=True,
-                             progress=_offset(prog, base))
+                             progress=_offset(prog, base),
+                             snapshot_s=None if handover is None else handover["t_s"])
+        if handover is not None:
+            handover["cases"]["dissociation" if diss else "no_dissociation"] = \
+                _handover_case(sub, out)
         for r in out["rows"]:
             r["dissociation"] = int(bool(diss))
         rows.extend(out["rows"])
@@ -266,6 +292,7 @@ def _attitude_settings(cfg: dict[str, Any], thruster: bool, a_target_m: float | 
                                a_target_m=a_target_m, e_target=c["e_target"],
                                law=_law(cfg) if thruster else None,
                                unloading=c["unloading"], fsw=cfg["campaign"]["fsw"],
+                               layout=layout_of(cfg),
                                gnc_options=(("reference", c["reference"]),
                                             ("k_MT_per_s", float(c["k_MT_per_s"]))))
 
@@ -324,7 +351,7 @@ def _s5(cfg: dict[str, Any], prog: Progress) -> tuple[list[dict[str, Any]], dict
     from .requirements import grid_rows, requirements_at_altitude
 
     p = spacecraft_of(cfg)
-    aero = AeroTable.load()
+    aero = AeroTable.load(layout=layout_of(cfg))
     alts = sorted(set(float(a) for a in cfg["sweep"]["alt_km"])
                   | set(float(a) for a in cfg["sweep"]["impulse_alt_km"]))
     results = []
@@ -337,9 +364,13 @@ def _s5(cfg: dict[str, Any], prog: Progress) -> tuple[list[dict[str, Any]], dict
                                      "impulse_years": cfg["sweep"]["impulse_years"]}
 
 
-def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
-                 ) -> dict[str, Any]:
-    """Run ``cfg`` and write the outputs into ``out_dir``; returns the summary dict."""
+def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True,
+                 detail: tuple[float, float] | None = None) -> dict[str, Any]:
+    """Run ``cfg`` and write the outputs into ``out_dir``; returns the summary dict.
+
+    ``detail = (day, orbits)``: after the campaign, restart from its state at ``day`` a
+    full-fidelity run of ``orbits`` revolutions per case into ``out_dir/detail``
+    (:func:`.detail.run_detail`; campaign kinds decay and maintenance)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cfg = copy.deepcopy(cfg)
@@ -349,6 +380,12 @@ def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
     sid = s["id"] or KIND_COLUMNS[kind]
     t0 = WallTimer()
     started = host_utc_now().isoformat()
+    handover: dict[str, Any] | None = None
+    if detail is not None:
+        from .detail import check_window
+
+        check_window(cfg, *detail)
+        handover = {"t_s": float(detail[0]) * 86400.0, "cases": {}}
     if s["fidelity"] == "hil":
         from .hil import run_hil_scenario
 
@@ -363,8 +400,9 @@ def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
         total *= len(cfg["sweep"]["alt_km"]) * len(cfg["sweep"]["cog_y_m"])
     runners: dict[str, Callable[[dict[str, Any], Progress],
                                 tuple[list[dict[str, Any]], dict[str, Any]]]] = {
-        "attitude": lambda c, pr: attitude_case(c, pr), "grid_attitude": _s2, "decay": _s3,
-        "maintenance": _s4, "requirements": _s5}
+        "attitude": lambda c, pr: attitude_case(c, pr), "grid_attitude": _s2,
+        "decay": lambda c, pr: _s3(c, pr, handover),
+        "maintenance": lambda c, pr: _s4(c, pr, handover), "requirements": _s5}
     if kind in ("attitude", "grid_attitude") and cfg["campaign"]["attitude"] != "simulated":
         raise ScenarioError(
             f"campaign.attitude: {sid} ({kind}) needs 'simulated' (the attitude is its "
@@ -381,9 +419,17 @@ def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
     write_csv(out / name, rows, cols)
     from .figures import make_figures
 
-    figs = make_figures(kind, rows, results, out)
+    figs = make_figures(kind, rows, results, out, cfg)
     summary = {"results": results, "dispersion": dispersed, "wall_time_s": wall,
                "rows": len(rows), "figures": figs, "outputs": [name]}
+    if handover is not None:
+        from .detail import run_detail
+
+        d = run_detail(handover, out / "detail", float(detail[1]),  # type: ignore[index]
+                       progress=progress)
+        summary["detail"] = {"dir": "detail", "start_t_s": d["start_t_s"],
+                             "outputs": d["outputs"], "figures": d["figures"]}
+        summary["outputs"].append("detail/summary.json")
     _write_summary(out, cfg, summary, started)
     return summary
 
