@@ -107,7 +107,8 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
                 ground: dict[int, list[Telecommand]] | None = None,
                 config_overrides: dict[str, object] | None = None,
                 wings: bool = True, dipole_max_Am2: float = 0.3,
-                fidelity: str = "fast", aero_table: bool = False) -> Run:
+                fidelity: str = "fast", aero_table: bool = False,
+                layout: str = "symmetric") -> Run:
     faults = faults or Faults()
     harness = load_harness()
     cfg = GncConfig.from_harness(harness, **(config_overrides or {}))
@@ -115,12 +116,14 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
     rng = np.random.default_rng(seed)
     params = SpacecraftParams(dipole_max_Am2=dipole_max_Am2)
     env = make_environment(harness, fidelity, float(duration_s) + 10.0)
-    # wings=False: the body plates only (no wing torque from the co-rotating wind, which
-    # saturates the wheels after ~48 min of VNB hold, see docs/fsw.md)
-    aero = FlatPlateAero(params.Cd_flat) if wings else FlatPlateAero(
+    # layout: the named wing layout (sim_server.aero.layouts): "symmetric" (default, the
+    # wings' pitch torques cancel in VNB) or "wings_up" (both above +z_B: a steady pitch
+    # torque that saturates the wheels within the first hour, docs/fsw.md);
+    # wings=False: the body plates only
+    aero = FlatPlateAero(params.Cd_flat, layout=layout) if wings else FlatPlateAero(
         params.Cd_flat, plates=tuple(p_ for p_ in _DEFAULT_PLATES if p_[2] == (0.0, 0.0, 0.0)))
     if aero_table:  # the simulator's panel-method table, as in HIL
-        aero = AeroTable.load()
+        aero = AeroTable.load(layout=layout)
     truth = TruthModel(params, env, aero=aero, x0=reference_initial_state(params))
     ts = frames.TimeScales(harness.epoch_utc)
     star_mounts = {i: np.asarray(q) for i, q in zip(cfg.star_ids, p.q_B2S_st, strict=True)}
@@ -340,8 +343,13 @@ def test_one_failed_wheel_three_wheels_hold_vnb() -> None:
 def test_seized_wheel_is_failed_by_the_tracking_check_and_three_wheels_hold() -> None:
     """Wheel 2 seizes in NOMINAL: it keeps answering (no watchdog), but its momentum no
     longer follows the commanded ḣ; the tracking check fails it at the momentum dump and
-    the other three hold VNB. In the nominal part no wheel is failed (no false alarm)."""
-    run = closed_loop(700, Faults(wheel_stuck=2, wheel_stuck_from_s=400.0))
+    the other three hold VNB. In the nominal part no wheel is failed (no false alarm).
+
+    The premise is a loaded wheel: with ``wings_up`` the wings' torque has spun wheel 2 up
+    by 400 s, so the seizure dumps that momentum at once. On the symmetric platform the
+    wheels are near rest at 400 s and the seized wheel is only seen when the commanded
+    momentum change accumulates (426 s, see the test below)."""
+    run = closed_loop(700, Faults(wheel_stuck=2, wheel_stuck_from_s=400.0), layout="wings_up")
     failed_at = [i for i, t in enumerate(run.tm) if t.wheels_failed[1]]
     assert failed_at and 400 <= failed_at[0] <= 402, failed_at[:3]
     # the dumped momentum goes into the filter's torque input: no filter reset, no SAFE
@@ -353,6 +361,22 @@ def test_seized_wheel_is_failed_by_the_tracking_check_and_three_wheels_hold() ->
     assert tm.wheels_failed == (False, True, False, False) and tm.mode == Mode.NOMINAL
     e = np.asarray(run.truth_err_deg)
     assert float(np.max(e[450:])) < 1.0 and _rms(e[500:]) < 0.3
+
+
+def test_seized_wheel_on_the_symmetric_platform_is_failed_once_its_command_builds() -> None:
+    """The same seizure on the default (symmetric) platform: wheel 2 is near rest at 400 s,
+    so there is no momentum dump to see; the check fails the wheel once the commanded
+    momentum change it does not follow exceeds the tolerance (2e-6 N m s plus 10 % of the
+    command) in 3 cycles in a row: measured at 426 s; bound 60 s after the seizure. No
+    false alarm before, and the three others hold VNB."""
+    run = closed_loop(700, Faults(wheel_stuck=2, wheel_stuck_from_s=400.0))
+    failed_at = [i for i, t in enumerate(run.tm) if t.wheels_failed[1]]
+    print(f"symmetric: wheel 2 failed at {failed_at[:1]} s")
+    assert failed_at and 400 < failed_at[0] <= 460, failed_at[:3]
+    assert not any(any(t.wheels_failed) for t in run.tm[:400])
+    assert all(t.mode == Mode.NOMINAL for t in run.tm[380:])
+    e = np.asarray(run.truth_err_deg)
+    assert float(np.max(e[380:])) < 1.0 and _rms(e[500:]) < 0.3
 
 
 def test_corrupted_wheel_sample_and_wheel_gap_do_not_fail_the_wheel() -> None:
@@ -377,8 +401,12 @@ def test_corrupted_wheel_sample_and_wheel_gap_do_not_fail_the_wheel() -> None:
 def test_open_magnetorquer_rod_is_failed_and_its_dipole_no_longer_counted() -> None:
     """The x rod opens at 400 s (the status reports the dipole produced): the tracking
     check fails the axis within a few cycles, later commands leave it at zero, and the
-    hold is unaffected. No axis is failed before (no false alarm in the slews)."""
-    run = closed_loop(700, Faults(mtq_axis_off=(0, 400.0)))
+    hold is unaffected. No axis is failed before (no false alarm in the slews).
+
+    The premise is an x rod in use (> 0.05 A m² before 400 s): with ``wings_up`` the
+    unloading of the wings' torque keeps it busy; on the symmetric platform the unloading
+    dipole at 400 s is below the check's tolerance (nothing to detect)."""
+    run = closed_loop(700, Faults(mtq_axis_off=(0, 400.0)), layout="wings_up")
     events = [(i, e) for i, t in enumerate(run.tm) for e in t.events if e.startswith("mtq axis")]
     assert len(events) == 1 and events[0][1].startswith("mtq axis x failed"), events
     assert 400 < events[0][0] <= 410, events

@@ -48,8 +48,13 @@ def _cols(rows: list[dict[str, float]], fmt: str, keys: str = "xyz") -> np.ndarr
 def test_wing_shear_pitch_torque_matches_closed_form() -> None:
     """The table's zero-incidence pitch coefficient is the free-molecular shear of the
     wings (4 faces of 0.262 × 0.6 m, centroid 0.35 m above the centre): diffuse shear per
-    face p_τ/q = 1/(s√π) at speed ratio s (Schaaf & Chambré 1961), times area and lever."""
-    _, ct = AeroTable.load().coefficients(0.0, 0.0)
+    face p_τ/q = 1/(s√π) at speed ratio s (Schaaf & Chambré 1961), times area and lever.
+    That is the ``wings_up`` layout (both wings above +z_B); in the default symmetric
+    layout the two wings' shear torques cancel (the lever of one is minus the other's)."""
+    _, ct_sym = AeroTable.load().coefficients(0.0, 0.0)
+    assert abs(ct_sym[1]) < 1e-6  # symmetric default: zero pitch coefficient
+    up = AeroTable.load(layout="wings_up")
+    _, ct = up.coefficients(0.0, 0.0)
     # speed ratio of the table's reference state: 7.7 km/s over the most probable
     # thermal speed √(2kT/m) at T ≈ 950 K, m ≈ 20 u (O/N2 at 250 km) -> s ≈ 8.7
     s_ratio = 7.7e3 / math.sqrt(2 * 1.380649e-23 * 950 / (20 * 1.66054e-27))
@@ -59,15 +64,18 @@ def test_wing_shear_pitch_torque_matches_closed_form() -> None:
     assert ct[1] == pytest.approx(c_tau_y, rel=0.1)
     # wind alignment (beta -> 0) is the minimum of |C_tau_y| over yaw
     for b in (1.0, 2.0, 3.5):
-        assert abs(AeroTable.load().coefficients(0.0, math.radians(b))[1][1]) > abs(ct[1])
+        assert abs(up.coefficients(0.0, math.radians(b))[1][1]) > abs(ct[1])
 
 
 @pytest.mark.timeout(900)
 def test_momentum_budget_30_min() -> None:
-    """30 min of wind-aligned hold from a VNB start in the acceptance configuration:
-    the wheel momentum follows the external torques (conservation), and its secular growth
-    stays below the rate that would take a wheel to 80 % of its speed limit in 6 h."""
-    rows = _run(1800.0, "vnb", ACCEPT_OPTIONS, ACCEPT_DIPOLE_Am2)
+    """30 min of VNB hold from a VNB start in the default configuration (symmetric
+    platform, MODEL.md k_MT, 0.3 A m² torquers): the wheel momentum follows the external
+    torques (conservation), and its secular growth stays below the rate that would take a
+    wheel to 80 % of its speed limit in 6 h. (Before the symmetric default, this needed the
+    "acceptance configuration" below: with both wings above +z_B the pitch torque,
+    -2.4e-5 N m, exceeds what 0.3 A m² can dump.)"""
+    rows = _run(1800.0, "vnb", (), 0.3)
     t = np.array([r["t_s"] for r in rows])
     H_N = _cols(rows, "H_ECI_Nms_{}")
     tau_N = _cols(rows, "tau_ext_ECI_Nm_{}")
@@ -77,12 +85,14 @@ def test_momentum_budget_30_min() -> None:
     dH = H_N[-1] - H_N[i0]
     integral = np.trapezoid(tau_N[i0:], t[i0:], axis=0)
     print(f"ΔH {dH} N m s, ∫τ_ext dt {integral} N m s")
-    assert np.allclose(dH, integral, atol=0.05 * np.max(np.abs(integral)) + 1e-4)
+    # the torques are small here (|ΔH| ~ 3e-7 N m s over 25 min): the absolute term is the
+    # 10-s trapezoid's error on them (measured 6e-8 N m s), not the 1e-4 of the wings_up run
+    assert np.allclose(dH, integral, atol=0.05 * np.max(np.abs(integral)) + 1.5e-7)
     # (2) secular growth about the orbit normal (body y in the hold; there ω × H has no
-    # y component, so dH_y/dt = τ_y): after the unloading transient (h_⊥ → τ/k_MT, about
-    # 10 min) the remaining mean torque (aero + magnetorquer + gravity gradient) and the
-    # fitted growth of the wheels' y momentum must both stay below the rate that fills
-    # the y wheel pair (wheels 3, 4 at √3/2) to 80 % of its speed limit in 6 h
+    # y component, so dH_y/dt = τ_y): after the unloading transient the remaining mean
+    # torque (aero + magnetorquer + gravity gradient) and the fitted growth of the wheels'
+    # y momentum must both stay below the rate that fills the y wheel pair (wheels 3, 4 at
+    # √3/2) to 80 % of its speed limit in 6 h
     i1 = int(np.searchsorted(t, 900.0))
     rpm = _cols(rows, "wheel_rpm_{}", "1234")
     h_y = math.sqrt(3) / 2 * (rpm[:, 3] - rpm[:, 2]) * 3e-5 * 2 * math.pi / 60
@@ -91,17 +101,17 @@ def test_momentum_budget_30_min() -> None:
              + _cols(rows, "tau_gg_B_Nm_{}"))[:, 1]
     tau_left = float(np.mean(tau_y[i1:]))
     bound = 0.8 * H_WHEEL_MAX * math.sqrt(3) / (6 * 3600)
-    aero_y = float(np.mean([r["tau_aero_B_Nm_y"] for r in rows[i1:]]))
-    print(f"mean aero pitch torque {aero_y:.3e} N m; remaining torque y {tau_left:.3e} N m, "
-          f"wheel y-momentum growth {slope:.3e} N m s/s, bound {bound:.3e}")
-    assert abs(aero_y) > 1e-5  # the wing torque is there
+    aero = _cols(rows, "tau_aero_B_Nm_{}")[i1:]
+    print(f"mean aero torque {aero.mean(axis=0)} N m; remaining torque y {tau_left:.3e} N m,"
+          f" wheel y-momentum growth {slope:.3e} N m s/s, bound {bound:.3e}")
+    # the symmetric wings' shear pitch torques cancel (wings_up: -2.4e-5 N m)
+    assert abs(float(aero[:, 1].mean())) < 1e-7
     assert abs(tau_left) < bound
     assert abs(slope) < bound
-    # and the wind-aligned pointing holds: x_B within 0.3° of the relative wind
-    al = np.radians([r["alpha_deg"] for r in rows[i0:]])
-    be = np.radians([r["beta_deg"] for r in rows[i0:]])
-    x_err = np.degrees(np.arccos(np.cos(al) * np.cos(be)))
-    assert float(np.sqrt(np.mean(x_err**2))) < 0.3
+    # and the VNB hold holds
+    qe = np.array([r["q_err_deg"] for r in rows[i0:]])
+    print(f"VNB error rms {float(np.sqrt(np.mean(qe**2))):.3f} deg")
+    assert float(np.sqrt(np.mean(qe**2))) < 0.3
 
 
 @pytest.mark.slow
