@@ -33,6 +33,7 @@ from fsw import modes
 from fsw.comms.link import GroundCommand, LinkConfig, SpacecraftLink
 from fsw.device_io import DeviceIO, SensorSnapshot
 from fsw.executive import Executive, RateGroup
+from fsw.fdir import OrbitFigures
 from fsw.gnc import GncInputs, GncState, GncTelemetry, gnc_step
 from fsw.storage import PersistedState, Store, epoch_iso, gnc_config
 from ground import teledict
@@ -71,6 +72,21 @@ def _at(values: tuple[float, ...], i: int) -> float:
 #: GNC telemetry as dictionary channels (TelemetryPoint): the estimator's covariance
 #: diagonal (error state: δr, δv, δθ, δω, δb), NIS per measurement kind, gyro bias, mean
 #: elements, wheel failures. A channel is sent once ground/teledict.py defines it.
+#: "no wheel grows": the forecast channel's value for an infinite time [min]
+MTS_CAP_MIN = 1e4
+
+
+def _orbit_end(tm: GncTelemetry, fn: Callable[[OrbitFigures], float]) -> float:
+    """A per-orbit figure, sent once, in the cycle that completes the orbit."""
+    o = tm.orbit
+    return fn(o) if o is not None and round(o.t1_s * NS_PER_S) == tm.t_ns else math.nan
+
+
+def _is_warning(event: str) -> bool:
+    return any(k in event for k in ("-> SAFE", "saturation predicted", "failed", "reset",
+                                    "exhausted", "recurs"))
+
+
 GNC_CHANNELS: tuple[tuple[str, Callable[[GncTelemetry], float]], ...] = (
     *((f"nav.sigma_{blk}_{ax}", (lambda tm, i=3 * k + j: tm.sigma_err[i]))
       for k, blk in enumerate(("r_m", "v_mps", "att_rad", "omega_radps", "bias_radps"))
@@ -91,6 +107,19 @@ GNC_CHANNELS: tuple[tuple[str, Callable[[GncTelemetry], float]], ...] = (
     ("abep.voltage_unclipped_V", lambda tm: tm.voltage_unclipped_V),
     ("fsw.wheels_failed_mask", lambda tm: float(sum(int(f) << i
                                                    for i, f in enumerate(tm.wheels_failed)))),
+    # survival and the per-orbit figures of the hold (issue 15; fsw.fdir, fsw.safe_mode)
+    ("fsw.minutes_to_saturation_min", lambda tm: min(tm.minutes_to_saturation, MTS_CAP_MIN)),
+    ("fsw.safe_phase", lambda tm: {"": 0.0, "damping": 1.0, "sun": 2.0}.get(tm.safe_phase,
+                                                                             -1.0)),
+    ("fsw.safe_entries", lambda tm: float(tm.safe_entries)),
+    ("fsw.failed_holds", lambda tm: float(tm.failed_holds)),
+    ("fsw.safe_gave_up", lambda tm: float(tm.safe_gave_up)),
+    ("fsw.nav_resets", lambda tm: float(tm.nav_resets)),
+    *((f"orbit.tau_res_{ax}_Nm", (lambda tm, j=j: _orbit_end(tm, lambda o: o.tau_res_B_Nm[j])))
+      for j, ax in enumerate(_AXES)),
+    ("orbit.rpm_max", lambda tm: _orbit_end(tm, lambda o: max(o.rpm_max))),
+    ("orbit.rpm_mean", lambda tm: _orbit_end(tm, lambda o: max(o.rpm_mean))),
+    ("orbit.dipole_use_pct", lambda tm: _orbit_end(tm, lambda o: 100.0 * o.dipole_use)),
 )
 
 
@@ -173,6 +202,14 @@ class FswSummary:
     leader_losses: int = 0
     new_time_bases: int = 0
     boots: int = 0
+    #: issue 15: the figures of every completed orbit of the hold (fsw.fdir.OrbitFigures
+    #: as dicts), SAFE entries from a pointing mode, filter resets, the first saturation
+    #: forecast [flight s, minutes], whether the FSW gave up re-acquiring
+    orbits: list[dict[str, object]] = field(default_factory=list)
+    safe_entries: int = 0
+    nav_resets: int = 0
+    saturation_forecast: list[float] = field(default_factory=list)
+    safe_gave_up: bool = False
 
 
 class FlightSoftware:
@@ -224,6 +261,8 @@ class FlightSoftware:
         self.cycles = 0
         self.last_gnc: GncTelemetry | None = None
         self.events: list[tuple[int, str]] = []
+        self.orbits: list[dict[str, object]] = []
+        self.first_forecast: list[float] = []
         self._pending: list[GroundCommand] = []
         self._transport: FollowerTransport | None = None
         self.clock: Clock
@@ -354,8 +393,14 @@ class FlightSoftware:
         self.mode = tm.mode
         self._store_step(t_ns)
         self.events.extend((t_ns, e) for e in tm.events)
+        if tm.orbit is not None and round(tm.orbit.t1_s * NS_PER_S) == t_ns:
+            self.orbits.append(dataclasses.asdict(tm.orbit))
+        if not self.first_forecast and any("saturation predicted" in e for e in tm.events):
+            self.first_forecast = [t_ns / NS_PER_S, tm.minutes_to_saturation]
         for e in tm.events:
             print(f"fsw: t = {t_ns / NS_PER_S:.1f} s: {e}", flush=True)
+            if self.link is not None:  # every GNC event to the console and the archive
+                self.link.event(e, warning=_is_warning(e))
         if self.options.verbose and t_ns % (20 * NS_PER_S) == 0:
             print(f"fsw: t = {t_ns / NS_PER_S:.0f} s {tm.mode.name} err "
                   f"{tm.pointing_err_deg:.3f} deg src {tm.attitude_source} used {tm.used} "
@@ -515,6 +560,12 @@ class FlightSoftware:
             link=self.link.stats if self.link is not None else {},
             leader_losses=self.leader_losses, new_time_bases=self._epoch,
             boots=self.restored.boots if self.restored is not None else 0,
+            orbits=list(self.orbits),
+            safe_entries=self.last_gnc.safe_entries if self.last_gnc is not None else 0,
+            nav_resets=self.last_gnc.nav_resets if self.last_gnc is not None else 0,
+            saturation_forecast=list(self.first_forecast),
+            safe_gave_up=bool(self.last_gnc.safe_gave_up) if self.last_gnc is not None
+            else False,
         )
 
     def close(self) -> None:

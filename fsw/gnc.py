@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 
 from drivers.codecs.gsw600 import TORQUE_LSB_NM
 from drivers.codecs.ppu import describe_fault_flags
-from fsw import modes, refmodels
+from fsw import fdir, modes, refmodels, safe_mode
 from fsw.control.actuators import (
     K_MT,
     H_MAX_WHEEL_Nms,
@@ -235,6 +235,13 @@ class GncConfig:
     #: only the dipole that acts.
     mtq_track_tol_Am2: float = 0.02
     mtq_track_cycles: int = 3
+    #: survival SAFE control (fsw.safe_mode: B-dot, sun pointing on the magnetorquers,
+    #: wheel spin-down) and the wheel-saturation forecast (fsw.fdir; its limit is the
+    #: mode logic's saturation fraction of the wheel momentum limit)
+    safe: safe_mode.SafeParams = field(default_factory=safe_mode.SafeParams)
+    forecast_sample_s: float = 30.0
+    forecast_window: int = 40
+    forecast_warn_min: float = 30.0
 
     def __post_init__(self) -> None:
         if self.reference not in REFERENCES:
@@ -377,6 +384,12 @@ class GncState:
     dipole_cmd_prev: tuple[Vec3, Vec3] | None = None
     mtq_off_track: tuple[int, int, int] = (0, 0, 0)
     mtq_axes_failed: tuple[bool, bool, bool] = (False, False, False)
+    #: survival SAFE phase ("damping" / "sun"), the wheel-saturation forecast and the
+    #: running per-orbit figures (fsw.fdir)
+    safe_phase: str = "damping"
+    safe_entries: int = 0
+    forecast: fdir.ForecastState = field(default_factory=fdir.ForecastState)
+    orbit_stats: fdir.OrbitStats = field(default_factory=fdir.OrbitStats)
 
 
 @dataclass(frozen=True, slots=True)
@@ -431,6 +444,17 @@ class GncTelemetry:
     #: |q| of the estimate before the last normalisation (1 for the MEKF by construction;
     #: the additive EKF's drift, docs/fsw_algorithms.md section 3).
     q_norm_before: float = 1.0
+    #: FDIR: minutes until the fastest-growing wheel reaches the saturation limit (inf:
+    #: none grows), the SAFE phase, failed holds since the last success, whether the FSW
+    #: gave up re-acquiring, and the figures of the last completed orbit
+    minutes_to_saturation: float = math.inf
+    safe_phase: str = ""
+    failed_holds: int = 0
+    safe_gave_up: bool = False
+    orbit: fdir.OrbitFigures | None = None
+    #: SAFE entries from ACQUIRE/NOMINAL and filter resets since the start
+    safe_entries: int = 0
+    nav_resets: int = 0
 
 
 # --------------------------------------------------------------------------- helpers
@@ -499,6 +523,18 @@ def _nav_params(p: NavParams, sigma_alpha: float | None, sigma_ss: float | None)
     if sigma_ss is not None:
         p = dataclasses.replace(p, sigma_ss_rad=sigma_ss)
     return p
+
+
+def _forecast_params(cfg: GncConfig) -> fdir.ForecastParams:
+    return _forecast_params_of(cfg.limits.saturation_fraction * H_MAX_WHEEL_Nms,
+                               cfg.forecast_sample_s, cfg.forecast_window,
+                               cfg.forecast_warn_min)
+
+
+@functools.lru_cache(maxsize=8)
+def _forecast_params_of(h_limit: float, sample_s: float, window: int, warn_min: float
+                        ) -> fdir.ForecastParams:
+    return fdir.ForecastParams(h_limit, sample_s, window, warn_min)
 
 
 def initial_state() -> GncState:
@@ -881,6 +917,23 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         gps_used_ns = t_ns
     ever = state.ever_navigated or nav is not None
 
+    # wheel momenta from the encoders (34)-(35)
+    h = np.zeros(len(cfg.wheel_ids))
+    for wsmp in inputs.wheels:
+        if wsmp.wheel_id in cfg.wheel_ids:
+            h[cfg.wheel_ids.index(wsmp.wheel_id)] = (cfg.wheel_inertia_kgm2 * wsmp.speed_rpm
+                                                     * RPM_TO_RADPS)
+    for wid in wheel_bad:  # a rejected sample: the wheel's previous momentum stands
+        k_w = cfg.wheel_ids.index(wid)
+        h[k_w] = wheel_h_prev[k_w][1] if wheel_h_prev is not None else 0.0
+    h_frac = max((abs(float(x)) for x, f in zip(h, wheels_failed, strict=True) if not f),
+                 default=0.0) / H_MAX_WHEEL_Nms
+    # FDIR: the wheel-saturation forecast from the momentum trend
+    fc_params = _forecast_params(cfg)
+    forecast, min_to_sat, _, fc_events = fdir.forecast_step(
+        state.forecast, t_ns / NS, tuple(float(x) for x in h), wheels_failed, fc_params)
+    events.extend(fc_events)
+
     # ---- 4. modes
     d = derived_outputs(nav.x, p) if nav is not None else None
     w_hat = nav.x[nm.IW] if nav is not None else w_meas
@@ -900,7 +953,8 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
     rate = math.degrees(norm3(w_hat)) if w_hat is not None else math.inf
     minp = modes.ModeInputs(nav_healthy=nav is not None, ever_navigated=ever, gyro_ok=gyro_ok,
                             wheels_ok=sum(1 for f in wheels_failed if not f), rate_dps=rate,
-                            pointing_err_deg=err_deg, rate_err_dps=rate_err)
+                            pointing_err_deg=err_deg, rate_err_dps=rate_err, t_ns=t_ns,
+                            wheel_h_fraction=h_frac)
     for idx, target in pending_modes:
         mstate, res = modes.ground_mode(mstate, target, minp)
         results[idx] = res
@@ -911,24 +965,37 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         events.append(f"mode {state.mode.mode.name} -> {mstate.mode.name}"
                       + (f" ({reason})" if reason else ""))
     transitions = state.transitions + (mstate.mode != state.mode.mode)
+    safe_entries = state.safe_entries + (mstate.mode == Mode.SAFE and state.mode.mode in (
+        Mode.ACQUIRE, Mode.NOMINAL))
     mode = mstate.mode
 
     # ---- 5. control
-    h = np.zeros(len(cfg.wheel_ids))
-    for wsmp in inputs.wheels:
-        if wsmp.wheel_id in cfg.wheel_ids:
-            h[cfg.wheel_ids.index(wsmp.wheel_id)] = (cfg.wheel_inertia_kgm2 * wsmp.speed_rpm
-                                                     * RPM_TO_RADPS)
-    for wid in wheel_bad:  # a rejected sample: the wheel's previous momentum stands
-        k_w = cfg.wheel_ids.index(wid)
-        h[k_w] = wheel_h_prev[k_w][1] if wheel_h_prev is not None else 0.0
     dipole = np.zeros(3)
     hdot = np.zeros(len(cfg.wheel_ids))
     tau_wheels = np.zeros(3)
     scale = 1.0
     integ = _a(state.att_integral_s) if mode in (Mode.ACQUIRE, Mode.NOMINAL) else np.zeros(3)
     wheels_ok = sum(1 for f in wheels_failed if not f)
-    if mode in (Mode.BOOT, Mode.SAFE):
+    safe_phase = state.safe_phase if mode == Mode.SAFE else "damping"
+    if mode == Mode.SAFE:
+        # survival: magnetorquers only (B-dot, then the wings to the Sun), wheels spun
+        # down; no filter needed (the gyro rate decides the phase, when there is one)
+        old_phase = state.safe_phase if state.mode.mode == Mode.SAFE else ""
+        w_gyro = None if w_meas is None else (
+            w_meas - nav.x[nm.IB] if nav is not None else w_meas)
+        safe_phase, dip, hdot = safe_mode.safe_control(
+            state.safe_phase if state.mode.mode == Mode.SAFE else "damping", w_gyro, B_B,
+            _a(state.B_prev_B_T) if state.B_prev_B_T is not None else None, dt, s_B, h,
+            wheels_failed, dataclasses.replace(cfg.safe, m_max_Am2=cfg.dipole_max_Am2)
+            if cfg.safe.m_max_Am2 != cfg.dipole_max_Am2 else cfg.safe)
+        if mtq_ok:
+            dipole = mtq_live * dip
+        tau_wheels = -C_RW @ hdot
+        if safe_phase != old_phase:
+            what = ("rate damping (B-dot)" if safe_phase == "damping"
+                    else "sun pointing (wings to the Sun)")
+            events.append(f"safe: {what}" + ("" if old_phase else ", wheels spinning down"))
+    elif mode == Mode.BOOT:
         if w_hat is not None and gyro_ok:
             w_rel = w_hat
             if wheels_ok >= 3:
@@ -985,6 +1052,22 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         if not cfg.mtq_feedforward and B_B is not None:
             tau_applied = tau_applied - cross3(dipole, B_B)
 
+    # per-orbit figures of the hold (only while pointing, with a navigation solution)
+    orbit_stats = state.orbit_stats
+    fig = None
+    if mode in (Mode.ACQUIRE, Mode.NOMINAL) and d is not None and nav is not None:
+        tau_res = (nav.x[nm.ID] if dist_state else cfg.ki_Nms * integ)
+        period = 2.0 * math.pi * math.sqrt(d.a_mean_m ** 3 / p.mu_m3ps2) \
+            if d.a_mean_m > 0 else 5400.0
+        rpm = tuple(float(x) / (cfg.wheel_inertia_kgm2 * RPM_TO_RADPS) for x in h)
+        orbit_stats, fig = fdir.orbit_stats_step(orbit_stats, t_ns / NS, period,
+                                                 _t3(tau_res), rpm, _t3(dipole),
+                                                 cfg.dipole_max_Am2)
+        if fig is not None:
+            events.append(fig.text())
+    elif orbit_stats.t0_s is not None:  # a hold ended: the partial orbit is dropped
+        orbit_stats = fdir.OrbitStats(number=orbit_stats.number, last=orbit_stats.last)
+
     new_state = GncState(
         nav=nav, mode=mstate, ever_navigated=ever, t_last_ns=t_ns, t_start_ns=t_start,
         last_ns=tuple(sorted(last.items())), failed=failed, tau_applied_B_Nm=_t3(tau_applied),
@@ -1002,7 +1085,8 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
                         else tuple(float(x) for x in hdot)),
         wheel_off_track=off_track, wheels_latched=latched, ppu_flags=ppu_flags,
         nis_st_avg=nis_st_avg, degraded_until_ns=degraded_until,
-        gps_fix=gps_fix)
+        gps_fix=gps_fix, safe_phase=safe_phase, forecast=forecast, orbit_stats=orbit_stats,
+        safe_entries=safe_entries)
     cmds = GncCommands(_t4(hdot), _t3(dipole), float(volt), enable)
     nan15 = (math.nan,) * 15
     tm = GncTelemetry(
@@ -1027,7 +1111,10 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         wheel_saturated=saturated, dipole_B_Am2=_t3(dipole), failed=failed,
         device_ok=inputs.device_ok, command_results=tuple(results), events=tuple(events),
         reference=cfg.reference, q_R2B=_t4(q_ref) if q_ref is not None else IDENTITY,
-        q_norm_before=float(nav_out.q_norm_before) if nav_out is not None else 1.0)
+        q_norm_before=float(nav_out.q_norm_before) if nav_out is not None else 1.0,
+        minutes_to_saturation=min_to_sat, safe_phase=safe_phase if mode == Mode.SAFE else "",
+        failed_holds=mstate.failed_holds, safe_gave_up=mstate.gave_up,
+        orbit=orbit_stats.last, safe_entries=safe_entries, nav_resets=resets)
     return new_state, cmds, tm
 
 

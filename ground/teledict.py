@@ -182,6 +182,33 @@ _NAV_CH: tuple[Channel, ...] = (
               "TelemetryPoint", "VLEO_TM_POINT", "value") for ax in "xyz"),
 )
 
+# --- survival SAFE, wheel-saturation forecast, per-orbit figures of the hold (issue 15;
+# fsw.app.GNC_CHANNELS, fsw.fdir, fsw.safe_mode; docs/fsw.md "Survival")
+_SURVIVAL_CH: tuple[Channel, ...] = (
+    Channel("fsw.minutes_to_saturation_min", "min",
+            "FDIR: minutes until a wheel saturates at its momentum trend (1e4: none grows)",
+            "TelemetryPoint", "VLEO_TM_POINT", "value", (30.0, 1e4), (5.0, 1e4)),
+    Channel("fsw.safe_phase", "-", "SAFE phase: 0 not SAFE, 1 B-dot rate damping, 2 sun "
+            "pointing", "TelemetryPoint", "VLEO_TM_POINT", "value", (0.0, 0.0)),
+    Channel("fsw.safe_entries", "-", "SAFE entries from ACQUIRE/NOMINAL since start",
+            "TelemetryPoint", "VLEO_TM_POINT", "value", (0.0, 0.0), (0.0, 3.0)),
+    Channel("fsw.failed_holds", "-", "Failed holds since the last one-orbit hold (back-off)",
+            "TelemetryPoint", "VLEO_TM_POINT", "value", (0.0, 0.0), (0.0, 4.0)),
+    Channel("fsw.safe_gave_up", "-", "1: re-acquisition given up, SAFE until commanded",
+            "TelemetryPoint", "VLEO_TM_POINT", "value", (0.0, 0.0), (0.0, 0.0)),
+    Channel("fsw.nav_resets", "-", "Navigation filter resets since start", "TelemetryPoint",
+            "VLEO_TM_POINT", "value", (0.0, 3.0), (0.0, 20.0)),
+    *(Channel(f"orbit.tau_res_{ax}_Nm", "N m", f"Orbit-mean residual torque {ax} (sent "
+              "once per orbit)", "TelemetryPoint", "VLEO_TM_POINT", "value",
+              (-1.5e-5, 1.5e-5), (-5e-5, 5e-5)) for ax in "xyz"),
+    Channel("orbit.rpm_max", "rpm", "Peak |wheel speed| over the orbit", "TelemetryPoint",
+            "VLEO_TM_POINT", "value", (0.0, 3000.0), (0.0, 5400.0)),
+    Channel("orbit.rpm_mean", "rpm", "Largest orbit-mean |wheel speed|", "TelemetryPoint",
+            "VLEO_TM_POINT", "value", (0.0, 3000.0), (0.0, 5400.0)),
+    Channel("orbit.dipole_use_pct", "%", "Orbit-mean magnetorquer use (|m_i| / m_max)",
+            "TelemetryPoint", "VLEO_TM_POINT", "value", (0.0, 80.0), (0.0, 100.0)),
+)
+
 _WHEEL_CH: list[Channel] = []
 for _i in range(4):
     _WHEEL_CH += [
@@ -304,6 +331,7 @@ CHANNELS: tuple[Channel, ...] = (
             "TelemetryPoint", "VLEO_TM_POINT", "value", (1000.0, 3000.0)),
     Channel("fsw.wheels_failed_mask", "-", "Failed wheels, bit i = wheel i+1", "TelemetryPoint",
             "VLEO_TM_POINT", "value", (0.0, 0.0), (0.0, 1.0)),
+    *_SURVIVAL_CH,
     # --- actuators
     *_WHEEL_CH,
     Channel("mtq.dipole_x_Am2", "A m2", "Magnetorquer dipole x",

@@ -437,6 +437,8 @@ class Supervisor:
             lines.append(f"  fsw                {f['cycles']} cycles, mode {f['mode']}, "
                          f"cycle p50 {f['cycle_p50_us']:.0f} us p99 {f['cycle_p99_us']:.0f} us, "
                          f"{f['commands_sent']} commands, digest {f['command_digest'][:16]}")
+        if f:
+            lines.extend(_hold_lines(f))
         if g:
             lines.append(f"  ground             {g.get('heartbeats', 0)} heartbeats, "
                          f"{g.get('attitude_messages', 0)} attitude, "
@@ -451,3 +453,22 @@ class Supervisor:
                    "scenario": self.opt.scenario, "overrides": list(self.opt.overrides)}
         (self.opt.run_dir / "summary.json").write_text(json.dumps(summary, indent=2,
                                                                   default=str))
+
+
+def _hold_lines(f: dict[str, Any]) -> list[str]:
+    """The FSW's survival counts and per-orbit figures of the hold (issue 15)."""
+    out = [f"  survival           SAFE entries {f.get('safe_entries', 0)}, filter resets "
+           f"{f.get('nav_resets', 0)}" + (", re-acquisition given up (SAFE until commanded)"
+                                          if f.get("safe_gave_up") else "")]
+    fc = f.get("saturation_forecast") or []
+    if fc:
+        out.append(f"  saturation forecast at {fc[0]:.0f} s: {fc[1]:.1f} min ahead")
+    orbits = f.get("orbits") or []
+    if orbits:
+        out.append("  per orbit          n  end [s]   residual torque x/y/z [N m]        "
+                   "max |rpm|  dipole use")
+    for o in orbits:
+        tau = "/".join(f"{v:+.1e}" for v in o["tau_res_B_Nm"])
+        out.append(f"                     {o['number']:<2} {o['t1_s']:>8.0f}  {tau:<33} "
+                   f"{max(o['rpm_max']):>7.0f}   {100 * o['dipole_use']:5.1f} %")
+    return out

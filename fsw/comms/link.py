@@ -438,6 +438,18 @@ class SpacecraftLink:
             return  # answered with PARAM_VALUE already (PARAM protocol has no ACK)
         self._send_ack(cmd.mav_cmd, result, cmd.source_system, cmd.source_component)
 
+    def event(self, text: str, warning: bool = False) -> None:
+        """A flight-software event as STATUSTEXT: MAVLink 2 chunks of 50 characters that
+        share an ``id`` (1-65535, per event) and count up ``chunk_seq`` (the standard's
+        long-text form; a ground that does not join them archives each chunk in order)."""
+        sev = self._ml.MAV_SEVERITY_WARNING if warning else self._ml.MAV_SEVERITY_NOTICE
+        raw = text.encode("ascii", "replace")
+        self._event_id = getattr(self, "_event_id", 0) % 65535 + 1
+        chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)] or [b""]
+        for k, chunk in enumerate(chunks[:255]):
+            self._downlink(self._mav.statustext_encode(
+                sev, chunk, self._event_id if len(chunks) > 1 else 0, k))
+
     def close(self) -> None:
         """Close the socket and the downlink log (idempotent). Frames still on board
         (store, latency line) are logged as ``unsent``."""

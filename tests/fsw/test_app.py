@@ -8,6 +8,8 @@ from typing import Any
 
 from fsw.app import GNC_CHANNELS, gnc_inputs
 from fsw.device_io import SensorSnapshot
+from fsw.fdir import OrbitFigures
+from ground import teledict
 from vleo_hil.messages import StarTrackerSample, WheelSample
 
 
@@ -27,7 +29,7 @@ def test_gnc_inputs_take_every_latest_sample_in_id_order() -> None:
 
 def test_gnc_channel_names_are_unique() -> None:
     names = [n for n, _ in GNC_CHANNELS]
-    assert len(names) == len(set(names)) == 33
+    assert len(names) == len(set(names)) == 45
     # each getter reads its own element (no late binding of the loop index)
     tm = SimpleNamespace(sigma_err=tuple(float(i) for i in range(18)),
                          nis=(10.0, 11.0, 12.0, 13.0), x=tuple(float(i) for i in range(19)))
@@ -43,6 +45,16 @@ def test_gnc_channel_names_are_unique() -> None:
     tm16 = SimpleNamespace(sigma_err=tm.sigma_err[:15], nis=tm.nis, x=tm.x[:16])
     assert math.isnan(get["nav.dist_torque_x_Nm"](tm16))
     assert math.isnan(get["nav.sigma_dist_z_Nm"](tm16))
+    # per-orbit figures: sent once, in the cycle that completes the orbit
+    fig = OrbitFigures(2, 5400.0, 10800.0, (1e-7, 2e-7, 3e-7), (10.0, 20.0, 30.0, 40.0),
+                       (50.0, 60.0, 70.0, 80.0), 0.25)
+    tmo = SimpleNamespace(orbit=fig, t_ns=10800 * 10**9)
+    assert get["orbit.tau_res_y_Nm"](tmo) == 2e-7 and get["orbit.tau_res_z_Nm"](tmo) == 3e-7
+    assert get["orbit.rpm_max"](tmo) == 80.0 and get["orbit.dipole_use_pct"](tmo) == 25.0
+    assert math.isnan(get["orbit.rpm_max"](SimpleNamespace(orbit=fig, t_ns=10801 * 10**9)))
+    assert get["fsw.minutes_to_saturation_min"](SimpleNamespace(
+        minutes_to_saturation=math.inf)) == 1e4
+    assert all(n in teledict.CHANNEL_ID for n in names)  # every channel is downlinked
 
 
 # --------------------------------------------------------------------------- restart

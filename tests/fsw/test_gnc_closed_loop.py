@@ -25,7 +25,7 @@ from fsw.gnc import (
     Telecommand,
     gnc_step,
 )
-from fsw.nav import error_covariance
+from fsw.nav import NavParams, error_covariance
 from fsw.nav import models as nm
 from sim_server.aero import AeroTable
 from sim_server.dynamics.flat_plate import _DEFAULT_PLATES, FlatPlateAero
@@ -101,6 +101,10 @@ class Run:
     nees_blocks: list[FloatArray] = field(default_factory=list)
     h_max: float = 0.0
     state: GncState | None = None
+    #: every GNC event (cycle, text), also of the cycles not recorded (record_every)
+    events: list[tuple[int, str]] = field(default_factory=list)
+    #: time of each recorded cycle [s]
+    truth_t_s: list[float] = field(default_factory=list)
 
 
 def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
@@ -108,7 +112,7 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
                 config_overrides: dict[str, object] | None = None,
                 wings: bool = True, dipole_max_Am2: float = 0.3,
                 fidelity: str = "fast", aero_table: bool = False,
-                layout: str = "symmetric") -> Run:
+                layout: str = "symmetric", record_every: int = 1) -> Run:
     faults = faults or Faults()
     harness = load_harness()
     cfg = GncConfig.from_harness(harness, **(config_overrides or {}))
@@ -189,34 +193,11 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
         inputs = GncInputs(gyro=gyro_in, star=tuple(stars), sun=tuple(suns), mag=mag, gps=gps,
                            wheels=wheels, magnetorquer=mtq)
         state, cmds, tm = gnc_step(state, inputs, t_ns, cfg, (ground or {}).get(k, []))
-        run.tm.append(tm)
-        run.cmds.append(cmds)
-        # ---- truth comparison
-        q_err, _ = orbit.attitude_error(q, w, r, v)
-        run.truth_err_deg.append(math.degrees(quat.angle_rad(q_err)))
-        q_R, w_R = reference_frame(cfg.reference, r, v, nm.accel_gravity(r, p))
-        run.truth_ref_err_deg.append(math.degrees(quat.angle_rad(
-            reference_error(q, w, q_R, w_R)[0])))
+        run.events.extend((k, e) for e in tm.events)
         run.h_max = max(run.h_max, float(np.max(np.abs(out.wheel_speed_rpm))) * 3e-5
                         * 2 * math.pi / 60)
-        if state.nav is not None:
-            x = state.nav.x
-            dq = quat.multiply(quat.conjugate(x[nm.IQ]), q)  # true = est ∘ dq
-            dth = 2 * dq[1:4] * (1 if dq[0] >= 0 else -1)
-            e = np.concatenate((r - x[nm.IR], v - x[nm.IV], dth, w - x[nm.IW],
-                                bias - x[nm.IB]))
-            P = error_covariance(state.nav)[:15, :15]  # the common error state
-            run.nees.append(float(e @ np.linalg.solve(P, e)))
-            run.nees_blocks.append(np.array([
-                float(e[i:i + 3] @ np.linalg.solve(P[i:i + 3, i:i + 3], e[i:i + 3]))
-                for i in range(0, 15, 3)]))
-            run.att_est_err_rad.append(dth)
-            run.pos_err_m.append(e[0:3])
-        else:
-            run.nees.append(math.nan)
-            run.nees_blocks.append(np.full(5, math.nan))
-            run.att_est_err_rad.append(np.full(3, math.nan))
-            run.pos_err_m.append(np.full(3, math.nan))
+        if k % record_every == 0:
+            _record(run, tm, cmds, state, cfg, p, q, w, r, v, bias)
         # ---- actuators (a dead wheel is not driven: idle)
         modes_w = [1, 1, 1, 1]
         # each wheel receives its set-point at the GSW-600 interface's resolution
@@ -244,6 +225,39 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
             thruster_enable=cmds.ppu_enable))
     run.state = state
     return run
+
+
+def _record(run: Run, tm: GncTelemetry, cmds: GncCommands, state: GncState, cfg: GncConfig,
+            p: NavParams, q: FloatArray, w: FloatArray, r: FloatArray, v: FloatArray,
+            bias: FloatArray) -> None:
+    """Keep one cycle's telemetry, commands and truth comparison."""
+    run.tm.append(tm)
+    run.cmds.append(cmds)
+    run.truth_t_s.append(tm.t_ns / NS)
+    # ---- truth comparison
+    q_err, _ = orbit.attitude_error(q, w, r, v)
+    run.truth_err_deg.append(math.degrees(quat.angle_rad(q_err)))
+    q_R, w_R = reference_frame(cfg.reference, r, v, nm.accel_gravity(r, p))
+    run.truth_ref_err_deg.append(math.degrees(quat.angle_rad(
+        reference_error(q, w, q_R, w_R)[0])))
+    if state.nav is not None:
+        x = state.nav.x
+        dq = quat.multiply(quat.conjugate(x[nm.IQ]), q)  # true = est ∘ dq
+        dth = 2 * dq[1:4] * (1 if dq[0] >= 0 else -1)
+        e = np.concatenate((r - x[nm.IR], v - x[nm.IV], dth, w - x[nm.IW],
+                            bias - x[nm.IB]))
+        P = error_covariance(state.nav)[:15, :15]  # the common error state
+        run.nees.append(float(e @ np.linalg.solve(P, e)))
+        run.nees_blocks.append(np.array([
+            float(e[i:i + 3] @ np.linalg.solve(P[i:i + 3, i:i + 3], e[i:i + 3]))
+            for i in range(0, 15, 3)]))
+        run.att_est_err_rad.append(dth)
+        run.pos_err_m.append(e[0:3])
+    else:
+        run.nees.append(math.nan)
+        run.nees_blocks.append(np.full(5, math.nan))
+        run.att_est_err_rad.append(np.full(3, math.nan))
+        run.pos_err_m.append(np.full(3, math.nan))
 
 
 def _tc(name: str, **args: float) -> Telecommand:
