@@ -27,6 +27,7 @@ from fsw.gnc import (
 )
 from fsw.nav import NavParams, error_covariance
 from fsw.nav import models as nm
+from fsw.safe_mode import SafeParams
 from sim_server.aero import AeroTable
 from sim_server.dynamics.flat_plate import _DEFAULT_PLATES, FlatPlateAero
 from sim_server.params import SpacecraftParams
@@ -550,8 +551,12 @@ def test_gyro_silent_safe_mode_with_b_dot() -> None:
     assert 300 < t_fail <= 302  # 3 periods (0.3 s) + 1 s
     assert tms[299].mode == Mode.NOMINAL
     assert all(tm.mode == Mode.SAFE for tm in after)
-    # B-dot: dipoles from the field change, wheels not driven
-    assert all(c.hdot_Nm == (0.0, 0.0, 0.0, 0.0) for c in run.cmds[t_fail + 1:])
-    assert any(c.hdot_Nm != (0.0, 0.0, 0.0, 0.0) for c in run.cmds[:300])
+    # B-dot: dipoles from the field change; the wheels are only spun down (survival SAFE,
+    # fsw.safe_mode): each command opposes the wheel's momentum, within the slow ceiling
+    lim = SafeParams().spin_down_max_Nm
+    for c, tm in zip(run.cmds[t_fail + 1:], tms[t_fail + 1:], strict=True):
+        assert all(abs(hd) <= lim * (1 + 1e-9) and hd * h <= 0.0
+                   for hd, h in zip(c.hdot_Nm, tm.h_RW_Nms, strict=True))
+    assert any(max(abs(x) for x in c.hdot_Nm) > 10 * lim for c in run.cmds[:300])
     assert any(max(abs(d) for d in tm.dipole_B_Am2) > 0 for tm in after[1:])
     assert all(tm.voltage_V >= 1000.0 and not tm.thruster_enabled for tm in after)

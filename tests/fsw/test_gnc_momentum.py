@@ -12,6 +12,7 @@ of the wings (closed-form Schaaf-Chambré shear, checked against the table below
 from __future__ import annotations
 
 import math
+import os
 from typing import Any
 
 import numpy as np
@@ -142,3 +143,36 @@ def test_s1_six_hours_wheels_below_80_percent() -> None:
     assert rpm[after].max() < 0.8 * 6000
     assert float(np.sqrt(np.mean(x_err[after] ** 2))) < 0.3
     assert x_err[-1] < 1.0
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(6 * 3600)
+def test_campaign_hold_seven_days_default_platform() -> None:
+    """Issue 15: 7 days of VNB hold at the campaign level (S1 set-up with
+    ``campaign.attitude = "simulated"``: full environment, panel-method table, symmetric
+    layout, MODEL.md k_MT, 0.3 A m², tuned gains) from the ECI-aligned start: NOMINAL-class
+    pointing after the acquisition, wheel speeds under 50 % of 6000 rpm after the slew,
+    no secular momentum growth. ``VLEO_CAMPAIGN_HOLD_S`` shortens it."""
+    duration = float(os.environ.get("VLEO_CAMPAIGN_HOLD_S", 7 * 86400))
+    rows = _run(duration, "eci", (), 0.3)
+    t = np.array([r["t_s"] for r in rows])
+    rpm = np.abs(_cols(rows, "wheel_rpm_{}", "1234"))
+    qe = np.array([r["q_err_deg"] for r in rows])
+    after = t >= 900.0
+    per_orbit = []
+    for k in range(int(duration // 5400)):
+        m = (t >= k * 5400) & (t < (k + 1) * 5400)
+        per_orbit.append((float(rpm[m].max()),
+                          _cols(rows, "tau_aero_B_Nm_{}")[m].mean(axis=0),
+                          np.abs(_cols(rows, "dipole_Am2_{}")[m]).mean() / 0.3))
+    for k, (rmax, tau, use) in enumerate(per_orbit, 1):
+        print(f"orbit {k}: max |rpm| {rmax:.0f}, mean aero torque {tau} N m, dipole use "
+              f"{100 * use:.1f} %")
+    rms = float(np.sqrt(np.mean(qe[after] ** 2)))
+    print(f"{duration / 86400:.2f} d: max |rpm| after 900 s {rpm[after].max():.0f}, VNB rms "
+          f"{rms:.4f} deg, max {qe[after].max():.3f} deg")
+    assert rpm[after].max() < 0.5 * 6000
+    assert rms < 0.3 and qe[after].max() < 1.0
+    if len(per_orbit) >= 6:  # bounded: late orbits do not outgrow the early ones
+        assert max(p[0] for p in per_orbit[-2:]) < max(2 * max(p[0] for p in
+                                                               per_orbit[1:3]), 1500.0)
