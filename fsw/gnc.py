@@ -239,6 +239,12 @@ class GncConfig:
     #: wheel spin-down) and the wheel-saturation forecast (fsw.fdir; its limit is the
     #: mode logic's saturation fraction of the wheel momentum limit)
     safe: safe_mode.SafeParams = field(default_factory=safe_mode.SafeParams)
+    #: SAFE: σ_α of the rate prediction [rad/s²] (a tumbling or sun-pointing body sweeps
+    #: the aero torque through up to 2e-4 N m: 1.4e-3 rad/s² about z), and the filter's
+    #: hold-off after a reset in SAFE [s] (doubling per reset, capped)
+    sigma_alpha_safe_radps2: float = 2e-3
+    nav_holdoff_s: float = 600.0
+    nav_holdoff_max_s: float = 3600.0
     forecast_sample_s: float = 30.0
     forecast_window: int = 40
     forecast_warn_min: float = 30.0
@@ -388,6 +394,9 @@ class GncState:
     #: running per-orbit figures (fsw.fdir)
     safe_phase: str = "damping"
     safe_entries: int = 0
+    #: filter resets in the current SAFE stay and the end of the filter's hold-off [ns]
+    safe_nav_resets: int = 0
+    nav_holdoff_until_ns: int = 0
     forecast: fdir.ForecastState = field(default_factory=fdir.ForecastState)
     orbit_stats: fdir.OrbitStats = field(default_factory=fdir.OrbitStats)
 
@@ -819,7 +828,9 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
 
     nav_out = None
     source = "none"
-    if nav is None:
+    if nav is None and t_ns < state.nav_holdoff_until_ns:
+        pass  # SAFE after a reset: the filter stays off for the hold-off (no reset loop)
+    elif nav is None:
         # start the filter: GPS for the orbit, a tracker (else TRIAD) for the attitude
         q0: FloatArray | None = None
         sig = np.array(cfg.sigma0_star)
@@ -862,7 +873,8 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
                     or all(q is None for q in q_st) or state.nis_st_avg > cfg.nis_degraded)
         if degraded:
             degraded_until = t_ns + round(cfg.degraded_hold_s * NS)
-        sigma_alpha = (cfg.sigma_alpha_slew_radps2 if state.mode.mode != Mode.NOMINAL
+        sigma_alpha = (cfg.sigma_alpha_safe_radps2 if state.mode.mode == Mode.SAFE
+                       else cfg.sigma_alpha_slew_radps2 if state.mode.mode != Mode.NOMINAL
                        else cfg.sigma_alpha_degraded_radps2 if t_ns < degraded_until
                        else None)
         p_step = _nav_params(p, sigma_alpha, cfg.sigma_triad_rad if q_sun is not None
@@ -899,6 +911,8 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
     gps_used_ns = state.gps_used_ns
     rejected_cycles = state.rejected_cycles
     resets = state.resets
+    safe_resets = state.safe_nav_resets if state.mode.mode == Mode.SAFE else 0
+    holdoff_until = state.nav_holdoff_until_ns
     if nav_out is not None:
         if nav_out.used[3]:
             gps_used_ns = t_ns
@@ -913,6 +927,14 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         if not healthy:
             events.append("navigation reset (covariance or innovations out of bounds)")
             nav, nav_out, resets, rejected_cycles = None, None, resets + 1, 0
+            if state.mode.mode == Mode.SAFE:
+                # SAFE needs no filter: a filter that fails there (a tumbling body) is
+                # restarted only after a hold-off that doubles per reset in SAFE
+                safe_resets += 1
+                hold = min(cfg.nav_holdoff_s * 2.0 ** (safe_resets - 1),
+                           cfg.nav_holdoff_max_s)
+                holdoff_until = t_ns + round(hold * NS)
+                events.append(f"navigation off for {hold / 60:.0f} min (reset in SAFE)")
     elif nav is not None:
         gps_used_ns = t_ns
     ever = state.ever_navigated or nav is not None
@@ -1086,7 +1108,8 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         wheel_off_track=off_track, wheels_latched=latched, ppu_flags=ppu_flags,
         nis_st_avg=nis_st_avg, degraded_until_ns=degraded_until,
         gps_fix=gps_fix, safe_phase=safe_phase, forecast=forecast, orbit_stats=orbit_stats,
-        safe_entries=safe_entries)
+        safe_entries=safe_entries, safe_nav_resets=safe_resets,
+        nav_holdoff_until_ns=holdoff_until)
     cmds = GncCommands(_t4(hdot), _t3(dipole), float(volt), enable)
     nan15 = (math.nan,) * 15
     tm = GncTelemetry(

@@ -331,7 +331,6 @@ CHANNELS: tuple[Channel, ...] = (
             "TelemetryPoint", "VLEO_TM_POINT", "value", (1000.0, 3000.0)),
     Channel("fsw.wheels_failed_mask", "-", "Failed wheels, bit i = wheel i+1", "TelemetryPoint",
             "VLEO_TM_POINT", "value", (0.0, 0.0), (0.0, 1.0)),
-    *_SURVIVAL_CH,
     # --- actuators
     *_WHEEL_CH,
     Channel("mtq.dipole_x_Am2", "A m2", "Magnetorquer dipole x",
@@ -376,6 +375,8 @@ CHANNELS: tuple[Channel, ...] = (
             "VLEO_LINK", "backlog", mav_type="uint32_t"),
     Channel("link.rejected_cmds", "-", "Commands rejected (all reasons)", "link",
             "VLEO_LINK", "rejected_total", (0.0, 0.0), (0.0, 5.0), mav_type="uint32_t"),
+    # appended at the end: channel ids are positions, earlier archives keep theirs
+    *_SURVIVAL_CH,
 )
 
 BY_NAME: dict[str, Channel] = {c.name: c for c in CHANNELS}
