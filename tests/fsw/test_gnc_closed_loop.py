@@ -106,6 +106,8 @@ class Run:
     events: list[tuple[int, str]] = field(default_factory=list)
     #: time of each recorded cycle [s]
     truth_t_s: list[float] = field(default_factory=list)
+    #: true angle between the wings' normal −y_B and the Sun at each recorded cycle [deg]
+    sun_angle_deg: list[float] = field(default_factory=list)
 
 
 def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
@@ -199,6 +201,7 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
                         * 2 * math.pi / 60)
         if k % record_every == 0:
             _record(run, tm, cmds, state, cfg, p, q, w, r, v, bias)
+            run.sun_angle_deg.append(math.degrees(math.acos(max(-1.0, min(1.0, -s_B[1])))))
         # ---- actuators (a dead wheel is not driven: idle)
         modes_w = [1, 1, 1, 1]
         # each wheel receives its set-point at the GSW-600 interface's resolution

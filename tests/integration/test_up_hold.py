@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -136,6 +137,9 @@ def test_up_wings_up_six_hours_survives_in_safe(tmp_path: Path) -> None:
     assert pred and safe and pred[0] < safe[0][0]
     assert "wheel saturation" in safe[0][1]
     assert len(safe) == 1 and f["safe_entries"] == 1
-    assert len(resets) <= 1  # no reset loop
+    # no reset loop: a filter that fails in SAFE stays off for a doubling hold-off
+    # (GncConfig.nav_holdoff_s, 10 min first), so resets are at least that far apart
+    assert all(b - a >= 600.0 for a, b in itertools.pairwise(resets))
+    assert len(resets) <= 1 + duration / 3600.0
     assert f["mode"] == "SAFE"
     assert power[after].size and float(power[after].min()) > 0.0
