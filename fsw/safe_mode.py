@@ -11,8 +11,11 @@ SAFE needs no navigation filter and no wheel torque:
    Without a Sun (eclipse, sensors failed) or without the gyro it stays in ``damping``.
 
 Meanwhile the wheels are spun down slowly, ḣ_i = −sign(h_i) min(|h_i|/τ, ḣ_max): the
-momentum they hand to the body is what the damping removes through the magnetorquers
-(ḣ_max below the dipole's torque, so the body rate the transfer builds stays small).
+momentum they hand to the body is what the damping removes through the magnetorquers.
+ḣ_max = 1e-6 N m (a saturated wheel takes 5 h): measured on ``wings_up`` in the
+in-process loop, 1e-6 keeps the wings within 8° of the Sun (power ≥ 99 W) over 47 min of
+SAFE, 2e-6 loses the Sun after 30 min and 4e-6 after 20 min (the transferred momentum and
+the wheels' gyroscopic coupling then ask more than the torquers give).
 
 Re-acquisition back-off (fsw.modes): attempt k waits ``backoff_s[k]`` after the SAFE entry,
 and after the last one the FSW stays SAFE and says so.
@@ -55,7 +58,7 @@ class SafeParams:
     sun_enter_rate_radps: float = math.radians(0.5)
     #: wheel spin-down: time constant [s] and per-wheel torque ceiling [N m]
     spin_down_tau_s: float = 600.0
-    spin_down_max_Nm: float = 4e-6
+    spin_down_max_Nm: float = 1e-6
     m_max_Am2: float = M_MAX_Am2
 
     def __post_init__(self) -> None:

@@ -71,3 +71,25 @@ def test_vnb_hold_for_days_on_the_symmetric_platform(days: int) -> None:
         first = max(o[1] for o in f["orbits"][1:3])  # type: ignore[index]
         last = max(o[1] for o in f["orbits"][-2:])  # type: ignore[index]
         assert last < max(2.0 * first, 0.25 * RPM_LIMIT)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(3600)
+def test_wings_up_survival_in_process() -> None:
+    """``wings_up`` (the paper's warning case), 80 min in-process with the aero table: the
+    saturation is predicted before it happens, SAFE is entered once and not left, no
+    filter reset, and in SAFE the wings face the Sun (true power ≥ 90 W: the spin-down
+    ceiling 1e-6 N m; 2e-6 lost the Sun after 30 min, docs/fsw.md 6b)."""
+    run = closed_loop(4800, layout="wings_up", aero_table=True, record_every=10)
+    ev = run.events
+    pred = [k for k, e in ev if e.startswith("wheel saturation predicted")]
+    safe = [k for k, e in ev if "-> SAFE" in e]
+    modes = [tm.mode for tm in run.tm]
+    i0 = modes.index(Mode.SAFE)
+    power = 100.0 * np.maximum(0.0, np.cos(np.radians(np.asarray(run.sun_angle_deg[i0:]))))
+    print(f"forecast at {pred[:1]} s, SAFE at {safe} s, resets {run.tm[-1].nav_resets}, "
+          f"power in SAFE min {power.min():.1f} W mean {power.mean():.1f} W")
+    assert pred and safe and pred[0] < safe[0] and len(safe) == 1
+    assert set(modes[i0:]) == {Mode.SAFE}
+    assert run.tm[-1].nav_resets == 0
+    assert float(power.min()) >= 90.0

@@ -112,11 +112,11 @@ def test_sun_pointing_converges_in_a_sweeping_field() -> None:
 
 
 def test_safe_control_phases_and_spin_down() -> None:
-    h = np.array([0.018, -0.001, 0.0, 1e-4])
+    h = np.array([0.018, -3e-4, 0.0, 1e-4])
     hd = spin_down(h, (False, False, False, True), P)
     # ceiling on the loaded wheel, time constant on the small one, failed wheel untouched
     assert hd[0] == pytest.approx(-P.spin_down_max_Nm)
-    assert hd[1] == pytest.approx(0.001 / P.spin_down_tau_s)
+    assert hd[1] == pytest.approx(3e-4 / P.spin_down_tau_s)
     assert hd[2] == 0.0 and hd[3] == 0.0
     B = np.array([2e-5, 0.0, 1e-5])
     ph, m, _ = safe_control("damping", np.radians([2.0, 0, 0]), B, B * 0.99, 1.0,
