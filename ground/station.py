@@ -29,14 +29,19 @@ from typing import Any
 
 import numpy as np
 
+from fsw.comms import geo
 from fsw.comms.signing import key_id as signing_key_id
 from fsw.comms.visibility import DEFAULT_EPOCH, Pass, Station, predict_passes
 from ground import dialect, wallclock
 from ground import teledict as td
+from ground.alarms import AlarmTable
 from ground.archive import Archive
+from vleo_hil.messages import Mode
 
 MAV_COMP_ID_MISSIONPLANNER = 190
 _MS32 = 1 << 32
+MAV_RESULT_IN_PROGRESS = 5
+_MODE_NAMES = tuple(x.name for x in sorted(Mode, key=int))
 #: downlink time checks (issue 20): a time beyond this is no simulation time of a run
 T_MAX_NS = 100 * 365 * 86_400 * 10**9
 #: and a frame may not be further ahead of the newest sample than this (one LOS gap
@@ -63,7 +68,8 @@ class GroundStats:
     frames_missing: int = 0
     bad_frames: int = 0
     commands_sent: int = 0
-    commands_acked: int = 0
+    commands_acked: int = 0  # IN_PROGRESS: verified on board
+    commands_executed: int = 0  # final ACCEPTED
     commands_failed: int = 0
     security_events: int = 0
     samples: int = 0
@@ -145,21 +151,26 @@ class GroundStation:
         self.latest: dict[int, tuple[float, int, int]] = {}
         self.sample_seq = 0
         self.recent: deque[tuple[int, int, int, float]] = deque(maxlen=200_000)
-        self.alarms: dict[int, dict[str, Any]] = {}
+        self.alarms = AlarmTable()
         self.events: deque[dict[str, Any]] = deque(maxlen=500)
         self.event_seq = 0
         self.commands: deque[dict[str, Any]] = deque(maxlen=200)
         self._pending: dict[int, list[dict[str, Any]]] = {}
+        self._ack_reason: dict[int, str] = {}  # mav_cmd -> reason text of the coming ack
+        self._tool_sources: set[tuple[int, int]] = set()  # --mavlink-out commanders
         self.track: deque[tuple[int, float, float, float]] = deque(maxlen=20_000)
         self.link: dict[str, Any] = {"sc_counters": {}, "lost_total": 0}
         self.last_rx_wall: float | None = None
         self.passes: list[Pass] = []
+        self.predicted_track: list[tuple[int, float, float, bool]] = []
         self._orbit: tuple[int, np.ndarray, np.ndarray] | None = None
         self._pass_t_ns: int | None = None
         self.params: dict[str, dict[str, Any]] = {}  # PARAM_VALUE: name -> value, index
         self._param_pending: dict[str, list[dict[str, Any]]] = {}
         self.mode: int | None = None
         self.sc_system_status: int | None = None
+        #: stock-tool port (ground.mavlink_out.MavlinkOut.mirror): every received frame
+        self.mirror: Callable[[bytes, Any, int], None] | None = None
         self._reject_last = -1e9
 
     # ------------------------------------------------------------------ events
@@ -386,8 +397,10 @@ class GroundStation:
         s.received += 1
         if t > self.t_ns:
             self.t_ns = t
-        self.archive.add_frame(rx, t, key[0], key[1], seq, mm.get_msgId(),
-                               bytes(mm.get_msgbuf()))
+        buf = bytes(mm.get_msgbuf())
+        self.archive.add_frame(rx, t, key[0], key[1], seq, mm.get_msgId(), buf)
+        if self.mirror is not None:
+            self.mirror(buf, mm, t)
         if mtype == "VLEO_TM_POINT":
             self._sample(mm.channel_id, td.CHANNELS[mm.channel_id], t, mm.value, rx)
             return 1
@@ -412,6 +425,8 @@ class GroundStation:
             if text.startswith("SEC "):
                 st.security_events += 1
                 self.event("security", mm.severity, text[4:])
+            elif text.startswith("CMD "):
+                self._on_cmd_text(text)
             else:
                 self.event("statustext", mm.severity, text)
         elif mtype == "COMMAND_ACK":
@@ -440,38 +455,23 @@ class GroundStation:
         value = float(value)
         if math.isnan(value):
             return  # never-set field of a group message: nothing to store
-        level = ch.level(value) if (ch.yellow or ch.red) else 0
+        level = 0
+        if ch.yellow or ch.red:
+            level, ev = self.alarms.update(cid, ch, value, t)
+            if ev is not None:
+                self.event("alarm", ev[0], ev[1])
         self.latest[cid] = (value, t, level)
         self.sample_seq += 1
         self.recent.append((self.sample_seq, cid, t, value))
         self.archive.add_sample(t, cid, value, rx)
         self.stats.samples += 1
-        a = self.alarms.get(cid)
-        if level > 0:
-            if a is None or a["state"] == "cleared" or level > a["level"]:
-                self.event("alarm", 2 if level == 2 else 4,
-                           f"{ch.name} = {value:.6g} {ch.unit} "
-                           f"{'RED' if level == 2 else 'YELLOW'}")
-                self.alarms[cid] = {"channel": ch.name, "level": level, "value": value,
-                                    "t_ns": t, "acked": False, "state": "active"}
-            else:
-                a["value"] = value
-        elif a is not None and a["state"] == "active":
-            if a["acked"]:
-                del self.alarms[cid]
-            else:
-                a["state"] = "cleared"
 
     def ack_alarm(self, name: str) -> bool:
         """Operator acknowledgement of the alarm on channel ``name``."""
         cid = td.CHANNEL_ID.get(name)
         with self.lock:
-            a = self.alarms.get(cid) if cid is not None else None
-            if a is None:
+            if cid is None or not self.alarms.ack(cid):
                 return False
-            a["acked"] = True
-            if a["state"] == "cleared":
-                del self.alarms[cid]  # type: ignore[arg-type]
             self.event("operator", 6, f"alarm on {name} acknowledged")
         return True
 
@@ -530,6 +530,40 @@ class GroundStation:
         self._send(self._tx.command_long_encode(self.fsw_system_id, 1, cdef.mav_cmd, 0, *p7))
         return cid
 
+    def fields_of(self, mtype: str) -> list[tuple[int, td.Channel]]:
+        """(channel id, channel) of the dictionary fields carried by message ``mtype``."""
+        return self._fields.get(mtype, [])
+
+    def forward_uplink(self, frame: bytes, mm: Any) -> None:
+        """Send a stock tool's frame to the FSW unchanged (it verifies it as any uplink);
+        a COMMAND_LONG of the dictionary enters the command history."""
+        if self.sock is None:
+            return
+        if mm.get_type() == "COMMAND_LONG":
+            cdef = td.COMMAND_BY_ID.get(int(mm.command))
+            name = cdef.name if cdef is not None else f"MAV_CMD {int(mm.command)}"
+            raw = (mm.param1, mm.param2, mm.param3, mm.param4, mm.param5, mm.param6,
+                   mm.param7)
+            args = ({p.name: float(v) for p, v in zip(cdef.params, raw, strict=False)}
+                    if cdef is not None else {})
+            src = f"{mm.get_srcSystem()}/{mm.get_srcComponent()}"
+            with self.lock:
+                # the FSW's acks to this tool update the history too
+                self._tool_sources.add((mm.get_srcSystem(), mm.get_srcComponent()))
+                cid = self.archive.add_command(self.t_ns, name, args, "sent",
+                                               f"via mavlink-out from {src}")
+                entry = {"id": cid, "name": name, "params": args, "status": "sent",
+                         "result": None, "t_ns": self.t_ns,
+                         "sent_wall": wallclock.monotonic_s(), "mav_cmd": int(mm.command),
+                         "source": f"mavlink-out {src}"}
+                self.commands.append(entry)
+                self._pending.setdefault(int(mm.command), []).append(entry)
+                self.stats.commands_sent += 1
+                self.event("command", 6, f"sent #{cid} {name} {json.dumps(args)} "
+                           f"(mavlink-out, {src}, {'signed' if frame[2] & 1 else 'UNSIGNED'})")
+        with self._tx_lock:
+            self.sock.sendto(frame, self.fsw_addr)
+
     def request_params(self) -> None:
         """Ask the FSW for its parameter list (PARAM_REQUEST_LIST, signed)."""
         self._send(self._tx.param_request_list_encode(self.fsw_system_id, 1))
@@ -578,27 +612,52 @@ class GroundStation:
                    f"#{entry['id']} PARAM_SET {name} {entry['status']} "
                    f"(on board {float(mm.param_value):g})")
 
+    def _on_cmd_text(self, text: str) -> None:
+        """``CMD <mav_cmd> <reason>``: the FSW's reason, sent just before its final ack."""
+        head, _, reason = text[4:].partition(" ")
+        try:
+            self._ack_reason[int(head)] = reason
+        except ValueError:
+            self.event("statustext", 6, text)
+
     def _on_ack(self, mm: Any) -> None:
-        if (mm.target_system, mm.target_component) != (255, MAV_COMP_ID_MISSIONPLANNER):
+        target = (mm.target_system, mm.target_component)
+        if target != (255, MAV_COMP_ID_MISSIONPLANNER) and target not in self._tool_sources:
             return  # the answer to another ground's command (e.g. a test stream)
         pend = self._pending.get(mm.command)
         if not pend:  # no command of ours waits for it: never marks anything acked
             self.stats.rejected_acks += 1
             self.event("command", 4, f"unexpected COMMAND_ACK for {mm.command}")
             return
-        entry = pend.pop(0)
         result = int(mm.result)
         rname = _RESULT_NAMES.get(result, str(result))
-        entry["result"] = rname
+        entry = pend[0]
+        if result == MAV_RESULT_IN_PROGRESS:
+            # verified and range-checked on board; the outcome follows after the FSW's step
+            if entry["status"] == "sent":
+                entry["status"] = "acked"
+                entry["result"] = rname
+                entry["sent_wall"] = wallclock.monotonic_s()  # time-out restarts
+                self.stats.commands_acked += 1
+                self.archive.update_command(entry["id"], "acked", result, rname)
+            return
+        pend.pop(0)
+        reason = self._ack_reason.pop(int(mm.command), "")
+        mode = getattr(mm, "result_param2", -1)
+        if entry["name"] == "SET_MODE" and 0 <= mode < len(_MODE_NAMES):
+            entry["mode"] = _MODE_NAMES[mode]
         if result == 0:
-            entry["status"] = "acked"
-            self.stats.commands_acked += 1
+            entry["status"] = "executed"
+            self.stats.commands_executed += 1
         else:
             entry["status"] = "failed"
             self.stats.commands_failed += 1
-        self.archive.update_command(entry["id"], entry["status"], result, rname)
+        entry["result"] = rname
+        entry["reason"] = reason
+        text = rname + (f": {reason}" if reason else "")
+        self.archive.update_command(entry["id"], entry["status"], result, text)
         self.event("command", 6 if result == 0 else 4,
-                   f"#{entry['id']} {entry['name']} {entry['status']} ({rname})")
+                   f"#{entry['id']} {entry['name']} {entry['status']} ({text})")
 
     def _check_timeouts(self) -> None:
         now = wallclock.monotonic_s()
@@ -629,8 +688,20 @@ class GroundStation:
             return
         self._pass_t_ns = t
         passes = predict_passes(self.station, r, v, t, self.epoch_utc, horizon_s, 30.0)
+        # predicted ground track for the map: 3 h at 60 s, flagged inside a pass
+        step_s, n = 60.0, 180
+        rs = geo.propagate_two_body(r, v, step_s, n)
+        track = []
+        for i in range(n + 1):
+            ti = t + round(i * step_s * 1e9)
+            era = geo.earth_rotation_angle_rad(geo.julian_date(self.epoch_utc, ti))
+            lat, lon, _h = geo.ecef_to_geodetic(geo.eci_to_ecef(rs[i], era))
+            inside = any(p.aos_t_ns <= ti <= p.los_t_ns for p in passes)
+            track.append((ti, round(math.degrees(lat), 3), round(math.degrees(lon), 3),
+                          inside))
         with self.lock:
             self.passes = passes
+            self.predicted_track = track
 
     # ------------------------------------------------------------------ console view
     def snapshot(self, sample_cursor: int, event_cursor: int, track_cursor: int,
@@ -656,8 +727,7 @@ class GroundStation:
                 "sample_cursor": self.sample_seq,
                 "values": {str(c): [v, t, lvl] for c, (v, t, lvl) in self.latest.items()},
                 "new": {str(c): pts for c, pts in new.items()},
-                "alarms": sorted(self.alarms.values(), key=lambda a: (-a["level"],
-                                                                      a["channel"])),
+                "alarms": self.alarms.as_json(),
                 "events": [e for e in self.events if e["i"] > event_cursor][-200:],
                 "commands": [{k: v for k, v in c.items() if k != "sent_wall"}
                              for c in list(self.commands)[-50:]],
@@ -685,6 +755,8 @@ class GroundStation:
                     "rx_queue": len(self._rxq), "rx_queue_max": self.rx_queue_max,
                     "sc": self.link["sc_counters"],
                 },
+                "epoch_unix_s": self.epoch_utc.timestamp(),
+                "predicted_track": self.predicted_track,
                 "passes": [{"aos_t_ns": p.aos_t_ns, "los_t_ns": p.los_t_ns,
                             "max_el_deg": p.max_elevation_deg} for p in self.passes[:6]],
                 "station": None if self.station is None else {

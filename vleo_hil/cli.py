@@ -38,6 +38,9 @@ def _common(p: argparse.ArgumentParser, zenoh_listen: bool = False) -> None:
                    help="Zenoh router to join (default: the harness's zenoh.endpoint)")
     p.add_argument("--epoch-utc", metavar="ISO",
                    help="run epoch (UTC, ISO 8601) instead of the harness's run.epoch_utc")
+    p.add_argument("--zenoh-credentials", metavar="FILE",
+                   help="Zenoh credentials (JSON, mode 0600) for a router that "
+                        "authenticates; `vleo-hil up` passes each process its own")
     if zenoh_listen:
         p.add_argument("--zenoh-listen", metavar="ENDPOINT",
                        help="listen as the run's Zenoh router (to run alone)")
@@ -60,7 +63,7 @@ def _scenario_args(p: argparse.ArgumentParser) -> None:
 
 
 PLUGIN_COMMANDS = ("sim_server.aero.cli", "sim_server.scenarios.cli", "vleo_hil.fault_cli",
-                   "vleo_hil.reconcile")
+                   "vleo_hil.reconcile", "ground.export")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -92,6 +95,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "die, e.g. --restart fsw")
     up.add_argument("--max-restarts", type=int, default=3, metavar="N",
                     help="restarts per process with --restart (default 3)")
+    up.add_argument("--mavlink-out", metavar="URL",
+                    help="MAVLink port for stock tools (pymavlink URL, e.g. "
+                         "udpout:127.0.0.1:14550): the downlink mirrored to MAVProxy, QGC or a "
+                         "script, their signed uplink to the FSW through the same checks")
 
     sim = sub.add_parser("sim", help="run the simulator alone")
     _timing(sim)
@@ -145,8 +152,14 @@ def build_parser() -> argparse.ArgumentParser:
     _common(gnd)
     _ports(gnd)
     gnd.add_argument("--http-port", type=int, help="console port on 127.0.0.1 (0 = free)")
-    gnd.add_argument("--archive", default="sqlite:///runs/ground.sqlite",
-                     help="archive URL: sqlite:///PATH or postgresql://...")
+    gnd.add_argument("--archive", default=None,
+                     help="archive URL: sqlite:///PATH or postgresql://... (default: one "
+                          "per run, runs/ground/<run id>.sqlite)")
+    gnd.add_argument("--run-id", help="run id for the archive's run table (default: random)")
+    gnd.add_argument("--seed", type=int, help="the run's seed (default: the harness's)")
+    gnd.add_argument("--mavlink-out", metavar="URL",
+                     help="port for stock tools (pymavlink URL, e.g. udpout:127.0.0.1:14550): "
+                          "downlink mirrored, their signed uplink forwarded to the FSW")
     gnd.add_argument("--no-console", action="store_true")
     gnd.add_argument("--replay", metavar="URL", help="replay an archived run")
 
@@ -154,6 +167,14 @@ def build_parser() -> argparse.ArgumentParser:
     hsub = har.add_subparsers(dest="harness_command", required=True)
     chk = hsub.add_parser("check", help="validate a harness file")
     chk.add_argument("file", nargs="?", help="harness TOML (default: the packaged one)")
+
+    crd = sub.add_parser("creds", help="print the Zenoh bus arguments of a running testbed "
+                                       "(for can.logger / can.viewer)")
+    crd.add_argument("run_dir", type=Path, metavar="RUN_DIR",
+                     help="the run directory of `vleo-hil up` (default runs/latest)")
+    crd.add_argument("--identity", default="operator",
+                     help="whose credentials (default operator: reads every topic, "
+                          "may request faults, may not publish CAN frames)")
 
     clog = sub.add_parser("canlog", help="CAN logs of a run")
     csub = clog.add_subparsers(dest="canlog_command", required=True)
@@ -186,6 +207,32 @@ def _settings(args: argparse.Namespace, harness: Harness) -> ZenohSettings:
         return ZenohSettings().with_endpoint(listen, listen=True)
     return ZenohSettings().with_endpoint(args.zenoh_connect or harness.zenoh_endpoint,
                                          listen=False)
+
+
+def cmd_creds(args: argparse.Namespace) -> int:
+    """``vleo-hil creds RUN_DIR``: the ``--bus-kwargs`` python-can's tools need."""
+    import shlex
+
+    from vleo_hil.zenoh_session import CREDENTIALS_DIR, CredentialsError, load_credentials
+
+    path = args.run_dir / CREDENTIALS_DIR / f"{args.identity}.json"
+    try:
+        creds = load_credentials(path)
+    except CredentialsError as exc:
+        print(f"vleo-hil: {exc}", file=sys.stderr)
+        return 2
+    # the password stays in the file (0600): a command line is visible to every user
+    print(f"-i zenoh -c can0 --bus-kwargs zenoh_endpoint={creds.endpoint} "
+          f"zenoh_credentials={shlex.quote(str(path.resolve()))}")
+    return 0
+
+
+def _use_credentials(args: argparse.Namespace) -> None:
+    from vleo_hil.zenoh_session import load_credentials, set_process_credentials
+
+    path = getattr(args, "zenoh_credentials", None)
+    if path:
+        set_process_credentials(load_credentials(path))
 
 
 def _parse_epoch(text: str) -> datetime:
@@ -227,7 +274,8 @@ def cmd_up(args: argparse.Namespace, harness: Harness) -> int:
                      console=not args.no_console, http_port=args.http_port,
                      quiet=args.quiet, aero=args.aero, can_log=args.can_log,
                      scenario=args.scenario, overrides=tuple(args.overrides),
-                     restart=restart, max_restarts=args.max_restarts)
+                     restart=restart, max_restarts=args.max_restarts,
+                     mavlink_out=args.mavlink_out)
     try:
         sup = Supervisor(harness, opts)
     except ScenarioError as exc:
@@ -402,14 +450,23 @@ def cmd_ground(args: argparse.Namespace, harness: Harness) -> int:
     cmdp = args.command_port or harness.fsw_command_port
     http = args.http_port if args.http_port is not None else harness.http_port
     archive = args.archive
-    if archive.startswith("sqlite:///"):
+    if archive is not None and archive.startswith("sqlite:///"):
         Path(archive[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
+    import hashlib
+
+    try:
+        h_sha = hashlib.sha256(Path(harness.path).read_bytes()).hexdigest()
+    except OSError:
+        h_sha = ""
     cfg = GroundConfig(mavlink_listen=("127.0.0.1", mav), fsw_addr=("127.0.0.1", cmdp),
                        http_addr=("127.0.0.1", http), archive_url=archive,
                        key_file=args.key_file, console=not args.no_console,
                        epoch_utc=harness.epoch_utc, replay_url=args.replay,
                        zenoh_endpoint=None if args.replay else (
-                           args.zenoh_connect or harness.zenoh_endpoint))
+                           args.zenoh_connect or harness.zenoh_endpoint),
+                       run_id=args.run_id, harness=str(harness.path), harness_sha256=h_sha,
+                       seed=harness.seed if args.seed is None else args.seed,
+                       mavlink_out=args.mavlink_out)
 
     def say(text: str) -> None:
         print(text, flush=True)
@@ -445,7 +502,30 @@ def cmd_canlog_decode(args: argparse.Namespace, harness: Harness) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; output piped into a reader that quits (``| head``) ends quietly."""
+    try:
+        rc = _main(argv)
+        sys.stdout.flush()  # a broken pipe shows here, not at interpreter exit
+        return rc
+    except BrokenPipeError:
+        import os
+
+        # stdout is gone: point it at /dev/null so the final flush cannot fail again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+
+
+def _main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from vleo_hil.zenoh_session import CredentialsError
+
+    if args.command == "creds":
+        return cmd_creds(args)
+    try:
+        _use_credentials(args)
+    except CredentialsError as exc:
+        print(f"vleo-hil: --zenoh-credentials: {exc}", file=sys.stderr)
+        return 2
     try:
         if args.command == "harness":
             h = load_harness(args.file)
@@ -466,14 +546,50 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command == "up":
         return cmd_up(args, harness)
     if args.command == "sim":
-        return cmd_sim(args, harness)
+        return _run_role("sim", cmd_sim, args, harness)
     if args.command == "fsw":
-        return cmd_fsw_main(args, harness)
+        return _run_role("fsw", cmd_fsw_main, args, harness)
     if args.command == "canlog":
         return cmd_canlog_decode(args, harness)
     if args.command == "ground":
-        return cmd_ground(args, harness)
+        return _run_role("ground", cmd_ground, args, harness)
     raise AssertionError(args.command)  # pragma: no cover
+
+
+#: exit code of a role process that failed on an unexpected exception
+EXIT_INTERNAL_ERROR = 70
+#: seconds a failing role process gives its Zenoh sessions to close before it leaves anyway
+EXIT_GRACE_S = 5.0
+
+
+def _run_role(role: str, fn: object, args: argparse.Namespace, harness: Harness) -> int:
+    """Run a role; an unexpected exception (after Zenoh is open, Zenoh's threads would
+    keep the process alive) ends the process within :data:`EXIT_GRACE_S` with
+    :data:`EXIT_INTERNAL_ERROR` and the traceback on stderr, so the supervisor sees it die."""
+    import os
+    import traceback
+    from collections.abc import Callable
+
+    assert callable(fn)
+    run: Callable[[argparse.Namespace, Harness], int] = fn
+    try:
+        return run(args, harness)
+    except Exception as exc:
+        traceback.print_exc()
+        print(f"{role}: internal error ({type(exc).__name__}: {exc}): exiting", file=sys.stderr,
+              flush=True)
+        # leave even if closing the sessions hangs
+        killer = threading.Timer(EXIT_GRACE_S, os._exit, args=(EXIT_INTERNAL_ERROR,))
+        killer.daemon = True
+        killer.start()
+        from vleo_hil.zenoh_session import close_shared
+
+        try:
+            close_shared()
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(EXIT_INTERNAL_ERROR)
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from vleo_hil.clock import NS_PER_S, parse_utc, seconds_to_ns
+from vleo_hil.textload import NestingError, loads_toml
 
 DEVICE_KINDS: dict[str, str] = {
     "mpu3300": "gyro (InvenSense MPU-3300 on an IMU node)",
@@ -231,14 +232,21 @@ def _mounting(loc: _Locator, d: dict[str, Any], pre: str,
 
 def uart_device_path(spec: BusSpec, zenoh_endpoint: str) -> str:
     """Where the FSW opens a UART bus: ``device`` of the harness, or for an emulated
-    pty without one, a per-run symlink ``<tmp>/vleo-hil-<endpoint>/<bus>`` the
-    simulator creates (the endpoint's port is unique per run)."""
+    pty without one, a symlink ``<base>/vleo-hil-<uid>/<endpoint>-<bus>`` the simulator
+    creates (the endpoint's port is unique per run). ``<base>`` is the user's private
+    ``$XDG_RUNTIME_DIR`` when there is one, else the temporary directory; either way
+    the ``vleo-hil-<uid>`` directory must be ours and mode 0700, or the run stops
+    (:func:`drivers.uart.pty_link.private_dir`)."""
     if spec.device_path:
         return spec.device_path
+    import os
     import tempfile
 
     tag = re.sub(r"[^A-Za-z0-9]+", "_", zenoh_endpoint).strip("_")
-    return str(Path(tempfile.gettempdir()) / f"vleo-hil-{tag}" / spec.name)
+    run = os.environ.get("XDG_RUNTIME_DIR", "")
+    base = Path(run) if run and Path(run).is_dir() and Path(run).stat().st_uid == os.getuid() \
+        else Path(tempfile.gettempdir())
+    return str(base / f"vleo-hil-{os.getuid()}" / f"{tag}-{spec.name}")
 
 
 def load_harness(path: str | Path | None = None) -> Harness:
@@ -257,9 +265,11 @@ def load_harness(path: str | Path | None = None) -> Harness:
 def parse_harness(text: str, path: str = "<harness>") -> Harness:
     """Parse harness TOML text; raises :class:`HarnessError` with file:line."""
     try:
-        doc = tomllib.loads(text)
+        doc = loads_toml(text)
     except tomllib.TOMLDecodeError as exc:
         raise HarnessError(f"{path}: invalid TOML: {exc}") from None
+    except NestingError as exc:
+        raise HarnessError(f"{path}: {exc}") from None
     loc = _Locator(text, path)
     _no_extra(loc, doc, "", {"run", "spacecraft", "zenoh", "fsw", "ground", "buses",
                              "devices"})
@@ -281,7 +291,8 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
     step_ns = seconds_to_ns(float(step_s))
     if step_ns < 1_000_000:
         raise loc.error("run.step_s", f"step below 1 ms is not supported: {step_s}")
-    seed = _get(loc, run, "run", "seed", int, default=0)
+    seed = _get(loc, run, "run", "seed", int, default=0,
+                check=lambda v: None if 0 <= v < 2**63 else f"must be in [0, 2**63), got {v}")
 
     sc = doc.get("spacecraft", {})
     if not isinstance(sc, dict):

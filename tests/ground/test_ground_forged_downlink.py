@@ -99,7 +99,7 @@ def test_downlink_from_another_socket_is_dropped_and_counted(ground: Any) -> Non
         # the real FSW still gets through, and its ack counts
         _pump(link, 0.5, t0_ns=snap["t_ns"] + 10**8)
         _code, snap = _req(ground, "/api/snapshot")
-        assert next(c for c in snap["commands"] if c["id"] == cid["id"])["status"] == "acked"
+        assert next(c for c in snap["commands"] if c["id"] == cid["id"])["status"] == "executed"
         _code, snap = _req(ground, "/api/snapshot")
         assert snap["link"]["rejected"]["source"] == 20
         # the FSW's own word on signing reaches the console (VLEO_LINK)
