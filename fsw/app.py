@@ -25,6 +25,7 @@ import dataclasses
 import json
 import math
 import os
+import platform
 import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -38,7 +39,7 @@ from fsw.executive import Executive, RateGroup
 from fsw.fdir import OrbitFigures
 from fsw.gnc import GncInputs, GncState, GncTelemetry, gnc_step
 from fsw.storage import PersistedState, Store, epoch_iso, gnc_config
-from ground import teledict
+from icd import teledict
 from vleo_hil.clock import (
     NS_PER_S,
     Clock,
@@ -81,7 +82,7 @@ def _at(values: tuple[float, ...], i: int) -> float:
 
 #: GNC telemetry as dictionary channels (TelemetryPoint): the estimator's covariance
 #: diagonal (error state: δr, δv, δθ, δω, δb), NIS per measurement kind, gyro bias, mean
-#: elements, wheel failures. A channel is sent once ground/teledict.py defines it.
+#: elements, wheel failures. A channel is sent once icd/teledict.py defines it.
 #: "no wheel grows": the forecast channel's value for an infinite time [min]
 MTS_CAP_MIN = 1e4
 
@@ -234,6 +235,9 @@ class FswSummary:
     safe_gave_up: bool = False
     #: issue 14 real time: the time base and the real-time quality as the FSW saw it
     realtime: dict[str, object] = field(default_factory=dict)
+    #: where it ran: platform.machine() (x86_64, aarch64 on the OBC or under emulation)
+    machine: str = field(default_factory=platform.machine)
+    python: str = field(default_factory=platform.python_version)
 
 
 class FlightSoftware:
@@ -324,8 +328,8 @@ class FlightSoftware:
         self.link: SpacecraftLink | None = None
         if options.ground:
             cfg = link_config or LinkConfig(
-                ground_addr=("127.0.0.1", harness.mavlink_port),
-                listen_addr=("127.0.0.1", harness.fsw_command_port),
+                ground_addr=(harness.ground_host, harness.mavlink_port),
+                listen_addr=(harness.fsw_host, harness.fsw_command_port),
                 key_file=options.key_file, epoch_utc=harness.epoch_utc,
                 sent_log=(options.store_dir / "downlink.jsonl"
                           if options.store_dir is not None else None))

@@ -25,7 +25,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from ground import teledict as td
+from icd import teledict as td
 
 #: Hysteresis: a value is back inside a band only when it is inside by this fraction of
 #: the band's width (2 %: above the quantisation of every integer-scaled channel).

@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from ground import teledict as td
 from ground.archive import Archive, ArchiveError, Sample
+from icd import teledict as td
 
 FORMATS = ("csv", "parquet", "tlog")
 

@@ -32,8 +32,8 @@ import select
 import threading
 from typing import TYPE_CHECKING, Any
 
-from ground import dialect
-from ground import teledict as td
+from icd import dialect
+from icd import teledict as td
 
 if TYPE_CHECKING:
     from ground.station import GroundStation

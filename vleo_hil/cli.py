@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
 
+from vleo_hil import extras
 from vleo_hil.harness import Harness, HarnessError, load_harness
 from vleo_hil.zenoh_session import ZenohSettings
 
@@ -193,8 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
     for module in PLUGIN_COMMANDS:
         try:
             mod = importlib.import_module(module)
-        except ImportError as exc:  # a subsystem that is not installed yet
-            if exc.name is None or not module.startswith(exc.name):
+        except ImportError as exc:  # a subsystem that is not installed yet, or its extra
+            if exc.name is None or not (module.startswith(exc.name)
+                                        or extras.is_extra_module(exc.name)):
                 raise
             continue
         mod.add_commands(sub)
@@ -257,6 +259,9 @@ def _install_stop() -> threading.Event:
 
 
 def cmd_up(args: argparse.Namespace, harness: Harness) -> int:
+    if (msg := extras.check("up", "sim", "ground")) is not None:
+        print(msg, file=sys.stderr)
+        return 2
     from sim_server.scenarios.config import ScenarioError
     from vleo_hil.supervisor import ROLES, Supervisor, UpOptions
 
@@ -288,6 +293,9 @@ def cmd_up(args: argparse.Namespace, harness: Harness) -> int:
 
 
 def cmd_sim(args: argparse.Namespace, harness: Harness) -> int:
+    if (msg := extras.check("sim", "sim")) is not None:
+        print(msg, file=sys.stderr)
+        return 2
     from drivers.links import LinkError
     from sim_server.server import SimOptions, Simulator
     from vleo_hil.clock import LockstepError
@@ -458,7 +466,8 @@ def cmd_ground(args: argparse.Namespace, harness: Harness) -> int:
         h_sha = hashlib.sha256(Path(harness.path).read_bytes()).hexdigest()
     except OSError:
         h_sha = ""
-    cfg = GroundConfig(mavlink_listen=("127.0.0.1", mav), fsw_addr=("127.0.0.1", cmdp),
+    cfg = GroundConfig(mavlink_listen=(harness.ground_host, mav),
+                       fsw_addr=(harness.fsw_host, cmdp),
                        http_addr=("127.0.0.1", http), archive_url=archive,
                        key_file=args.key_file, console=not args.no_console,
                        epoch_utc=harness.epoch_utc, replay_url=args.replay,

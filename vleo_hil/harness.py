@@ -21,6 +21,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import can
+
 from vleo_hil.clock import NS_PER_S, parse_utc, seconds_to_ns
 from vleo_hil.textload import NestingError, loads_toml
 
@@ -35,7 +37,9 @@ DEVICE_KINDS: dict[str, str] = {
     "oem719": "GPS receiver (NovAtel OEM719)",
 }
 BUS_TYPES = ("can", "zenoh", "uart")
-CAN_INTERFACES = ("zenoh", "socketcan", "virtual")
+#: CAN interfaces: python-can's own list (socketcan, pcan, kvaser, slcan, gs_usb, virtual,
+#: ... and "zenoh", the Zenoh-carried bus this package registers as a python-can plugin)
+CAN_INTERFACES: tuple[str, ...] = tuple(sorted(can.interfaces.VALID_INTERFACES | {"zenoh"}))
 UART_INTERFACES = ("pty", "serial", "zenoh")
 #: Bus types each device kind can sit on: CSP/rparam devices need packets (CAN or
 #: Zenoh); the UART devices have a byte-stream framing (SLIP, OEM7) and also run
@@ -104,6 +108,10 @@ class Harness:
     layout: str = DEFAULT_WING_LAYOUT
     #: real time: what the FSW's clock is disciplined to (:data:`TIME_SOURCES`)
     time_source: str = "sim"
+    #: MAVLink addresses: the ground station's (telemetry goes there) and the FSW's
+    #: (commands go there); loopback unless the two run on different hosts
+    ground_host: str = "127.0.0.1"
+    fsw_host: str = "127.0.0.1"
 
     def devices_on(self, bus: str) -> list[DeviceSpec]:
         return [d for d in self.devices.values() if d.bus == bus]
@@ -249,6 +257,16 @@ def uart_device_path(spec: BusSpec, zenoh_endpoint: str) -> str:
     return str(base / f"vleo-hil-{os.getuid()}" / f"{tag}-{spec.name}")
 
 
+def _ipv4(v: str) -> str | None:
+    import ipaddress
+
+    try:
+        ipaddress.IPv4Address(v)
+    except ValueError:
+        return f"not an IPv4 address: {v!r}"
+    return None
+
+
 def load_harness(path: str | Path | None = None) -> Harness:
     """Load and check a harness file (the packaged default when ``path`` is None)."""
     p = Path(path) if path is not None else default_harness_path()
@@ -325,10 +343,13 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
                         f"of the FSW base period {1 / fsw_rate:g} s")
 
     gnd = doc.get("ground", {})
-    _no_extra(loc, gnd, "ground", {"mavlink_port", "fsw_command_port", "http_port"})
+    _no_extra(loc, gnd, "ground", {"mavlink_port", "fsw_command_port", "http_port", "host",
+                                   "fsw_host"})
     mav_port = _get(loc, gnd, "ground", "mavlink_port", int, default=14550, check=_port)
     cmd_port = _get(loc, gnd, "ground", "fsw_command_port", int, default=14551, check=_port)
     http_port = _get(loc, gnd, "ground", "http_port", int, default=8080, check=_port)
+    ground_host = _get(loc, gnd, "ground", "host", str, default="127.0.0.1", check=_ipv4)
+    fsw_host = _get(loc, gnd, "ground", "fsw_host", str, default="127.0.0.1", check=_ipv4)
 
     buses: dict[str, BusSpec] = {}
     for name, b in doc["buses"].items():
@@ -400,4 +421,5 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
         fsw_address=fsw_address, fsw_rate_Hz=fsw_rate, control_rate_Hz=ctrl_rate,
         mavlink_port=mav_port, fsw_command_port=cmd_port, http_port=http_port,
         buses=buses, devices=devices, layout=layout, time_source=time_source,
+        ground_host=ground_host, fsw_host=fsw_host,
     )

@@ -9,7 +9,7 @@ from typing import Any
 from fsw.app import GNC_CHANNELS, gnc_inputs
 from fsw.device_io import SensorSnapshot
 from fsw.fdir import OrbitFigures
-from ground import teledict
+from icd import teledict
 from vleo_hil.messages import StarTrackerSample, WheelSample
 
 

@@ -23,10 +23,10 @@ import numpy as np
 import pytest
 from _mutate import inputs
 
-from ground import dialect
 from ground.archive import Archive
 from ground.console import BodyError, ConsoleServer, check_body, parse_body
 from ground.station import T_AHEAD_MAX_NS, GroundStation
+from icd import dialect
 
 N = [10_000, pytest.param(100_000, marks=pytest.mark.slow, id="100k")]
 

@@ -6,10 +6,10 @@ import math
 
 import pytest
 
-from ground import teledict as td
 from ground.alarms import HYSTERESIS_FRACTION, AlarmTable, level_with_hysteresis
 from ground.archive import Archive
 from ground.station import GroundStation
+from icd import teledict as td
 
 SOLAR = td.BY_NAME["power.solar_W"]  # yellow (5, 100), red (0, 105) W
 CID = td.CHANNEL_ID["power.solar_W"]

@@ -14,11 +14,11 @@ import pyarrow.parquet as pq
 import pytest
 from pymavlink import mavutil
 
-from ground import dialect
-from ground import teledict as td
 from ground.app import GroundConfig, run_ground
 from ground.archive import Archive, ArchiveError
 from ground.station import GroundStation
+from icd import dialect
+from icd import teledict as td
 
 
 def _frames(n: int, start_t_ns: int = 0) -> list[bytes]:

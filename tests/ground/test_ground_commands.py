@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from ground import dialect
 from ground.archive import Archive
 from ground.station import GroundStation
+from icd import dialect
 
 
 def _station() -> GroundStation:

@@ -13,9 +13,9 @@ import pyarrow.parquet as pq
 from pymavlink import mavutil
 from test_ground_archive import _frames
 
-from ground import teledict as td
 from ground.archive import Archive, RunInfo
 from ground.station import GroundStation
+from icd import teledict as td
 
 EPOCH = datetime(2026, 3, 20, 12, 0, 0, tzinfo=UTC)
 

@@ -16,9 +16,9 @@ import urllib.request
 from pathlib import Path
 from typing import Any
 
-from ground import dialect
 from ground.archive import Archive
 from ground.station import GroundStation
+from icd import dialect
 from vleo_hil import messages as m
 
 

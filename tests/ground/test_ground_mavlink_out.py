@@ -16,10 +16,10 @@ import pytest
 from pymavlink import mavutil
 
 from fsw.comms.link import LinkConfig, SpacecraftLink
-from fsw.comms.signing import SigningKeyError, key_from_passphrase, read_key
-from ground import teledict as td
 from ground.app import GroundConfig, run_ground
 from ground.mavlink_out import NAMED, short_name
+from icd import teledict as td
+from icd.signing import SigningKeyError, key_from_passphrase, read_key
 from vleo_hil import messages as m
 
 

@@ -119,53 +119,21 @@ def test_harness_device_path_is_never_replaced_nor_its_parent_deleted(tmp_path: 
     assert not (tmp_path / "new1").exists() and tmp_path.is_dir()
 
 
-# ---------------------------------------------------------------- MAVLink dialect cache
-PLANT = "import pathlib\npathlib.Path({marker!r}).write_text('planted code ran')\n"
-
-
-def _load_in_child(env: dict[str, str]) -> subprocess.CompletedProcess[str]:
-    code = ("from ground import dialect\nm = dialect.load()\n"
-            "print(m.__file__)\nprint(hasattr(m, 'MAVLink_heartbeat_message'))\n")
-    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=300, env=env)
-
-
-def _input_hash() -> str:
-    from ground import dialect
-
-    return dialect._input_hash()
-
-
-@pytest.mark.parametrize("how", ["group_writable", pytest.param("other_owner", marks=as_root)])
-def test_dialect_cache_never_imports_a_module_it_cannot_trust(tmp_path: Path, how: str) -> None:
+# ---------------------------------------------------------------- MAVLink dialect
+def test_dialect_is_the_packaged_module_never_a_cache(tmp_path: Path) -> None:
+    """The generated dialect ships inside icd/ (checked in): no process generates code
+    into, or imports code from, a cache or temporary directory another user could plant."""
     cache = tmp_path / "cache"
-    d = cache / "mavlink" / _input_hash()
-    d.mkdir(parents=True)
-    marker = tmp_path / "pwned"
-    py = d / "vleo_hil.py"
-    py.write_text(PLANT.format(marker=str(marker)))
-    if how == "group_writable":
-        py.chmod(0o666)
-    else:
-        os.chown(py, OTHER_UID, OTHER_UID)
-    out = _load_in_child(dict(os.environ, VLEO_HIL_CACHE=str(cache)))
-    assert out.returncode == 0, out.stderr
-    file, ok = out.stdout.split()
-    assert ok == "True" and not marker.exists()
-    assert Path(file) != py and "vleo-hil-mavlink-" in file
+    env = {**os.environ, "VLEO_HIL_CACHE": str(cache), "HOME": str(tmp_path / "home"),
+           "TMPDIR": str(tmp_path / "tmp")}
+    (tmp_path / "tmp").mkdir()
+    code = ("from icd import dialect\nm = dialect.load()\n"
+            "print(m.__file__)\nprint(hasattr(m, 'MAVLink_heartbeat_message'))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=300, env=env, check=False)
+    assert r.returncode == 0, r.stderr
+    path, ok = r.stdout.split()
+    from icd import dialect
 
-
-def test_dialect_fallback_is_not_the_predictable_shared_path(tmp_path: Path) -> None:
-    blocker = tmp_path / "not-a-dir"
-    blocker.write_text("x")  # the cache cannot be created under a file
-    marker = tmp_path / "pwned"
-    shared = tmp_path / "tmp"
-    planted = shared / f"vleo-hil-mavlink-{os.getuid()}" / _input_hash() / "vleo_hil.py"
-    planted.parent.mkdir(parents=True)
-    planted.write_text(PLANT.format(marker=str(marker)))
-    out = _load_in_child(dict(os.environ, VLEO_HIL_CACHE=str(blocker), TMPDIR=str(shared)))
-    assert out.returncode == 0, out.stderr
-    file, ok = out.stdout.split()
-    assert ok == "True" and not marker.exists()
-    assert Path(file).parent.parent != planted.parent.parent
-    assert (Path(file).parent.parent.stat().st_mode & 0o777) == 0o700
+    assert path == str(dialect.MODULE_PATH) and ok == "True"
+    assert not cache.exists() and list((tmp_path / "tmp").iterdir()) == []

@@ -16,9 +16,8 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavcommon
 
-from fsw.comms import signing
 from fsw.comms.link import LinkConfig, SpacecraftLink
-from ground import dialect
+from icd import dialect, signing
 from vleo_hil import messages as m
 
 MAV_CMD_PING = 42153
