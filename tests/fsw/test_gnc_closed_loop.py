@@ -25,8 +25,9 @@ from fsw.gnc import (
     Telecommand,
     gnc_step,
 )
-from fsw.nav import error_covariance
+from fsw.nav import NavParams, error_covariance
 from fsw.nav import models as nm
+from fsw.safe_mode import SafeParams
 from sim_server.aero import AeroTable
 from sim_server.dynamics.flat_plate import _DEFAULT_PLATES, FlatPlateAero
 from sim_server.params import SpacecraftParams
@@ -101,13 +102,20 @@ class Run:
     nees_blocks: list[FloatArray] = field(default_factory=list)
     h_max: float = 0.0
     state: GncState | None = None
+    #: every GNC event (cycle, text), also of the cycles not recorded (record_every)
+    events: list[tuple[int, str]] = field(default_factory=list)
+    #: time of each recorded cycle [s]
+    truth_t_s: list[float] = field(default_factory=list)
+    #: true angle between the wings' normal −y_B and the Sun at each recorded cycle [deg]
+    sun_angle_deg: list[float] = field(default_factory=list)
 
 
 def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
                 ground: dict[int, list[Telecommand]] | None = None,
                 config_overrides: dict[str, object] | None = None,
                 wings: bool = True, dipole_max_Am2: float = 0.3,
-                fidelity: str = "fast", aero_table: bool = False) -> Run:
+                fidelity: str = "fast", aero_table: bool = False,
+                layout: str = "symmetric", record_every: int = 1) -> Run:
     faults = faults or Faults()
     harness = load_harness()
     cfg = GncConfig.from_harness(harness, **(config_overrides or {}))
@@ -115,12 +123,14 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
     rng = np.random.default_rng(seed)
     params = SpacecraftParams(dipole_max_Am2=dipole_max_Am2)
     env = make_environment(harness, fidelity, float(duration_s) + 10.0)
-    # wings=False: the body plates only (no wing torque from the co-rotating wind, which
-    # saturates the wheels after ~48 min of VNB hold, see docs/fsw.md)
-    aero = FlatPlateAero(params.Cd_flat) if wings else FlatPlateAero(
+    # layout: the named wing layout (sim_server.aero.layouts): "symmetric" (default, the
+    # wings' pitch torques cancel in VNB) or "wings_up" (both above +z_B: a steady pitch
+    # torque that saturates the wheels within the first hour, docs/fsw.md);
+    # wings=False: the body plates only
+    aero = FlatPlateAero(params.Cd_flat, layout=layout) if wings else FlatPlateAero(
         params.Cd_flat, plates=tuple(p_ for p_ in _DEFAULT_PLATES if p_[2] == (0.0, 0.0, 0.0)))
     if aero_table:  # the simulator's panel-method table, as in HIL
-        aero = AeroTable.load()
+        aero = AeroTable.load(layout=layout)
     truth = TruthModel(params, env, aero=aero, x0=reference_initial_state(params))
     ts = frames.TimeScales(harness.epoch_utc)
     star_mounts = {i: np.asarray(q) for i, q in zip(cfg.star_ids, p.q_B2S_st, strict=True)}
@@ -186,34 +196,12 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
         inputs = GncInputs(gyro=gyro_in, star=tuple(stars), sun=tuple(suns), mag=mag, gps=gps,
                            wheels=wheels, magnetorquer=mtq)
         state, cmds, tm = gnc_step(state, inputs, t_ns, cfg, (ground or {}).get(k, []))
-        run.tm.append(tm)
-        run.cmds.append(cmds)
-        # ---- truth comparison
-        q_err, _ = orbit.attitude_error(q, w, r, v)
-        run.truth_err_deg.append(math.degrees(quat.angle_rad(q_err)))
-        q_R, w_R = reference_frame(cfg.reference, r, v, nm.accel_gravity(r, p))
-        run.truth_ref_err_deg.append(math.degrees(quat.angle_rad(
-            reference_error(q, w, q_R, w_R)[0])))
+        run.events.extend((k, e) for e in tm.events)
         run.h_max = max(run.h_max, float(np.max(np.abs(out.wheel_speed_rpm))) * 3e-5
                         * 2 * math.pi / 60)
-        if state.nav is not None:
-            x = state.nav.x
-            dq = quat.multiply(quat.conjugate(x[nm.IQ]), q)  # true = est ∘ dq
-            dth = 2 * dq[1:4] * (1 if dq[0] >= 0 else -1)
-            e = np.concatenate((r - x[nm.IR], v - x[nm.IV], dth, w - x[nm.IW],
-                                bias - x[nm.IB]))
-            P = error_covariance(state.nav)[:15, :15]  # the common error state
-            run.nees.append(float(e @ np.linalg.solve(P, e)))
-            run.nees_blocks.append(np.array([
-                float(e[i:i + 3] @ np.linalg.solve(P[i:i + 3, i:i + 3], e[i:i + 3]))
-                for i in range(0, 15, 3)]))
-            run.att_est_err_rad.append(dth)
-            run.pos_err_m.append(e[0:3])
-        else:
-            run.nees.append(math.nan)
-            run.nees_blocks.append(np.full(5, math.nan))
-            run.att_est_err_rad.append(np.full(3, math.nan))
-            run.pos_err_m.append(np.full(3, math.nan))
+        if k % record_every == 0:
+            _record(run, tm, cmds, state, cfg, p, q, w, r, v, bias)
+            run.sun_angle_deg.append(math.degrees(math.acos(max(-1.0, min(1.0, -s_B[1])))))
         # ---- actuators (a dead wheel is not driven: idle)
         modes_w = [1, 1, 1, 1]
         # each wheel receives its set-point at the GSW-600 interface's resolution
@@ -241,6 +229,39 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
             thruster_enable=cmds.ppu_enable))
     run.state = state
     return run
+
+
+def _record(run: Run, tm: GncTelemetry, cmds: GncCommands, state: GncState, cfg: GncConfig,
+            p: NavParams, q: FloatArray, w: FloatArray, r: FloatArray, v: FloatArray,
+            bias: FloatArray) -> None:
+    """Keep one cycle's telemetry, commands and truth comparison."""
+    run.tm.append(tm)
+    run.cmds.append(cmds)
+    run.truth_t_s.append(tm.t_ns / NS)
+    # ---- truth comparison
+    q_err, _ = orbit.attitude_error(q, w, r, v)
+    run.truth_err_deg.append(math.degrees(quat.angle_rad(q_err)))
+    q_R, w_R = reference_frame(cfg.reference, r, v, nm.accel_gravity(r, p))
+    run.truth_ref_err_deg.append(math.degrees(quat.angle_rad(
+        reference_error(q, w, q_R, w_R)[0])))
+    if state.nav is not None:
+        x = state.nav.x
+        dq = quat.multiply(quat.conjugate(x[nm.IQ]), q)  # true = est ∘ dq
+        dth = 2 * dq[1:4] * (1 if dq[0] >= 0 else -1)
+        e = np.concatenate((r - x[nm.IR], v - x[nm.IV], dth, w - x[nm.IW],
+                            bias - x[nm.IB]))
+        P = error_covariance(state.nav)[:15, :15]  # the common error state
+        run.nees.append(float(e @ np.linalg.solve(P, e)))
+        run.nees_blocks.append(np.array([
+            float(e[i:i + 3] @ np.linalg.solve(P[i:i + 3, i:i + 3], e[i:i + 3]))
+            for i in range(0, 15, 3)]))
+        run.att_est_err_rad.append(dth)
+        run.pos_err_m.append(e[0:3])
+    else:
+        run.nees.append(math.nan)
+        run.nees_blocks.append(np.full(5, math.nan))
+        run.att_est_err_rad.append(np.full(3, math.nan))
+        run.pos_err_m.append(np.full(3, math.nan))
 
 
 def _tc(name: str, **args: float) -> Telecommand:
@@ -340,8 +361,13 @@ def test_one_failed_wheel_three_wheels_hold_vnb() -> None:
 def test_seized_wheel_is_failed_by_the_tracking_check_and_three_wheels_hold() -> None:
     """Wheel 2 seizes in NOMINAL: it keeps answering (no watchdog), but its momentum no
     longer follows the commanded ḣ; the tracking check fails it at the momentum dump and
-    the other three hold VNB. In the nominal part no wheel is failed (no false alarm)."""
-    run = closed_loop(700, Faults(wheel_stuck=2, wheel_stuck_from_s=400.0))
+    the other three hold VNB. In the nominal part no wheel is failed (no false alarm).
+
+    The premise is a loaded wheel: with ``wings_up`` the wings' torque has spun wheel 2 up
+    by 400 s, so the seizure dumps that momentum at once. On the symmetric platform the
+    wheels are near rest at 400 s and the seized wheel is only seen when the commanded
+    momentum change accumulates (426 s, see the test below)."""
+    run = closed_loop(700, Faults(wheel_stuck=2, wheel_stuck_from_s=400.0), layout="wings_up")
     failed_at = [i for i, t in enumerate(run.tm) if t.wheels_failed[1]]
     assert failed_at and 400 <= failed_at[0] <= 402, failed_at[:3]
     # the dumped momentum goes into the filter's torque input: no filter reset, no SAFE
@@ -353,6 +379,22 @@ def test_seized_wheel_is_failed_by_the_tracking_check_and_three_wheels_hold() ->
     assert tm.wheels_failed == (False, True, False, False) and tm.mode == Mode.NOMINAL
     e = np.asarray(run.truth_err_deg)
     assert float(np.max(e[450:])) < 1.0 and _rms(e[500:]) < 0.3
+
+
+def test_seized_wheel_on_the_symmetric_platform_is_failed_once_its_command_builds() -> None:
+    """The same seizure on the default (symmetric) platform: wheel 2 is near rest at 400 s,
+    so there is no momentum dump to see; the check fails the wheel once the commanded
+    momentum change it does not follow exceeds the tolerance (2e-6 N m s plus 10 % of the
+    command) in 3 cycles in a row: measured at 426 s; bound 60 s after the seizure. No
+    false alarm before, and the three others hold VNB."""
+    run = closed_loop(700, Faults(wheel_stuck=2, wheel_stuck_from_s=400.0))
+    failed_at = [i for i, t in enumerate(run.tm) if t.wheels_failed[1]]
+    print(f"symmetric: wheel 2 failed at {failed_at[:1]} s")
+    assert failed_at and 400 < failed_at[0] <= 460, failed_at[:3]
+    assert not any(any(t.wheels_failed) for t in run.tm[:400])
+    assert all(t.mode == Mode.NOMINAL for t in run.tm[380:])
+    e = np.asarray(run.truth_err_deg)
+    assert float(np.max(e[380:])) < 1.0 and _rms(e[500:]) < 0.3
 
 
 def test_corrupted_wheel_sample_and_wheel_gap_do_not_fail_the_wheel() -> None:
@@ -377,8 +419,12 @@ def test_corrupted_wheel_sample_and_wheel_gap_do_not_fail_the_wheel() -> None:
 def test_open_magnetorquer_rod_is_failed_and_its_dipole_no_longer_counted() -> None:
     """The x rod opens at 400 s (the status reports the dipole produced): the tracking
     check fails the axis within a few cycles, later commands leave it at zero, and the
-    hold is unaffected. No axis is failed before (no false alarm in the slews)."""
-    run = closed_loop(700, Faults(mtq_axis_off=(0, 400.0)))
+    hold is unaffected. No axis is failed before (no false alarm in the slews).
+
+    The premise is an x rod in use (> 0.05 A m² before 400 s): with ``wings_up`` the
+    unloading of the wings' torque keeps it busy; on the symmetric platform the unloading
+    dipole at 400 s is below the check's tolerance (nothing to detect)."""
+    run = closed_loop(700, Faults(mtq_axis_off=(0, 400.0)), layout="wings_up")
     events = [(i, e) for i, t in enumerate(run.tm) for e in t.events if e.startswith("mtq axis")]
     assert len(events) == 1 and events[0][1].startswith("mtq axis x failed"), events
     assert 400 < events[0][0] <= 410, events
@@ -508,8 +554,12 @@ def test_gyro_silent_safe_mode_with_b_dot() -> None:
     assert 300 < t_fail <= 302  # 3 periods (0.3 s) + 1 s
     assert tms[299].mode == Mode.NOMINAL
     assert all(tm.mode == Mode.SAFE for tm in after)
-    # B-dot: dipoles from the field change, wheels not driven
-    assert all(c.hdot_Nm == (0.0, 0.0, 0.0, 0.0) for c in run.cmds[t_fail + 1:])
-    assert any(c.hdot_Nm != (0.0, 0.0, 0.0, 0.0) for c in run.cmds[:300])
+    # B-dot: dipoles from the field change; the wheels are only spun down (survival SAFE,
+    # fsw.safe_mode): each command opposes the wheel's momentum, within the slow ceiling
+    lim = SafeParams().spin_down_max_Nm
+    for c, tm in zip(run.cmds[t_fail + 1:], tms[t_fail + 1:], strict=True):
+        assert all(abs(hd) <= lim * (1 + 1e-9) and hd * h <= 0.0
+                   for hd, h in zip(c.hdot_Nm, tm.h_RW_Nms, strict=True))
+    assert any(max(abs(x) for x in c.hdot_Nm) > 10 * lim for c in run.cmds[:300])
     assert any(max(abs(d) for d in tm.dipole_B_Am2) > 0 for tm in after[1:])
     assert all(tm.voltage_V >= 1000.0 and not tm.thruster_enabled for tm in after)
