@@ -110,7 +110,7 @@ def build_aero() -> tuple[Any, str]:
 
 
 def initial_state() -> np.ndarray:
-    """MODEL.md section 9: a = 6621 km, e = 0, i = 96.5 deg, RAAN 296.4 deg, ν = 0; VNB."""
+    """docs/model.md section 9: a = 6621 km, e = 0, i = 96.5 deg, RAAN 296.4 deg, ν = 0; VNB."""
     a, inc, raan = 6621.0e3, math.radians(96.5), math.radians(296.4)
     n_node = np.array([math.cos(raan), math.sin(raan), 0.0])
     h_hat = np.array([math.sin(raan) * math.sin(inc), -math.cos(raan) * math.sin(inc),

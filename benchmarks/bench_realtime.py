@@ -1,4 +1,4 @@
-"""Real-time HIL (issue 14): long `up --realtime` runs against the lockstep run of the same
+"""Real-time HIL: long `up --realtime` runs against the lockstep run of the same
 seed, figures for the README (not a test).
 
     .venv/bin/python benchmarks/bench_realtime.py --speed 1 --duration 7200

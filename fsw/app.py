@@ -118,7 +118,7 @@ GNC_CHANNELS: tuple[tuple[str, Callable[[GncTelemetry], float]], ...] = (
     ("abep.voltage_unclipped_V", lambda tm: tm.voltage_unclipped_V),
     ("fsw.wheels_failed_mask", lambda tm: float(sum(int(f) << i
                                                    for i, f in enumerate(tm.wheels_failed)))),
-    # survival and the per-orbit figures of the hold (issue 15; fsw.fdir, fsw.safe_mode)
+    # survival and the per-orbit figures of the hold (fsw.fdir, fsw.safe_mode)
     ("fsw.minutes_to_saturation_min", lambda tm: min(tm.minutes_to_saturation, MTS_CAP_MIN)),
     ("fsw.safe_phase", lambda tm: {"": 0.0, "damping": 1.0, "sun": 2.0}.get(tm.safe_phase,
                                                                              -1.0)),
@@ -175,7 +175,7 @@ class FswOptions:
     ground: bool = True
     key_file: Path | None = None
     #: explicit: run the MAVLink uplink without signatures (no key file). Without it a
-    #: ground link with no key is refused (fail closed, issue 20)
+    #: ground link with no key is refused (fail closed)
     unsigned: bool = False
     record: Path | None = None
     tick_timeout_s: float = 30.0
@@ -225,7 +225,7 @@ class FswSummary:
     leader_losses: int = 0
     new_time_bases: int = 0
     boots: int = 0
-    #: issue 15: the figures of every completed orbit of the hold (fsw.fdir.OrbitFigures
+    #: the figures of every completed orbit of the hold (fsw.fdir.OrbitFigures
     #: as dicts), SAFE entries from a pointing mode, filter resets, the first saturation
     #: forecast [flight s, minutes], whether the FSW gave up re-acquiring
     orbits: list[dict[str, object]] = field(default_factory=list)
@@ -233,7 +233,7 @@ class FswSummary:
     nav_resets: int = 0
     saturation_forecast: list[float] = field(default_factory=list)
     safe_gave_up: bool = False
-    #: issue 14 real time: the time base and the real-time quality as the FSW saw it
+    #: real time: the time base and the real-time quality as the FSW saw it
     realtime: dict[str, object] = field(default_factory=dict)
     #: where it ran: platform.machine() (x86_64, aarch64 on the OBC or under emulation)
     machine: str = field(default_factory=platform.machine)
@@ -503,7 +503,7 @@ class FlightSoftware:
         return acc
 
     #: per-boot counters in the store directory, rewritten every telemetry second: what
-    #: a killed boot accepted is still known (the supervisor sums the boots, issue 20)
+    #: a killed boot accepted is still known (the supervisor sums the boots)
     COUNTS_FILE = "boot_counts.json"
 
     def _write_counts(self, t_ns: int) -> None:
@@ -723,7 +723,7 @@ class FlightSoftware:
         return self.summary(max(last_t, 0))
 
     def realtime_quality(self) -> dict[str, object]:
-        """Real-time figures of this run as the FSW saw them (summary, issue 14)."""
+        """Real-time figures of this run as the FSW saw them (summary)."""
         import numpy as np
 
         clk = self.clock

@@ -213,11 +213,11 @@ class GncConfig:
     integral_below_deg: float = 5.0
     integral_max_Nm: float = 1e-4
     bdot_gain_Am2sT: float = 2e5
-    #: attitude reference of ACQUIRE/NOMINAL: "vnb" (MODEL.md (5)-(7), default) or "wind"
+    #: attitude reference of ACQUIRE/NOMINAL: "vnb" (docs/model.md (5)-(7), default) or "wind"
     #: (x_B into the estimated co-rotating relative wind: minimum wing torque, see
     #: fsw.control.reference and docs/fsw_algorithms.md section 4.2).
     reference: str = "vnb"
-    #: unloading gain k_MT of (47) [1/s] (MODEL.md default 8.7e-4) and the magnetorquer
+    #: unloading gain k_MT of (47) [1/s] (docs/model.md default 8.7e-4) and the magnetorquer
     #: dipole limit per axis [A m²] (GST-600: 0.3) used by every dipole law.
     k_MT_per_s: float = K_MT
     dipole_max_Am2: float = M_MAX_Am2

@@ -20,7 +20,7 @@ Automatic transitions (evaluated every control cycle, in this order):
    for ``nominal_enter_cycles`` cycles → NOMINAL;
 5. NOMINAL with pointing error > ``nominal_exit_deg`` → ACQUIRE.
 
-Survival (issue 15, docs/fsw.md): rule 1 also fires in ACQUIRE/NOMINAL when a healthy wheel
+Survival (docs/fsw.md): rule 1 also fires in ACQUIRE/NOMINAL when a healthy wheel
 stays at ``saturation_fraction`` of its momentum limit for ``saturated_cycles_*`` cycles
 ("wheel saturation"). Every SAFE
 entry from a pointing mode is a failed hold: the next re-acquisition (rule 3) waits

@@ -33,7 +33,7 @@ from fsw.control.actuators import M_MAX_Am2, bdot_dipole
 from vleo_hil.gnc.orbit import cross3
 
 FloatArray = NDArray[np.float64]
-#: the wings' normal in body axes (MODEL.md section 1: n_SA,B = [0, −1, 0])
+#: the wings' normal in body axes (docs/model.md section 1: n_SA,B = [0, −1, 0])
 N_WINGS_B = np.array([0.0, -1.0, 0.0])
 
 

@@ -11,7 +11,7 @@ Endpoints: ``/`` console page, ``/static/*`` assets shipped in ground/static,
 ``POST /api/param/refresh`` (PARAM_REQUEST_LIST),
 ``/api/export?fmt=csv|parquet|tlog&t0_ns=&t1_ns=``, ``/api/history?channel=``.
 
-Cross-origin defence (issue 20): every POST must carry ``Content-Type:
+Cross-origin defence: every POST must carry ``Content-Type:
 application/json``, a ``Content-Length`` of at most :data:`MAX_BODY` (else 400 /
 411 / 413 at once), no foreign ``Origin`` or ``Sec-Fetch-Site``, a ``Host`` that
 names the console, and, when signed in by cookie, the session's CSRF token in

@@ -43,7 +43,7 @@ MAV_COMP_ID_MISSIONPLANNER = 190
 _MS32 = 1 << 32
 MAV_RESULT_IN_PROGRESS = 5
 _MODE_NAMES = tuple(x.name for x in sorted(Mode, key=int))
-#: downlink time checks (issue 20): a time beyond this is no simulation time of a run
+#: downlink time checks: a time beyond this is no simulation time of a run
 T_MAX_NS = 100 * 365 * 86_400 * 10**9
 #: and a frame may not be further ahead of the newest sample than this (one LOS gap
 #: of the emulated link is ~1.5 h; a day keeps far-future re-stamping out)
@@ -74,7 +74,7 @@ class GroundStats:
     commands_failed: int = 0
     security_events: int = 0
     samples: int = 0
-    #: issue 20: datagrams from an address other than the FSW's, frames from another
+    #: datagrams from an address other than the FSW's, frames from another
     #: system/component, frames with a field out of range (time, enum, non-finite)
     rejected_source: int = 0
     rejected_sender: int = 0

@@ -13,7 +13,7 @@ if its timestamp is no more than one minute behind the newest timestamp seen
 from any stream (the spec's rule with the verifier's own "now" being the
 newest authenticated timestamp).
 
-Replay across boots (issue 20): the verifier's floor is persisted
+Replay across boots: the verifier's floor is persisted
 (:class:`ReplayFloor`, a small JSON file next to the key, mode 0600) per key
 id, the first four bytes of SHA-256 of the key as hex (:func:`key_id`). At
 boot every frame whose timestamp is not newer than the floor of the previous

@@ -189,8 +189,8 @@ _NAV_CH: tuple[Channel, ...] = (
               "TelemetryPoint", "VLEO_TM_POINT", "value") for ax in "xyz"),
 )
 
-# --- survival SAFE, wheel-saturation forecast, per-orbit figures of the hold (issue 15;
-# fsw.app.GNC_CHANNELS, fsw.fdir, fsw.safe_mode; docs/fsw.md "Survival")
+# --- survival SAFE, wheel-saturation forecast, per-orbit figures of the hold
+# (fsw.app.GNC_CHANNELS, fsw.fdir, fsw.safe_mode; docs/fsw.md "Survival")
 _SURVIVAL_CH: tuple[Channel, ...] = (
     Channel("fsw.minutes_to_saturation_min", "min",
             "FDIR: minutes until a wheel saturates at its momentum trend (1e4: none grows)",

@@ -1,7 +1,7 @@
-"""Spacecraft parameters of the truth model (MODEL.md section 1, 5, 6, 7).
+"""Spacecraft parameters of the truth model (docs/model.md section 1, 5, 6, 7).
 
 :class:`SpacecraftParams` is a frozen dataclass whose defaults are the 6U reference
-platform of MODEL.md. It can be built from a TOML table (``[spacecraft]`` by default)
+platform of docs/model.md. It can be built from a TOML table (``[spacecraft]`` by default)
 and overridden key by key; every bad key or value raises :class:`ParamsError` naming
 the key.
 
@@ -69,7 +69,7 @@ def _mat(name: str, value: Any, rows: int, cols: int) -> tuple[tuple[float, ...]
 class SpacecraftParams:
     """Physical parameters of the spacecraft and its actuators (SI units).
 
-    Attributes mirror MODEL.md tables; the name of each carries its unit.
+    Attributes mirror docs/model.md tables; the name of each carries its unit.
     """
 
     # platform (section 1)

@@ -229,7 +229,7 @@ class SimSetup:
 
 
 def reference_initial_state(params: SpacecraftParams) -> np.ndarray:
-    """MODEL.md section 9: dawn-dusk SSO, a = 6621 km, i = 96.5°, RAAN 296.4°, e = 0,
+    """docs/model.md section 9: dawn-dusk SSO, a = 6621 km, i = 96.5°, RAAN 296.4°, e = 0,
     ν = 0; body aligned with ECI, at rest, wheels at 0 rpm (scenario S1)."""
     el = OrbitalElements(a_m=6_621_000.0, e=0.0, i_rad=96.5 * DEG, raan_rad=296.4 * DEG,
                          argp_rad=0.0, nu_rad=0.0, arglat_rad=0.0)
@@ -335,7 +335,7 @@ class Simulator:
         if options.aero == "table":
             from sim_server.aero import AeroTable
 
-            # the panel-method table of the harness's wing layout, MODEL.md (38)-(39)
+            # the panel-method table of the harness's wing layout, docs/model.md (38)-(39)
             aero = AeroTable.load(layout=harness.layout)
         elif options.aero == "flat":
             aero = FlatPlateAero(self.params.Cd_flat, layout=harness.layout)

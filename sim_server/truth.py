@@ -191,7 +191,7 @@ class TruthOutput:
     H_ECI_Nms: FloatArray
 
 
-#: Bearing friction of a wheel, used only by the wheel faults: MODEL.md has no
+#: Bearing friction of a wheel, used only by the wheel faults: docs/model.md has no
 #: friction (the wheel's own speed loop compensates it, so ḣ is the commanded motor
 #: torque). Under ``wheel_friction`` k the uncompensated excess (k − 1) τ_f(ω) acts; an
 #: unpowered wheel (``wheel_off``) coasts on k τ_f(ω). τ_f = τ_c + c |ω| against ω:

@@ -287,7 +287,7 @@ def cmd_up(args: argparse.Namespace, harness: Harness) -> int:
         print(f"vleo-hil: {exc}", file=sys.stderr)
         return 2
     # the run's files (summary.json, archive, logs, stores) are the operator's alone:
-    # the supervisor and every child it starts create them 0600 / 0700 (issue 20)
+    # the supervisor and every child it starts create them 0600 / 0700
     os.umask(0o077)
     return sup.run()
 

@@ -56,7 +56,7 @@ TIME_SOURCES = ("sim", "gps")
 MOUNTED_KINDS = ("twinkle", "fss", "m315")
 
 
-#: Named wing layouts of the reference platform (MODEL.md section 1); their geometry
+#: Named wing layouts of the reference platform (docs/model.md section 1); their geometry
 #: and aerodynamic table files are listed in sim_server/aero/layouts.py.
 WING_LAYOUTS = ("symmetric", "wings_up")
 DEFAULT_WING_LAYOUT = "symmetric"

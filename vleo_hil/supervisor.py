@@ -720,7 +720,7 @@ class Supervisor:
                 "Zenoh links, bytes on UARTs)")
             earlier = fsw.earlier_boots if fsw else []
             acc = accepted_all_boots(earlier, f["accepted"] if f else {})
-            if f is not None:  # issue 20: a restart must not hide the earlier boots
+            if f is not None:  # a restart must not hide the earlier boots
                 f["accepted_all_boots"], f["earlier_boots"] = acc, earlier
             lines.append("  per device         sent by emulator / accepted by FSW"
                          + (f" (sum of {len(earlier) + 1} boots)" if earlier else ""))
@@ -760,7 +760,7 @@ class Supervisor:
 
 
 def _hold_lines(f: dict[str, Any]) -> list[str]:
-    """The FSW's survival counts and per-orbit figures of the hold (issue 15)."""
+    """The FSW's survival counts and per-orbit figures of the hold."""
     out = [f"  survival           SAFE entries {f.get('safe_entries', 0)}, filter resets "
            f"{f.get('nav_resets', 0)}" + (", re-acquisition given up (SAFE until commanded)"
                                           if f.get("safe_gave_up") else "")]

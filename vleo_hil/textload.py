@@ -1,4 +1,4 @@
-"""TOML and JSON parsing with a bound on nesting (issue 20, class 9).
+"""TOML and JSON parsing with a bound on nesting (threat class 9).
 
 ``tomllib`` and ``json`` recurse once per nesting level, so a document of a few
 thousand ``[`` escapes as ``RecursionError`` (not a ``ValueError``), from any

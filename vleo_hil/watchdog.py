@@ -1,4 +1,4 @@
-"""The supervisor's watch on its children: who hangs (issue 20, class 8).
+"""The supervisor's watch on its children: who hangs (threat class 8).
 
 A child can stop making progress without dying: stopped (``SIGSTOP``, a debugger,
 ``Ctrl-Z`` of a terminal), stuck in a loop or a lock, or blocked at exit. The

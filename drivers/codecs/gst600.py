@@ -1,7 +1,7 @@
 """GomSpace NanoTorque GST-600 three-axis magnetorquer: rparam tables on CSP port 7.
 
 - command table 1 (SET): dipole set-point per body axis, int16 in 1e-5 A m²,
-  limited to the 0.3 A m² saturation of MODEL.md Table 1;
+  limited to the 0.3 A m² saturation of docs/model.md Table 1;
 - status table 2 (GET / REPLY): dipole being produced per axis and status bits.
 """
 

@@ -8,7 +8,7 @@ One CSP node per wheel (the harness maps node address to ``wheel_id``).
 
 Scaling (our own, see docs/protocols.md): speed int32 in 0.01 rpm, torque
 int16 in 0.1 µN m, current int16 in 0.1 mA. Limits: |speed command| ≤ 6000 rpm
-and |torque command| ≤ 1.5 mN m (MODEL.md Table 1); telemetry accepts speeds
+and |torque command| ≤ 1.5 mN m (docs/model.md Table 1); telemetry accepts speeds
 up to 6500 rpm and torques up to 3 mN m (overshoot is reported, not refused).
 """
 

@@ -17,7 +17,7 @@ from drivers.codecs.rparam import GS_CSP_PORT_RPARAM, RPARAM_REPLY, RPARAM_SET, 
 from vleo_hil.messages import PpuCommand, PpuTelemetry
 
 PORT = GS_CSP_PORT_RPARAM
-MAX_SETPOINT_V = 3000.0  # MODEL.md section 6 voltage envelope 1000-3000 V
+MAX_SETPOINT_V = 3000.0  # docs/model.md section 6 voltage envelope 1000-3000 V
 
 COMMAND = Table(1, "ppu.command", [
     Param(0x00, "t_ns", "Q"),

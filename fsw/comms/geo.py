@@ -1,7 +1,7 @@
 """Earth geometry for the link: ECI -> ECEF, WGS84 geodetic, station elevation.
 
 Earth rotation is a rotation about z by the Earth rotation angle (IERS 2010,
-eq. 5.15) with UT1 = UTC: the minimum MODEL.md §2 allows (no precession,
+eq. 5.15) with UT1 = UTC: the minimum docs/model.md §2 allows (no precession,
 nutation or polar motion; well below 0.1 deg for visibility and ground tracks).
 Pure functions, no clock: times are simulation ``t_ns`` since a UTC run epoch.
 """

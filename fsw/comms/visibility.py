@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from fsw.comms import geo
 
 FloatArray = NDArray[np.float64]
-DEFAULT_EPOCH = datetime(2012, 4, 18, tzinfo=UTC)  # MODEL.md §9 initial epoch
+DEFAULT_EPOCH = datetime(2012, 4, 18, tzinfo=UTC)  # docs/model.md §9 initial epoch
 
 
 @dataclass(frozen=True, slots=True)

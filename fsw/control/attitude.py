@@ -5,7 +5,7 @@ attitude error, ``d/dt q_vec = ½ (q0 ω_BV + q_vec × ω_BV)`` from the kinemat
 rate relative to VNB, and ω = ω_BN the inertial body rate. K_p, K_d are diagonal (a
 scalar is the paper's form).
 
-Gyroscopic term sign **[fix]**: with the actuator model of MODEL.md (44) and (50)
+Gyroscopic term sign **[fix]**: with the actuator model of docs/model.md (44) and (50)
 (ḣ_RW = −C_RW⁺ τ_RW; τ_a = −C_RW ḣ_RW − ω × C_RW h_RW) the wheel gyroscopic torque is
 cancelled only by ``+ ω × C_RW h_RW`` in τ_RW; the printed (42) ``− ω × C_RW h_RW``
 doubles it. ``gyro_sign="cancel"`` (default) uses +, ``gyro_sign="paper"`` the printed −.
@@ -31,7 +31,7 @@ _S3 = math.sqrt(3.0) / 2.0
 #: Pyramid wheel configuration (43); columns are the wheel spin axes in body axes.
 C_RW: FloatArray = np.array([[-_S3, _S3, 0.0, 0.0], [0.0, 0.0, -_S3, _S3],
                              [0.5, 0.5, 0.5, 0.5]])
-#: Principal inertia of the platform [kg m²] (MODEL.md section 1).
+#: Principal inertia of the platform [kg m²] (docs/model.md section 1).
 INERTIA_kgm2: FloatArray = np.array([0.466, 0.432, 0.139])
 
 
@@ -69,7 +69,7 @@ def gains_for(name: str, kp_Nm: float | FloatArray, zeta: float,
                          (float(kd[0]), float(kd[1]), float(kd[2])))
 
 
-#: The paper's gains (MODEL.md section 8): ζ ≈ 0.017-0.031, lightly damped.
+#: The paper's gains (docs/model.md section 8): ζ ≈ 0.017-0.031, lightly damped.
 PAPER = AttitudeGains("paper", (3e-3, 3e-3, 3e-3), (1.8e-3, 1.8e-3, 1.8e-3))
 #: Default: the paper's stiffness (same disturbance rejection and bandwidth
 #: ω_n = 0.057/0.059/0.104 rad/s) with k_d per axis for ζ = 0.7.

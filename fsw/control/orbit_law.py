@@ -1,4 +1,4 @@
-"""ABEP acceleration-voltage orbit-control law (57) as corrected in MODEL.md (pure step).
+"""ABEP acceleration-voltage orbit-control law (57) as corrected in docs/model.md (pure step).
 
     φ = φ0 + √(â/μ) [ â k_a (ā − â) + k_e (ē − ê)(cos(ν̂+ω̂) cos ω̂ + sin(ν̂+ω̂) sin ω̂) ]
           + k_i ∫ (ā − â) dt,            clipped to [φ_min, φ_max]
@@ -18,7 +18,7 @@ outputs):
   ``a_mean_m``, ``e_mean``, ``argp_mean_rad``, ``nu_mean_rad``), so that the J2
   short-period oscillations of the osculating a (±10 km, ±85 V) and e (to 2.1e-3, up to
   270 V) do not drive the voltage;
-* ``"osculating"``: the osculating elements of r̂, v̂ (MODEL.md section 8, the paper's
+* ``"osculating"``: the osculating elements of r̂, v̂ (docs/model.md section 8, the paper's
   choice), which puts those oscillations on the voltage (docs/scenarios.md).
 """
 

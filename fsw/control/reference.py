@@ -1,9 +1,9 @@
 """Attitude reference frames for the control law (pure functions).
 
-* ``"vnb"`` (MODEL.md (5)-(7), the default): x along the inertial velocity, y along the
+* ``"vnb"`` (docs/model.md (5)-(7), the default): x along the inertial velocity, y along the
   orbit normal ``r × v``, z = x × y (zenith on a circular orbit).
 * ``"wind"`` (named option, docs/fsw_algorithms.md section 4.2): x along the velocity
-  relative to the co-rotating atmosphere ``u = v − ω⊕ × r`` (MODEL.md section 4 [fix], no
+  relative to the co-rotating atmosphere ``u = v − ω⊕ × r`` (docs/model.md section 4 [fix], no
   wind model on board), y along ``r × u``, z = x × y. It is VNB turned in yaw by the
   crosswind angle (|β| ≤ 3.5° on the reference orbit) and in pitch by well under 0.01°:
   the wings are then edge-on to the flow, which minimises the aerodynamic pitch torque.
@@ -86,7 +86,7 @@ def reference_frame(kind: str, r_ECI_m: FloatArray, v_ECI_mps: FloatArray,
 
 def reference_error(q_ECI2B: FloatArray, omega_BN_B_radps: FloatArray, q_ECI2R: FloatArray,
                     omega_RN_ECI_radps: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Attitude and rate of the body relative to the reference R (as MODEL.md (36)-(37)):
+    """Attitude and rate of the body relative to the reference R (as docs/model.md (36)-(37)):
     ``q_R2B = q_ECI2R* ∘ q_ECI2B`` and ``omega_BR_B = omega_BN_B − C_BN omega_RN_N``."""
     q = quat.normalize(np.asarray(q_ECI2B, dtype=float))
     q_err = quat.normalize(quat.multiply(quat.conjugate(np.asarray(q_ECI2R, dtype=float)), q))

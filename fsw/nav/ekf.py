@@ -1,4 +1,4 @@
-"""Additive 16-state EKF of the paper as pure functions (MODEL.md section 8).
+"""Additive 16-state EKF of the paper as pure functions (docs/model.md section 8).
 
 A pure functional equivalent of filterpy's ``ExtendedKalmanFilter`` (no object state):
 ``ekf_predict(x, P, dt, params) -> (x, P)`` and ``ekf_update_<meas>(x, P, z, ...) ->
@@ -144,7 +144,7 @@ def _inject_additive(
     q = xn[m.IQ]
     n = norm3(q)
     qh = q / n
-    xn[m.IQ] = qh  # normalised after each update (MODEL.md section 8)
+    xn[m.IQ] = qh  # normalised after each update (docs/model.md section 8)
     # P ← N P Nᵀ with N = I except the block (I − q̂q̂ᵀ)/|q| on the quaternion rows
     Nq = (_EYE[4] - np.outer(qh, qh)) / n
     Pn = P.copy()

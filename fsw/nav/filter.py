@@ -189,7 +189,7 @@ def derived_outputs(x: FloatArray, params: NavParams) -> DerivedNav:
     nu_mean = (el.arglat_rad - argp_mean) % (2.0 * math.pi)
     acc = m.accel_gravity(r, params)
     q_err, w_err = orbit.attitude_error(x[m.IQ], x[m.IW], r, v, acc, params.mu_m3ps2)
-    # MODEL.md section 4 [fix]: u = C_BN (v − ω⊕ × r); α = atan2(u_z, u_x), β = asin(u_y/|u|)
+    # docs/model.md section 4 [fix]: u = C_BN (v − ω⊕ × r); α = atan2(u_z, u_x), β = asin(u_y/|u|)
     w_e = np.array([0.0, 0.0, params.omega_earth_radps])
     u = quat.to_dcm(x[m.IQ] / norm3(x[m.IQ])) @ (v - orbit.cross3(w_e, r))
     un = norm3(u)

@@ -1,6 +1,6 @@
 """Process and measurement models shared by the additive EKF and the MEKF (pure maths).
 
-State (MODEL.md (19)), 16 elements: ``x = [r_ECI_m(3), v_ECI_mps(3), q_ECI2B(4),
+State (docs/model.md (19)), 16 elements: ``x = [r_ECI_m(3), v_ECI_mps(3), q_ECI2B(4),
 omega_BN_B_radps(3), b_gyro_B_radps(3)]``. The MEKF error state has 15 elements:
 ``[δr, δv, δθ, δω, δb]`` with the true attitude ``q = q̂ ∘ exp(δθ)`` (δθ a small
 rotation in body axes). With ``NavParams.disturbance_tau_s`` the MEKF appends the

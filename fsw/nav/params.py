@@ -1,17 +1,17 @@
-"""Navigation filter parameters; defaults from MODEL.md section 1 (3σ figures, σ = 3σ/3).
+"""Navigation filter parameters; defaults from docs/model.md section 1 (3σ figures, σ = 3σ/3).
 
 Noise interpretation (stated once; the in-test truth model uses the same one):
 
 * gyro: ``z = ω + b + n``, ``n ~ N(0, σ_g² I)`` per 1 Hz sample, σ_g = 0.15/3 deg/s.
 * gyro bias (first-order Gauss-Markov, paper (27)):
   ``b_k+1 = (1 − Δt/τ_b) b_k + w``, ``w ~ N(0, σ_bd² Δt I)`` with σ_bd = 0.015/3
-  [deg/s per √s]; at Δt = 1 s this is the per-second bias increment of MODEL.md. The
+  [deg/s per √s]; at Δt = 1 s this is the per-second bias increment of docs/model.md. The
   stationary bias σ is σ_bd √(τ_b/2) ≈ 0.087 deg/s.
 * star tracker: small rotation ``n ~ N(0, σ_st² I)`` in the sensor frame,
   σ_st = 0.03/3 deg; the sun-sensor derived quaternion likewise with σ_ss = 2/3 deg;
   the sun unit vector with σ_ss per component.
 * GPS: ECEF position ``z = C_EI r + n``, ``n ~ N(0, σ_gps² I)``, σ_gps = 4.5/3 m.
-* process noise (no figure in MODEL.md; engineering choice, documented in
+* process noise (no figure in docs/model.md; engineering choice, documented in
   docs/fsw_algorithms.md): a piecewise-constant random acceleration per step, σ_a
   (unmodelled drag, thrust, harmonics above J2, ~1e-5..1e-4 m/s² at 250 km) and a
   piecewise-constant random angular acceleration σ_α (unknown torques).

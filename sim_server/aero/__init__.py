@@ -1,4 +1,4 @@
-"""Free-molecular aerodynamics of the vleo-hil platform (MODEL.md section 4).
+"""Free-molecular aerodynamics of the vleo-hil platform (docs/model.md section 4).
 
 - :mod:`.geometry`: platform data file (TOML) loader/validator and panel mesher.
 - :mod:`.meshio`: STL (ASCII/binary) and OBJ readers and writers.

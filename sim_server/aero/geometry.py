@@ -3,7 +3,7 @@
 The platform is a rectangular body box, a rectangular intake area on one of the box
 faces and any number of flat rectangular wings (two-sided sheets, or thin boxes when
 ``thickness_m > 0``). The default file is ``sim_server/aero/data/platform_6u.toml``
-(MODEL.md section 1). Every error names the offending key, e.g. ``wing[1].edge2_B_m``.
+(docs/model.md section 1). Every error names the offending key, e.g. ``wing[1].edge2_B_m``.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The named wing layouts of the reference platform and their packaged files.
 
-MODEL.md section 1: the default layout is symmetric (one wing on +z_B, one on -z_B, both in
+docs/model.md section 1: the default layout is symmetric (one wing on +z_B, one on -z_B, both in
 the x_B-z_B plane), so the wings' skin-friction pitch torques cancel in the nominal
 attitude; ``wings_up`` (both wings above +z_B) is the paper's appendage warning case.
 Each layout has one geometry file and one coefficient table built from it by

@@ -14,7 +14,7 @@ P = exp(−γ²s²)/s, Z = 1 + erf(γ s), G = 1/(2s²) and
 v_r / V = √(½ [1 + α_W (4 k T_W / (m V²) − 1)]).
 
 Species are combined by mass density, C = Σ ρ_s C_s / Σ ρ_s, so the force is
-F = ½ ρ V² A_ref C with ρ = Σ n_s m_s (MODEL.md (38)). Torque coefficients are
+F = ½ ρ V² A_ref C with ρ = Σ n_s m_s (docs/model.md (38)). Torque coefficients are
 C_τ = Σ (r_c / L) × C_panel about the body origin (the geometric centre).
 
 Self-shadowing: a windward panel (γ > 0) whose centroid sees an occluder triangle
@@ -54,7 +54,7 @@ SPECIES_MASS_AMU: dict[str, float] = {
     "anomalous_O": 15.9994,
 }
 
-#: ADBSat reference flow state of MODEL.md section 4.
+#: ADBSat reference flow state of docs/model.md section 4.
 REFERENCE_EPOCH = datetime(2015, 1, 19, 0, 0, tzinfo=UTC)
 REFERENCE_F107 = 121.7
 REFERENCE_F107A = 138.1
@@ -78,8 +78,8 @@ class FlowState:
         species: species names.
         n_m3: number densities per species [1/m³].
         mass_kg: molecular masses per species [kg].
-        alpha_W: energy accommodation coefficient α_W [-] (MODEL.md: 0.9).
-        T_W_K: wall temperature T_W [K] (MODEL.md: 300 K).
+        alpha_W: energy accommodation coefficient α_W [-] (docs/model.md: 0.9).
+        T_W_K: wall temperature T_W [K] (docs/model.md: 300 K).
         meta: provenance (recorded in tables).
     """
 
@@ -116,7 +116,7 @@ class FlowState:
 
     @property
     def rho_kgm3(self) -> float:
-        """Mass density Σ n_s m_s [kg/m³] (MODEL.md (38))."""
+        """Mass density Σ n_s m_s [kg/m³] (docs/model.md (38))."""
         return float(self.n_m3 @ self.mass_kg)
 
     def mixture_arrays(self) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -157,7 +157,7 @@ class FlowState:
         """Species and temperature from NRLMSISE-00 (pymsis, version 0).
 
         F10.7, F10.7a and the Ap array are passed explicitly, so no space-weather file
-        is read. Defaults are the ADBSat reference state of MODEL.md section 4. A naive
+        is read. Defaults are the ADBSat reference state of docs/model.md section 4. A naive
         ``epoch`` is taken as UTC.
         """
         import pymsis
@@ -193,7 +193,7 @@ class FlowState:
 def wind_unit_vector(alpha_rad: float, beta_rad: float) -> FloatArray:
     """Body-frame unit vector û of the spacecraft velocity relative to the air.
 
-    Inverse of the MODEL.md [fix] wind angles α = atan2(u_z, u_x), β = asin(u_y/|u|):
+    Inverse of the docs/model.md [fix] wind angles α = atan2(u_z, u_x), β = asin(u_y/|u|):
     û = [cos β cos α, sin β, cos β sin α].
     """
     cb = math.cos(beta_rad)
@@ -201,7 +201,7 @@ def wind_unit_vector(alpha_rad: float, beta_rad: float) -> FloatArray:
 
 
 def wind_angles(u_B: FloatArray) -> tuple[float, float]:
-    """(α, β) [rad] of a body-frame relative velocity u_B (MODEL.md [fix] of (41))."""
+    """(α, β) [rad] of a body-frame relative velocity u_B (docs/model.md [fix] of (41))."""
     u = np.asarray(u_B, dtype=float)
     norm = float(np.linalg.norm(u))
     if not (math.isfinite(norm) and norm > 0.0):
@@ -391,7 +391,7 @@ def direct_coefficients(
 
     Args:
         panels: the surface.
-        alpha_rad, beta_rad: wind angles [rad] (MODEL.md [fix]; see wind_unit_vector).
+        alpha_rad, beta_rad: wind angles [rad] (docs/model.md [fix]; see wind_unit_vector).
         flow: free-stream state.
         shadow: apply self-shadowing.
 

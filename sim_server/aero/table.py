@@ -5,7 +5,7 @@ The table holds C_F_B (3) and C_τ_B (3) on a uniform grid α ∈ [−180°, 180
 (:mod:`sim_server.aero.sentman`). :class:`AeroTable` interpolates bicubically (C1,
 default) or bilinearly, wraps α periodically, and is exact at the β poles (all α
 columns of a pole row are the same flow direction and are stored equal).
-:meth:`AeroTable.force_torque` implements MODEL.md (38)-(39) in one compiled call (the
+:meth:`AeroTable.force_torque` implements docs/model.md (38)-(39) in one compiled call (the
 sign of the Δr_CoG term: see :class:`AeroTable`).
 """
 
@@ -104,7 +104,7 @@ def build_table(
         },
         "gsi": "Sentman, diffuse re-emission, energy accommodation alpha_W",
         "wind_angles": "u = body-frame velocity of the spacecraft relative to the air; "
-        "alpha = atan2(u_z, u_x), beta = asin(u_y/|u|) (MODEL.md section 4 [fix])",
+        "alpha = atan2(u_z, u_x), beta = asin(u_y/|u|) (docs/model.md section 4 [fix])",
         "normalisation": "F = 1/2 rho u^2 A_ref C_F_B; tau = 1/2 rho u^2 A_ref L_ref C_tau_B "
         "about the body origin (geometric centre), body axes",
         **(inputs or {}),
@@ -253,7 +253,7 @@ class AeroTable:
         L_ref_m: reference length L [m].
         meta: inputs and provenance (JSON-serialisable).
         printed_eq39_sign: False (default): Δr_CoG is the CoG position relative to the
-            geometric centre (MODEL.md section 1) and the torque about the CoG is
+            geometric centre (docs/model.md section 1) and the torque about the CoG is
             τ = τ_gc − Δr_CoG × F. True: the sign as printed in (39), τ = τ_gc + Δr_CoG × F
             (correct only if Δr_CoG points from the CoG to the geometric centre).
         method: "cubic" (default: bicubic Catmull-Rom, C1, continued periodically in α
@@ -369,7 +369,7 @@ class AeroTable:
 
     def force_torque(self, u_rel_B_mps: FloatArray, rho_kgm3: float,
                      dr_cog_B_m: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Aerodynamic force and torque about the CoG, MODEL.md (38)-(39).
+        """Aerodynamic force and torque about the CoG, docs/model.md (38)-(39).
 
         Args:
             u_rel_B_mps: (3,) body-frame velocity of the spacecraft relative to the air

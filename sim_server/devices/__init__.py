@@ -7,7 +7,7 @@ that follows the request* (so the FSW sees a one-tick transport delay, as on
 hardware); actuators accept commands and report their state; the GPS streams
 its log at its rate.
 
-Sensor errors follow MODEL.md section 1 (3σ figures; σ is a third of them),
+Sensor errors follow docs/model.md section 1 (3σ figures; σ is a third of them),
 drawn from one seeded generator per device so a run is reproducible
 (:mod:`sim_server.devices.errors`). Mounted sensors (star trackers, sun
 sensors, magnetometer) report in their sensor frame S, ``v_S =
@@ -149,7 +149,7 @@ class GyroEmulator(DeviceEmulator):
     """MPU-3300: ω_B + b + white noise; b a first-order Gauss-Markov (OU) process."""
 
     kind = "mpu3300"
-    sigma_rate_radps = 0.15 / 3 * DEG        # MODEL.md: rate noise 3σ 0.15 deg/s
+    sigma_rate_radps = 0.15 / 3 * DEG        # docs/model.md: rate noise 3σ 0.15 deg/s
     bias = errors.GaussMarkovParams(sigma_drift=0.015 / 3 * DEG, tau_s=600.0)  # 3σ, τ_b
 
     def __init__(self, *a: object, **k: object) -> None:

@@ -1,9 +1,9 @@
-"""Sensor error models of the emulated devices (MODEL.md section 1 table), pure and seeded.
+"""Sensor error models of the emulated devices (docs/model.md section 1 table), pure and seeded.
 
 Every function takes its random generator explicitly; each emulator owns one,
 spawned from the harness seed, so a run is reproducible and one device's draws
-never shift another's. Figures in MODEL.md are 3σ; a Gaussian σ is one third.
-Derivations and the figures not in MODEL.md (exclusion angles, fields of view,
+never shift another's. Figures in docs/model.md are 3σ; a Gaussian σ is one third.
+Derivations and the figures not in docs/model.md (exclusion angles, fields of view,
 quantisation) are in docs/devices.md.
 """
 
@@ -41,7 +41,7 @@ def angle_between_rad(a: FloatArray, b: FloatArray) -> float:
 class GaussMarkovParams:
     """First-order Gauss-Markov (Ornstein-Uhlenbeck) bias: ḃ = −b/τ + σ_d w(t).
 
-    :param sigma_drift: driving noise density σ_d [rad/s/√s] (MODEL.md: bias-drift
+    :param sigma_drift: driving noise density σ_d [rad/s/√s] (docs/model.md: bias-drift
         noise 3σ 0.015 deg/s², read as the density of the white driving noise).
     :param tau_s: correlation time τ_b [s].
     """
@@ -89,7 +89,7 @@ class StarTrackerErrors:
     """arcsec Twinkle error model.
 
     :param sigma_cross_rad: 1σ error about the two axes across the boresight
-        (MODEL.md: 0.03 deg 3σ).
+        (docs/model.md: 0.03 deg 3σ).
     :param sigma_roll_rad: 1σ error about the boresight (same figure by default).
     :param sun_exclusion_rad: no solution with the Sun closer than this to the boresight.
     :param earth_exclusion_rad: no solution with the boresight closer than this to
@@ -129,7 +129,7 @@ class SunSensorErrors:
     """NanoSense FSS error model.
 
     :param sigma_rad: 1σ angular error per axis across the line of sight
-        (MODEL.md: 2 deg 3σ).
+        (docs/model.md: 2 deg 3σ).
     :param fov_half_angle_rad: half cone angle of the field of view about +z_S.
     :param min_eclipse_factor: valid only with at least this fraction of the Sun
         visible (1 = full Sun). No albedo is modelled.
@@ -161,7 +161,7 @@ def sun_sensor_reading(sun_S: FloatArray, eclipse_factor: float, e: SunSensorErr
 
 def magnetometer_reading(B_S_T: FloatArray, sigma_T: float,
                          rng: np.random.Generator) -> FloatArray:
-    """Field + white noise per axis [T] (MODEL.md: 5e-9 T 3σ)."""
+    """Field + white noise per axis [T] (docs/model.md: 5e-9 T 3σ)."""
     return np.asarray(B_S_T, dtype=float) + rng.normal(0.0, sigma_T, 3)
 
 

@@ -1,4 +1,4 @@
-"""Spacecraft dynamics of the truth simulator (MODEL.md sections 2, 5, 6, 7).
+"""Spacecraft dynamics of the truth simulator (docs/model.md sections 2, 5, 6, 7).
 
 Modules: :mod:`.rigid_body` (equations of motion, numba core), :mod:`.actuators`
 (wheels, magnetorquers), :mod:`.abep` (air-breathing thruster), :mod:`.power` (solar

@@ -1,4 +1,4 @@
-"""Air-breathing electric propulsion (MODEL.md (51)-(56)) as pure functions.
+"""Air-breathing electric propulsion (docs/model.md (51)-(56)) as pure functions.
 
 Species order everywhere (as the environment's ``n_m3``): O, N2, O2, He, Ar, H, N,
 anomalous O.

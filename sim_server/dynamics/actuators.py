@@ -1,7 +1,7 @@
 """Reaction wheels (43)-(46) and magnetorquers (49) as small pure functions.
 
 Wheel momenta ``h_RW`` are relative to the body (``I_RW Ω``); the wheel motor torque of
-wheel i is ``ḣ_i``. Saturation rules (MODEL.md section 5):
+wheel i is ``ḣ_i``. Saturation rules (docs/model.md section 5):
 
 * torque (45): ``|ḣ_i| ≤ τ_max`` (1.5e-3 N m);
 * speed (46): ``|Ω_i| ≤ Ω_max`` (6000 rpm). Over a step of length ``dt`` with the motor

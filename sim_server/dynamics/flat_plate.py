@@ -19,7 +19,7 @@ from sim_server.aero.layouts import DEFAULT_LAYOUT
 
 FloatArray = NDArray[np.float64]
 
-# 6U body 0.34 (x) x 0.2263 (y) x 0.1 (z) m is approximated by MODEL.md's A_f for the
+# 6U body 0.34 (x) x 0.2263 (y) x 0.1 (z) m is approximated by docs/model.md's A_f for the
 # front face; wings 0.262 x 0.6 m normal to y_B, placed as the named layout says
 # (sim_server.aero.layouts): symmetric, one on each z_B face, or wings_up, both above +z_B.
 Plate = tuple[float, tuple[float, float, float], tuple[float, float, float]]

@@ -1,4 +1,4 @@
-"""Solar-array power (MODEL.md (58)-(59))."""
+"""Solar-array power (docs/model.md (58)-(59))."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Translational and rotational equations of motion (MODEL.md (1)-(4), (50), (54)-(55)).
+"""Translational and rotational equations of motion (docs/model.md (1)-(4), (50), (54)-(55)).
 
 State vector (17 floats, SI)::
 

@@ -1,4 +1,4 @@
-"""Space environment of the truth simulator (MODEL.md sections 2-3).
+"""Space environment of the truth simulator (docs/model.md sections 2-3).
 
 One entry point, :class:`Environment`, built from a frozen :class:`EnvironmentConfig`:
 
@@ -69,7 +69,8 @@ class EnvironmentConfig:
     atmosphere : bool
         False: densities zero, temperature 0 (vacuum).
     corotating : bool
-        True: relative velocity v − ω⊕×r − u_wind (MODEL.md [fix] of (40)); False: printed (40).
+        True: relative velocity v − ω⊕×r − u_wind (docs/model.md [fix] of (40));
+        False: printed (40).
     msis_update_interval_s : float
         0: NRLMSISE-00 at every call; > 0: cached log-linear path (docs/environment.md).
     wind : str

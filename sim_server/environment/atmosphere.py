@@ -1,4 +1,4 @@
-"""NRLMSISE-00 neutral atmosphere through pymsis (``version=0``), MODEL.md section 3.
+"""NRLMSISE-00 neutral atmosphere through pymsis (``version=0``), docs/model.md section 3.
 
 Species order everywhere: O, N2, O2, He, Ar, H, N, anomalous O (:data:`SPECIES`).
 Number densities in m⁻³, mass density in kg/m³ (the model's total, which includes
@@ -94,7 +94,7 @@ def relative_velocity_ECI(r_ECI_m: FloatArray, v_ECI_mps: FloatArray,
                           wind_ECI_mps: FloatArray, corotating: bool = True) -> FloatArray:
     """Velocity of the spacecraft relative to the air, in ECI [m/s].
 
-    ``corotating=True`` (MODEL.md **[fix]** of eq. (40)): v − ω⊕ × r − u_wind.
+    ``corotating=True`` (docs/model.md **[fix]** of eq. (40)): v − ω⊕ × r − u_wind.
     ``corotating=False`` reproduces the printed (40): v − u_wind.
     The incoming flow in the body frame is the negative of this vector.
     """

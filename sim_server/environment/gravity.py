@@ -1,4 +1,4 @@
-"""Earth gravity: EGM2008 spherical harmonics to degree/order N <= 120 (MODEL.md eq. (1)-(2)).
+"""Earth gravity: EGM2008 spherical harmonics to degree/order N <= 120 (docs/model.md eq. (1)-(2)).
 
 The returned acceleration and potential are the *total* field (central term C00 = 1
 included), so ``r̈ = a_grav + D/M + T/M`` in the dynamics; ``point`` gives −μ r/|r|³ exactly.

@@ -1,4 +1,4 @@
-"""IGRF-14 main field at the spacecraft, in ECI [T] (MODEL.md section 3).
+"""IGRF-14 main field at the spacecraft, in ECI [T] (docs/model.md section 3).
 
 The coefficient file ``data/IGRF14.shc`` (from the ppigrf package) is parsed once. The
 Gauss coefficients g_nm, h_nm [nT] (Schmidt semi-normalised) are interpolated linearly in

@@ -1,4 +1,4 @@
-"""Neutral wind models behind one interface (MODEL.md section 3, u_HW).
+"""Neutral wind models behind one interface (docs/model.md section 3, u_HW).
 
 HWM14 is the target model; no HWM14 build installs for this Python, so :class:`ZeroWind`
 is the implementation shipped now (see docs/environment.md for what HWM14 would take).

@@ -7,7 +7,7 @@ own cycle :func:`fsw.gnc.gnc_step` (watchdogs, MEKF, modes, (42), allocation,
 unloading, (57)) exactly as the HIL FSW does behind its drivers. With ``fsw="direct"``
 the algorithms are chained here:
 
-1. sensor samples from the truth state with the noise of MODEL.md section 1 (Gaussian,
+1. sensor samples from the truth state with the noise of docs/model.md section 1 (Gaussian,
    σ = 3σ-figure / 3, times ``sensors.noise_scale``): star-tracker quaternions of both
    trackers (0.03 deg), gyro rate + first-order Gauss-Markov bias (0.15 deg/s noise,
    0.015 deg/s² drift, τ_b = 600 s), GPS position in ECEF (4.5 m), magnetometer (5 nT),
@@ -217,7 +217,7 @@ def run_attitude(x0: FloatArray, epoch_utc: datetime, params: Any, s: AttitudeRu
             truth.advance(1.0, s.truth_dt_s, cmds)
             continue
         if k > 0:
-            # -------- sensors at t_k (MODEL.md section 1); the filter predicts t_k-1 -> t_k
+            # -------- sensors at t_k (docs/model.md section 1); the filter predicts t_k-1 -> t_k
             bias = bias + (-bias / npar.tau_bias_s) + rng.normal(0.0, sig_b, 3)
             gyro = w + bias + rng.normal(0.0, sig_g, 3)
             # (8): q_ECI2S = q_ECI2B ∘ q_B2S, perturbed by a small rotation
@@ -259,7 +259,7 @@ def run_attitude(x0: FloatArray, epoch_utc: datetime, params: Any, s: AttitudeRu
 def _gnc_inputs(out: Any, h_rw: FloatArray, params: Any, bias: FloatArray,
                 rng: np.random.Generator, sig_g: float, sig_st: float, sig_gps: float,
                 sig_mag: float, gcfg: Any, gps_ms0: int, k: int, truth: Any) -> Any:
-    """Device messages of one cycle from the truth (noise of MODEL.md section 1)."""
+    """Device messages of one cycle from the truth (noise of docs/model.md section 1)."""
     from fsw.gnc import GncInputs
     from vleo_hil.messages import (
         GpsSample,

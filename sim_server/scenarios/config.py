@@ -5,21 +5,21 @@ A scenario is a nested table. Every key has a default in :data:`DEFAULTS` (the
 a scenario file overrides some of them and ``--set section.key=value`` overrides further.
 An unknown key or a value of the wrong type raises :class:`ScenarioError` naming the key.
 
-Sections (units in the key names, MODEL.md numbers in the comments of the TOML files):
+Sections (units in the key names, docs/model.md numbers in the comments of the TOML files):
 
 * ``[scenario]`` id, kind (attitude / grid_attitude / decay / maintenance / requirements),
   fidelity (campaign / hil), duration_s, output_dt_s, seed, settle_threshold_deg.
-* ``[orbit]`` initial orbit (MODEL.md section 9): epoch_utc, a_m, e, i_deg, raan_deg,
+* ``[orbit]`` initial orbit (docs/model.md section 9): epoch_utc, a_m, e, i_deg, raan_deg,
   argp_deg, arglat_deg; initial attitude ``attitude0`` ("eci" or "vnb").
 * ``[environment]`` gravity_kind, gravity_degree, corotating, f107_scale, ap_scale.
 * ``[spacecraft]`` every :class:`~sim_server.params.SpacecraftParams` field, and
   ``layout``: the named wing layout (``sim_server.aero.layouts``: "symmetric", the
   default, or "wings_up"); empty: the default layout at the campaign level, the
   harness's ``[spacecraft] layout`` at the HIL level.
-* ``[sensors]`` noise_scale (multiplies every 3σ figure of MODEL.md section 1).
+* ``[sensors]`` noise_scale (multiplies every 3σ figure of docs/model.md section 1).
 * ``[control]`` attitude gain preset, orbit-law gains and targets (57), and
   ``law_elements``: the elements the law is fed, "mean" (default, first-order J2 mean
-  elements) or "osculating" (MODEL.md section 8: the elements of r̂, v̂).
+  elements) or "osculating" (docs/model.md section 8: the elements of r̂, v̂).
 * ``[campaign]`` attitude ("ideal_vnb" or "simulated"), fsw for the simulated attitude
   ("gnc_step": fsw.gnc.gnc_step on generated device messages, or "direct": the FSW
   algorithms chained here), method ("averaged" or "cowell"),
@@ -111,7 +111,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "k_i": 1.16e-8,
         "antiwindup": "conditional",
         "unloading": True,
-        # attitude reference of the hold: "vnb" (MODEL.md) or "wind" (x_B into the
+        # attitude reference of the hold: "vnb" (docs/model.md) or "wind" (x_B into the
         # co-rotating relative wind, docs/fsw_algorithms.md section 4.2)
         "reference": "vnb",
         "k_MT_per_s": 8.7e-4,   # unloading gain of (47)
@@ -376,8 +376,8 @@ def apply_dispersion(cfg: dict[str, Any]) -> dict[str, Any]:
 
     * ``seed``: only the random seed of the sensor noise (nothing to draw);
     * ``noise``: sensors.noise_scale ~ U(0.5, 1.5);
-    * ``cog``: spacecraft.dr_cog_B_m = [0, U(0, 0.03), 0] m (MODEL.md section 1);
-    * ``eta``: spacecraft.eta_c ~ U(0.2, 0.4), eta_T ~ U(0.1, 0.5) (MODEL.md section 6);
+    * ``cog``: spacecraft.dr_cog_B_m = [0, U(0, 0.03), 0] m (docs/model.md section 1);
+    * ``eta``: spacecraft.eta_c ~ U(0.2, 0.4), eta_T ~ U(0.1, 0.5) (docs/model.md section 6);
     * ``sw``: environment.f107_scale ~ N(1, 0.1) (clipped to [0.7, 1.3]) and
       ap_scale ~ logN(0, 0.3).
 

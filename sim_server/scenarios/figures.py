@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-#: the stop altitude of MODEL.md section 9 (re-entry), drawn when a run has no config
+#: the stop altitude of docs/model.md section 9 (re-entry), drawn when a run has no config
 REENTRY_KM = 150.0
 
 

@@ -69,7 +69,7 @@ def run_hil(duration_s: float, run_dir: str | Path, extra_args: Sequence[str] = 
     and may return a clean-up called before the session closes. Past ``timeout_s`` of
     wall time the run is stopped: :class:`HilError`, or with ``raise_on_timeout=False``
     a result with ``timed_out`` set and what was collected. ``timing``: the ``up`` timing
-    arguments (``("--realtime", "--speed", "5")`` for a real-time run, issue 14).
+    arguments (``("--realtime", "--speed", "5")`` for a real-time run).
     """
     import zenoh
 

@@ -12,7 +12,7 @@ over the step on the mean orbit (J2 secular rates of Ω, ω, M); at each point
   step, space-weather indices of each point's instant, optionally scaled), Earth
   rotation for the geodetic position and the co-rotating flow (40), Sun (DE421 or
   analytic, once per step) and the cylindrical-shadow eclipse factor;
-* the body is the VNB frame (x along the inertial velocity, MODEL.md (5)-(7)); the aero
+* the body is the VNB frame (x along the inertial velocity, docs/model.md (5)-(7)); the aero
   table gives the force (38) at the wind angles of the co-rotating flow; the thruster
   (51)-(56) runs at the voltage of the orbit law (57), called at each point with the
   mean elements (ideal navigation) and the point's share of the step as Δt;
@@ -205,7 +205,7 @@ class OrbitSampler:
 
 
 def vnb_dcm(r: FloatArray, v: FloatArray) -> FloatArray:
-    """C_ECI2VNB (rows x = v̂, y = ĥ, z = x × y), MODEL.md (5)-(7)."""
+    """C_ECI2VNB (rows x = v̂, y = ĥ, z = x × y), docs/model.md (5)-(7)."""
     x = v / math.sqrt(float(v @ v))
     h = np.cross(r, v)
     y = h / math.sqrt(float(h @ h))

@@ -1,4 +1,4 @@
-"""S5 propulsion requirements: orbit-averaged sweeps over mean altitude (MODEL.md section 9).
+"""S5 propulsion requirements: orbit-averaged sweeps over mean altitude (docs/model.md section 9).
 
 For each altitude the circular dawn-dusk orbit is sampled (K points per orbit, attitude
 in VNB, full environment as in :mod:`.orbit_avg`) at ``sweep.epochs`` epochs spread over

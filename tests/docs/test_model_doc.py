@@ -1,6 +1,6 @@
 """The code's citations of the model resolve inside the repository, in docs/model.md.
 
-Comments cite the model as ``# (42)`` or "MODEL.md section 8" / "docs/model.md (57)"
+Comments cite the model as ``# (42)`` or "docs/model.md section 8" / "docs/model.md (57)"
 (docs/CONVENTIONS.md); every such equation number and section must exist in
 docs/model.md, so the specification cannot silently lose what the code refers to.
 """

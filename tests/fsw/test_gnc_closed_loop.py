@@ -1,5 +1,5 @@
 """In-process closed loop: sim_server's TruthModel (fast fidelity: J2, analytic Sun, IGRF,
-NRLMSISE aero and torques) -> sensors made here with the MODEL.md noise figures ->
+NRLMSISE aero and torques) -> sensors made here with the docs/model.md noise figures ->
 fsw.gnc.gnc_step -> actuator commands -> TruthModel. Tests may import sim_server; fsw/ may
 not. Scenario S1: ECI-aligned start at rest, wheels at 0 rpm."""
 
@@ -56,7 +56,7 @@ def _exp(phi: FloatArray) -> FloatArray:
     return quat.from_axis_angle(phi, n) if n > 0 else quat.IDENTITY.copy()
 
 
-#: magnetometer white noise per axis [T] (MODEL.md section 1: M315, 5e-9 T 3σ)
+#: magnetometer white noise per axis [T] (docs/model.md section 1: M315, 5e-9 T 3σ)
 SIGMA_MAG_T = 5e-9 / 3
 
 
@@ -146,7 +146,7 @@ def closed_loop(duration_s: int, faults: Faults | None = None, seed: int = 7,
         t = float(k)
         out = truth.output()
         q, w, r, v = out.q_ECI2B, out.omega_BN_B_radps, out.r_ECI_m, out.v_ECI_mps
-        # ---- sensors (MODEL.md section 1 noise; sample time = now)
+        # ---- sensors (docs/model.md section 1 noise; sample time = now)
         bias = (1 - 1 / p.tau_bias_s) * bias + rng.normal(size=3) * p.sigma_bias_drift
         gyro = GyroSample(t_ns=t_ns, omega_B_radps=tuple(w + bias + rng.normal(size=3)
                                                            * p.sigma_gyro_radps),
@@ -510,7 +510,7 @@ ACCEPT = {"reference": "wind", "k_MT_per_s": 8.7e-3, "dipole_max_Am2": 1.0}
 def test_ekf_consistency_1_h() -> None:
     """1 h of hold at full fidelity (EGM2008 120, DE421: the unmodelled gravity σ_a is sized
     for) with the wings (the panel-method aero table, as in HIL) in the momentum-closing
-    configuration (with the MODEL.md torquers the wing torque saturates the wheels after
+    configuration (with the docs/model.md torquers the wing torque saturates the wheels after
     ~40 min, a controllability limit, not an estimator one)."""
     _nees_check(closed_loop(3600, config_overrides=dict(ACCEPT), dipole_max_Am2=1.0,
                             fidelity="full", aero_table=True),

@@ -1,6 +1,6 @@
-"""Days of VNB hold on the default platform (issue 15): the in-process closed loop of
+"""Days of VNB hold on the default platform: the in-process closed loop of
 test_gnc_closed_loop (truth at fast fidelity with the simulator's panel-method aero table
-for the symmetric layout, MODEL.md sensors, fsw.gnc.gnc_step) with the paper's hardware
+for the symmetric layout, docs/model.md sensors, fsw.gnc.gnc_step) with the paper's hardware
 (0.3 A m²) and the default gains. The wheel momentum stays bounded by the unloading, far
 from saturation; the per-orbit figures (fsw.fdir) come out as one event per orbit.
 

@@ -25,7 +25,7 @@ from sim_server.scenarios.config import epoch_of, load_scenario, spacecraft_of
 
 H_WHEEL_MAX = 3e-5 * 6000 * 2 * math.pi / 60
 #: The acceptance configuration (docs/fsw_algorithms.md section 4.2): wind-aligned
-#: reference, unloading gain 10 × the MODEL.md k_MT, 1 A m² torquers in truth and FSW.
+#: reference, unloading gain 10 × the docs/model.md k_MT, 1 A m² torquers in truth and FSW.
 ACCEPT_OPTIONS = (("reference", "wind"), ("k_MT_per_s", 8.7e-3))
 ACCEPT_DIPOLE_Am2 = 1.0
 
@@ -71,7 +71,7 @@ def test_wing_shear_pitch_torque_matches_closed_form() -> None:
 @pytest.mark.timeout(900)
 def test_momentum_budget_30_min() -> None:
     """30 min of VNB hold from a VNB start in the default configuration (symmetric
-    platform, MODEL.md k_MT, 0.3 A m² torquers): the wheel momentum follows the external
+    platform, docs/model.md k_MT, 0.3 A m² torquers): the wheel momentum follows the external
     torques (conservation), and its secular growth stays below the rate that would take a
     wheel to 80 % of its speed limit in 6 h. (Before the symmetric default, this needed the
     "acceptance configuration" below: with both wings above +z_B the pitch torque,
@@ -148,9 +148,9 @@ def test_s1_six_hours_wheels_below_80_percent() -> None:
 @pytest.mark.slow
 @pytest.mark.timeout(6 * 3600)
 def test_campaign_hold_seven_days_default_platform() -> None:
-    """Issue 15: 7 days of VNB hold at the campaign level (S1 set-up with
+    """7 days of VNB hold at the campaign level (S1 set-up with
     ``campaign.attitude = "simulated"``: full environment, panel-method table, symmetric
-    layout, MODEL.md k_MT, 0.3 A m², tuned gains) from the ECI-aligned start: NOMINAL-class
+    layout, docs/model.md k_MT, 0.3 A m², tuned gains) from the ECI-aligned start: NOMINAL-class
     pointing after the acquisition, wheel speeds under 50 % of 6000 rpm after the slew,
     no secular momentum growth. ``VLEO_CAMPAIGN_HOLD_S`` shortens it."""
     duration = float(os.environ.get("VLEO_CAMPAIGN_HOLD_S", 7 * 86400))

@@ -66,7 +66,7 @@ def test_sun_pointing_follows_the_linear_second_order_response() -> None:
     zeta = P.k_d_Nms / (2 * math.sqrt(P.k_p_Nm * I_z))
     r1 = -wn * (zeta - math.sqrt(zeta**2 - 1))
     r2 = -wn * (zeta + math.sqrt(zeta**2 - 1))
-    # θ(0) = θ0, θ'(0) = 0
+    # initial conditions: θ = θ0 and θ' = 0 at t = 0
     c1, c2 = th0 * r2 / (r2 - r1), -th0 * r1 / (r2 - r1)
     B_N = np.array([2e-5, 2e-5, 0.0])
     errs = []

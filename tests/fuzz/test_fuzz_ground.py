@@ -1,4 +1,4 @@
-"""Fuzzing the ground: downlink datagrams and console request bodies (issue 20).
+"""Fuzzing the ground: downlink datagrams and console request bodies.
 
 Downlink: random and mutated datagrams (valid vleo-hil frames of the FSW, of another
 system, with far-future times and unknown enums, spliced and cut) into

@@ -1,4 +1,4 @@
-"""Fuzzing the input files of issue 20, class 9: harness, scenario overrides and
+"""Fuzzing the input files of threat class 9: harness, scenario overrides and
 documents, on-board store. Every input is counted: accepted, or refused with the
 loader's own error (``HarnessError``, ``ScenarioError``, ``StoreError``); anything else
 (``RecursionError``, ``OverflowError``, ``KeyError``...) fails the test and shows the

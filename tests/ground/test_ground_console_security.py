@@ -1,4 +1,4 @@
-"""Console requests from other origins and malformed bodies (issue 20, classes 7 and 9).
+"""Console requests from other origins and malformed bodies (threat classes 7 and 9).
 
 Against the real ground process loop (``run_ground`` in a thread, real HTTP): a signed-in
 browser session (cookie) is what a cross-origin page rides on, so the session here is

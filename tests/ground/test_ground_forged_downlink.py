@@ -1,4 +1,4 @@
-"""Forged and malformed downlink (issue 20, class 3).
+"""Forged and malformed downlink (threat class 3).
 
 The ground takes downlink only from the FSW's socket (address and port) and
 system/component; every field it stores is checked (times in range, finite values,

@@ -1,4 +1,4 @@
-"""Closed loop through the real processes and buses (lockstep): scenario S1 (MODEL.md
+"""Closed loop through the real processes and buses (lockstep): scenario S1 (docs/model.md
 section 9: ECI-aligned, at rest, wheels at 0 rpm; sim_server.server.reference_initial_state)
 converges to VNB and holds it. The pointing error is measured on the simulator's truth
 (``vleo/sim/truth/state``), which this test subscribes to on its own Zenoh router."""

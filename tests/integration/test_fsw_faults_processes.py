@@ -119,7 +119,7 @@ def test_star_trackers_lost_wheel_failed_gps_outage_through_processes(tmp_path: 
     outage = [e for t, e in pos_err.items() if 700 <= t < 1300]
     after = [e for t, e in pos_err.items() if 1350 <= t < 1500]
     assert before and outage and after
-    assert max(before) < 50.0          # inside the GPS accuracy (MODEL.md section 1)
+    assert max(before) < 50.0          # inside the GPS accuracy (docs/model.md section 1)
     assert max(outage) < 1000.0        # 10 min of J2 propagation, drag unmodelled
     assert max(after) < 50.0           # fixes pulled it back (without a filter reset)
     volt = _between(_channel(db, "abep.voltage_cmd_V"), 700, 1300)

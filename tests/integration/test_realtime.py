@@ -1,4 +1,4 @@
-"""Real time through real processes (issue 14): one time base for simulator and FSW.
+"""Real time through real processes: one time base for simulator and FSW.
 
 The simulator publishes SimTime edges; the FSW's clock is disciplined to them
 (vleo_hil.clock.DisciplinedClock). These runs use the fast fidelity and x5 (x1 for the
@@ -162,8 +162,8 @@ def run_up(tmp: Path, speed: float, duration: float) -> tuple[subprocess.Complet
 
 def check_up_run(r: subprocess.CompletedProcess[str], s: dict, offset_p99_ms: float) -> None:
     """``offset_p99_ms``: bound on the sim-FSW clock offset [ms of flight time]; before
-    issue 14 it was the start-up gap times the speed (seconds); the bounds here allow for
-    wall-time scheduling delays of ~10 ms x speed on a loaded host."""
+    the disciplined clock it was the start-up gap times the speed (seconds); the bounds
+    here allow for wall-time scheduling delays of ~10 ms x speed on a loaded host."""
     out = r.stdout
     assert "Traceback" not in out and "termios.error" not in out, out[-4000:]
     fsw, sim = s["fsw"], s["sim"]

@@ -1,5 +1,5 @@
 """S1 on the default (symmetric) platform at the campaign level and the HIL level, for the
-tuned and the paper presets (issue 15, slow): settles, no wheel saturation; the rms
+tuned and the paper presets (slow): settles, no wheel saturation; the rms
 pointing after settling and the settling time are printed (docs/fsw.md section 6).
 
 Through the CLI, as a user runs it: ``vleo-hil scenario run S1 --set
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-#: the paper preset is lightly damped (ζ ≈ 0.02, MODEL.md section 8): it is reported, and
+#: the paper preset is lightly damped (ζ ≈ 0.02, docs/model.md section 8): it is reported, and
 #: only its wheel momentum is checked
 SETTLE_BOUND_S = {"tuned": 600.0}
 

@@ -1,4 +1,4 @@
-"""Issue 15 through the real processes (`vleo-hil up --lockstep`), slow:
+"""The platform checks through the real processes (`vleo-hil up --lockstep`), slow:
 
 * a day of VNB hold on the default (symmetric) platform: NOMINAL from acquisition to the
   end, nothing lost, wheel speeds under 50 % of 6000 rpm after the acquisition slew, one
@@ -64,7 +64,7 @@ def archive_events(run_dir: Path) -> list[tuple[float, str]]:
 
 
 def solar_power_W(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
-    """P_SA = P_max max(0, n_SA · ŝ_B) (MODEL.md (58)) from the downlinked attitude and
+    """P_SA = P_max max(0, n_SA · ŝ_B) (docs/model.md (58)) from the downlinked attitude and
     position estimates and the analytic Sun, in sunlight only (cylindrical shadow)."""
     ch = ["att.q0", "att.q1", "att.q2", "att.q3", "orbit.rx_m", "orbit.ry_m", "orbit.rz_m"]
     d = read_archive(run_dir / "ground.sqlite", ch)

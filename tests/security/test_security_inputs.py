@@ -1,4 +1,4 @@
-"""Bad numbers and shapes in input files (issue 20, class 9).
+"""Bad numbers and shapes in input files (threat class 9).
 
 Every value is checked at load and the error names the key: scenario ``--set`` values
 (NaN, inf, zero and negative steps, negative degrees and seeds), a negative harness

@@ -1,4 +1,4 @@
-"""Issue 20 through the real processes: replay across boots and runs, fail-closed
+"""Security through the real processes: replay across boots and runs, fail-closed
 signing, and what a killed run leaves behind.
 
 ``test_replay_across_fsw_restart_and_runs``: run 1 is ``vleo-hil up --restart fsw``

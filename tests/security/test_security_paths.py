@@ -1,4 +1,4 @@
-"""Trusted paths (issue 20, class 6): private per-run directories, no import of code
+"""Trusted paths (threat class 6): private per-run directories, no import of code
 from a shared path, no delete of a path the run did not create.
 
 * The emulated UART's pty symlink lives in a per-user directory (0700) that the

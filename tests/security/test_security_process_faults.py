@@ -1,4 +1,4 @@
-"""Process faults (issue 20, class 8), through the real ``vleo-hil up``.
+"""Process faults (threat class 8), through the real ``vleo-hil up``.
 
 * The FSW stopped with ``SIGSTOP`` for 10 s: the supervisor names the FSW as hung
   (not the simulator, whose lockstep wait merely notices), ends it and fails the run;

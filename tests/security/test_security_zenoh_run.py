@@ -1,4 +1,4 @@
-"""Zenoh is authenticated by default in ``vleo-hil up`` (issue 20, class 4).
+"""Zenoh is authenticated by default in ``vleo-hil up`` (threat class 4).
 
 In process: per-run credentials are private files, the router refuses anonymous and
 wrongly authenticated sessions, and its ACLs drop a fake lockstep tick or truth sample

@@ -148,7 +148,7 @@ def test_tiny_and_huge_rates_and_steps_are_errors_not_overflows() -> None:
 
 def test_non_utf8_file_is_a_harness_error(tmp_path: Path) -> None:
     p = tmp_path / "latin1.toml"
-    p.write_bytes(DEFAULT.replace("MODEL.md", "Gr\u00fc\u00dfe").encode("latin-1"))
+    p.write_bytes(DEFAULT.replace("docs/model.md", "Gr\u00fc\u00dfe").encode("latin-1"))
     with pytest.raises(HarnessError, match=r"latin1\.toml: not a UTF-8 text file"):
         load_harness(p)
 

@@ -1,4 +1,4 @@
-"""The real-time verdict and the early overload notice of `vleo-hil up` (issue 14), on
+"""The real-time verdict and the early overload notice of `vleo-hil up`, on
 summaries and status messages as the processes send them (no process is started)."""
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ Frames (stated once, see docs/environment.md):
   nutation and polar motion are *neglected*, i.e. the GCRF is taken as the TIRS rotated
   about its z axis. Between 2012 and 2015 this misplaces the pole by ~0.17 deg
   (precession since J2000) plus up to ~20" of nutation; the choice is the minimum allowed
-  by MODEL.md section 2 and is used identically by truth and FSW.
+  by docs/model.md section 2 and is used identically by truth and FSW.
 * UT1 = UTC(epoch) + DUT1 + elapsed SI time, DUT1 given by the caller (default 0;
   |DUT1| < 0.9 s); UT1 is continuous across leap seconds and the length-of-day excess
   (~1 ms/day, i.e. ~0.4 s/yr of UT1 drift, ~30 m at the equator per 0.4 s) is neglected.

@@ -6,9 +6,9 @@
   on the ECI x axis, RAAN = 0, and angles are measured from it about the orbit normal).
 * First-order J2 osculating-to-mean corrections of the semi-major axis (Brouwer/Kozai)
   and, for near-circular orbits, of the eccentricity vector (Eckstein-Ustinov form).
-* The VNB frame of MODEL.md (5)-(7): x = v/|v|, y = r×v/|r×v|, z = x×y (away from the
+* The VNB frame of docs/model.md (5)-(7): x = v/|v|, y = r×v/|r×v|, z = x×y (away from the
   Earth on a circular orbit), its angular velocity, and the attitude error and rate of
-  the body relative to VNB (MODEL.md section 2 and (36)-(37)).
+  the body relative to VNB (docs/model.md section 2 and (36)-(37)).
 
 Quaternions follow :mod:`vleo_hil.gnc.quat` (scalar first, Hamilton, passive ``q_A2B``).
 Derivations: docs/fsw_algorithms.md section 1.
@@ -293,7 +293,7 @@ def attitude_error(
     a_ECI_mps2: FloatArray | None = None,
     mu: float = MU_EARTH_m3ps2,
 ) -> tuple[FloatArray, FloatArray]:
-    """Attitude and rate of the body relative to VNB (MODEL.md (36)-(37)).
+    """Attitude and rate of the body relative to VNB (docs/model.md (36)-(37)).
 
     Returns ``q_VNB2B = q_ECI2VNB* ∘ q_ECI2B`` (scalar part made non-negative) and
     ``omega_BV_B = omega_BN_B − C_BN omega_VN_N`` [rad/s].

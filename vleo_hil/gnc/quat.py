@@ -5,7 +5,7 @@ Convention (stated once, used everywhere): scalar first, Hamilton product,
 quaternion of the rotation that takes frame A onto frame B, so that a vector's
 components transform as ``v_B = rotate(q_A2B, v_A)`` with
 ``rotate(q, v) = vec(q* ∘ [0, v] ∘ q)`` (passive, "frame rotation" form, as in
-MODEL.md eq. (3): ``q̇_ECI2B = ½ q_ECI2B ∘ [0, ω_B]``).
+docs/model.md eq. (3): ``q̇_ECI2B = ½ q_ECI2B ∘ [0, ω_B]``).
 Composition: ``q_A2C = q_A2B ∘ q_B2C``.
 
 All functions take and return numpy float arrays and never mutate inputs.
@@ -106,7 +106,7 @@ def angle_rad(q: FloatArray) -> float:
 
 
 def kinematics(q_A2B: FloatArray, omega_BA_B: FloatArray) -> FloatArray:
-    """Quaternion rate ``q̇ = ½ q ∘ [0, ω]`` (MODEL.md eq. (3))."""
+    """Quaternion rate ``q̇ = ½ q ∘ [0, ω]`` (docs/model.md eq. (3))."""
     return 0.5 * multiply(q_A2B, np.concatenate(([0.0], omega_BA_B)))
 
 

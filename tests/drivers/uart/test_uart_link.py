@@ -156,7 +156,7 @@ def test_default_pty_path_is_per_run() -> None:
 
 
 def test_fsw_side_survives_a_closed_pty_without_a_traceback(tmp_path: Path) -> None:
-    """Issue 14: the simulator's pty gone (end of a run), the FSW keeps writing requests and
+    """The simulator's pty gone (end of a run), the FSW keeps writing requests and
     reading: the link marks itself hung up, no exception (write gives EIO here; flush's
     tcdrain raising termios.error when the master closes mid-drain is caught the same way,
     a race this test does not force)."""

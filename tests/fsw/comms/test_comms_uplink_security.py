@@ -1,4 +1,4 @@
-"""Uplink security across boots and under denial (issue 20, classes 1 and 2).
+"""Uplink security across boots and under denial (threat classes 1 and 2).
 
 The ground here is pymavlink alone (common dialect, pymavlink's signer): an
 independent implementation of MAVLink 2 signing. Every case uses real UDP

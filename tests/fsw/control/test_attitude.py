@@ -1,5 +1,5 @@
 """Attitude law (42): linearised damping of the presets, gyroscopic compensation and a
-nonlinear closed-loop slew with an in-test rigid-body + wheel model (MODEL.md (44), (50))."""
+nonlinear closed-loop slew with an in-test rigid-body + wheel model (docs/model.md (44), (50))."""
 
 from __future__ import annotations
 

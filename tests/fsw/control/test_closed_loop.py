@@ -1,6 +1,6 @@
 """Pure closed loop: in-test truth (orbit + rigid body with wheels) -> noisy sensors ->
 MEKF/EKF -> derived VNB error -> law (42) -> allocation (44) -> truth. An S1-like
-acquisition from an ECI-aligned attitude with wheels at rest (MODEL.md section 9), which
+acquisition from an ECI-aligned attitude with wheels at rest (docs/model.md section 9), which
 checks the signs of the whole chain (VNB rate, attitude error, gyroscopic term, torque
 input to the estimator)."""
 

@@ -3,7 +3,7 @@
 The truth here is written independently of fsw.nav: two-body + J2 (own formula) with
 RK4 sub-steps, a piecewise-constant random acceleration and angular acceleration per
 step, torque-free Euler equations, a first-order Gauss-Markov gyro bias, and noisy
-measurements per MODEL.md section 1 (σ = 3σ/3) as interpreted in fsw/nav/params.py.
+measurements per docs/model.md section 1 (σ = 3σ/3) as interpreted in fsw/nav/params.py.
 One hour at 1 Hz.
 """
 

@@ -48,11 +48,11 @@ def test_packaged_geometry_matches_model(layout: str) -> None:
     for w in g.wings:
         sides = sorted([np.linalg.norm(w.edge1_B_m), np.linalg.norm(w.edge2_B_m)])
         assert sides == pytest.approx([0.262, 0.6])
-        assert np.allclose(w.cell_normal_B, [0, -1, 0])  # n_SA,B of MODEL.md
+        assert np.allclose(w.cell_normal_B, [0, -1, 0])  # n_SA,B of docs/model.md
         assert w.centre_B_m[1] == 0.0  # in the x_B-z_B plane
         sign = np.sign(w.centre_B_m[2])
         inner_edge_z.append(w.centre_B_m[2] - sign * abs(w.edge2_B_m[2]) / 2)
-    if layout == "symmetric":  # one on each z face, centred on x_B = 0 (MODEL.md section 1)
+    if layout == "symmetric":  # one on each z face, centred on x_B = 0 (docs/model.md section 1)
         assert sorted(inner_edge_z) == pytest.approx([-0.05, 0.05])
         assert all(w.centre_B_m[0] == 0.0 for w in g.wings)
     else:  # wings_up: both stand on the +z_B face
@@ -171,7 +171,7 @@ def test_platform_at_zero_wind_angles(flow: FlowState, layout: str) -> None:
     one_wing_area = 2 * 0.262 * 0.6  # two faces
     tau_y = sum(wg.centre_B_m[2] * (-shear * one_wing_area / g.A_ref_m2) / g.L_ref_m
                 for wg in g.wings)
-    if layout == "symmetric":  # the two lever arms cancel (MODEL.md section 1)
+    if layout == "symmetric":  # the two lever arms cancel (docs/model.md section 1)
         assert abs(c[4]) < 1e-12 * scale
     else:
         assert tau_y == pytest.approx(2 * 0.35 * (-shear * one_wing_area) / 0.03 / 0.2)

@@ -148,7 +148,7 @@ def test_wind_angle_convention_round_trip() -> None:
         u = 7000.0 * wind_unit_vector(a, b)
         a2, b2 = wind_angles(u)
         assert a2 == pytest.approx(a, abs=1e-12) and b2 == pytest.approx(b, abs=1e-12)
-    # MODEL.md [fix]: α = atan2(u_z, u_x), β = asin(u_y/|u|)
+    # docs/model.md [fix]: α = atan2(u_z, u_x), β = asin(u_y/|u|)
     assert wind_angles(np.array([0.0, 0.0, 3.0]))[0] == pytest.approx(math.pi / 2)
     assert wind_angles(np.array([-1.0, 0.0, 0.0]))[0] == pytest.approx(math.pi)
     with pytest.raises(FlowError, match="non-zero"):

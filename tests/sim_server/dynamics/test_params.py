@@ -1,4 +1,4 @@
-"""SpacecraftParams: MODEL.md defaults, TOML loading, errors naming the key."""
+"""SpacecraftParams: docs/model.md defaults, TOML loading, errors naming the key."""
 
 from __future__ import annotations
 

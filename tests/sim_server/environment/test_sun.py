@@ -1,5 +1,5 @@
 """Sun: analytic vs DE421, DE421 sanity (distance extrema), eclipse entry/exit against
-an independent ellipsoid-projection computation, and the dawn-dusk orbit of MODEL.md."""
+an independent ellipsoid-projection computation, and the dawn-dusk orbit of docs/model.md."""
 
 from __future__ import annotations
 
@@ -150,7 +150,7 @@ def test_eclipse_entry_exit_against_reference(eph: Ephemeris421, label: str,
 
 
 def test_model_dawn_dusk_orbit_has_no_eclipse_in_april(eph: Ephemeris421) -> None:
-    # MODEL.md section 9: i = 96.5 deg, a = 6621 km, RAAN 296.4 deg, 2012-04-18: beta ~ 86 deg
+    # docs/model.md section 9: i = 96.5 deg, a = 6621 km, RAAN 296.4 deg, 2012-04-18: beta ~ 86 deg
     ts = TimeScales(datetime(2012, 4, 18))
     r_sun = eph.sun_ECI_m(*ts.jd_tt(0))
     P, Q = _orbit_plane(296.4, 96.5)

@@ -22,7 +22,7 @@ from sim_server.scenarios.config import (
 def test_packaged_scenarios_load(sid: str) -> None:
     cfg = load_scenario(sid)
     assert cfg["scenario"]["id"] == sid
-    # MODEL.md section 9 initial orbit
+    # docs/model.md section 9 initial orbit
     assert cfg["orbit"]["a_m"] == 6_621_000.0
     assert cfg["orbit"]["i_deg"] == 96.5
     assert cfg["orbit"]["raan_deg"] == 296.4
@@ -118,7 +118,7 @@ def test_fsw_configuration_of_a_scenario_carries_no_truth() -> None:
     assert g["a_target_m"] == pytest.approx(a_mean + cfg["control"]["delta_a_target_m"])
     assert g["thruster_enabled"] is True and g["gains"] == cfg["control"]["attitude_preset"]
     assert g["orbit_law"]["k_a"] == cfg["control"]["k_a"]
-    assert (g["reference"], g["k_MT_per_s"]) == ("vnb", 8.7e-4)  # MODEL.md defaults
+    assert (g["reference"], g["k_MT_per_s"]) == ("vnb", 8.7e-4)  # docs/model.md defaults
     # the FSW loads what the supervisor writes (fsw --config), errors would name the key
     import tempfile
 

@@ -98,7 +98,7 @@ def test_detail_starts_from_the_campaign_state_at_day(s4_detail: tuple[Path, dic
 
 
 def test_osculating_law_swings_the_voltage_within_the_orbit(tmp_path: Path) -> None:
-    """MODEL.md section 8: on osculating elements the first-order J2 short-period terms
+    """docs/model.md section 8: on osculating elements the first-order J2 short-period terms
     drive (57) twice per orbit, â = a + (3 J2 R² sin²i / 2a) cos 2u in the k_a term and
     ê cos ν̂ = k (1 − 1.5 sin²i + (5/6) sin²i cos 2u), k = 1.5 J2 (R/a)², in the k_e term,
     in phase: a peak-to-peak swing of 2 √(a/μ) (a k_a Δa + k_e Δe). On mean elements the

@@ -1,6 +1,6 @@
 """HIL level (real processes, lockstep, Zenoh truth topic) against the campaign level.
 
-Both start from the spine default (MODEL.md section 9 orbit, body aligned with ECI,
+Both start from the spine default (docs/model.md section 9 orbit, body aligned with ECI,
 wheels at rest) and run the same physics; the HIL FSW runs its own GNC over the buses,
 the campaign level calls the FSW algorithms in process with its own sensor noise.
 Default suite: a 60 s window (acquisition in progress; the run costs ~20-30 s of wall
@@ -32,7 +32,7 @@ def test_hil_and_campaign_agree_60s(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_hil_and_campaign_agree_6h(tmp_path: Path) -> None:
     """6 h window (about 30 min of HIL wall time). Both levels fly the panel-method aero
-    table. With the MODEL.md torquers the wing torque saturates a wheel after about 34 min
+    table. With the docs/model.md torquers the wing torque saturates a wheel after about 34 min
     in both levels (measured 2046 s HIL, 2045 s campaign; docs/fsw_algorithms.md 4.2),
     after which the attitude is lost and the tumbling histories differ, so the agreement
     is asserted up to saturation. Measured (00:07 UTC): position 0.09 m and mean a 0.03 m

@@ -29,7 +29,7 @@ P = SpacecraftParams()
 
 
 def test_sun_synchronous_node_rate() -> None:
-    # MODEL.md section 9: i = 96.5 deg makes the ~250 km orbit sun-synchronous: the node
+    # docs/model.md section 9: i = 96.5 deg makes the ~250 km orbit sun-synchronous: the node
     # must turn 360 deg per tropical year (1.991e-7 rad/s) to within 1 %
     Od, _, _ = j2_secular_rates(6_621_000.0, 0.0, I_RAD, P.mu_m3ps2, P.J2, P.R_earth_m)
     assert Od == pytest.approx(2 * math.pi / (365.2422 * 86400), rel=0.01)
