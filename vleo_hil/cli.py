@@ -45,6 +45,10 @@ def _common(p: argparse.ArgumentParser, zenoh_listen: bool = False) -> None:
     if zenoh_listen:
         p.add_argument("--zenoh-listen", metavar="ENDPOINT",
                        help="listen as the run's Zenoh router (to run alone)")
+        p.add_argument("--zenoh-users", metavar="FILE",
+                       help="with --zenoh-listen: the router's user:password dictionary "
+                            "(mode 0600, e.g. RUN_DIR/zenoh/users.txt); sessions whose "
+                            "credentials are not in it are refused (hosts beyond loopback)")
 
 
 def _ports(p: argparse.ArgumentParser) -> None:
@@ -206,7 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
 def _settings(args: argparse.Namespace, harness: Harness) -> ZenohSettings:
     listen = getattr(args, "zenoh_listen", None)
     if listen:
-        return ZenohSettings().with_endpoint(listen, listen=True)
+        users = getattr(args, "zenoh_users", None)
+        return ZenohSettings(auth_dictionary_file=str(users) if users else None
+                             ).with_endpoint(listen, listen=True)
     return ZenohSettings().with_endpoint(args.zenoh_connect or harness.zenoh_endpoint,
                                          listen=False)
 
@@ -230,11 +236,21 @@ def cmd_creds(args: argparse.Namespace) -> int:
 
 
 def _use_credentials(args: argparse.Namespace) -> None:
-    from vleo_hil.zenoh_session import load_credentials, set_process_credentials
+    from vleo_hil.zenoh_session import (
+        CredentialsError,
+        check_private,
+        load_credentials,
+        set_process_credentials,
+    )
 
     path = getattr(args, "zenoh_credentials", None)
     if path:
         set_process_credentials(load_credentials(path))
+    users = getattr(args, "zenoh_users", None)
+    if users:
+        if not getattr(args, "zenoh_listen", None):
+            raise CredentialsError("--zenoh-users goes with --zenoh-listen")
+        check_private(Path(users))
 
 
 def _parse_epoch(text: str) -> datetime:

@@ -64,7 +64,7 @@ class ZenohCredentials:
         return f"ZenohCredentials(user={self.user!r}, endpoint={self.endpoint!r})"
 
 
-def _check_private(path: Path) -> os.stat_result:
+def check_private(path: Path) -> os.stat_result:
     """The file is ours and nobody else can read or write it (fail closed)."""
     try:
         st = path.stat()
@@ -84,7 +84,7 @@ def load_credentials(path: str | os.PathLike[str]) -> ZenohCredentials:
     """Read a credentials file written by :func:`make_run_credentials` (JSON with
     ``user``, ``password`` and ``endpoint``); it must be ours and mode 0600."""
     p = Path(path)
-    _check_private(p)
+    check_private(p)
     try:
         doc = json.loads(p.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:

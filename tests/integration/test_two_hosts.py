@@ -38,6 +38,8 @@ def test_fsw_in_its_own_namespace_reaches_sim_and_ground_across_the_veth(
                        text=True, timeout=540, check=False, cwd=ROOT)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
     assert "check_run: OK" in r.stdout
+    # Zenoh authenticates across the veth: an anonymous client is refused
+    assert "anonymous session: refused" in r.stdout, r.stdout[-2000:]
     assert "ground received" in r.stdout and "gaps 0" in r.stdout
     ground = (tmp_path / "run" / "ground.log").read_text()
     assert "MAVLink on udp 10.203.0.1:" in ground and "commands to 10.203.0.2:" in ground

@@ -12,6 +12,11 @@
 # veth only (nothing is added to this machine's own interfaces; the harness names only
 # these two addresses). The CAN bus crosses "hosts" as a bench's CAN-over-Ethernet gateway
 # does it: the Zenoh-carried bus (interface "zenoh"), the UARTs as bytes on Zenoh keys.
+# Zenoh authenticates as soon as it leaves loopback: per-run user/password credentials
+# (vleo_hil.zenoh_session.make_run_credentials, RUN_DIR/zenoh, 0700/0600); the router
+# (the simulator) takes the dictionary with --zenoh-users and refuses anyone else, each
+# process joins with its own identity (--zenoh-credentials; the FSW's file is "loaded
+# onto the OBC" like its link key).
 # The namespaces are deleted at the end; tools/obc/check_run.py checks the summaries.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -71,8 +76,12 @@ open(out, "w").write(text)
 load_harness(out)  # checked before anything starts
 PY
 
+ZDIR=$("$VENV/bin/python" -c 'import sys; from pathlib import Path
+from vleo_hil.zenoh_session import make_run_credentials
+print(make_run_credentials(Path(sys.argv[1]), sys.argv[2]))' "$RUN_DIR" "tcp/$SIM_IP:7447")
+
 ip netns exec "$NS_SIM" "$VENV/bin/vleo-hil" ground --harness "$HARNESS" \
-    --zenoh-connect "tcp/$SIM_IP:7447" --key-file "$RUN_DIR/secrets/link.key" \
+    --zenoh-connect "tcp/$SIM_IP:7447" --zenoh-credentials "$ZDIR/ground.json" --key-file "$RUN_DIR/secrets/link.key" \
     --archive "sqlite:///$RUN_DIR/ground.sqlite" --no-console > "$RUN_DIR/ground.log" 2>&1 &
 PIDS+=($!)
 for _ in $(seq 1 300); do [ -s "$RUN_DIR/secrets/link.key" ] && break; sleep 0.1; done
@@ -80,18 +89,33 @@ for _ in $(seq 1 300); do [ -s "$RUN_DIR/secrets/link.key" ] && break; sleep 0.1
 mkdir -p "$RUN_DIR/obc"
 chmod 700 "$RUN_DIR/obc"
 install -m 600 "$RUN_DIR/secrets/link.key" "$RUN_DIR/obc/link.key"  # loaded onto the OBC
+install -m 600 "$ZDIR/fsw.json" "$RUN_DIR/obc/zenoh.json"
 
 ip netns exec "$NS_SIM" "$VENV/bin/vleo-hil" sim --harness "$HARNESS" \
-    --zenoh-listen "tcp/$SIM_IP:7447" --lockstep --duration "$DURATION" --fidelity fast \
+    --zenoh-listen "tcp/$SIM_IP:7447" --zenoh-users "$ZDIR/users.txt" \
+    --zenoh-credentials "$ZDIR/sim.json" --lockstep --duration "$DURATION" --fidelity fast \
     > "$RUN_DIR/sim.log" 2>&1 &
 SIM=$!
 PIDS+=($SIM)
 echo "two-hosts: sim + ground in $NS_SIM ($SIM_IP), fsw in $NS_OBC ($OBC_IP), $DURATION s lockstep" >&2
+# An anonymous client on the OBC side must be refused by the router (authentication on).
+ip netns exec "$NS_OBC" "$VENV/bin/python" - "tcp/$SIM_IP:7447" > "$RUN_DIR/anonymous.log" 2>&1 <<'PY' &
+import sys
+from vleo_hil.zenoh_session import ZenohSettings, open_session
+try:
+    open_session(ZenohSettings("client", (sys.argv[1],))).close()
+    print("anonymous session: ACCEPTED")
+except Exception as exc:  # zenoh raises its own error type
+    print(f"anonymous session: refused ({type(exc).__name__})")
+PY
+ANON=$!
 set +e
 ip netns exec "$NS_OBC" env PYTHONUNBUFFERED=1 "$VENV/bin/vleo-hil" fsw --harness "$HARNESS" \
-    --zenoh-connect "tcp/$SIM_IP:7447" --lockstep --duration "$DURATION" \
-    --key-file "$RUN_DIR/obc/link.key" --store "$RUN_DIR/obc/store" > "$RUN_DIR/fsw.log" 2>&1
+    --zenoh-connect "tcp/$SIM_IP:7447" --zenoh-credentials "$RUN_DIR/obc/zenoh.json" \
+    --lockstep --duration "$DURATION" --key-file "$RUN_DIR/obc/link.key" --store "$RUN_DIR/obc/store" > "$RUN_DIR/fsw.log" 2>&1
 FSW_RC=$?
+wait "$ANON"
+cat "$RUN_DIR/anonymous.log"
 wait "$SIM"
 SIM_RC=$?
 set -e

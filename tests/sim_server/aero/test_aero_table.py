@@ -19,6 +19,7 @@ from sim_server.aero import (
     load_geometry,
     mesh_geometry,
 )
+from sim_server.aero.layouts import LAYOUTS
 from sim_server.aero.sentman import wind_unit_vector
 from sim_server.aero.table import default_table_path
 
@@ -181,17 +182,19 @@ def test_save_load_round_trip(tmp_path: Path, tables: dict[float, AeroTable]) ->
         AeroTable.load(tmp_path / "other.npz")
 
 
-def test_packaged_table_matches_its_recorded_inputs() -> None:
-    """The shipped table was built from the packaged geometry and the reference state."""
-    assert default_table_path().exists()
-    t = AeroTable.load()
+@pytest.mark.parametrize("layout", sorted(LAYOUTS))
+def test_packaged_table_matches_its_recorded_inputs(layout: str) -> None:
+    """Each shipped table was built from its layout's packaged geometry and the reference
+    state (rebuild with ``vleo-hil aero build --layout NAME`` after editing the file)."""
+    assert default_table_path(layout).exists()
+    t = AeroTable.load(layout=layout)
     m = t.meta
     assert m["resolution_deg"] == 5.0 and m["shadow"] is True
     assert m["flow"]["alpha_W"] == 0.9 and m["flow"]["T_W_K"] == 300.0
     assert float(m["flow"]["altitude_km"]) == 250.0 and m["flow"]["speed_mps"] == 7750.0
     flow = FlowState.from_msis()
     assert m["flow"]["temperature_K"] == pytest.approx(flow.temperature_K, rel=1e-12)
-    g = load_geometry()
+    g = load_geometry(layout=layout)
     assert m["geometry"]["toml"] == g.source_text
     panels = mesh_geometry(g, m["geometry"]["panel_size_m"])
     assert panels.n_panels == m["n_panels"]
