@@ -28,6 +28,9 @@ attitude0 = "vnb"
 """
 
 
+# slow (70 s): the default suite keeps the in-process 1-h NEES test; this one checks the
+# same consistency through the processes and the downlink
+@pytest.mark.slow
 @pytest.mark.timeout(900)
 def test_attitude_and_rate_estimates_are_consistent_in_hil(tmp_path: Path) -> None:
     scen = tmp_path / "consistency.toml"
