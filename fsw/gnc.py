@@ -52,6 +52,7 @@ from fsw.control.actuators import (
 from fsw.control.attitude import C_RW, TUNED, AttitudeGains, INERTIA_kgm2, attitude_torque
 from fsw.control.orbit_law import OrbitLawParams, OrbitLawState, law_elements, voltage_step
 from fsw.control.reference import REFERENCES, reference_error, reference_frame
+from fsw.control.slew import SLEW_H_FRACTION, SLEW_ZETA_MIN, slew_torque
 from fsw.nav import NavInputs, NavParams, NavState, derived_outputs, init_state, nav_step
 from fsw.nav import models as nm
 from icd.faults import describe_fault_flags
@@ -254,8 +255,21 @@ class GncConfig:
     forecast_sample_s: float = 30.0
     forecast_window: int = 40
     forecast_warn_min: float = 30.0
+    #: ACQUIRE control: "slew" (fsw.control.slew: eigen-axis slew, rate bounded so that no
+    #: wheel is asked for more than ``slew_h_fraction`` of its momentum limit, damping
+    #: ratio at least ``slew_zeta_min``) or "pd" ((42) with the preset's gains, as NOMINAL)
+    acquire_law: str = "slew"
+    slew_h_fraction: float = SLEW_H_FRACTION
+    slew_zeta_min: float = SLEW_ZETA_MIN
 
     def __post_init__(self) -> None:
+        if self.acquire_law not in ("slew", "pd"):
+            raise ValueError(f"GncConfig.acquire_law: 'slew' or 'pd', got "
+                             f"{self.acquire_law!r}")
+        if not (0.0 < self.slew_h_fraction <= 1.0) or not (
+                math.isfinite(self.slew_zeta_min) and self.slew_zeta_min >= 0.0):
+            raise ValueError(f"GncConfig: 0 < slew_h_fraction <= 1 and slew_zeta_min >= 0, "
+                             f"got {self.slew_h_fraction!r}, {self.slew_zeta_min!r}")
         if self.reference not in REFERENCES:
             raise ValueError(f"GncConfig.reference: one of {REFERENCES}, got "
                              f"{self.reference!r}")
@@ -1074,7 +1088,13 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         if B_B is not None and mtq_ok:
             dipole = mtq_live * unloading_dipole(B_B, h, k_MT=cfg.k_MT_per_s,
                                                  m_max_Am2=cfg.dipole_max_Am2)
-        tau = attitude_torque(q_ref, w_ref, nav.x[nm.IW], h, cfg.gains)
+        if mode == Mode.ACQUIRE and cfg.acquire_law == "slew":
+            # bounded-rate eigen-axis slew: (42)'s spring energy would become more body
+            # momentum than the wheels hold (docs/fsw_algorithms.md section 4.3)
+            tau = slew_torque(q_ref, w_ref, nav.x[nm.IW], h, cfg.gains, cfg.slew_h_fraction,
+                              cfg.slew_zeta_min, wheels_failed)
+        else:
+            tau = attitude_torque(q_ref, w_ref, nav.x[nm.IW], h, cfg.gains)
         if dist_state:
             tau = tau - nav.x[nm.ID]  # the wheels counter the estimated disturbance
         if cfg.mtq_feedforward and B_B is not None:
