@@ -15,8 +15,9 @@ Order inside a cycle:
    fix time to ``t_ns``); the torque of the previous cycle is the prediction input;
 4. mode logic (fsw.modes);
 5. control: SAFE/BOOT rate damping (wheels + ω × B dipole, B-dot without a gyro);
-   ACQUIRE/NOMINAL PD law (42) on the error to the reference (VNB, or the wind-aligned
-   frame with ``reference="wind"``) with the integral term and the magnetorquer
+   ACQUIRE the rate-bounded slew (fsw.control.slew), NOMINAL the PD law (42), on the
+   error to the reference (VNB, or the wind-aligned frame with ``reference="wind"``),
+   with the integral term and the magnetorquer
    feed-forward, allocation (44)-(46) over the healthy wheels, unloading dipole
    (47)-(49); NOMINAL with the thruster enabled: (57) on the mean elements (integral held
    when GPS is stale).
@@ -49,7 +50,14 @@ from fsw.control.actuators import (
     rate_damping_torque,
     unloading_dipole,
 )
-from fsw.control.attitude import C_RW, TUNED, AttitudeGains, INERTIA_kgm2, attitude_torque
+from fsw.control.attitude import (
+    C_RW,
+    TUNED,
+    AttitudeGains,
+    INERTIA_kgm2,
+    attitude_torque,
+    integral_gain_limit,
+)
 from fsw.control.orbit_law import OrbitLawParams, OrbitLawState, law_elements, voltage_step
 from fsw.control.reference import REFERENCES, reference_error, reference_frame
 from fsw.control.slew import SLEW_H_FRACTION, SLEW_ZETA_MIN, slew_torque
@@ -211,6 +219,11 @@ class GncConfig:
     #: integral gain on q_vec of the VNB error [N m/s] (added to (42) below
     #: ``integral_below_deg``; stable for k_i < k_d k_p/(2I) = 2.4e-4) and its torque clamp.
     ki_Nms: float = 3e-5
+    #: the integral gain per axis is at most this share of its stability limit
+    #: k_d k_p/(2I) (fsw.control.attitude.integral_gain_limit): the tuned preset keeps
+    #: ki_Nms (1/8 of the limit), the paper's k_d allows only 5.8e-6 about x, and 3e-5
+    #: made its hold oscillate out of NOMINAL (S1: 1 deg to 5 deg in 450 s, repeated)
+    ki_stability_fraction: float = 0.2
     integral_below_deg: float = 5.0
     integral_max_Nm: float = 1e-4
     bdot_gain_Am2sT: float = 2e5
@@ -263,6 +276,9 @@ class GncConfig:
     slew_zeta_min: float = SLEW_ZETA_MIN
 
     def __post_init__(self) -> None:
+        if not (0.0 < self.ki_stability_fraction <= 1.0):
+            raise ValueError(f"GncConfig.ki_stability_fraction: in (0, 1], got "
+                             f"{self.ki_stability_fraction!r}")
         if self.acquire_law not in ("slew", "pd"):
             raise ValueError(f"GncConfig.acquire_law: 'slew' or 'pd', got "
                              f"{self.acquire_law!r}")
@@ -566,6 +582,14 @@ def _forecast_params(cfg: GncConfig) -> fdir.ForecastParams:
 def _forecast_params_of(h_limit: float, sample_s: float, window: int, warn_min: float
                         ) -> fdir.ForecastParams:
     return fdir.ForecastParams(h_limit, sample_s, window, warn_min)
+
+
+@functools.lru_cache(maxsize=8)
+def _ki_axes(ki_Nms: float, gains: AttitudeGains, fraction: float) -> FloatArray:
+    """k_i per axis: GncConfig.ki_Nms, capped at ``fraction`` of the stability limit."""
+    ki = np.minimum(ki_Nms, fraction * integral_gain_limit(gains))
+    ki.setflags(write=False)
+    return ki
 
 
 def initial_state() -> GncState:
@@ -1051,6 +1075,7 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
     tau_wheels = np.zeros(3)
     scale = 1.0
     integ = _a(state.att_integral_s) if mode in (Mode.ACQUIRE, Mode.NOMINAL) else np.zeros(3)
+    ki = _ki_axes(cfg.ki_Nms, cfg.gains, cfg.ki_stability_fraction)
     wheels_ok = sum(1 for f in wheels_failed if not f)
     safe_phase = state.safe_phase if mode == Mode.SAFE else "damping"
     if mode == Mode.SAFE:
@@ -1090,7 +1115,7 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
                                                  m_max_Am2=cfg.dipole_max_Am2)
         if mode == Mode.ACQUIRE and cfg.acquire_law == "slew":
             # bounded-rate eigen-axis slew: (42)'s spring energy would become more body
-            # momentum than the wheels hold (docs/fsw_algorithms.md section 4.3)
+            # momentum than the wheels hold (docs/fsw_algorithms.md section 4.4)
             tau = slew_torque(q_ref, w_ref, nav.x[nm.IW], h, cfg.gains, cfg.slew_h_fraction,
                               cfg.slew_zeta_min, wheels_failed)
         else:
@@ -1103,9 +1128,9 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
             tau = tau - cross3(dipole, B_B)
         if err_deg < cfg.integral_below_deg and cfg.ki_Nms > 0:
             qv = q_ref[1:4] * (1.0 if q_ref[0] >= 0 else -1.0)
-            lim = cfg.integral_max_Nm / cfg.ki_Nms
+            lim = cfg.integral_max_Nm / ki
             integ = np.clip(integ + qv * dt, -lim, lim)
-            tau = tau - cfg.ki_Nms * integ  # PID extension of (42): constant aero torque
+            tau = tau - ki * integ  # PID extension of (42): constant aero torque
         alloc = allocate_wheels(tau, wheels_failed, h)
         hdot, tau_wheels, scale = alloc.hdot_Nm, alloc.tau_B_Nm, alloc.scale
     saturated = bool(np.any(np.abs(h) >= 0.9 * H_MAX_WHEEL_Nms))
@@ -1130,7 +1155,7 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         # without the disturbance state, the attitude integrator's steady state stands for
         # the disturbance torque the wheels counter: τ_d ≈ k_i ∫q_vec, aero + gravity
         # gradient with the feed-forward; without it, also m × B, then not added twice
-        tau_applied = tau_applied + cfg.ki_Nms * integ
+        tau_applied = tau_applied + ki * integ
         if not cfg.mtq_feedforward and B_B is not None:
             tau_applied = tau_applied - cross3(dipole, B_B)
 
@@ -1138,7 +1163,7 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
     orbit_stats = state.orbit_stats
     fig = None
     if mode in (Mode.ACQUIRE, Mode.NOMINAL) and d is not None and nav is not None:
-        tau_res = (nav.x[nm.ID] if dist_state else cfg.ki_Nms * integ)
+        tau_res = (nav.x[nm.ID] if dist_state else ki * integ)
         period = 2.0 * math.pi * math.sqrt(d.a_mean_m ** 3 / p.mu_m3ps2) \
             if d.a_mean_m > 0 else 5400.0
         rpm = tuple(float(x) / (cfg.wheel_inertia_kgm2 * RPM_TO_RADPS) for x in h)

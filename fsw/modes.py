@@ -6,7 +6,8 @@ Modes (:class:`vleo_hil.messages.Mode`):
   as in SAFE.
 * ``SAFE``: rate damping (wheels on the gyro rate, magnetorquers on ω × B, or B-dot
   without a gyro); thruster off.
-* ``ACQUIRE``: slew to VNB with (42); thruster off.
+* ``ACQUIRE``: slew to VNB (fsw.control.slew: rate bounded by the wheel momentum
+  capacity); thruster off.
 * ``NOMINAL``: VNB hold with (42), momentum unloading (47), orbit control (57).
 
 Automatic transitions (evaluated every control cycle, in this order):

@@ -59,6 +59,18 @@ def predicted_damping(
     return np.sqrt(kp / (2 * inertia)), kd / (2 * np.sqrt(2 * kp * inertia))
 
 
+def integral_gain_limit(
+    gains: AttitudeGains, inertia_kgm2: FloatArray = INERTIA_kgm2
+) -> FloatArray:
+    """Largest stable integral gain k_i [N m/s] per axis of (42) plus ``−k_i ∫q_vec dt``.
+
+    Linearised (θ ≈ 2 q_vec): ``I s³ + (k_d/2) s² + (k_p/2) s + k_i/2 = 0``; Routh:
+    ``k_i < k_d k_p / (2 I)`` (2.4e-4 about x with the tuned gains, 5.8e-6 with the
+    paper's)."""
+    return (np.asarray(gains.kd_Nms) * np.asarray(gains.kp_Nm)
+            / (2.0 * np.asarray(inertia_kgm2, dtype=float)))
+
+
 def gains_for(name: str, kp_Nm: float | FloatArray, zeta: float,
               inertia_kgm2: FloatArray = INERTIA_kgm2) -> AttitudeGains:
     """Gains with stiffness ``kp_Nm`` and per-axis k_d for damping ratio ``zeta``."""

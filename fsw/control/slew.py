@@ -1,5 +1,5 @@
 """The ACQUIRE slew law: an eigen-axis slew whose rate is bounded by the wheels' momentum
-capacity (pure functions; derivation in docs/fsw_algorithms.md section 4.3).
+capacity (pure functions; derivation in docs/fsw_algorithms.md section 4.4).
 
 (42) as printed has no rate bound: from a large error the PD spring's energy becomes body
 rate, the wheels take the body momentum, and with the paper's lightly damped gains
@@ -42,7 +42,7 @@ from vleo_hil.gnc.orbit import cross3, norm3
 FloatArray = NDArray[np.float64]
 
 #: default share of the wheel momentum limit a slew may ask of a wheel, and the damping
-#: floor of the slew (docs/fsw_algorithms.md section 4.3)
+#: floor of the slew (docs/fsw_algorithms.md section 4.4)
 SLEW_H_FRACTION = 0.6
 SLEW_ZETA_MIN = 0.7
 
