@@ -143,3 +143,26 @@ def test_bad_input() -> None:
                             gyro_sign="x")
     with pytest.raises(ValueError, match="positive"):
         att.AttitudeGains("bad", (1.0, 0.0, 1.0), (1.0, 1.0, 1.0))
+
+
+@pytest.mark.parametrize("gains", [att.TUNED, att.PAPER], ids=["tuned", "paper"])
+def test_integral_gain_limit_is_where_the_pid_loses_stability(
+        gains: att.AttitudeGains) -> None:
+    # independent reference: the roots of I s³ + (k_d/2) s² + (k_p/2) s + k_i/2 (the
+    # linearised PID, θ ≈ 2 q_vec) cross into the right half plane at the limit
+    lim = att.integral_gain_limit(gains)
+    for i, inertia in enumerate(att.INERTIA_kgm2):
+        kp, kd = gains.kp_Nm[i], gains.kd_Nms[i]
+        for f, stable in ((0.99, True), (1.01, False)):
+            roots = np.roots([inertia, kd / 2, kp / 2, f * lim[i] / 2])
+            assert (np.max(roots.real) < 0) == stable
+    if gains is att.PAPER:
+        assert lim[0] == pytest.approx(5.79e-6, rel=1e-3)
+
+
+def test_fsw_integral_gain_is_capped_for_the_paper_preset() -> None:
+    from fsw.gnc import _ki_axes
+
+    assert list(_ki_axes(3e-5, att.TUNED, 0.2)) == [3e-5, 3e-5, 3e-5]  # unchanged
+    assert _ki_axes(3e-5, att.PAPER, 0.2) == pytest.approx(
+        0.2 * att.integral_gain_limit(att.PAPER), rel=1e-12)
