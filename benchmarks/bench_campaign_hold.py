@@ -9,7 +9,8 @@ default symmetric layout, docs/model.md k_MT and 0.3 A m² torquers) closed thro
 wall time on a loaded 2-core machine). Writes ``DIR/timeseries.csv`` (10-s rows),
 ``DIR/hold.json`` (per-orbit figures: peak wheel speed, orbit-mean aerodynamic torque,
 mean dipole use; and the whole-run figures after the acquisition: max wheel speed, VNB
-error rms and max) and prints them. The pass criteria of the issue (wheels under 50 % of
+error rms and max) and prints them. Both files are rewritten every 6 simulated hours, so
+that a run stopped early keeps its figures (``duration_s`` says how far it got). The pass criteria of the issue (wheels under 50 % of
 6000 rpm after the slew, VNB rms < 0.3 deg, max < 1 deg, no secular growth) are checked by
 ``tests/fsw/test_gnc_momentum.py::test_campaign_hold_seven_days_default_platform``
 (``-m slow``) on the same set-up; this script records the figures of a run.
@@ -29,6 +30,7 @@ import numpy as np
 WHEEL_LIMIT_RPM = 6000.0
 ORBIT_S = 5400.0
 AFTER_S = 900.0
+CHECKPOINT_S = 6 * 3600.0
 
 
 def run(duration_s: float, preset: str, out: Path) -> dict[str, object]:
@@ -44,17 +46,25 @@ def run(duration_s: float, preset: str, out: Path) -> dict[str, object]:
     s = dataclasses.replace(runner._attitude_settings(cfg, False, None), output_dt_s=10.0)
     t_wall0 = monotonic_s()
     last = [0.0]
+    out.mkdir(parents=True, exist_ok=True)
+    made: list[dict[str, float]] = []
 
     def progress(t_s: float) -> None:
         if t_s - last[0] >= 3600.0:
             last[0] = t_s
             print(f"t = {t_s / 3600:.0f} h simulated, {monotonic_s() - t_wall0:.0f} s wall",
                   file=sys.stderr, flush=True)
+            if round(t_s) % round(CHECKPOINT_S) == 0 and made:
+                # a run stopped early keeps its figures up to the last checkpoint
+                _write(made, t_s, preset, monotonic_s() - t_wall0, p.dipole_max_Am2, out)
 
     rows = run_attitude(initial_state(r, v, "eci"), epoch_of(cfg), p, s,
-                        runner._env_settings(cfg), progress=progress)
-    wall = monotonic_s() - t_wall0
-    out.mkdir(parents=True, exist_ok=True)
+                        runner._env_settings(cfg), progress=progress, on_row=made.append)
+    return _write(rows, duration_s, preset, monotonic_s() - t_wall0, p.dipole_max_Am2, out)
+
+
+def _write(rows: list[dict[str, float]], duration_s: float, preset: str, wall: float,
+           dipole_max_Am2: float, out: Path) -> dict[str, object]:
     with (out / "timeseries.csv").open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
@@ -70,7 +80,7 @@ def run(duration_s: float, preset: str, out: Path) -> dict[str, object]:
         m = (t >= k * ORBIT_S) & (t < (k + 1) * ORBIT_S)
         orbits.append({"orbit": k + 1, "max_wheel_rpm": float(rpm[m].max()),
                        "mean_aero_torque_B_Nm": [float(x) for x in aero[m].mean(axis=0)],
-                       "dipole_use": float(dip[m].mean() / p.dipole_max_Am2),
+                       "dipole_use": float(dip[m].mean() / dipole_max_Am2),
                        "q_err_rms_deg": float(np.sqrt(np.mean(qe[m] ** 2)))})
     res: dict[str, object] = {
         "duration_s": duration_s, "preset": preset, "wall_time_s": wall,
@@ -80,7 +90,9 @@ def run(duration_s: float, preset: str, out: Path) -> dict[str, object]:
         "q_err_rms_deg_after_900s": float(np.sqrt(np.mean(qe[after] ** 2))),
         "q_err_max_deg_after_900s": float(qe[after].max()),
         "orbits": orbits}
-    (out / "hold.json").write_text(json.dumps(res, indent=1))
+    tmp = out / "hold.json.tmp"
+    tmp.write_text(json.dumps(res, indent=1))
+    tmp.replace(out / "hold.json")
     return res
 
 

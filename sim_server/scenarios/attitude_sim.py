@@ -93,8 +93,11 @@ def _small_rotation(rng: np.random.Generator, sigma_rad: float) -> FloatArray:
 
 def run_attitude(x0: FloatArray, epoch_utc: datetime, params: Any, s: AttitudeRunSettings,
                  env_settings: dict[str, Any], sw_scale: tuple[float, float] = (1.0, 1.0),
-                 progress: Callable[[float], None] | None = None) -> list[dict[str, float]]:
-    """Closed-loop run; returns one row per ``output_dt_s`` with the S1/S2 columns."""
+                 progress: Callable[[float], None] | None = None,
+                 on_row: Callable[[dict[str, float]], None] | None = None
+                 ) -> list[dict[str, float]]:
+    """Closed-loop run; returns one row per ``output_dt_s`` with the S1/S2 columns
+    (``on_row`` also receives each row as it is made: checkpoints of long runs)."""
     if s.fsw not in ("gnc_step", "direct"):
         raise ValueError(f"campaign.fsw: 'gnc_step' or 'direct', got {s.fsw!r}")
     truth = build_truth_model(params, epoch_utc, x0, duration_s=s.duration_s + 10.0,
@@ -199,6 +202,8 @@ def run_attitude(x0: FloatArray, epoch_utc: datetime, params: Any, s: AttitudeRu
             row["thrust_N"] = float(out.thrust_B_N[0])
             row["drag_N"] = float(-out.drag_B_N[0])
             rows.append(row)
+            if on_row is not None:
+                on_row(row)
             if progress is not None:
                 progress(k * 1.0)
         if k == n_cycles:
