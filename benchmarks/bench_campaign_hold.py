@@ -10,7 +10,8 @@ wall time on a loaded 2-core machine). Writes ``DIR/timeseries.csv`` (10-s rows)
 ``DIR/hold.json`` (per-orbit figures: peak wheel speed, orbit-mean aerodynamic torque,
 mean dipole use; and the whole-run figures after the acquisition: max wheel speed, VNB
 error rms and max) and prints them. Both files are rewritten every 6 simulated hours, so
-that a run stopped early keeps its figures (``duration_s`` says how far it got). The pass criteria of the issue (wheels under 50 % of
+that a run stopped early keeps its figures (``duration_s`` says how far it got). The pass
+criteria of the issue (wheels under 50 % of
 6000 rpm after the slew, VNB rms < 0.3 deg, max < 1 deg, no secular growth) are checked by
 ``tests/fsw/test_gnc_momentum.py::test_campaign_hold_seven_days_default_platform``
 (``-m slow``) on the same set-up; this script records the figures of a run.
