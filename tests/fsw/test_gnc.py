@@ -242,3 +242,18 @@ def test_ppu_fault_flags_and_gps_fix_are_reported_on_change() -> None:
     assert seen[3] == []
     assert seen[4] == ["gps fix", "ppu fault flags 0x60 (voltage limited, flame-out)"]
     assert seen[5] == ["ppu fault flags 0x00 (none)"]
+
+
+def test_acquire_law_and_slew_settings_are_checked() -> None:
+    from datetime import UTC, datetime
+
+    from fsw.gnc import GncConfig
+
+    ep = datetime(2012, 4, 18, tzinfo=UTC)
+    assert GncConfig(epoch_utc=ep).acquire_law == "slew"
+    with pytest.raises(ValueError, match="acquire_law"):
+        GncConfig(epoch_utc=ep, acquire_law="bang")
+    with pytest.raises(ValueError, match="slew_h_fraction"):
+        GncConfig(epoch_utc=ep, slew_h_fraction=0.0)
+    with pytest.raises(ValueError, match="ki_stability_fraction"):
+        GncConfig(epoch_utc=ep, ki_stability_fraction=1.5)

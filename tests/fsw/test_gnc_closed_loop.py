@@ -305,6 +305,28 @@ def _rms(a: NDArray[np.float64]) -> float:
     return float(np.sqrt(np.nanmean(np.square(a))))
 
 
+@pytest.mark.parametrize("law", ["slew", "pd"])
+def test_s1_paper_gains_slew_bounds_the_wheels(law: str) -> None:
+    """The ACQUIRE law through gnc_step (fsw/control/slew.py): with the paper gains, (42)
+    in ACQUIRE (``acquire_law="pd"``) takes a wheel to its limit in the S1 slew; the
+    rate-bounded slew keeps every wheel below 0.6 of it (plus the orbit rate's momentum and
+    the command lag) and acquires VNB."""
+    from fsw.control.attitude import PAPER
+
+    run = closed_loop(300, config_overrides={"gains": PAPER, "acquire_law": law})
+    modes = [tm.mode for tm in run.tm]
+    frac = run.h_max / H_MAX_WHEEL_Nms
+    print(f"S1 paper gains, ACQUIRE {law}: peak |h| {frac:.3f} of the limit, final error "
+          f"{run.truth_err_deg[-1]:.2f} deg, NOMINAL at "
+          f"{modes.index(Mode.NOMINAL) if Mode.NOMINAL in modes else None} s")
+    if law == "pd":
+        assert frac > 0.95
+    else:
+        assert frac < 0.65
+        assert Mode.NOMINAL in modes and modes.index(Mode.NOMINAL) < 200
+        assert run.truth_err_deg[-1] < 1.0
+
+
 def test_star_trackers_lost_falls_back_to_sun_sensors_and_recovers() -> None:
     run = closed_loop(700, Faults(star_off=(300.0, 500.0)))
     src = [tm.attitude_source for tm in run.tm]
