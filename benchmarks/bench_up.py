@@ -91,7 +91,7 @@ def zenoh_round_trip_us(n: int = 2000) -> float:
 
 def testbed(duration_s: float, fidelity: str) -> dict:
     with tempfile.TemporaryDirectory() as d:
-        cmd = [sys.executable, "-m", "vleo_hil.cli", "up", "--lockstep", "--duration",
+        cmd = [sys.executable, "-m", "testbed.cli", "up", "--lockstep", "--duration",
                str(duration_s), "--fidelity", fidelity, "--run-dir", d, "--no-console",
                "--quiet"]
         r = subprocess.run(cmd, capture_output=True, text=True, cwd=d)

@@ -10,7 +10,7 @@ The first form runs the whole testbed (all devices of the packaged harness, all
 frames) in lockstep with no pacing, and samples the resident set size (psutil) of
 the supervisor and of every child (sim, fsw, ground) each ``--sample-s``
 simulated seconds (default: every simulated hour), read from the supervisor's
-progress lines. At the end it reconciles the run (:func:`vleo_hil.reconcile.
+progress lines. At the end it reconciles the run (:func:`testbed.reconcile.
 reconcile_run`: FSW downlink log against the ground archive, and with
 ``--can-log`` the simulator's CAN log against the FSW's) and prints, per
 process, the RSS and the peak RSS (VmHWM) at the first and at the last sample,
@@ -103,8 +103,8 @@ def _processes(sup: psutil.Process) -> dict[str, psutil.Process]:
             cmd = k.cmdline()
         except psutil.Error:
             continue
-        if "vleo_hil.cli" in cmd:
-            i = cmd.index("vleo_hil.cli")
+        if "testbed.cli" in cmd:
+            i = cmd.index("testbed.cli")
             if i + 1 < len(cmd) and cmd[i + 1] in ROLES:
                 out[cmd[i + 1]] = k
     return out
@@ -125,10 +125,10 @@ def sample(sup: psutil.Process, sim_time_s: float, wall_s: float) -> Sample:
 def run_soak(hours: float, run_dir: Path, sample_s: float = 3600.0, fidelity: str = "full",
              can_log: bool = False, say: Any = print) -> SoakResult:
     """Run the soak (see the module docstring) and reconcile it."""
-    from vleo_hil.reconcile import reconcile_run
+    from testbed.reconcile import reconcile_run
 
     run_dir.mkdir(parents=True, exist_ok=True)
-    cmd = [sys.executable, "-m", "vleo_hil.cli", "up", "--lockstep", "--duration",
+    cmd = [sys.executable, "-m", "testbed.cli", "up", "--lockstep", "--duration",
            str(hours * 3600.0), "--fidelity", fidelity, "--run-dir", str(run_dir),
            "--no-console"]
     if can_log:

@@ -184,7 +184,7 @@ class DeviceIO:
         as one JSON line (the determinism check compares these).
     :param can_log_dir: if given, every CAN frame the FSW sends and receives is
         logged to ``<dir>/<bus>.asc`` with flight-time stamps (the FSW side of
-        the end-of-run reconciliation, :mod:`vleo_hil.reconcile`).
+        the end-of-run reconciliation, :mod:`testbed.reconcile`).
     """
 
     def __init__(self, harness: Harness, settings: ZenohSettings,

@@ -593,7 +593,7 @@ class RunOutput:
 
 def up_supports_scenario(python: str = sys.executable) -> bool:
     """Whether ``vleo-hil up`` takes ``--scenario FILE`` (the integrator adds it)."""
-    res = subprocess.run([python, "-m", "vleo_hil.cli", "up", "--help"], capture_output=True,
+    res = subprocess.run([python, "-m", "testbed.cli", "up", "--help"], capture_output=True,
                          text=True, cwd=str(Path(__file__).resolve().parents[1]), check=False)
     return "--scenario" in res.stdout
 

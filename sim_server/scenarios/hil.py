@@ -1,6 +1,6 @@
 """HIL level: run the real processes (``vleo-hil up --lockstep``) and collect the truth.
 
-:func:`run_hil` starts ``python -m vleo_hil.cli up --lockstep --duration D --run-dir DIR
+:func:`run_hil` starts ``python -m testbed.cli up --lockstep --duration D --run-dir DIR
 --no-console`` as a subprocess (without ``--quiet``, so that its first line names the
 run's Zenoh router ``[up] ... zenoh tcp/127.0.0.1:PORT ...``), joins that router as a
 Zenoh client (scouting off, loopback only), subscribes to ``vleo/sim/truth/state``
@@ -85,7 +85,7 @@ def run_hil(duration_s: float, run_dir: str | Path, extra_args: Sequence[str] = 
         raise ValueError(f"duration_s: must be > 0, got {duration_s!r}")
     run = Path(run_dir)
     run.mkdir(parents=True, exist_ok=True)
-    cmd = [python, "-m", "vleo_hil.cli", "up", *timing, "--duration", f"{duration_s:g}",
+    cmd = [python, "-m", "testbed.cli", "up", *timing, "--duration", f"{duration_s:g}",
            "--run-dir", str(run), "--no-console", *extra_args]
     t0 = WallTimer()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,

@@ -50,7 +50,7 @@ def test_run_table_severities_and_view_in_sqlite3(tmp_path: Path) -> None:
 def test_export_csv_per_group_with_utc(tmp_path: Path) -> None:
     _finished_run(tmp_path / "run")
     out = tmp_path / "out"
-    r = subprocess.run([sys.executable, "-m", "vleo_hil.cli", "export", str(tmp_path / "run"),
+    r = subprocess.run([sys.executable, "-m", "testbed.cli", "export", str(tmp_path / "run"),
                         "--format", "csv", "--out", str(out)], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 0, r.stderr
@@ -60,7 +60,7 @@ def test_export_csv_per_group_with_utc(tmp_path: Path) -> None:
                                             "2026-03-20T12:00:02.500000000Z"]
     assert rows[0]["channel"] == "power.solar_W" and rows[0]["unit"] == "W"
     # wide: one column per channel, one row per time
-    r = subprocess.run([sys.executable, "-m", "vleo_hil.cli", "export", str(tmp_path / "run"),
+    r = subprocess.run([sys.executable, "-m", "testbed.cli", "export", str(tmp_path / "run"),
                         "--format", "csv", "--wide", "--out", str(tmp_path / "wide")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
@@ -86,14 +86,14 @@ def test_export_parquet_and_tlog_at_the_run_epoch(tmp_path: Path) -> None:
 
 
 def test_export_errors_are_clear(tmp_path: Path) -> None:
-    r = subprocess.run([sys.executable, "-m", "vleo_hil.cli", "export", str(tmp_path),
+    r = subprocess.run([sys.executable, "-m", "testbed.cli", "export", str(tmp_path),
                         "--out", str(tmp_path / "o")], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 2 and "no ground archive" in r.stderr
     # an archive from before the run table: the epoch must be given
     a = Archive(f"sqlite:///{tmp_path / 'ground.sqlite'}")
     a.close()
-    r = subprocess.run([sys.executable, "-m", "vleo_hil.cli", "export", str(tmp_path),
+    r = subprocess.run([sys.executable, "-m", "testbed.cli", "export", str(tmp_path),
                         "--out", str(tmp_path / "o")], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 2 and "--epoch-utc" in r.stderr

@@ -119,7 +119,7 @@ def test_up_mavlink_out_serves_a_pymavlink_client_within_30_s(tmp_path: Path) ->
     client = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="common")
     start = time.monotonic()
     up = subprocess.Popen(
-        [sys.executable, "-m", "vleo_hil.cli", "up", "--lockstep", "--fidelity", "fast",
+        [sys.executable, "-m", "testbed.cli", "up", "--lockstep", "--fidelity", "fast",
          "--duration", "3000", "--run-dir", str(tmp_path / "run"), "--no-console", "--quiet",
          "--mavlink-out", f"udpout:127.0.0.1:{port}"],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path,

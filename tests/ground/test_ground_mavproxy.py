@@ -101,7 +101,7 @@ def test_mavproxy_on_mavlink_out_gets_telemetry_and_commands_the_fsw(tmp_path: P
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         cwd=tmp_path, env=env)
     up = subprocess.Popen(
-        [sys.executable, "-m", "vleo_hil.cli", "up", "--lockstep", "--fidelity", "fast",
+        [sys.executable, "-m", "testbed.cli", "up", "--lockstep", "--fidelity", "fast",
          "--duration", "3000", "--run-dir", str(tmp_path / "run"), "--no-console",
          "--mavlink-out", f"udpout:127.0.0.1:{port}"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path, env=env)

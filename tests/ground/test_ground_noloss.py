@@ -11,8 +11,8 @@ from pathlib import Path
 
 from fsw.comms.link import LinkConfig, SpacecraftLink
 from ground.app import GroundConfig, run_ground
+from testbed import reconcile as rc
 from vleo_hil import messages as m
-from vleo_hil import reconcile as rc
 
 NS = 1_000_000_000
 

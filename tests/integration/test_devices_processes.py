@@ -25,7 +25,7 @@ ENV = dict(os.environ, PYTHONUNBUFFERED="1")
 
 
 def vleo(*args: str) -> list[str]:
-    return [sys.executable, "-m", "vleo_hil.cli", *args]
+    return [sys.executable, "-m", "testbed.cli", *args]
 
 
 def summary_of(out: str) -> dict:

@@ -27,7 +27,7 @@ RPM = 2 * math.pi / 60
 
 
 def vleo(*args: str) -> list[str]:
-    return [sys.executable, "-m", "vleo_hil.cli", *args]
+    return [sys.executable, "-m", "testbed.cli", *args]
 
 
 def summary_of(out: str) -> dict:

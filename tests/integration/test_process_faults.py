@@ -40,7 +40,7 @@ class Proc:
     """A child process whose output lines are read as they come."""
 
     def __init__(self, name: str, args: list[str], cwd: Path,
-                 prog: tuple[str, ...] = ("-m", "vleo_hil.cli")) -> None:
+                 prog: tuple[str, ...] = ("-m", "testbed.cli")) -> None:
         self.name = name
         self.p = subprocess.Popen([sys.executable, *prog, *args],
                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -117,7 +117,7 @@ def make_leader(session, rx_barrier, timeout_s=30.0, stop=None, **kw):
                                 rx_counts=lambda: {n: k.rx_count for n, k in links.items()})
 
 srv.make_leader = make_leader
-from vleo_hil.cli import main
+from testbed.cli import main
 sys.exit(main(sys.argv[1:]))
 """
 

@@ -36,7 +36,7 @@ SPEED = 5.0
 
 
 def vleo(*args: str) -> list[str]:
-    return [sys.executable, "-m", "vleo_hil.cli", *args]
+    return [sys.executable, "-m", "testbed.cli", *args]
 
 
 class Proc:

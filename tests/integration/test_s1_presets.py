@@ -23,7 +23,7 @@ SETTLE_BOUND_S = {"tuned": 600.0}
 
 def run_s1(out: Path, preset: str, fidelity: str, duration: float) -> dict:
     proc = subprocess.run(
-        [sys.executable, "-m", "vleo_hil.cli", "scenario", "run", "S1", "--set",
+        [sys.executable, "-m", "testbed.cli", "scenario", "run", "S1", "--set",
          f"control.attitude_preset={preset}", "--set", f"scenario.fidelity={fidelity}",
          "--set", f"scenario.duration_s={duration}", "--out", str(out)],
         capture_output=True, text=True, timeout=duration + 1800, cwd=out.parent)

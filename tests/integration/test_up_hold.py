@@ -39,7 +39,7 @@ N_WINGS_B = np.array([0.0, -1.0, 0.0])
 def run_up(run_dir: Path, duration: float, *extra: str) -> tuple[
         subprocess.CompletedProcess[str], dict]:
     proc = subprocess.run(
-        [sys.executable, "-m", "vleo_hil.cli", "up", "--lockstep", "--duration",
+        [sys.executable, "-m", "testbed.cli", "up", "--lockstep", "--duration",
          str(duration), "--run-dir", str(run_dir), "--no-console", "--quiet", *extra],
         capture_output=True, text=True, timeout=duration / 2 + 600, cwd=run_dir,
         env=dict(os.environ, PYTHONUNBUFFERED="1"))

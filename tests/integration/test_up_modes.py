@@ -17,7 +17,7 @@ from vleo_hil.zenoh_session import free_tcp_port, loopback_endpoint
 
 
 def vleo(*args: str) -> list[str]:
-    return [sys.executable, "-m", "vleo_hil.cli", *args]
+    return [sys.executable, "-m", "testbed.cli", *args]
 
 
 ENV = dict(os.environ, PYTHONUNBUFFERED="1")

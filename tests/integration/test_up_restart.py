@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.mark.timeout(400)
 def test_up_restarts_a_killed_fsw_which_comes_back_to_nominal(tmp_path: Path) -> None:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "vleo_hil.cli", "up", "--lockstep", "--duration", "400",
+        [sys.executable, "-m", "testbed.cli", "up", "--lockstep", "--duration", "400",
          "--fidelity", "fast", "--no-console", "--run-dir", str(tmp_path), "--restart", "fsw",
          "--scenario", "S1", "--set", "orbit.attitude0=vnb"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,

@@ -62,14 +62,14 @@ def test_up_refuses_a_bad_scenario_before_starting_anything(tmp_path: Path) -> N
     bad = tmp_path / "bad.toml"
     bad.write_text('[[faults]]\nkind = "st_blind"\ntarget = "gyro"\n')
     proc = subprocess.run(
-        [sys.executable, "-m", "vleo_hil.cli", "up", "--scenario", str(bad), "--run-dir",
+        [sys.executable, "-m", "testbed.cli", "up", "--scenario", str(bad), "--run-dir",
          str(tmp_path / "run"), "--no-console"], capture_output=True, text=True,
         timeout=60, cwd=ROOT, env=dict(os.environ, PYTHONUNBUFFERED="1"))
     assert proc.returncode == 2
     assert "faults0: target" in proc.stderr and "star_tracker_1" in proc.stderr
     assert "vleo-hil testbed" not in proc.stdout  # no process was started
     proc = subprocess.run(
-        [sys.executable, "-m", "vleo_hil.cli", "up", "--scenario", "S1", "--set",
+        [sys.executable, "-m", "testbed.cli", "up", "--scenario", "S1", "--set",
          "orbit.a_mx=1", "--run-dir", str(tmp_path / "run"), "--no-console"],
         capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert proc.returncode == 2 and "orbit.a_mx" in proc.stderr

@@ -35,7 +35,7 @@ from vleo_hil.textload import MAX_DEPTH, NestingError, depth, loads_json, loads_
 
 
 def _vleo(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "vleo_hil.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "testbed.cli", *args], capture_output=True,
                           text=True, timeout=120)
 
 

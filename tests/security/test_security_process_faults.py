@@ -25,9 +25,9 @@ from pathlib import Path
 import psutil
 import pytest
 
+from testbed.watchdog import ChildWatch, process_state
 from vleo_hil.clock import WallTimer
 from vleo_hil.messages import ClockAck, ClockTick, encode
-from vleo_hil.watchdog import ChildWatch, process_state
 
 
 class _Up:
@@ -35,7 +35,7 @@ class _Up:
 
     def __init__(self, *args: str) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "vleo_hil.cli", "up", *args], stdout=subprocess.PIPE,
+            [sys.executable, "-m", "testbed.cli", "up", *args], stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT, text=True, start_new_session=True,
             env=dict(os.environ, PYTHONUNBUFFERED="1"))
         self.lines: list[str] = []
@@ -66,7 +66,7 @@ class _Up:
     def child_pid(self, role: str) -> int:
         for c in psutil.Process(self.proc.pid).children():
             cmd = c.cmdline()
-            if len(cmd) > 3 and cmd[1:4] == ["-m", "vleo_hil.cli", role]:
+            if len(cmd) > 3 and cmd[1:4] == ["-m", "testbed.cli", role]:
                 return int(c.pid)
         raise AssertionError(f"no {role} child")
 

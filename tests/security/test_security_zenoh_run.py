@@ -161,7 +161,7 @@ def test_acl_only_the_owner_publishes(run_router: tuple[zenoh.Session, str, Path
 
 # ---------------------------------------------------------------- a real `vleo-hil up`
 def _vleo(*args: str) -> list[str]:
-    return [sys.executable, "-m", "vleo_hil.cli", *args]
+    return [sys.executable, "-m", "testbed.cli", *args]
 
 
 def test_up_refuses_anonymous_and_can_logger_attaches_with_creds(tmp_path: Path) -> None:

@@ -38,7 +38,7 @@ def _start_router(endpoint: str) -> subprocess.Popen[str]:
 
 
 def _sim(endpoint: str, *extra: str) -> subprocess.Popen[str]:
-    p = subprocess.Popen([sys.executable, "-m", "vleo_hil.cli", "sim", "--zenoh-connect",
+    p = subprocess.Popen([sys.executable, "-m", "testbed.cli", "sim", "--zenoh-connect",
                           endpoint, "--fidelity", "fast", "--aero", "flat", *extra],
                          cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     assert p.stdout is not None
@@ -91,7 +91,7 @@ def test_sigterm_ends_a_lockstep_sim_whose_router_died_under_a_running_fsw() -> 
     sim = fsw = None
     try:
         sim = _sim(ep, "--lockstep")
-        fsw = subprocess.Popen([sys.executable, "-m", "vleo_hil.cli", "fsw", "--lockstep",
+        fsw = subprocess.Popen([sys.executable, "-m", "testbed.cli", "fsw", "--lockstep",
                                 "--zenoh-connect", ep, "--no-ground"], cwd=ROOT,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         time.sleep(15.0)  # both running in lockstep

@@ -208,7 +208,7 @@ def test_log_cut_by_a_kill_is_a_loss_not_nothing_lost(tmp_path: Path) -> None:
     test_ground_noloss.py)."""
     from ground.archive import Archive
     from ground.station import GroundStation
-    from vleo_hil import reconcile as rc
+    from testbed import reconcile as rc
 
     db = tmp_path / "g.sqlite"
     st = GroundStation(Archive(f"sqlite:///{db}"), None, ("127.0.0.1", 9), None)

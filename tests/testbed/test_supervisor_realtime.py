@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import io
 
+from testbed.supervisor import Supervisor, UpOptions
 from vleo_hil.harness import load_harness
 from vleo_hil.messages import SimStatus
-from vleo_hil.supervisor import Supervisor, UpOptions
 
 
 def sup(speed: float = 5.0, lockstep: bool = False) -> tuple[Supervisor, io.StringIO]:

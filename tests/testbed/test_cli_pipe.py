@@ -11,7 +11,7 @@ def test_closed_pipe_ends_quietly() -> None:
     r, w = os.pipe()
     os.close(r)  # the reader is gone before the first line: every write fails with EPIPE
     try:
-        proc = subprocess.run([sys.executable, "-m", "vleo_hil.cli", "scenario", "list"],
+        proc = subprocess.run([sys.executable, "-m", "testbed.cli", "scenario", "list"],
                               stdout=w, stderr=subprocess.PIPE, text=True, timeout=60)
     finally:
         os.close(w)

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
 
-from vleo_hil import extras
+from testbed import extras
 from vleo_hil.harness import Harness, HarnessError, load_harness
 from vleo_hil.zenoh_session import ZenohSettings
 
@@ -68,7 +68,7 @@ def _scenario_args(p: argparse.ArgumentParser) -> None:
 
 
 PLUGIN_COMMANDS = ("sim_server.aero.cli", "sim_server.scenarios.cli", "vleo_hil.fault_cli",
-                   "vleo_hil.reconcile", "ground.export")
+                   "testbed.reconcile", "ground.export")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -279,7 +279,7 @@ def cmd_up(args: argparse.Namespace, harness: Harness) -> int:
         print(msg, file=sys.stderr)
         return 2
     from sim_server.scenarios.config import ScenarioError
-    from vleo_hil.supervisor import ROLES, Supervisor, UpOptions
+    from testbed.supervisor import ROLES, Supervisor, UpOptions
 
     restart = tuple(r.strip() for r in args.restart.split(",") if r.strip())
     bad = [r for r in restart if r not in ROLES]

@@ -1,4 +1,4 @@
-"""vleo_hil.extras against the extras pyproject.toml declares, and the base install's
+"""testbed.extras against the extras pyproject.toml declares, and the base install's
 dependency list (the on-board one)."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from vleo_hil import extras
+from testbed import extras
 
 ROOT = Path(__file__).resolve().parents[2]
 #: distribution name -> the import names it provides, where they differ

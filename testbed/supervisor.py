@@ -167,7 +167,7 @@ class Supervisor:
         #: children ended by the watch, and why (named in the summary)
         self.hung: dict[str, str] = {}
         self._ended_by_watch: set[str] = set()
-        from vleo_hil.watchdog import ChildWatch
+        from testbed.watchdog import ChildWatch
 
         self.watch = ChildWatch(options.lockstep, options.stop_timeout_s,
                                 options.hang_timeout_s)
@@ -199,7 +199,7 @@ class Supervisor:
 
     # ------------------------------------------------------------------ processes
     def _cmd(self, role: str) -> list[str]:
-        base = [sys.executable, "-m", "vleo_hil.cli", role, "--zenoh-connect",
+        base = [sys.executable, "-m", "testbed.cli", role, "--zenoh-connect",
                 self.zenoh_endpoint, "--zenoh-credentials",
                 str(self.opt.run_dir / "zenoh" / f"{role}.json")]
         if self.opt.harness_path:
@@ -565,7 +565,7 @@ class Supervisor:
         """No loss: the FSW's downlink log against the ground archive and, with
         ``--can-log``, the simulator's CAN logs against the FSW's (docs/no_loss.md).
         Written to ``reconcile.json``; a loss is reported, the exit code is the run's."""
-        from vleo_hil.reconcile import ReconcileError, reconcile_run
+        from testbed.reconcile import ReconcileError, reconcile_run
 
         try:
             rep = reconcile_run(self.opt.run_dir, harness_path=self.harness.path)

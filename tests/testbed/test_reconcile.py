@@ -22,8 +22,8 @@ from drivers.links import open_links
 from fsw.comms.downlink_log import read_downlink_log
 from fsw.device_io import DeviceIO
 from icd import dialect
-from vleo_hil import reconcile as rc
-from vleo_hil.cli import main as cli_main
+from testbed import reconcile as rc
+from testbed.cli import main as cli_main
 from vleo_hil.harness import load_harness, parse_harness
 from vleo_hil.zenoh_session import ZenohSettings
 
@@ -37,7 +37,7 @@ def real_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     cwd = tmp_path_factory.mktemp("run")  # the signing key goes to <cwd>/secrets
     run = cwd / "r"
     proc = subprocess.run(
-        [sys.executable, "-m", "vleo_hil.cli", "up", "--lockstep", "--duration", "10",
+        [sys.executable, "-m", "testbed.cli", "up", "--lockstep", "--duration", "10",
          "--fidelity", "fast", "--aero", "flat", "--can-log", "--run-dir", str(run),
          "--no-console", "--quiet"],
         cwd=cwd, capture_output=True, text=True, timeout=180,

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import importlib.util
 
-#: the import names each extra brings (tests/vleo_hil/test_extras.py checks them against
+#: the import names each extra brings (tests/testbed/test_extras.py checks them against
 #: the extras declared in pyproject.toml)
 EXTRA_MODULES: dict[str, tuple[str, ...]] = {
     "sim": ("scipy", "numba", "pymsis", "jplephem", "de421", "tqdm"),
