@@ -1,7 +1,7 @@
 """The console's engineering page back end: fault injection into a running testbed.
 
 The page sends the same requests as ``vleo-hil fault inject | clear | list``
-(:class:`vleo_hil.fault_cli.FaultClient`) on the testbed's Zenoh to the simulator's
+(:class:`testbed.fault_cli.FaultClient`) on the testbed's Zenoh to the simulator's
 :class:`sim_server.faults.FaultInjector`; faults start at the first tick after they
 arrive and expire in simulated time. Every request and its answer are recorded as
 ``fault`` events in the archive, so the run's record says who injected what and when.
@@ -52,7 +52,7 @@ class FaultDesk:
 
     def _connect(self) -> Any:
         if self._client is None:
-            from vleo_hil.fault_cli import FaultClient
+            from testbed.fault_cli import FaultClient
             from vleo_hil.zenoh_session import ZenohSettings, open_session
 
             assert self.endpoint is not None

@@ -67,7 +67,7 @@ def _scenario_args(p: argparse.ArgumentParser) -> None:
                    help="override a scenario parameter, e.g. orbit.attitude0=vnb")
 
 
-PLUGIN_COMMANDS = ("sim_server.aero.cli", "sim_server.scenarios.cli", "vleo_hil.fault_cli",
+PLUGIN_COMMANDS = ("sim_server.aero.cli", "sim_server.scenarios.cli", "testbed.fault_cli",
                    "testbed.reconcile", "ground.export")
 
 

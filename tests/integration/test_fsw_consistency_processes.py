@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from sim_server.scenarios.hil import run_hil
-from vleo_hil.fault_campaign import read_archive
+from testbed.fault_campaign import read_archive
 from vleo_hil.gnc import quat
 
 SCENARIO = """

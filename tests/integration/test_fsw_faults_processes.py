@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from sim_server.scenarios.hil import run_hil, truth_rows
-from vleo_hil.fault_campaign import read_archive
+from testbed.fault_campaign import read_archive
 
 SCENARIO = """
 [scenario]

@@ -25,7 +25,7 @@ import pytest
 
 from fsw import refmodels
 from ground.archive import Archive
-from vleo_hil.fault_campaign import read_archive
+from testbed.fault_campaign import read_archive
 from vleo_hil.gnc import frames, quat
 from vleo_hil.harness import load_harness
 

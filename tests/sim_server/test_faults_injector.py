@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import pytest
 
 from sim_server.faults import INJECT_KEY, Fault, FaultInjector, FaultState, density_scale
-from vleo_hil import fault_cli
+from testbed import fault_cli
 from vleo_hil.harness import load_harness
 from vleo_hil.zenoh_session import ZenohSettings, free_tcp_port, loopback_endpoint, open_session
 

@@ -19,7 +19,7 @@ import pytest
 
 from sim_server.faults import KINDS, Fault
 from sim_server.scenarios.config import fault_schedule, load_scenario
-from vleo_hil import fault_campaign as fc
+from testbed import fault_campaign as fc
 from vleo_hil.harness import load_harness
 from vleo_hil.messages import Mode
 
@@ -244,7 +244,7 @@ def test_outputs_and_table(harness, tmp_path: Path) -> None:
 
 
 def test_cli_plan_and_bad_usage(capsys) -> None:
-    from vleo_hil.fault_cli import main
+    from testbed.fault_cli import main
 
     assert main(["campaign", "--plan", "--kinds", "sensor_off,st_blind", "--fault-s", "20"]) == 0
     out = capsys.readouterr().out
@@ -311,7 +311,7 @@ def test_archive_samples_outside_the_run_are_left_out() -> None:
 
 
 def test_cli_refuses_unknown_isolated_kind(capsys) -> None:
-    from vleo_hil.fault_cli import main
+    from testbed.fault_cli import main
 
     assert main(["campaign", "--kinds", "wheel_off", "--isolate", "bogus",
                  "--out", "/nonexistent/x"]) == 2

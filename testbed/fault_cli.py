@@ -7,7 +7,7 @@ The request is resent every ``--resend-s`` until the answer comes (the simulator
 applies a request once, whatever the number of copies), so no start-up sleep is
 needed. ``fault list --kinds`` prints the vocabulary without a testbed, ``fault
 campaign --plan`` the one-fault-per-kind plan of the campaign and ``fault campaign``
-runs it against the closed loop (:mod:`vleo_hil.fault_campaign`).
+runs it against the closed loop (:mod:`testbed.fault_campaign`).
 
 The integrator wires :func:`add_commands` into the ``vleo-hil`` CLI; each
 sub-command sets ``func`` on the namespace: ``args.func(args)`` returns an exit code
@@ -259,7 +259,7 @@ def cmd_clear(args: argparse.Namespace) -> int:
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
-    from vleo_hil import fault_campaign as fc
+    from testbed import fault_campaign as fc
     from vleo_hil.harness import HarnessError, load_harness
 
     kinds = None if args.kinds is None else tuple(
@@ -311,7 +311,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry: ``python -m vleo_hil.fault_cli inject ...``."""
+    """Stand-alone entry: ``python -m testbed.fault_cli inject ...``."""
     parser = argparse.ArgumentParser(prog="vleo-hil")
     sub = parser.add_subparsers(dest="command", required=True)
     add_commands(sub)

@@ -6,7 +6,7 @@ every fault ``fault_s`` seconds active and ``recover_s`` seconds of quiet (the f
 *window* is onset to the next onset). The faults reach the simulator either as the
 ``[[faults]]`` array of a scenario file (``up --scenario FILE``, when ``up`` offers it)
 or, live, through the fault injector on ``vleo/sim/fault/inject`` at the simulated onset
-(:class:`vleo_hil.fault_cli.FaultClient`; the ack carries the tick at which the fault
+(:class:`testbed.fault_cli.FaultClient`; the ack carries the tick at which the fault
 really started, and the window is measured from there).
 
 The verdicts use only what an operator and the truth give:
@@ -149,7 +149,7 @@ def scenario_toml(items: Sequence[CampaignItem], duration_s: float, seed: int = 
     if fidelity not in ("fast", "full"):
         raise CampaignError(f"fidelity: fast or full, got {fidelity!r}")
     lines = [
-        "# vleo-hil fault campaign (written by vleo_hil.fault_campaign)",
+        "# vleo-hil fault campaign (written by testbed.fault_campaign)",
         "[scenario]", 'id = "fault_campaign"',
         'description = "every fault of the vocabulary once, one after another"',
         'kind = "attitude"', 'fidelity = "hil"', f"duration_s = {float(duration_s)!r}",
@@ -611,7 +611,7 @@ def run_closed_loop(duration_s: float, run_dir: Path, extra_args: Sequence[str] 
     :param timeout_s: wall-clock limit [s] (None: none).
     """
     from sim_server.scenarios.hil import run_hil
-    from vleo_hil.fault_cli import FaultClient
+    from testbed.fault_cli import FaultClient
 
     lines: list[str] = []
     injected: dict[str, dict[str, Any]] = {}
