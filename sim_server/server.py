@@ -269,7 +269,7 @@ def make_environment(harness: Harness, fidelity: str, duration_s: float | None,
     env = Environment(EnvironmentConfig(epoch_utc=harness.epoch_utc,
                                         duration_s=duration_s or 0.0, **base))
     if tuple(space_weather_scale) != (1.0, 1.0) and env.atmosphere is not None:
-        from sim_server.scenarios.orbit_avg import ScaledSpaceWeather
+        from sim_server.environment.spaceweather import ScaledSpaceWeather
 
         env.atmosphere.space_weather = ScaledSpaceWeather(  # type: ignore[assignment]
             env.atmosphere.space_weather, *space_weather_scale)

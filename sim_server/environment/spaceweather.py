@@ -140,3 +140,26 @@ class SpaceWeather:
         out = MsisIndices(float(self.f107_obs[day - 1]), float(self.f107a_obs[day]), ap)
         self._last_i, self._last = i, out
         return out
+
+
+class ScaledSpaceWeather:
+    """Space-weather indices with F10.7 (daily and 81-day) and Ap scaled (Monte Carlo)."""
+
+    def __init__(self, base: SpaceWeather, f107_scale: float = 1.0, ap_scale: float = 1.0
+                 ) -> None:
+        self.base = base
+        self.f107_scale = float(f107_scale)
+        self.ap_scale = float(ap_scale)
+
+    def check_range(self, start_utc: datetime, end_utc: datetime) -> None:
+        """As :meth:`SpaceWeather.check_range`."""
+        self.base.check_range(start_utc, end_utc)
+
+    def indices(self, utc: datetime) -> MsisIndices:
+        """Scaled indices at ``utc``."""
+        i = self.base.indices(utc)
+        if self.f107_scale == 1.0 and self.ap_scale == 1.0:
+            return i
+        ap = tuple(a * self.ap_scale for a in i.ap)
+        return MsisIndices(i.f107_sfu * self.f107_scale, i.f107a_sfu * self.f107_scale,
+                           (ap[0], ap[1], ap[2], ap[3], ap[4], ap[5], ap[6]))

@@ -41,10 +41,9 @@ from fsw.gnc import gnc_step
 from fsw.nav.filter import NavInputs, derived_outputs, init_state, nav_step
 from fsw.nav.params import NavParams
 from sim_server.dynamics import rigid_body as rb
+from sim_server.environment.spaceweather import ScaledSpaceWeather
 from sim_server.truth import ActuatorCommands, TruthConfig, build_truth_model
 from vleo_hil.gnc import orbit, quat
-
-from .orbit_avg import ScaledSpaceWeather
 
 FloatArray = NDArray[np.float64]
 DEG = math.pi / 180.0

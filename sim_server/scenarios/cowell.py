@@ -25,11 +25,12 @@ from fsw.control.orbit_law import OrbitLawParams, OrbitLawState, voltage_step
 from sim_server.aero import AeroTable
 from sim_server.dynamics import abep
 from sim_server.environment import Environment, EnvironmentConfig
+from sim_server.environment.spaceweather import ScaledSpaceWeather
 from sim_server.params import SpacecraftParams
 from vleo_hil.gnc import orbit
 from vleo_hil.gnc.frames import OMEGA_EARTH_radps, ecef_to_geodetic
 
-from .orbit_avg import ScaledSpaceWeather, vnb_dcm
+from .orbit_avg import vnb_dcm
 
 FloatArray = NDArray[np.float64]
 

@@ -44,7 +44,7 @@ from fsw.control.orbit_law import OrbitLawParams, OrbitLawState, voltage_step
 from sim_server.aero import AeroTable
 from sim_server.dynamics import abep
 from sim_server.environment.atmosphere import _PYMSIS_COLS, SPECIES_MASS_kg
-from sim_server.environment.spaceweather import MsisIndices, SpaceWeather
+from sim_server.environment.spaceweather import ScaledSpaceWeather, SpaceWeather
 from sim_server.environment.sun import SunModel, eclipse_factor
 from sim_server.params import SpacecraftParams
 from vleo_hil.gnc import orbit
@@ -59,29 +59,6 @@ R_EQ_m = 6_378_136.3
 def shared_space_weather() -> SpaceWeather:
     """The packaged space-weather table, parsed once per process."""
     return SpaceWeather()
-
-
-class ScaledSpaceWeather:
-    """Space-weather indices with F10.7 (daily and 81-day) and Ap scaled (Monte Carlo)."""
-
-    def __init__(self, base: SpaceWeather, f107_scale: float = 1.0, ap_scale: float = 1.0
-                 ) -> None:
-        self.base = base
-        self.f107_scale = float(f107_scale)
-        self.ap_scale = float(ap_scale)
-
-    def check_range(self, start_utc: datetime, end_utc: datetime) -> None:
-        """As :meth:`SpaceWeather.check_range`."""
-        self.base.check_range(start_utc, end_utc)
-
-    def indices(self, utc: datetime) -> MsisIndices:
-        """Scaled indices at ``utc``."""
-        i = self.base.indices(utc)
-        if self.f107_scale == 1.0 and self.ap_scale == 1.0:
-            return i
-        ap = tuple(a * self.ap_scale for a in i.ap)
-        return MsisIndices(i.f107_sfu * self.f107_scale, i.f107a_sfu * self.f107_scale,
-                           (ap[0], ap[1], ap[2], ap[3], ap[4], ap[5], ap[6]))
 
 
 def j2_secular_rates(a_m: float, e: float, i_rad: float, mu: float, J2: float,
