@@ -33,8 +33,8 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from sim_server.scenarios.hil import run_hil, truth_rows  # noqa: E402
 from testbed.fault_campaign import parse_event_lines  # noqa: E402
+from testbed.scenarios.hil import run_hil, truth_rows  # noqa: E402
 
 
 def load() -> str:

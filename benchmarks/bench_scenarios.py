@@ -27,8 +27,8 @@ def _timed(fn: Any) -> tuple[Any, float, float]:
 
 def _s4_case(days: float, seed: int) -> float:
     """One S4 case (no dissociation) of ``days``, F10.7 scaled by the seed."""
-    from sim_server.scenarios import load_scenario
-    from sim_server.scenarios.runner import run_orbit_case
+    from testbed.scenarios import load_scenario
+    from testbed.scenarios.runner import run_orbit_case
 
     cfg = load_scenario("S4", {"scenario.duration_s": days * 86400.0, "scenario.seed": seed,
                                "environment.f107_scale": 1.0 + 0.001 * seed,
@@ -45,8 +45,8 @@ def main() -> None:
     ap.add_argument("--case-days", type=float, default=60.0)
     ap.add_argument("--only-dask", action="store_true")
     a = ap.parse_args()
-    from sim_server.scenarios import load_scenario
-    from sim_server.scenarios.runner import run_orbit_case
+    from testbed.scenarios import load_scenario
+    from testbed.scenarios.runner import run_orbit_case
 
     print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs, "
           f"load average {os.getloadavg()[0]:.1f}")
@@ -79,7 +79,7 @@ def main() -> None:
 
 
 def _dask(a: argparse.Namespace) -> None:
-    from sim_server.scenarios.sweep import dask_client
+    from testbed.scenarios.sweep import dask_client
 
     rates = {}
     for nw in (1, 2):

@@ -206,7 +206,7 @@ class SimSetup:
 
     @classmethod
     def from_hil(cls, d: dict[str, Any], faults: FaultSchedule | None = None) -> SimSetup:
-        """From :func:`sim_server.scenarios.hil.hil_setup` (its ``params``,
+        """From :func:`testbed.scenarios.hil.hil_setup` (its ``params``,
         ``duration_s`` and ``gnc_overrides`` are for the caller: ``Simulator(params=)``,
         ``SimOptions.duration_s`` and the FSW's GncConfig).
 

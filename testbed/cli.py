@@ -67,7 +67,7 @@ def _scenario_args(p: argparse.ArgumentParser) -> None:
                    help="override a scenario parameter, e.g. orbit.attitude0=vnb")
 
 
-PLUGIN_COMMANDS = ("sim_server.aero.cli", "sim_server.scenarios.cli", "testbed.fault_cli",
+PLUGIN_COMMANDS = ("sim_server.aero.cli", "testbed.scenarios.cli", "testbed.fault_cli",
                    "testbed.reconcile", "ground.export")
 
 
@@ -278,7 +278,7 @@ def cmd_up(args: argparse.Namespace, harness: Harness) -> int:
     if (msg := extras.check("up", "sim", "ground")) is not None:
         print(msg, file=sys.stderr)
         return 2
-    from sim_server.scenarios.config import ScenarioError
+    from testbed.scenarios.config import ScenarioError
     from testbed.supervisor import ROLES, Supervisor, UpOptions
 
     restart = tuple(r.strip() for r in args.restart.split(",") if r.strip())
@@ -320,14 +320,14 @@ def cmd_sim(args: argparse.Namespace, harness: Harness) -> int:
     duration = args.duration
     if args.scenario is not None:
         from sim_server.faults import FaultError
-        from sim_server.scenarios.config import (
+        from sim_server.server import SimSetup
+        from testbed.scenarios.config import (
             ScenarioError,
             fault_schedule,
             load_scenario,
             parse_override,
         )
-        from sim_server.scenarios.hil import hil_setup, scenario_harness
-        from sim_server.server import SimSetup
+        from testbed.scenarios.hil import hil_setup, scenario_harness
 
         try:
             cfg = load_scenario(args.scenario, dict(parse_override(t) for t in args.overrides))

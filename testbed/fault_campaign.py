@@ -17,7 +17,7 @@ The verdicts use only what an operator and the truth give:
   mask, NIS of every sensor, attitude source, PPU fault flags, rejected frames, the
   orbit estimate),
 * the truth topic ``vleo/sim/truth/state`` (true pointing error w.r.t. VNB and the mean
-  semi-major axis, :func:`sim_server.scenarios.hil.truth_rows`).
+  semi-major axis, :func:`testbed.scenarios.hil.truth_rows`).
 
 See docs/fault_campaign.md for how to read the table and the measured table.
 """
@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from sim_server.faults import KINDS, TARGET_DEVICE_KINDS, Fault, FaultError, campaign_plan
-from sim_server.scenarios.hil import toml_value
+from testbed.scenarios.hil import toml_value
 from vleo_hil.messages import Mode
 
 NS_PER_S = 1_000_000_000
@@ -197,7 +197,7 @@ class Observations:
 
     :param events: FSW event lines as (t [s], text).
     :param archive: channel -> (t [s], value) arrays from the ground archive.
-    :param truth: :func:`sim_server.scenarios.hil.truth_rows` of the truth samples
+    :param truth: :func:`testbed.scenarios.hil.truth_rows` of the truth samples
         (1 s apart), plus ``a_mean_m`` and ``r_ECI_m`` per row.
     :param device_names: harness device names in the order of the FSW's device mask.
     :param watchdog_keys: FSW watchdog key -> device name.
@@ -603,15 +603,15 @@ def run_closed_loop(duration_s: float, run_dir: Path, extra_args: Sequence[str] 
                     on_line: Callable[[str], None] | None = None,
                     python: str = sys.executable) -> RunOutput:
     """``vleo-hil up --lockstep`` for ``duration_s`` [s]; truth kept every 1 s
-    (:func:`sim_server.scenarios.hil.run_hil`).
+    (:func:`testbed.scenarios.hil.run_hil`).
 
     :param inject: rows whose faults are injected live (``vleo/sim/fault/inject``) when
         the simulation reaches their onset; the acks' start times land in ``injected``
         (fault id -> ack). Empty: the faults come from a scenario file in ``extra_args``.
     :param timeout_s: wall-clock limit [s] (None: none).
     """
-    from sim_server.scenarios.hil import run_hil
     from testbed.fault_cli import FaultClient
+    from testbed.scenarios.hil import run_hil
 
     lines: list[str] = []
     injected: dict[str, dict[str, Any]] = {}
@@ -815,7 +815,7 @@ def _run_group(harness: Any, items: list[CampaignItem], s: CampaignSettings, via
                run_dir: Path, v: Verdicts, on_line: Callable[[str], None] | None
                ) -> tuple[list[dict[str, Any]], list[CampaignItem], dict[str, Any], RunOutput]:
     """One closed-loop run of ``items`` in ``run_dir`` and its rows."""
-    from sim_server.scenarios.hil import truth_rows
+    from testbed.scenarios.hil import truth_rows
 
     duration = items[-1].window_end_s
     extra = ["--fidelity", s.fidelity]

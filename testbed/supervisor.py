@@ -177,14 +177,14 @@ class Supervisor:
 
     def _load_scenario(self) -> None:
         """Read the scenario now, so that a bad file fails before any process starts
-        (:class:`sim_server.scenarios.config.ScenarioError` names the key)."""
-        from sim_server.scenarios.config import load_scenario, parse_override
+        (:class:`testbed.scenarios.config.ScenarioError` names the key)."""
+        from testbed.scenarios.config import load_scenario, parse_override
 
         assert self.opt.scenario is not None
         over = dict(parse_override(t) for t in self.opt.overrides)
         self.scenario_cfg = load_scenario(self.opt.scenario, over)
         from sim_server.faults import FaultError
-        from sim_server.scenarios.config import ScenarioError, fault_schedule
+        from testbed.scenarios.config import ScenarioError, fault_schedule
 
         try:
             fault_schedule(self.scenario_cfg).check_targets(self.harness)
@@ -455,7 +455,7 @@ class Supervisor:
         ensure_key(self.opt.key_file)
         self._reserve_summary()
         if self.scenario_cfg is not None:
-            from sim_server.scenarios.hil import fsw_config_toml
+            from testbed.scenarios.hil import fsw_config_toml
 
             self.fsw_config_path.write_text(fsw_config_toml(self.scenario_cfg))
         router = self._open_router()

@@ -1,6 +1,6 @@
 """Wheel-momentum budget of VNB / wind-aligned hold at the campaign level (S1: full
 environment, EGM2008 120, NRLMSISE-00, IGRF, DE421, panel-method aero table; truth +
-sensors + fsw.gnc.gnc_step, sim_server/scenarios/attitude_sim.py).
+sensors + fsw.gnc.gnc_step, testbed/scenarios/attitude_sim.py).
 
 Independent references: (1) angular-momentum conservation: the change of the wheel
 momentum C h equals the time integral of the external torques the truth reports (aero +
@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 
 from sim_server.aero import AeroTable
-from sim_server.scenarios import runner
-from sim_server.scenarios.attitude_sim import AttitudeRunSettings, initial_state, run_attitude
-from sim_server.scenarios.config import epoch_of, load_scenario, spacecraft_of
+from testbed.scenarios import runner
+from testbed.scenarios.attitude_sim import AttitudeRunSettings, initial_state, run_attitude
+from testbed.scenarios.config import epoch_of, load_scenario, spacecraft_of
 
 H_WHEEL_MAX = 3e-5 * 6000 * 2 * math.pi / 60
 #: The acceptance configuration (docs/fsw_algorithms.md section 4.2): wind-aligned

@@ -26,7 +26,7 @@ from _mutate import mutate
 
 from fsw.gnc import A_TARGET_MAX_M, A_TARGET_MIN_M, E_TARGET_MAX
 from fsw.storage import PersistedState, StoreError, decode_state, encode_state
-from sim_server.scenarios.config import (
+from testbed.scenarios.config import (
     DEFAULTS,
     ScenarioError,
     load_scenario,

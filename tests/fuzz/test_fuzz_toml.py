@@ -3,7 +3,7 @@
 Loaders: the harness (:class:`vleo_hil.harness.HarnessError`), the aerodynamic geometry
 (:class:`sim_server.aero.geometry.GeometryError`), the spacecraft parameters
 (:class:`sim_server.params.ParamsError`), the scenario configuration
-(:class:`sim_server.scenarios.config.ScenarioError`, S2 as the seed document) and the
+(:class:`testbed.scenarios.config.ScenarioError`, S2 as the seed document) and the
 fault schedule of a scenario (:class:`sim_server.faults.FaultError`). Each document
 goes through the loader's file entry point (a real file, so reading and decoding are
 covered too).
@@ -31,7 +31,7 @@ from _mutate import mutate
 from sim_server.aero.geometry import GeometryError, load_geometry
 from sim_server.faults import FaultError, FaultSchedule
 from sim_server.params import ParamsError, SpacecraftParams
-from sim_server.scenarios.config import (
+from testbed.scenarios.config import (
     ScenarioError,
     epoch_of,
     load_scenario,

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim_server.scenarios.hil import run_hil
 from testbed.fault_campaign import read_archive
+from testbed.scenarios.hil import run_hil
 from vleo_hil.gnc import quat
 
 SCENARIO = """

@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim_server.scenarios.hil import run_hil, truth_rows
 from testbed.fault_campaign import read_archive
+from testbed.scenarios.hil import run_hil, truth_rows
 
 SCENARIO = """
 [scenario]

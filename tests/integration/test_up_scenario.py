@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim_server.scenarios.config import load_scenario, parse_override
-from sim_server.scenarios.cowell import mean_elements
-from sim_server.scenarios.hil import hil_setup, run_hil
+from testbed.scenarios.config import load_scenario, parse_override
+from testbed.scenarios.cowell import mean_elements
+from testbed.scenarios.hil import hil_setup, run_hil
 
 ROOT = Path(__file__).resolve().parents[2]
 

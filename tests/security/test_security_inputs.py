@@ -29,7 +29,7 @@ from fsw.storage import (
     encode_state,
     load_config,
 )
-from sim_server.scenarios.config import ScenarioError, load_scenario, parse_override
+from testbed.scenarios.config import ScenarioError, load_scenario, parse_override
 from vleo_hil.harness import HarnessError, default_harness_path, load_harness, parse_harness
 from vleo_hil.textload import MAX_DEPTH, NestingError, depth, loads_json, loads_toml
 

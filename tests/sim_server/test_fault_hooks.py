@@ -196,8 +196,8 @@ def test_setup_validation_names_the_field() -> None:
 
 
 def test_from_hil_converts_hil_setup() -> None:
-    from sim_server.scenarios import load_scenario
-    from sim_server.scenarios.hil import hil_setup
+    from testbed.scenarios import load_scenario
+    from testbed.scenarios.hil import hil_setup
 
     d = hil_setup(load_scenario("S1", {"orbit.elements": "osculating"}))
     sched = FaultSchedule((Fault.make("sensor_off", "gyro", 1.0, 1.0, "g"),))

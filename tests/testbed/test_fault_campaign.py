@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from sim_server.faults import KINDS, Fault
-from sim_server.scenarios.config import fault_schedule, load_scenario
 from testbed import fault_campaign as fc
+from testbed.scenarios.config import fault_schedule, load_scenario
 from vleo_hil.harness import load_harness
 from vleo_hil.messages import Mode
 

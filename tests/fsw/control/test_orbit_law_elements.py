@@ -12,7 +12,7 @@ import pytest
 from fsw.control.orbit_law import LAW_ELEMENTS, OrbitLawParams, law_elements
 from fsw.nav.filter import derived_outputs
 from fsw.nav.params import NavParams
-from sim_server.scenarios.orbit_avg import states_on_orbit
+from testbed.scenarios.orbit_avg import states_on_orbit
 from vleo_hil.gnc import orbit
 
 MU = 3.986004418e14

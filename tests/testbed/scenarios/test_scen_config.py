@@ -8,7 +8,7 @@ import pytest
 
 from fsw.control import PRESETS
 from sim_server.params import SpacecraftParams
-from sim_server.scenarios.config import (
+from testbed.scenarios.config import (
     DEFAULTS,
     SCENARIO_IDS,
     ScenarioError,
@@ -72,7 +72,7 @@ def test_file_with_unknown_key(tmp_path) -> None:
 
 
 def test_scenario_faults_array_is_validated_and_kept(tmp_path) -> None:
-    from sim_server.scenarios.config import fault_schedule
+    from testbed.scenarios.config import fault_schedule
 
     p = tmp_path / "f.toml"
     p.write_text('[scenario]\nid = "S1"\n\n[[faults]]\nkind = "sensor_bias"\ntarget = "gyro"\n'
@@ -92,7 +92,7 @@ def test_scenario_bad_fault_names_the_file_and_key(tmp_path) -> None:
 
 
 def test_resolved_scenario_file_round_trips(tmp_path) -> None:
-    from sim_server.scenarios.hil import scenario_toml
+    from testbed.scenarios.hil import scenario_toml
 
     cfg = load_scenario("S4", {"spacecraft.eta_c": 0.25, "orbit.attitude0": "vnb"})
     cfg["faults"] = [{"kind": "density_scale", "target": "atmosphere", "start_s": 5.0,
@@ -105,9 +105,9 @@ def test_resolved_scenario_file_round_trips(tmp_path) -> None:
 def test_fsw_configuration_of_a_scenario_carries_no_truth() -> None:
     import tomllib
 
-    from sim_server.scenarios.cowell import mean_elements
-    from sim_server.scenarios.hil import fsw_config_toml
-    from sim_server.scenarios.runner import _initial_rv
+    from testbed.scenarios.cowell import mean_elements
+    from testbed.scenarios.hil import fsw_config_toml
+    from testbed.scenarios.runner import _initial_rv
 
     cfg = load_scenario("S4")
     doc = tomllib.loads(fsw_config_toml(cfg))

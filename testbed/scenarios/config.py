@@ -319,7 +319,7 @@ def scenario_path(scenario_id: str) -> Path:
     sid = scenario_id.upper()
     if sid not in SCENARIO_IDS:
         raise ScenarioError(f"scenario: unknown id {scenario_id!r} (known: {SCENARIO_IDS})")
-    return Path(str(resources.files("sim_server.scenarios") / "data" / f"{sid}.toml"))
+    return Path(str(resources.files("testbed.scenarios") / "data" / f"{sid}.toml"))
 
 
 def load_scenario(source: str | Path, overrides: dict[str, Any] | None = None

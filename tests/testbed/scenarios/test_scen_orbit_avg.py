@@ -11,8 +11,8 @@ import pytest
 from fsw.control.orbit_law import OrbitLawParams
 from sim_server.aero import AeroTable
 from sim_server.params import SpacecraftParams
-from sim_server.scenarios.cowell import mean_elements, osculating_from_mean, propagate_cowell
-from sim_server.scenarios.orbit_avg import (
+from testbed.scenarios.cowell import mean_elements, osculating_from_mean, propagate_cowell
+from testbed.scenarios.orbit_avg import (
     MeanState,
     OrbitSampler,
     gauss_rates,
@@ -148,7 +148,7 @@ def test_vectorised_forces_match_abep_and_aero_per_point(aero: AeroTable,
                                                          dissociation: bool) -> None:
     from sim_server.dynamics import abep
     from sim_server.environment.atmosphere import SPECIES_MASS_kg
-    from sim_server.scenarios.orbit_avg import vnb_dcm, vnb_forces
+    from testbed.scenarios.orbit_avg import vnb_dcm, vnb_forces
     from vleo_hil.gnc.frames import OMEGA_EARTH_radps
 
     p = P.replace(dissociation=dissociation, dr_cog_B_m=(0.0, 0.02, 0.0))

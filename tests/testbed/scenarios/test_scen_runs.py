@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim_server.scenarios import load_scenario, run_scenario
-from sim_server.scenarios.cli import main
-from sim_server.scenarios.runner import COLUMNS
+from testbed.scenarios import load_scenario, run_scenario
+from testbed.scenarios.cli import main
+from testbed.scenarios.runner import COLUMNS
 
 
 def _read(path: Path) -> tuple[list[str], list[dict[str, str]]]:
@@ -142,7 +142,7 @@ def test_s3_cowell_method_short(tmp_path: Path) -> None:
 
 
 def test_attitude_scenarios_refuse_ideal_attitude(tmp_path: Path) -> None:
-    from sim_server.scenarios import ScenarioError
+    from testbed.scenarios import ScenarioError
 
     cfg = load_scenario("S1", {"campaign.attitude": "ideal_vnb"})
     with pytest.raises(ScenarioError, match=r"campaign\.attitude"):

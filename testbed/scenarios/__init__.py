@@ -9,7 +9,7 @@ Public API:
 * :mod:`.cli`: ``add_commands(subparsers)`` for ``vleo-hil scenario ...``.
 """
 
-from sim_server.scenarios.config import SCENARIO_IDS, ScenarioError, load_scenario
-from sim_server.scenarios.runner import run_scenario
+from testbed.scenarios.config import SCENARIO_IDS, ScenarioError, load_scenario
+from testbed.scenarios.runner import run_scenario
 
 __all__ = ["SCENARIO_IDS", "ScenarioError", "load_scenario", "run_scenario"]

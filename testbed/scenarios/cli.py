@@ -1,7 +1,7 @@
 """Command line: ``scenario run|list|sweep|montecarlo``.
 
 The integrator wires :func:`add_commands` into the ``vleo-hil`` CLI; stand-alone:
-``python -m sim_server.scenarios run S4 --out runs/s4 --duration 172800``. Each
+``python -m testbed.scenarios run S4 --out runs/s4 --duration 172800``. Each
 sub-command sets ``func`` on the namespace; ``args.func(args)`` returns an exit code.
 """
 
@@ -149,8 +149,8 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry point (``python -m sim_server.scenarios``)."""
-    parser = argparse.ArgumentParser(prog="python -m sim_server.scenarios")
+    """Stand-alone entry point (``python -m testbed.scenarios``)."""
+    parser = argparse.ArgumentParser(prog="python -m testbed.scenarios")
     sub = parser.add_subparsers(dest="command", required=True)
     add_commands(sub)
     argv = list(sys.argv[1:] if argv is None else argv)

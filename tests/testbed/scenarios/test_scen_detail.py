@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 from sim_server.aero import AeroTable
-from sim_server.scenarios import load_scenario, run_scenario
-from sim_server.scenarios.cli import main
-from sim_server.scenarios.config import ScenarioError, epoch_of, spacecraft_of
-from sim_server.scenarios.detail import check_window, parse_window
-from sim_server.scenarios.orbit_avg import OrbitSampler, propagate_averaged
-from sim_server.scenarios.runner import _law, _mean_state
+from testbed.scenarios import load_scenario, run_scenario
+from testbed.scenarios.cli import main
+from testbed.scenarios.config import ScenarioError, epoch_of, spacecraft_of
+from testbed.scenarios.detail import check_window, parse_window
+from testbed.scenarios.orbit_avg import OrbitSampler, propagate_averaged
+from testbed.scenarios.runner import _law, _mean_state
 from vleo_hil.gnc import orbit
 
 DAY, ORBITS = 1.0, 0.5

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from sim_server.scenarios.hil import compare_hil_campaign
+from testbed.scenarios.hil import compare_hil_campaign
 
 
 def test_hil_and_campaign_agree_60s(tmp_path: Path) -> None:
@@ -67,9 +67,9 @@ def test_hil_setup_of_s1_is_the_spine_default() -> None:
     import numpy as np
 
     from sim_server.params import SpacecraftParams
-    from sim_server.scenarios import load_scenario
-    from sim_server.scenarios.hil import hil_setup
     from sim_server.server import reference_initial_state
+    from testbed.scenarios import load_scenario
+    from testbed.scenarios.hil import hil_setup
 
     setup = hil_setup(load_scenario("S1", {"orbit.elements": "osculating"}))
     ref = reference_initial_state(SpacecraftParams())

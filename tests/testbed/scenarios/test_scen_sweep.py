@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from sim_server.scenarios import load_scenario, run_scenario
-from sim_server.scenarios.sweep import dask_client, run_grid, run_montecarlo
+from testbed.scenarios import load_scenario, run_scenario
+from testbed.scenarios.sweep import dask_client, run_grid, run_montecarlo
 
 # Dask LocalCluster worker processes: minutes of start-up on a loaded 2-core machine, and a
 # worker lost there stalls Client.gather (seen once in the default suite). Run with -m slow.
@@ -84,7 +84,7 @@ def test_s2_full_grid_from_the_cli(layout: str, tmp_path: Path) -> None:
     """The paper's Fig. 6 grid (3 altitudes × 4 CoG offsets, 4.5 h each; hours of CPU).
     The premises of the symmetric default: at 250 km without CoG offset the symmetric
     platform holds and wings_up saturates its wheels."""
-    from sim_server.scenarios.cli import main
+    from testbed.scenarios.cli import main
 
     out = tmp_path / layout
     assert main(["sweep", "S2", "--out", str(out), "--set", f"spacecraft.layout={layout}",

@@ -13,10 +13,10 @@ import pytest
 from fsw.storage import parse_config
 from sim_server.aero import AeroTable
 from sim_server.aero.layouts import LAYOUTS
-from sim_server.scenarios import load_scenario, run_scenario
-from sim_server.scenarios.config import ScenarioError, layout_of, parse_override
-from sim_server.scenarios.hil import fsw_config_toml, scenario_harness
-from sim_server.scenarios.runner import _attitude_settings
+from testbed.scenarios import load_scenario, run_scenario
+from testbed.scenarios.config import ScenarioError, layout_of, parse_override
+from testbed.scenarios.hil import fsw_config_toml, scenario_harness
+from testbed.scenarios.runner import _attitude_settings
 from vleo_hil.harness import DEFAULT_WING_LAYOUT, WING_LAYOUTS, load_harness
 
 
