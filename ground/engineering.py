@@ -1,8 +1,8 @@
 """The console's engineering page back end: fault injection into a running testbed.
 
 The page sends the same requests as ``vleo-hil fault inject | clear | list``
-(:class:`testbed.fault_cli.FaultClient`) on the testbed's Zenoh to the simulator's
-:class:`sim_server.faults.FaultInjector`; faults start at the first tick after they
+(:class:`icd.fault_injection.FaultClient`) on the testbed's Zenoh to the simulator's
+fault injector; faults start at the first tick after they
 arrive and expire in simulated time. Every request and its answer are recorded as
 ``fault`` events in the archive, so the run's record says who injected what and when.
 
@@ -16,6 +16,7 @@ import threading
 from typing import Any
 
 from ground.station import GroundStation
+from icd.fault_injection import FaultClient, FaultError, describe_kinds
 
 
 class FaultDeskError(RuntimeError):
@@ -37,7 +38,7 @@ class FaultDesk:
         self.timeout_s = timeout_s
         self._lock = threading.Lock()
         self._session: Any = None
-        self._client: Any = None
+        self._client: FaultClient | None = None
 
     @property
     def enabled(self) -> bool:
@@ -45,14 +46,11 @@ class FaultDesk:
 
     def kinds(self) -> list[dict[str, str]]:
         """The vocabulary (kind, layer, target, parameters) for the page's form."""
-        from sim_server.faults import describe_kinds
-
         return [{"kind": k, "layer": layer, "target": t, "params": p}
                 for k, layer, t, p in describe_kinds()]
 
-    def _connect(self) -> Any:
+    def _connect(self) -> FaultClient:
         if self._client is None:
-            from testbed.fault_cli import FaultClient
             from vleo_hil.zenoh_session import ZenohSettings, open_session
 
             assert self.endpoint is not None
@@ -63,8 +61,6 @@ class FaultDesk:
     def request(self, req: dict[str, Any]) -> dict[str, Any]:
         """Send ``req`` (``op`` inject / clear / list) and return the simulator's answer,
         or ``{"ok": False, "error": ...}`` for a refused, invalid or unanswered request."""
-        from sim_server.faults import FaultError
-
         if not self.enabled:
             raise FaultDeskError("fault injection is off: the ground was started without "
                                  "the testbed's Zenoh endpoint (vleo-hil up passes it)")

@@ -6,7 +6,7 @@ every fault ``fault_s`` seconds active and ``recover_s`` seconds of quiet (the f
 *window* is onset to the next onset). The faults reach the simulator either as the
 ``[[faults]]`` array of a scenario file (``up --scenario FILE``, when ``up`` offers it)
 or, live, through the fault injector on ``vleo/sim/fault/inject`` at the simulated onset
-(:class:`testbed.fault_cli.FaultClient`; the ack carries the tick at which the fault
+(:class:`icd.fault_injection.FaultClient`; the ack carries the tick at which the fault
 really started, and the window is measured from there).
 
 The verdicts use only what an operator and the truth give:
@@ -610,7 +610,7 @@ def run_closed_loop(duration_s: float, run_dir: Path, extra_args: Sequence[str] 
         (fault id -> ack). Empty: the faults come from a scenario file in ``extra_args``.
     :param timeout_s: wall-clock limit [s] (None: none).
     """
-    from testbed.fault_cli import FaultClient
+    from icd.fault_injection import FaultClient
     from testbed.scenarios.hil import run_hil
 
     lines: list[str] = []

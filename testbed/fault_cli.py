@@ -2,7 +2,8 @@
 
 ``inject``, ``list`` and ``clear`` talk to a running testbed over Zenoh: they
 publish a JSON request on ``vleo/sim/fault/inject`` and wait for the simulator's
-answer on ``vleo/sim/fault/ack`` (see :class:`sim_server.faults.FaultInjector`).
+answer on ``vleo/sim/fault/ack`` (:class:`icd.fault_injection.FaultClient`; the
+simulator's side is :class:`sim_server.faults.FaultInjector`).
 The request is resent every ``--resend-s`` until the answer comes (the simulator
 applies a request once, whatever the number of copies), so no start-up sleep is
 needed. ``fault list --kinds`` prints the vocabulary without a testbed, ``fault
@@ -19,21 +20,16 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import threading
-import uuid
 from pathlib import Path
 from typing import Any
 
-from sim_server.faults import (
-    ACK_KEY,
-    INJECT_KEY,
+from icd.fault_injection import (
     KINDS,
+    FaultClient,
     FaultError,
     check_params,
     describe_kinds,
-    parse_request,
 )
-from vleo_hil.clock import host_monotonic_s
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
@@ -126,52 +122,6 @@ def parse_param(text: str) -> tuple[str, Any]:
     except ValueError:
         value = raw
     return key.strip(), value
-
-
-class FaultClient:
-    """One request/answer exchange with a running simulator's :class:`FaultInjector`.
-
-    :param session: an open ``zenoh.Session`` connected to the testbed.
-    """
-
-    def __init__(self, session: Any) -> None:
-        self._session = session
-        self._answers: dict[str, dict[str, Any]] = {}
-        self._cv = threading.Condition()
-        self._sub = session.declare_subscriber(ACK_KEY, self._on_ack)
-        self._pub = session.declare_publisher(INJECT_KEY)
-
-    def _on_ack(self, sample: Any) -> None:
-        try:
-            ans = json.loads(bytes(sample.payload))
-        except ValueError:
-            return
-        if isinstance(ans, dict) and isinstance(ans.get("request_id"), str):
-            with self._cv:
-                self._answers[ans["request_id"]] = ans
-                self._cv.notify_all()
-
-    def request(self, req: dict[str, Any], timeout_s: float = 10.0,
-                resend_s: float = 0.25) -> dict[str, Any] | None:
-        """Send ``req`` (a ``request_id`` is added) until answered; None on timeout."""
-        req = {"request_id": uuid.uuid4().hex, **req}
-        parse_request(json.dumps(req))  # refuse locally what the simulator would refuse
-        raw = json.dumps(req).encode()
-        rid = req["request_id"]
-        deadline = host_monotonic_s() + timeout_s
-        with self._cv:
-            while True:
-                self._pub.put(raw)
-                left = deadline - host_monotonic_s()
-                if left <= 0:
-                    return None
-                self._cv.wait_for(lambda: rid in self._answers, min(resend_s, left))
-                if rid in self._answers:
-                    return self._answers.pop(rid)
-
-    def close(self) -> None:
-        self._sub.undeclare()
-        self._pub.undeclare()
 
 
 def _exchange(args: argparse.Namespace, req: dict[str, Any]) -> int:

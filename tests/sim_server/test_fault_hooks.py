@@ -636,7 +636,7 @@ def test_fault_kind_acts_on_the_running_simulator(kind: str) -> None:
 
 
 def test_live_injection_through_the_cli_client_acts_at_the_acked_tick() -> None:
-    from testbed.fault_cli import FaultClient
+    from icd.fault_injection import FaultClient
     from vleo_hil.zenoh_session import open_session
 
     answers: list[dict[str, Any] | None] = []

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import pytest
 
+from icd.fault_injection import FaultClient
 from sim_server.faults import INJECT_KEY, Fault, FaultInjector, FaultState, density_scale
 from testbed import fault_cli
 from vleo_hil.harness import load_harness
@@ -115,7 +116,7 @@ def test_list_and_clear(testbed: Bed, capsys: pytest.CaptureFixture[str]) -> Non
 def test_a_resent_request_is_applied_once(testbed: Bed) -> None:
     s = open_session(ZenohSettings("client", (testbed.endpoint,)))
     try:
-        client = fault_cli.FaultClient(s)
+        client = FaultClient(s)
         # a very short resend period sends the same request many times before the tick
         ans = client.request({"op": "inject", "kind": "sensor_off", "target": "gyro",
                               "duration_s": 1.0}, timeout_s=10.0, resend_s=0.0005)
@@ -135,7 +136,7 @@ def test_a_resent_request_is_applied_once(testbed: Bed) -> None:
 def test_garbage_on_the_key_is_counted_and_answered(testbed: Bed) -> None:
     s = open_session(ZenohSettings("client", (testbed.endpoint,)))
     try:
-        client = fault_cli.FaultClient(s)
+        client = FaultClient(s)
         s.put(INJECT_KEY, b"\x00garbage")
         s.put(INJECT_KEY, json.dumps({"request_id": "r1", "kind": "sensor_off"}).encode())
         ans = client._answers  # filled by the ack subscriber
