@@ -16,7 +16,6 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 
-from fsw.comms.visibility import DEFAULT_EPOCH, Station
 from ground import wallclock
 from ground.archive import Archive, RunInfo
 from ground.console import ConsoleServer
@@ -24,6 +23,7 @@ from ground.engineering import FaultDesk
 from ground.mavlink_out import MavlinkOut
 from ground.station import GroundStation, GroundStats
 from icd.signing import ensure_key
+from vleo_hil.gnc.visibility import DEFAULT_EPOCH, Station
 
 DEFAULT_KEY_FILE = Path("secrets") / "link.key"
 

@@ -29,14 +29,14 @@ from typing import Any
 
 import numpy as np
 
-from fsw.comms import geo
-from fsw.comms.visibility import DEFAULT_EPOCH, Pass, Station, predict_passes
 from ground import wallclock
 from ground.alarms import AlarmTable
 from ground.archive import Archive
 from icd import dialect
 from icd import teledict as td
 from icd.signing import key_id as signing_key_id
+from vleo_hil.gnc import geo
+from vleo_hil.gnc.visibility import DEFAULT_EPOCH, Pass, Station, predict_passes
 from vleo_hil.messages import Mode
 
 MAV_COMP_ID_MISSIONPLANNER = 190

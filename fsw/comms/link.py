@@ -33,10 +33,10 @@ import numpy as np
 from fsw.comms.downlink_log import DownlinkLog
 from fsw.comms.store import FrameStore
 from fsw.comms.tm_map import TelemetryMapper
-from fsw.comms.visibility import DEFAULT_EPOCH, Station
 from icd import dialect, signing
 from icd import teledict as td
 from vleo_hil import messages as m
+from vleo_hil.gnc.visibility import DEFAULT_EPOCH, Station
 
 MAV_COMP_ID_AUTOPILOT1 = 1
 #: uplink receive buffer: a burst of junk between two polls must not push a command out

@@ -37,9 +37,9 @@ from typing import Any
 
 import numpy as np
 
-from fsw.comms import geo
 from icd import teledict as td
 from vleo_hil import messages as m
+from vleo_hil.gnc import geo
 
 _UINT32 = 0xFFFFFFFF
 

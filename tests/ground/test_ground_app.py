@@ -196,8 +196,8 @@ def test_param_read_and_set_through_the_console(ground: Any) -> None:
 def test_los_backlog_reaches_the_ground_complete(ground: Any) -> None:
     import math
 
-    from fsw.comms import geo
-    from fsw.comms.visibility import Station
+    from vleo_hil.gnc import geo
+    from vleo_hil.gnc.visibility import Station
 
     st = Station()
     link = ground.link(LinkEmulation(station=st, backlog_per_call=100))

@@ -15,9 +15,9 @@ import pytest
 
 from fsw.comms.downlink_log import DownlinkLog, frame_fields, read_downlink_log
 from fsw.comms.link import LinkConfig, LinkEmulation, SpacecraftLink
-from fsw.comms.visibility import Station
 from icd import dialect
 from vleo_hil import messages as m
+from vleo_hil.gnc.visibility import Station
 
 NS = 1_000_000_000
 
@@ -53,7 +53,7 @@ def _orbit_over(station: Station, link: SpacecraftLink, t_ns: int, visible: bool
     """Publish an OrbitEstimate straight above (or opposite) the station at t_ns."""
     import math
 
-    from fsw.comms import geo
+    from vleo_hil.gnc import geo
 
     era = geo.earth_rotation_angle_rad(geo.julian_date(link.cfg.epoch_utc, t_ns))
     lat, lon = math.radians(station.lat_deg), math.radians(station.lon_deg)

@@ -12,9 +12,9 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavcommon
 
 from fsw.comms.link import LinkConfig, LinkEmulation, SpacecraftLink
-from fsw.comms.visibility import Station
 from icd import dialect
 from vleo_hil import messages as m
+from vleo_hil.gnc.visibility import Station
 
 KEY = bytes(range(32))
 OTHER_KEY = bytes(range(1, 33))
@@ -218,7 +218,7 @@ def _orbit_over(station: Station, link: SpacecraftLink, t_ns: int, visible: bool
     """Publish an OrbitEstimate straight above (or opposite) the station at t_ns."""
     import math
 
-    from fsw.comms import geo
+    from vleo_hil.gnc import geo
 
     era = geo.earth_rotation_angle_rad(geo.julian_date(link.cfg.epoch_utc, t_ns))
     lat, lon = math.radians(station.lat_deg), math.radians(station.lon_deg)

@@ -3,7 +3,7 @@
 A station is a WGS84 location with an elevation mask; the link is up while the
 spacecraft's elevation above the station's horizon is at least the mask.
 Pass prediction propagates the latest orbit estimate (RK4, two-body + J2, see
-:func:`fsw.comms.geo.propagate_two_body`) and finds AOS/LOS by linear interpolation
+:func:`vleo_hil.gnc.geo.propagate_two_body`) and finds AOS/LOS by linear interpolation
 of the sampled elevation. Times are simulation ``t_ns``; no clock is read.
 """
 
@@ -16,7 +16,7 @@ from datetime import UTC, datetime
 import numpy as np
 from numpy.typing import NDArray
 
-from fsw.comms import geo
+from vleo_hil.gnc import geo
 
 FloatArray = NDArray[np.float64]
 DEFAULT_EPOCH = datetime(2012, 4, 18, tzinfo=UTC)  # docs/model.md §9 initial epoch

@@ -8,8 +8,8 @@ from datetime import UTC, datetime
 import numpy as np
 import pytest
 
-from fsw.comms import geo
-from fsw.comms.visibility import Station, predict_passes
+from vleo_hil.gnc import geo
+from vleo_hil.gnc.visibility import Station, predict_passes
 
 
 def test_era_at_j2000_and_one_sidereal_day() -> None:
