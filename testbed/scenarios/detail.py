@@ -151,8 +151,9 @@ def run_detail(handover: dict[str, Any], out_dir: Path, orbits: float,
     from sim_server.aero import AeroTable
 
     from .cowell import propagate_cowell
+    from .derive import orbit_law_params
     from .figures import detail_figure
-    from .runner import COLUMNS, Progress, _law, _offset, _write_summary, write_csv
+    from .results import COLUMNS, Progress, offset_progress, write_csv, write_summary
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -175,14 +176,14 @@ def run_detail(handover: dict[str, Any], out_dir: Path, orbits: float,
             env, c = cfg["environment"], cfg["campaign"]
             dur = orbits * st["period_s"]
             epoch = epoch_of(cfg) + timedelta(seconds=st["t_s"])
-            law = _law(cfg) if st["law_on"] else None
+            law = orbit_law_params(cfg) if st["law_on"] else None
             sub = propagate_cowell(
                 np.array(st["r_ECI_m"]), np.array(st["v_ECI_mps"]), epoch, dur, p,
                 AeroTable.load(layout=layout_of(cfg)), law, st["a_target_m"],
                 st["e_target"], st["thruster_enabled"], c["cowell_dt_s"], c["cowell_dt_s"],
                 env["gravity_kind"], env["gravity_degree"], env["f107_scale"],
                 env["ap_scale"], env["corotating"], env["sun_model"], 0.0,
-                _offset(bar, base),
+                offset_progress(bar, base),
                 law_state0=OrbitLawState(st["law_integral_ms"]), t0_s=st["t_s"])
             base += dur
             diss = int(bool(cfg["spacecraft"]["dissociation"]))
@@ -208,5 +209,5 @@ def run_detail(handover: dict[str, Any], out_dir: Path, orbits: float,
                                           f"{orbits:g} orbits from t = {t0:.0f} s")
     from vleo_hil.clock import host_utc_now
 
-    _write_summary(out, doc_cfg, summary, host_utc_now().isoformat())
+    write_summary(out, doc_cfg, summary, host_utc_now().isoformat())
     return summary

@@ -219,7 +219,7 @@ def run_hil_scenario(cfg: dict[str, Any], out: Path) -> dict[str, Any]:
     in the run's ground archive ``hil_run/ground.sqlite``.
     """
     from .attitude_sim import attitude_figures
-    from .runner import write_csv
+    from .results import write_csv
 
     s = cfg["scenario"]
     if s["kind"] in ("grid_attitude", "requirements"):
@@ -335,11 +335,11 @@ def hil_setup(cfg: dict[str, Any]) -> dict[str, Any]:
     from .attitude_sim import initial_state
     from .config import epoch_of, spacecraft_of
     from .cowell import mean_elements
-    from .runner import _env_settings, _initial_rv, _law
+    from .derive import env_settings, initial_rv, orbit_law_params
 
     p = spacecraft_of(cfg)
-    r, v = _initial_rv(cfg)
-    env = _env_settings(cfg)
+    r, v = initial_rv(cfg)
+    env = env_settings(cfg)
     corot = env.pop("corotating")
     a_mean = mean_elements(r, v, p.mu_m3ps2)[0]
     c = cfg["control"]
@@ -353,7 +353,8 @@ def hil_setup(cfg: dict[str, Any]) -> dict[str, Any]:
         "gnc_overrides": {"a_target_m": a_mean + c["delta_a_target_m"],
                           "e_target": c["e_target"],
                           "thruster_enabled": bool(c["thruster_enable"]),
-                          "gains": PRESETS[c["attitude_preset"]], "orbit_law": _law(cfg),
+                          "gains": PRESETS[c["attitude_preset"]],
+                          "orbit_law": orbit_law_params(cfg),
                           "reference": c["reference"], "k_MT_per_s": float(c["k_MT_per_s"]),
                           # the harness's magnetorquer is a GST-600: its limit binds
                           "dipole_max_Am2": min(float(p.dipole_max_Am2),

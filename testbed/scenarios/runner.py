@@ -14,14 +14,7 @@ fidelity and writes into ``out_dir``:
 from __future__ import annotations
 
 import copy
-import csv
-import json
-import math
-import os
-import platform
-import subprocess
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -30,148 +23,16 @@ import numpy as np
 from vleo_hil.clock import WallTimer, host_utc_now
 
 from .config import ScenarioError, apply_dispersion, epoch_of, layout_of, spacecraft_of
-
-COLUMNS: dict[str, tuple[str, ...]] = {
-    "S1": ("t_s", "q_err_deg", "omega_err_dps", "alpha_deg", "beta_deg", "wheel_rpm_1",
-           "wheel_rpm_2", "wheel_rpm_3", "wheel_rpm_4", "dipole_Am2_x", "dipole_Am2_y",
-           "dipole_Am2_z", "tau_rw_Nm_x", "tau_rw_Nm_y", "tau_rw_Nm_z", "power_actuators_W",
-           "tau_dist_Nm", "tau_aero_Nm"),
-    "S3": ("t_s", "alt_mean_km", "alt_km", "rho_kgm3", "n_O_m3", "n_N2_m3", "n_O2_m3",
-           "drag_N", "a_km", "e"),
-    "S4": ("t_s", "dissociation", "a_km", "e", "e_err", "voltage_V", "mdot_ugs", "drag_N",
-           "thrust_N", "power_abep_W", "power_sa_W", "alt_mean_km"),
-    "S2": ("alt_km", "cog_y_m", "mean_disturbance_torque_Nm", "mean_actuator_power_W",
-           "pointing_rms_deg", "wheel_saturation", "max_wheel_rpm", "settling_time_s"),
-    "S5": ("alt_km", "eta_prod", "eta_c", "r_itk", "drag_N", "rho_kgm3", "power_abep_W",
-           "mdot_ugs", "voltage_nodiss_V", "voltage_diss_V", "n_thr_m3", "impulse_Ns"),
-}
-KIND_COLUMNS = {"attitude": "S1", "grid_attitude": "S2", "decay": "S3",
-                "maintenance": "S4", "requirements": "S5"}
-
-
-def software_version() -> str:
-    """Package version and, if available, the git commit of the source tree."""
-    try:
-        from importlib.metadata import version
-
-        v = version("vleo-hil")
-    except Exception:  # not installed: fall back
-        v = "unknown"
-    try:
-        root = Path(__file__).resolve().parents[2]
-        sha = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
-                             capture_output=True, text=True, timeout=5).stdout.strip()
-        if sha:
-            v += f"+g{sha}"
-    except (OSError, subprocess.SubprocessError):
-        pass
-    return v
-
-
-def machine() -> dict[str, Any]:
-    """Host description for the summary."""
-    return {"platform": platform.platform(), "python": platform.python_version(),
-            "cpus": os.cpu_count(), "processor": platform.processor() or platform.machine()}
-
-
-class Progress:
-    """tqdm bar over simulated seconds (shows speed as sim-s per wall-s and the ETA)."""
-
-    def __init__(self, total_s: float, enabled: bool, desc: str) -> None:
-        self.bar: Any = None
-        self.done = 0.0
-        if enabled:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=round(total_s), unit="sim-s", unit_scale=True, desc=desc,
-                            dynamic_ncols=True, smoothing=0.1)
-
-    def __call__(self, t_s: float) -> None:
-        if self.bar is not None and t_s > self.done:
-            self.bar.update(round(t_s) - round(self.done))
-            self.done = t_s
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-
-
-@contextmanager
-def _progress(total_s: float, enabled: bool, desc: str) -> Iterator[Progress]:
-    p = Progress(total_s, enabled, desc)
-    try:
-        yield p
-    finally:
-        p.close()
-
-
-def write_csv(path: Path, rows: list[dict[str, Any]], columns: tuple[str, ...]) -> None:
-    """Rows as CSV with the given leading columns, then any further keys (sorted)."""
-    extra = sorted({k for r in rows for k in r} - set(columns))
-    cols = list(columns) + extra
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(cols)
-        for r in rows:
-            w.writerow([_fmt(r.get(c)) for c in cols])
-
-
-def _fmt(v: Any) -> Any:
-    if isinstance(v, np.generic):
-        v = v.item()
-    if isinstance(v, bool):
-        return int(v)
-    if isinstance(v, float):
-        return repr(float(v)) if math.isfinite(v) else "nan"
-    return "" if v is None else v
-
-
-def _initial_rv(cfg: dict[str, Any], a_m: float | None = None) -> tuple[Any, Any]:
-    from vleo_hil.gnc import orbit
-
-    from .cowell import osculating_from_mean
-
-    o = cfg["orbit"]
-    p = spacecraft_of(cfg)
-    a = o["a_m"] if a_m is None else a_m
-    ex = o["e"] * math.cos(math.radians(o["argp_deg"]))
-    ey = o["e"] * math.sin(math.radians(o["argp_deg"]))
-    i, raan, u = (math.radians(o[k]) for k in ("i_deg", "raan_deg", "arglat_deg"))
-    if o["elements"] == "mean":
-        return osculating_from_mean(a, ex, ey, i, raan, u, p.mu_m3ps2)
-    el = orbit.OrbitalElements(a_m=a, e=o["e"], i_rad=i, raan_rad=raan,
-                               argp_rad=math.radians(o["argp_deg"]),
-                               nu_rad=(u - math.radians(o["argp_deg"])) % (2 * math.pi),
-                               arglat_rad=u)
-    return orbit.state_from_elements(el, p.mu_m3ps2)
-
-
-def _mean_state(cfg: dict[str, Any]) -> Any:
-    """Initial mean elements of the averaged propagation."""
-    from .cowell import mean_elements
-    from .orbit_avg import MeanState
-
-    o = cfg["orbit"]
-    p = spacecraft_of(cfg)
-    i, raan, u = (math.radians(o[k]) for k in ("i_deg", "raan_deg", "arglat_deg"))
-    if o["elements"] == "mean":
-        w = math.radians(o["argp_deg"])
-        return MeanState(0.0, o["a_m"], o["e"] * math.cos(w), o["e"] * math.sin(w), i, raan,
-                         u)
-    r, v = _initial_rv(cfg)
-    a, e, w, _nu = mean_elements(r, v, p.mu_m3ps2)
-    return MeanState(0.0, a, e * math.cos(w), e * math.sin(w), i, raan, u)
-
-
-def _law(cfg: dict[str, Any]) -> Any:
-    from fsw.control.orbit_law import OrbitLawParams
-
-    c = cfg["control"]
-    p = spacecraft_of(cfg)
-    return OrbitLawParams(k_a=c["k_a"], k_e=c["k_e"], k_i=c["k_i"],
-                          phi0_V=p.voltage_nominal_V, phi_min_V=p.voltage_min_V,
-                          phi_max_V=p.voltage_max_V, antiwindup=c["antiwindup"],
-                          elements=c["law_elements"])
+from .derive import env_settings, initial_rv, mean_state, orbit_law_params
+from .results import (
+    COLUMNS,
+    KIND_COLUMNS,
+    Progress,
+    offset_progress,
+    progress_bar,
+    write_csv,
+    write_summary,
+)
 
 
 # ---------------------------------------------------------------------------- kinds
@@ -196,12 +57,12 @@ def run_orbit_case(cfg: dict[str, Any], thruster_on: bool, law_on: bool,
     aero = AeroTable.load(layout=layout_of(cfg))
     a_target = cfg["orbit"]["a_m"] + cfg["control"]["delta_a_target_m"]
     e_target = cfg["control"]["e_target"]
-    law = _law(cfg) if law_on else None
+    law = orbit_law_params(cfg) if law_on else None
     if c["method"] == "averaged":
         sampler = OrbitSampler(epoch, env["f107_scale"], env["ap_scale"], env["sun_model"],
                                env["corotating"])
         sampler.check(dur)
-        res = propagate_averaged(_mean_state(cfg), dur, p, sampler, aero, law, a_target,
+        res = propagate_averaged(mean_state(cfg), dur, p, sampler, aero, law, a_target,
                                  e_target, thruster_on, c["samples_per_orbit"],
                                  c["stop_alt_km"], c["max_da_per_step_m"], progress,
                                  J2=p.J2, snapshot_s=snapshot_s)
@@ -210,7 +71,7 @@ def run_orbit_case(cfg: dict[str, Any], thruster_on: bool, law_on: bool,
     if snapshot_s is not None:
         raise ScenarioError("campaign.method: a detail window starts from the averaged "
                             "campaign's state; use campaign.method = \"averaged\"")
-    r0, v0 = _initial_rv(cfg)
+    r0, v0 = initial_rv(cfg)
     rows = propagate_cowell(r0, v0, epoch, dur, p, aero, law, a_target, e_target,
                             thruster_on, c["cowell_dt_s"], cfg["scenario"]["output_dt_s"],
                             env["gravity_kind"], env["gravity_degree"], env["f107_scale"],
@@ -240,15 +101,6 @@ def _s3(cfg: dict[str, Any], prog: Progress, handover: dict[str, Any] | None = N
     return rows, res
 
 
-def _offset(prog: Callable[[float], None], base_s: float) -> Callable[[float], None]:
-    """Progress callback of a sub-run that starts ``base_s`` into the bar."""
-
-    def f(t_s: float) -> None:
-        prog(base_s + t_s)
-
-    return f
-
-
 def _handover_case(cfg: dict[str, Any], out: dict[str, Any]) -> dict[str, Any]:
     """What a detail window takes from one campaign case (:func:`.detail.run_detail`)."""
     return {"cfg": cfg, "snapshot": out["snapshot"], "a_target_m": out["a_target_m"],
@@ -267,7 +119,7 @@ def _s4(cfg: dict[str, Any], prog: Progress, handover: dict[str, Any] | None = N
         sub["spacecraft"]["dissociation"] = bool(diss)
         base = j * cfg["scenario"]["duration_s"]
         out = run_orbit_case(sub, thruster_on=cfg["control"]["thruster_enable"], law_on=True,
-                             progress=_offset(prog, base),
+                             progress=offset_progress(prog, base),
                              snapshot_s=None if handover is None else handover["t_s"])
         if handover is not None:
             handover["cases"]["dissociation" if diss else "no_dissociation"] = \
@@ -290,18 +142,11 @@ def _attitude_settings(cfg: dict[str, Any], thruster: bool, a_target_m: float | 
                                truth_dt_s=se["truth_dt_s"], preset=c["attitude_preset"],
                                nav_kind=se["nav_kind"], thruster_on=thruster,
                                a_target_m=a_target_m, e_target=c["e_target"],
-                               law=_law(cfg) if thruster else None,
+                               law=orbit_law_params(cfg) if thruster else None,
                                unloading=c["unloading"], fsw=cfg["campaign"]["fsw"],
                                layout=layout_of(cfg),
                                gnc_options=(("reference", c["reference"]),
                                             ("k_MT_per_s", float(c["k_MT_per_s"]))))
-
-
-def _env_settings(cfg: dict[str, Any]) -> dict[str, Any]:
-    e = cfg["environment"]
-    return {"gravity_kind": e["gravity_kind"], "gravity_degree": e["gravity_degree"],
-            "gravity_order": e["gravity_degree"], "sun_model": e["sun_model"],
-            "corotating": e["corotating"]}
 
 
 def attitude_case(cfg: dict[str, Any], progress: Callable[[float], None] | None = None,
@@ -311,14 +156,14 @@ def attitude_case(cfg: dict[str, Any], progress: Callable[[float], None] | None 
     from .attitude_sim import attitude_figures, initial_state, run_attitude
 
     p = spacecraft_of(cfg)
-    r, v = _initial_rv(cfg, a_m)
+    r, v = initial_rv(cfg, a_m)
     x0 = initial_state(r, v, cfg["orbit"]["attitude0"])
     from .cowell import mean_elements
 
     a_target = mean_elements(r, v, p.mu_m3ps2)[0] if thruster else None
     e = cfg["environment"]
     rows = run_attitude(x0, epoch_of(cfg), p, _attitude_settings(cfg, thruster, a_target),
-                        _env_settings(cfg), (e["f107_scale"], e["ap_scale"]), progress)
+                        env_settings(cfg), (e["f107_scale"], e["ap_scale"]), progress)
     return rows, attitude_figures(rows, cfg["scenario"]["settle_threshold_deg"],
                                   p.wheel_speed_max_rpm)
 
@@ -339,7 +184,7 @@ def _s2(cfg: dict[str, Any], prog: Progress) -> tuple[list[dict[str, Any]], dict
     for alt in cfg["sweep"]["alt_km"]:
         for y in cfg["sweep"]["cog_y_m"]:
             base = k * cfg["scenario"]["duration_s"]
-            rows.append(s2_point(cfg, alt, y, _offset(prog, base)))
+            rows.append(s2_point(cfg, alt, y, offset_progress(prog, base)))
             k += 1
     return rows, {"n_points": len(rows),
                   "n_saturated": int(sum(bool(r["wheel_saturation"]) for r in rows))}
@@ -391,7 +236,7 @@ def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
 
         summary = run_hil_scenario(cfg, out)
         summary["wall_time_s"] = t0.elapsed_s()
-        _write_summary(out, cfg, summary, started)
+        write_summary(out, cfg, summary, started)
         return summary
     total = s["duration_s"]
     if kind == "maintenance":
@@ -411,7 +256,7 @@ def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
         raise NotImplementedError(
             "campaign.attitude: 'simulated' is available for S1/S2 (kinds attitude, "
             "grid_attitude); S3/S4 run with the attitude held ideal in VNB")
-    with _progress(total, progress, sid) as prog:
+    with progress_bar(total, progress, sid) as prog:
         rows, results = runners[kind](cfg, prog)
     wall = t0.elapsed_s()
     cols = COLUMNS[KIND_COLUMNS[kind]]
@@ -430,24 +275,5 @@ def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
         summary["detail"] = {"dir": "detail", "start_t_s": d["start_t_s"],
                              "outputs": d["outputs"], "figures": d["figures"]}
         summary["outputs"].append("detail/summary.json")
-    _write_summary(out, cfg, summary, started)
+    write_summary(out, cfg, summary, started)
     return summary
-
-
-def _write_summary(out: Path, cfg: dict[str, Any], summary: dict[str, Any], started: str
-                   ) -> None:
-    s = cfg["scenario"]
-    doc = {
-        "scenario": s["id"], "kind": s["kind"], "fidelity": s["fidelity"],
-        "campaign": cfg["campaign"], "seed": s["seed"], "software_version": software_version(),
-        "started_utc": started, "machine": machine(), "inputs": cfg, **summary,
-    }
-    (out / "summary.json").write_text(json.dumps(doc, indent=2, default=_json_default) + "\n")
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)

@@ -27,7 +27,7 @@ from typing import Any
 
 from vleo_hil.clock import WallTimer, host_utc_now
 
-from .runner import COLUMNS, KIND_COLUMNS, write_csv
+from .results import COLUMNS, KIND_COLUMNS, write_csv
 
 
 @contextmanager
@@ -170,7 +170,7 @@ def run_grid(cfg: dict[str, Any], out_dir: str | Path, scheduler: str | None = N
     summary.json (``progress``: a bar over the finished grid points)."""
     from .figures import make_figures
     from .requirements import grid_rows
-    from .runner import _write_summary
+    from .results import write_summary
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -197,7 +197,7 @@ def run_grid(cfg: dict[str, Any], out_dir: str | Path, scheduler: str | None = N
                              f"(requirements), got {kind!r}; use montecarlo for others")
     _write_table(out, "grid", table, COLUMNS[KIND_COLUMNS[kind]] + ("status",))
     figs = make_figures(kind, table, {}, out, cfg)
-    _write_summary(out, cfg, {"wall_time_s": t0.elapsed_s(), "rows": len(table),
+    write_summary(out, cfg, {"wall_time_s": t0.elapsed_s(), "rows": len(table),
                               "engine": "dask", "scheduler": scheduler or "LocalCluster",
                               "workers": n_workers, "outputs": ["grid.csv"], "figures": figs,
                               "failed": [r for r in table if r.get("status") != "ok"]},
@@ -220,7 +220,7 @@ def run_montecarlo(cfg: dict[str, Any], out_dir: str | Path, runs: int = 8,
 
     Any extra overrides already in ``cfg`` apply to every case.
     """
-    from .runner import _write_summary
+    from .results import write_summary
 
     if runs < 1:
         raise ValueError(f"runs: need at least 1, got {runs}")
@@ -243,7 +243,7 @@ def run_montecarlo(cfg: dict[str, Any], out_dir: str | Path, runs: int = 8,
             r["rerun"] = rerun_command(c, c["scenario"]["seed"],
                                        str(out / f"case_{r['case']:04d}"))
     _write_table(out, "montecarlo", table, ("case", "seed", "status"))
-    _write_summary(out, cfg, {"wall_time_s": t0.elapsed_s(), "runs": runs,
+    write_summary(out, cfg, {"wall_time_s": t0.elapsed_s(), "runs": runs,
                               "master_seed": master_seed, "disperse": list(disperse),
                               "engine": "dask", "scheduler": scheduler or "LocalCluster",
                               "workers": n_workers, "outputs": ["montecarlo.csv"],

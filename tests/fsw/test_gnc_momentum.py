@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from sim_server.aero import AeroTable
-from testbed.scenarios import runner
+from testbed.scenarios import derive
 from testbed.scenarios.attitude_sim import AttitudeRunSettings, initial_state, run_attitude
 from testbed.scenarios.config import epoch_of, load_scenario, spacecraft_of
 
@@ -36,10 +36,10 @@ def _run(duration_s: float, attitude0: str, options: tuple[tuple[str, Any], ...]
                                "orbit.attitude0": attitude0,
                                "spacecraft.dipole_max_Am2": dipole_max_Am2})
     p = spacecraft_of(cfg)
-    r, v = runner._initial_rv(cfg)
+    r, v = derive.initial_rv(cfg)
     s = AttitudeRunSettings(duration_s=duration_s, output_dt_s=10.0, gnc_options=options)
     return run_attitude(initial_state(r, v, attitude0), epoch_of(cfg), p, s,
-                        runner._env_settings(cfg))
+                        derive.env_settings(cfg))
 
 
 def _cols(rows: list[dict[str, float]], fmt: str, keys: str = "xyz") -> np.ndarray:

@@ -106,14 +106,14 @@ def test_fsw_configuration_of_a_scenario_carries_no_truth() -> None:
     import tomllib
 
     from testbed.scenarios.cowell import mean_elements
+    from testbed.scenarios.derive import initial_rv
     from testbed.scenarios.hil import fsw_config_toml
-    from testbed.scenarios.runner import _initial_rv
 
     cfg = load_scenario("S4")
     doc = tomllib.loads(fsw_config_toml(cfg))
     assert set(doc) == {"epoch_utc", "gnc"}
     g = doc["gnc"]
-    r, v = _initial_rv(cfg)
+    r, v = initial_rv(cfg)
     a_mean = mean_elements(r, v, spacecraft_of(cfg).mu_m3ps2)[0]
     assert g["a_target_m"] == pytest.approx(a_mean + cfg["control"]["delta_a_target_m"])
     assert g["thruster_enabled"] is True and g["gains"] == cfg["control"]["attitude_preset"]

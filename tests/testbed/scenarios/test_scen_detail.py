@@ -15,9 +15,9 @@ from sim_server.aero import AeroTable
 from testbed.scenarios import load_scenario, run_scenario
 from testbed.scenarios.cli import main
 from testbed.scenarios.config import ScenarioError, epoch_of, spacecraft_of
+from testbed.scenarios.derive import mean_state, orbit_law_params
 from testbed.scenarios.detail import check_window, parse_window
 from testbed.scenarios.orbit_avg import OrbitSampler, propagate_averaged
-from testbed.scenarios.runner import _law, _mean_state
 from vleo_hil.gnc import orbit
 
 DAY, ORBITS = 1.0, 0.5
@@ -81,11 +81,12 @@ def test_detail_starts_from_the_campaign_state_at_day(s4_detail: tuple[Path, dic
         p = spacecraft_of(sub)
         env = sub["environment"]
         res = propagate_averaged(
-            _mean_state(sub), st["t_s"], p,
+            mean_state(sub), st["t_s"], p,
             OrbitSampler(epoch_of(sub), env["f107_scale"], env["ap_scale"],
                          env["sun_model"], env["corotating"]),
             AeroTable.load(),
-            _law(sub), st["a_target_m"], 0.0, True, sub["campaign"]["samples_per_orbit"],
+            orbit_law_params(sub), st["a_target_m"], 0.0, True,
+            sub["campaign"]["samples_per_orbit"],
             J2=p.J2)
         assert res.final.law.integral_ms == pytest.approx(st["law_integral_ms"], rel=1e-9)
         assert res.final.a_m == pytest.approx(st["a_m"], rel=1e-12)

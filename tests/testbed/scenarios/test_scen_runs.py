@@ -13,7 +13,7 @@ import pytest
 
 from testbed.scenarios import load_scenario, run_scenario
 from testbed.scenarios.cli import main
-from testbed.scenarios.runner import COLUMNS
+from testbed.scenarios.results import COLUMNS
 
 
 def _read(path: Path) -> tuple[list[str], list[dict[str, str]]]:
