@@ -271,7 +271,7 @@ def make_environment(harness: Harness, fidelity: str, duration_s: float | None,
     if tuple(space_weather_scale) != (1.0, 1.0) and env.atmosphere is not None:
         from sim_server.environment.spaceweather import ScaledSpaceWeather
 
-        env.atmosphere.space_weather = ScaledSpaceWeather(  # type: ignore[assignment]
+        env.atmosphere.space_weather = ScaledSpaceWeather(
             env.atmosphere.space_weather, *space_weather_scale)
     return env
 

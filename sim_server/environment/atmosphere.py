@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from vleo_hil.gnc.frames import OMEGA_EARTH_radps, TimeScales, as_utc, ecef_to_geodetic
 
-from .spaceweather import MsisIndices, SpaceWeather
+from .spaceweather import IndexSource, MsisIndices
 
 FloatArray = NDArray[np.float64]
 
@@ -117,13 +117,13 @@ class Atmosphere:
     ----------
     time : TimeScales
         Time scales of the run (UTC epoch).
-    space_weather : SpaceWeather
-        Parsed index file.
+    space_weather : IndexSource
+        Parsed index file (:class:`SpaceWeather`), possibly scaled.
     update_interval_s : float
         0 evaluates MSIS at every call; > 0 uses the cached exponential profile.
     """
 
-    def __init__(self, time: TimeScales, space_weather: SpaceWeather,
+    def __init__(self, time: TimeScales, space_weather: IndexSource,
                  update_interval_s: float = 0.0) -> None:
         if not math.isfinite(update_interval_s) or update_interval_s < 0.0:
             raise ValueError(f"update_interval_s must be >= 0, got {update_interval_s}")

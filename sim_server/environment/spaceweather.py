@@ -19,6 +19,7 @@ import csv
 from dataclasses import dataclass
 from datetime import date, datetime, timedelta
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,6 +45,14 @@ class MsisIndices:
     f107_sfu: float
     f107a_sfu: float
     ap: tuple[float, float, float, float, float, float, float]
+
+
+class IndexSource(Protocol):
+    """What the atmosphere reads indices from: the table, or the table scaled."""
+
+    def check_range(self, start_utc: datetime, end_utc: datetime) -> None: ...
+
+    def indices(self, utc: datetime) -> MsisIndices: ...
 
 
 class SpaceWeather:
@@ -145,7 +154,7 @@ class SpaceWeather:
 class ScaledSpaceWeather:
     """Space-weather indices with F10.7 (daily and 81-day) and Ap scaled (Monte Carlo)."""
 
-    def __init__(self, base: SpaceWeather, f107_scale: float = 1.0, ap_scale: float = 1.0
+    def __init__(self, base: IndexSource, f107_scale: float = 1.0, ap_scale: float = 1.0
                  ) -> None:
         self.base = base
         self.f107_scale = float(f107_scale)

@@ -95,7 +95,7 @@ def propagate_cowell(
                                         gravity_order=gravity_degree, corotating=corotating,
                                         sun_model=sun_model))
     if env.atmosphere is not None:
-        env.atmosphere.space_weather = ScaledSpaceWeather(  # type: ignore[assignment]
+        env.atmosphere.space_weather = ScaledSpaceWeather(
             env.atmosphere.space_weather, f107_scale, ap_scale)
     mu = params.mu_m3ps2
     r, v = np.array(r0, dtype=float), np.array(v0, dtype=float)
