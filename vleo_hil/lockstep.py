@@ -36,6 +36,7 @@ from vleo_hil.clock import (
     LockstepClock,
     LockstepError,
     LockstepLeader,
+    LockstepTransport,
     RealTimeClock,
     StopRequested,
     WallTimer,
@@ -215,6 +216,13 @@ class _LeaderSide(Protocol):
     def repeat_last_tick(self) -> None: ...
 
 
+class _FollowerSide(LockstepTransport, Protocol):
+    """What :class:`HoldoverFollowerClock` needs of its transport (FollowerTransport or a
+    test's): ticks in, acks out, and hellos again after the leader is lost."""
+
+    def resume_hello(self) -> None: ...
+
+
 class RejoiningLeader(LockstepLeader):
     """A lockstep leader whose follower may die and be replaced.
 
@@ -316,7 +324,7 @@ class HoldoverFollowerClock:
     * the final tick ends the run (``sleep_until`` returns False) as before.
     """
 
-    def __init__(self, transport: object, tx_counts: Callable[[], dict[str, int]],
+    def __init__(self, transport: _FollowerSide, tx_counts: Callable[[], dict[str, int]],
                  rx_counts: Callable[[], dict[str, int]], pump: Callable[[], None],
                  rx_barrier: Callable[[dict[str, int]], None], tick_ns: int,
                  timeout_s: float = 30.0, speed: float = 1.0,
@@ -358,7 +366,7 @@ class HoldoverFollowerClock:
     def _ack(self) -> None:
         if not self._acked:
             tx = self._tx_counts()
-            self._tr.send_ack(self._seq, self._t_ns,  # type: ignore[attr-defined]
+            self._tr.send_ack(self._seq, self._t_ns,
                               {k: v - self._tx_base.get(k, 0) for k, v in tx.items()},
                               self._cycle.elapsed_ns())
             self._acked = True
@@ -368,7 +376,7 @@ class HoldoverFollowerClock:
         self.losses += 1
         start = max(self._t_ns, 0)
         self._hold = RealTimeClock(speed=self.speed, start_ns=start, stop=self._stop)
-        self._tr.resume_hello()  # type: ignore[attr-defined]
+        self._tr.resume_hello()
         self._log(f"lockstep: no clock tick within {self.timeout_s:.0f} s (last tick t = "
                   f"{self._t_ns / NS_PER_S:.3f} s): leader lost; holding on the FSW clock")
 
@@ -414,7 +422,7 @@ class HoldoverFollowerClock:
             if self.lost and self._hold is not None:
                 hold = self._hold
                 left_s = (t_ns - hold.now_ns()) / NS_PER_S / self.speed
-                got = self._tr.wait_tick(max(left_s, 0.0) + 1e-3)  # type: ignore[attr-defined]
+                got = self._tr.wait_tick(max(left_s, 0.0) + 1e-3)
                 if got is None:
                     if self._stop.is_set():
                         raise StopRequested
@@ -424,7 +432,7 @@ class HoldoverFollowerClock:
                     continue
                 self._take(got)
                 return not self.final  # new time base: the caller takes now_ns()
-            got = self._tr.wait_tick(self.timeout_s)  # type: ignore[attr-defined]
+            got = self._tr.wait_tick(self.timeout_s)
             if got is None:
                 if self._t_ns < 0:
                     continue  # never had a leader: keep saying hello
@@ -438,12 +446,13 @@ class HoldoverFollowerClock:
 
 
 def make_follower_clock(
-    session: zenoh.Session, tx_counts: object, rx_barrier: object, timeout_s: float = 30.0,
+    session: zenoh.Session, tx_counts: Callable[[], dict[str, int]],
+    rx_barrier: Callable[[dict[str, int]], None], timeout_s: float = 30.0,
     stop: threading.Event | None = None,
 ) -> tuple[LockstepClock, FollowerTransport]:
     """The FSW's lockstep clock on Zenoh."""
     tr = FollowerTransport(session, stop)
-    return LockstepClock(tr, tx_counts, rx_barrier, timeout_s), tr  # type: ignore[arg-type]
+    return LockstepClock(tr, tx_counts, rx_barrier, timeout_s), tr
 
 
 def make_holdover_follower_clock(
@@ -459,8 +468,8 @@ def make_holdover_follower_clock(
 
 
 def make_leader(
-    session: zenoh.Session, rx_barrier: object, timeout_s: float = 30.0,
-    stop: threading.Event | None = None, rejoin: bool = False,
+    session: zenoh.Session, rx_barrier: Callable[[dict[str, int]], None],
+    timeout_s: float = 30.0, stop: threading.Event | None = None, rejoin: bool = False,
     rx_counts: Callable[[], dict[str, int]] | None = None,
     log: Callable[[str], None] = print,
 ) -> tuple[LockstepLeader, LeaderTransport]:
@@ -478,8 +487,8 @@ def make_leader(
                          "links.items()}) for the frame barrier of a rejoined follower")
     tr = LeaderTransport(session, stop)
     if rejoin:
-        return RejoiningLeader(tr, rx_barrier, timeout_s, stop, rx_counts, log), tr  # type: ignore[arg-type]
-    return LockstepLeader(tr.publish_tick, tr.wait_ack, rx_barrier, timeout_s), tr  # type: ignore[arg-type]
+        return RejoiningLeader(tr, rx_barrier, timeout_s, stop, rx_counts, log), tr
+    return LockstepLeader(tr.publish_tick, tr.wait_ack, rx_barrier, timeout_s), tr
 
 
 __all__ = ["NS_PER_S", "SIM_TIME_KEY", "FollowerTransport", "HoldoverFollowerClock",

@@ -246,9 +246,10 @@ def run_attitude(x0: FloatArray, epoch_utc: datetime, params: Any, s: AttitudeRu
             law_state, vc = voltage_step(law_state, *law_elements(d, s.law), s.a_target_m,
                                          s.e_target, 1.0, s.law)
             voltage = vc.voltage_V
+        hd = alloc.hdot_Nm
         cmds = ActuatorCommands(
             wheel_mode=(1, 1, 1, 1),
-            wheel_torque_Nm=tuple(float(x) for x in alloc.hdot_Nm),  # type: ignore[arg-type]
+            wheel_torque_Nm=(float(hd[0]), float(hd[1]), float(hd[2]), float(hd[3])),
             dipole_B_Am2=(float(dip[0]), float(dip[1]), float(dip[2])),
             thruster_voltage_V=voltage, thruster_enable=s.thruster_on)
         truth.advance(1.0, s.truth_dt_s, cmds)

@@ -267,11 +267,10 @@ def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
     figs = make_figures(kind, rows, results, out, cfg)
     summary = {"results": results, "dispersion": dispersed, "wall_time_s": wall,
                "rows": len(rows), "figures": figs, "outputs": [name]}
-    if handover is not None:
+    if handover is not None and detail is not None:
         from .detail import run_detail
 
-        d = run_detail(handover, out / "detail", float(detail[1]),  # type: ignore[index]
-                       progress=progress)
+        d = run_detail(handover, out / "detail", float(detail[1]), progress=progress)
         summary["detail"] = {"dir": "detail", "start_t_s": d["start_t_s"],
                              "outputs": d["outputs"], "figures": d["figures"]}
         summary["outputs"].append("detail/summary.json")
