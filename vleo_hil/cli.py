@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import sys
@@ -33,12 +34,25 @@ def _timing(p: argparse.ArgumentParser) -> None:
                    help="real-time factor with --realtime (default 1.0)")
 
 
+def _positive_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds: {text!r}")
+    return value
+
+
 def _common(p: argparse.ArgumentParser, zenoh_listen: bool = False) -> None:
     p.add_argument("--harness", metavar="FILE", help="harness TOML (default: the packaged one)")
     p.add_argument("--zenoh-connect", metavar="ENDPOINT",
                    help="Zenoh router to join (default: the harness's zenoh.endpoint)")
     p.add_argument("--epoch-utc", metavar="ISO",
                    help="run epoch (UTC, ISO 8601) instead of the harness's run.epoch_utc")
+    p.add_argument("--zenoh-connect-timeout", metavar="S", type=_positive_seconds, default=10.0,
+                   help="seconds to keep trying to reach the Zenoh router before giving "
+                        "up (default 10; an OBC that boots before the simulator: more)")
     p.add_argument("--zenoh-credentials", metavar="FILE",
                    help="Zenoh credentials (JSON, mode 0600) for a router that "
                         "authenticates; `vleo-hil up` passes each process its own")
@@ -213,8 +227,9 @@ def _settings(args: argparse.Namespace, harness: Harness) -> ZenohSettings:
         users = getattr(args, "zenoh_users", None)
         return ZenohSettings(auth_dictionary_file=str(users) if users else None
                              ).with_endpoint(listen, listen=True)
-    return ZenohSettings().with_endpoint(args.zenoh_connect or harness.zenoh_endpoint,
-                                         listen=False)
+    timeout_s = getattr(args, "zenoh_connect_timeout", 10.0)
+    return ZenohSettings(connect_timeout_s=timeout_s).with_endpoint(
+        args.zenoh_connect or harness.zenoh_endpoint, listen=False)
 
 
 def cmd_creds(args: argparse.Namespace) -> int:

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import atexit
 import json
+import math
 import os
 import secrets
 import socket
@@ -207,6 +208,8 @@ class ZenohSettings:
     tls_mutual: bool = False
     #: ``access_control`` for a router (:func:`run_acl`), as Zenoh's JSON
     acl_json: str | None = None
+    #: how long a client keeps trying to reach its router before it gives up
+    connect_timeout_s: float = 10.0
 
     def with_endpoint(self, endpoint: str, *, listen: bool) -> ZenohSettings:
         if listen:
@@ -234,8 +237,12 @@ def make_config(settings: ZenohSettings) -> zenoh.Config:
     cfg.insert_json5("scouting/multicast/enabled", "false")
     cfg.insert_json5("scouting/gossip/enabled", "false")
     # A client keeps retrying its router instead of failing at once: the
-    # supervisor may still be binding when a child starts.
-    cfg.insert_json5("connect/timeout_ms", "10000")
+    # supervisor may still be binding when a child starts, and an OBC may boot
+    # long before the simulator does.
+    if not (math.isfinite(settings.connect_timeout_s) and settings.connect_timeout_s > 0):
+        raise ValueError(f"connect_timeout_s must be a positive number of seconds, "
+                         f"not {settings.connect_timeout_s!r}")
+    cfg.insert_json5("connect/timeout_ms", str(round(settings.connect_timeout_s * 1000)))
     cfg.insert_json5("connect/exit_on_failure", "true")
     # No admin space, no REST plugin, no timestamps we do not use.
     cfg.insert_json5("adminspace/enabled", "false")

@@ -47,7 +47,8 @@ def run_pair(tmp: Path, duration: float, *sim_extra: str, harness: Path | None =
              "--fidelity", "fast", *h, *sim_extra),
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp, env=env)
     fsw = subprocess.Popen(
-        vleo("fsw", "--zenoh-connect", ep, "--lockstep", "--no-ground", *h),
+        vleo("fsw", "--zenoh-connect", ep, "--lockstep", "--no-ground",
+             "--zenoh-connect-timeout", str(timeout), *h),
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp, env=env)
     try:
         sout, _ = sim.communicate(timeout=timeout)
@@ -57,8 +58,9 @@ def run_pair(tmp: Path, duration: float, *sim_extra: str, harness: Path | None =
             if p.poll() is None:
                 p.kill()
                 p.wait()
-    assert sim.returncode == 0, sout[-3000:]
-    assert fsw.returncode == 0, fout[-3000:]
+    both = f"--- sim:\n{sout[-3000:]}\n--- fsw:\n{fout[-3000:]}"
+    assert sim.returncode == 0, both
+    assert fsw.returncode == 0, both
     return summary_of(sout), summary_of(fout)
 
 

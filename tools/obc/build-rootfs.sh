@@ -24,6 +24,10 @@ PACKAGES=python3,python3-venv,ca-certificates
 CACHE=${VLEO_HIL_CACHE:-$HOME/.cache/vleo-hil}/obc
 PY=${PY:-python3}
 mkdir -p "$CACHE"
+# One build at a time per cache: two runs building or pruning the same stages at once would
+# take each other's directories away.
+exec 9>"$CACHE/.lock"
+flock 9
 
 log() { echo "obc-build: $*" >&2; }
 die() { echo "obc-build: error: $*" >&2; exit 2; }
@@ -137,7 +141,11 @@ if [ ! -x "$ROOTFS/opt/vleo-hil/bin/vleo-hil" ]; then
 else
     log "stage 3: cached $ROOTFS"
 fi
-# Keep the newest three project rootfs (each a few hundred MB).
-ls -1dt "$CACHE"/rootfs-* 2>/dev/null | grep -v '\.tmp$' | tail -n +4 | xargs -r rm -rf
+# Keep the newest three project rootfs (each a few hundred MB), and any used in the last six
+# hours: another checkout's run may be inside it now (the touch marks this one as used).
+touch "$ROOTFS"
+ls -1dt "$CACHE"/rootfs-* 2>/dev/null | grep -v '\.tmp$' | tail -n +4 | while read -r old; do
+    if [ -n "$(find "$old" -maxdepth 0 -mmin +360)" ]; then rm -rf "$old"; fi
+done
 log "rootfs ready ($(chroot "$ROOTFS" /usr/bin/uname -m) under emulation)"
 echo "$ROOTFS"
