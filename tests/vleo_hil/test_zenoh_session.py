@@ -26,7 +26,7 @@ def test_a_connect_timeout_that_is_not_a_positive_duration_is_refused(bad: float
 
 @pytest.mark.parametrize("bad", ["0", "-5", "nan", "soon"])
 def test_the_cli_refuses_a_bad_connect_timeout_before_opening_anything(bad: str) -> None:
-    r = subprocess.run([sys.executable, "-m", "vleo_hil.cli", "fsw", "--lockstep",
+    r = subprocess.run([sys.executable, "-m", "testbed.cli", "fsw", "--lockstep",
                         "--zenoh-connect-timeout", bad], capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 2
