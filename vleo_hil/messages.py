@@ -105,25 +105,63 @@ class Message:
 
     def __post_init__(self) -> None:
         cls = type(self)
-        hints = _hints_of(cls)
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            checked = _check_value(cls.__name__, f.name, hints[f.name], value)
+        for name, hint, fast in _checkers_of(cls):
+            value = getattr(self, name)
+            if fast(value):
+                continue  # already of the exact type and finite: nothing to normalise
+            checked = _check_value(cls.__name__, name, hint, value)
             if checked is not value:
-                object.__setattr__(self, f.name, checked)
+                object.__setattr__(self, name, checked)
         if self.t_ns < 0:
             raise MessageError(f"{cls.__name__}.t_ns: negative sample time {self.t_ns}")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (tuples become lists, enums ints) with a ``type`` tag."""
         d: dict[str, Any] = {"type": type(self).__name__}
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            d[f.name] = _plain(v)
+        for name, _, _ in _checkers_of(type(self)):
+            d[name] = _plain(getattr(self, name))
         return d
 
 
 _HINT_CACHE: dict[type, dict[str, Any]] = {}
+_CHECKERS: dict[type, tuple[tuple[str, Any, Any], ...]] = {}
+
+
+def _is_float(v: Any) -> bool:
+    return type(v) is float and math.isfinite(v)
+
+
+def _fast_check(hint: Any) -> Any:
+    """A predicate true for the values :func:`_check_value` would return unchanged (the
+    common case on hot paths); anything else takes the full check, which normalises
+    or raises. Only a speed-up: the accepted values and the errors are the same."""
+    if hint is float:
+        return _is_float
+    if hint is bool or hint is str or hint is int:
+        return lambda v, t=hint: type(v) is t
+    if isinstance(hint, type) and issubclass(hint, enum.IntEnum):
+        return lambda v, t=hint: type(v) is t
+    if get_origin(hint) is tuple:
+        args = get_args(hint)
+        if len(args) == 2 and args[1] is Ellipsis:
+            each = _fast_check(args[0])
+            return lambda v: type(v) is tuple and all(each(x) for x in v)
+        parts = tuple(_fast_check(a) for a in args)
+        n = len(parts)
+        return lambda v: type(v) is tuple and len(v) == n and all(
+            p(x) for p, x in zip(parts, v))  # noqa: B905 - lengths checked just before
+    return lambda v: False
+
+
+def _checkers_of(cls: type) -> tuple[tuple[str, Any, Any], ...]:
+    """Per field of ``cls``: name, type hint, fast predicate (built once per class)."""
+    checkers = _CHECKERS.get(cls)
+    if checkers is None:
+        hints = _hints_of(cls)
+        checkers = tuple((f.name, hints[f.name], _fast_check(hints[f.name]))
+                         for f in dataclasses.fields(cls))
+        _CHECKERS[cls] = checkers
+    return checkers
 
 
 def _hints_of(cls: type) -> dict[str, Any]:
@@ -144,7 +182,15 @@ def _plain(v: Any) -> Any:
 
 def encode(msg: Message) -> bytes:
     """Wire form for Zenoh topics (UTF-8 JSON; readable with any tool)."""
-    return json.dumps(msg.to_dict(), separators=(",", ":"), allow_nan=False).encode()
+    # the fields as they are: json writes tuples as lists and an IntEnum as its int, so
+    # the bytes are those of to_dict() without building the plain copy first
+    d: dict[str, Any] = {"type": type(msg).__name__}
+    for name, _, _ in _checkers_of(type(msg)):
+        d[name] = getattr(msg, name)
+    return _ENCODER.encode(d).encode()
+
+
+_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
 
 
 def from_dict(d: dict[str, Any]) -> Message:
@@ -164,9 +210,26 @@ def from_dict(d: dict[str, Any]) -> Message:
             f"unexpected {sorted(extra)})"
         )
     try:
-        return cls(**{k: v for k, v in d.items() if k != "type"})
+        # JSON arrays back to tuples first, so that the fast check takes the usual value
+        return cls(**{k: _tuples(v) if k in _tuple_fields(cls) else v
+                      for k, v in d.items() if k != "type"})
     except TypeError as exc:  # pragma: no cover - guarded by the name check above
         raise MessageError(f"{name}: {exc}") from None
+
+
+_TUPLE_FIELDS: dict[type, frozenset[str]] = {}
+
+
+def _tuple_fields(cls: type) -> frozenset[str]:
+    names = _TUPLE_FIELDS.get(cls)
+    if names is None:
+        names = frozenset(n for n, h, _ in _checkers_of(cls) if get_origin(h) is tuple)
+        _TUPLE_FIELDS[cls] = names
+    return names
+
+
+def _tuples(v: Any) -> Any:
+    return tuple(_tuples(x) for x in v) if type(v) is list else v
 
 
 def decode(data: bytes) -> Message:
