@@ -69,7 +69,7 @@ from vleo_hil.clock import (
 from vleo_hil.gnc.orbit import OrbitalElements, state_from_elements
 from vleo_hil.harness import Harness
 from vleo_hil.lockstep import SIM_TIME_KEY, LeaderTransport, make_leader
-from vleo_hil.messages import SimStatus, SimTime, TruthState, WheelMode, encode
+from vleo_hil.messages import Message, SimStatus, SimTime, TruthState, WheelMode, encode
 from vleo_hil.zenoh_session import ZenohSettings, shared_session
 
 TRUTH_KEY = "vleo/sim/truth/state"
@@ -228,6 +228,30 @@ class SimSetup:
                    noise_scale=float(d.get("noise_scale", 1.0)), faults=faults)
 
 
+class MatchedPublisher:
+    """A monitoring publisher that encodes and puts only while a subscriber matches its key
+    (Zenoh's matching status): truth and device samples cost the tick nothing when
+    nobody watches, and are all there from the moment somebody does."""
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self._pub = session.declare_publisher(key)
+        status: Any = self._pub.matching_status  # MatchingStatus (the stubs say bool)
+        self.matching = bool(status.matching)
+        self._listener = self._pub.declare_matching_listener(self._on_matching)
+
+    def _on_matching(self, status: Any) -> None:
+        self.matching = bool(status.matching)
+
+    def put_message(self, msg: Message) -> None:
+        if self.matching:
+            self._pub.put(encode(msg))
+
+    def undeclare(self) -> None:
+        with contextlib.suppress(Exception):
+            self._listener.undeclare()
+        self._pub.undeclare()
+
+
 def reference_initial_state(params: SpacecraftParams) -> np.ndarray:
     """docs/model.md section 9: dawn-dusk SSO, a = 6621 km, i = 96.5°, RAAN 296.4°, e = 0,
     ν = 0; body aligned with ECI, at rest, wheels at 0 rpm (scenario S1)."""
@@ -321,12 +345,12 @@ class Simulator:
         self.magnetorquer = next((e for e in self.emulators
                                   if isinstance(e, MagnetorquerEmulator)), None)
         self.ppu = next((e for e in self.emulators if isinstance(e, PpuEmulator)), None)
-        self._dev_pubs: list[Any] = []
+        self._dev_pubs: list[MatchedPublisher] = []
         if options.publish_devices:
             for em in self.emulators:
-                pub = self.session.declare_publisher(f"{DEV_KEY}/{em.name}")
-                self._dev_pubs.append(pub)
-                em.monitor = lambda msg, pub=pub: pub.put(encode(msg))
+                mp = MatchedPublisher(self.session, f"{DEV_KEY}/{em.name}")
+                self._dev_pubs.append(mp)
+                em.monitor = mp.put_message
         st = self.setup
         env = make_environment(harness, options.fidelity, options.duration_s,
                                st.env_settings, st.corotating, st.space_weather_scale)
@@ -345,7 +369,7 @@ class Simulator:
                                 x0=(st.x0 if st.x0 is not None
                                     else reference_initial_state(self.params)), config=cfg)
         self.injector = FaultInjector(self.session, self.faults, harness)
-        self._truth_pub = self.session.declare_publisher(TRUTH_KEY)
+        self._truth_pub = MatchedPublisher(self.session, TRUTH_KEY)
         self._status_pub = self.session.declare_publisher(STATUS_KEY)
         self._time_pub = self.session.declare_publisher(
             SIM_TIME_KEY, congestion_control=zenoh.CongestionControl.DROP,
@@ -418,6 +442,9 @@ class Simulator:
             dipole_B_Am2=dipole, thruster_voltage_V=voltage, thruster_enable=enable))
 
     def _publish_truth(self, out: TruthOutput) -> None:
+        if not self._truth_pub.matching:
+            return  # nobody listens: no message to build (monitoring is off the tick's path)
+
         def t3(a: np.ndarray) -> tuple[float, float, float]:
             return (float(a[0]), float(a[1]), float(a[2]))
 
@@ -426,7 +453,7 @@ class Simulator:
                          q_ECI2B=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
                          omega_BN_B_radps=t3(out.omega_BN_B_radps),
                          wheel_speed_rpm=tuple(float(w) for w in out.wheel_speed_rpm))
-        self._truth_pub.put(encode(msg))
+        self._truth_pub.put_message(msg)
 
     def summary(self, wall: WallTimer, clock: RealTimeClock | None) -> SimSummary:
         s = SimSummary(sim_time_s=self.truth.t_ns / NS_PER_S, wall_time_s=wall.elapsed_s(),
@@ -581,7 +608,7 @@ class Simulator:
 
         def close_all() -> None:
             self.injector.close()
-            for pub in self._dev_pubs:
+            for pub in [*self._dev_pubs, self._truth_pub]:
                 with contextlib.suppress(Exception):
                     pub.undeclare()
             for link in self.links.values():
