@@ -32,7 +32,6 @@ import zenoh
 
 from drivers.errors import RejectCounters
 from drivers.links import Link, open_links
-from sim_server import faults as fault_model
 from sim_server.devices import (
     EMULATORS,
     DeviceEmulator,
@@ -50,6 +49,7 @@ from sim_server.faults import (
     ppu_limits,
     wheel_limits,
 )
+from sim_server.link_faults import fault_backends, fault_counts
 from sim_server.params import SpacecraftParams
 from sim_server.truth import (
     ActuatorCommands,
@@ -319,10 +319,11 @@ class Simulator:
         schedule.check_targets(harness)  # FaultError (a ValueError) naming the fault
         #: the run's faults: schedule + live injection; the hooks read it every tick
         self.faults = FaultState.from_schedule(schedule, seed=harness.seed)
-        self.links: dict[str, Link] = open_links(harness, "device", settings, self.rejects,
-                                                 can_log_dir=options.can_log_dir,
-                                                 faults=self.faults, step_ns=harness.step_ns,
-                                                 fault_model=fault_model)
+        # the simulator's side of every bus, with its bus and line faults (the drivers'
+        # links carry none: they run on the OBC)
+        self.links: dict[str, Link] = open_links(
+            harness, "device", settings, self.rejects, can_log_dir=options.can_log_dir,
+            backends=fault_backends(self.faults, harness.step_ns))
         for link in self.links.values():
             link.stop_event = self.stop
         seeds = np.random.SeedSequence(harness.seed)
@@ -462,8 +463,8 @@ class Simulator:
         s.frames_rx = {n: link.rx_count for n, link in self.links.items()}
         s.served = {e.name: e.frames_served for e in self.emulators}
         s.rejected = dict(self.rejects.as_pairs())
-        s.bus_faults = {n: dict(link.fault_counts) for n, link in self.links.items()
-                        if any(link.fault_counts.values())}
+        s.bus_faults = {n: fault_counts(link) for n, link in self.links.items()
+                        if any(fault_counts(link).values())}
         t = self.truth.t_ns
         s.faults_active = len(self.faults.active_all(t))
         s.faults_total = len(self.faults.faults)

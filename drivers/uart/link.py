@@ -34,13 +34,14 @@ import termios
 import threading
 from collections.abc import Callable
 from pathlib import Path
+from typing import Self
 
 import zenoh
 
 from drivers.codecs.oem719 import Oem7Deframer
 from drivers.codecs.slip import SlipDeframer, slip_encode
 from drivers.errors import RejectCounters
-from drivers.links import DevicePort, Link, LinkError, Packet, Side
+from drivers.links import DevicePort, Link, LinkContext, LinkError, Packet, Side
 from drivers.uart.pacing import LinePacer
 from drivers.uart.pty_link import PtyLink
 from vleo_hil.clock import WallTimer
@@ -126,6 +127,10 @@ class UartLink(Link):
         else:
             raise LinkError(f"bus {spec.name}: unsupported UART interface {iface!r}")
 
+    @classmethod
+    def open(cls, spec: BusSpec, side: Side, ctx: LinkContext) -> Self:
+        return cls(spec, side, ctx.rejects, ctx.zenoh_endpoint, ctx.settings)
+
     # ------------------------------------------------------------------ opening
     def _make_symlink(self, target: str) -> None:
         from drivers.uart.pty_link import LinkPathError, place_symlink
@@ -168,19 +173,17 @@ class UartLink(Link):
         self._framing = framing = _Framing(device.kind, device.name, self.rejects)
 
         def send(payload: bytes, port: int) -> int:
-            data = framing.frame(payload)
-            if self.faults is not None:  # simulator side: byte errors on the line
-                faulted = self.fault_model.uart_bytes(self.faults, self.name,
-                                                      self._clock.t_ns, data)
-                if faulted != data:
-                    self.fault_counts["uart_frames_hit"] += 1
-                data = faulted
-            self._write(data)
+            self._write(self._line(framing.frame(payload)))
             return 1
 
         self._port = DevicePort(device, self.side, send)
         self.ports[device.name] = self._port
         return self._port
+
+    def _line(self, data: bytes) -> bytes:
+        """The bytes one framed packet puts on the line (a seam: the simulator's faulted
+        link changes them)."""
+        return data
 
     def _write(self, data: bytes) -> None:
         if self._pty is not None:
