@@ -24,7 +24,9 @@ import can
 import zenoh
 
 from drivers.can.link import CanLink
+from drivers.can.zenoh_bus import RawFrame, message_of
 from drivers.csp.cfp import cfp1_fields
+from drivers.csp.node import frame_sender
 from drivers.links import Link, LinkContext, LinkError, LinkFactory, Side
 from drivers.uart.link import UartLink
 from drivers.zenoh_link import ZenohLink
@@ -60,22 +62,39 @@ class _HeldFrames:
     def __init__(self, bus: Any, faults: BusFaults) -> None:
         self.bus = bus
         self.faults = faults
-        self.pending: list[Any] = []
+        #: the CSP nodes' frames of this tick, as (extended CAN id, data)
+        self.pending: list[tuple[int, bytes]] = []
         self.reported: dict[str, int] = {}
         self._babbled_at: int | None = None
+        self._send_frame: Any = frame_sender(bus)
 
-    def send(self, msg: Any, timeout: float | None = None) -> None:
-        self.pending.append(msg)
+    def send_raw(self, arbitration_id: int, data: bytes) -> None:
+        self.pending.append((arbitration_id, data))
 
     def release(self, now_ns: int) -> int:
         """Send the held frames as faulted at ``now_ns``; returns the frames sent."""
         frames, self.pending = self.pending, []
         babble = self._babbled_at != now_ns  # junk once per tick, however often flushed
         self._babbled_at = now_ns
-        out = self.faults.outgoing(now_ns, frames, babble=babble)
+        bf = self.faults
+        if not len(bf.line) and not bf.state.active(bf.bus, None, now_ns):
+            for cid, data in frames:  # the usual tick: no fault on this bus, nothing held
+                self._send_frame(cid, data)
+            return len(frames)
+        out = bf.outgoing(now_ns, [can.Message(arbitration_id=cid, data=data,
+                                               is_extended_id=True, dlc=len(data))
+                                   for cid, data in frames], babble=babble)
         for m in out:
             self.bus.send(m)
         return len(out)
+
+
+def _raw_of(msg: Any) -> RawFrame:
+    """A ``can.Message`` as the raw frame of :mod:`drivers.can.zenoh_bus`."""
+    flags = ((1 if msg.is_extended_id else 0) | (2 if msg.is_remote_frame else 0)
+             | (4 if msg.is_error_frame else 0) | (8 if msg.is_fd else 0))
+    return (int(msg.arbitration_id), flags, float(msg.timestamp), int(msg.dlc),
+            bytes(msg.data))
 
 
 class FaultedCanLink(CanLink):
@@ -122,6 +141,14 @@ class FaultedCanLink(CanLink):
             self._rx_line.push(now_ns + a.delay_ns, msg)
             return out
         out.append(msg)
+        return out
+
+    def _accept_raw(self, frames: list[RawFrame], now_ns: int) -> list[RawFrame]:
+        if not len(self._rx_line) and not self.faults.active(self.name, None, now_ns):
+            return frames  # the usual batch: no fault on this bus, nothing held
+        out: list[RawFrame] = []
+        for f in frames:
+            out.extend(_raw_of(m) for m in self._accept(message_of(f, self.spec.channel), now_ns))
         return out
 
     def _idle(self, now_ns: int) -> None:

@@ -12,6 +12,7 @@ from typing import Any, Self
 
 import can
 
+from drivers.can.zenoh_bus import RawFrame
 from drivers.canlog import CanRecorder
 from drivers.csp.node import CspNode
 from drivers.errors import RejectCounters
@@ -64,6 +65,9 @@ class CanLink(Link):
         else:
             self.bus = raw
         self._flush_tx = getattr(self.bus, "flush_tx", None)
+        # the batch read of the Zenoh-carried bus: no can.Message per received frame
+        self._recv_raw = (self.bus.recv_raw if getattr(type(self.bus), "recv_raw", None)
+                          is not None and not self.bus.filters else None)
         self._fsw_address = harness.fsw_address
         self._version = csp_version
         # Receiving side: the FSW node accepts packets addressed to it; the
@@ -96,6 +100,10 @@ class CanLink(Link):
         """The frames the ports get for one received frame (already counted)."""
         return [msg]
 
+    def _accept_raw(self, frames: list[RawFrame], now_ns: int) -> list[RawFrame]:
+        """:meth:`_accept` for a batch of raw frames (already counted)."""
+        return frames
+
     def _idle(self, now_ns: int) -> None:
         """A pump found nothing waiting."""
 
@@ -126,8 +134,10 @@ class CanLink(Link):
         return p
 
     def pump(self, now_ns: int, timeout_s: float = 0.0) -> int:
-        n = 0
         self.now_ns = max(self.now_ns, now_ns)
+        if self._recv_raw is not None:
+            return self._pump_raw(now_ns, timeout_s)
+        n = 0
         msg = self.bus.recv(timeout=timeout_s)
         if msg is None:
             self._idle(now_ns)
@@ -138,18 +148,33 @@ class CanLink(Link):
             msg = self.bus.recv(timeout=0.0)
         return n
 
+    def _pump_raw(self, now_ns: int, timeout_s: float) -> int:
+        assert self._recv_raw is not None
+        frames = self._recv_raw(timeout_s)
+        if not frames:
+            self._idle(now_ns)
+            return 0
+        self.rx_count += len(frames)
+        feed = self._rx_node.feed_raw
+        for arb, flags, _, _, data in self._accept_raw(frames, now_ns):
+            self._dispatch(feed(arb, flags, data, now_ns))
+        return len(frames)
+
+    def _dispatch(self, packets: list[Any]) -> None:
+        for pkt in packets:
+            h = pkt.header
+            if self.side == "fsw":
+                port = self._by_address.get(h.src)
+            else:
+                port = self._by_address.get(h.dst) if h.src == self._fsw_address else None
+            if port is None:
+                self.rejects.count(f"{self.name}.csp", "address")
+                continue
+            port.inbox.append(Packet(pkt.payload, h.dport, port.device.name))
+
     def _feed(self, msgs: list[Any], now_ns: int) -> None:
         for msg in msgs:
-            for pkt in self._rx_node.feed(msg, now_ns):
-                h = pkt.header
-                if self.side == "fsw":
-                    port = self._by_address.get(h.src)
-                else:
-                    port = self._by_address.get(h.dst) if h.src == self._fsw_address else None
-                if port is None:
-                    self.rejects.count(f"{self.name}.csp", "address")
-                    continue
-                port.inbox.append(Packet(pkt.payload, h.dport, port.device.name))
+            self._dispatch(self._rx_node.feed(msg, now_ns))
 
     def flush(self) -> None:
         if self._flush_tx is not None:

@@ -101,17 +101,32 @@ def decode_frame(payload: bytes, channel: str) -> tuple[int, can.Message]:
     return sender, msg
 
 
+#: one received frame before it is a ``can.Message``: arbitration id, flags, timestamp,
+#: dlc, data (what the link layer reads in a batch, :meth:`ZenohCanBus.recv_raw`)
+RawFrame = tuple[int, int, float, int, bytes]
+
+
 def decode_frames(payload: bytes, channel: str) -> list[tuple[int, can.Message]]:
     """Parse a sample of one or more concatenated frames (all or nothing)."""
-    out: list[tuple[int, can.Message]] = []
+    return [(sender, message_of(f, channel)) for sender, f in decode_raw_frames(payload)]
+
+
+def decode_raw_frames(payload: bytes) -> list[tuple[int, RawFrame]]:
+    """:func:`decode_frames` as ``(sender, raw frame)`` pairs (no per-frame objects)."""
+    out: list[tuple[int, RawFrame]] = []
     pos = 0
     while pos < len(payload) or not out:
-        sender, msg, pos = _decode_at(payload, pos, channel)
-        out.append((sender, msg))
+        sender, frame, pos = _decode_raw_at(payload, pos)
+        out.append((sender, frame))
     return out
 
 
 def _decode_at(payload: bytes, pos: int, channel: str) -> tuple[int, can.Message, int]:
+    sender, frame, end = _decode_raw_at(payload, pos)
+    return sender, message_of(frame, channel), end
+
+
+def _decode_raw_at(payload: bytes, pos: int) -> tuple[int, RawFrame, int]:
     if len(payload) - pos < _HEADER.size:
         raise FrameError(f"frame too short: {len(payload) - pos} bytes")
     sender, arb, ts, flags, dlc = _HEADER.unpack_from(payload, pos)
@@ -133,13 +148,19 @@ def _decode_at(payload: bytes, pos: int, channel: str) -> tuple[int, can.Message
     else:
         if (fd and dlc not in _FD_LENGTHS) or (not fd and dlc > 8):
             raise FrameError(f"invalid data length {dlc}")
-    msg = can.Message(
+    return sender, (arb, flags, ts, dlc, data), start + n
+
+
+def message_of(frame: RawFrame, channel: str) -> can.Message:
+    """The ``can.Message`` of a raw frame (for python-can users: :meth:`recv`)."""
+    arb, flags, ts, dlc, data = frame
+    return can.Message(
         timestamp=ts,
         arbitration_id=arb,
-        is_extended_id=ext,
-        is_remote_frame=rtr,
+        is_extended_id=bool(flags & _EXT),
+        is_remote_frame=bool(flags & _RTR),
         is_error_frame=bool(flags & _ERR),
-        is_fd=fd,
+        is_fd=bool(flags & _FD),
         bitrate_switch=bool(flags & _BRS),
         error_state_indicator=bool(flags & _ESI),
         dlc=dlc,
@@ -147,7 +168,6 @@ def _decode_at(payload: bytes, pos: int, channel: str) -> tuple[int, can.Message
         channel=channel,
         check=False,
     )
-    return sender, msg, start + n
 
 
 class ZenohCanBus(can.BusABC):
@@ -195,7 +215,7 @@ class ZenohCanBus(can.BusABC):
         self._sender_id = (os.getpid() << 24) | next(_sender_ids)
         self._receive_own = receive_own_messages
         self._fd = fd
-        self._queue: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+        self._queue: queue.SimpleQueue[RawFrame] = queue.SimpleQueue()
         self._batch = tx_batch
         self._batch_max = batch_max
         self._pending: list[bytes] = []
@@ -219,7 +239,7 @@ class ZenohCanBus(can.BusABC):
     # Zenoh delivers on its own thread; we only enqueue there.
     def _on_sample(self, sample: zenoh.Sample) -> None:
         try:
-            frames = decode_frames(bytes(sample.payload), self.channel)
+            frames = decode_raw_frames(bytes(sample.payload))
         except FrameError:
             with self._lock:
                 self.rejected += 1
@@ -240,22 +260,55 @@ class ZenohCanBus(can.BusABC):
             if sender0 not in self._rx_seq and len(self._rx_seq) >= _MAX_SENDERS:
                 self._rx_seq.pop(next(iter(self._rx_seq)))  # the oldest sender
             self._rx_seq[sender0] = seq
-        for sender, msg in frames:
+        for sender, frame in frames:
             if sender == self._sender_id and not self._receive_own:
                 continue
-            self._queue.put(msg)
+            self._queue.put(frame)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         try:
             if timeout is None:
-                msg = self._queue.get()
+                frame = self._queue.get()
             elif timeout <= 0:
-                msg = self._queue.get_nowait()
+                frame = self._queue.get_nowait()
             else:
-                msg = self._queue.get(timeout=timeout)
+                frame = self._queue.get(timeout=timeout)
         except queue.Empty:
             return None, False
-        return msg, False
+        return message_of(frame, self.channel), False
+
+    def recv_raw(self, timeout: float = 0.0) -> list[RawFrame]:
+        """Every frame waiting, as raw frames, waiting up to ``timeout`` for the first one
+        (the link layer's batch read: no ``can.Message`` per frame). Only without
+        acceptance filters (use :meth:`recv` with filters)."""
+        if self.filters:
+            raise can.CanOperationError("recv_raw: this bus has acceptance filters")
+        q = self._queue
+        try:
+            first = q.get(timeout=timeout) if timeout > 0 else q.get_nowait()
+        except queue.Empty:
+            return []
+        out = [first]
+        try:
+            while True:
+                out.append(q.get_nowait())
+        except queue.Empty:
+            return out
+
+    def send_raw(self, arbitration_id: int, data: bytes, timestamp: float = 0.0) -> None:
+        """Send one extended CAN 2.0 data frame given by id and data (what :meth:`send`
+        does for the same ``can.Message``, without building it)."""
+        n = len(data)
+        if n > 8 or not 0 <= arbitration_id < 1 << 29:
+            raise can.CanOperationError(f"send_raw: id 0x{arbitration_id:x} with {n} bytes "
+                                        "is not an extended CAN 2.0 data frame")
+        raw = _HEADER.pack(self._sender_id, arbitration_id, timestamp, _EXT, n) + data
+        if not self._batch:
+            self._put(raw)
+            return
+        self._pending.append(raw)
+        if len(self._pending) >= self._batch_max:
+            self.flush_tx()
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if msg.is_fd and not self._fd:

@@ -53,6 +53,20 @@ def check_crc(pkt: CspPacket, required: bool) -> CspPacket:
     return CspPacket(pkt.header, data[:-4])
 
 
+def frame_sender(bus: object) -> object:
+    """What sends one extended CSP frame ``(can_id, data)`` on ``bus``: the bus's own
+    ``send_raw`` where its class has one (the Zenoh-carried bus: no ``can.Message`` per
+    frame), else a ``can.Message`` through ``bus.send`` (any python-can bus, a recorder)."""
+    if getattr(type(bus), "send_raw", None) is not None:
+        return bus.send_raw  # type: ignore[attr-defined]
+
+    def send(can_id: int, data: bytes) -> None:
+        bus.send(can.Message(arbitration_id=can_id, data=data,  # type: ignore[attr-defined]
+                             is_extended_id=True, dlc=len(data)))
+
+    return send
+
+
 class CspNode:
     """One CSP endpoint on a CAN bus.
 
@@ -97,6 +111,8 @@ class CspNode:
         self._rx = Reassembler(
             version, self.rejects, self.name, timeout_ns=timeout_ns, max_buffers=max_buffers
         )
+        self._send_frame = frame_sender(bus)
+        self._headers: dict[tuple[int, int, int, int], CspHeader] = {}
         self._ident = 0  # CFP 1.x 10-bit identifier / CFP2 2-bit packet counter
         self.frames_tx = 0
         self.frames_rx = 0
@@ -109,8 +125,22 @@ class CspNode:
         self, dst: int, dport: int, payload: bytes, sport: int = 0, prio: int = PRIO_NORM
     ) -> list[can.Message]:
         """The CAN frames :meth:`send` would put on the bus (advances the packet counter)."""
-        flags = FLAG_CRC32 if self.crc else 0
-        header = CspHeader(prio, self.address, dst, dport, sport, flags, self.version)
+        return [
+            can.Message(arbitration_id=cid, data=fd, is_extended_id=True, dlc=len(fd))
+            for cid, fd in self.raw_frames_for(dst, dport, payload, sport, prio)
+        ]
+
+    def raw_frames_for(
+        self, dst: int, dport: int, payload: bytes, sport: int = 0, prio: int = PRIO_NORM
+    ) -> list[tuple[int, bytes]]:
+        """:meth:`frames_for` as ``(extended CAN id, data)`` pairs."""
+        key = (prio, dst, dport, sport)
+        header = self._headers.get(key)
+        if header is None:  # validated once per (prio, dst, dport, sport): headers are frozen
+            flags = FLAG_CRC32 if self.crc else 0
+            header = CspHeader(prio, self.address, dst, dport, sport, flags, self.version)
+            if len(self._headers) < 4096:
+                self._headers[key] = header
         data = bytes(payload)
         if self.crc:
             if not data:
@@ -128,10 +158,7 @@ class CspNode:
         else:
             raw = fragment_v2(header, data, self.address, self._ident)
             self._ident = (self._ident + 1) & 0x3
-        return [
-            can.Message(arbitration_id=cid, data=fd, is_extended_id=True, dlc=len(fd))
-            for cid, fd in raw
-        ]
+        return raw
 
     def send(
         self, dst: int, dport: int, payload: bytes, sport: int = 0, prio: int = PRIO_NORM
@@ -144,9 +171,10 @@ class CspNode:
         :param sport: source port (0..63).
         :param prio: CSP priority 0 (critical) .. 3 (low).
         """
-        frames = self.frames_for(dst, dport, payload, sport, prio)
-        for msg in frames:
-            self.bus.send(msg)
+        frames = self.raw_frames_for(dst, dport, payload, sport, prio)
+        send = self._send_frame
+        for cid, fd in frames:
+            send(cid, fd)  # type: ignore[operator]
         self.frames_tx += len(frames)
         self.packets_tx += 1
         return len(frames)
@@ -175,11 +203,27 @@ class CspNode:
         if getattr(frame, "is_fd", False) and len(frame.data) > 8:
             self.rejects.count(self.name, "length")
             return []
-        can_id = int(frame.arbitration_id)
+        return self._feed_data(int(frame.arbitration_id), bytes(frame.data), now_ns)
+
+    def feed_raw(self, can_id: int, flags: int, data: bytes, now_ns: int) -> list[CspPacket]:
+        """:meth:`feed` for a frame given as its CAN id, flag bits (those of
+        :mod:`drivers.can.zenoh_bus`: 1 extended, 2 remote, 4 error, 8 FD) and data."""
+        self.expire(now_ns)
+        if flags & 0x6:  # error or remote frame
+            return []
+        if not flags & 0x1:
+            self.rejects.count(self.name, "address")  # CSP uses 29-bit identifiers only
+            return []
+        if flags & 0x8 and len(data) > 8:
+            self.rejects.count(self.name, "length")
+            return []
+        return self._feed_data(can_id, data, now_ns)
+
+    def _feed_data(self, can_id: int, data: bytes, now_ns: int) -> list[CspPacket]:
         if not self._for_me(can_id):
             return []
         self.frames_rx += 1
-        pkt = self._rx.feed(can_id, bytes(frame.data), now_ns)
+        pkt = self._rx.feed(can_id, data, now_ns)
         if pkt is None:
             return []
         pkt = self._check_crc(pkt)

@@ -133,6 +133,40 @@ class TestZenohBus(BusContract):
         router.close()
 
 
+    def test_raw_frames_are_the_same_frames(self, buses: tuple[can.BusABC, can.BusABC]) -> None:
+        """send_raw / recv_raw (the link layer's batch path) carry exactly what send / recv
+        carry: the same bytes on the wire, the same fields on arrival, in order."""
+        a, b = buses
+        assert isinstance(a, ZenohCanBus) and isinstance(b, ZenohCanBus)
+        frames = [(0x1ABCDEF0 & 0x1FFFFFFF, b"\x01\x02"), (0x12345, b""), (0x7, bytes(range(8)))]
+        for cid, data in frames:
+            want = encode_frame(7, can.Message(arbitration_id=cid, data=data,
+                                               is_extended_id=True, dlc=len(data)))
+            a._pending.clear()
+            a._batch = True
+            a.send_raw(cid, data)
+            assert a._pending[-1][8:] == want[8:]  # all but the sender id
+            a._pending.clear()
+            a._batch = False
+        for cid, data in frames:
+            a.send_raw(cid, data, timestamp=1.5)
+        a.send(can.Message(arbitration_id=0x42, data=b"m", is_extended_id=False))
+        got: list = []
+        for _ in range(100):
+            got += b.recv_raw(0.05)
+            if len(got) == 4:
+                break
+        assert [(f[0], f[4]) for f in got[:3]] == frames
+        assert all(f[1] == 1 and f[2] == 1.5 for f in got[:3])  # extended, sender's time
+        assert got[3][:2] == (0x42, 0) and got[3][4] == b"m"
+        assert b.recv_raw(0.0) == []
+        with pytest.raises(can.CanOperationError, match=r"not an extended CAN 2\.0"):
+            a.send_raw(0x42, bytes(9))
+        b.set_filters([{"can_id": 0x100, "can_mask": 0x700, "extended": False}])
+        with pytest.raises(can.CanOperationError, match="filters"):
+            b.recv_raw(0.0)
+
+
 class TestVirtualBus(BusContract):
     @pytest.fixture
     def buses(self) -> Iterator[tuple[can.BusABC, can.BusABC]]:

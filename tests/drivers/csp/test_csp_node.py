@@ -222,3 +222,33 @@ def test_fuzz_single_bit_flip_is_detected(version: int, payload: bytes, which: i
         # nothing delivered and nothing counted only if the flip moved the frame to
         # another destination (then it is someone else's frame, filtered silently)
         assert len(got) == 1 or rx.rejects.total >= 1 or cfp_dst(version, cid) != 12
+
+
+@pytest.mark.parametrize("version", [1, 2])
+def test_raw_frames_and_raw_feed_match_the_message_path(version: int) -> None:
+    """raw_frames_for / feed_raw (the link layer's path without can.Message objects) give
+    the frames and packets of frames_for / feed, and refuse the same frames."""
+    class Sink:
+        def __init__(self) -> None:
+            self.sent: list[tuple[int, bytes]] = []
+
+        def send_raw(self, can_id: int, data: bytes) -> None:
+            self.sent.append((can_id, data))
+
+    sink = Sink()
+    tx = CspNode(sink, 5, version)  # type: ignore[arg-type]
+    ref = CspNode(sink, 5, version)  # type: ignore[arg-type]
+    payload = bytes(range(100))
+    assert tx.send(1, 10, payload, sport=3) == len(sink.sent) > 1  # through send_raw
+    msgs = ref.frames_for(1, 10, payload, sport=3)
+    assert [(m.arbitration_id, bytes(m.data)) for m in msgs] == sink.sent
+    rx_msg, rx_raw = CspNode(sink, 1, version), CspNode(sink, 1, version)  # type: ignore[arg-type]
+    got_msg = [p for m in msgs for p in rx_msg.feed(m, 0)]
+    got_raw = [p for cid, d in sink.sent for p in rx_raw.feed_raw(cid, 1, d, 0)]
+    assert [p.payload for p in got_raw] == [p.payload for p in got_msg] == [payload]
+    assert got_raw[0].header == got_msg[0].header
+    assert rx_raw.feed_raw(sink.sent[0][0], 0, sink.sent[0][1], 0) == []  # standard id
+    assert rx_raw.feed_raw(sink.sent[0][0], 1 | 2, b"", 0) == []  # remote frame
+    assert rx_raw.feed_raw(sink.sent[0][0], 1 | 8, bytes(12), 0) == []  # FD, too long
+    assert dict(rx_raw.rejects.as_pairs()) == {f"{rx_raw.name}/address": 1,
+                                                f"{rx_raw.name}/length": 1}
