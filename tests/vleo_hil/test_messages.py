@@ -102,3 +102,34 @@ def test_decode_rejects_garbage_with_message_error_only(raw: bytes) -> None:
 def test_decode_never_raises_anything_else(raw: bytes) -> None:
     with contextlib.suppress(m.MessageError):
         m.decode(raw)
+
+
+def _loosen(v: Any) -> Any:
+    """The same value in a form the full check normalises: tuples as lists, floats that
+    are whole numbers as ints."""
+    if isinstance(v, tuple):
+        return [_loosen(x) for x in v]
+    if type(v) is float and v.is_integer() and abs(v) < 2**53:
+        return int(v)
+    return v
+
+
+@pytest.mark.parametrize("cls", ALL, ids=lambda c: c.__name__)
+@settings(max_examples=25, deadline=None)
+@given(data=st.data())
+def test_fast_field_checks_agree_with_the_full_check(cls: type[m.Message],
+                                                     data: st.DataObject) -> None:
+    """The per-class fast checks only skip work: a message holds what the full check of
+    each given value returns, whether the value came exact or loose, and encode writes
+    the bytes of json.dumps(to_dict())."""
+    msg = data.draw(message_strategy(cls))
+    hints = get_type_hints(cls, globalns=vars(m))
+    kwargs = {f.name: getattr(msg, f.name) for f in dataclasses.fields(cls)}
+    loose = cls(**{k: _loosen(v) for k, v in kwargs.items()})
+    for f in dataclasses.fields(cls):
+        full = m._check_value(cls.__name__, f.name, hints[f.name], kwargs[f.name])
+        assert getattr(msg, f.name) == full and getattr(loose, f.name) == full, f.name
+        assert type(getattr(loose, f.name)) is type(full), f.name
+    assert loose == msg
+    assert m.encode(msg) == json.dumps(msg.to_dict(), separators=(",", ":"),
+                                       allow_nan=False).encode()
