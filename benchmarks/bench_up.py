@@ -138,6 +138,13 @@ class Run:
         return {r: (b.cpu_s[r] - a.cpu_s[r]) / ticks * 1e6 for r in ROLES}
 
 
+def cli_module(checkout: Path | None = None) -> str:
+    """The ``-m`` module of the ``vleo-hil`` command in ``checkout`` (default: this one):
+    the CLI has moved between packages, and a baseline checkout may predate the move."""
+    root = checkout if checkout is not None else Path(__file__).resolve().parents[1]
+    return "testbed.cli" if (root / "testbed" / "cli.py").exists() else "vleo_hil.cli"
+
+
 def _role_processes(sup: psutil.Process) -> dict[str, psutil.Process]:
     out = {"supervisor": sup}
     try:
@@ -149,10 +156,9 @@ def _role_processes(sup: psutil.Process) -> dict[str, psutil.Process]:
             cmd = k.cmdline()
         except psutil.Error:
             continue
-        if "vleo_hil.cli" in cmd:
-            i = cmd.index("vleo_hil.cli")
-            if i + 1 < len(cmd) and cmd[i + 1] in ROLES:
-                out[cmd[i + 1]] = k
+        i = next((j for j, a in enumerate(cmd) if a.endswith(".cli")), None)
+        if i is not None and i + 1 < len(cmd) and cmd[i + 1] in ROLES:
+            out[cmd[i + 1]] = k
     return out
 
 
@@ -174,7 +180,7 @@ def testbed(duration_s: float, fidelity: str, checkout: Path | None = None,
     if checkout is not None:  # its packages shadow this checkout's editable install
         env["PYTHONPATH"] = str(checkout)
     with tempfile.TemporaryDirectory() as d:
-        cmd = [sys.executable, "-m", "vleo_hil.cli", "up", "--lockstep", "--duration",
+        cmd = [sys.executable, "-m", cli_module(checkout), "up", "--lockstep", "--duration",
                str(duration_s), "--fidelity", fidelity, "--run-dir", d, "--no-console"]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                 text=True, bufsize=1, cwd=d, env=env)

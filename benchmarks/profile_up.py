@@ -30,7 +30,7 @@ from pathlib import Path
 import psutil
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_up import _PROGRESS, ROLES, STEP_S, _role_processes
+from bench_up import _PROGRESS, ROLES, STEP_S, _role_processes, cli_module
 
 _HZ = os.sysconf("SC_CLK_TCK")
 
@@ -42,7 +42,8 @@ LAYERS: list[tuple[str, str]] = [
     ("codecs", r"drivers/codecs/"),
     ("message schema (validate, JSON)", r"vleo_hil/messages\.py|\(json/"),
     ("fault hooks", r"sim_server/faults\.py"),
-    ("links (ports, pump, pacing, pty)", r"drivers/links\.py|drivers/uart/"),
+    ("links (ports, pump, pacing, pty)",
+     r"drivers/links\.py|drivers/can/link\.py|drivers/zenoh_link\.py|drivers/uart/"),
     ("lockstep protocol (tick/ack)", r"vleo_hil/lockstep\.py|vleo_hil/clock\.py"),
 ]
 #: outer-frame phases that take precedence (what the work is for, not where it runs)
@@ -128,7 +129,7 @@ def main() -> None:
     raw = args.raw or Path(d) / "prof.txt"
     cmd = [spy, "record", "--subprocesses", "--gil", "--nonblocking", "--rate",
            str(args.rate), "--format", "raw", "-o", str(raw), "--",
-           sys.executable, "-m", "vleo_hil.cli", "up", "--lockstep", "--duration",
+           sys.executable, "-m", cli_module(args.checkout), "up", "--lockstep", "--duration",
            str(args.duration), "--fidelity", args.fidelity, "--run-dir", d + "/run",
            "--no-console"]
     env = dict(os.environ)
@@ -174,19 +175,23 @@ def main() -> None:
         st, _, n = line.rpartition(" ")
         fr = st.split(";")
         pid = None
+        cmdline = ""
         while fr and fr[0].startswith("process "):
-            pid = fr[0].split()[1].rstrip(":")
+            pid, _, cmdline = fr[0][len("process "):].partition(":")
             fr = fr[1:]
         if fr and fr[0].startswith("thread "):
             fr = fr[1:]
         rows.append((pid, fr, int(n)))
+        m = re.search(r"\.cli (sim|fsw|ground) ", cmdline)
         s = " ".join(fr)
-        if "sim_server/server.py" in s:
-            pid_role[str(pid)] = "sim"
-        elif "fsw/app.py" in s:
-            pid_role.setdefault(str(pid), "fsw")
-        elif "ground/" in s:
-            pid_role.setdefault(str(pid), "ground")
+        if m:
+            pid_role[str(pid)] = m.group(1)
+        elif str(pid) not in pid_role:
+            # a child sampled before its exec shows its parent's cmdline: by what it runs
+            for role, mark in (("sim", "sim_server/server.py"), ("fsw", "fsw/app.py"),
+                               ("ground", "run_ground")):
+                if mark in s:
+                    pid_role[str(pid)] = role
     cats: dict[str, collections.Counter[str]] = {r: collections.Counter() for r in ROLES}
     for pid, fr, n in rows:
         role = pid_role.get(str(pid), "supervisor")
