@@ -1,13 +1,17 @@
 """Device payloads on Zenoh keys (the ``zenoh`` link backend).
 
 Each device has ``vleo/link/<bus>/<device>/up`` (device to FSW) and ``.../down`` (FSW to
-device); a message is the port number byte and the payload. ``tx_count`` / ``rx_count``
-count messages.
+device); a message is the port number byte and the payload. The messages sent between
+two flushes (a tick's, in lockstep) travel as one Zenoh sample per device and direction,
+as the CAN bus's ``tx_batch`` does: each message as ``u16 length (little endian) |
+message``. ``tx_count`` / ``rx_count`` count messages, not samples; a sample that does
+not split into whole messages is counted as a ``length`` reject and dropped.
 """
 
 from __future__ import annotations
 
 import queue
+import struct
 from typing import Self
 
 import zenoh
@@ -16,6 +20,8 @@ from drivers.errors import RejectCounters
 from drivers.links import DevicePort, Link, LinkContext, Packet, Side
 from vleo_hil.harness import BusSpec, DeviceSpec
 from vleo_hil.zenoh_session import ZenohSettings, shared_session
+
+_LEN = struct.Struct("<H")
 
 
 class ZenohLink(Link):
@@ -34,6 +40,8 @@ class ZenohLink(Link):
         self._subs: list[zenoh.Subscriber] = []
         self._pubs: list[zenoh.Publisher] = []
         self._tx_pubs: dict[str, zenoh.Publisher] = {}
+        #: per publisher, the messages sent since the last flush (one sample at the flush)
+        self._pending: dict[zenoh.Publisher, list[bytes]] = {}
 
     @classmethod
     def open(cls, spec: BusSpec, side: Side, ctx: LinkContext) -> Self:
@@ -61,10 +69,20 @@ class ZenohLink(Link):
         return p
 
     def _transmit(self, pub: zenoh.Publisher, data: bytes, node: int | None) -> int:
-        """Put one message (port byte + payload) on the wire; returns messages sent."""
-        pub.put(data)
+        """Send one message (port byte + payload) with the next flush; returns messages."""
+        if len(data) > 0xFFFF:
+            self.rejects.count(f"{self.name}.zenoh", "length")
+            return 0
+        self._pending.setdefault(pub, []).append(_LEN.pack(len(data)) + data)
         self.tx_count += 1
         return 1
+
+    def flush(self) -> None:
+        """Publish each device's messages since the last flush as one sample."""
+        for pub, msgs in self._pending.items():
+            if msgs:
+                pub.put(b"".join(msgs))
+                msgs.clear()
 
     def _received(self, name: str, data: bytes) -> None:
         self._deliver(name, data)
@@ -83,13 +101,31 @@ class ZenohLink(Link):
         except queue.Empty:
             return 0
         while True:
-            n += 1
-            self.rx_count += 1
-            self._received(*item)
+            name, sample = item
+            for data in self._split(sample):
+                n += 1
+                self.rx_count += 1
+                self._received(name, data)
             try:
                 item = self._queue.get_nowait()
             except queue.Empty:
                 return n
+
+    def _split(self, sample: bytes) -> list[bytes]:
+        out, pos = [], 0
+        while pos < len(sample):
+            if len(sample) - pos < _LEN.size:
+                break
+            (n,) = _LEN.unpack_from(sample, pos)
+            pos += _LEN.size
+            if len(sample) - pos < n:
+                break
+            out.append(sample[pos:pos + n])
+            pos += n
+        else:
+            return out
+        self.rejects.count(f"{self.name}.zenoh", "length")  # a sample cut short: all of it
+        return []
 
     def close(self) -> None:
         for s in self._subs:

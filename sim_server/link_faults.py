@@ -214,16 +214,15 @@ class FaultedZenohLink(ZenohLink):
             if isinstance(item, str):  # a delayed received message
                 self._deliver(item, data)
             else:
-                item.put(data)
-                self.tx_count += 1
+                ZenohLink._transmit(self, item, data, None)  # no second verdict
         if self._babbled_at != self.now_ns and self._tx_pubs:
             self._babbled_at = self.now_ns
             pubs = list(self._tx_pubs.values())
             for i, (_, _, junk) in enumerate(babble_frames(self.faults, self.name, self.now_ns,
                                                            self.fault_step_ns)):
-                pubs[i % len(pubs)].put(junk)
-                self.tx_count += 1
+                ZenohLink._transmit(self, pubs[i % len(pubs)], junk, None)
                 self.fault_counts["babbled"] += 1
+        super().flush()  # this tick's messages, then the delayed and the junk, one sample
 
     def release_held(self, now_ns: int) -> None:
         if not len(self._line):

@@ -181,3 +181,48 @@ def test_the_simulator_side_alone_takes_fault_hooks() -> None:
     wrap = fault_backends(FaultState.from_schedule(FaultSchedule(), seed=1), h.step_ns)
     with pytest.raises(LinkError, match="faults act on the simulator side only"):
         open_links(h, "fsw", settings, RejectCounters(), backends=wrap)
+
+
+def test_a_ticks_zenoh_messages_travel_as_one_sample() -> None:
+    """The Zenoh link batches as the CAN bus does: the messages of a tick (between two
+    flushes) are one sample per device and direction; a sample cut short is one reject."""
+    h = harness_for(CASES[2][1], "gsw600", None)
+    ep = loopback_endpoint(free_tcp_port())
+    router = open_session(ZenohSettings("router", (), (ep,)))
+    watcher = open_session(ZenohSettings("client", (ep,)))
+    settings = ZenohSettings().with_endpoint(ep, listen=False)
+    samples: list[bytes] = []  # the watcher's copies of the tick's sample(s)
+    seen = threading.Event()
+
+    def on(s: object) -> None:
+        raw = bytes(s.payload)  # type: ignore[attr-defined]
+        if len(raw) >= 2 + 1 + 30:  # not the 8-byte hellos of open_ports
+            samples.append(raw)
+            seen.set()
+
+    sub = watcher.declare_subscriber("vleo/link/b/d/up", on)
+    dev = open_links(h, "device", settings, RejectCounters())["b"]
+    fsw = open_links(h, "fsw", settings, RejectCounters())["b"]
+    try:
+        p = Pair(h, dev, fsw, False)
+        d_port, _ = open_ports(p)
+        for k in range(20):
+            d_port.send(bytes([k]) * 30, 3)  # type: ignore[attr-defined]
+        assert dev.tx_count - fsw.rx_count == 20  # counted as messages, not yet sent
+        p.step(10**9)
+        fsw.wait_rx(dev.tx_count, 10**9, timeout_s=10.0)
+        assert [g.payload[0] for g in fsw.ports["d"].receive()] == list(range(20))
+        assert seen.wait(10.0)
+        assert len(samples[0]) == 20 * (2 + 1 + 30)  # all twenty in the first sample
+        assert len(samples) == 1
+        rx = fsw.rx_count
+        fsw._queue.put(("d", samples[-1][:-5]))  # type: ignore[attr-defined]
+        assert fsw.pump(0) == 0 and fsw.rx_count == rx
+        assert dict(fsw.rejects.as_pairs()) == {"b.zenoh/length": 1}
+    finally:
+        sub.undeclare()
+        fsw.close()
+        dev.close()
+        close_shared()
+        watcher.close()
+        router.close()
