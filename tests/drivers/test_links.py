@@ -126,7 +126,7 @@ def test_packets_arrive_intact_and_in_order_both_ways(pair: Pair) -> None:
         dst.wait_rx(src.tx_count, 10**9, timeout_s=10.0)
         got = dst.ports["d"].receive()
         assert [g.payload for g in got] == payloads
-        # a UART has no ports: what it carries comes out on UART_PORT (0)
+        # a UART has no ports: what it carries comes out on UART_PORT, which is 0
         assert {g.port for g in got} == ({0} if pair.uart else {5})
         assert all(g.src == "d" for g in got)
 
