@@ -89,7 +89,7 @@ class _HeldFrames:
         return len(out)
 
 
-def _raw_of(msg: Any) -> RawFrame:
+def _raw_of(msg: can.Message) -> RawFrame:
     """A ``can.Message`` as the raw frame of :mod:`drivers.can.zenoh_bus`."""
     flags = ((1 if msg.is_extended_id else 0) | (2 if msg.is_remote_frame else 0)
              | (4 if msg.is_error_frame else 0) | (8 if msg.is_fd else 0))
@@ -117,7 +117,7 @@ class FaultedCanLink(CanLink):
     def _sent(self, frames: int) -> None:
         pass  # counted when the frames really leave (flush)
 
-    def _accept(self, msg: Any, now_ns: int) -> list[Any]:
+    def _accept(self, msg: can.Message | None, now_ns: int) -> list[can.Message]:
         """Received frames (already counted) after the bus faults: what the devices get."""
         if msg is not None and not len(self._rx_line) and not self.faults.active(
                 self.name, None, now_ns):

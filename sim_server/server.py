@@ -239,7 +239,7 @@ class MatchedPublisher:
         self.matching = bool(status.matching)
         self._listener = self._pub.declare_matching_listener(self._on_matching)
 
-    def _on_matching(self, status: Any) -> None:
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:
         self.matching = bool(status.matching)
 
     def put_message(self, msg: Message) -> None:

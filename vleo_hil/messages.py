@@ -24,6 +24,7 @@ import dataclasses
 import enum
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, get_args, get_origin, get_type_hints
 
@@ -124,23 +125,29 @@ class Message:
 
 
 _HINT_CACHE: dict[type, dict[str, Any]] = {}
-_CHECKERS: dict[type, tuple[tuple[str, Any, Any], ...]] = {}
+#: per field: name, type hint, fast predicate
+_Checker = tuple[str, object, Callable[[object], bool]]
+_CHECKERS: dict[type, tuple[_Checker, ...]] = {}
 
 
-def _is_float(v: Any) -> bool:
+def _is_float(v: object) -> bool:
     return type(v) is float and math.isfinite(v)
 
 
-def _fast_check(hint: Any) -> Any:
+def _fast_check(hint: object) -> Callable[[object], bool]:
     """A predicate true for the values :func:`_check_value` would return unchanged (the
     common case on hot paths); anything else takes the full check, which normalises
     or raises. Only a speed-up: the accepted values and the errors are the same."""
     if hint is float:
         return _is_float
-    if hint is bool or hint is str or hint is int:
-        return lambda v, t=hint: type(v) is t
-    if isinstance(hint, type) and issubclass(hint, enum.IntEnum):
-        return lambda v, t=hint: type(v) is t
+    if hint is bool or hint is str or hint is int or (
+            isinstance(hint, type) and issubclass(hint, enum.IntEnum)):
+        exact = hint
+
+        def is_exact(v: object) -> bool:
+            return type(v) is exact
+
+        return is_exact
     if get_origin(hint) is tuple:
         args = get_args(hint)
         if len(args) == 2 and args[1] is Ellipsis:
@@ -153,7 +160,7 @@ def _fast_check(hint: Any) -> Any:
     return lambda v: False
 
 
-def _checkers_of(cls: type) -> tuple[tuple[str, Any, Any], ...]:
+def _checkers_of(cls: type) -> tuple[_Checker, ...]:
     """Per field of ``cls``: name, type hint, fast predicate (built once per class)."""
     checkers = _CHECKERS.get(cls)
     if checkers is None:

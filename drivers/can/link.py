@@ -96,9 +96,9 @@ class CanLink(Link):
         """A packet went out as ``frames`` CAN frames."""
         self.tx_count += frames
 
-    def _accept(self, msg: Any, now_ns: int) -> list[Any]:
+    def _accept(self, msg: can.Message | None, now_ns: int) -> list[can.Message]:
         """The frames the ports get for one received frame (already counted)."""
-        return [msg]
+        return [msg] if msg is not None else []
 
     def _accept_raw(self, frames: list[RawFrame], now_ns: int) -> list[RawFrame]:
         """:meth:`_accept` for a batch of raw frames (already counted)."""
@@ -172,7 +172,7 @@ class CanLink(Link):
                 continue
             port.inbox.append(Packet(pkt.payload, h.dport, port.device.name))
 
-    def _feed(self, msgs: list[Any], now_ns: int) -> None:
+    def _feed(self, msgs: list[can.Message], now_ns: int) -> None:
         for msg in msgs:
             self._dispatch(self._rx_node.feed(msg, now_ns))
 

@@ -15,6 +15,9 @@ The node never reads the wall clock and never raises on bad input.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from functools import partial
+
 import can
 
 from drivers.csp.cfp import (
@@ -53,16 +56,17 @@ def check_crc(pkt: CspPacket, required: bool) -> CspPacket:
     return CspPacket(pkt.header, data[:-4])
 
 
-def frame_sender(bus: object) -> object:
+def frame_sender(bus: can.BusABC) -> Callable[[int, bytes], None]:
     """What sends one extended CSP frame ``(can_id, data)`` on ``bus``: the bus's own
     ``send_raw`` where its class has one (the Zenoh-carried bus: no ``can.Message`` per
     frame), else a ``can.Message`` through ``bus.send`` (any python-can bus, a recorder)."""
-    if getattr(type(bus), "send_raw", None) is not None:
-        return bus.send_raw  # type: ignore[attr-defined]
+    raw = getattr(type(bus), "send_raw", None)
+    if raw is not None:
+        return partial(raw, bus)
 
     def send(can_id: int, data: bytes) -> None:
-        bus.send(can.Message(arbitration_id=can_id, data=data,  # type: ignore[attr-defined]
-                             is_extended_id=True, dlc=len(data)))
+        bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=True,
+                             dlc=len(data)))
 
     return send
 
@@ -174,7 +178,7 @@ class CspNode:
         frames = self.raw_frames_for(dst, dport, payload, sport, prio)
         send = self._send_frame
         for cid, fd in frames:
-            send(cid, fd)  # type: ignore[operator]
+            send(cid, fd)
         self.frames_tx += len(frames)
         self.packets_tx += 1
         return len(frames)
