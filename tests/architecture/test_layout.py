@@ -37,12 +37,7 @@ FLOORS: dict[str, int] = {
 
 #: import circles still present, each with why it is allowed for now. The test fails on
 #: any other circle and on an entry here that no longer is one (remove it then).
-KNOWN_CIRCLES: dict[frozenset[str], str] = {
-    # the base module holds the open_links factory, which imports the UART backend that
-    # subclasses the base's Link; the link-layer rework gives Link a registry of backends
-    frozenset({"drivers.links", "drivers.uart.link"}):
-        "open_links if/elif factory in the base module (link layer rework pending)",
-}
+KNOWN_CIRCLES: dict[frozenset[str], str] = {}
 
 
 def test_no_test_module_at_the_tests_root() -> None:
