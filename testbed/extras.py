@@ -13,7 +13,7 @@ import importlib.util
 #: the import names each extra brings (tests/testbed/test_extras.py checks them against
 #: the extras declared in pyproject.toml)
 EXTRA_MODULES: dict[str, tuple[str, ...]] = {
-    "sim": ("scipy", "numba", "pymsis", "jplephem", "de421", "tqdm"),
+    "sim": ("scipy", "numba", "pymsis", "jplephem", "de421", "tqdm", "tomli_w"),
     "ground": ("pyarrow",),
     "campaign": ("dask", "distributed", "matplotlib"),
 }

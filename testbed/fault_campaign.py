@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from sim_server.faults import KINDS, TARGET_DEVICE_KINDS, Fault, FaultError, campaign_plan
-from testbed.scenarios.hil import toml_value
+from testbed.scenarios.hil import dumps_toml
 from vleo_hil.messages import Mode
 
 NS_PER_S = 1_000_000_000
@@ -148,29 +148,31 @@ def scenario_toml(items: Sequence[CampaignItem], duration_s: float, seed: int = 
     scenario's environment wins over ``up --fidelity``); "full": the scenario defaults."""
     if fidelity not in ("fast", "full"):
         raise CampaignError(f"fidelity: fast or full, got {fidelity!r}")
-    lines = [
-        "# vleo-hil fault campaign (written by testbed.fault_campaign)",
-        "[scenario]", 'id = "fault_campaign"',
-        'description = "every fault of the vocabulary once, one after another"',
-        'kind = "attitude"', 'fidelity = "hil"', f"duration_s = {float(duration_s)!r}",
-        "output_dt_s = 1.0", f"seed = {int(seed)}", "",
-        "[orbit]", f"attitude0 = {json.dumps(attitude0)}", "",
-        "[control]", "thruster_enable = true", "delta_a_target_m = 0.0", "",
-    ]
+    doc: dict[str, Any] = {
+        "scenario": {
+            "id": "fault_campaign",
+            "description": "every fault of the vocabulary once, one after another",
+            "kind": "attitude", "fidelity": "hil", "duration_s": float(duration_s),
+            "output_dt_s": 1.0, "seed": int(seed),
+        },
+        "orbit": {"attitude0": attitude0},
+        "control": {"thruster_enable": True, "delta_a_target_m": 0.0},
+    }
     if fidelity == "fast":
-        lines += ["[environment]", 'gravity_kind = "j2"', 'sun_model = "analytic"', ""]
+        doc["environment"] = {"gravity_kind": "j2", "sun_model": "analytic"}
+    faults: list[dict[str, Any]] = []
     for it in items:
         for f in it.faults:
-            lines += ["[[faults]]", f"id = {json.dumps(f.fault_id)}",
-                      f"kind = {json.dumps(f.kind)}", f"target = {json.dumps(f.target)}",
-                      f"start_s = {f.start_ns / NS_PER_S!r}"]
+            row: dict[str, Any] = {"id": f.fault_id, "kind": f.kind, "target": f.target,
+                                   "start_s": f.start_ns / NS_PER_S}
             if f.duration_ns is not None:
-                lines.append(f"duration_s = {f.duration_ns / NS_PER_S!r}")
+                row["duration_s"] = f.duration_ns / NS_PER_S
             if f.params:
-                ps = ", ".join(f"{k} = {toml_value(v)}" for k, v in f.params)
-                lines.append(f"params = {{ {ps} }}")
-            lines.append("")
-    return "\n".join(lines)
+                row["params"] = dict(f.params)
+            faults.append(row)
+    if faults:
+        doc["faults"] = faults
+    return "# vleo-hil fault campaign (written by testbed.fault_campaign)\n" + dumps_toml(doc)
 
 
 def watchdog_devices(harness: Any) -> dict[str, str]:

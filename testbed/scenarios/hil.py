@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import tomli_w
 
 from vleo_hil.clock import WallTimer
 
@@ -193,22 +194,8 @@ def truth_rows(truth: list[dict[str, Any]]) -> list[dict[str, float]]:
 def scenario_toml(cfg: dict[str, Any]) -> str:
     """A loaded configuration written back as a scenario file (every key explicit), so
     that the processes of a HIL run fly exactly what the caller resolved."""
-    lines = [f"# resolved scenario {cfg['scenario']['id']} (written by the HIL level)"]
-    for section, table in cfg.items():
-        if section == "faults":
-            continue
-        lines += ["", f"[{section}]"]
-        for k, v in table.items():
-            lines.append(f"{k} = {toml_value(v)}")
-    for f in cfg.get("faults", []):
-        lines += ["", "[[faults]]"]
-        for k, v in f.items():
-            if isinstance(v, dict):
-                inner = ", ".join(f"{pk} = {toml_value(pv)}" for pk, pv in v.items())
-                lines.append(f"{k} = {{ {inner} }}")
-            else:
-                lines.append(f"{k} = {toml_value(v)}")
-    return "\n".join(lines) + "\n"
+    return (f"# resolved scenario {cfg['scenario']['id']} (written by the HIL level)\n"
+            + dumps_toml(cfg))
 
 
 def run_hil_scenario(cfg: dict[str, Any], out: Path) -> dict[str, Any]:
@@ -377,19 +364,25 @@ def scenario_harness(cfg: dict[str, Any], harness: Any) -> Any:
     return h
 
 
-def toml_value(v: Any) -> str:
-    """One TOML value (bool, number, string, array) as text; non-finite numbers refused."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
+def _toml_ready(v: Any, where: str) -> Any:
+    """``v`` as the plain types TOML has (tuples become arrays), or a clear error: no
+    non-finite number and nothing TOML cannot say reaches a file the FSW reads."""
+    if isinstance(v, bool | str):
+        return v
+    if isinstance(v, int | float):
         if not math.isfinite(float(v)):
-            raise HilError(f"not a finite number for the FSW configuration: {v!r}")
-        return repr(float(v)) if isinstance(v, float) else str(v)
-    if isinstance(v, str):
-        return json.dumps(v)  # a TOML basic string is a JSON string
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(toml_value(x) for x in v) + "]"
-    raise HilError(f"cannot write {type(v).__name__} to the FSW configuration")
+            raise HilError(f"{where}: not a finite number: {v!r}")
+        return v
+    if isinstance(v, list | tuple):
+        return [_toml_ready(x, f"{where}[{i}]") for i, x in enumerate(v)]
+    if isinstance(v, dict):
+        return {str(k): _toml_ready(x, f"{where}.{k}") for k, x in v.items()}
+    raise HilError(f"{where}: cannot write {type(v).__name__} to TOML")
+
+
+def dumps_toml(doc: dict[str, Any]) -> str:
+    """A TOML document (tomli-w) from plain values, checked by :func:`_toml_ready`."""
+    return tomli_w.dumps(_toml_ready(doc, "toml"))
 
 
 def fsw_config_toml(cfg: dict[str, Any]) -> str:
@@ -406,18 +399,18 @@ def fsw_config_toml(cfg: dict[str, Any]) -> str:
     d = hil_setup(cfg)
     g = d["gnc_overrides"]
     c = cfg["control"]
-    lines = [f"# FSW configuration written by vleo-hil up for scenario "
-             f"{cfg['scenario']['id']} (fsw --config)",
-             f"epoch_utc = {toml_value(epoch_of(cfg).isoformat().replace('+00:00', 'Z'))}",
-             "", "[gnc]",
-             f"a_target_m = {toml_value(float(g['a_target_m']))}",
-             f"e_target = {toml_value(float(g['e_target']))}",
-             f"thruster_enabled = {toml_value(bool(g['thruster_enabled']))}",
-             f"gains = {toml_value(str(c['attitude_preset']))}",
-             f"reference = {toml_value(str(g['reference']))}",
-             f"k_MT_per_s = {toml_value(float(g['k_MT_per_s']))}",
-             f"dipole_max_Am2 = {toml_value(float(g['dipole_max_Am2']))}",
-             "", "[gnc.orbit_law]"]
-    for f in dataclasses.fields(g["orbit_law"]):
-        lines.append(f"{f.name} = {toml_value(getattr(g['orbit_law'], f.name))}")
-    return "\n".join(lines) + "\n"
+    doc = {
+        "epoch_utc": epoch_of(cfg).isoformat().replace("+00:00", "Z"),
+        "gnc": {
+            "a_target_m": float(g["a_target_m"]),
+            "e_target": float(g["e_target"]),
+            "thruster_enabled": bool(g["thruster_enabled"]),
+            "gains": str(c["attitude_preset"]),
+            "reference": str(g["reference"]),
+            "k_MT_per_s": float(g["k_MT_per_s"]),
+            "dipole_max_Am2": float(g["dipole_max_Am2"]),
+            "orbit_law": dataclasses.asdict(g["orbit_law"]),
+        },
+    }
+    return (f"# FSW configuration written by vleo-hil up for scenario "
+            f"{cfg['scenario']['id']} (fsw --config)\n" + dumps_toml(doc))

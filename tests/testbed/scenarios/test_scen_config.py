@@ -102,6 +102,14 @@ def test_resolved_scenario_file_round_trips(tmp_path) -> None:
     assert load_scenario(p) == cfg
 
 
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), Path("x"), None])
+def test_a_value_toml_cannot_say_or_a_non_finite_number_is_refused_by_name(bad) -> None:
+    from testbed.scenarios.hil import HilError, dumps_toml
+
+    with pytest.raises(HilError, match=r"toml\.gnc\.gains\[1\]"):
+        dumps_toml({"gnc": {"gains": [1.0, bad]}})
+
+
 def test_fsw_configuration_of_a_scenario_carries_no_truth() -> None:
     import tomllib
 
