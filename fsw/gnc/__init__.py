@@ -1,4 +1,4 @@
-"""The flight software's GNC cycle (see :mod:`fsw.gnc.config` and docs/fsw.md)."""
+"""The flight software's GNC cycle: :func:`fsw.gnc.step.gnc_step` (see there and docs/fsw.md)."""
 
 from fsw.gnc.config import (
     A_TARGET_MAX_M,
@@ -11,20 +11,15 @@ from fsw.gnc.config import (
     NAV_DEFAULTS,
     TEMPORARILY_REJECTED,
     UNSUPPORTED,
-    GncCommands,
     GncConfig,
-    GncInputs,
-    GncState,
-    GncTelemetry,
     GroundRequest,
     SIGMA_ALPHA_HOLD_radps2,
     Telecommand,
-    gnc_step,
-    initial_state,
     nav_defaults,
     orbit_target_ok,
-    triad_q_ECI2B,
 )
+from fsw.gnc.state import GncCommands, GncInputs, GncState, GncTelemetry, initial_state
+from fsw.gnc.step import gnc_step, triad_q_ECI2B
 
 __all__ = [
     "ACCEPTED",
