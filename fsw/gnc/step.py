@@ -65,10 +65,10 @@ from fsw.gnc.config import (
     GroundRequest,
     orbit_target_ok,
 )
+from fsw.gnc.health import health_step, saturation_forecast
 from fsw.gnc.state import GncCommands, GncInputs, GncState, GncTelemetry
 from fsw.nav import NavInputs, NavParams, derived_outputs, init_state, nav_step
 from fsw.nav import models as nm
-from icd.faults import describe_fault_flags
 from vleo_hil.gnc import frames, quat
 from vleo_hil.gnc.orbit import cross3, norm3
 from vleo_hil.messages import (
@@ -99,13 +99,6 @@ def triad_q_ECI2B(s_B: FloatArray, B_B: FloatArray, s_ECI: FloatArray, B_ECI: Fl
     return quat.normalize(quat.from_dcm(C))
 
 
-def _fresh(last: dict[str, int], key: str, t_ns: int) -> bool:
-    if t_ns > last.get(key, -1):
-        last[key] = t_ns
-        return True
-    return False
-
-
 def _year(epoch: datetime, t_ns: int) -> float:
     return refmodels.decimal_year(epoch.astimezone(UTC)) + t_ns / NS / (365.25 * 86400.0)
 
@@ -131,127 +124,7 @@ def _nav_params(p: NavParams, sigma_alpha: float | None, sigma_ss: float | None)
     return p
 
 
-def _forecast_params(cfg: GncConfig) -> fdir.ForecastParams:
-    return _forecast_params_of(cfg.limits.saturation_fraction * H_MAX_WHEEL_Nms,
-                               cfg.forecast_sample_s, cfg.forecast_window,
-                               cfg.forecast_warn_min)
-
-
-@functools.lru_cache(maxsize=8)
-def _forecast_params_of(h_limit: float, sample_s: float, window: int, warn_min: float
-                        ) -> fdir.ForecastParams:
-    return fdir.ForecastParams(h_limit, sample_s, window, warn_min)
-
-
-
 # --------------------------------------------------------------------------- the step
-
-
-def _mtq_tracking(state: GncState, inputs: GncInputs, cfg: GncConfig, silent: set[str],
-                  events: list[str]) -> tuple[tuple[int, int, int], tuple[bool, bool, bool]]:
-    """The magnetorquer tracking check (GncConfig.mtq_track_*): does each axis produce the
-    dipole commanded to it? Compares a fresh GST-600 status with the last two commands
-    (the status may precede the newest one being applied)."""
-    off = list(state.mtq_off_track)
-    failed = list(state.mtq_axes_failed)
-    m = inputs.magnetorquer
-    cmd = state.dipole_cmd_prev
-    fresh = m is not None and m.t_ns > dict(state.last_ns).get("mtq", -1)
-    if m is None or cmd is None or not fresh or "mtq" in silent:
-        return state.mtq_off_track, state.mtq_axes_failed
-    for i, ax in enumerate("xyz"):
-        if failed[i]:
-            continue
-        rep, c0, c1 = float(m.dipole_B_Am2[i]), cmd[0][i], cmd[1][i]
-        tol = cfg.mtq_track_tol_Am2 + 0.05 * max(abs(c0), abs(c1))
-        off[i] = off[i] + 1 if min(abs(rep - c0), abs(rep - c1)) > tol else 0
-        if off[i] >= cfg.mtq_track_cycles:
-            failed[i] = True
-            events.append(f"mtq axis {ax} failed (not producing its dipole: reports "
-                          f"{rep:.3g} A m2, commanded {c0:.3g} A m2)")
-    return (off[0], off[1], off[2]), (failed[0], failed[1], failed[2])
-
-
-def _rate_jump_supports_dump(state: GncState, inputs: GncInputs, cfg: GncConfig, j: int,
-                             dh_Nms: float, dt: float) -> bool:
-    """Does the gyro see the body-rate jump a wheel's momentum jump ``dh_Nms`` implies?
-
-    A seizing bearing dumps the wheel's momentum into the body within a step,
-    Δω = −I⁻¹ c_j Δh (0.03 rad/s from 4000 rpm, 35 σ of the gyro); a corrupted speed
-    sample (a flipped bit that passes the frame checks) moves nothing. The measured rate
-    (gyro minus the estimated bias) is compared with the filter's prediction without and
-    with the jump; without a usable gyro or filter the jump is believed."""
-    nav = state.nav
-    gyro = inputs.gyro
-    if nav is None or gyro is None:
-        return True
-    w_prev = nav.x[nm.IW]
-    inertia = cfg.nav.inertia_kgm2
-    w_pred = w_prev + vec(state.tau_applied_B_Nm) / np.asarray(inertia) * dt
-    w_meas = vec(gyro.omega_B_radps) - nav.x[nm.IB]
-    w_dump = w_pred - C_RW[:, j] * dh_Nms / np.asarray(inertia)
-    return bool(norm3(w_meas - w_dump) < norm3(w_meas - w_pred))
-
-
-def _wheel_tracking(state: GncState, inputs: GncInputs, cfg: GncConfig, silent: set[str],
-                    events: list[str]
-                    ) -> tuple[tuple[tuple[int, float], ...] | None, tuple[int, ...],
-                               tuple[str, ...], FloatArray, tuple[int, ...]]:
-    """The wheel tracking check (GncConfig.wheel_track_*): does each wheel's momentum
-    follow the ḣ commanded to it? Compares h(t_k) − h(t_{k−1}) of its two latest samples
-    with ḣ_cmd (t_k − t_{k−1}). Skipped for a silent wheel, across a gap in its samples
-    (the commands of the gap are not the last one: after a bus outage the first sample
-    is compared with nothing), and near full speed (a saturated wheel stops accelerating
-    by design). A jump far beyond any command fails the wheel at once only if the gyro
-    sees the body-rate jump it implies; otherwise the sample is rejected as corrupted
-    (its wheel id is returned, and its previous sample is kept)."""
-    samples = {w.wheel_id: w for w in inputs.wheels if w.wheel_id in cfg.wheel_ids}
-    prev, cmd = state.wheel_h_prev, state.wheel_hdot_cmd
-    now = [(samples[i].t_ns, cfg.wheel_inertia_kgm2 * samples[i].speed_rpm * RPM_TO_RADPS)
-           if i in samples else (prev[j] if prev is not None else (-1, math.nan))
-           for j, i in enumerate(cfg.wheel_ids)]
-    off = list(state.wheel_off_track)
-    latched = list(state.wheels_latched)
-    rejected: list[int] = []
-    #: momentum a wheel took unexpectedly over the last interval, for the failing cycle
-    #: (a seizing bearing dumps its momentum into the body) [N m s, wheel axes]
-    dh_unexpected = np.zeros(len(cfg.wheel_ids))
-    gap_ns = 1.5 * cfg.dt_s * NS
-    if prev is not None and cmd is not None:
-        for j, wid in enumerate(cfg.wheel_ids):
-            key = f"wheel{wid}"
-            (t1, h1), (t0, h0) = now[j], prev[j]
-            if key in latched or key in silent or t1 <= t0 or t0 < 0:
-                continue
-            if max(abs(h0), abs(h1)) > 0.97 * H_MAX_WHEEL_Nms or t1 - t0 > gap_ns:
-                off[j] = 0
-                continue
-            dt = (t1 - t0) / NS
-            expected = cmd[0][j] * dt
-            tol = (cfg.wheel_track_tol_Nms + 0.1 * abs(cmd[0][j]) * dt
-                   + 0.25 * abs(cmd[0][j] - cmd[1][j]) * dt)
-            resid = abs((h1 - h0) - expected)
-            if resid > 50.0 * tol:
-                # a bearing seizing dumps the wheel's momentum within a step: fail at once,
-                # if the body felt it
-                if not _rate_jump_supports_dump(state, inputs, cfg, j, (h1 - h0) - expected,
-                                                dt):
-                    rejected.append(wid)
-                    now[j] = prev[j]
-                    continue
-                off[j] = cfg.wheel_track_cycles
-            elif resid > tol:
-                off[j] += 1
-            else:
-                off[j] = 0
-            if off[j] >= cfg.wheel_track_cycles:
-                latched.append(key)
-                dh_unexpected[j] = (h1 - h0) - expected
-                events.append(f"{key} failed (not following its torque command: "
-                              f"dh {h1 - h0:.3g} N m s, commanded {expected:.3g} N m s "
-                              f"over {dt:.2f} s)")
-    return (tuple(now), tuple(off), tuple(sorted(latched)), dh_unexpected,
-            tuple(rejected))
 
 
 def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
@@ -268,50 +141,15 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
     events: list[str] = []
     t_start = t_ns if state.t_start_ns is None else state.t_start_ns
     dt = cfg.dt_s if state.t_last_ns is None else (t_ns - state.t_last_ns) / NS
-    last = dict(state.last_ns)
 
-    # ---- 1. fresh samples and watchdogs
-    gyro = inputs.gyro if inputs.gyro is not None and _fresh(last, "gyro", inputs.gyro.t_ns) \
-        else None
-    stars = {s.tracker_id: s for s in inputs.star if _fresh(last, f"star{s.tracker_id}", s.t_ns)}
-    suns = [s for s in inputs.sun if _fresh(last, f"sun{s.sensor_id}", s.t_ns)]
-    if inputs.mag is not None:
-        _fresh(last, "mag", inputs.mag.t_ns)
-    gps = inputs.gps if inputs.gps is not None and _fresh(last, "gps", inputs.gps.t_ns) \
-        else None
-    gps_fix = state.gps_fix
-    if gps is not None and bool(gps.valid) != gps_fix:
-        if gps_fix is not None or not gps.valid:
-            events.append("gps fix" if gps.valid else "gps no fix (receiver reports no "
-                          "solution: orbit estimate propagated)")
-        gps_fix = bool(gps.valid)
-    for w in inputs.wheels:
-        _fresh(last, f"wheel{w.wheel_id}", w.t_ns)
-    if inputs.magnetorquer is not None:
-        _fresh(last, "mtq", inputs.magnetorquer.t_ns)
-    ppu_flags = state.ppu_flags
-    if inputs.ppu is not None:
-        _fresh(last, "ppu", inputs.ppu.t_ns)
-        ppu_flags = int(inputs.ppu.fault_flags)
-        if ppu_flags != state.ppu_flags:
-            events.append(f"ppu fault flags {describe_fault_flags(ppu_flags)}")
-    failed = tuple(sorted(k for k, tmo in cfg.timeouts_ns
-                          if t_ns - max(last.get(k, -1), t_start) > tmo))
-    for k in sorted(set(failed) - set(state.failed)):
-        events.append(f"{k} failed (silent)")
-    for k in sorted(set(state.failed) - set(failed)):
-        events.append(f"{k} recovered")
-    fset = set(failed)
-    gyro_ok = "gyro" not in fset
-    mag_ok = "mag" not in fset and inputs.mag is not None
-    mtq_ok = "mtq" not in fset
-    wheel_h_prev, off_track, latched, dh_unexp, wheel_bad = _wheel_tracking(
-        state, inputs, cfg, fset, events)
-    for wid in wheel_bad:
-        events.append(f"wheel{wid} sample rejected (momentum jump without a body-rate jump)")
-    mtq_off, mtq_failed = _mtq_tracking(state, inputs, cfg, fset, events)
-    mtq_live = np.array([0.0 if f else 1.0 for f in mtq_failed])  # open rods: no dipole
-    wheels_failed = tuple(f"wheel{i}" in fset or f"wheel{i}" in latched for i in cfg.wheel_ids)
+    # ---- 1. FDIR on the inputs: fresh samples, watchdogs, tracking checks
+    hl = health_step(state, inputs, t_ns, t_start, cfg)
+    events.extend(hl.events)
+    gyro, stars, suns, gps = hl.gyro, hl.stars, hl.suns, hl.gps
+    fset = hl.failed_set
+    gyro_ok, mag_ok, mtq_ok = hl.gyro_ok, hl.mag_ok, hl.mtq_ok
+    wheel_h_prev, wheel_bad, dh_unexp = hl.wheel_h_prev, hl.wheels_rejected, hl.dh_unexpected_Nms
+    mtq_live, wheels_failed, failed = hl.mtq_live, hl.wheels_failed, hl.failed
 
     # ---- 2. ground commands
     mstate = state.mode
@@ -556,9 +394,8 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
     h_frac = max((abs(float(x)) for x, f in zip(h, wheels_failed, strict=True) if not f),
                  default=0.0) / H_MAX_WHEEL_Nms
     # FDIR: the wheel-saturation forecast from the momentum trend
-    fc_params = _forecast_params(cfg)
-    forecast, min_to_sat, _, fc_events = fdir.forecast_step(
-        state.forecast, t_ns / NS, tuple(float(x) for x in h), wheels_failed, fc_params)
+    forecast, min_to_sat, fc_events = saturation_forecast(state.forecast, t_ns, h,
+                                                          wheels_failed, cfg)
     events.extend(fc_events)
 
     # ---- 4. modes
@@ -707,11 +544,11 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
 
     new_state = GncState(
         nav=nav, mode=mstate, ever_navigated=ever, t_last_ns=t_ns, t_start_ns=t_start,
-        last_ns=tuple(sorted(last.items())), failed=failed, tau_applied_B_Nm=t3(tau_applied),
+        last_ns=hl.last_ns, failed=failed, tau_applied_B_Nm=t3(tau_applied),
         h_wheels_B_Nms=t3(h_mid_B),
         dipole_cmd_prev=(t3(dipole), state.dipole_cmd_prev[0] if state.dipole_cmd_prev
                          is not None else t3(dipole)),
-        mtq_off_track=mtq_off, mtq_axes_failed=mtq_failed,
+        mtq_off_track=hl.mtq_off_track, mtq_axes_failed=hl.mtq_axes_failed,
         B_prev_B_T=t3(B_B) if B_B is not None else None, orbit=orbit_state,
         a_target_m=a_tgt, e_target=e_tgt, thruster_enabled=thr, manual_voltage_V=manual_V,
         voltage_V=volt, gps_used_ns=gps_used_ns, rejected_cycles=rejected_cycles,
@@ -720,9 +557,10 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         wheel_hdot_cmd=(tuple(float(x) for x in hdot),
                         state.wheel_hdot_cmd[0] if state.wheel_hdot_cmd is not None
                         else tuple(float(x) for x in hdot)),
-        wheel_off_track=off_track, wheels_latched=latched, ppu_flags=ppu_flags,
+        wheel_off_track=hl.wheel_off_track, wheels_latched=hl.wheels_latched,
+        ppu_flags=hl.ppu_flags,
         nis_st_avg=nis_st_avg, degraded_until_ns=degraded_until,
-        gps_fix=gps_fix, safe_phase=safe_phase, forecast=forecast, orbit_stats=orbit_stats,
+        gps_fix=hl.gps_fix, safe_phase=safe_phase, forecast=forecast, orbit_stats=orbit_stats,
         safe_entries=safe_entries, safe_nav_resets=safe_resets,
         nav_holdoff_until_ns=holdoff_until)
     cmds = GncCommands(t4(hdot), t3(dipole), float(volt), enable)
