@@ -44,8 +44,9 @@ from fsw.control.actuators import (
     unloading_dipole,
 )
 from fsw.control.attitude import C_RW, attitude_torque
-from fsw.control.orbit_law import OrbitLawState, law_elements, voltage_step
+from fsw.control.orbit_law import law_elements, voltage_step
 from fsw.control.reference import reference_error, reference_frame
+from fsw.gnc.commands import commands_step
 from fsw.gnc.common import (
     IDENTITY,
     NS,
@@ -58,12 +59,9 @@ from fsw.gnc.common import (
 )
 from fsw.gnc.config import (
     ACCEPTED,
-    DENIED,
     FAILED,
-    UNSUPPORTED,
     GncConfig,
     GroundRequest,
-    orbit_target_ok,
 )
 from fsw.gnc.health import health_step, saturation_forecast
 from fsw.gnc.state import GncCommands, GncInputs, GncState, GncTelemetry
@@ -152,57 +150,13 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
     mtq_live, wheels_failed, failed = hl.mtq_live, hl.wheels_failed, hl.failed
 
     # ---- 2. ground commands
+    co = commands_step(state, cfg, ground)
+    events.extend(co.events)
     mstate = state.mode
-    a_tgt = cfg.a_target_m if state.a_target_m is None else state.a_target_m
-    e_tgt = cfg.e_target if state.e_target is None else state.e_target
-    thr = cfg.thruster_enabled if state.thruster_enabled is None else state.thruster_enabled
-    manual_V = state.manual_voltage_V
-    orbit_state = state.orbit
-    results: list[int] = []
-    reasons: list[str] = []  # per command: why (downlinked with the ack, docs/ground.md)
-    pending_modes: list[tuple[int, Mode]] = []
-    for cmd in ground:
-        name, args = cmd.name, cmd.args
-        why = ""
-        try:
-            if name == "SET_MODE":
-                pending_modes.append((len(results), Mode(int(args["mode"]))))
-                results.append(ACCEPTED)
-            elif name == "THRUSTER_ENABLE":
-                thr = bool(round(float(args["enable"])))
-                results.append(ACCEPTED)
-                why = f"thruster {'enabled' if thr else 'disabled'}"
-                events.append(f"{why} by ground")
-            elif name == "SET_VOLTAGE":
-                v = float(args["voltage_V"])
-                lo_V, hi_V = cfg.orbit_law.phi_min_V, cfg.orbit_law.phi_max_V
-                if not (lo_V <= v <= hi_V):
-                    results.append(DENIED)
-                    why = f"{v:g} V outside [{lo_V:g}, {hi_V:g}] V"
-                else:
-                    manual_V = v
-                    results.append(ACCEPTED)
-                    why = f"voltage {v:g} V"
-            elif name == "SET_ORBIT_TARGET":
-                a_new, e_new = float(args["a_target_km"]) * 1e3, float(args["e_target"])
-                if not orbit_target_ok(a_new, e_new):
-                    results.append(DENIED)
-                    why = "a <= 6478 km or e outside [0, 0.1)"
-                else:
-                    a_tgt, e_tgt, manual_V = a_new, e_new, None
-                    orbit_state = OrbitLawState()
-                    results.append(ACCEPTED)
-                    why = f"target a={a_new / 1e3:.1f} km e={e_new:.4g}"
-                    events.append(f"orbit target a={a_new / 1e3:.1f} km e={e_new:.4g}")
-            elif name == "PING":
-                results.append(ACCEPTED)
-            else:
-                results.append(UNSUPPORTED)
-                why = f"unknown command {name}"
-        except (KeyError, ValueError) as exc:
-            results.append(DENIED)
-            why = f"bad argument {exc}"
-        reasons.append(why)
+    a_tgt, e_tgt, thr = co.a_target_m, co.e_target, co.thruster_enabled
+    manual_V, orbit_state = co.manual_voltage_V, co.orbit
+    results, reasons = list(co.results), list(co.reasons)
+    pending_modes = co.pending_modes
 
     # ---- 3. navigation
     # the filter estimates the disturbance torque itself (MEKF option): the controller
