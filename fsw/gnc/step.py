@@ -30,11 +30,10 @@ import dataclasses
 import functools
 import math
 from collections.abc import Sequence
-from datetime import UTC, datetime
 
 import numpy as np
 
-from fsw import fdir, modes, refmodels, safe_mode
+from fsw import fdir, modes, safe_mode
 from fsw.control.actuators import (
     H_MAX_WHEEL_Nms,
     allocate_wheels,
@@ -52,7 +51,6 @@ from fsw.gnc.common import (
     NS,
     RPM_TO_RADPS,
     FloatArray,
-    exp_q,
     t3,
     t4,
     vec,
@@ -64,10 +62,16 @@ from fsw.gnc.config import (
     GroundRequest,
 )
 from fsw.gnc.health import health_step, saturation_forecast
+from fsw.gnc.measurements import (
+    _time_scales,
+    measurements_step,
+    sun_and_field_ECI,
+    triad_q_ECI2B,
+)
 from fsw.gnc.state import GncCommands, GncInputs, GncState, GncTelemetry
 from fsw.nav import NavInputs, NavParams, derived_outputs, init_state, nav_step
 from fsw.nav import models as nm
-from vleo_hil.gnc import frames, quat
+from vleo_hil.gnc import quat
 from vleo_hil.gnc.orbit import cross3, norm3
 from vleo_hil.messages import (
     Mode,
@@ -79,37 +83,6 @@ def _cannot_point_reason(inp: modes.ModeInputs) -> str:
     return ("no navigation" if not inp.nav_healthy else "gyro failed" if not inp.gyro_ok
             else "fewer than 3 wheels" if inp.wheels_ok < 3 else "mode not allowed")
 
-
-
-def triad_q_ECI2B(s_B: FloatArray, B_B: FloatArray, s_ECI: FloatArray, B_ECI: FloatArray
-                  ) -> FloatArray:
-    """TRIAD attitude q_ECI2B: Sun exact (primary), field fixes the roll about it."""
-    def frame(a: FloatArray, b: FloatArray) -> FloatArray:
-        t1 = a / norm3(a)
-        t2 = cross3(a, b)
-        n2 = norm3(t2)
-        if n2 < 1e-6 * norm3(a) * norm3(b):
-            raise ValueError("TRIAD: Sun and field directions are parallel")
-        t2 = t2 / n2
-        return np.column_stack((t1, t2, cross3(t1, t2)))
-
-    C = frame(s_B, B_B) @ frame(s_ECI, B_ECI).T  # v_B = C v_ECI
-    return quat.normalize(quat.from_dcm(C))
-
-
-def _year(epoch: datetime, t_ns: int) -> float:
-    return refmodels.decimal_year(epoch.astimezone(UTC)) + t_ns / NS / (365.25 * 86400.0)
-
-
-_TS_CACHE: dict[datetime, frames.TimeScales] = {}
-
-
-def _time_scales(epoch: datetime) -> frames.TimeScales:
-    ts = _TS_CACHE.get(epoch)
-    if ts is None:
-        ts = frames.TimeScales(epoch)
-        _TS_CACHE[epoch] = ts
-    return ts
 
 
 @functools.lru_cache(maxsize=16)
@@ -143,10 +116,8 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
     # ---- 1. FDIR on the inputs: fresh samples, watchdogs, tracking checks
     hl = health_step(state, inputs, t_ns, t_start, cfg)
     events.extend(hl.events)
-    gyro, stars, suns, gps = hl.gyro, hl.stars, hl.suns, hl.gps
-    fset = hl.failed_set
-    gyro_ok, mag_ok, mtq_ok = hl.gyro_ok, hl.mag_ok, hl.mtq_ok
-    wheel_h_prev, wheel_bad, dh_unexp = hl.wheel_h_prev, hl.wheels_rejected, hl.dh_unexpected_Nms
+    gyro_ok, mtq_ok = hl.gyro_ok, hl.mtq_ok
+    wheel_h_prev, dh_unexp = hl.wheel_h_prev, hl.dh_unexpected_Nms
     mtq_live, wheels_failed, failed = hl.mtq_live, hl.wheels_failed, hl.failed
 
     # ---- 2. ground commands
@@ -165,63 +136,15 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
     dist_state = cfg.filter_kind == "mekf" and p.n_state == 19
     degraded_until = state.degraded_until_ns
     nav = state.nav
-    w_meas = None if gyro is None or not gyro_ok else vec(gyro.omega_B_radps)
-    # body rate for bringing a tracker sample to another time: the filtered estimate
-    # (the raw gyro's 0.05 deg/s noise times a 0.5 s lag would be twice the tracker σ)
-    w_for_prop = nav.x[nm.IW] if nav is not None else w_meas
-    C_now = ts.C_ECI2ECEF(t_ns)
-    valid_st = {sid: s for sid, s in stars.items()
-                if s.valid and f"star{sid}" not in fset and sid in cfg.star_ids}
-    t_star = max((s.t_ns for s in valid_st.values()), default=t_ns)
-    # a tracker sample from inside the last cycle gets its own filter update at its time
-    split = (cfg.tracker_time == "update_at_sample" and nav is not None
-             and state.t_last_ns is not None and state.t_last_ns < t_star < t_ns)
-    t_ref = t_star if split else t_ns
-    q_st: list[FloatArray | None] = []
-    for sid, mount in zip(cfg.star_ids, p.q_B2S_st, strict=True):
-        s = valid_st.get(sid)
-        if s is None:
-            q_st.append(None)
-            continue
-        q = quat.normalize(vec(s.q_ECI2S))
-        lag = (t_ref - s.t_ns) / NS
-        if w_for_prop is not None and lag != 0.0:
-            m = vec(mount)
-            dq = quat.multiply(quat.multiply(quat.conjugate(m), exp_q(w_for_prop * lag)), m)
-            q = quat.normalize(quat.multiply(q, dq))
-        q_st.append(q)
-    s_B = None
-    sun_vecs = []
-    for ss in suns:
-        if ss.valid and f"sun{ss.sensor_id}" not in fset:
-            mount_s = dict(cfg.sun_q_B2S).get(ss.sensor_id, IDENTITY)
-            vs = quat.rotate(quat.conjugate(vec(mount_s)), vec(ss.sun_S))
-            if norm3(vs) > 0.5:
-                sun_vecs.append(vs / norm3(vs))
-    if sun_vecs:
-        sv = np.sum(sun_vecs, axis=0)
-        s_B = sv / norm3(sv)
-    B_B = None
-    if inputs.mag is not None and mag_ok:
-        B_B = quat.rotate(quat.conjugate(vec(cfg.mag_q_B2S)), vec(inputs.mag.B_S_T))
-        if norm3(B_B) < 1e-7:
-            B_B = None
-    r_gps_ECEF = None
-    r_gps_ECI = v_gps_ECI = None
-    if gps is not None and gps.valid and "gps" not in fset:
-        C_fix = ts.C_ECI2ECEF(gps.t_ns)
-        r_fix = frames.r_ECEF_to_ECI(vec(gps.r_ECEF_m), C_fix)
-        v_fix = frames.v_ECEF_to_ECI(vec(gps.r_ECEF_m), vec(gps.v_ECEF_mps), C_fix)
-        lag = (t_ns - gps.t_ns) / NS
-        acc = refmodels.gravity_J2_mps2(r_fix, p.mu_m3ps2, p.J2, p.R_E_m)
-        r_gps_ECI = r_fix + v_fix * lag + 0.5 * acc * lag * lag
-        v_gps_ECI = v_fix + acc * lag
-        r_gps_ECEF = C_now @ r_gps_ECI
+    # ---- 3. measurements
+    ms = measurements_step(state, hl, inputs, t_ns, cfg, ts)
+    w_meas, q_st, t_star, split = ms.w_meas_B_radps, list(ms.q_ECI2S_st), ms.t_star_ns, ms.split
+    s_B, B_B, C_now = ms.s_B, ms.B_B_T, ms.C_ECI2ECEF
+    r_gps_ECI, v_gps_ECI, r_gps_ECEF = ms.r_gps_ECI_m, ms.v_gps_ECI_mps, ms.r_gps_ECEF_m
+    h, h_frac = ms.h_wheels_Nms, ms.h_fraction
 
     def sun_ref(r_ECI: FloatArray) -> tuple[FloatArray, FloatArray]:
-        s_N = refmodels.sun_direction_ECI(ts.tt_days_since_j2000(t_ns), r_ECI)
-        B_N = refmodels.field_ECI_T(r_ECI, C_now, _year(cfg.epoch_utc, t_ns))
-        return s_N, B_N
+        return sun_and_field_ECI(ts, cfg, t_ns, C_now, r_ECI)
 
     nav_out = None
     source = "none"
@@ -336,17 +259,6 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
         gps_used_ns = t_ns
     ever = state.ever_navigated or nav is not None
 
-    # wheel momenta from the encoders (34)-(35)
-    h = np.zeros(len(cfg.wheel_ids))
-    for wsmp in inputs.wheels:
-        if wsmp.wheel_id in cfg.wheel_ids:
-            h[cfg.wheel_ids.index(wsmp.wheel_id)] = (cfg.wheel_inertia_kgm2 * wsmp.speed_rpm
-                                                     * RPM_TO_RADPS)
-    for wid in wheel_bad:  # a rejected sample: the wheel's previous momentum stands
-        k_w = cfg.wheel_ids.index(wid)
-        h[k_w] = wheel_h_prev[k_w][1] if wheel_h_prev is not None else 0.0
-    h_frac = max((abs(float(x)) for x, f in zip(h, wheels_failed, strict=True) if not f),
-                 default=0.0) / H_MAX_WHEEL_Nms
     # FDIR: the wheel-saturation forecast from the momentum trend
     forecast, min_to_sat, fc_events = saturation_forecast(state.forecast, t_ns, h,
                                                           wheels_failed, cfg)
