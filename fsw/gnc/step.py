@@ -27,7 +27,6 @@ See docs/fsw.md.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from collections.abc import Sequence
 
@@ -61,15 +60,15 @@ from fsw.gnc.config import (
     GncConfig,
     GroundRequest,
 )
+from fsw.gnc.estimation import estimation_step, has_disturbance_state
 from fsw.gnc.health import health_step, saturation_forecast
 from fsw.gnc.measurements import (
     _time_scales,
     measurements_step,
-    sun_and_field_ECI,
     triad_q_ECI2B,
 )
 from fsw.gnc.state import GncCommands, GncInputs, GncState, GncTelemetry
-from fsw.nav import NavInputs, NavParams, derived_outputs, init_state, nav_step
+from fsw.nav import derived_outputs
 from fsw.nav import models as nm
 from vleo_hil.gnc import quat
 from vleo_hil.gnc.orbit import cross3, norm3
@@ -83,16 +82,6 @@ def _cannot_point_reason(inp: modes.ModeInputs) -> str:
     return ("no navigation" if not inp.nav_healthy else "gyro failed" if not inp.gyro_ok
             else "fewer than 3 wheels" if inp.wheels_ok < 3 else "mode not allowed")
 
-
-
-@functools.lru_cache(maxsize=16)
-def _nav_params(p: NavParams, sigma_alpha: float | None, sigma_ss: float | None) -> NavParams:
-    """The filter parameters of one cycle (cached: NavParams validates on construction)."""
-    if sigma_alpha is not None:
-        p = dataclasses.replace(p, sigma_alpha_radps2=sigma_alpha, sigma_alpha_axes_radps2=None)
-    if sigma_ss is not None:
-        p = dataclasses.replace(p, sigma_ss_rad=sigma_ss)
-    return p
 
 
 # --------------------------------------------------------------------------- the step
@@ -129,135 +118,20 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
     results, reasons = list(co.results), list(co.reasons)
     pending_modes = co.pending_modes
 
-    # ---- 3. navigation
-    # the filter estimates the disturbance torque itself (MEKF option): the controller
-    # takes its feed-forward from that estimate, and the integrator's output is not
-    # passed to the filter as a known torque (docs/fsw_algorithms.md 2.5)
-    dist_state = cfg.filter_kind == "mekf" and p.n_state == 19
-    degraded_until = state.degraded_until_ns
-    nav = state.nav
     # ---- 3. measurements
     ms = measurements_step(state, hl, inputs, t_ns, cfg, ts)
-    w_meas, q_st, t_star, split = ms.w_meas_B_radps, list(ms.q_ECI2S_st), ms.t_star_ns, ms.split
-    s_B, B_B, C_now = ms.s_B, ms.B_B_T, ms.C_ECI2ECEF
-    r_gps_ECI, v_gps_ECI, r_gps_ECEF = ms.r_gps_ECI_m, ms.v_gps_ECI_mps, ms.r_gps_ECEF_m
+    w_meas, s_B, B_B = ms.w_meas_B_radps, ms.s_B, ms.B_B_T
     h, h_frac = ms.h_wheels_Nms, ms.h_fraction
 
-    def sun_ref(r_ECI: FloatArray) -> tuple[FloatArray, FloatArray]:
-        return sun_and_field_ECI(ts, cfg, t_ns, C_now, r_ECI)
-
-    nav_out = None
-    source = "none"
-    if nav is None and t_ns < state.nav_holdoff_until_ns:
-        pass  # SAFE after a reset: the filter stays off for the hold-off (no reset loop)
-    elif nav is None:
-        # start the filter: GPS for the orbit, a tracker (else TRIAD) for the attitude
-        q0: FloatArray | None = None
-        sig = np.array(cfg.sigma0_star)
-        for qm, mount in zip(q_st, p.q_B2S_st, strict=True):
-            if qm is not None:
-                q0 = quat.normalize(quat.multiply(qm, quat.conjugate(vec(mount))))
-                source = "star_tracker"
-                break
-        if q0 is None and r_gps_ECI is not None and s_B is not None and B_B is not None:
-            s_N, B_N = sun_ref(r_gps_ECI)
-            try:
-                q0 = triad_q_ECI2B(s_B, B_B, s_N, B_N)
-                sig[6:9] = cfg.sigma0_triad_att_rad
-                source = "sun"
-            except ValueError:
-                q0 = None
-        if q0 is not None and r_gps_ECI is not None and v_gps_ECI is not None \
-                and w_meas is not None:
-            x0 = np.concatenate((r_gps_ECI, v_gps_ECI, q0, w_meas, np.zeros(3)))
-            if dist_state:
-                x0 = np.concatenate((x0, np.zeros(3)))
-                sig = np.concatenate((sig, [cfg.sigma0_disturbance_Nm] * 3))
-            nav = init_state(cfg.filter_kind, x0, sig)
-            events.append(f"navigation started ({cfg.filter_kind}, attitude from {source})")
-            nav_out = None
-    else:
-        q_sun = None
-        s_sun_B = s_N_sun = None
-        if all(q is None for q in q_st) and s_B is not None:
-            s_N, B_N = sun_ref(nav.x[nm.IR])
-            if B_B is not None:
-                try:
-                    q_sun = triad_q_ECI2B(s_B, B_B, s_N, B_N)
-                except ValueError:
-                    q_sun = None
-            if q_sun is None:
-                s_sun_B, s_N_sun = s_B, s_N
-        # the slews and the settling after them count as degraded too
-        degraded = (state.mode.mode != Mode.NOMINAL or any(wheels_failed)
-                    or all(q is None for q in q_st) or state.nis_st_avg > cfg.nis_degraded)
-        if degraded:
-            degraded_until = t_ns + round(cfg.degraded_hold_s * NS)
-        sigma_alpha = (cfg.sigma_alpha_safe_radps2 if state.mode.mode == Mode.SAFE
-                       else cfg.sigma_alpha_slew_radps2 if state.mode.mode != Mode.NOMINAL
-                       else cfg.sigma_alpha_degraded_radps2 if t_ns < degraded_until
-                       else None)
-        p_step = _nav_params(p, sigma_alpha, cfg.sigma_triad_rad if q_sun is not None
-                             else None)
-        tau_in = vec(state.tau_applied_B_Nm)
-        h_in = vec(state.h_wheels_B_Nms)
-        if np.any(dh_unexp) and dt > 0:
-            # the momentum a failing wheel dumped went into the body over this interval
-            tau_in = tau_in - (C_RW @ dh_unexp) / dt
-        out1 = None
-        dt2 = dt
-        st_main: tuple[FloatArray | None, ...] = tuple(q_st)
-        if split and state.t_last_ns is not None:
-            nav, out1 = nav_step(nav, NavInputs(q_ECI2S_st=tuple(q_st), tau_B_Nm=tau_in,
-                                                h_B_Nms=h_in), p_step,
-                                 (t_star - state.t_last_ns) / NS)
-            dt2 = (t_ns - t_star) / NS
-            st_main = ()
-        nav, nav_out = nav_step(nav, NavInputs(
-            omega_B_radps=w_meas, q_ECI2S_st=st_main, q_ECI2B_sun=q_sun, s_B_sun=s_sun_B,
-            s_ECI_sun=s_N_sun, r_ECEF_gps_m=r_gps_ECEF,
-            C_ECI2ECEF=C_now if r_gps_ECEF is not None else None,
-            tau_B_Nm=tau_in, h_B_Nms=h_in), p_step, dt2)
-        if out1 is not None:
-            nav_out = dataclasses.replace(
-                nav_out, nis=(nav_out.nis[0], out1.nis[1], *nav_out.nis[2:]),
-                used=(nav_out.used[0], out1.used[1], *nav_out.used[2:]),
-                attitude_source="star_tracker" if out1.used[1] else nav_out.attitude_source)
-        source = nav_out.attitude_source
-    nis_st_avg = state.nis_st_avg
-    if nav_out is not None and math.isfinite(nav_out.nis[1]):
-        lam = math.exp(-dt / cfg.nis_memory_s)
-        nis_st_avg = lam * nis_st_avg + (1.0 - lam) * nav_out.nis[1] / 3.0
-    gps_used_ns = state.gps_used_ns
-    rejected_cycles = state.rejected_cycles
-    resets = state.resets
-    safe_resets = state.safe_nav_resets if state.mode.mode == Mode.SAFE else 0
-    holdoff_until = state.nav_holdoff_until_ns
-    if nav_out is not None:
-        if nav_out.used[3]:
-            gps_used_ns = t_ns
-        offered_att = any(q is not None for q in q_st)
-        att_rejected = offered_att and not nav_out.used[1]
-        gps_rejected = r_gps_ECEF is not None and not nav_out.used[3]
-        rejected_cycles = rejected_cycles + 1 if (att_rejected or gps_rejected) else 0
-        sig = nav_out.sigma_err
-        healthy = (bool(np.all(np.isfinite(nav.x))) if nav is not None else False) and \
-            norm3(sig[6:9]) < cfg.max_sigma_att_rad and norm3(sig[0:3]) < cfg.max_sigma_pos_m \
-            and rejected_cycles < cfg.max_rejected_cycles
-        if not healthy:
-            events.append("navigation reset (covariance or innovations out of bounds)")
-            nav, nav_out, resets, rejected_cycles = None, None, resets + 1, 0
-            if state.mode.mode == Mode.SAFE:
-                # SAFE needs no filter: a filter that fails there (a tumbling body) is
-                # restarted only after a hold-off that doubles per reset in SAFE
-                safe_resets += 1
-                hold = min(cfg.nav_holdoff_s * 2.0 ** (safe_resets - 1),
-                           cfg.nav_holdoff_max_s)
-                holdoff_until = t_ns + round(hold * NS)
-                events.append(f"navigation off for {hold / 60:.0f} min (reset in SAFE)")
-    elif nav is not None:
-        gps_used_ns = t_ns
-    ever = state.ever_navigated or nav is not None
+    # ---- 4. estimation
+    es = estimation_step(state, ms, wheels_failed, dh_unexp, dt, t_ns, cfg, ts)
+    events.extend(es.events)
+    dist_state = has_disturbance_state(cfg)
+    nav, nav_out, source = es.nav, es.nav_out, es.attitude_source
+    nis_st_avg, degraded_until = es.nis_st_avg, es.degraded_until_ns
+    gps_used_ns, rejected_cycles, resets = es.gps_used_ns, es.rejected_cycles, es.resets
+    safe_resets, holdoff_until = es.safe_nav_resets, es.nav_holdoff_until_ns
+    ever = es.ever_navigated
 
     # FDIR: the wheel-saturation forecast from the momentum trend
     forecast, min_to_sat, fc_events = saturation_forecast(state.forecast, t_ns, h,
