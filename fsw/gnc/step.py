@@ -32,7 +32,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from fsw import fdir, modes, safe_mode
+from fsw import fdir, safe_mode
 from fsw.control.actuators import (
     H_MAX_WHEEL_Nms,
     allocate_wheels,
@@ -43,20 +43,16 @@ from fsw.control.actuators import (
 )
 from fsw.control.attitude import C_RW, attitude_torque
 from fsw.control.orbit_law import law_elements, voltage_step
-from fsw.control.reference import reference_error, reference_frame
 from fsw.gnc.commands import commands_step
 from fsw.gnc.common import (
     IDENTITY,
     NS,
     RPM_TO_RADPS,
-    FloatArray,
     t3,
     t4,
     vec,
 )
 from fsw.gnc.config import (
-    ACCEPTED,
-    FAILED,
     GncConfig,
     GroundRequest,
 )
@@ -67,22 +63,13 @@ from fsw.gnc.measurements import (
     measurements_step,
     triad_q_ECI2B,
 )
+from fsw.gnc.mode_logic import mode_step, pointing_error
 from fsw.gnc.state import GncCommands, GncInputs, GncState, GncTelemetry
-from fsw.nav import derived_outputs
 from fsw.nav import models as nm
-from vleo_hil.gnc import quat
-from vleo_hil.gnc.orbit import cross3, norm3
+from vleo_hil.gnc.orbit import cross3
 from vleo_hil.messages import (
     Mode,
 )
-
-
-def _cannot_point_reason(inp: modes.ModeInputs) -> str:
-    """Why a ground SET_MODE to a pointing mode was refused (see modes.can_point)."""
-    return ("no navigation" if not inp.nav_healthy else "gyro failed" if not inp.gyro_ok
-            else "fewer than 3 wheels" if inp.wheels_ok < 3 else "mode not allowed")
-
-
 
 # --------------------------------------------------------------------------- the step
 
@@ -138,49 +125,15 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
                                                           wheels_failed, cfg)
     events.extend(fc_events)
 
-    # ---- 4. modes
-    d = derived_outputs(nav.x, p) if nav is not None else None
-    w_hat = nav.x[nm.IW] if nav is not None else w_meas
-    q_ref: FloatArray | None = None
-    w_ref: FloatArray | None = None
-    if d is not None and nav is not None:
-        if cfg.reference == "vnb":
-            q_ref, w_ref = d.q_VNB2B, d.omega_BV_B_radps
-        else:
-            r_hat = nav.x[nm.IR]
-            q_R, w_R = reference_frame(cfg.reference, r_hat, nav.x[nm.IV],
-                                       nm.accel_gravity(r_hat, p), p.mu_m3ps2,
-                                       p.omega_earth_radps)
-            q_ref, w_ref = reference_error(nav.x[nm.IQ], nav.x[nm.IW], q_R, w_R)
-    err_deg = math.degrees(quat.angle_rad(q_ref)) if q_ref is not None else 180.0
-    rate_err = math.degrees(norm3(w_ref)) if w_ref is not None else math.inf
-    rate = math.degrees(norm3(w_hat)) if w_hat is not None else math.inf
-    minp = modes.ModeInputs(nav_healthy=nav is not None, ever_navigated=ever, gyro_ok=gyro_ok,
-                            wheels_ok=sum(1 for f in wheels_failed if not f), rate_dps=rate,
-                            pointing_err_deg=err_deg, rate_err_dps=rate_err, t_ns=t_ns,
-                            wheel_h_fraction=h_frac)
-    for idx, target in pending_modes:
-        mstate, res = modes.ground_mode(mstate, target, minp)
-        results[idx] = res
-        reasons[idx] = "" if res == ACCEPTED else _cannot_point_reason(minp)
-        events.append(f"ground SET_MODE {target.name}: result {res}")
-    old_mode = mstate.mode
-    mstate, reason = modes.next_mode(mstate, minp, cfg.limits)
-    for idx, target in pending_modes:
-        # the ack tells the outcome of the whole step: a mode the automatic transitions
-        # left again in the same cycle is reported FAILED with their reason
-        if results[idx] == ACCEPTED:
-            if mstate.mode != target:
-                results[idx] = FAILED
-                reasons[idx] = f"-> {mstate.mode.name}" + (f": {reason}" if reason else "")
-            else:
-                reasons[idx] = f"-> {mstate.mode.name}"
-    if mstate.mode != old_mode or (pending_modes and mstate.mode != state.mode.mode):
-        events.append(f"mode {state.mode.mode.name} -> {mstate.mode.name}"
-                      + (f" ({reason})" if reason else ""))
-    transitions = state.transitions + (mstate.mode != state.mode.mode)
-    safe_entries = state.safe_entries + (mstate.mode == Mode.SAFE and state.mode.mode in (
-        Mode.ACQUIRE, Mode.NOMINAL))
+    # ---- 5. modes
+    pt = pointing_error(nav, w_meas, cfg)
+    d, w_hat, q_ref, w_ref = pt.derived, pt.w_hat_B_radps, pt.q_ref, pt.w_ref_radps
+    err_deg = pt.err_deg
+    mo = mode_step(state, pt, nav is not None, ever, gyro_ok, wheels_failed, h_frac,
+                   pending_modes, tuple(results), tuple(reasons), t_ns, cfg)
+    events.extend(mo.events)
+    mstate, reason, results, reasons = mo.mode, mo.reason, list(mo.results), list(mo.reasons)
+    transitions, safe_entries = mo.transitions, mo.safe_entries
     mode = mstate.mode
 
     # ---- 5. control
