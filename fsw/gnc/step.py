@@ -26,23 +26,10 @@ See docs/fsw.md.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Sequence
 
-import numpy as np
-
-from fsw import fdir, safe_mode
-from fsw.control.actuators import (
-    H_MAX_WHEEL_Nms,
-    allocate_wheels,
-    bdot_dipole,
-    gyro_damping_dipole,
-    rate_damping_torque,
-    unloading_dipole,
-)
-from fsw.control.attitude import C_RW, attitude_torque
-from fsw.control.orbit_law import law_elements, voltage_step
+from fsw import fdir
 from fsw.gnc.commands import commands_step
 from fsw.gnc.common import (
     IDENTITY,
@@ -50,12 +37,12 @@ from fsw.gnc.common import (
     RPM_TO_RADPS,
     t3,
     t4,
-    vec,
 )
 from fsw.gnc.config import (
     GncConfig,
     GroundRequest,
 )
+from fsw.gnc.control import ControlInputs, control_step
 from fsw.gnc.estimation import estimation_step, has_disturbance_state
 from fsw.gnc.health import health_step, saturation_forecast
 from fsw.gnc.measurements import (
@@ -64,9 +51,9 @@ from fsw.gnc.measurements import (
     triad_q_ECI2B,
 )
 from fsw.gnc.mode_logic import mode_step, pointing_error
+from fsw.gnc.orbit import orbit_law_step
 from fsw.gnc.state import GncCommands, GncInputs, GncState, GncTelemetry
 from fsw.nav import models as nm
-from vleo_hil.gnc.orbit import cross3
 from vleo_hil.messages import (
     Mode,
 )
@@ -136,88 +123,21 @@ def gnc_step(state: GncState, inputs: GncInputs, t_ns: int, config: GncConfig,
     transitions, safe_entries = mo.transitions, mo.safe_entries
     mode = mstate.mode
 
-    # ---- 5. control
-    dipole = np.zeros(3)
-    hdot = np.zeros(len(cfg.wheel_ids))
-    tau_wheels = np.zeros(3)
-    scale = 1.0
-    integ = vec(state.att_integral_s) if mode in (Mode.ACQUIRE, Mode.NOMINAL) else np.zeros(3)
-    wheels_ok = sum(1 for f in wheels_failed if not f)
-    safe_phase = state.safe_phase if mode == Mode.SAFE else "damping"
-    if mode == Mode.SAFE:
-        # survival: magnetorquers only (B-dot, then the wings to the Sun), wheels spun
-        # down; no filter needed (the gyro rate decides the phase, when there is one)
-        old_phase = state.safe_phase if state.mode.mode == Mode.SAFE else ""
-        w_gyro = None if w_meas is None else (
-            w_meas - nav.x[nm.IB] if nav is not None else w_meas)
-        safe_phase, dip, hdot = safe_mode.safe_control(
-            state.safe_phase if state.mode.mode == Mode.SAFE else "damping", w_gyro, B_B,
-            vec(state.B_prev_B_T) if state.B_prev_B_T is not None else None, dt, s_B, h,
-            wheels_failed, dataclasses.replace(cfg.safe, m_max_Am2=cfg.dipole_max_Am2)
-            if cfg.safe.m_max_Am2 != cfg.dipole_max_Am2 else cfg.safe)
-        if mtq_ok:
-            dipole = mtq_live * dip
-        tau_wheels = -C_RW @ hdot
-        if safe_phase != old_phase:
-            what = ("rate damping (B-dot)" if safe_phase == "damping"
-                    else "sun pointing (wings to the Sun)")
-            events.append(f"safe: {what}" + ("" if old_phase else ", wheels spinning down"))
-    elif mode == Mode.BOOT:
-        if w_hat is not None and gyro_ok:
-            w_rel = w_hat
-            if wheels_ok >= 3:
-                alloc = allocate_wheels(rate_damping_torque(w_rel, cfg.safe_rate_gain_Nms),
-                                        wheels_failed, h)
-                hdot, tau_wheels, scale = alloc.hdot_Nm, alloc.tau_B_Nm, alloc.scale
-            if B_B is not None and mtq_ok:
-                dipole = mtq_live * gyro_damping_dipole(w_rel, B_B,
-                                                        m_max_Am2=cfg.dipole_max_Am2)
-        elif B_B is not None and state.B_prev_B_T is not None and mtq_ok:
-            dipole = mtq_live * bdot_dipole(B_B, vec(state.B_prev_B_T), dt,
-                                            cfg.bdot_gain_Am2sT, m_max_Am2=cfg.dipole_max_Am2)
-    elif q_ref is not None and w_ref is not None and nav is not None:
-        if B_B is not None and mtq_ok:
-            dipole = mtq_live * unloading_dipole(B_B, h, k_MT=cfg.k_MT_per_s,
-                                                 m_max_Am2=cfg.dipole_max_Am2)
-        tau = attitude_torque(q_ref, w_ref, nav.x[nm.IW], h, cfg.gains)
-        if dist_state:
-            tau = tau - nav.x[nm.ID]  # the wheels counter the estimated disturbance
-        if cfg.mtq_feedforward and B_B is not None:
-            # the wheels take the known unloading torque m × B at once (it is how the
-            # momentum leaves them), so the integrator below sees only aero + gravity
-            tau = tau - cross3(dipole, B_B)
-        if err_deg < cfg.integral_below_deg and cfg.ki_Nms > 0:
-            qv = q_ref[1:4] * (1.0 if q_ref[0] >= 0 else -1.0)
-            lim = cfg.integral_max_Nm / cfg.ki_Nms
-            integ = np.clip(integ + qv * dt, -lim, lim)
-            tau = tau - cfg.ki_Nms * integ  # PID extension of (42): constant aero torque
-        alloc = allocate_wheels(tau, wheels_failed, h)
-        hdot, tau_wheels, scale = alloc.hdot_Nm, alloc.tau_B_Nm, alloc.scale
-    saturated = bool(np.any(np.abs(h) >= 0.9 * H_MAX_WHEEL_Nms))
-    # voltage law (57) on the elements of cfg.orbit_law.elements; thruster only in NOMINAL
-    volt = manual_V if manual_V is not None else state.voltage_V
-    unclipped = volt
-    enable = bool(thr and mode == Mode.NOMINAL)
-    if d is not None and manual_V is None:
-        fresh_gps = gps_used_ns is not None and (t_ns - gps_used_ns) / NS <= cfg.gps_stale_s
-        orbit_state, vc = voltage_step(orbit_state, *law_elements(d, cfg.orbit_law),
-                                       a_tgt, e_tgt, dt, cfg.orbit_law,
-                                       integrate=enable and fresh_gps)
-        volt, unclipped = vc.voltage_V, vc.unclipped_V
-    # net actuator torque on the body (50) without the wheels' gyroscopic term −ω × C h,
-    # which the filter evaluates itself from h (its ∂/∂ω belongs in the Jacobian): the
-    # prediction inputs of the next cycle
-    tau_applied = tau_wheels
-    h_mid_B = C_RW @ (h + 0.5 * cfg.dt_s * hdot)
-    if B_B is not None:
-        tau_applied = tau_applied + cross3(dipole, B_B)
-    if mode in (Mode.ACQUIRE, Mode.NOMINAL) and not dist_state:
-        # without the disturbance state, the attitude integrator's steady state stands for
-        # the disturbance torque the wheels counter: τ_d ≈ k_i ∫q_vec, aero + gravity
-        # gradient with the feed-forward; without it, also m × B, then not added twice
-        tau_applied = tau_applied + cfg.ki_Nms * integ
-        if not cfg.mtq_feedforward and B_B is not None:
-            tau_applied = tau_applied - cross3(dipole, B_B)
+    # ---- 6. attitude control
+    ct = control_step(state, ControlInputs(
+        mode=mode, nav=nav, dist_state=dist_state, w_meas_B_radps=w_meas, w_hat_B_radps=w_hat,
+        B_B_T=B_B, s_B=s_B, h_wheels_Nms=h, wheels_failed=wheels_failed, gyro_ok=gyro_ok,
+        mtq_ok=mtq_ok, mtq_live=mtq_live, q_ref=q_ref, w_ref_radps=w_ref, err_deg=err_deg,
+        dt_s=dt), cfg)
+    events.extend(ct.events)
+    dipole, hdot, scale, integ = ct.dipole_B_Am2, ct.hdot_Nm, ct.scale, ct.att_integral_s
+    safe_phase, saturated = ct.safe_phase, ct.saturated
+    tau_applied, h_mid_B = ct.tau_applied_B_Nm, ct.h_mid_B_Nms
+
+    # ---- 7. orbit law
+    oc = orbit_law_step(orbit_state, d, mode, thr, manual_V, state.voltage_V, a_tgt, e_tgt,
+                        gps_used_ns, t_ns, dt, cfg)
+    orbit_state, volt, unclipped, enable = oc.orbit, oc.voltage_V, oc.unclipped_V, oc.enable
 
     # per-orbit figures of the hold (only while pointing, with a navigation solution)
     orbit_stats = state.orbit_stats
