@@ -18,8 +18,9 @@ from fsw.gnc.config import (
     nav_defaults,
     orbit_target_ok,
 )
+from fsw.gnc.measurements import triad_q_ECI2B
 from fsw.gnc.state import GncCommands, GncInputs, GncState, GncTelemetry, initial_state
-from fsw.gnc.step import gnc_step, triad_q_ECI2B
+from fsw.gnc.step import gnc_step
 
 __all__ = [
     "ACCEPTED",

@@ -74,7 +74,7 @@ def _year(epoch: datetime, t_ns: int) -> float:
 _TS_CACHE: dict[datetime, frames.TimeScales] = {}
 
 
-def _time_scales(epoch: datetime) -> frames.TimeScales:
+def time_scales(epoch: datetime) -> frames.TimeScales:
     ts = _TS_CACHE.get(epoch)
     if ts is None:
         ts = frames.TimeScales(epoch)
