@@ -38,6 +38,7 @@ from fsw.device_io import DeviceIO, SensorSnapshot
 from fsw.executive import Executive, RateGroup
 from fsw.fdir import OrbitFigures
 from fsw.gnc import GncInputs, GncState, GncTelemetry, gnc_step
+from fsw.nav import models as nm
 from fsw.storage import PersistedState, Store, epoch_iso, gnc_config
 from icd import teledict
 from vleo_hil.clock import (
@@ -99,17 +100,19 @@ def _is_warning(event: str) -> bool:
 
 
 GNC_CHANNELS: tuple[tuple[str, Callable[[GncTelemetry], float]], ...] = (
-    *((f"nav.sigma_{blk}_{ax}", (lambda tm, i=3 * k + j: tm.sigma_err[i]))
-      for k, blk in enumerate(("r_m", "v_mps", "att_rad", "omega_radps", "bias_radps"))
+    *((f"nav.sigma_{blk}_{ax}", (lambda tm, i=blk_slice.start + j: tm.sigma_err[i]))
+      for blk, blk_slice in (("r_m", nm.ER), ("v_mps", nm.EV), ("att_rad", nm.ET),
+                             ("omega_radps", nm.EW), ("bias_radps", nm.EB))
       for j, ax in enumerate(_AXES)),
     *((f"nav.nis_{name}", (lambda tm, i=i: tm.nis[i]))
       for i, name in enumerate(("gyro", "star_tracker", "sun", "gps"))),
-    *((f"nav.gyro_bias_{ax}_radps", (lambda tm, i=13 + j: tm.x[i])) for j, ax in enumerate(_AXES)),
+    *((f"nav.gyro_bias_{ax}_radps", (lambda tm, i=nm.IB.start + j: tm.x[i]))
+      for j, ax in enumerate(_AXES)),
     # the filter's disturbance-torque estimate and its 1σ (absent, hence not sent, without
     # the disturbance state)
-    *((f"nav.dist_torque_{ax}_Nm", (lambda tm, i=16 + j: _at(tm.x, i)))
+    *((f"nav.dist_torque_{ax}_Nm", (lambda tm, i=nm.ID.start + j: _at(tm.x, i)))
       for j, ax in enumerate(_AXES)),
-    *((f"nav.sigma_dist_{ax}_Nm", (lambda tm, i=15 + j: _at(tm.sigma_err, i)))
+    *((f"nav.sigma_dist_{ax}_Nm", (lambda tm, i=nm.ED.start + j: _at(tm.sigma_err, i)))
       for j, ax in enumerate(_AXES)),
     ("nav.attitude_source", lambda tm: {"none": 0.0, "star_tracker": 1.0, "sun": 2.0}.get(
         tm.attitude_source, -1.0)),
@@ -487,12 +490,12 @@ class FlightSoftware:
             for c, res, why in zip(ground, tm.command_results, reasons, strict=True):
                 self.link.ack(c, res, why, tm.mode if c.name == "SET_MODE" else None)
         if tm.nav_valid:
-            x = tm.x
+            q, w, r, v = tm.x[nm.IQ], tm.x[nm.IW], tm.x[nm.IR], tm.x[nm.IV]
             self._last_attitude = AttitudeEstimate(
-                t_ns=t_ns, q_ECI2B=(x[6], x[7], x[8], x[9]),
-                omega_BN_B_radps=(x[10], x[11], x[12]), q_VNB2B=tm.q_VNB2B)
-            self._last_orbit = OrbitEstimate(t_ns=t_ns, r_ECI_m=(x[0], x[1], x[2]),
-                                             v_ECI_mps=(x[3], x[4], x[5]), a_m=tm.a_osc_m,
+                t_ns=t_ns, q_ECI2B=(q[0], q[1], q[2], q[3]),
+                omega_BN_B_radps=(w[0], w[1], w[2]), q_VNB2B=tm.q_VNB2B)
+            self._last_orbit = OrbitEstimate(t_ns=t_ns, r_ECI_m=(r[0], r[1], r[2]),
+                                             v_ECI_mps=(v[0], v[1], v[2]), a_m=tm.a_osc_m,
                                              e=tm.e_osc)
 
     def accepted(self) -> dict[str, int]:
