@@ -28,7 +28,7 @@ PORT = GS_CSP_PORT_RPARAM
 MAX_SPEED_RPM = 6000.0
 MAX_TORQUE_NM = 1.5e-3
 #: resolution of the torque set-point (int16, 0.1 µN m): the wheel receives the command
-#: rounded to it, an actuation error the FSW's filter budgets for (fsw/gnc.py).
+#: rounded to it, an actuation error the FSW's filter budgets for (fsw/gnc/config.py).
 TORQUE_LSB_NM = 1e-7
 
 COMMAND = Table(1, "gsw600.command", [

@@ -48,7 +48,7 @@ def _hits(pattern: re.Pattern[str]) -> list[str]:
 def test_scan_sees_the_repository() -> None:
     names = {str(p.relative_to(ROOT)) for p in _text_files()}
     assert {".ci/run", "README.md", "docs/model.md", "tools/run-in-guest.sh",
-            "fsw/gnc/__init__.py"} <= names
+            "fsw/gnc/step.py"} <= names
 
 
 def test_no_path_outside_the_clone() -> None:

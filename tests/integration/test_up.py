@@ -65,7 +65,7 @@ def test_up_lockstep_600_s_finishes_with_a_summary(tmp_path: Path) -> None:
     assert s["ground"]["heartbeats"] >= 550
     assert s["ground"]["attitude_messages"] >= 550
     # the closed loop did close: NOMINAL mode (VNB acquired, fsw/modes.py) with, every
-    # control cycle, 4 wheel commands, one dipole and one PPU command (fsw/gnc.py)
+    # control cycle, 4 wheel commands, one dipole and one PPU command (fsw/gnc/)
     assert s["fsw"]["mode"] == "NOMINAL"
     assert s["fsw"]["commands_sent"] == 6 * 600
 
