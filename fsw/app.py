@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 
+import zenoh
+
 from fsw import modes
 from fsw.comms.link import GroundCommand, LinkConfig, SpacecraftLink
 from fsw.device_io import DeviceIO, SensorSnapshot
@@ -40,7 +42,8 @@ from fsw.fdir import OrbitFigures
 from fsw.gnc import GncInputs, GncState, GncTelemetry, gnc_step
 from fsw.nav import models as nm
 from fsw.storage import PersistedState, Store, epoch_iso, gnc_config
-from icd import teledict
+from icd import events, teledict
+from icd.events import FswEvent
 from vleo_hil.clock import (
     NS_PER_S,
     Clock,
@@ -92,11 +95,6 @@ def _orbit_end(tm: GncTelemetry, fn: Callable[[OrbitFigures], float]) -> float:
     """A per-orbit figure, sent once, in the cycle that completes the orbit."""
     o = tm.orbit
     return fn(o) if o is not None and round(o.t1_s * NS_PER_S) == tm.t_ns else math.nan
-
-
-def _is_warning(event: str) -> bool:
-    return any(k in event for k in ("-> SAFE", "saturation predicted", "failed", "reset",
-                                    "exhausted", "recurs"))
 
 
 GNC_CHANNELS: tuple[tuple[str, Callable[[GncTelemetry], float]], ...] = (
@@ -289,6 +287,10 @@ class FlightSoftware:
         # device frames accepted by DeviceIOs closed at a new time base (this process)
         self._accepted_before: dict[str, int] = {}
         self.session = shared_session(settings)
+        # every event reaches the campaign's subscriber (the run waits for it, as for acks)
+        self._event_pub = self.session.declare_publisher(
+            events.EVENT_KEY, reliability=zenoh.Reliability.RELIABLE,
+            congestion_control=zenoh.CongestionControl.BLOCK)
         self._settings = settings
         self.io = DeviceIO(harness, settings, options.record, can_log_dir=options.can_log_dir)
         self.time_scales = frames.TimeScales(harness.epoch_utc)
@@ -471,12 +473,13 @@ class FlightSoftware:
         self.events.extend((t_ns, e) for e in tm.events)
         if tm.orbit is not None and round(tm.orbit.t1_s * NS_PER_S) == t_ns:
             self.orbits.append(dataclasses.asdict(tm.orbit))
-        if not self.first_forecast and any("saturation predicted" in e for e in tm.events):
+        if not self.first_forecast and any(e.name == "saturation_predicted"
+                                           for e in tm.fsw_events):
             self.first_forecast = [t_ns / NS_PER_S, tm.minutes_to_saturation]
-        for e in tm.events:
-            print(f"fsw: t = {t_ns / NS_PER_S:.1f} s: {e}", flush=True)
+        for e in tm.fsw_events:
+            self._publish_event(t_ns, e)
             if self.link is not None:  # every GNC event to the console and the archive
-                self.link.event(e, warning=_is_warning(e))
+                self.link.fsw_event(e)
         if self.options.verbose and t_ns % (20 * NS_PER_S) == 0:
             print(f"fsw: t = {t_ns / NS_PER_S:.0f} s {tm.mode.name} err "
                   f"{tm.pointing_err_deg:.3f} deg src {tm.attitude_source} used {tm.used} "
@@ -629,11 +632,16 @@ class FlightSoftware:
         return self.run_lockstep()
 
     # ------------------------------------------------------------------ real time
+    def _publish_event(self, t_ns: int, ev: FswEvent) -> None:
+        """An event's human rendering on stdout, its typed form on Zenoh (icd.events)."""
+        print(f"fsw: t = {t_ns / NS_PER_S:.1f} s: {ev.text}", flush=True)
+        self._event_pub.put(events.encode(ev, t_ns))
+
     def _clock_events(self, clk: DisciplinedClock) -> None:
         for e in clk.take_events():
             t = clk.now_ns()
             self.events.append((t, e))
-            print(f"fsw: t = {t / NS_PER_S:.1f} s: {e}", flush=True)
+            self._publish_event(t, events.event("clock", text=e))
 
     def _wait_time_source(self, clk: DisciplinedClock) -> bool:
         """Before the first cycle: wait (bounded) for the time source. The GPS receiver
@@ -814,6 +822,7 @@ class FlightSoftware:
         self.io.close()
         if self._transport is not None:
             self._transport.close()
+        self._event_pub.undeclare()
 
 
 __all__ = ["FlightSoftware", "FswOptions", "FswSummary", "gnc_inputs"]

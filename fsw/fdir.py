@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from icd.events import FswEvent, event
+
 Vec3 = tuple[float, float, float]
 
 
@@ -79,7 +81,7 @@ def time_to_saturation_s(t_s: np.ndarray, h_abs_Nms: np.ndarray, h_limit_Nms: fl
 
 def forecast_step(state: ForecastState, t_s: float, h_Nms: tuple[float, ...],
                   failed: tuple[bool, ...], p: ForecastParams
-                  ) -> tuple[ForecastState, float, int, list[str]]:
+                  ) -> tuple[ForecastState, float, int, list[FswEvent]]:
     """Keep a sample every ``sample_s``; returns (state, minutes to saturation (inf: no
     growing wheel or too few samples), wheel index or −1, events)."""
     samples = state.samples
@@ -94,14 +96,13 @@ def forecast_step(state: ForecastState, t_s: float, h_Nms: tuple[float, ...],
         sec, idx = time_to_saturation_s(t, h, p.h_limit_Nms)
         minutes = (sec - (t_s - samples[-1][0])) / 60.0 if math.isfinite(sec) else math.inf
         minutes = max(0.0, minutes)
-    events: list[str] = []
+    events: list[FswEvent] = []
     warn = minutes < p.warn_min
     if warn and not state.warned:
-        events.append(f"wheel saturation predicted in {minutes:.1f} min (wheel{idx + 1}, "
-                      f"momentum trend over {len(samples) * p.sample_s / 60:.0f} min)")
+        events.append(event("saturation_predicted", minutes=minutes, device=f"wheel{idx + 1}",
+                            trend_min=len(samples) * p.sample_s / 60))
     elif state.warned and not warn:
-        events.append("wheel saturation no longer predicted"
-                      + (f" ({minutes:.0f} min)" if math.isfinite(minutes) else ""))
+        events.append(event("saturation_cleared", minutes=minutes))
     return ForecastState(samples, warn), minutes, idx, events
 
 
@@ -134,12 +135,17 @@ class OrbitFigures:
     rpm_max: tuple[float, ...]
     dipole_use: float
 
+    def event(self) -> FswEvent:
+        """The completed orbit as a typed event (icd.events ``orbit_figures``)."""
+        r = self.rpm_mean
+        return event("orbit_figures", number=self.number, t0_s=self.t0_s, t1_s=self.t1_s,
+                     tau_res_x_Nm=self.tau_res_B_Nm[0], tau_res_y_Nm=self.tau_res_B_Nm[1],
+                     tau_res_z_Nm=self.tau_res_B_Nm[2], rpm_max=max(self.rpm_max),
+                     rpm_mean_1=r[0], rpm_mean_2=r[1], rpm_mean_3=r[2], rpm_mean_4=r[3],
+                     dipole_use=self.dipole_use)
+
     def text(self) -> str:
-        tau = ", ".join(f"{v:.2e}" for v in self.tau_res_B_Nm)
-        return (f"orbit {self.number} ({self.t0_s:.0f}-{self.t1_s:.0f} s): residual torque "
-                f"[{tau}] N m, wheel |rpm| max {max(self.rpm_max):.0f} (mean "
-                f"{', '.join(f'{v:.0f}' for v in self.rpm_mean)}), dipole use "
-                f"{100 * self.dipole_use:.1f} %")
+        return self.event().text
 
 
 def orbit_stats_step(acc: OrbitStats, t_s: float, period_s: float, tau_res_B_Nm: Vec3,

@@ -6364,6 +6364,7 @@ MAVLINK_MSG_ID_VLEO_TM_POINT = 42104
 MAVLINK_MSG_ID_VLEO_LINK = 42105
 MAVLINK_MSG_ID_VLEO_ATT_ERR = 42106
 MAVLINK_MSG_ID_VLEO_SENSORS = 42107
+MAVLINK_MSG_ID_VLEO_EVENT = 42108
 MAVLINK_MSG_ID_SYS_STATUS = 1
 MAVLINK_MSG_ID_SYSTEM_TIME = 2
 MAVLINK_MSG_ID_PING = 4
@@ -6953,6 +6954,49 @@ class MAVLink_vleo_sensors_message(MAVLink_message):
 # Define name on the class for backwards compatibility (it is now msgname).
 # Done with setattr to hide the class variable from mypy.
 setattr(MAVLink_vleo_sensors_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_vleo_event_message(MAVLink_message):
+    """
+    A typed FSW event (icd/events.py); its text goes down as
+    STATUSTEXT.
+    """
+
+    id = MAVLINK_MSG_ID_VLEO_EVENT
+    msgname = "VLEO_EVENT"
+    fieldnames = ["t_ns", "event_id", "severity", "values"]
+    ordered_fieldnames = ["t_ns", "event_id", "severity", "values"]
+    fieldtypes = ["uint64_t", "uint16_t", "uint8_t", "char"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {}
+    fieldunits_by_name: Dict[str, str] = {"t_ns": "ns"}
+    native_format = bytearray(b"<QHBc")
+    orders = [0, 1, 2, 3]
+    lengths = [1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 230]
+    crc_extra = 73
+    unpacker = struct.Struct("<QHB230s")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, t_ns: int, event_id: int, severity: int, values: bytes):
+        MAVLink_message.__init__(self, MAVLink_vleo_event_message.id, MAVLink_vleo_event_message.msgname)
+        self._fieldnames = MAVLink_vleo_event_message.fieldnames
+        self._instance_field = MAVLink_vleo_event_message.instance_field
+        self._instance_offset = MAVLink_vleo_event_message.instance_offset
+        self.t_ns = t_ns
+        self.event_id = event_id
+        self.severity = severity
+        self._values_raw = values
+        self.values = values.split(b"\x00", 1)[0].decode("ascii", errors="replace")
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.t_ns, self.event_id, self.severity, self._values_raw), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_vleo_event_message, "name", mavlink_msg_deprecated_name_property())
 
 
 class MAVLink_sys_status_message(MAVLink_message):
@@ -17036,6 +17080,7 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_VLEO_LINK: MAVLink_vleo_link_message,
     MAVLINK_MSG_ID_VLEO_ATT_ERR: MAVLink_vleo_att_err_message,
     MAVLINK_MSG_ID_VLEO_SENSORS: MAVLink_vleo_sensors_message,
+    MAVLINK_MSG_ID_VLEO_EVENT: MAVLink_vleo_event_message,
     MAVLINK_MSG_ID_SYS_STATUS: MAVLink_sys_status_message,
     MAVLINK_MSG_ID_SYSTEM_TIME: MAVLink_system_time_message,
     MAVLINK_MSG_ID_PING: MAVLink_ping_message,
@@ -17931,6 +17976,30 @@ class MAVLink(object):
 
         """
         self.send(self.vleo_sensors_encode(t_ns, st0_valid, st0_star_count, fss0_valid, st1_valid, st1_star_count, fss1_valid), force_mavlink1=force_mavlink1)
+
+    def vleo_event_encode(self, t_ns: int, event_id: int, severity: int, values: bytes) -> MAVLink_vleo_event_message:
+        """
+        A typed FSW event (icd/events.py); its text goes down as STATUSTEXT.
+
+        t_ns                      : Sample time, simulation ns since the run epoch [ns] (type:uint64_t)
+        event_id                  : Event kind (icd.events.KINDS id) (type:uint16_t)
+        severity                  : MAV_SEVERITY of the event (type:uint8_t)
+        values                    : The field values as a compact JSON array, in the kind's field order (type:char)
+
+        """
+        return MAVLink_vleo_event_message(t_ns, event_id, severity, values)
+
+    def vleo_event_send(self, t_ns: int, event_id: int, severity: int, values: bytes, force_mavlink1: bool = False) -> None:
+        """
+        A typed FSW event (icd/events.py); its text goes down as STATUSTEXT.
+
+        t_ns                      : Sample time, simulation ns since the run epoch [ns] (type:uint64_t)
+        event_id                  : Event kind (icd.events.KINDS id) (type:uint16_t)
+        severity                  : MAV_SEVERITY of the event (type:uint8_t)
+        values                    : The field values as a compact JSON array, in the kind's field order (type:char)
+
+        """
+        self.send(self.vleo_event_encode(t_ns, event_id, severity, values), force_mavlink1=force_mavlink1)
 
     def sys_status_encode(self, onboard_control_sensors_present: int, onboard_control_sensors_enabled: int, onboard_control_sensors_health: int, load: int, voltage_battery: int, current_battery: int, battery_remaining: int, drop_rate_comm: int, errors_comm: int, errors_count1: int, errors_count2: int, errors_count3: int, errors_count4: int, onboard_control_sensors_present_extended: int = 0, onboard_control_sensors_enabled_extended: int = 0, onboard_control_sensors_health_extended: int = 0) -> MAVLink_sys_status_message:
         """

@@ -162,6 +162,12 @@ CUSTOM_MESSAGES: tuple[CustomMessage, ...] = (
     CustomMessage("VLEO_ATT_ERR", 42106, "Attitude error w.r.t. the VNB frame."),
     CustomMessage("VLEO_SENSORS", 42107,
                   "Attitude sensor health: star trackers and sun sensors (latest of each)."),
+    CustomMessage("VLEO_EVENT", 42108,
+                  "A typed FSW event (icd/events.py); its text goes down as STATUSTEXT.",
+                  (("uint16_t", "event_id", "", "Event kind (icd.events.KINDS id)"),
+                   ("uint8_t", "severity", "", "MAV_SEVERITY of the event"),
+                   ("char[230]", "values", "",
+                    "The field values as a compact JSON array, in the kind's field order"))),
 )
 
 _R_E_m = 6378137.0

@@ -154,5 +154,12 @@
       <field type="uint8_t" name="st1_star_count">Star tracker 1 stars used [st1.star_count]</field>
       <field type="uint8_t" name="fss1_valid">Sun sensor 1 valid (1/0) [fss1.valid]</field>
     </message>
+    <message id="42108" name="VLEO_EVENT">
+      <description>A typed FSW event (icd/events.py); its text goes down as STATUSTEXT.</description>
+      <field type="uint64_t" name="t_ns" units="ns">Sample time, simulation ns since the run epoch</field>
+      <field type="uint16_t" name="event_id">Event kind (icd.events.KINDS id)</field>
+      <field type="uint8_t" name="severity">MAV_SEVERITY of the event</field>
+      <field type="char[230]" name="values">The field values as a compact JSON array, in the kind's field order</field>
+    </message>
   </messages>
 </mavlink>

@@ -151,13 +151,14 @@ def process_credentials() -> ZenohCredentials | None:
 
 #: who may publish what on a run's router (everything else is open to every
 #: authenticated identity): truth, status, device monitor and lockstep ticks come
-#: only from the simulator, lockstep acks and hellos only from the FSW, fault
+#: only from the simulator, lockstep acks and hellos and the FSW's events
+#: (icd.events.EVENT_KEY) only from the FSW, fault
 #: requests only from the ground (console) and the operator, CAN and device links
 #: only from the simulator and the FSW.
 _PUBLISHERS: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
     (("vleo/sim/truth/**", "vleo/sim/status", "vleo/sim/dev/**", "vleo/sim/fault/ack",
       "vleo/clock/tick"), ("sim",)),
-    (("vleo/clock/ack", "vleo/clock/hello"), ("fsw",)),
+    (("vleo/clock/ack", "vleo/clock/hello", "vleo/fsw/event"), ("fsw",)),
     (("vleo/sim/fault/inject",), ("ground", "operator")),
     (("vleo/can/**", "vleo/link/**"), ("sim", "fsw")),
 )

@@ -36,6 +36,7 @@ from fsw.comms.tm_map import TelemetryMapper
 from fsw.comms.visibility import DEFAULT_EPOCH, Station
 from icd import dialect, signing
 from icd import teledict as td
+from icd.events import FswEvent, mav_values
 from vleo_hil import messages as m
 
 MAV_COMP_ID_AUTOPILOT1 = 1
@@ -521,6 +522,13 @@ class SpacecraftLink:
         for k, chunk in enumerate(chunks[:255]):
             self._downlink(self._mav.statustext_encode(
                 sev, chunk, self._event_id if len(chunks) > 1 else 0, k))
+
+    def fsw_event(self, ev: FswEvent) -> None:
+        """A typed FSW event: its text as STATUSTEXT (:meth:`event`, what any MAVLink
+        ground shows), then VLEO_EVENT with its id, severity and field values."""
+        self.event(ev.text, warning=ev.warning)
+        self._downlink(self._mav.vleo_event_encode(
+            self._t_ns, ev.id, int(ev.severity), mav_values(ev).encode()))
 
     def close(self) -> None:
         """Close the socket and the downlink log (idempotent). Frames still on board

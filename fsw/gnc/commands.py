@@ -19,6 +19,7 @@ from fsw.gnc.config import (
     orbit_target_ok,
 )
 from fsw.gnc.state import GncState
+from icd.events import FswEvent, event
 from vleo_hil.messages import Mode
 
 
@@ -36,13 +37,13 @@ class CommandOutcome:
     reasons: tuple[str, ...]
     #: SET_MODE requests: (index into ``results``, target mode)
     pending_modes: tuple[tuple[int, Mode], ...]
-    events: tuple[str, ...]
+    events: tuple[FswEvent, ...]
 
 
 def commands_step(state: GncState, cfg: GncConfig, ground: Sequence[GroundRequest]
                   ) -> CommandOutcome:
     """Stage 2: apply the verified ground commands of this cycle in order."""
-    events: list[str] = []
+    events: list[FswEvent] = []
     a_tgt = cfg.a_target_m if state.a_target_m is None else state.a_target_m
     e_tgt = cfg.e_target if state.e_target is None else state.e_target
     thr = cfg.thruster_enabled if state.thruster_enabled is None else state.thruster_enabled
@@ -62,7 +63,7 @@ def commands_step(state: GncState, cfg: GncConfig, ground: Sequence[GroundReques
                 thr = bool(round(float(args["enable"])))
                 results.append(ACCEPTED)
                 why = f"thruster {'enabled' if thr else 'disabled'}"
-                events.append(f"{why} by ground")
+                events.append(event("thruster_by_ground", enabled=thr))
             elif name == "SET_VOLTAGE":
                 v = float(args["voltage_V"])
                 lo_V, hi_V = cfg.orbit_law.phi_min_V, cfg.orbit_law.phi_max_V
@@ -84,7 +85,7 @@ def commands_step(state: GncState, cfg: GncConfig, ground: Sequence[GroundReques
                     orbit_state = OrbitLawState()
                     results.append(ACCEPTED)
                     why = f"target a={a_new / 1e3:.1f} km e={e_new:.4g}"
-                    events.append(f"orbit target a={a_new / 1e3:.1f} km e={e_new:.4g}")
+                    events.append(event("orbit_target", a_target_m=a_new, e_target=e_new))
             elif name == "PING":
                 results.append(ACCEPTED)
             else:

@@ -30,6 +30,7 @@ from fsw.gnc.config import GncConfig
 from fsw.gnc.state import GncState
 from fsw.nav import NavState
 from fsw.nav import models as nm
+from icd.events import FswEvent, event
 from vleo_hil.gnc.orbit import cross3
 from vleo_hil.messages import Mode
 
@@ -75,12 +76,12 @@ class Control:
     #: wheel momentum in body axes at mid-interval [N m, N m s]
     tau_applied_B_Nm: FloatArray
     h_mid_B_Nms: FloatArray
-    events: tuple[str, ...]
+    events: tuple[FswEvent, ...]
 
 
 def control_step(state: GncState, ci: ControlInputs, cfg: GncConfig) -> Control:
     """Stage 6: the actuator commands of ``ci.mode``."""
-    events: list[str] = []
+    events: list[FswEvent] = []
     mode, nav, dist_state, dt = ci.mode, ci.nav, ci.dist_state, ci.dt_s
     w_meas, w_hat, B_B, s_B, h = (ci.w_meas_B_radps, ci.w_hat_B_radps, ci.B_B_T, ci.s_B,
                                   ci.h_wheels_Nms)
@@ -108,9 +109,7 @@ def control_step(state: GncState, ci: ControlInputs, cfg: GncConfig) -> Control:
             dipole = mtq_live * dip
         tau_wheels = -C_RW @ hdot
         if safe_phase != old_phase:
-            what = ("rate damping (B-dot)" if safe_phase == "damping"
-                    else "sun pointing (wings to the Sun)")
-            events.append(f"safe: {what}" + ("" if old_phase else ", wheels spinning down"))
+            events.append(event("safe_phase", phase=safe_phase, entry=not old_phase))
     elif mode == Mode.BOOT:
         if w_hat is not None and gyro_ok:
             w_rel = w_hat

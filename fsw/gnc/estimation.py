@@ -25,6 +25,7 @@ from fsw.gnc.measurements import Measurements, sun_and_field_ECI, triad_q_ECI2B
 from fsw.gnc.state import GncState
 from fsw.nav import NavInputs, NavOutput, NavParams, NavState, init_state, nav_step
 from fsw.nav import models as nm
+from icd.events import FswEvent, event
 from vleo_hil.gnc import frames, quat
 from vleo_hil.gnc.orbit import norm3
 from vleo_hil.messages import Mode
@@ -49,7 +50,7 @@ class Estimate:
     safe_nav_resets: int
     nav_holdoff_until_ns: int
     ever_navigated: bool
-    events: tuple[str, ...]
+    events: tuple[FswEvent, ...]
 
 
 def has_disturbance_state(cfg: GncConfig) -> bool:
@@ -75,7 +76,7 @@ def estimation_step(state: GncState, ms: Measurements, wheels_failed: tuple[bool
     """Stage 4: start, step or reset the filter on the measurements ``ms`` (stage 3);
     ``dh_unexp`` is the momentum a failing wheel dumped (stage 1) [N m s, wheel axes]."""
     p = cfg.nav
-    events: list[str] = []
+    events: list[FswEvent] = []
     dist_state = has_disturbance_state(cfg)
     degraded_until = state.degraded_until_ns
     nav = state.nav
@@ -114,7 +115,7 @@ def estimation_step(state: GncState, ms: Measurements, wheels_failed: tuple[bool
                 x0 = np.concatenate((x0, np.zeros(3)))
                 sig = np.concatenate((sig, [cfg.sigma0_disturbance_Nm] * 3))
             nav = init_state(cfg.filter_kind, x0, sig)
-            events.append(f"navigation started ({cfg.filter_kind}, attitude from {source})")
+            events.append(event("nav_started", filter=cfg.filter_kind, attitude_source=source))
             nav_out = None
     else:
         q_sun = None
@@ -185,7 +186,7 @@ def estimation_step(state: GncState, ms: Measurements, wheels_failed: tuple[bool
             norm3(sig[nm.ET]) < cfg.max_sigma_att_rad and norm3(sig[nm.ER]) < cfg.max_sigma_pos_m \
             and rejected_cycles < cfg.max_rejected_cycles
         if not healthy:
-            events.append("navigation reset (covariance or innovations out of bounds)")
+            events.append(event("nav_reset"))
             nav, nav_out, resets, rejected_cycles = None, None, resets + 1, 0
             if state.mode.mode == Mode.SAFE:
                 # SAFE needs no filter: a filter that fails there (a tumbling body) is
@@ -194,7 +195,7 @@ def estimation_step(state: GncState, ms: Measurements, wheels_failed: tuple[bool
                 hold = min(cfg.nav_holdoff_s * 2.0 ** (safe_resets - 1),
                            cfg.nav_holdoff_max_s)
                 holdoff_until = t_ns + round(hold * NS)
-                events.append(f"navigation off for {hold / 60:.0f} min (reset in SAFE)")
+                events.append(event("nav_holdoff", holdoff_s=hold))
     elif nav is not None:
         gps_used_ns = t_ns
     ever = state.ever_navigated or nav is not None

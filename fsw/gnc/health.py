@@ -23,6 +23,7 @@ from fsw.gnc.common import NS, RPM_TO_RADPS, FloatArray, vec
 from fsw.gnc.config import GncConfig
 from fsw.gnc.state import GncInputs, GncState
 from fsw.nav import models as nm
+from icd.events import FswEvent, event
 from icd.faults import describe_fault_flags
 from vleo_hil.gnc.orbit import norm3
 from vleo_hil.messages import GpsSample, GyroSample, StarTrackerSample, SunSensorSample
@@ -62,7 +63,7 @@ class Health:
     mtq_live: FloatArray
     #: per wheel of GncConfig.wheel_ids: silent or latched
     wheels_failed: tuple[bool, ...]
-    events: tuple[str, ...]
+    events: tuple[FswEvent, ...]
 
     @property
     def failed_set(self) -> frozenset[str]:
@@ -77,7 +78,7 @@ def _fresh(last: dict[str, int], key: str, t_ns: int) -> bool:
 
 
 def mtq_tracking(state: GncState, inputs: GncInputs, cfg: GncConfig, silent: set[str],
-                  events: list[str]) -> tuple[tuple[int, int, int], tuple[bool, bool, bool]]:
+                  events: list[FswEvent]) -> tuple[tuple[int, int, int], tuple[bool, bool, bool]]:
     """The magnetorquer tracking check (GncConfig.mtq_track_*): does each axis produce the
     dipole commanded to it? Compares a fresh GST-600 status with the last two commands
     (the status may precede the newest one being applied)."""
@@ -96,8 +97,8 @@ def mtq_tracking(state: GncState, inputs: GncInputs, cfg: GncConfig, silent: set
         off[i] = off[i] + 1 if min(abs(rep - c0), abs(rep - c1)) > tol else 0
         if off[i] >= cfg.mtq_track_cycles:
             failed[i] = True
-            events.append(f"mtq axis {ax} failed (not producing its dipole: reports "
-                          f"{rep:.3g} A m2, commanded {c0:.3g} A m2)")
+            events.append(event("mtq_axis_failed", axis=ax, reported_Am2=rep,
+                                commanded_Am2=c0))
     return (off[0], off[1], off[2]), (failed[0], failed[1], failed[2])
 
 
@@ -123,7 +124,7 @@ def rate_jump_supports_dump(state: GncState, inputs: GncInputs, cfg: GncConfig, 
 
 
 def wheel_tracking(state: GncState, inputs: GncInputs, cfg: GncConfig, silent: set[str],
-                    events: list[str]
+                    events: list[FswEvent]
                     ) -> tuple[tuple[tuple[int, float], ...] | None, tuple[int, ...],
                                tuple[str, ...], FloatArray, tuple[int, ...]]:
     """The wheel tracking check (GncConfig.wheel_track_*): does each wheel's momentum
@@ -176,9 +177,8 @@ def wheel_tracking(state: GncState, inputs: GncInputs, cfg: GncConfig, silent: s
             if off[j] >= cfg.wheel_track_cycles:
                 latched.append(key)
                 dh_unexpected[j] = (h1 - h0) - expected
-                events.append(f"{key} failed (not following its torque command: "
-                              f"dh {h1 - h0:.3g} N m s, commanded {expected:.3g} N m s "
-                              f"over {dt:.2f} s)")
+                events.append(event("wheel_off_track", device=key, dh_Nms=h1 - h0,
+                                    expected_Nms=expected, dt_s=dt))
     return (tuple(now), tuple(off), tuple(sorted(latched)), dh_unexpected,
             tuple(rejected))
 
@@ -188,7 +188,7 @@ def health_step(state: GncState, inputs: GncInputs, t_ns: int, t_start_ns: int,
     """Stage 1: fresh samples, watchdogs (a device is silent when its last sample is
     older than its timeout, counted from ``t_start_ns`` before its first one) and the
     tracking checks."""
-    events: list[str] = []
+    events: list[FswEvent] = []
     last = dict(state.last_ns)
 
     gyro = inputs.gyro if inputs.gyro is not None and _fresh(last, "gyro", inputs.gyro.t_ns) \
@@ -202,8 +202,7 @@ def health_step(state: GncState, inputs: GncInputs, t_ns: int, t_start_ns: int,
     gps_fix = state.gps_fix
     if gps is not None and bool(gps.valid) != gps_fix:
         if gps_fix is not None or not gps.valid:
-            events.append("gps fix" if gps.valid else "gps no fix (receiver reports no "
-                          "solution: orbit estimate propagated)")
+            events.append(event("gps_fix" if gps.valid else "gps_no_fix"))
         gps_fix = bool(gps.valid)
     for w in inputs.wheels:
         _fresh(last, f"wheel{w.wheel_id}", w.t_ns)
@@ -214,13 +213,14 @@ def health_step(state: GncState, inputs: GncInputs, t_ns: int, t_start_ns: int,
         _fresh(last, "ppu", inputs.ppu.t_ns)
         ppu_flags = int(inputs.ppu.fault_flags)
         if ppu_flags != state.ppu_flags:
-            events.append(f"ppu fault flags {describe_fault_flags(ppu_flags)}")
+            events.append(event("ppu_fault_flags", flags=ppu_flags,
+                                description=describe_fault_flags(ppu_flags)))
     failed = tuple(sorted(k for k, tmo in cfg.timeouts_ns
                           if t_ns - max(last.get(k, -1), t_start_ns) > tmo))
     for k in sorted(set(failed) - set(state.failed)):
-        events.append(f"{k} failed (silent)")
+        events.append(event("device_silent", device=k))
     for k in sorted(set(state.failed) - set(failed)):
-        events.append(f"{k} recovered")
+        events.append(event("device_recovered", device=k))
     fset = set(failed)
     gyro_ok = "gyro" not in fset
     mag_ok = "mag" not in fset and inputs.mag is not None
@@ -228,7 +228,7 @@ def health_step(state: GncState, inputs: GncInputs, t_ns: int, t_start_ns: int,
     wheel_h_prev, off_track, latched, dh_unexp, wheel_bad = wheel_tracking(
         state, inputs, cfg, fset, events)
     for wid in wheel_bad:
-        events.append(f"wheel{wid} sample rejected (momentum jump without a body-rate jump)")
+        events.append(event("wheel_sample_rejected", device=f"wheel{wid}"))
     mtq_off, mtq_failed = mtq_tracking(state, inputs, cfg, fset, events)
     mtq_live = np.array([0.0 if f else 1.0 for f in mtq_failed])  # open rods: no dipole
     wheels_failed = tuple(f"wheel{i}" in fset or f"wheel{i}" in latched for i in cfg.wheel_ids)
@@ -256,7 +256,7 @@ def _forecast_params_of(h_limit: float, sample_s: float, window: int, warn_min: 
 
 def saturation_forecast(forecast: fdir.ForecastState, t_ns: int, h_Nms: FloatArray,
                         wheels_failed: tuple[bool, ...], cfg: GncConfig
-                        ) -> tuple[fdir.ForecastState, float, tuple[str, ...]]:
+                        ) -> tuple[fdir.ForecastState, float, tuple[FswEvent, ...]]:
     """The wheel-saturation forecast from the momentum trend (fsw.fdir.forecast_step):
     the new forecast state, minutes to saturation, events."""
     fc_params = _forecast_params(cfg)

@@ -13,6 +13,7 @@ from fsw.gnc.config import ACCEPTED, FAILED, GncConfig
 from fsw.gnc.state import GncState
 from fsw.nav import DerivedNav, NavState, derived_outputs
 from fsw.nav import models as nm
+from icd.events import FswEvent, event
 from vleo_hil.gnc import quat
 from vleo_hil.gnc.orbit import norm3
 from vleo_hil.messages import Mode
@@ -45,7 +46,7 @@ class ModeOutcome:
     reasons: tuple[str, ...]
     transitions: int
     safe_entries: int
-    events: tuple[str, ...]
+    events: tuple[FswEvent, ...]
 
 
 def _cannot_point_reason(inp: modes.ModeInputs) -> str:
@@ -85,7 +86,7 @@ def mode_step(state: GncState, pt: Pointing, nav_healthy: bool, ever_navigated: 
               reasons: tuple[str, ...], t_ns: int, cfg: GncConfig) -> ModeOutcome:
     """Stage 5: the ground's SET_MODE requests (``pending_modes``, indices into the
     command ``results``/``reasons`` of stage 2), then the automatic transitions."""
-    events: list[str] = []
+    events: list[FswEvent] = []
     mstate = state.mode
     res_l, why_l = list(results), list(reasons)
     err_deg, rate_err, rate = pt.err_deg, pt.rate_err_dps, pt.rate_dps
@@ -97,7 +98,7 @@ def mode_step(state: GncState, pt: Pointing, nav_healthy: bool, ever_navigated: 
         mstate, res = modes.ground_mode(mstate, target, minp)
         res_l[idx] = res
         why_l[idx] = "" if res == ACCEPTED else _cannot_point_reason(minp)
-        events.append(f"ground SET_MODE {target.name}: result {res}")
+        events.append(event("ground_set_mode", mode=target.name, result=res))
     old_mode = mstate.mode
     mstate, reason = modes.next_mode(mstate, minp, cfg.limits)
     for idx, target in pending_modes:
@@ -110,8 +111,8 @@ def mode_step(state: GncState, pt: Pointing, nav_healthy: bool, ever_navigated: 
             else:
                 why_l[idx] = f"-> {mstate.mode.name}"
     if mstate.mode != old_mode or (pending_modes and mstate.mode != state.mode.mode):
-        events.append(f"mode {state.mode.mode.name} -> {mstate.mode.name}"
-                      + (f" ({reason})" if reason else ""))
+        events.append(event("mode_change", from_mode=state.mode.mode.name,
+                            to_mode=mstate.mode.name, reason=reason))
     transitions = state.transitions + (mstate.mode != state.mode.mode)
     safe_entries = state.safe_entries + (mstate.mode == Mode.SAFE and state.mode.mode in (
         Mode.ACQUIRE, Mode.NOMINAL))

@@ -9,6 +9,7 @@ from fsw import fdir, modes
 from fsw.control.orbit_law import OrbitLawState
 from fsw.gnc.common import IDENTITY, Quat, Vec3
 from fsw.nav import NavState
+from icd.events import FswEvent
 from vleo_hil.messages import (
     GpsSample,
     GyroSample,
@@ -143,6 +144,7 @@ class GncTelemetry:
     failed: tuple[str, ...]
     device_ok: tuple[tuple[str, bool], ...]
     command_results: tuple[int, ...]
+    #: the cycle's events as text (the human rendering of ``fsw_events``)
     events: tuple[str, ...]
     #: per command, why it got its result (downlinked with the ack); "" when nothing to say
     command_reasons: tuple[str, ...] = ()
@@ -164,6 +166,8 @@ class GncTelemetry:
     #: SAFE entries from ACQUIRE/NOMINAL and filter resets since the start
     safe_entries: int = 0
     nav_resets: int = 0
+    #: the cycle's typed events (icd/events.py), in stage order
+    fsw_events: tuple[FswEvent, ...] = ()
 
 
 

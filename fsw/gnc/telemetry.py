@@ -18,6 +18,7 @@ from fsw.gnc.orbit import OrbitCommand
 from fsw.gnc.state import GncTelemetry
 from fsw.nav import MEAS_NAMES, DerivedNav, NavState
 from fsw.nav import models as nm
+from icd.events import FswEvent
 from vleo_hil.messages import Mode
 
 #: orbit period used before the mean semi-major axis is known [s]
@@ -43,11 +44,11 @@ class CycleOutputs:
 def orbit_figures_step(stats: fdir.OrbitStats, mode: Mode, d: DerivedNav | None,
                        nav: NavState | None, dist_state: bool, integ: FloatArray,
                        h_Nms: FloatArray, dipole_B_Am2: FloatArray, t_ns: int, cfg: GncConfig
-                       ) -> tuple[fdir.OrbitStats, tuple[str, ...]]:
+                       ) -> tuple[fdir.OrbitStats, tuple[FswEvent, ...]]:
     """The running per-orbit figures (only while pointing, with a navigation solution):
     residual torque (the disturbance estimate, or the integrator's k_i ∫q_vec), wheel
     speeds, dipole use; an event per completed orbit."""
-    events: list[str] = []
+    events: list[FswEvent] = []
     if mode in (Mode.ACQUIRE, Mode.NOMINAL) and d is not None and nav is not None:
         tau_res = (nav.x[nm.ID] if dist_state else cfg.ki_Nms * integ)
         period = 2.0 * math.pi * math.sqrt(d.a_mean_m ** 3 / cfg.nav.mu_m3ps2) \
@@ -56,13 +57,13 @@ def orbit_figures_step(stats: fdir.OrbitStats, mode: Mode, d: DerivedNav | None,
         stats, fig = fdir.orbit_stats_step(stats, t_ns / NS, period, t3(tau_res), rpm,
                                            t3(dipole_B_Am2), cfg.dipole_max_Am2)
         if fig is not None:
-            events.append(fig.text())
+            events.append(fig.event())
     elif stats.t0_s is not None:  # a hold ended: the partial orbit is dropped
         stats = fdir.OrbitStats(number=stats.number, last=stats.last)
     return stats, tuple(events)
 
 
-def telemetry_step(t_ns: int, out: CycleOutputs, events: tuple[str, ...],
+def telemetry_step(t_ns: int, out: CycleOutputs, events: tuple[FswEvent, ...],
                    device_ok: tuple[tuple[str, bool], ...], cfg: GncConfig) -> GncTelemetry:
     """Stage 8: the cycle's telemetry (NaN / identity where there is no estimate: the
     16 states without the disturbance, the 15 common error states)."""
@@ -93,7 +94,7 @@ def telemetry_step(t_ns: int, out: CycleOutputs, events: tuple[str, ...],
         wheels_failed=(wf[0], wf[1], wf[2], wf[3]),
         wheel_saturated=ct.saturated, dipole_B_Am2=t3(ct.dipole_B_Am2),
         failed=out.health.failed, device_ok=device_ok, command_results=mo.results,
-        events=events, command_reasons=mo.reasons,
+        events=tuple(e.text for e in events), fsw_events=events, command_reasons=mo.reasons,
         reference=cfg.reference, q_R2B=t4(q_ref) if q_ref is not None else IDENTITY,
         q_norm_before=float(nav_out.q_norm_before) if nav_out is not None else 1.0,
         minutes_to_saturation=out.minutes_to_saturation,
