@@ -34,7 +34,7 @@ from fsw.comms.visibility import DEFAULT_EPOCH, Pass, Station, predict_passes
 from ground import wallclock
 from ground.alarms import AlarmTable
 from ground.archive import Archive
-from icd import dialect
+from icd import dialect, events
 from icd import teledict as td
 from icd.signing import key_id as signing_key_id
 from vleo_hil.messages import Mode
@@ -430,11 +430,33 @@ class GroundStation:
                 self._on_cmd_text(text)
             else:
                 self.event("statustext", mm.severity, text)
+        elif mtype == "VLEO_EVENT":
+            self._on_fsw_event(mm, t)
         elif mtype == "COMMAND_ACK":
             self._on_ack(mm)
         elif mtype == "PARAM_VALUE":
             self._on_param_value(mm)
         return 1
+
+    def _on_fsw_event(self, mm: Any, t_ns: int) -> None:
+        """A typed FSW event (icd.events): archived as kind ``fsw_event`` with its wire
+        form (id, name, severity, fields, text), and on the console with its fields (its
+        text came as STATUSTEXT too, for stock MAVLink tools)."""
+        raw = mm.values if isinstance(mm.values, str) else mm.values.decode("ascii", "replace")
+        try:
+            ev = events.from_mav(int(mm.event_id), raw)
+        except events.EventError as exc:  # counted, the run goes on
+            self.stats.rejected_fields += 1
+            self._reject_event(f"downlink VLEO_EVENT not ingested: {exc}"[:200])
+            return
+        wire = events.to_dict(ev, t_ns)
+        with self.lock:
+            self.event_seq += 1
+            self.events.append({"i": self.event_seq, "t_ns": t_ns, "kind": "fsw_event",
+                                "severity": int(ev.severity), "text": ev.text,
+                                "id": ev.id, "name": ev.name, "fields": wire["fields"]})
+            self.archive.add_event(t_ns, self.rx_index, "fsw_event", int(ev.severity),
+                                   json.dumps(wire))
 
     def _link_counters(self, mm: Any, s: _Stream) -> None:
         names = ("tx_count", "backlog", "dropped_overflow", "accepted", "rejected_unsigned",

@@ -39,16 +39,14 @@ from typing import Any
 
 import numpy as np
 
+from icd import events as fsw_events
+from icd.events import FswEvent
 from sim_server.faults import KINDS, TARGET_DEVICE_KINDS, Fault, FaultError, campaign_plan
 from sim_server.scenarios.hil import toml_value
 from vleo_hil.messages import Mode
 
 NS_PER_S = 1_000_000_000
 _EVENT_RE = re.compile(r"fsw: t = (-?[0-9.]+) s: (.*)$")
-_WATCHDOG_RE = re.compile(r"^(\w+) failed \(silent\)$")
-_MODE_RE = re.compile(r"^mode (\w+) -> (\w+)(?: \((.*)\))?$")
-_TRACKING_RE = re.compile(r"^(wheel\d+) failed \(not following its torque command")
-_MTQ_TRACKING_RE = re.compile(r"^mtq axis ([xyz]) failed \(not producing its dipole")
 
 #: archive channels the verdicts read.
 ARCHIVE_CHANNELS = (
@@ -195,7 +193,7 @@ def watchdog_devices(harness: Any) -> dict[str, str]:
 class Observations:
     """What the campaign saw of one run.
 
-    :param events: FSW event lines as (t [s], text).
+    :param events: the FSW's typed events (icd.events) as (t [s], event), in order.
     :param archive: channel -> (t [s], value) arrays from the ground archive.
     :param truth: :func:`sim_server.scenarios.hil.truth_rows` of the truth samples
         (1 s apart), plus ``a_mean_m`` and ``r_ECI_m`` per row.
@@ -203,7 +201,7 @@ class Observations:
     :param watchdog_keys: FSW watchdog key -> device name.
     """
 
-    events: list[tuple[float, str]]
+    events: list[tuple[float, FswEvent]]
     archive: dict[str, tuple[np.ndarray, np.ndarray]]
     truth: list[dict[str, float]]
     device_names: tuple[str, ...]
@@ -213,15 +211,14 @@ class Observations:
         return self.archive.get(name, (np.zeros(0), np.zeros(0)))
 
     def mode_at(self, t_s: float) -> Mode:
-        """The FSW's mode at ``t_s`` from its ``mode A -> B`` lines (BOOT before the
+        """The FSW's mode at ``t_s`` from its ``mode_change`` events (BOOT before the
         first): the FSW's own word, immune to time stamps garbled on the way down."""
         mode = Mode.BOOT
-        for t, text in self.events:
+        for t, ev in self.events:
             if t > t_s:
                 break
-            m = _MODE_RE.match(text)
-            if m and m.group(2) in Mode.__members__:
-                mode = Mode[m.group(2)]
+            if ev.name == "mode_change" and ev.get("to_mode") in Mode.__members__:
+                mode = Mode[str(ev.get("to_mode"))]
         return mode
 
     def value_at(self, name: str, t_s: float) -> float:
@@ -232,8 +229,9 @@ class Observations:
 
 
 def parse_event_lines(lines: Iterable[str]) -> list[tuple[float, str]]:
-    """(t [s], event) of every ``fsw: t = X s: <event>`` line (supervisor prefixes
-    such as ``[fsw]`` allowed)."""
+    """(t [s], text) of every ``fsw: t = X s: <event>`` line (supervisor prefixes such as
+    ``[fsw]`` allowed): the human rendering, for logs; the campaign reads the typed
+    events (:attr:`RunOutput.events`)."""
     out = []
     for line in lines:
         m = _EVENT_RE.search(line)
@@ -316,28 +314,27 @@ def detections(obs: Observations, t0_s: float, t1_s: float, v: Verdicts) -> list
             found[check] = t
 
     watched: set[str] = set()
-    for te, text in obs.events:
+    for te, ev in obs.events:
         if not t0_s <= te < t1_s:
             continue
-        m = _WATCHDOG_RE.match(text)
-        if m:
-            key = m.group(1)
+        if ev.name == "device_silent":
+            key = str(ev.get("device"))
             dev = obs.watchdog_keys.get(key, key)
             watched.add(dev)
             add(f"wheel failure ({key} watchdog)" if key.startswith("wheel")
                 else f"watchdog {key}", te)
-        elif text.startswith("navigation reset"):
+        elif ev.name == "nav_reset":
             add("navigation reset", te)
-        elif (mw := _TRACKING_RE.match(text)) is not None:
-            add(f"wheel tracking ({mw.group(1)})", te)
-        elif (mq := _MTQ_TRACKING_RE.match(text)) is not None:
-            add(f"dipole tracking (mtq {mq.group(1)})", te)
-        elif text.startswith("gps no fix"):
+        elif ev.name == "wheel_off_track":
+            add(f"wheel tracking ({ev.get('device')})", te)
+        elif ev.name == "mtq_axis_failed":
+            add(f"dipole tracking (mtq {ev.get('axis')})", te)
+        elif ev.name == "gps_no_fix":
             add("GPS no-fix monitor", te)
-        elif text.startswith("ppu fault flags") and not text.startswith("ppu fault flags 0x00"):
+        elif ev.name == "ppu_fault_flags" and ev.get("flags") != 0:
             add("PPU fault monitor", te)
-        elif (mm := _MODE_RE.match(text)) is not None:
-            add(f"mode {mm.group(1)}->{mm.group(2)}", te)
+        elif ev.name == "mode_change":
+            add(f"mode {ev.get('from_mode')}->{ev.get('to_mode')}", te)
     for ch, sensor in _NIS_SENSOR.items():
         t, val = obs.channel(ch)
         sel = (t >= t0_s) & (t < t1_s) & (val > v.nis_gate)
@@ -424,12 +421,11 @@ def recovery_s(obs: Observations, end_s: float, window_end_s: float, v: Verdicts
 def mode_reaction(obs: Observations, t0_s: float, t1_s: float) -> str:
     """The mode sequence of the FSW's transitions in the window (``-`` if none)."""
     seq: list[str] = []
-    for t, text in obs.events:
-        m = _MODE_RE.match(text)
-        if m and t0_s <= t < t1_s:
+    for t, ev in obs.events:
+        if ev.name == "mode_change" and t0_s <= t < t1_s:
             if not seq:
-                seq.append(m.group(1))
-            seq.append(m.group(2))
+                seq.append(str(ev.get("from_mode")))
+            seq.append(str(ev.get("to_mode")))
     return "->".join(seq) if seq else "-"
 
 
@@ -589,6 +585,8 @@ class RunOutput:
     injected: dict[str, dict[str, Any]]
     errors: list[str]
     wall_time_s: float
+    #: the FSW's typed events from Zenoh (icd.events.EVENT_KEY) as (t [s], event)
+    events: list[tuple[float, FswEvent]] = field(default_factory=list)
 
 
 def up_supports_scenario(python: str = sys.executable) -> bool:
@@ -654,9 +652,22 @@ def run_closed_loop(duration_s: float, run_dir: Path, extra_args: Sequence[str] 
                 else:
                     injected[f.fault_id] = ans
 
+    events: list[tuple[float, FswEvent]] = []
+    bad_events: list[str] = []
+
+    def on_event(sample: Any) -> None:
+        try:
+            t_ns, ev = fsw_events.decode(bytes(sample.payload.to_bytes()))
+        except fsw_events.EventError as exc:  # counted and reported, the run goes on
+            bad_events.append(str(exc))
+            return
+        with tick:
+            events.append((t_ns / NS_PER_S, ev))
+
     def on_session(session: Any) -> Callable[[], None] | None:
+        sub = session.declare_subscriber(fsw_events.EVENT_KEY, on_event)
         if not inject:
-            return None
+            return sub.undeclare
         client = FaultClient(session)
         worker = threading.Thread(target=injector, args=(client,), daemon=True)
         worker.start()
@@ -665,6 +676,7 @@ def run_closed_loop(duration_s: float, run_dir: Path, extra_args: Sequence[str] 
             stop.set()
             worker.join(timeout=15)
             client.close()
+            sub.undeclare()
 
         return cleanup
 
@@ -673,7 +685,10 @@ def run_closed_loop(duration_s: float, run_dir: Path, extra_args: Sequence[str] 
                   on_session=on_session, raise_on_timeout=False)
     if res.timed_out:
         errors.append(f"the run exceeded {timeout_s:g} s of wall time")
-    return RunOutput(res.returncode, lines, res.truth, injected, errors, res.wall_time_s)
+    if bad_events:
+        errors.append(f"{len(bad_events)} FSW events not understood: {bad_events[0]}")
+    return RunOutput(res.returncode, lines, res.truth, injected, errors, res.wall_time_s,
+                     sorted(events, key=lambda e: e[0]))
 
 
 #: kinds whose damage outlasts the fault, so they get a run of their own (measured,
@@ -846,12 +861,12 @@ def _run_group(harness: Any, items: list[CampaignItem], s: CampaignSettings, via
         errors.append(f"no ground archive in {run_dir}")
     rows_t = truth_rows(run.truth) if run.truth else []
     _write_truth(run_dir / "truth.csv", rows_t)
-    obs = Observations(parse_event_lines(run.lines), archive, rows_t,
+    obs = Observations(list(run.events), archive, rows_t,
                        tuple(harness.devices), watchdog_devices(harness))
     # the quiet stretch before the first fault: its last 60 s, from 30 s after NOMINAL
     t0 = items[0].onset_s
-    t_nom = max((t for t, e in obs.events if t < t0 and _MODE_RE.match(e)
-                 and e.split(" -> ")[-1].startswith("NOMINAL")), default=None)
+    t_nom = max((t for t, e in obs.events if t < t0 and e.name == "mode_change"
+                 and e.get("to_mode") == "NOMINAL"), default=None)
     baseline = None
     if t_nom is not None and t_nom + 30.0 < t0 - 10.0:
         baseline = (max(t_nom + 30.0, t0 - 60.0), t0)

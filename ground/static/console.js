@@ -130,7 +130,7 @@ function setupEventFilter() {
   const sev = document.getElementById('ev-severity'), kind = document.getElementById('ev-kind');
   SEVERITY.forEach((n, i) => sev.appendChild(el('option', { value: i }, `${i} ${n}${i < 7 ? ' and worse' : ' (all)'}`)));
   sev.value = 7;
-  for (const k of ['all', 'alarm', 'security', 'command', 'gap', 'link', 'operator', 'statustext'])
+  for (const k of ['all', 'alarm', 'security', 'command', 'gap', 'link', 'operator', 'statustext', 'fsw_event'])
     kind.appendChild(el('option', { value: k }, k));
   const apply = () => { for (const li of document.querySelectorAll('#events li')) filterEvent(li); };
   sev.onchange = apply; kind.onchange = apply;

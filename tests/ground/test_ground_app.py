@@ -238,3 +238,28 @@ def test_los_backlog_reaches_the_ground_complete(ground: Any) -> None:
         assert alts[0].t_ns == 0 and len(alts) == 340
     finally:
         link.close()
+
+
+def test_typed_fsw_event_reaches_the_console_and_the_archive(ground: Any) -> None:
+    """A typed event goes down as STATUSTEXT text and VLEO_EVENT (id, fields): the console
+    lists it with its fields, the archive keeps its wire form."""
+    from icd.events import event
+
+    link = ground.link()
+    try:
+        t = _pump(link, 0.3)
+        link.fsw_event(event("wheel_off_track", device="wheel2", dh_Nms=-5.17e-4,
+                             expected_Nms=4.89e-7, dt_s=1.0))
+        _pump(link, 0.5, t)
+        _code, snap = _req(ground, "/api/snapshot")
+        typed = [e for e in snap["events"] if e["kind"] == "fsw_event"]
+        assert len(typed) == 1 and typed[0]["name"] == "wheel_off_track"
+        assert typed[0]["id"] == 3 and typed[0]["severity"] == 4
+        assert typed[0]["fields"]["device"] == "wheel2"
+        assert typed[0]["fields"]["dh_Nms"] == pytest.approx(-5.17e-4, rel=1e-8)
+        assert typed[0]["text"].startswith("wheel2 failed (not following its torque command")
+        text = [e for e in snap["events"] if e["kind"] == "statustext"
+                and e["text"].startswith("wheel2 failed")]
+        assert text, snap["events"]
+    finally:
+        link.close()

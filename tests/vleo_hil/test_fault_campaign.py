@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from icd.events import FswEvent, event
 from sim_server.faults import KINDS, Fault
 from sim_server.scenarios.config import fault_schedule, load_scenario
 from vleo_hil import fault_campaign as fc
@@ -123,6 +124,10 @@ def test_parse_event_lines() -> None:
                                            (62.0, "mode NOMINAL -> SAFE (gyro failed)")]
 
 
+def _mode(a: str, b: str, why: str) -> FswEvent:
+    return event("mode_change", from_mode=a, to_mode=b, reason=why)
+
+
 def _obs(harness, t_end: float = 200.0) -> tuple[fc.Observations, np.ndarray]:
     """Telemetry of a loop that is nominal except where a test changes it."""
     t = np.arange(0.0, t_end, 1.0)
@@ -138,7 +143,7 @@ def _obs(harness, t_end: float = 200.0) -> tuple[fc.Observations, np.ndarray]:
     arch["orbit.rx_m"] = (t.copy(), np.full_like(t, 6.621e6 + 3.0))
     arch["orbit.ry_m"] = (t.copy(), np.full_like(t, 4.0))
     arch["orbit.rz_m"] = (t.copy(), np.zeros_like(t))
-    events = [(0.0, "mode ACQUIRE -> NOMINAL (VNB acquired)")]
+    events = [(0.0, _mode("ACQUIRE", "NOMINAL", "VNB acquired"))]
     return fc.Observations(events, arch, truth, tuple(harness.devices),
                            fc.watchdog_devices(harness)), t
 
@@ -147,10 +152,11 @@ def test_detections_name_the_check_and_its_delay(harness) -> None:
     obs, t = _obs(harness)
     v = fc.Verdicts()
     assert fc.detections(obs, 1.0, 200.0, v) == []  # a nominal loop: nothing fires
-    obs.events += [(60.4, "gyro failed (silent)"), (61.0, "mode NOMINAL -> SAFE (gyro failed)"),
-                   (80.2, "gyro recovered"), (95.0, "mode SAFE -> ACQUIRE (rates damped, "
-                                                 "estimator healthy)"),
-                   (110.0, "wheel3 failed (silent)")]
+    obs.events += [(60.4, event("device_silent", device="gyro")),
+                   (61.0, _mode("NOMINAL", "SAFE", "gyro failed")),
+                   (80.2, event("device_recovered", device="gyro")),
+                   (95.0, _mode("SAFE", "ACQUIRE", "rates damped, estimator healthy")),
+                   (110.0, event("device_silent", device="wheel3"))]
     i_gyro = list(harness.devices).index("gyro")
     mask = obs.archive["fsw.device_ok_mask"][1]
     mask[(t >= 61) & (t < 80)] -= 1 << i_gyro
@@ -173,7 +179,7 @@ def test_detections_name_the_check_and_its_delay(harness) -> None:
     assert det2["NIS gate star tracker"] == 66.0
     assert fc.mode_reaction(obs, 60.0, 120.0) == "NOMINAL->SAFE->ACQUIRE"
     # the row's detection: the specific check, not the mode change it causes
-    obs.events.insert(0, (60.4, "mode NOMINAL -> SAFE (gyro failed)"))
+    obs.events.insert(0, (60.4, _mode("NOMINAL", "SAFE", "gyro failed")))
     dets = fc.detections(obs, 60.0, 120.0, v)
     assert dets[0].check == "watchdog gyro"  # same time: the check before its consequence
     p = fc.primary(dets)
@@ -184,10 +190,10 @@ def test_detections_name_the_check_and_its_delay(harness) -> None:
     assert fc.mode_reaction(obs, 1.0, 60.0) == "-"
     assert fc.mode_reaction(obs, 0.0, 60.0) == "ACQUIRE->NOMINAL"
     # the FSW's actuator tracking checks, by their event lines
-    obs.events += [(130.0, "wheel2 failed (not following its torque command: dh 0.01 N m s, "
-                           "commanded 1e-05 N m s over 1.00 s)"),
-                   (140.0, "mtq axis y failed (not producing its dipole: reports 0 A m2, "
-                           "commanded 0.21 A m2)")]
+    obs.events += [(130.0, event("wheel_off_track", device="wheel2", dh_Nms=0.01,
+                                 expected_Nms=1e-5, dt_s=1.0)),
+                   (140.0, event("mtq_axis_failed", axis="y", reported_Am2=0.0,
+                                 commanded_Am2=0.21))]
     det3 = {d.check: d.t_s for d in fc.detections(obs, 125.0, 150.0, v)}
     assert det3 == {"wheel tracking (wheel2)": 130.0, "dipole tracking (mtq y)": 140.0}
 
@@ -197,9 +203,9 @@ def test_recovery_time_and_excursions(harness) -> None:
     v = fc.Verdicts(hold_s=10.0)
     # fault over [60, 90): SAFE until 100, ACQUIRE until 130, pointing back below 1 deg
     # from 125: recovered at 130, 40 s after the end of the fault
-    obs.events += [(62.0, "mode NOMINAL -> SAFE (gyro failed)"),
-                   (100.0, "mode SAFE -> ACQUIRE (rates damped, estimator healthy)"),
-                   (130.0, "mode ACQUIRE -> NOMINAL (VNB acquired)")]
+    obs.events += [(62.0, _mode("NOMINAL", "SAFE", "gyro failed")),
+                   (100.0, _mode("SAFE", "ACQUIRE", "rates damped, estimator healthy")),
+                   (130.0, _mode("ACQUIRE", "NOMINAL", "VNB acquired"))]
     assert obs.mode_at(61.9) == Mode.NOMINAL and obs.mode_at(62.0) == Mode.SAFE
     assert obs.mode_at(129.0) == Mode.ACQUIRE and obs.mode_at(130.0) == Mode.NOMINAL
     for r in obs.truth:
@@ -225,7 +231,7 @@ def test_recovery_time_and_excursions(harness) -> None:
 
 def test_outputs_and_table(harness, tmp_path: Path) -> None:
     obs, _ = _obs(harness)
-    obs.events.append((60.4, "gyro failed (silent)"))
+    obs.events.append((60.4, event("device_silent", device="gyro")))
     items = [fc.CampaignItem("sensor_off", (Fault.make("sensor_off", "gyro", 60.0, 30.0),),
                              60.0, 90.0, 180.0)]
     rows = fc.analyse(items, obs, fc.Verdicts(), baseline=(10.0, 60.0))
