@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from fsw.control.actuators import M_MAX_Am2, bdot_dipole
+from fsw.control.actuators import M_MAX_Am2, bdot_dipole, clip_dipole
 from vleo_hil.gnc.orbit import cross3
 
 FloatArray = NDArray[np.float64]
@@ -89,7 +89,7 @@ def sun_pointing_dipole(s_B: FloatArray, omega_B_radps: FloatArray, B_B_T: Float
     if not (ns > 0 and b2 > 0 and np.all(np.isfinite(w))):
         raise ValueError("sun_pointing_dipole: a Sun direction, a field and a finite rate")
     tau = p.k_p_Nm * cross3(n_B, s / ns) - p.k_d_Nms * w
-    return np.clip(cross3(B, tau) / b2, -p.m_max_Am2, p.m_max_Am2)
+    return clip_dipole(cross3(B, tau) / b2, p.m_max_Am2)
 
 
 def spin_down(h_Nms: FloatArray, failed: tuple[bool, ...], p: SafeParams) -> FloatArray:

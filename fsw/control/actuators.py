@@ -10,17 +10,27 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from drivers.codecs.gst600 import MAX_DIPOLE_AM2
+from drivers.codecs.gsw600 import MAX_TORQUE_NM
 from fsw.control.attitude import C_RW
 from vleo_hil.gnc.orbit import cross3
 
 FloatArray = NDArray[np.float64]
 
-#: Per-wheel torque limit [N m] (45) and momentum limit I_RW·6000 rpm [N m s] (46).
-TAU_MAX_WHEEL_Nm = 1.5e-3
+#: Per-wheel torque limit [N m] (45): the GSW-600's (its codec holds the device's
+#: limits), and momentum limit I_RW·6000 rpm [N m s] (46).
+TAU_MAX_WHEEL_Nm = MAX_TORQUE_NM
 H_MAX_WHEEL_Nms = 3e-5 * 6000.0 * 2.0 * math.pi / 60.0
-#: Magnetorquer dipole limit per axis [A m²] and unloading gain k_MT (47) [1/s].
-M_MAX_Am2 = 0.3
+#: Magnetorquer dipole limit per axis [A m²] (the GST-600's) and unloading gain k_MT
+#: (47) [1/s].
+M_MAX_Am2 = MAX_DIPOLE_AM2
 K_MT = 8.7e-4
+
+
+def clip_dipole(m_B_Am2: FloatArray, m_max_Am2: float = M_MAX_Am2) -> FloatArray:
+    """Each axis to the dipole limit (49): the one clip of every dipole law (it keeps
+    each component's sign, so a damping or unloading torque stays one)."""
+    return np.clip(m_B_Am2, -m_max_Am2, m_max_Am2)
 
 
 def _v(x: FloatArray, n: int, name: str) -> FloatArray:
@@ -112,7 +122,7 @@ def unloading_dipole(
     if b2 == 0.0:
         raise ValueError("B_B_T: zero magnetic field; no unloading dipole defined")
     m = cross3(B / b2, -k_MT * (C @ h))  # (47)
-    return np.clip(m, -m_max_Am2, m_max_Am2)  # (48)-(49)
+    return clip_dipole(m, m_max_Am2)  # (48)-(49)
 
 
 def gyro_damping_dipole(
@@ -128,7 +138,7 @@ def gyro_damping_dipole(
     b2 = float(B @ B)
     if b2 == 0.0:
         raise ValueError("B_B_T: zero magnetic field")
-    return np.clip(k_Nms * cross3(w, B) / b2, -m_max_Am2, m_max_Am2)
+    return clip_dipole(k_Nms * cross3(w, B) / b2, m_max_Am2)
 
 
 def bdot_dipole(
@@ -143,7 +153,7 @@ def bdot_dipole(
     Bp = _v(B_B_prev_T, 3, "B_B_prev_T")
     if not (math.isfinite(dt_s) and dt_s > 0):
         raise ValueError(f"dt_s: must be positive, got {dt_s!r}")
-    return np.clip(-k_Am2sT * (B - Bp) / dt_s, -m_max_Am2, m_max_Am2)
+    return clip_dipole(-k_Am2sT * (B - Bp) / dt_s, m_max_Am2)
 
 
 def rate_damping_torque(omega_BN_B_radps: FloatArray, k_Nms: float = 0.02) -> FloatArray:
