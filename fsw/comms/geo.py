@@ -1,4 +1,5 @@
-"""Earth geometry for the link: ECI -> ECEF, WGS84 geodetic, station elevation.
+"""Earth geometry for the link: ECI -> ECEF, station elevation (WGS84 geodetic from
+vleo_hil.gnc.frames).
 
 Earth rotation is a rotation about z by the Earth rotation angle (IERS 2010,
 eq. 5.15) with UT1 = UTC: the minimum docs/model.md §2 allows (no precession,
@@ -14,11 +15,30 @@ from datetime import UTC, datetime
 import numpy as np
 from numpy.typing import NDArray
 
+from vleo_hil.gnc.frames import (
+    WGS84_E2,
+    WGS84_F,
+    WGS84_A_m,
+    ecef_to_geodetic,
+    geodetic_to_ecef,
+)
+
 FloatArray = NDArray[np.float64]
 
-WGS84_A_m = 6378137.0
-WGS84_F = 1.0 / 298.257223563
-WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
+# the one WGS-84 geodetic conversion is the core's (re-exported here for the link's users)
+__all__ = [
+    "WGS84_E2",
+    "WGS84_F",
+    "WGS84_A_m",
+    "earth_rotation_angle_rad",
+    "ecef_to_geodetic",
+    "eci_to_ecef",
+    "elevation_rad",
+    "geodetic_to_ecef",
+    "julian_date",
+    "propagate_two_body",
+]
+
 MU_EARTH_m3ps2 = 3.986004418e14
 _J2000_JD = 2451545.0
 _UNIX_JD = 2440587.5
@@ -44,39 +64,6 @@ def eci_to_ecef(r_ECI_m: FloatArray, era_rad: float) -> FloatArray:
     c, s = math.cos(era_rad), math.sin(era_rad)
     x, y, z = (float(v) for v in r_ECI_m)
     return np.array([c * x + s * y, -s * x + c * y, z])
-
-
-def ecef_to_geodetic(r_ECEF_m: FloatArray) -> tuple[float, float, float]:
-    """WGS84 geodetic latitude [rad], longitude [rad], height [m] (Bowring iteration)."""
-    x, y, z = (float(v) for v in r_ECEF_m)
-    lon = math.atan2(y, x)
-    p = math.hypot(x, y)
-    if p < 1e-9:
-        lat = math.copysign(math.pi / 2, z)
-        return lat, lon, abs(z) - WGS84_A_m * math.sqrt(1 - WGS84_E2)
-    lat = math.atan2(z, p * (1.0 - WGS84_E2))
-    h = 0.0
-    for _ in range(8):
-        s = math.sin(lat)
-        N = WGS84_A_m / math.sqrt(1.0 - WGS84_E2 * s * s)
-        h = p / math.cos(lat) - N
-        lat_new = math.atan2(z, p * (1.0 - WGS84_E2 * N / (N + h)))
-        if abs(lat_new - lat) < 1e-13:
-            lat = lat_new
-            break
-        lat = lat_new
-    s = math.sin(lat)
-    N = WGS84_A_m / math.sqrt(1.0 - WGS84_E2 * s * s)
-    h = p / math.cos(lat) - N
-    return lat, lon, h
-
-
-def geodetic_to_ecef(lat_rad: float, lon_rad: float, h_m: float) -> FloatArray:
-    """Closed-form WGS84 geodetic -> ECEF [m]."""
-    s, c = math.sin(lat_rad), math.cos(lat_rad)
-    N = WGS84_A_m / math.sqrt(1.0 - WGS84_E2 * s * s)
-    return np.array([(N + h_m) * c * math.cos(lon_rad), (N + h_m) * c * math.sin(lon_rad),
-                     (N * (1.0 - WGS84_E2) + h_m) * s])
 
 
 def elevation_rad(r_sat_ECEF_m: FloatArray, lat_rad: float, lon_rad: float,
