@@ -80,10 +80,12 @@ def time_to_saturation_s(t_s: np.ndarray, h_abs_Nms: np.ndarray, h_limit_Nms: fl
 
 
 def forecast_step(state: ForecastState, t_s: float, h_Nms: tuple[float, ...],
-                  failed: tuple[bool, ...], p: ForecastParams
+                  failed: tuple[bool, ...], p: ForecastParams,
+                  wheel_keys: tuple[str, ...] | None = None
                   ) -> tuple[ForecastState, float, int, list[FswEvent]]:
     """Keep a sample every ``sample_s``; returns (state, minutes to saturation (inf: no
-    growing wheel or too few samples), wheel index or −1, events)."""
+    growing wheel or too few samples), wheel index or −1, events). ``wheel_keys``: the
+    wheels' names in the order of ``h_Nms`` (default ``wheel1``...)."""
     samples = state.samples
     if not samples or t_s - samples[-1][0] >= p.sample_s - 1e-9:
         row = tuple(math.nan if f else abs(float(x)) for x, f in zip(h_Nms, failed,
@@ -99,7 +101,8 @@ def forecast_step(state: ForecastState, t_s: float, h_Nms: tuple[float, ...],
     events: list[FswEvent] = []
     warn = minutes < p.warn_min
     if warn and not state.warned:
-        events.append(event("saturation_predicted", minutes=minutes, device=f"wheel{idx + 1}",
+        keys = wheel_keys or tuple(f"wheel{j + 1}" for j in range(len(h_Nms)))
+        events.append(event("saturation_predicted", minutes=minutes, device=keys[idx],
                             trend_min=len(samples) * p.sample_s / 60))
     elif state.warned and not warn:
         events.append(event("saturation_cleared", minutes=minutes))

@@ -20,6 +20,12 @@ RPM_TO_RADPS = 2.0 * math.pi / 60.0
 DEG = math.pi / 180.0
 
 
+def wheel_key(wheel_id: int) -> str:
+    """The FSW's key of a wheel (watchdogs, events): ``wheel<id>`` with the harness's
+    1-based wheel id (GncConfig.wheel_ids); arrays over the wheels are in that order."""
+    return f"wheel{wheel_id}"
+
+
 def vec(x: Sequence[float]) -> FloatArray:
     return np.asarray(x, dtype=float)
 

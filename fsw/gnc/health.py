@@ -19,7 +19,7 @@ import numpy as np
 from fsw import fdir
 from fsw.control.actuators import H_MAX_WHEEL_Nms
 from fsw.control.attitude import C_RW
-from fsw.gnc.common import NS, RPM_TO_RADPS, FloatArray, vec
+from fsw.gnc.common import NS, RPM_TO_RADPS, FloatArray, vec, wheel_key
 from fsw.gnc.config import GncConfig
 from fsw.gnc.state import GncInputs, GncState
 from fsw.nav import models as nm
@@ -149,7 +149,7 @@ def wheel_tracking(state: GncState, inputs: GncInputs, cfg: GncConfig, silent: s
     gap_ns = 1.5 * cfg.dt_s * NS
     if prev is not None and cmd is not None:
         for j, wid in enumerate(cfg.wheel_ids):
-            key = f"wheel{wid}"
+            key = wheel_key(wid)
             (t1, h1), (t0, h0) = now[j], prev[j]
             if key in latched or key in silent or t1 <= t0 or t0 < 0:
                 continue
@@ -205,7 +205,7 @@ def health_step(state: GncState, inputs: GncInputs, t_ns: int, t_start_ns: int,
             events.append(event("gps_fix" if gps.valid else "gps_no_fix"))
         gps_fix = bool(gps.valid)
     for w in inputs.wheels:
-        _fresh(last, f"wheel{w.wheel_id}", w.t_ns)
+        _fresh(last, wheel_key(w.wheel_id), w.t_ns)
     if inputs.magnetorquer is not None:
         _fresh(last, "mtq", inputs.magnetorquer.t_ns)
     ppu_flags = state.ppu_flags
@@ -228,10 +228,11 @@ def health_step(state: GncState, inputs: GncInputs, t_ns: int, t_start_ns: int,
     wheel_h_prev, off_track, latched, dh_unexp, wheel_bad = wheel_tracking(
         state, inputs, cfg, fset, events)
     for wid in wheel_bad:
-        events.append(event("wheel_sample_rejected", device=f"wheel{wid}"))
+        events.append(event("wheel_sample_rejected", device=wheel_key(wid)))
     mtq_off, mtq_failed = mtq_tracking(state, inputs, cfg, fset, events)
     mtq_live = np.array([0.0 if f else 1.0 for f in mtq_failed])  # open rods: no dipole
-    wheels_failed = tuple(f"wheel{i}" in fset or f"wheel{i}" in latched for i in cfg.wheel_ids)
+    wheels_failed = tuple(wheel_key(i) in fset or wheel_key(i) in latched
+                          for i in cfg.wheel_ids)
     return Health(
         last_ns=tuple(sorted(last.items())), gyro=gyro, stars=stars, suns=tuple(suns),
         gps=gps, gps_fix=gps_fix, ppu_flags=ppu_flags, failed=failed, gyro_ok=gyro_ok,
@@ -261,5 +262,6 @@ def saturation_forecast(forecast: fdir.ForecastState, t_ns: int, h_Nms: FloatArr
     the new forecast state, minutes to saturation, events."""
     fc_params = _forecast_params(cfg)
     forecast, min_to_sat, _, fc_events = fdir.forecast_step(
-        forecast, t_ns / NS, tuple(float(x) for x in h_Nms), wheels_failed, fc_params)
+        forecast, t_ns / NS, tuple(float(x) for x in h_Nms), wheels_failed, fc_params,
+        tuple(wheel_key(i) for i in cfg.wheel_ids))
     return forecast, min_to_sat, tuple(fc_events)
