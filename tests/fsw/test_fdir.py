@@ -62,7 +62,9 @@ def test_forecast_step_warns_once_before_saturation_and_clears() -> None:
         h = (1e-5 * k, 0.0, 0.0, 0.0)
         st, minutes, idx, ev = forecast_step(st, float(k), h, (False,) * 4, p)
         if ev:
-            assert warned_at is None and ev[0].startswith("wheel saturation predicted")
+            assert warned_at is None and ev[0].name == "saturation_predicted"
+            assert ev[0].get("device") == "wheel1"
+            assert ev[0].text.startswith("wheel saturation predicted")
             warned_at = k
             assert idx == 0
     assert warned_at is not None and warned_at == (p.window // 2 - 1) * 30
@@ -71,7 +73,8 @@ def test_forecast_step_warns_once_before_saturation_and_clears() -> None:
         st, minutes, _, ev = forecast_step(st, float(k), (1.7e-2 - 1e-5 * (k - 1700), 0, 0, 0),
                                            (False,) * 4, p)
         if ev:
-            assert ev[0].startswith("wheel saturation no longer predicted")
+            assert ev[0].name == "saturation_cleared"
+            assert ev[0].text.startswith("wheel saturation no longer predicted")
             break
     else:
         raise AssertionError("warning never cleared")

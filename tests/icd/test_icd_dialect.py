@@ -58,7 +58,9 @@ def test_generation_in_fresh_cache(tmp_path: Path) -> None:
     assert 'WIRE_PROTOCOL_VERSION = "2.0"' in text
 
 
-def _sample_value(ftype: str, i: int) -> float | int:
+def _sample_value(ftype: str, i: int) -> float | int | bytes:
+    if ftype == "char":
+        return f"[{i}, 1.5, \"x\"]".encode()  # a text field (VLEO_EVENT's values)
     if ftype in ("float", "double"):
         return 0.5 + i
     if ftype.startswith("uint64"):
@@ -84,6 +86,8 @@ def test_custom_message_round_trip(cm: td.CustomMessage) -> None:
         got = getattr(msg, f)
         if isinstance(v, float):
             assert math.isclose(got, v, rel_tol=1e-7), f
+        elif isinstance(v, bytes):
+            assert got == v.decode(), f
         else:
             assert got == v, f
 

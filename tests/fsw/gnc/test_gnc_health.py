@@ -14,6 +14,7 @@ from fsw.gnc import GncConfig, GncInputs, GncState
 from fsw.gnc.common import RPM_TO_RADPS
 from fsw.gnc.health import health_step, mtq_tracking, wheel_tracking
 from fsw.nav import init_state
+from icd.events import event
 from vleo_hil.harness import load_harness
 from vleo_hil.messages import GyroSample, MagnetorquerStatus, WheelSample
 
@@ -76,7 +77,8 @@ def test_off_by_more_than_the_tolerance_counts_and_latches_in_three_cycles() -> 
             assert off[0] == k and latched == () and events == []
         else:
             assert latched == ("wheel1",) and len(events) == 1
-            assert events[0].startswith("wheel1 failed (not following its torque command")
+            assert events[0].name == "wheel_off_track" and events[0].get("device") == "wheel1"
+            assert events[0].text.startswith("wheel1 failed (not following its torque command")
             assert dh[0] == pytest.approx(-miss[0], rel=1e-6) and not np.any(dh[1:])
         state = GncState(wheel_h_prev=now, wheel_hdot_cmd=(HDOT, HDOT), wheel_off_track=off,
                          wheels_latched=latched)
@@ -133,7 +135,8 @@ def test_a_momentum_jump_is_believed_only_if_the_gyro_sees_it() -> None:
     seen = GyroSample(t_ns=NS, omega_B_radps=tuple(dw), temperature_C=20.0, counter=1)
     _now, _off, latched, dh_u, rejected, events = _track(state, h1, NS, gyro=seen)
     assert latched == ("wheel3",) and rejected == ()
-    assert dh_u[2] == pytest.approx(dh) and events[0].startswith("wheel3 failed")
+    assert dh_u[2] == pytest.approx(dh) and events[0].get("device") == "wheel3"
+    assert events[0].get("dh_Nms") == pytest.approx(-0.01)
     still = GyroSample(t_ns=NS, omega_B_radps=(0.0, 0.0, 0.0), temperature_C=20.0, counter=1)
     now, _off, latched, dh_u, rejected, events = _track(state, h1, NS, gyro=still)
     assert latched == () and rejected == (3,) and events == [] and not np.any(dh_u)
@@ -159,7 +162,9 @@ def test_magnetorquer_tracking_against_either_of_the_last_two_commands() -> None
     assert off == (1, 1, 1) and failed == (False, False, False)
     off, failed, events = _mtq(cmd, (0.0, -0.1, 0.0), off=(2, 0, 0))
     assert off == (3, 0, 0) and failed == (True, False, False)
-    assert len(events) == 1 and events[0].startswith("mtq axis x failed")
+    assert len(events) == 1 and events[0].name == "mtq_axis_failed"
+    assert events[0].get("axis") == "x" and events[0].get("commanded_Am2") == 0.2
+    assert events[0].text.startswith("mtq axis x failed")
 
 
 def test_magnetorquer_tracking_skips_stale_or_silent_status() -> None:
@@ -178,10 +183,12 @@ def test_watchdog_fails_a_silent_device_and_recovers_it() -> None:
     state = GncState(last_ns=hl.last_ns, failed=hl.failed)
     # the same sample again: not fresh, and at the timeout + 1 ns the gyro is failed
     hl2 = health_step(state, GncInputs(gyro=g0), tmo + 1, 0, cfg)
-    assert hl2.gyro is None and not hl2.gyro_ok and "gyro failed (silent)" in hl2.events
+    assert hl2.gyro is None and not hl2.gyro_ok
+    assert event("device_silent", device="gyro") in hl2.events  # (the others are silent too)
     assert health_step(state, GncInputs(gyro=g0), tmo, 0, cfg).gyro_ok  # not yet
     g1 = GyroSample(t_ns=tmo + 2, omega_B_radps=(0.0, 0.0, 0.0), temperature_C=20.0,
                     counter=1)
     hl3 = health_step(GncState(last_ns=hl2.last_ns, failed=hl2.failed), GncInputs(gyro=g1),
                       tmo + 2, 0, cfg)
-    assert hl3.gyro_ok and "gyro recovered" in hl3.events and math.isfinite(tmo)
+    assert hl3.gyro_ok and event("device_recovered", device="gyro") in hl3.events
+    assert math.isfinite(tmo)

@@ -34,6 +34,7 @@ from fsw.gnc.telemetry import orbit_figures_step
 from fsw.modes import ModeState
 from fsw.nav import derived_outputs, init_state
 from fsw.nav import models as nm
+from icd.events import event
 from vleo_hil.gnc import quat
 from vleo_hil.gnc.orbit import cross3
 from vleo_hil.harness import load_harness
@@ -82,7 +83,10 @@ def test_commands_results_reasons_and_settings() -> None:
     # the orbit target after the voltage: the target resets the law and the manual voltage
     assert co.thruster_enabled and co.manual_voltage_V is None
     assert co.a_target_m == 6600e3 and co.e_target == 0.001 and co.orbit == OrbitLawState()
-    assert co.events == ("thruster enabled by ground", "orbit target a=6600.0 km e=0.001")
+    assert co.events == (event("thruster_by_ground", enabled=True),
+                         event("orbit_target", a_target_m=6600e3, e_target=0.001))
+    assert [e.text for e in co.events] == ["thruster enabled by ground",
+                                           "orbit target a=6600.0 km e=0.001"]
 
 
 # ----------------------------------------------------------------- 3. measurements
@@ -157,7 +161,7 @@ def test_filter_starts_from_tracker_gps_and_gyro_and_resets_with_a_hold_off_in_s
     ms = measurements_step(state, hl, inputs, 0, cfg, ts)
     es = estimation_step(state, ms, hl.wheels_failed, hl.dh_unexpected_Nms, 1.0, 0, cfg, ts)
     assert es.nav is not None and es.attitude_source == "star_tracker" and es.ever_navigated
-    assert es.events == ("navigation started (mekf, attitude from star_tracker)",)
+    assert es.events == (event("nav_started", filter="mekf", attitude_source="star_tracker"),)
     # the trackers see q_ECI2S = q_B2S: the body is aligned with ECI
     assert quat.angle_rad(quat.multiply(quat.conjugate(es.nav.x[nm.IQ]),
                                         np.array([1.0, 0, 0, 0]))) < 1e-12
@@ -175,8 +179,8 @@ def test_filter_starts_from_tracker_gps_and_gyro_and_resets_with_a_hold_off_in_s
                           bad_cfg, ts)
     assert es1.nav is None and es1.resets == 1 and es1.safe_nav_resets == 1
     assert es1.nav_holdoff_until_ns == NS + 600 * NS
-    assert es1.events == ("navigation reset (covariance or innovations out of bounds)",
-                          "navigation off for 10 min (reset in SAFE)")
+    assert es1.events == (event("nav_reset"), event("nav_holdoff", holdoff_s=600.0))
+    assert es1.events[1].text == "navigation off for 10 min (reset in SAFE)"
 
 
 def dataclass_mode(mode: Mode) -> ModeState:
@@ -194,7 +198,7 @@ def test_pointing_error_without_a_filter_and_a_refused_set_mode() -> None:
                    ((0, Mode.NOMINAL),), (ACCEPTED,), ("",), NS, cfg)
     assert mo.results == (TEMPORARILY_REJECTED,) and mo.reasons == ("no navigation",)
     assert mo.mode.mode == Mode.BOOT and mo.transitions == 0
-    assert mo.events == ("ground SET_MODE NOMINAL: result 1",)
+    assert mo.events == (event("ground_set_mode", mode="NOMINAL", result=1),)
 
 
 def test_pointing_error_to_vnb_is_twice_the_acos_of_the_error_quaternion() -> None:
