@@ -28,7 +28,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fsw import modes
 from fsw.control import PRESETS
@@ -46,6 +46,9 @@ from fsw.nav import NavParams
 from vleo_hil.clock import parse_utc
 from vleo_hil.messages import Mode
 from vleo_hil.textload import NestingError, loads_json, loads_toml
+
+if TYPE_CHECKING:
+    from vleo_hil.harness import Harness
 
 
 class ConfigError(ValueError):
@@ -250,7 +253,7 @@ def load_config(path: str | Path) -> FswConfigFile:
     return dataclasses.replace(parse_config(data, str(p)), path=p)
 
 
-def gnc_config(harness: object, cfg: FswConfigFile | Mapping[str, object] | None = None,
+def gnc_config(harness: Harness, cfg: FswConfigFile | Mapping[str, object] | None = None,
                name: str = "fsw.toml") -> GncConfig:
     """:meth:`GncConfig.from_harness` with the file's overrides (errors as ConfigError)."""
     overrides = dict(cfg.gnc_overrides if isinstance(cfg, FswConfigFile) else (cfg or {}))

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -22,6 +22,9 @@ from fsw.control.attitude import C_RW, TUNED, AttitudeGains, INERTIA_kgm2
 from fsw.control.orbit_law import OrbitLawParams
 from fsw.control.reference import REFERENCES
 from fsw.gnc.common import DEG, IDENTITY, NS, Quat
+
+if TYPE_CHECKING:
+    from vleo_hil.harness import Harness
 from fsw.nav import NavParams
 
 #: The FSW's filter parameters (docs/fsw_algorithms.md section 2.2):
@@ -35,9 +38,9 @@ from fsw.nav import NavParams
 #: σ_α of the hold is only what the FSW cannot know about its own actuation: each wheel
 #: receives its torque rounded to the GSW-600 set-point resolution (uniform error,
 #: σ = LSB/√12), through the pyramid to body axes and divided by the inertia.
-SIGMA_ALPHA_HOLD_radps2: tuple[float, float, float] = tuple(  # type: ignore[assignment]
-    float(v) for v in np.sqrt(np.diag(C_RW @ C_RW.T)) * TORQUE_LSB_NM / math.sqrt(12.0)
-    / INERTIA_kgm2)
+_SIGMA_HOLD = np.sqrt(np.diag(C_RW @ C_RW.T)) * TORQUE_LSB_NM / math.sqrt(12.0) / INERTIA_kgm2
+SIGMA_ALPHA_HOLD_radps2: tuple[float, float, float] = (
+    float(_SIGMA_HOLD[0]), float(_SIGMA_HOLD[1]), float(_SIGMA_HOLD[2]))
 #: Disturbance-torque budget per reference attitude: (τ_d [s], stationary σ_d per body
 #: axis [N m]), from the truth's aerodynamic torque with the panel-method table (the
 #: simulator's model) over 1-h holds (docs/fsw_algorithms.md 2.5). σ_d covers the
@@ -77,6 +80,10 @@ class GroundRequest(Protocol):
     @property
     def args(self) -> Mapping[str, float]: ...
 
+
+
+def _q4(q: Sequence[float]) -> Quat:
+    return (q[0], q[1], q[2], q[3])
 
 
 @dataclass(frozen=True, slots=True)
@@ -234,11 +241,11 @@ class GncConfig:
             raise ValueError("GncConfig.sigma0_star: 15 values")
 
     @classmethod
-    def from_harness(cls, harness: object, **overrides: object) -> GncConfig:
+    def from_harness(cls, harness: Harness, **overrides: object) -> GncConfig:
         """Mountings, rates and watchdog timeouts from a :class:`vleo_hil.harness.Harness`
         (timeout: three sample periods plus one control period)."""
         h = harness
-        dt_s = 1.0 / float(h.control_rate_Hz)  # type: ignore[attr-defined]
+        dt_s = 1.0 / float(h.control_rate_Hz)
         dt_ns = round(dt_s * NS)
         counts: dict[str, int] = {}
         stars: list[tuple[int, Quat]] = []
@@ -247,7 +254,7 @@ class GncConfig:
         timeouts: list[tuple[str, int]] = []
         keys = {"mpu3300": "gyro", "twinkle": "star", "fss": "sun", "m315": "mag",
                 "oem719": "gps", "gsw600": "wheel", "gst600": "mtq", "ppu": "ppu"}
-        for dev in h.devices.values():  # type: ignore[attr-defined]
+        for dev in h.devices.values():
             counts[dev.kind] = counts.get(dev.kind, 0) + 1
             i = counts[dev.kind]
             base = keys.get(dev.kind)
@@ -256,17 +263,17 @@ class GncConfig:
             key = base + (str(i) if base in ("star", "sun", "wheel") else "")
             timeouts.append((key, 3 * dev.period_ns + dt_ns))
             if dev.kind == "twinkle":
-                stars.append((i, tuple(dev.q_B2S)))
+                stars.append((i, _q4(dev.q_B2S)))
             elif dev.kind == "fss":
-                suns.append((i, tuple(dev.q_B2S)))
+                suns.append((i, _q4(dev.q_B2S)))
             elif dev.kind == "m315":
-                mag_q = tuple(dev.q_B2S)
+                mag_q = _q4(dev.q_B2S)
         nav = overrides.pop("nav", None)
         if not isinstance(nav, NavParams):
             nav = nav_defaults(str(overrides.get("reference", "vnb")))
         nav = dataclasses.replace(nav, dt_s=dt_s, q_B2S_st=tuple(q for _, q in stars))
         kw: dict[str, object] = dict(
-            epoch_utc=h.epoch_utc, dt_s=dt_s, nav=nav,  # type: ignore[attr-defined]
+            epoch_utc=h.epoch_utc, dt_s=dt_s, nav=nav,
             star_ids=tuple(i for i, _ in stars), sun_q_B2S=tuple(suns), mag_q_B2S=mag_q,
             timeouts_ns=tuple(timeouts))
         kw.update(overrides)
