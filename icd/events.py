@@ -1,5 +1,5 @@
 """Typed flight-software events: the vocabulary shared by the FSW, the ground and the test
-campaigns (docs/fsw.md section 7).
+campaigns (docs/fsw.md section 12).
 
 Every event has a numeric ``id`` and a ``name`` (one :class:`EventKind` each, below), a
 severity (MAVLink ``MAV_SEVERITY`` values) and typed fields; its human text (stdout, the
