@@ -288,7 +288,7 @@ class FlightSoftware:
         self._accepted_before: dict[str, int] = {}
         self.session = shared_session(settings)
         # every event reaches the campaign's subscriber (the run waits for it, as for acks)
-        self._event_pub = self.session.declare_publisher(
+        self._event_pub: zenoh.Publisher | None = self.session.declare_publisher(
             events.EVENT_KEY, reliability=zenoh.Reliability.RELIABLE,
             congestion_control=zenoh.CongestionControl.BLOCK)
         self._settings = settings
@@ -635,7 +635,8 @@ class FlightSoftware:
     def _publish_event(self, t_ns: int, ev: FswEvent) -> None:
         """An event's human rendering on stdout, its typed form on Zenoh (icd.events)."""
         print(f"fsw: t = {t_ns / NS_PER_S:.1f} s: {ev.text}", flush=True)
-        self._event_pub.put(events.encode(ev, t_ns))
+        if self._event_pub is not None:
+            self._event_pub.put(events.encode(ev, t_ns))
 
     def _clock_events(self, clk: DisciplinedClock) -> None:
         for e in clk.take_events():
@@ -822,7 +823,9 @@ class FlightSoftware:
         self.io.close()
         if self._transport is not None:
             self._transport.close()
-        self._event_pub.undeclare()
+        pub, self._event_pub = self._event_pub, None
+        if pub is not None:
+            pub.undeclare()
 
 
 __all__ = ["FlightSoftware", "FswOptions", "FswSummary", "gnc_inputs"]
