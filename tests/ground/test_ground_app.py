@@ -263,3 +263,15 @@ def test_typed_fsw_event_reaches_the_console_and_the_archive(ground: Any) -> Non
         assert text, snap["events"]
     finally:
         link.close()
+    from ground.archive import Archive
+    from icd.events import from_dict
+
+    arch = Archive(f"sqlite:///{ground.archive_path}")
+    try:
+        rows = arch.events(kind="fsw_event")
+    finally:
+        arch.close()
+    assert len(rows) == 1 and rows[0][3] == 4
+    t_ns, back = from_dict(json.loads(rows[0][4]))
+    assert back.name == "wheel_off_track" and back.get("device") == "wheel2"
+    assert t_ns == rows[0][0]
