@@ -32,14 +32,18 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 
+import zenoh
+
 from fsw import modes
 from fsw.comms.link import GroundCommand, LinkConfig, SpacecraftLink
 from fsw.device_io import DeviceIO, SensorSnapshot
 from fsw.executive import Executive, RateGroup
 from fsw.fdir import OrbitFigures
 from fsw.gnc import GncInputs, GncState, GncTelemetry, gnc_step
+from fsw.nav import models as nm
 from fsw.storage import PersistedState, Store, epoch_iso, gnc_config
-from icd import teledict
+from icd import events, teledict
+from icd.events import FswEvent
 from vleo_hil.clock import (
     NS_PER_S,
     Clock,
@@ -93,23 +97,20 @@ def _orbit_end(tm: GncTelemetry, fn: Callable[[OrbitFigures], float]) -> float:
     return fn(o) if o is not None and round(o.t1_s * NS_PER_S) == tm.t_ns else math.nan
 
 
-def _is_warning(event: str) -> bool:
-    return any(k in event for k in ("-> SAFE", "saturation predicted", "failed", "reset",
-                                    "exhausted", "recurs"))
-
-
 GNC_CHANNELS: tuple[tuple[str, Callable[[GncTelemetry], float]], ...] = (
-    *((f"nav.sigma_{blk}_{ax}", (lambda tm, i=3 * k + j: tm.sigma_err[i]))
-      for k, blk in enumerate(("r_m", "v_mps", "att_rad", "omega_radps", "bias_radps"))
+    *((f"nav.sigma_{blk}_{ax}", (lambda tm, i=blk_slice.start + j: tm.sigma_err[i]))
+      for blk, blk_slice in (("r_m", nm.ER), ("v_mps", nm.EV), ("att_rad", nm.ET),
+                             ("omega_radps", nm.EW), ("bias_radps", nm.EB))
       for j, ax in enumerate(_AXES)),
     *((f"nav.nis_{name}", (lambda tm, i=i: tm.nis[i]))
       for i, name in enumerate(("gyro", "star_tracker", "sun", "gps"))),
-    *((f"nav.gyro_bias_{ax}_radps", (lambda tm, i=13 + j: tm.x[i])) for j, ax in enumerate(_AXES)),
+    *((f"nav.gyro_bias_{ax}_radps", (lambda tm, i=nm.IB.start + j: tm.x[i]))
+      for j, ax in enumerate(_AXES)),
     # the filter's disturbance-torque estimate and its 1σ (absent, hence not sent, without
     # the disturbance state)
-    *((f"nav.dist_torque_{ax}_Nm", (lambda tm, i=16 + j: _at(tm.x, i)))
+    *((f"nav.dist_torque_{ax}_Nm", (lambda tm, i=nm.ID.start + j: _at(tm.x, i)))
       for j, ax in enumerate(_AXES)),
-    *((f"nav.sigma_dist_{ax}_Nm", (lambda tm, i=15 + j: _at(tm.sigma_err, i)))
+    *((f"nav.sigma_dist_{ax}_Nm", (lambda tm, i=nm.ED.start + j: _at(tm.sigma_err, i)))
       for j, ax in enumerate(_AXES)),
     ("nav.attitude_source", lambda tm: {"none": 0.0, "star_tracker": 1.0, "sun": 2.0}.get(
         tm.attitude_source, -1.0)),
@@ -286,6 +287,10 @@ class FlightSoftware:
         # device frames accepted by DeviceIOs closed at a new time base (this process)
         self._accepted_before: dict[str, int] = {}
         self.session = shared_session(settings)
+        # every event reaches the campaign's subscriber (the run waits for it, as for acks)
+        self._event_pub: zenoh.Publisher | None = self.session.declare_publisher(
+            events.EVENT_KEY, reliability=zenoh.Reliability.RELIABLE,
+            congestion_control=zenoh.CongestionControl.BLOCK)
         self._settings = settings
         self.io = DeviceIO(harness, settings, options.record, can_log_dir=options.can_log_dir)
         self.time_scales = frames.TimeScales(harness.epoch_utc)
@@ -468,12 +473,13 @@ class FlightSoftware:
         self.events.extend((t_ns, e) for e in tm.events)
         if tm.orbit is not None and round(tm.orbit.t1_s * NS_PER_S) == t_ns:
             self.orbits.append(dataclasses.asdict(tm.orbit))
-        if not self.first_forecast and any("saturation predicted" in e for e in tm.events):
+        if not self.first_forecast and any(e.name == "saturation_predicted"
+                                           for e in tm.fsw_events):
             self.first_forecast = [t_ns / NS_PER_S, tm.minutes_to_saturation]
-        for e in tm.events:
-            print(f"fsw: t = {t_ns / NS_PER_S:.1f} s: {e}", flush=True)
+        for e in tm.fsw_events:
+            self._publish_event(t_ns, e)
             if self.link is not None:  # every GNC event to the console and the archive
-                self.link.event(e, warning=_is_warning(e))
+                self.link.fsw_event(e)
         if self.options.verbose and t_ns % (20 * NS_PER_S) == 0:
             print(f"fsw: t = {t_ns / NS_PER_S:.0f} s {tm.mode.name} err "
                   f"{tm.pointing_err_deg:.3f} deg src {tm.attitude_source} used {tm.used} "
@@ -487,12 +493,12 @@ class FlightSoftware:
             for c, res, why in zip(ground, tm.command_results, reasons, strict=True):
                 self.link.ack(c, res, why, tm.mode if c.name == "SET_MODE" else None)
         if tm.nav_valid:
-            x = tm.x
+            q, w, r, v = tm.x[nm.IQ], tm.x[nm.IW], tm.x[nm.IR], tm.x[nm.IV]
             self._last_attitude = AttitudeEstimate(
-                t_ns=t_ns, q_ECI2B=(x[6], x[7], x[8], x[9]),
-                omega_BN_B_radps=(x[10], x[11], x[12]), q_VNB2B=tm.q_VNB2B)
-            self._last_orbit = OrbitEstimate(t_ns=t_ns, r_ECI_m=(x[0], x[1], x[2]),
-                                             v_ECI_mps=(x[3], x[4], x[5]), a_m=tm.a_osc_m,
+                t_ns=t_ns, q_ECI2B=(q[0], q[1], q[2], q[3]),
+                omega_BN_B_radps=(w[0], w[1], w[2]), q_VNB2B=tm.q_VNB2B)
+            self._last_orbit = OrbitEstimate(t_ns=t_ns, r_ECI_m=(r[0], r[1], r[2]),
+                                             v_ECI_mps=(v[0], v[1], v[2]), a_m=tm.a_osc_m,
                                              e=tm.e_osc)
 
     def accepted(self) -> dict[str, int]:
@@ -626,11 +632,17 @@ class FlightSoftware:
         return self.run_lockstep()
 
     # ------------------------------------------------------------------ real time
+    def _publish_event(self, t_ns: int, ev: FswEvent) -> None:
+        """An event's human rendering on stdout, its typed form on Zenoh (icd.events)."""
+        print(f"fsw: t = {t_ns / NS_PER_S:.1f} s: {ev.text}", flush=True)
+        if self._event_pub is not None:
+            self._event_pub.put(events.encode(ev, t_ns))
+
     def _clock_events(self, clk: DisciplinedClock) -> None:
         for e in clk.take_events():
             t = clk.now_ns()
             self.events.append((t, e))
-            print(f"fsw: t = {t / NS_PER_S:.1f} s: {e}", flush=True)
+            self._publish_event(t, events.event("clock", text=e))
 
     def _wait_time_source(self, clk: DisciplinedClock) -> bool:
         """Before the first cycle: wait (bounded) for the time source. The GPS receiver
@@ -811,6 +823,9 @@ class FlightSoftware:
         self.io.close()
         if self._transport is not None:
             self._transport.close()
+        pub, self._event_pub = self._event_pub, None
+        if pub is not None:
+            pub.undeclare()
 
 
 __all__ = ["FlightSoftware", "FswOptions", "FswSummary", "gnc_inputs"]

@@ -19,6 +19,7 @@ import csv
 from dataclasses import dataclass
 from datetime import date, datetime, timedelta
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,6 +45,14 @@ class MsisIndices:
     f107_sfu: float
     f107a_sfu: float
     ap: tuple[float, float, float, float, float, float, float]
+
+
+class IndexSource(Protocol):
+    """What the atmosphere reads indices from: the table, or the table scaled."""
+
+    def check_range(self, start_utc: datetime, end_utc: datetime) -> None: ...
+
+    def indices(self, utc: datetime) -> MsisIndices: ...
 
 
 class SpaceWeather:
@@ -140,3 +149,26 @@ class SpaceWeather:
         out = MsisIndices(float(self.f107_obs[day - 1]), float(self.f107a_obs[day]), ap)
         self._last_i, self._last = i, out
         return out
+
+
+class ScaledSpaceWeather:
+    """Space-weather indices with F10.7 (daily and 81-day) and Ap scaled (Monte Carlo)."""
+
+    def __init__(self, base: IndexSource, f107_scale: float = 1.0, ap_scale: float = 1.0
+                 ) -> None:
+        self.base = base
+        self.f107_scale = float(f107_scale)
+        self.ap_scale = float(ap_scale)
+
+    def check_range(self, start_utc: datetime, end_utc: datetime) -> None:
+        """As :meth:`SpaceWeather.check_range`."""
+        self.base.check_range(start_utc, end_utc)
+
+    def indices(self, utc: datetime) -> MsisIndices:
+        """Scaled indices at ``utc``."""
+        i = self.base.indices(utc)
+        if self.f107_scale == 1.0 and self.ap_scale == 1.0:
+            return i
+        ap = tuple(a * self.ap_scale for a in i.ap)
+        return MsisIndices(i.f107_sfu * self.f107_scale, i.f107a_sfu * self.f107_scale,
+                           (ap[0], ap[1], ap[2], ap[3], ap[4], ap[5], ap[6]))

@@ -1,6 +1,6 @@
 """Wheel-momentum budget of VNB / wind-aligned hold at the campaign level (S1: full
 environment, EGM2008 120, NRLMSISE-00, IGRF, DE421, panel-method aero table; truth +
-sensors + fsw.gnc.gnc_step, sim_server/scenarios/attitude_sim.py).
+sensors + fsw.gnc.gnc_step, testbed/scenarios/attitude_sim.py).
 
 Independent references: (1) angular-momentum conservation: the change of the wheel
 momentum C h equals the time integral of the external torques the truth reports (aero +
@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 
 from sim_server.aero import AeroTable
-from sim_server.scenarios import runner
-from sim_server.scenarios.attitude_sim import AttitudeRunSettings, initial_state, run_attitude
-from sim_server.scenarios.config import epoch_of, load_scenario, spacecraft_of
+from testbed.scenarios import derive
+from testbed.scenarios.attitude_sim import AttitudeRunSettings, initial_state, run_attitude
+from testbed.scenarios.config import epoch_of, load_scenario, spacecraft_of
 
 H_WHEEL_MAX = 3e-5 * 6000 * 2 * math.pi / 60
 #: The acceptance configuration (docs/fsw_algorithms.md section 4.2): wind-aligned
@@ -36,10 +36,10 @@ def _run(duration_s: float, attitude0: str, options: tuple[tuple[str, Any], ...]
                                "orbit.attitude0": attitude0,
                                "spacecraft.dipole_max_Am2": dipole_max_Am2})
     p = spacecraft_of(cfg)
-    r, v = runner._initial_rv(cfg)
+    r, v = derive.initial_rv(cfg)
     s = AttitudeRunSettings(duration_s=duration_s, output_dt_s=10.0, gnc_options=options)
     return run_attitude(initial_state(r, v, attitude0), epoch_of(cfg), p, s,
-                        runner._env_settings(cfg))
+                        derive.env_settings(cfg))
 
 
 def _cols(rows: list[dict[str, float]], fmt: str, keys: str = "xyz") -> np.ndarray:

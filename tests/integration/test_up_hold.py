@@ -25,7 +25,7 @@ import pytest
 
 from fsw import refmodels
 from ground.archive import Archive
-from vleo_hil.fault_campaign import read_archive
+from testbed.fault_campaign import read_archive
 from vleo_hil.gnc import frames, quat
 from vleo_hil.harness import load_harness
 
@@ -39,7 +39,7 @@ N_WINGS_B = np.array([0.0, -1.0, 0.0])
 def run_up(run_dir: Path, duration: float, *extra: str) -> tuple[
         subprocess.CompletedProcess[str], dict]:
     proc = subprocess.run(
-        [sys.executable, "-m", "vleo_hil.cli", "up", "--lockstep", "--duration",
+        [sys.executable, "-m", "testbed.cli", "up", "--lockstep", "--duration",
          str(duration), "--run-dir", str(run_dir), "--no-console", "--quiet", *extra],
         capture_output=True, text=True, timeout=duration / 2 + 600, cwd=run_dir,
         env=dict(os.environ, PYTHONUNBUFFERED="1"))

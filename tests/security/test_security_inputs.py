@@ -29,13 +29,13 @@ from fsw.storage import (
     encode_state,
     load_config,
 )
-from sim_server.scenarios.config import ScenarioError, load_scenario, parse_override
+from testbed.scenarios.config import ScenarioError, load_scenario, parse_override
 from vleo_hil.harness import HarnessError, default_harness_path, load_harness, parse_harness
 from vleo_hil.textload import MAX_DEPTH, NestingError, depth, loads_json, loads_toml
 
 
 def _vleo(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "vleo_hil.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "testbed.cli", *args], capture_output=True,
                           text=True, timeout=120)
 
 

@@ -196,8 +196,8 @@ def test_setup_validation_names_the_field() -> None:
 
 
 def test_from_hil_converts_hil_setup() -> None:
-    from sim_server.scenarios import load_scenario
-    from sim_server.scenarios.hil import hil_setup
+    from testbed.scenarios import load_scenario
+    from testbed.scenarios.hil import hil_setup
 
     d = hil_setup(load_scenario("S1", {"orbit.elements": "osculating"}))
     sched = FaultSchedule((Fault.make("sensor_off", "gyro", 1.0, 1.0, "g"),))
@@ -636,7 +636,7 @@ def test_fault_kind_acts_on_the_running_simulator(kind: str) -> None:
 
 
 def test_live_injection_through_the_cli_client_acts_at_the_acked_tick() -> None:
-    from vleo_hil.fault_cli import FaultClient
+    from icd.fault_injection import FaultClient
     from vleo_hil.zenoh_session import open_session
 
     answers: list[dict[str, Any] | None] = []

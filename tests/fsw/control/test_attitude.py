@@ -161,7 +161,7 @@ def test_integral_gain_limit_is_where_the_pid_loses_stability(
 
 
 def test_fsw_integral_gain_is_capped_for_the_paper_preset() -> None:
-    from fsw.gnc import _ki_axes
+    from fsw.gnc.config import integral_gain_axes as _ki_axes
 
     assert list(_ki_axes(3e-5, att.TUNED, 0.2)) == [3e-5, 3e-5, 3e-5]  # unchanged
     assert _ki_axes(3e-5, att.PAPER, 0.2) == pytest.approx(
