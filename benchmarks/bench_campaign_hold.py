@@ -35,15 +35,15 @@ CHECKPOINT_S = 6 * 3600.0
 
 
 def run(duration_s: float, preset: str, out: Path) -> dict[str, object]:
-    from sim_server.scenarios import runner
-    from sim_server.scenarios.attitude_sim import initial_state, run_attitude
-    from sim_server.scenarios.config import epoch_of, load_scenario, spacecraft_of
+    from testbed.scenarios import derive, runner
+    from testbed.scenarios.attitude_sim import initial_state, run_attitude
+    from testbed.scenarios.config import epoch_of, load_scenario, spacecraft_of
     from vleo_hil.clock import host_monotonic_s as monotonic_s
 
     cfg = load_scenario("S1", {"scenario.duration_s": duration_s,
                                "control.attitude_preset": preset})
     p = spacecraft_of(cfg)
-    r, v = runner._initial_rv(cfg)
+    r, v = derive.initial_rv(cfg)
     s = dataclasses.replace(runner._attitude_settings(cfg, False, None), output_dt_s=10.0)
     t_wall0 = monotonic_s()
     last = [0.0]
@@ -60,7 +60,7 @@ def run(duration_s: float, preset: str, out: Path) -> dict[str, object]:
                 _write(made, t_s, preset, monotonic_s() - t_wall0, p.dipole_max_Am2, out)
 
     rows = run_attitude(initial_state(r, v, "eci"), epoch_of(cfg), p, s,
-                        runner._env_settings(cfg), progress=progress, on_row=made.append)
+                        derive.env_settings(cfg), progress=progress, on_row=made.append)
     return _write(rows, duration_s, preset, monotonic_s() - t_wall0, p.dipole_max_Am2, out)
 
 
