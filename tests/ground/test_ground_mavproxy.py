@@ -50,7 +50,10 @@ def test_mavproxy_detects_the_spacecraft_and_logs_its_telemetry(tmp_path: Path) 
             link.publish(m.AttitudeEstimate(t, (1.0, 0, 0, 0), (0.01, 0, 0), (1.0, 0, 0, 0)))
             t += 100_000_000
             time.sleep(0.1)
-        for _ in range(5):
+        # until MAVProxy's own telemetry log holds at least three of them (it writes the
+        # log from a thread of its own: on a loaded machine, later than it prints)
+        end = time.monotonic() + 30
+        while time.monotonic() < end and len(_attitudes_in(tmp_path / "mav.tlog")) < 3:
             link.heartbeat(t, m.Mode.NOMINAL)
             link.publish(m.AttitudeEstimate(t, (1.0, 0, 0, 0), (0.01, 0, 0), (1.0, 0, 0, 0)))
             t += 100_000_000
@@ -64,12 +67,23 @@ def test_mavproxy_detects_the_spacecraft_and_logs_its_telemetry(tmp_path: Path) 
     assert "Detected vehicle 1:1" in out, out
     assert "Mode(3)" in out  # custom_mode = Mode.NOMINAL, shown by MAVProxy
     # MAVProxy's own telemetry log holds our standard messages
-    log = mavutil.mavlink_connection(str(tmp_path / "mav.tlog"), dialect="common")
-    n = 0
-    while (msg := log.recv_match(type="ATTITUDE_QUATERNION")) is not None:
-        assert msg.rollspeed == pytest.approx(0.01, rel=1e-6)
-        n += 1
-    assert n >= 3
+    rates = _attitudes_in(tmp_path / "mav.tlog")
+    assert len(rates) >= 3
+    assert rates == pytest.approx([0.01] * len(rates), rel=1e-6)
+
+
+def _attitudes_in(tlog: Path) -> list[float]:
+    """The roll rates of the ATTITUDE_QUATERNION messages in a tlog (so far)."""
+    if not tlog.exists():
+        return []
+    log = mavutil.mavlink_connection(str(tlog), dialect="common")
+    rates = []
+    try:
+        while (msg := log.recv_match(type="ATTITUDE_QUATERNION")) is not None:
+            rates.append(float(msg.rollspeed))
+    finally:
+        log.close()
+    return rates
 
 
 def _free_udp_port() -> int:
