@@ -10,7 +10,8 @@ For each run it prints and writes (``--out``, JSON):
 * whether the FSW reached NOMINAL (first entry time) and stayed there (mode transitions
   out of NOMINAL after it), navigation resets, devices reported silent;
 * deadline overruns of simulator and FSW, the real-time verdict of the summary;
-* the sim-FSW clock offset p50/p99/max [ms of simulation time], steps, holdovers;
+* the sim-FSW clock offset p50/p99/max [ms of simulation time] as measured at the edges
+  (their delivery delay in it) and exact (same host clock), steps, holdovers, rate;
 * per-device frame-period jitter p99 as the FSW saw it; CPU % per process;
 * true pointing error rms after acquisition (from the truth topic, every 1 s, from 60 s
   after the first NOMINAL entry) and its ratio to the lockstep baseline of the same
@@ -66,7 +67,9 @@ def figures(res: Any, settle_s: float) -> dict[str, Any]:
         "final_mode": fsw.get("mode"), "nav_resets": resets, "silent_devices": silent,
         "overruns": {"sim": sim.get("overruns"), "fsw": fsw.get("overruns")},
         "verdict": s.get("realtime"),
-        "clock_offset_ms": rt.get("clock_offset_ms"), "clock_steps": rt.get("clock_steps"),
+        "clock_offset_ms": rt.get("clock_offset_ms"),
+        "clock_offset_exact_ms": rt.get("clock_offset_exact_ms"),
+        "clock_steps": rt.get("clock_steps"), "rate_ppm": rt.get("rate_ppm"),
         "holdovers": rt.get("holdovers"),
         "cycle_start_jitter_us": rt.get("cycle_start_jitter_us"),
         "frame_jitter_p99_ms": {d: v.get("jitter_p99_ms") for d, v in
@@ -119,7 +122,8 @@ def main() -> int:
     print(f"\nx{a.speed:g} {a.duration:g} s: NOMINAL at {rt['t_first_nominal_s']} s, left "
           f"{len(rt['left_nominal_at_s'])}x, nav resets {rt['nav_resets']}, silent "
           f"{rt['silent_devices'] or 'none'}, overruns {rt['overruns']}, offset "
-          f"{rt['clock_offset_ms']}, pointing rms {rt['pointing_rms_deg']:.4f} deg"
+          f"{rt['clock_offset_ms']}, exact {rt['clock_offset_exact_ms']}, pointing rms "
+          f"{rt['pointing_rms_deg']:.4f} deg"
           + (f" (x{res['pointing_ratio_rt_over_lockstep']:.2f} of lockstep)"
              if "pointing_ratio_rt_over_lockstep" in res else ""))
     return 0 if rt["returncode"] == 0 else 1

@@ -50,6 +50,7 @@ from vleo_hil.clock import (
     StopRequested,
     WallTimer,
     host_cpu_s,
+    use_realtime_thread_switching,
 )
 from vleo_hil.gnc import frames
 from vleo_hil.harness import Harness
@@ -312,13 +313,9 @@ class FlightSoftware:
                 self.session, self.io.tx_counts, self._rx_barrier, options.tick_timeout_s,
                 self.stop)
         else:
-            # host scheduling delays an edge by wall ms, which is speed x that in
-            # simulated time: the step threshold and the holdover delay scale with the
-            # speed (holdover after 3 missed edges, and never under 1 s of wall time)
-            self.clock = DisciplinedClock(speed=options.speed, stop=self.stop, config=(
-                DisciplineConfig(step_ns=max(20_000_000, round(options.speed * 20e6)),
-                                 holdover_ns=max(3 * NS_PER_S,
-                                                 round(options.speed * NS_PER_S)))))
+            use_realtime_thread_switching()
+            self.clock = DisciplinedClock(speed=options.speed, stop=self.stop,
+                                          config=DisciplineConfig.for_speed(options.speed))
             self.time_source = harness.time_source
             if self.time_source == "sim":
                 self._time_sub = self.session.declare_subscriber(SIM_TIME_KEY,
@@ -357,7 +354,8 @@ class FlightSoftware:
         except MessageError:
             return
         if isinstance(msg, SimTime):
-            clk.edge(msg.t_ns, msg.epoch, local, final=msg.final)
+            clk.edge(msg.t_ns, msg.epoch, local, final=msg.final, host_clock=msg.host_clock,
+                     host_sent_ns=msg.host_sent_ns)
 
     def _rx_barrier(self, counts: dict[str, int]) -> None:
         # stamped with the tick being delivered (the simulator sent them at that time),
@@ -730,6 +728,7 @@ class FlightSoftware:
         if not isinstance(clk, DisciplinedClock):
             return {}
         off = np.abs(np.asarray(clk.offsets_ns[3:] or [0], dtype=float)) / 1e6
+        exact = np.abs(np.asarray(clk.exact_offsets_ns[3:], dtype=float)) / 1e6
         st = clk.state
         wake = clk.stats.summary()
         return {
@@ -738,6 +737,10 @@ class FlightSoftware:
             "clock_offset_ms": {"p50": float(np.percentile(off, 50)),
                                 "p99": float(np.percentile(off, 99)),
                                 "max": float(off.max()), "edges": st.edges},
+            "clock_offset_exact_ms": ({"p50": float(np.percentile(exact, 50)),
+                                       "p99": float(np.percentile(exact, 99)),
+                                       "max": float(exact.max()), "edges": int(exact.size)}
+                                      if exact.size else None),
             "clock_steps": clk.steps, "clock_outliers": st.outliers,
             "holdovers": st.holdovers, "rate_ppm": st.rate * 1e6,
             "cycle_start_jitter_us": {k: wake[k] for k in ("p50_us", "p99_us", "max_us")},

@@ -64,7 +64,10 @@ from vleo_hil.clock import (
     RealTimeClock,
     StopRequested,
     WallTimer,
+    host_clock_id,
     host_cpu_s,
+    host_monotonic_ns,
+    use_realtime_thread_switching,
 )
 from vleo_hil.gnc.orbit import OrbitalElements, state_from_elements
 from vleo_hil.harness import Harness
@@ -353,6 +356,7 @@ class Simulator:
         #: this run's time base (a restarted simulator starts a new one)
         self.time_epoch = int.from_bytes(os.urandom(4), "big") >> 1
         self._time_seq = 0
+        self._host_clock = host_clock_id()
         self._busy_ns: list[int] = []
         self.step_ns = harness.step_ns
         self.leader = None
@@ -457,15 +461,24 @@ class Simulator:
                 s.max_speed = self.step_ns / max(float(np.percentile(b, 99)), 1.0)
         return s
 
-    def _publish_time(self, t_ns: int, tick_ns: int, final: bool = False) -> None:
-        """Real time: the PPS edge saying ``t_ns`` at the tick ``tick_ns`` (or the run's
-        last one), unless a bench time gap covers the tick."""
+    def _publish_time(self, clock: RealTimeClock, tick_ns: int, final: bool = False) -> None:
+        """Real time: the time edge of the tick ``tick_ns`` (or the run's last one), unless
+        a bench time gap covers the tick. It says the simulator clock's reading at the
+        sending instant, not the tick's nominal time: the wake-up lateness of this
+        process (scheduling, the GIL) is then not an error of the FSW's clock, as a PPS
+        edge is generated on time whatever its time message does. A tick already late
+        by more than half a tick says at most that much (the truth is the time master:
+        a simulator that falls behind its clock drags the FSW with it, as its samples
+        say; the overload is flagged)."""
         t_s = tick_ns / NS_PER_S
         if not final and any(a <= t_s < a + d for a, d in self.options.time_gaps):
             return
+        sent = host_monotonic_ns()
+        t_ns = min(max(clock.now_ns(), tick_ns), tick_ns + self.step_ns // 2)
         self._time_pub.put(encode(SimTime(t_ns=t_ns, seq=self._time_seq,
                                           epoch=self.time_epoch, speed=self.options.speed,
-                                          final=final)))
+                                          final=final, host_clock=self._host_clock,
+                                          host_sent_ns=sent)))
         self._time_seq += 1
 
     def status(self, wall: WallTimer, clock: RealTimeClock | None) -> SimStatus:
@@ -494,6 +507,8 @@ class Simulator:
                     raise LockstepError(
                         f"no flight software said hello within {opts.fsw_start_timeout_s:.0f} s")
         realtime = self.leader is None
+        if realtime:
+            use_realtime_thread_switching()
         wall = WallTimer()
         status_timer = WallTimer()
         busy = WallTimer()
@@ -508,10 +523,7 @@ class Simulator:
                     break
                 busy.restart()
                 if t_ns % NS_PER_S == 0:
-                    # the edge is the tick's time, sent as the tick is served: the truth is
-                    # the time master (a simulator that falls behind its clock drags the
-                    # FSW with it, as its samples say; the overload is flagged)
-                    self._publish_time(t_ns, t_ns)
+                    self._publish_time(clock, t_ns)  # sent as the tick is served
             self.injector.poll(tick, t_ns)  # live faults start at this tick
             self._apply_truth_faults(t_ns)
             out = self.truth.output()
@@ -542,7 +554,7 @@ class Simulator:
                     busy.restart()
             if final:
                 if realtime and clock is not None:
-                    self._publish_time(t_ns, t_ns, final=True)  # the run-ending notice
+                    self._publish_time(clock, t_ns, final=True)  # the run-ending notice
                 break
             for link in self.links.values():
                 link.release_held(t_ns)  # frames from the FSW a bus_delay held until now

@@ -95,6 +95,36 @@ def host_cpu_s() -> float:
     return time.process_time()
 
 
+#: real time: the interpreter's thread switch interval [s]. A Zenoh callback (a time edge,
+#: a device frame) waits for the GIL while another thread computes; at CPython's 5 ms
+#: default that wait was the largest term of the sim-FSW clock offset and of the frame
+#: receive times (docs/fsw.md "Time base").
+REALTIME_SWITCH_INTERVAL_S = 1e-4
+
+
+def use_realtime_thread_switching() -> None:
+    """Real-time processes: hand the GIL to a waiting thread (an arriving edge or
+    frame) within :data:`REALTIME_SWITCH_INTERVAL_S` instead of 5 ms."""
+    import sys
+
+    sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
+
+
+def host_clock_id() -> str:
+    """Identity of this host's monotonic clock (the kernel's boot id): two processes
+    with the same one read the same monotonic clock ("" where unknown)."""
+    try:
+        with open("/proc/sys/kernel/random/boot_id", encoding="ascii") as f:
+            return f.read(64).strip()
+    except OSError:
+        return ""
+
+
+def host_monotonic_ns() -> int:
+    """Host monotonic nanoseconds (the stamp of :func:`host_clock_id`'s clock)."""
+    return time.monotonic_ns()
+
+
 def host_sleep_s(dt_s: float) -> None:
     """Sleep on the host (pacing of replays and retries); never for synchronisation."""
     if dt_s > 0:
@@ -362,9 +392,21 @@ class DisciplineConfig:
         slewed out.
     :param max_rate: bound on the estimated oscillator rate correction (fraction).
     :param max_slew: bound on the extra rate used to slew an offset out (fraction).
-    :param k_offset: fraction of the measured offset slewed out before the next edge.
-    :param k_rate: fraction of the apparent rate error taken into the rate estimate (small:
-        edges arrive with a scheduling delay of wall milliseconds, a rate is slow).
+    :param k_offset: fraction of the measured offset slewed out before the next edge when
+        the edge came early for the clock (the clock is behind: no delay makes an edge
+        early).
+    :param k_offset_late: the same for an edge late for the clock: a message delay
+        (scheduling, transport; one-sided, heavy-tailed) looks like a clock ahead, so a
+        late edge moves the clock little and the clock follows the earliest arrivals,
+        the lower envelope of the delay, not its mean.
+    :param k_rate: weight of each new rate measurement in the rate estimate (a low-pass:
+        each measurement carries the delays of its two edges).
+    :param rate_window_edges: the rate is measured between the least-delayed edges of
+        two windows of this many edge intervals, from the source's own times and the
+        local stamps (not from the offset loop, whose bounded slew and asymmetric gain
+        make it biased under one-sided delays): the least-delayed edge of a window is the
+        one with the largest source time minus scaled local stamp, and its delay is near
+        the delay's floor, whatever the tail.
     :param edge_interval_ns: nominal time between edges (the PPS: 1 s).
     :param holdover_ns: time without an edge after which the clock is in holdover.
     :param settle_edges: edges of a time base before one far-off edge counts as an
@@ -375,17 +417,32 @@ class DisciplineConfig:
     max_rate: float = 1e-3
     max_slew: float = 2e-3
     k_offset: float = 0.5
-    k_rate: float = 0.005
+    k_offset_late: float = 0.05
+    k_rate: float = 0.25
+    rate_window_edges: int = 30
     edge_interval_ns: int = NS_PER_S
     holdover_ns: int = 3 * NS_PER_S
     settle_edges: int = 3
+
+    @classmethod
+    def for_speed(cls, speed: float) -> DisciplineConfig:
+        """The bounds for a speed factor: host scheduling delays an edge by wall ms,
+        which is speed x that in simulated time, so the step threshold and the holdover
+        delay scale with the speed (holdover after 3 missed edges, never under 1 s of
+        wall time)."""
+        return cls(step_ns=max(20_000_000, round(speed * 20e6)),
+                   holdover_ns=max(3 * NS_PER_S, round(speed * NS_PER_S)))
 
     def __post_init__(self) -> None:
         if not (self.step_ns > 0 and self.edge_interval_ns > 0 and self.holdover_ns > 0):
             raise ValueError("DisciplineConfig: step_ns, edge_interval_ns and holdover_ns "
                              "must be positive")
-        if not (0 < self.k_offset <= 1 and 0 <= self.k_rate <= 1):
-            raise ValueError("DisciplineConfig: k_offset in (0, 1], k_rate in [0, 1]")
+        if not (0 < self.k_offset <= 1 and 0 < self.k_offset_late <= 1
+                and 0 <= self.k_rate <= 1):
+            raise ValueError("DisciplineConfig: k_offset and k_offset_late in (0, 1], "
+                             "k_rate in [0, 1]")
+        if self.rate_window_edges < 1:
+            raise ValueError("DisciplineConfig: rate_window_edges must be at least 1")
         if not (0 <= self.max_rate < 0.1 and 0 <= self.max_slew < 0.1):
             raise ValueError("DisciplineConfig: max_rate and max_slew in [0, 0.1)")
 
@@ -413,6 +470,15 @@ class DisciplineState:
     holdovers: int = 0
     outliers: int = 0
     step_pending: bool = False  # the last edge was off by more than step_ns
+    # the rate's baseline: the least-delayed edge of the last window (local stamp,
+    # source time; base_local_ns < 0: none yet), the source time the current window
+    # started at and its least-delayed edge so far
+    base_local_ns: int = -1
+    base_ref_ns: int = 0
+    window_ref_ns: int = 0
+    best_local_ns: int = -1
+    best_ref_ns: int = 0
+    rate_measured: bool = False  # at least one rate measurement taken since the lock
 
 
 def disciplined_time_ns(st: DisciplineState, local_ns: int, speed: float,
@@ -440,7 +506,9 @@ def discipline_edge(st: DisciplineState, cfg: DisciplineConfig, speed: float,
             st, local_ns=local_ns, t_ns=ref_ns, rate=st.rate if st.epoch == epoch else 0.0,
             slew=0.0, locked=True, holdover=False, epoch=epoch, step_pending=False,
             last_edge_local_ns=local_ns, edges=st.edges + 1,
-            steps=st.steps + (1 if st.edges else 0))
+            steps=st.steps + (1 if st.edges else 0), base_local_ns=-1,
+            window_ref_ns=ref_ns, best_local_ns=local_ns, best_ref_ns=ref_ns,
+            rate_measured=st.rate_measured and st.epoch == epoch)
         ev = f"{why}: t = {ref_ns / NS_PER_S:.3f} s (clock stepped by " \
              f"{(ref_ns - before) / 1e6:+.1f} ms)"
         return new, None, (ev,)
@@ -462,19 +530,38 @@ def discipline_edge(st: DisciplineState, cfg: DisciplineConfig, speed: float,
         new = dataclasses.replace(st, local_ns=local_ns, t_ns=ref_ns, slew=0.0,
                                   holdover=False, last_edge_local_ns=local_ns,
                                   edges=st.edges + 1, steps=st.steps + 1,
-                                  step_pending=False)
+                                  step_pending=False, base_local_ns=-1,
+                                  window_ref_ns=ref_ns, best_local_ns=local_ns,
+                                  best_ref_ns=ref_ns)  # the source's time jumped
         return new, err, tuple(events)
-    span_ns = max((local_ns - st.local_ns) * speed, 1.0)
-    rate = st.rate
-    if not st.holdover and abs(err) <= cfg.step_ns / 4:
-        # only edges near the clock teach the rate: a late edge (a delayed message on a
-        # loaded host) says nothing about the oscillator, and neither does an interval
-        # spanning a holdover
-        rate = min(max(rate + cfg.k_rate * err / span_ns, -cfg.max_rate), cfg.max_rate)
-    slew = min(max(cfg.k_offset * err / cfg.edge_interval_ns, -cfg.max_slew), cfg.max_slew)
+    rate, rate_measured = st.rate, st.rate_measured
+    base_local, base_ref = st.base_local_ns, st.base_ref_ns
+    window_ref, best_local, best_ref = st.window_ref_ns, st.best_local_ns, st.best_ref_ns
+    # the rate from the least-delayed edge of each window (a holdover inside a window is
+    # fine: both stamps are real edges). A late edge is never the best of its window,
+    # and neither is the run-ending notice, which repeats its second's time a fraction
+    # of a millisecond later: taken as an edge of its own by the old loop estimate, its
+    # jitter over that span pinned the rate to its bound.
+    f = speed * (1.0 + rate)  # ranked on the rate estimate: a drift is not a delay
+    if best_local < 0 or ref_ns - f * local_ns > best_ref - f * best_local:
+        best_local, best_ref = local_ns, ref_ns
+    if ref_ns - window_ref >= cfg.rate_window_edges * cfg.edge_interval_ns:
+        if base_local >= 0 and best_local > base_local and (
+                best_ref - base_ref) * 2 >= cfg.rate_window_edges * cfg.edge_interval_ns:
+            measured = (best_ref - base_ref) / ((best_local - base_local) * speed) - 1.0
+            rate = measured if not rate_measured else rate + cfg.k_rate * (measured - rate)
+            rate = min(max(rate, -cfg.max_rate), cfg.max_rate)
+            rate_measured = True
+        base_local, base_ref = best_local, best_ref
+        window_ref, best_local, best_ref = ref_ns, -1, 0
+    k = cfg.k_offset if err >= 0 else cfg.k_offset_late
+    slew = min(max(k * err / cfg.edge_interval_ns, -cfg.max_slew), cfg.max_slew)
     new = dataclasses.replace(st, local_ns=local_ns, t_ns=pred, rate=rate, slew=slew,
                               holdover=False, last_edge_local_ns=local_ns,
-                              edges=st.edges + 1, step_pending=False)
+                              edges=st.edges + 1, step_pending=False,
+                              base_local_ns=base_local, base_ref_ns=base_ref,
+                              window_ref_ns=window_ref, best_local_ns=best_local,
+                              best_ref_ns=best_ref, rate_measured=rate_measured)
     return new, err, tuple(events)
 
 
@@ -519,11 +606,15 @@ class DisciplinedClock:
         self._mono = _monotonic_ns
         self._stop = stop or threading.Event()
         self._lock = threading.Lock()
-        self._edges: list[tuple[int, int, int]] = []
+        self._edges: list[tuple[int, int, int, int | None]] = []
         self._locked_evt = threading.Event()
         self.state = DisciplineState(local_ns=_monotonic_ns())
         self.stats = TimingStats()
         self.offsets_ns: list[int] = []
+        #: same host clock only: the exact offset (source clock minus FSW clock at the
+        #: same instant) at each edge, before the edge is applied [ns]
+        self.exact_offsets_ns: list[int] = []
+        self._host_clock = host_clock_id()
         self.events: list[str] = []
         self.final = False
         self._final_pending = False
@@ -533,12 +624,15 @@ class DisciplinedClock:
         return self._mono()
 
     def edge(self, ref_ns: int, epoch: int = 0, local_ns: int | None = None,
-             final: bool = False) -> None:
+             final: bool = False, host_clock: str = "", host_sent_ns: int = 0) -> None:
         """A time edge from the source (thread-safe; applied on the next clock read).
-        ``final``: the source announces the end of the run."""
+        ``final``: the source announces the end of the run. ``host_clock`` /
+        ``host_sent_ns``: the source's host clock and its reading at the send (when it is
+        this host's clock, the exact offset is recorded; the discipline ignores them)."""
         stamp = self._mono() if local_ns is None else local_ns
+        sent = int(host_sent_ns) if host_clock and host_clock == self._host_clock else None
         with self._lock:
-            self._edges.append((stamp, int(ref_ns), int(epoch)))
+            self._edges.append((stamp, int(ref_ns), int(epoch), sent))
             if final:
                 self._final_pending = True
         self._locked_evt.set()
@@ -549,7 +643,13 @@ class DisciplinedClock:
             if self._final_pending:
                 self.final = True
         cfg, st = self.config, self.state
-        for local, ref, epoch in edges:
+        for local, ref, epoch, sent in edges:
+            if sent is not None and st.locked and st.epoch == epoch \
+                    and len(self.exact_offsets_ns) < 1_000_000:
+                # the source's clock at the stamp instant, on the same host clock
+                src = ref + round((local - sent) * self.speed)
+                self.exact_offsets_ns.append(
+                    src - disciplined_time_ns(st, local, self.speed, cfg))
             st, off, ev = discipline_edge(st, cfg, self.speed, local, ref, epoch)
             if off is not None and len(self.offsets_ns) < 1_000_000:
                 self.offsets_ns.append(off)

@@ -400,18 +400,24 @@ class SimStatus(Message):
 class SimTime(Message):
     """Real time: the simulator's time announcement, as a bench's time message + PPS.
 
-    Published once per simulated second (``t_ns`` a whole second, the PPS edge) the
-    moment the simulator's clock reaches it; the FSW's disciplined clock takes the
+    Published once per simulated second, the moment the simulator's clock reaches the
+    second; ``t_ns`` is the simulator clock's reading at the sending instant (the PPS
+    second plus the sender's wake-up lateness); the FSW's disciplined clock takes the
     receive instant on its own oscillator as the edge (docs/fsw.md "Time base").
     ``epoch`` changes when the simulator's time restarts (a new simulator run);
     ``speed`` is simulated seconds per wall second; ``seq`` counts edges; ``final``
     marks the run-ending notice (the last edge of a run of fixed duration).
+    ``host_clock`` and ``host_sent_ns`` (the sender's host clock identity and its
+    monotonic reading at the send) are a measurement aid only: an FSW on the same host
+    clock computes its exact offset from them; the discipline never uses them.
     """
 
     seq: int
     epoch: int
     speed: float
     final: bool = False
+    host_clock: str = ""
+    host_sent_ns: int = 0
 
 
 __all__ = [

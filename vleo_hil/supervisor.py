@@ -408,6 +408,11 @@ class Supervisor:
                          f"({o['edges']} edges), steps {rt['clock_steps']}, outliers "
                          f"{rt['clock_outliers']}, holdovers {rt['holdovers']}, rate "
                          f"{rt['rate_ppm']:+.1f} ppm")
+            x = rt.get("clock_offset_exact_ms")
+            if x:  # same host clock: the clock's own offset, without the edges' delays
+                lines.append(f"  clock offset exact p50 {x['p50']:.3f} p99 {x['p99']:.3f} max "
+                             f"{x['max']:.3f} ms (same host clock, {x['edges']} edges; the "
+                             f"offset above is measured at the edges, their delay in it)")
             j = rt["cycle_start_jitter_us"]
             lines.append(f"  fsw cycle start    late p50 {j['p50_us'] / 1e3:.2f} p99 "
                          f"{j['p99_us'] / 1e3:.2f} max {j['max_us'] / 1e3:.2f} ms, "

@@ -3,6 +3,7 @@ recursion of its loop, steps, holdover and a restarted source (docs/fsw.md "Time
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from vleo_hil.clock import (
@@ -32,16 +33,18 @@ def test_offset_and_rate_follow_the_loop_recursion_and_converge(
         speed: float, e0_ns: int, drift: float) -> None:
     """Source with an initial offset e0 and a rate (1 + drift) against the FSW oscillator.
 
-    Reference: with D the edge interval, e_k the offset measured at edge k and rho_k the
-    rate estimate times D, the loop is e_{k+1} = (1 - k_off) e_k + drift D - rho_{k+1},
-    rho_{k+1} = rho_k + k_rate e_k (no bound reached, |e| < step_ns / 4), i.e. e -> 0 and
-    rate -> drift."""
+    Reference: with D the edge interval and e_k the offset measured at edge k, until the
+    first rate measurement (W = rate_window_edges edges; the rate estimate is 0) the loop
+    is e_{k+1} = (1 - k_off) e_k + drift D (k_off = k_offset for e_k >= 0, k_offset_late
+    for an edge late for the clock; slew not bounded here). On exact edges the rate
+    measured over two windows is drift (to rounding), then e -> 0."""
     D = CFG.edge_interval_ns
+    W = CFG.rate_window_edges
     dl = round(D / speed)  # local ns between edges
     local, ref = 10**12, 50 * NS_PER_S
     st = _locked(speed, local, ref)
     ref += e0_ns  # the source is e0 ahead from here on
-    e_ref, rho = float(e0_ns), 0.0
+    e_ref = float(e0_ns)
     e_k = None
     for k in range(3000):
         local += dl
@@ -51,9 +54,11 @@ def test_offset_and_rate_follow_the_loop_recursion_and_converge(
         assert e_k is not None
         if k == 0:
             e_ref = e0_ns + drift * D
-        assert e_k == pytest.approx(e_ref, abs=5.0 + 1e-9 * abs(e_ref)), k
-        rho_next = rho + CFG.k_rate * e_ref
-        e_ref, rho = (1 - CFG.k_offset) * e_ref + drift * D - rho_next, rho_next
+        if k < W:
+            assert st.rate == 0.0
+            assert e_k == pytest.approx(e_ref, abs=5.0 + 1e-9 * abs(e_ref)), k
+            k_off = CFG.k_offset if e_ref >= 0 else CFG.k_offset_late
+            e_ref = (1 - k_off) * e_ref + drift * D
     assert e_k is not None and abs(e_k) < 100  # ns
     assert st.rate == pytest.approx(drift, abs=1e-9)
     assert st.steps == 0
@@ -152,3 +157,35 @@ def test_disciplined_clock_applies_edges_and_counts_steps() -> None:
     assert clk.steps == 1
     with pytest.raises(ValueError):
         DisciplineConfig(k_offset=0.0)
+
+
+@pytest.mark.parametrize("speed", [1.0, 5.0, 10.0])
+@pytest.mark.parametrize("drift", [0.0, 250e-6, -400e-6])
+def test_rate_estimate_tracks_a_known_rate_through_jitter_and_run_ending_notices(
+        speed: float, drift: float) -> None:
+    """Synthetic time edges against an independent truth: a source whose second lasts
+    1/(1 + drift) of the FSW oscillator's, a start-up offset, an edge delay of an
+    exponential 0.5 ms (wall) plus a 15 ms stall on one edge in 50, and after one edge
+    in 100 the run-ending notice repeating its second 0.3 ms later (as the simulator
+    sends it). The estimate must settle near the true rate, not at a bound."""
+    rng = np.random.default_rng(20261218)
+    cfg = DisciplineConfig.for_speed(speed)
+    D = cfg.edge_interval_ns
+    wall_per_edge = D / speed / (1.0 + drift)  # local ns between the source's seconds
+    local0, ref0 = 10**12, 50 * NS_PER_S
+    st = _locked(speed, local0, ref0 + 3_000_000)  # locked on an edge 3 ms off
+    rates = []
+    for k in range(1, 3001):
+        delay = rng.exponential(500_000) + (15_000_000 if k % 50 == 25 else 0)
+        local = local0 + round(k * wall_per_edge + delay)
+        st, _, _ = discipline_edge(st, cfg, speed, local, ref0 + k * D, 7)
+        if k % 100 == 0:
+            st, _, _ = discipline_edge(st, cfg, speed, local + 300_000, ref0 + k * D, 7)
+        if k > 1500:
+            rates.append(st.rate)
+    assert st.steps == 0
+    # unbiased (the loop-integrator estimate was off by +41, -37 and -203 ppm at x1, x5
+    # and x10 here: a bounded slew under one-sided delays), and its spread is the edge
+    # jitter in simulated time (speed x the wall delay) over the rate window
+    assert abs(float(np.mean(rates)) - drift) < 10e-6
+    assert float(np.max(np.abs(np.asarray(rates) - drift))) < 25e-6 * speed
