@@ -136,9 +136,10 @@ GNC_CHANNELS: tuple[tuple[str, Callable[[GncTelemetry], float]], ...] = (
 
 
 def gnc_inputs(sensors: SensorSnapshot,
-               device_ok: tuple[tuple[str, bool], ...] = ()) -> GncInputs:
+               device_ok: tuple[tuple[str, bool], ...] = (),
+               samples_late: bool = False) -> GncInputs:
     """The GNC step's inputs from the drivers' latest samples (sensor frames)."""
-    return GncInputs(
+    return GncInputs(samples_late=samples_late,
         gyro=sensors.gyro, star=tuple(sensors.star[i] for i in sorted(sensors.star)),
         sun=tuple(sensors.sun[i] for i in sorted(sensors.sun)), mag=sensors.mag,
         gps=sensors.gps, wheels=tuple(sensors.wheels[i] for i in sorted(sensors.wheels)),
@@ -321,6 +322,7 @@ class FlightSoftware:
                 self._time_sub = self.session.declare_subscriber(SIM_TIME_KEY,
                                                                  self._on_sim_time)
         self._gps_edge_ns = -1
+        self._late_read = False  # real time: a late read since the last GNC step
         self._wall = WallTimer()
         self.link: SpacecraftLink | None = None
         if options.ground:
@@ -441,7 +443,11 @@ class FlightSoftware:
     def io_group(self, t_ns: int) -> None:
         if isinstance(self.clock, DisciplinedClock):
             local = self.clock.local_ns()
-            self.io.receive(t_ns, self.clock.now_ns())
+            read_ns = self.clock.now_ns()
+            # a read after the next tick (a stall, then catch-up cycles) may take several
+            # samples of a device at once: their receive stamps are not their times
+            self._late_read |= read_ns > t_ns + self._tick_ns
+            self.io.receive(t_ns, read_ns)
             gps = self.io.sensors.gps
             if self.time_source == "gps" and gps is not None and gps.t_ns > self._gps_edge_ns:
                 # the OBC case: the receiver's GPS time is the time source
@@ -458,7 +464,9 @@ class FlightSoftware:
             self._pending.extend(self.link.poll_commands())
         ground, self._pending = self._pending, []
         health = self.io.health(t_ns, self._tick_ns)
-        self.gnc_state, cmd, tm = gnc_step(self.gnc_state, gnc_inputs(self.io.sensors, health),
+        late, self._late_read = self._late_read, False
+        self.gnc_state, cmd, tm = gnc_step(self.gnc_state,
+                                           gnc_inputs(self.io.sensors, health, late),
                                            t_ns, self.gnc_config, ground)
         self.last_gnc = tm
         self.mode = tm.mode

@@ -345,6 +345,10 @@ class GncInputs:
     ppu: PpuTelemetry | None = None
     #: drivers' own health flags (passed through to telemetry).
     device_ok: tuple[tuple[str, bool], ...] = ()
+    #: real time: a read since the last step ran late past the next tick (a scheduling
+    #: stall): several samples of a device may have come in one read, so their receive
+    #: stamps do not give the intervals they span (the wheel tracking check skips them).
+    samples_late: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -618,7 +622,13 @@ def _wheel_tracking(state: GncState, inputs: GncInputs, cfg: GncConfig, silent: 
     is compared with nothing), and near full speed (a saturated wheel stops accelerating
     by design). A jump far beyond any command fails the wheel at once only if the gyro
     sees the body-rate jump it implies; otherwise the sample is rejected as corrupted
-    (its wheel id is returned, and its previous sample is kept)."""
+    (its wheel id is returned, and its previous sample is kept). Skipped for samples read
+    late (``inputs.samples_late``) and for the next interval."""
+    if inputs.samples_late:
+        # a stall is not a wheel fault: nothing is compared now, nor against these
+        # samples next step (their stamps are not their times); the counts stand
+        return (tuple((-1, math.nan) for _ in cfg.wheel_ids), state.wheel_off_track,
+                state.wheels_latched, np.zeros(len(cfg.wheel_ids)), ())
     samples = {w.wheel_id: w for w in inputs.wheels if w.wheel_id in cfg.wheel_ids}
     prev, cmd = state.wheel_h_prev, state.wheel_hdot_cmd
     now = [(samples[i].t_ns, cfg.wheel_inertia_kgm2 * samples[i].speed_rpm * RPM_TO_RADPS)

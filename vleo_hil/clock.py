@@ -417,7 +417,7 @@ class DisciplineConfig:
     max_rate: float = 1e-3
     max_slew: float = 2e-3
     k_offset: float = 0.5
-    k_offset_late: float = 0.05
+    k_offset_late: float = 0.02
     k_rate: float = 0.25
     rate_window_edges: int = 30
     edge_interval_ns: int = NS_PER_S
