@@ -316,13 +316,14 @@ class FlightSoftware:
         else:
             use_realtime_thread_switching()
             self.clock = DisciplinedClock(speed=options.speed, stop=self.stop,
-                                          config=DisciplineConfig.for_speed(options.speed))
+                                          config=DisciplineConfig.for_speed(
+                                              options.speed, harness.time_source == "sim"))
             self.time_source = harness.time_source
             if self.time_source == "sim":
                 self._time_sub = self.session.declare_subscriber(SIM_TIME_KEY,
                                                                  self._on_sim_time)
         self._gps_edge_ns = -1
-        self._late_read = False  # real time: a late read since the last GNC step
+        self._late_read = False  # real time: a late read or a step since the last GNC step
         self._wall = WallTimer()
         self.link: SpacecraftLink | None = None
         if options.ground:
@@ -571,6 +572,7 @@ class FlightSoftware:
         for ch, fn in GNC_CHANNELS:
             if ch in teledict.CHANNEL_ID:
                 points.append((ch, fn(tm)))
+        points.extend(self.realtime_points())
         for ch, val in points:
             if not math.isfinite(val):
                 continue
@@ -701,6 +703,8 @@ class FlightSoftware:
                 break
             if clk.steps != steps:
                 steps = clk.steps
+                # the samples' cycle stamps across a step do not give their intervals
+                self._late_read = True
                 new_t = next_tick()
                 restarted = clk.epoch != epoch
                 if restarted or new_t < last_t - self.MAX_BACK_STEP_NS:
@@ -727,6 +731,21 @@ class FlightSoftware:
         if self.cycles:
             self.save_store(last_t)
         return self.summary(max(last_t, 0))
+
+    def realtime_points(self) -> list[tuple[str, float]]:
+        """Real-time telemetry of the last second (none in lockstep): the console's real
+        time panel and alarms."""
+        clk = self.clock
+        if not isinstance(clk, DisciplinedClock):
+            return []
+        st = clk.state
+        out = [("fsw.cycle_late_ms", clk.stats.take_recent_max_ns() / 1e6),
+               ("fsw.overrun_pct", 100.0 * clk.stats.overruns / max(self.cycles, 1)),
+               ("fsw.clock_steps", float(clk.steps)),
+               ("fsw.time_holdover", 1.0 if st.holdover else 0.0)]
+        if clk.offsets_ns and st.edges > clk.config.settle_edges:
+            out.append(("fsw.clock_offset_ms", clk.offsets_ns[-1] / 1e6))
+        return out
 
     def realtime_quality(self) -> dict[str, object]:
         """Real-time figures of this run as the FSW saw them (summary)."""

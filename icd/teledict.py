@@ -189,6 +189,24 @@ _NAV_CH: tuple[Channel, ...] = (
               "TelemetryPoint", "VLEO_TM_POINT", "value") for ax in "xyz"),
 )
 
+# --- real time (fsw.app.FlightSoftware.realtime_points; sent only on the disciplined
+# clock, docs/fsw.md "Time base"); milliseconds of flight time. Bands symmetric about 0
+# for the quantities that sit at or near 0 (the alarm hysteresis is a fraction of the
+# band's width on both sides: a lower bound at 0 would hold a nominal 0.4 ms in the band)
+_REALTIME_CH: tuple[Channel, ...] = (
+    Channel("fsw.clock_offset_ms", "ms", "Sim-FSW clock offset at the last time edge "
+            "(source minus FSW clock; the edge's delivery delay in it)", "TelemetryPoint",
+            "VLEO_TM_POINT", "value", (-20.0, 20.0), (-200.0, 200.0)),
+    Channel("fsw.cycle_late_ms", "ms", "Largest FSW cycle-start lateness in the last "
+            "second", "TelemetryPoint", "VLEO_TM_POINT", "value", (-50.0, 50.0), (-100.0, 100.0)),
+    Channel("fsw.overrun_pct", "%", "FSW cycles that missed their deadline since start",
+            "TelemetryPoint", "VLEO_TM_POINT", "value", (-1.0, 1.0), (-10.0, 10.0)),
+    Channel("fsw.clock_steps", "-", "FSW clock steps since start (the lock is one)",
+            "TelemetryPoint", "VLEO_TM_POINT", "value", (-0.5, 1.5), (-0.5, 10.5)),
+    Channel("fsw.time_holdover", "-", "1: time source lost, clock in holdover",
+            "TelemetryPoint", "VLEO_TM_POINT", "value", (0.0, 0.0)),
+)
+
 # --- survival SAFE, wheel-saturation forecast, per-orbit figures of the hold
 # (fsw.app.GNC_CHANNELS, fsw.fdir, fsw.safe_mode; docs/fsw.md "Survival")
 _SURVIVAL_CH: tuple[Channel, ...] = (
@@ -384,6 +402,7 @@ CHANNELS: tuple[Channel, ...] = (
             "VLEO_LINK", "rejected_total", (0.0, 0.0), (0.0, 5.0), mav_type="uint32_t"),
     # appended at the end: channel ids are positions, earlier archives keep theirs
     *_SURVIVAL_CH,
+    *_REALTIME_CH,
 )
 
 BY_NAME: dict[str, Channel] = {c.name: c for c in CHANNELS}

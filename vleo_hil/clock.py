@@ -160,11 +160,18 @@ class TimingStats:
     wakeups: int = 0
     _lateness_ns: list[int] = field(default_factory=list)
     _max_samples: int = 100_000
+    _recent_max_ns: int = 0
 
     def record(self, lateness_ns: int) -> None:
         self.wakeups += 1
+        self._recent_max_ns = max(self._recent_max_ns, lateness_ns)
         if len(self._lateness_ns) < self._max_samples:
             self._lateness_ns.append(lateness_ns)
+
+    def take_recent_max_ns(self) -> int:
+        """Largest lateness since the last call (telemetry), then reset."""
+        m, self._recent_max_ns = self._recent_max_ns, 0
+        return m
 
     def summary(self) -> dict[str, float]:
         """p50/p99/max wake-up lateness [µs] and counts."""
@@ -411,6 +418,10 @@ class DisciplineConfig:
     :param holdover_ns: time without an edge after which the clock is in holdover.
     :param settle_edges: edges of a time base before one far-off edge counts as an
         outlier rather than a step.
+    :param late_step_edges: far-off edges *late* for the clock in a row before the clock
+        steps back (an early edge needs two): no delay makes an edge early, but a stall
+        of the sender or the host makes a few in a row late, and stepping back on them
+        (then forward again) is two steps of the FSW's time for a scheduling hiccup.
     """
 
     step_ns: int = 20_000_000
@@ -423,15 +434,21 @@ class DisciplineConfig:
     edge_interval_ns: int = NS_PER_S
     holdover_ns: int = 3 * NS_PER_S
     settle_edges: int = 3
+    late_step_edges: int = 5
 
     @classmethod
-    def for_speed(cls, speed: float) -> DisciplineConfig:
+    def for_speed(cls, speed: float, arrival_stamped: bool = True) -> DisciplineConfig:
         """The bounds for a speed factor: host scheduling delays an edge by wall ms,
         which is speed x that in simulated time, so the step threshold and the holdover
         delay scale with the speed (holdover after 3 missed edges, never under 1 s of
-        wall time)."""
+        wall time). ``arrival_stamped=False``: the edges are stamped when a cycle reads
+        them (the GPS time of a receiver log), not on arrival; their lateness is the
+        read's tick quantisation, not a one-sided delay, so late edges get the full
+        gain too."""
+        base = cls()
         return cls(step_ns=max(20_000_000, round(speed * 20e6)),
-                   holdover_ns=max(3 * NS_PER_S, round(speed * NS_PER_S)))
+                   holdover_ns=max(3 * NS_PER_S, round(speed * NS_PER_S)),
+                   k_offset_late=base.k_offset_late if arrival_stamped else base.k_offset)
 
     def __post_init__(self) -> None:
         if not (self.step_ns > 0 and self.edge_interval_ns > 0 and self.holdover_ns > 0):
@@ -470,6 +487,7 @@ class DisciplineState:
     holdovers: int = 0
     outliers: int = 0
     step_pending: bool = False  # the last edge was off by more than step_ns
+    late_pending: int = 0  # far-off late edges in a row (outliers so far)
     # the rate's baseline: the least-delayed edge of the last window (local stamp,
     # source time; base_local_ns < 0: none yet), the source time the current window
     # started at and its least-delayed edge so far
@@ -505,6 +523,7 @@ def discipline_edge(st: DisciplineState, cfg: DisciplineConfig, speed: float,
         new = dataclasses.replace(
             st, local_ns=local_ns, t_ns=ref_ns, rate=st.rate if st.epoch == epoch else 0.0,
             slew=0.0, locked=True, holdover=False, epoch=epoch, step_pending=False,
+            late_pending=0,
             last_edge_local_ns=local_ns, edges=st.edges + 1,
             steps=st.steps + (1 if st.edges else 0), base_local_ns=-1,
             window_ref_ns=ref_ns, best_local_ns=local_ns, best_ref_ns=ref_ns,
@@ -518,19 +537,23 @@ def discipline_edge(st: DisciplineState, cfg: DisciplineConfig, speed: float,
     if st.holdover:
         gap = (local_ns - st.last_edge_local_ns) * speed / NS_PER_S
         events.append(f"time source back after {gap:.1f} s: offset {err / 1e6:+.3f} ms")
-    if abs(err) > cfg.step_ns and not st.step_pending and not st.holdover \
-            and st.edges >= cfg.settle_edges:
+    settled = not st.holdover and st.edges >= cfg.settle_edges
+    if abs(err) > cfg.step_ns and settled and (
+            not st.step_pending or (err < 0 and st.late_pending + 1 < cfg.late_step_edges)):
         # one edge far off (a delayed message on a loaded host) is not a time step: the
-        # clock steps only when the next edge agrees (at once while settling after a lock:
-        # the locking edge itself may have been the delayed one)
-        return dataclasses.replace(st, step_pending=True, outliers=st.outliers + 1), err, ()
+        # clock steps only when the next edge agrees, or the next late_step_edges - 1 for
+        # late ones (at once while settling after a lock: the locking edge itself may
+        # have been the delayed one)
+        return dataclasses.replace(st, step_pending=True, outliers=st.outliers + 1,
+                                   late_pending=st.late_pending + 1 if err < 0 else 0
+                                   ), err, ()
     if abs(err) > cfg.step_ns:
         events.append(f"time step: clock stepped by {err / 1e6:+.1f} ms to t = "
                       f"{ref_ns / NS_PER_S:.3f} s")
         new = dataclasses.replace(st, local_ns=local_ns, t_ns=ref_ns, slew=0.0,
                                   holdover=False, last_edge_local_ns=local_ns,
                                   edges=st.edges + 1, steps=st.steps + 1,
-                                  step_pending=False, base_local_ns=-1,
+                                  step_pending=False, late_pending=0, base_local_ns=-1,
                                   window_ref_ns=ref_ns, best_local_ns=local_ns,
                                   best_ref_ns=ref_ns)  # the source's time jumped
         return new, err, tuple(events)
@@ -558,7 +581,7 @@ def discipline_edge(st: DisciplineState, cfg: DisciplineConfig, speed: float,
     slew = min(max(k * err / cfg.edge_interval_ns, -cfg.max_slew), cfg.max_slew)
     new = dataclasses.replace(st, local_ns=local_ns, t_ns=pred, rate=rate, slew=slew,
                               holdover=False, last_edge_local_ns=local_ns,
-                              edges=st.edges + 1, step_pending=False,
+                              edges=st.edges + 1, step_pending=False, late_pending=0,
                               base_local_ns=base_local, base_ref_ns=base_ref,
                               window_ref_ns=window_ref, best_local_ns=best_local,
                               best_ref_ns=best_ref, rate_measured=rate_measured)

@@ -1,7 +1,7 @@
 // vleo-hil operator console. Data arrive by server-sent events (/api/stream) at >= 10 Hz.
 'use strict';
 const state = { dict: null, byId: {}, rows: {}, plots: [], frames: 0, rateCount: 0, lastSnap: null,
-  cmds: {}, pending: null, track: [] };
+  cmds: {}, pending: null, track: [], latest: {} };
 window.__vleo = state;
 
 const PLOTS = [
@@ -77,7 +77,7 @@ function apply(s) {
   updateValues(s, tNow, age);
   for (const [cid, pts] of Object.entries(s.new)) for (const p of state.plots) {
     const i = p.ids.indexOf(+cid); if (i >= 0) for (const [t, v] of pts) p.push(i, t / 1e9, v); }
-  updateAlarms(s.alarms); updateEvents(s.events); updateCommands(s.commands); updateLink(s);
+  updateAlarms(s.alarms); updateEvents(s.events); updateCommands(s.commands); updateLink(s); updateRealtime();
   updateParams(s.params);
   for (const x of s.track) state.track.push(x); if (state.track.length > 20000) state.track.splice(0, 5000);
   if (s.track.length || !state.trackDrawn) { state.trackDirty = true; state.trackDrawn = true; }
@@ -92,6 +92,7 @@ function updateValues(s, tNow, linkAge) {
       state.rows[cid] = r;
       const after = Object.keys(state.rows).map(Number).filter(k => k > +cid).sort((a, b) => a - b)[0];
       if (after !== undefined && state.rows[after].parentNode) tb.insertBefore(r, state.rows[after]); else tb.appendChild(r); }
+    state.latest[state.byId[cid].name] = [v, lvl];
     r.children[1].textContent = fmtNum(v);
     const ageS = (tNow - t) / 1e9; r.children[3].textContent = ageS.toFixed(1);
     const stale = ageS > 10 || (linkAge !== null && linkAge > 5);
@@ -177,6 +178,26 @@ function updateLink(s) {
   else if (!s.passes.length) ul.appendChild(el('li', { class: 'muted' }, 'no pass predicted (need orbit)'));
   for (const p of s.passes) { const now = p.aos_t_ns <= s.t_ns && s.t_ns <= p.los_t_ns;
     ul.appendChild(el('li', {}, `${now ? 'NOW ' : ''}AOS ${fmtUTC(state.epoch + p.aos_t_ns / 1e9)}, LOS ${fmtUTC(state.epoch + p.los_t_ns / 1e9)} UTC, max el ${p.max_el_deg.toFixed(1)}\u00b0`)); }
+}
+
+// the FSW's real-time figures (sent on its disciplined clock only) and the verdict from
+// their limit levels; in lockstep none arrive and the panel says so
+const RT_ITEMS = [['clock offset', 'fsw.clock_offset_ms', 'ms'], ['cycle start late (1 s max)', 'fsw.cycle_late_ms', 'ms'],
+  ['overruns', 'fsw.overruns', ''], ['overrun share', 'fsw.overrun_pct', '%'], ['clock steps', 'fsw.clock_steps', ''],
+  ['holdover', 'fsw.time_holdover', '']];
+function updateRealtime() {
+  const L = state.latest, dl = document.getElementById('rt'), p = document.getElementById('rt-verdict');
+  if (L['fsw.cycle_late_ms'] === undefined) return;
+  dl.replaceChildren();
+  const bad = [];
+  for (const [label, name, unit] of RT_ITEMS) {
+    const x = L[name]; const v = x === undefined ? '?' : `${fmtNum(x[0])}${unit ? ' ' + unit : ''}`;
+    const dd = el('dd', { 'data-channel': name }, v);
+    if (x !== undefined && x[1] > 0) { dd.className = x[1] === 2 ? 'red' : 'yellow'; if (name !== 'fsw.overruns') bad.push(label); }
+    dl.append(el('dt', {}, label), dd);
+  }
+  p.textContent = bad.length ? `real time NOT kept (${bad.join(', ')})` : 'real time kept';
+  p.className = bad.length ? 'bad' : 'ok';
 }
 
 function footprint(lat0, lon0, altKm, maskDeg) {

@@ -247,8 +247,10 @@ def test_time_source_dropped_for_30_s_holdover_keeps_flying_and_resyncs(
             fsw.kill()
     # 3 s of silence after the last edge (29 s), on the FSW's clock
     assert 30.5 <= float(lost.group(1)) <= 37.0, fsw.out[-3000:]
-    assert 29.0 <= float(back.group(2)) <= 34.0
     if kept_real_time(sim.summary("sim")):
+        # the gap on the FSW's oscillator (a simulator that fell behind its clock before
+        # the gap catches up in it: 30 simulated seconds in less wall time)
+        assert 29.0 <= float(back.group(2)) <= 34.0
         # the oscillator held over 30 s (a simulator falling behind its clock during the
         # gap moves its time away from the FSW's, which has nothing to follow)
         assert abs(float(back.group(3))) < 250.0

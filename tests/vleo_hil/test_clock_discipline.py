@@ -189,3 +189,27 @@ def test_rate_estimate_tracks_a_known_rate_through_jitter_and_run_ending_notices
     # jitter in simulated time (speed x the wall delay) over the rate window
     assert abs(float(np.mean(rates)) - drift) < 10e-6
     assert float(np.max(np.abs(np.asarray(rates) - drift))) < 25e-6 * speed
+
+
+def test_late_far_edges_step_back_only_after_late_step_edges_in_a_row() -> None:
+    """A stall making a few edges late in a row (one-sided: none comes early) is not a
+    time step; a source really behind the clock is stepped to after late_step_edges."""
+    st = _locked(1.0, 0, 0)
+    for k in (1, 2, 3):  # settled
+        st, _, _ = discipline_edge(st, CFG, 1.0, k * NS_PER_S, k * NS_PER_S, 7)
+    late = 80_000_000  # 80 ms late for the clock: beyond step_ns
+    k = 4
+    for _ in range(CFG.late_step_edges - 1):
+        st, off, ev = discipline_edge(st, CFG, 1.0, k * NS_PER_S + late, k * NS_PER_S, 7)
+        assert off == -late and ev == () and st.steps == 0
+        k += 1
+    # an on-time edge ends the run of late ones: nothing stepped, the count restarts
+    st, off, ev = discipline_edge(st, CFG, 1.0, k * NS_PER_S, k * NS_PER_S, 7)
+    assert off == 0 and st.steps == 0 and st.late_pending == 0
+    assert st.outliers == CFG.late_step_edges - 1
+    for i in range(CFG.late_step_edges):
+        k += 1
+        st, off, ev = discipline_edge(st, CFG, 1.0, k * NS_PER_S + late, k * NS_PER_S, 7)
+        assert (st.steps == 1) == (i == CFG.late_step_edges - 1)
+    assert "time step" in ev[0] and "-80.0 ms" in ev[0]
+    assert disciplined_time_ns(st, k * NS_PER_S + late, 1.0, CFG) == k * NS_PER_S

@@ -1,0 +1,96 @@
+"""The console's real-time panel in headless Chromium: the FSW's real-time figures,
+the verdict from their limits, and a real-time alarm that latches and counts instead of
+re-firing (skipped with a reason where /usr/bin/chromium is absent)."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from vleo_hil import messages as m
+
+CHROMIUM = Path("/usr/bin/chromium")
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(not CHROMIUM.exists(),
+                       reason="/usr/bin/chromium absent: run tools/install-browser.sh"),
+]
+
+
+class RealtimeFsw(threading.Thread):
+    """A stand-in FSW on its disciplined clock: heartbeat, FswStatus and the real-time
+    channels at 20 Hz of flight time; ``late_script`` values of fsw.cycle_late_ms go
+    first, one per cycle, then 0.4 ms."""
+
+    def __init__(self, link: Any) -> None:
+        super().__init__(daemon=True)
+        self.link = link
+        self.realtime = False
+        self.late_script: list[float] = []
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        t, i = 0, 0
+        while not self.stop.is_set():
+            self.link.heartbeat(t, m.Mode.NOMINAL)
+            self.link.publish(m.FswStatus(t, m.Mode.NOMINAL, i, 300_000, 0, (), 0))
+            if self.realtime:
+                late = self.late_script.pop(0) if self.late_script else 0.4
+                for ch, v in (("fsw.clock_offset_ms", 0.3), ("fsw.cycle_late_ms", late),
+                              ("fsw.overrun_pct", 0.1), ("fsw.clock_steps", 1.0),
+                              ("fsw.time_holdover", 0.0)):
+                    self.link.publish(m.TelemetryPoint(t, ch, v, i))
+            t += 50_000_000
+            i += 1
+            time.sleep(0.05)
+
+
+@pytest.fixture
+def page(tmp_path: Path) -> Any:
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with sync_api.sync_playwright() as p:
+        ctx = p.chromium.launch_persistent_context(
+            str(tmp_path / "chromium-profile"), executable_path=str(CHROMIUM), headless=True,
+            args=FLAGS, viewport={"width": 1600, "height": 1000})
+        try:
+            pg = ctx.new_page()
+            pg.set_default_timeout(15_000)
+            yield pg
+        finally:
+            ctx.close()
+
+
+def test_realtime_panel_verdict_and_latched_alarm(ground: Any, page: Any) -> None:
+    fsw = RealtimeFsw(ground.link())
+    fsw.start()
+    try:
+        page.goto(ground.base_url + "/")
+        page.fill("#token", ground.token)
+        page.click("#signin")
+        page.wait_for_selector("#values tr[data-channel='fsw.overruns']")
+        # lockstep (no real-time channel yet): the panel says so
+        assert page.inner_text("#rt-verdict").startswith("lockstep")
+        # real time, a stalled second (cycle start 80 ms late: red) ten times over
+        fsw.late_script = [80.0, 0.4] * 10
+        fsw.realtime = True
+        page.wait_for_selector("#alarms li[data-channel='fsw.cycle_late_ms'][data-count='10']")
+        assert page.locator("#alarms li[data-channel='fsw.cycle_late_ms']").count() == 1
+        assert page.locator("#events li.kind-alarm").count() == 1  # one event, not ten
+        # back within limits: real time kept, figures shown; the alarm stays latched
+        page.wait_for_selector("#rt-verdict.ok:has-text('real time kept')")
+        assert page.inner_text("#rt dd[data-channel='fsw.clock_offset_ms']") == "0.3 ms"
+        assert page.inner_text("#rt dd[data-channel='fsw.overruns']") == "0"
+        assert page.locator("#alarms li[data-channel='fsw.cycle_late_ms']").count() == 1
+        # a persistent violation turns the verdict and names the figure
+        fsw.late_script = [80.0] * 1000
+        page.wait_for_selector("#rt-verdict.bad:has-text('cycle start late')")
+    finally:
+        fsw.stop.set()
+        fsw.join(5)
