@@ -402,10 +402,11 @@ class DisciplineConfig:
     :param k_offset: fraction of the measured offset slewed out before the next edge when
         the edge came early for the clock (the clock is behind: no delay makes an edge
         early).
-    :param k_offset_late: the same for an edge late for the clock: a message delay
-        (scheduling, transport; one-sided, heavy-tailed) looks like a clock ahead, so a
-        late edge moves the clock little and the clock follows the earliest arrivals,
-        the lower envelope of the delay, not its mean.
+    :param k_offset_late: the same for an edge late for the clock once the rate has been
+        measured (before, ``k_offset``: the lateness may be the oscillator's drift): a
+        message delay (scheduling, transport; one-sided, heavy-tailed) looks like a
+        clock ahead, so a late edge moves the clock little and the clock follows the
+        earliest arrivals, the lower envelope of the delay, not its mean.
     :param k_rate: weight of each new rate measurement in the rate estimate (a low-pass:
         each measurement carries the delays of its two edges).
     :param rate_window_edges: the rate is measured between the least-delayed edges of
@@ -427,8 +428,8 @@ class DisciplineConfig:
     step_ns: int = 20_000_000
     max_rate: float = 1e-3
     max_slew: float = 2e-3
-    k_offset: float = 0.5
-    k_offset_late: float = 0.02
+    k_offset: float = 1.0
+    k_offset_late: float = 0.01
     k_rate: float = 0.25
     rate_window_edges: int = 30
     edge_interval_ns: int = NS_PER_S
@@ -443,12 +444,13 @@ class DisciplineConfig:
         delay scale with the speed (holdover after 3 missed edges, never under 1 s of
         wall time). ``arrival_stamped=False``: the edges are stamped when a cycle reads
         them (the GPS time of a receiver log), not on arrival; their lateness is the
-        read's tick quantisation, not a one-sided delay, so late edges get the full
-        gain too."""
+        read's tick quantisation, not a one-sided delay: one gain of 0.5 for both
+        signs (an edge then moves the clock within the quantisation step, not across)."""
         base = cls()
+        k_early, k_late = (base.k_offset, base.k_offset_late) if arrival_stamped else (0.5, 0.5)
         return cls(step_ns=max(20_000_000, round(speed * 20e6)),
                    holdover_ns=max(3 * NS_PER_S, round(speed * NS_PER_S)),
-                   k_offset_late=base.k_offset_late if arrival_stamped else base.k_offset)
+                   k_offset=k_early, k_offset_late=k_late)
 
     def __post_init__(self) -> None:
         if not (self.step_ns > 0 and self.edge_interval_ns > 0 and self.holdover_ns > 0):
@@ -577,7 +579,9 @@ def discipline_edge(st: DisciplineState, cfg: DisciplineConfig, speed: float,
             rate_measured = True
         base_local, base_ref = best_local, best_ref
         window_ref, best_local, best_ref = ref_ns, -1, 0
-    k = cfg.k_offset if err >= 0 else cfg.k_offset_late
+    # a late edge is mostly its delay once the rate is known; before, it may be the
+    # oscillator's drift, which the full gain follows until the rate is measured
+    k = cfg.k_offset if err >= 0 or not rate_measured else cfg.k_offset_late
     slew = min(max(k * err / cfg.edge_interval_ns, -cfg.max_slew), cfg.max_slew)
     new = dataclasses.replace(st, local_ns=local_ns, t_ns=pred, rate=rate, slew=slew,
                               holdover=False, last_edge_local_ns=local_ns,

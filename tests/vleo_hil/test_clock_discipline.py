@@ -35,9 +35,9 @@ def test_offset_and_rate_follow_the_loop_recursion_and_converge(
 
     Reference: with D the edge interval and e_k the offset measured at edge k, until the
     first rate measurement (W = rate_window_edges edges; the rate estimate is 0) the loop
-    is e_{k+1} = (1 - k_off) e_k + drift D (k_off = k_offset for e_k >= 0, k_offset_late
-    for an edge late for the clock; slew not bounded here). On exact edges the rate
-    measured over two windows is drift (to rounding), then e -> 0."""
+    is e_{k+1} = (1 - k_offset) e_k + drift D (k_offset_late applies to late edges only
+    once the rate is measured; slew not bounded here). On exact edges the rate measured
+    over two windows is drift (to rounding), then e -> 0."""
     D = CFG.edge_interval_ns
     W = CFG.rate_window_edges
     dl = round(D / speed)  # local ns between edges
@@ -57,7 +57,7 @@ def test_offset_and_rate_follow_the_loop_recursion_and_converge(
         if k < W:
             assert st.rate == 0.0
             assert e_k == pytest.approx(e_ref, abs=5.0 + 1e-9 * abs(e_ref)), k
-            k_off = CFG.k_offset if e_ref >= 0 else CFG.k_offset_late
+            k_off = CFG.k_offset  # either sign: the rate is not measured yet
             e_ref = (1 - k_off) * e_ref + drift * D
     assert e_k is not None and abs(e_k) < 100  # ns
     assert st.rate == pytest.approx(drift, abs=1e-9)
