@@ -540,12 +540,13 @@ def discipline_edge(st: DisciplineState, cfg: DisciplineConfig, speed: float,
         gap = (local_ns - st.last_edge_local_ns) * speed / NS_PER_S
         events.append(f"time source back after {gap:.1f} s: offset {err / 1e6:+.3f} ms")
     settled = not st.holdover and st.edges >= cfg.settle_edges
-    if abs(err) > cfg.step_ns and settled and (
-            not st.step_pending or (err < 0 and st.late_pending + 1 < cfg.late_step_edges)):
+    if abs(err) > cfg.step_ns and not st.holdover and (
+            (settled and not st.step_pending)
+            or (err < 0 and st.late_pending + 1 < cfg.late_step_edges)):
         # one edge far off (a delayed message on a loaded host) is not a time step: the
         # clock steps only when the next edge agrees, or the next late_step_edges - 1 for
-        # late ones (at once while settling after a lock: the locking edge itself may
-        # have been the delayed one)
+        # late ones (an early one at once while settling after a lock: the locking edge
+        # itself may have been the delayed one; a late one never)
         return dataclasses.replace(st, step_pending=True, outliers=st.outliers + 1,
                                    late_pending=st.late_pending + 1 if err < 0 else 0
                                    ), err, ()

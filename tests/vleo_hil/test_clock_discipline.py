@@ -213,3 +213,13 @@ def test_late_far_edges_step_back_only_after_late_step_edges_in_a_row() -> None:
         assert (st.steps == 1) == (i == CFG.late_step_edges - 1)
     assert "time step" in ev[0] and "-80.0 ms" in ev[0]
     assert disciplined_time_ns(st, k * NS_PER_S + late, 1.0, CFG) == k * NS_PER_S
+
+
+def test_while_settling_a_late_far_edge_is_an_outlier() -> None:
+    """Right after the lock an early far edge steps at once (the locking edge was the
+    late one), a late one does not (seen: -64 then +63 ms steps 2 s apart at x1)."""
+    st = _locked(1.0, 0, 0)
+    st, off, ev = discipline_edge(st, CFG, 1.0, NS_PER_S + 64_000_000, NS_PER_S, 7)
+    assert off == -64_000_000 and ev == () and st.steps == 0 and st.outliers == 1
+    st, off, ev = discipline_edge(st, CFG, 1.0, 2 * NS_PER_S, 2 * NS_PER_S, 7)
+    assert off == 0 and st.steps == 0
