@@ -449,6 +449,9 @@ class FlightSoftware:
             # samples of a device at once: their receive stamps are not their times
             self._late_read |= read_ns > t_ns + self._tick_ns
             self.io.receive(t_ns, read_ns)
+            # or samples arrived in a burst (the simulator catching up after a stall)
+            self._late_read |= self.io.burst
+            self.io.burst = False
             gps = self.io.sensors.gps
             if self.time_source == "gps" and gps is not None and gps.t_ns > self._gps_edge_ns:
                 # the OBC case: the receiver's GPS time is the time source

@@ -215,6 +215,8 @@ class DeviceIO:
                 self.sensors.mag_q_B2S = q
         self.commands_sent = 0
         self.rx_timing = RxTiming()
+        #: real time: a read took two samples of one device since the flag was cleared
+        self.burst = False
         self._digest = hashlib.sha256()
         self._record = record.open("w") if record is not None else None
 
@@ -251,8 +253,14 @@ class DeviceIO:
         for link in self.links.values():
             link.pump(t_ns)
         for d in self.drivers:
+            kinds: set[type] = set()
             for msg in d.poll():
                 if read_ns is not None:
+                    if type(msg) in kinds:
+                        # two samples of a device in one read (a sender catching up
+                        # after a stall): the stamp is not the latest one's time
+                        self.burst = True
+                    kinds.add(type(msg))
                     msg = self._stamp(d, msg, t_ns, read_ns)
                 self.sensors.ingest(msg)
 

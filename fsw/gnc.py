@@ -346,9 +346,9 @@ class GncInputs:
     #: drivers' own health flags (passed through to telemetry).
     device_ok: tuple[tuple[str, bool], ...] = ()
     #: real time: a read since the last step ran late past the next tick (a scheduling
-    #: stall), or the FSW clock stepped: several samples of a device may have come in one
-    #: read, or the stamps jumped, so their receive stamps do not give the intervals they
-    #: span (the wheel tracking check skips them).
+    #: stall), a read took two samples of one device (a sender catching up), or the FSW
+    #: clock stepped: the receive stamps do not give the intervals the samples span (the
+    #: wheel tracking check skips them).
     samples_late: bool = False
 
 
