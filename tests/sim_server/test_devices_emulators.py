@@ -92,8 +92,10 @@ class Rig:
     def em(self, name: str) -> DeviceEmulator:
         return next(e for e in self.emulators if e.name == name)
 
-    def cycle(self, truth: TruthOutput | None = None, poll: bool = True) -> None:
-        """FSW cycle at t (polls), simulator handles it, steps, serves the truth at t+1."""
+    def cycle(self, truth: TruthOutput | None = None, poll: bool = True,
+              read: bool = True) -> None:
+        """FSW cycle at t (polls), simulator handles it, steps, serves the truth at t+1
+        (``read=False``: the FSW's drivers do not decode it yet, as in a stalled cycle)."""
         if poll:
             self.io.poll_due(self.t_ns)
         for name, n in self.io.tx_counts().items():
@@ -112,7 +114,8 @@ class Rig:
             link.flush()
             counts[name] = link.tx_count
         self.io.wait_rx(counts, self.t_ns, 5.0)
-        self.io.receive(self.t_ns)
+        if read:
+            self.io.receive(self.t_ns)
 
     def close(self) -> None:
         self.io.close()
@@ -277,3 +280,20 @@ def test_fuzzed_can_frames_and_uart_bytes_are_counted_and_survived(rig: Rig) -> 
         assert acc[dev] >= {"gyro": 15, "wheel_1": 15, "star_tracker_1": 5, "gps": 2,
                             "magnetometer": 5}[dev], (dev, acc, rig.io.rejected())
     assert any(k.startswith("star_tracker_1") for k in rig.io.rejected())
+
+
+def test_a_real_time_read_of_two_samples_of_a_device_is_a_burst(rig: Rig) -> None:
+    """Real time: one read that decodes two ticks' samples of a device (a simulator
+    catching up after a stall) flags ``DeviceIO.burst`` (the wheel tracking check then
+    skips those samples); a read of one tick's does not, nor does a lockstep read."""
+    rig.cycle()
+    rig.cycle()
+    assert not rig.io.burst  # lockstep reads never flag
+    rig.cycle(read=False)
+    rig.io.receive(rig.t_ns, rig.t_ns)  # one tick's samples, real-time stamps
+    assert not rig.io.burst
+    rig.cycle(read=False)
+    rig.cycle(read=False)
+    rig.io.receive(rig.t_ns, rig.t_ns)  # two ticks' samples in one read
+    assert rig.io.burst
+    assert rig.io.sensors.gyro is not None and rig.io.sensors.gyro.t_ns == rig.t_ns
