@@ -54,6 +54,7 @@ from vleo_hil.clock import (
     StopRequested,
     WallTimer,
     host_cpu_s,
+    use_realtime_thread_switching,
 )
 from vleo_hil.gnc import frames
 from vleo_hil.harness import Harness
@@ -136,9 +137,10 @@ GNC_CHANNELS: tuple[tuple[str, Callable[[GncTelemetry], float]], ...] = (
 
 
 def gnc_inputs(sensors: SensorSnapshot,
-               device_ok: tuple[tuple[str, bool], ...] = ()) -> GncInputs:
+               device_ok: tuple[tuple[str, bool], ...] = (),
+               samples_late: bool = False) -> GncInputs:
     """The GNC step's inputs from the drivers' latest samples (sensor frames)."""
-    return GncInputs(
+    return GncInputs(samples_late=samples_late,
         gyro=sensors.gyro, star=tuple(sensors.star[i] for i in sorted(sensors.star)),
         sun=tuple(sensors.sun[i] for i in sorted(sensors.sun)), mag=sensors.mag,
         gps=sensors.gps, wheels=tuple(sensors.wheels[i] for i in sorted(sensors.wheels)),
@@ -317,18 +319,16 @@ class FlightSoftware:
                 self.session, self.io.tx_counts, self._rx_barrier, options.tick_timeout_s,
                 self.stop)
         else:
-            # host scheduling delays an edge by wall ms, which is speed x that in
-            # simulated time: the step threshold and the holdover delay scale with the
-            # speed (holdover after 3 missed edges, and never under 1 s of wall time)
-            self.clock = DisciplinedClock(speed=options.speed, stop=self.stop, config=(
-                DisciplineConfig(step_ns=max(20_000_000, round(options.speed * 20e6)),
-                                 holdover_ns=max(3 * NS_PER_S,
-                                                 round(options.speed * NS_PER_S)))))
+            use_realtime_thread_switching()
+            self.clock = DisciplinedClock(speed=options.speed, stop=self.stop,
+                                          config=DisciplineConfig.for_speed(
+                                              options.speed, harness.time_source == "sim"))
             self.time_source = harness.time_source
             if self.time_source == "sim":
                 self._time_sub = self.session.declare_subscriber(SIM_TIME_KEY,
                                                                  self._on_sim_time)
         self._gps_edge_ns = -1
+        self._late_read = False  # real time: a late read or a step since the last GNC step
         self._wall = WallTimer()
         self.link: SpacecraftLink | None = None
         if options.ground:
@@ -362,7 +362,8 @@ class FlightSoftware:
         except MessageError:
             return
         if isinstance(msg, SimTime):
-            clk.edge(msg.t_ns, msg.epoch, local, final=msg.final)
+            clk.edge(msg.t_ns, msg.epoch, local, final=msg.final, host_clock=msg.host_clock,
+                     host_sent_ns=msg.host_sent_ns)
 
     def _rx_barrier(self, counts: dict[str, int]) -> None:
         # stamped with the tick being delivered (the simulator sent them at that time),
@@ -448,7 +449,14 @@ class FlightSoftware:
     def io_group(self, t_ns: int) -> None:
         if isinstance(self.clock, DisciplinedClock):
             local = self.clock.local_ns()
-            self.io.receive(t_ns, self.clock.now_ns())
+            read_ns = self.clock.now_ns()
+            # a read after the next tick (a stall, then catch-up cycles) may take several
+            # samples of a device at once: their receive stamps are not their times
+            self._late_read |= read_ns > t_ns + self._tick_ns
+            self.io.receive(t_ns, read_ns)
+            # or samples arrived in a burst (the simulator catching up after a stall)
+            self._late_read |= self.io.burst
+            self.io.burst = False
             gps = self.io.sensors.gps
             if self.time_source == "gps" and gps is not None and gps.t_ns > self._gps_edge_ns:
                 # the OBC case: the receiver's GPS time is the time source
@@ -465,7 +473,9 @@ class FlightSoftware:
             self._pending.extend(self.link.poll_commands())
         ground, self._pending = self._pending, []
         health = self.io.health(t_ns, self._tick_ns)
-        self.gnc_state, cmd, tm = gnc_step(self.gnc_state, gnc_inputs(self.io.sensors, health),
+        late, self._late_read = self._late_read, False
+        self.gnc_state, cmd, tm = gnc_step(self.gnc_state,
+                                           gnc_inputs(self.io.sensors, health, late),
                                            t_ns, self.gnc_config, ground)
         self.last_gnc = tm
         self.mode = tm.mode
@@ -571,6 +581,7 @@ class FlightSoftware:
         for ch, fn in GNC_CHANNELS:
             if ch in teledict.CHANNEL_ID:
                 points.append((ch, fn(tm)))
+        points.extend(self.realtime_points())
         for ch, val in points:
             if not math.isfinite(val):
                 continue
@@ -707,6 +718,8 @@ class FlightSoftware:
                 break
             if clk.steps != steps:
                 steps = clk.steps
+                # the samples' cycle stamps across a step do not give their intervals
+                self._late_read = True
                 new_t = next_tick()
                 restarted = clk.epoch != epoch
                 if restarted or new_t < last_t - self.MAX_BACK_STEP_NS:
@@ -734,6 +747,21 @@ class FlightSoftware:
             self.save_store(last_t)
         return self.summary(max(last_t, 0))
 
+    def realtime_points(self) -> list[tuple[str, float]]:
+        """Real-time telemetry of the last second (none in lockstep): the console's real
+        time panel and alarms."""
+        clk = self.clock
+        if not isinstance(clk, DisciplinedClock):
+            return []
+        st = clk.state
+        out = [("fsw.cycle_late_ms", clk.stats.take_recent_max_ns() / 1e6),
+               ("fsw.overrun_pct", 100.0 * clk.stats.overruns / max(self.cycles, 1)),
+               ("fsw.clock_steps", float(clk.steps)),
+               ("fsw.time_holdover", 1.0 if st.holdover else 0.0)]
+        if clk.offsets_ns and st.edges > clk.config.settle_edges:
+            out.append(("fsw.clock_offset_ms", clk.offsets_ns[-1] / 1e6))
+        return out
+
     def realtime_quality(self) -> dict[str, object]:
         """Real-time figures of this run as the FSW saw them (summary)."""
         import numpy as np
@@ -742,6 +770,7 @@ class FlightSoftware:
         if not isinstance(clk, DisciplinedClock):
             return {}
         off = np.abs(np.asarray(clk.offsets_ns[3:] or [0], dtype=float)) / 1e6
+        exact = np.abs(np.asarray(clk.exact_offsets_ns[3:], dtype=float)) / 1e6
         st = clk.state
         wake = clk.stats.summary()
         return {
@@ -750,6 +779,10 @@ class FlightSoftware:
             "clock_offset_ms": {"p50": float(np.percentile(off, 50)),
                                 "p99": float(np.percentile(off, 99)),
                                 "max": float(off.max()), "edges": st.edges},
+            "clock_offset_exact_ms": ({"p50": float(np.percentile(exact, 50)),
+                                       "p99": float(np.percentile(exact, 99)),
+                                       "max": float(exact.max()), "edges": int(exact.size)}
+                                      if exact.size else None),
             "clock_steps": clk.steps, "clock_outliers": st.outliers,
             "holdovers": st.holdovers, "rate_ppm": st.rate * 1e6,
             "cycle_start_jitter_us": {k: wake[k] for k in ("p50_us", "p99_us", "max_us")},

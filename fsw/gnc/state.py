@@ -38,6 +38,11 @@ class GncInputs:
     ppu: PpuTelemetry | None = None
     #: drivers' own health flags (passed through to telemetry).
     device_ok: tuple[tuple[str, bool], ...] = ()
+    #: real time: a read since the last step ran late past the next tick (a scheduling
+    #: stall), a read took two samples of one device (a sender catching up), or the FSW
+    #: clock stepped: the receive stamps do not give the intervals the samples span (the
+    #: wheel tracking check skips them).
+    samples_late: bool = False
 
 
 @dataclass(frozen=True, slots=True)

@@ -3,6 +3,7 @@ recursion of its loop, steps, holdover and a restarted source (docs/fsw.md "Time
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from vleo_hil.clock import (
@@ -32,16 +33,18 @@ def test_offset_and_rate_follow_the_loop_recursion_and_converge(
         speed: float, e0_ns: int, drift: float) -> None:
     """Source with an initial offset e0 and a rate (1 + drift) against the FSW oscillator.
 
-    Reference: with D the edge interval, e_k the offset measured at edge k and rho_k the
-    rate estimate times D, the loop is e_{k+1} = (1 - k_off) e_k + drift D - rho_{k+1},
-    rho_{k+1} = rho_k + k_rate e_k (no bound reached, |e| < step_ns / 4), i.e. e -> 0 and
-    rate -> drift."""
+    Reference: with D the edge interval and e_k the offset measured at edge k, until the
+    first rate measurement (W = rate_window_edges edges; the rate estimate is 0) the loop
+    is e_{k+1} = (1 - k_offset) e_k + drift D (k_offset_late applies to late edges only
+    once the rate is measured; slew not bounded here). On exact edges the rate measured
+    over two windows is drift (to rounding), then e -> 0."""
     D = CFG.edge_interval_ns
+    W = CFG.rate_window_edges
     dl = round(D / speed)  # local ns between edges
     local, ref = 10**12, 50 * NS_PER_S
     st = _locked(speed, local, ref)
     ref += e0_ns  # the source is e0 ahead from here on
-    e_ref, rho = float(e0_ns), 0.0
+    e_ref = float(e0_ns)
     e_k = None
     for k in range(3000):
         local += dl
@@ -51,9 +54,11 @@ def test_offset_and_rate_follow_the_loop_recursion_and_converge(
         assert e_k is not None
         if k == 0:
             e_ref = e0_ns + drift * D
-        assert e_k == pytest.approx(e_ref, abs=5.0 + 1e-9 * abs(e_ref)), k
-        rho_next = rho + CFG.k_rate * e_ref
-        e_ref, rho = (1 - CFG.k_offset) * e_ref + drift * D - rho_next, rho_next
+        if k < W:
+            assert st.rate == 0.0
+            assert e_k == pytest.approx(e_ref, abs=5.0 + 1e-9 * abs(e_ref)), k
+            k_off = CFG.k_offset  # either sign: the rate is not measured yet
+            e_ref = (1 - k_off) * e_ref + drift * D
     assert e_k is not None and abs(e_k) < 100  # ns
     assert st.rate == pytest.approx(drift, abs=1e-9)
     assert st.steps == 0
@@ -152,3 +157,69 @@ def test_disciplined_clock_applies_edges_and_counts_steps() -> None:
     assert clk.steps == 1
     with pytest.raises(ValueError):
         DisciplineConfig(k_offset=0.0)
+
+
+@pytest.mark.parametrize("speed", [1.0, 5.0, 10.0])
+@pytest.mark.parametrize("drift", [0.0, 250e-6, -400e-6])
+def test_rate_estimate_tracks_a_known_rate_through_jitter_and_run_ending_notices(
+        speed: float, drift: float) -> None:
+    """Synthetic time edges against an independent truth: a source whose second lasts
+    1/(1 + drift) of the FSW oscillator's, a start-up offset, an edge delay of an
+    exponential 0.5 ms (wall) plus a 15 ms stall on one edge in 50, and after one edge
+    in 100 the run-ending notice repeating its second 0.3 ms later (as the simulator
+    sends it). The estimate must settle near the true rate, not at a bound."""
+    rng = np.random.default_rng(20261218)
+    cfg = DisciplineConfig.for_speed(speed)
+    D = cfg.edge_interval_ns
+    wall_per_edge = D / speed / (1.0 + drift)  # local ns between the source's seconds
+    local0, ref0 = 10**12, 50 * NS_PER_S
+    st = _locked(speed, local0, ref0 + 3_000_000)  # locked on an edge 3 ms off
+    rates = []
+    for k in range(1, 3001):
+        delay = rng.exponential(500_000) + (15_000_000 if k % 50 == 25 else 0)
+        local = local0 + round(k * wall_per_edge + delay)
+        st, _, _ = discipline_edge(st, cfg, speed, local, ref0 + k * D, 7)
+        if k % 100 == 0:
+            st, _, _ = discipline_edge(st, cfg, speed, local + 300_000, ref0 + k * D, 7)
+        if k > 1500:
+            rates.append(st.rate)
+    assert st.steps == 0
+    # unbiased (the loop-integrator estimate was off by +41, -37 and -203 ppm at x1, x5
+    # and x10 here: a bounded slew under one-sided delays), and its spread is the edge
+    # jitter in simulated time (speed x the wall delay) over the rate window
+    assert abs(float(np.mean(rates)) - drift) < 10e-6
+    assert float(np.max(np.abs(np.asarray(rates) - drift))) < 25e-6 * speed
+
+
+def test_late_far_edges_step_back_only_after_late_step_edges_in_a_row() -> None:
+    """A stall making a few edges late in a row (one-sided: none comes early) is not a
+    time step; a source really behind the clock is stepped to after late_step_edges."""
+    st = _locked(1.0, 0, 0)
+    for k in (1, 2, 3):  # settled
+        st, _, _ = discipline_edge(st, CFG, 1.0, k * NS_PER_S, k * NS_PER_S, 7)
+    late = 80_000_000  # 80 ms late for the clock: beyond step_ns
+    k = 4
+    for _ in range(CFG.late_step_edges - 1):
+        st, off, ev = discipline_edge(st, CFG, 1.0, k * NS_PER_S + late, k * NS_PER_S, 7)
+        assert off == -late and ev == () and st.steps == 0
+        k += 1
+    # an on-time edge ends the run of late ones: nothing stepped, the count restarts
+    st, off, ev = discipline_edge(st, CFG, 1.0, k * NS_PER_S, k * NS_PER_S, 7)
+    assert off == 0 and st.steps == 0 and st.late_pending == 0
+    assert st.outliers == CFG.late_step_edges - 1
+    for i in range(CFG.late_step_edges):
+        k += 1
+        st, off, ev = discipline_edge(st, CFG, 1.0, k * NS_PER_S + late, k * NS_PER_S, 7)
+        assert (st.steps == 1) == (i == CFG.late_step_edges - 1)
+    assert "time step" in ev[0] and "-80.0 ms" in ev[0]
+    assert disciplined_time_ns(st, k * NS_PER_S + late, 1.0, CFG) == k * NS_PER_S
+
+
+def test_while_settling_a_late_far_edge_is_an_outlier() -> None:
+    """Right after the lock an early far edge steps at once (the locking edge was the
+    late one), a late one does not (seen: -64 then +63 ms steps 2 s apart at x1)."""
+    st = _locked(1.0, 0, 0)
+    st, off, ev = discipline_edge(st, CFG, 1.0, NS_PER_S + 64_000_000, NS_PER_S, 7)
+    assert off == -64_000_000 and ev == () and st.steps == 0 and st.outliers == 1
+    st, off, ev = discipline_edge(st, CFG, 1.0, 2 * NS_PER_S, 2 * NS_PER_S, 7)
+    assert off == 0 and st.steps == 0
