@@ -134,7 +134,13 @@ def wheel_tracking(state: GncState, inputs: GncInputs, cfg: GncConfig, silent: s
     is compared with nothing), and near full speed (a saturated wheel stops accelerating
     by design). A jump far beyond any command fails the wheel at once only if the gyro
     sees the body-rate jump it implies; otherwise the sample is rejected as corrupted
-    (its wheel id is returned, and its previous sample is kept)."""
+    (its wheel id is returned, and its previous sample is kept). Skipped for samples read
+    late (``inputs.samples_late``) and for the next interval."""
+    if inputs.samples_late:
+        # a stall is not a wheel fault: nothing is compared now, nor against these
+        # samples next step (their stamps are not their times); the counts stand
+        return (tuple((-1, math.nan) for _ in cfg.wheel_ids), state.wheel_off_track,
+                state.wheels_latched, np.zeros(len(cfg.wheel_ids)), ())
     samples = {w.wheel_id: w for w in inputs.wheels if w.wheel_id in cfg.wheel_ids}
     prev, cmd = state.wheel_h_prev, state.wheel_hdot_cmd
     now = [(samples[i].t_ns, cfg.wheel_inertia_kgm2 * samples[i].speed_rpm * RPM_TO_RADPS)
