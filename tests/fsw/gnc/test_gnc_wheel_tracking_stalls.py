@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import pytest
 
-from fsw.gnc import RPM_TO_RADPS, GncConfig, GncInputs, GncState, _wheel_tracking
+from fsw.gnc import GncConfig, GncInputs, GncState
+from fsw.gnc.common import RPM_TO_RADPS
+from fsw.gnc.health import wheel_tracking
+from icd.events import FswEvent
 from vleo_hil.harness import load_harness
 from vleo_hil.messages import WheelSample
 
@@ -31,8 +34,8 @@ def _fly(steps: list[tuple[float, float, bool]]) -> list[tuple[str, ...]]:
         h += rate * (t_s - t_phys)
         t_phys = t_s
         inputs = GncInputs(wheels=_samples(k * NS, h), samples_late=late)
-        events: list[str] = []
-        prev, off, latched, _, bad = _wheel_tracking(st, inputs, CFG, set(), events)
+        events: list[FswEvent] = []
+        prev, off, latched, _, bad = wheel_tracking(st, inputs, CFG, set(), events)
         assert bad == ()
         st = GncState(wheel_h_prev=prev, wheel_hdot_cmd=st.wheel_hdot_cmd,
                       wheel_off_track=off, wheels_latched=latched)
