@@ -6,7 +6,9 @@ Reads the ``VLEO-SUMMARY`` lines of RUN_DIR/sim.log and RUN_DIR/fsw.log and fail
 naming each problem) unless: the FSW ran on MACHINE (``platform.machine()``), reached
 ACQUIRE or NOMINAL, accepted frames from every device the simulator served, rejected
 none, and every frame each side sent on each link was received by the other (nothing
-lost), and (with RUN_DIR/ground.log) the ground received every MAVLink message the FSW
+lost; in real time, at least 99 % of them: a device sends whether or not the FSW listens,
+so frames sent before the FSW joined or after it stopped are not losses), and (with
+RUN_DIR/ground.log) the ground received every MAVLink message the FSW
 sent, without gaps. Prints the figures, including the FSW cycle time.
 """
 
@@ -17,6 +19,8 @@ import sys
 from pathlib import Path
 
 PREFIX = "VLEO-SUMMARY "
+#: real time: the share of a link's frames the other side must receive
+REALTIME_RECEIVED_MIN = 0.99
 
 
 def summary(log: Path, role: str) -> dict[str, object]:
@@ -47,8 +51,13 @@ def problems(sim: dict[str, object], fsw: dict[str, object], machine: str) -> li
         tx, rx = sa.get("frames_tx"), sb.get("frames_rx")
         assert isinstance(tx, dict) and isinstance(rx, dict)
         for link, n in tx.items():
-            if rx.get(link) != n:
-                bad.append(f"{link}: {a} sent {n} frames, {b} received {rx.get(link)}")
+            got = rx.get(link)
+            if "realtime" in fsw and isinstance(got, int) and isinstance(n, int) and n > 0:
+                if got / n < REALTIME_RECEIVED_MIN:
+                    bad.append(f"{link}: {a} sent {n} frames, {b} received {got} "
+                               f"({100 * got / n:.2f} % < {100 * REALTIME_RECEIVED_MIN:g} %)")
+            elif got != n:
+                bad.append(f"{link}: {a} sent {n} frames, {b} received {got}")
     return bad
 
 
@@ -76,8 +85,9 @@ def main(run_dir: str, machine: str) -> int:
     for p in bad:
         print(f"check_run: FAIL {p}", file=sys.stderr)
     if not bad:
-        print("check_run: OK - every device's frames accepted, nothing rejected, "
-              "nothing lost")
+        lost = (f"at least {100 * REALTIME_RECEIVED_MIN:g} % of each link's frames received "
+                "(real time)" if "realtime" in fsw else "nothing lost")
+        print(f"check_run: OK - every device's frames accepted, nothing rejected, {lost}")
     return 1 if bad else 0
 
 
