@@ -18,6 +18,7 @@ import threading
 from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
+from typing import Any, Protocol
 
 from testbed import extras
 from vleo_hil.harness import Harness, HarnessError, load_harness
@@ -327,9 +328,7 @@ def cmd_sim(args: argparse.Namespace, harness: Harness) -> int:
     if (msg := extras.check("sim", "sim")) is not None:
         print(msg, file=sys.stderr)
         return 2
-    from drivers.links import LinkError
     from sim_server.server import SimOptions, Simulator
-    from vleo_hil.clock import LockstepError
 
     params = setup = None
     duration = args.duration
@@ -376,14 +375,28 @@ def cmd_sim(args: argparse.Namespace, harness: Harness) -> int:
     print(f"sim: {len(sim.emulators)} devices on {', '.join(sim.links)}; "
           f"{'lockstep, waiting for the flight software' if opts.lockstep else 'real time'}",
           flush=True)
+    return _run_program("sim", sim)
+
+
+class _Program(Protocol):
+    def run(self) -> Any: ...
+    def close(self) -> None: ...
+
+
+def _run_program(role: str, program: _Program) -> int:
+    """Run the simulator or the FSW to its end: its summary line, or the reason it stopped
+    (a lockstep or link error: exit 2)."""
+    from drivers.links import LinkError
+    from vleo_hil.clock import LockstepError
+
     try:
-        summary = sim.run()
+        summary = program.run()
     except (LockstepError, LinkError) as exc:
-        print(f"sim: stopped: {exc}", file=sys.stderr, flush=True)
+        print(f"{role}: stopped: {exc}", file=sys.stderr, flush=True)
         return 2
     finally:
-        sim.close()
-    _print_summary("sim", summary)
+        program.close()
+    _print_summary(role, summary)
     return 0
 
 
@@ -412,9 +425,7 @@ def _print_summary(role: str, summary: object) -> None:
 
 
 def cmd_fsw_main(args: argparse.Namespace, harness: Harness) -> int:
-    from drivers.links import LinkError
     from fsw.app import FlightSoftware, FswOptions
-    from vleo_hil.clock import LockstepError
 
     if args.mavlink_port is not None or args.command_port is not None:
         harness = harness.with_overrides(
@@ -466,15 +477,7 @@ def cmd_fsw_main(args: argparse.Namespace, harness: Harness) -> int:
             "signing OFF (--unsigned): unsigned commands are accepted")
     print(f"fsw: {len(fsw.io.drivers)} device drivers on {', '.join(fsw.io.links)}; {sign}",
           flush=True)
-    try:
-        summary = fsw.run()
-    except (LockstepError, LinkError) as exc:
-        print(f"fsw: stopped: {exc}", file=sys.stderr, flush=True)
-        return 2
-    finally:
-        fsw.close()
-    _print_summary("fsw", summary)
-    return 0
+    return _run_program("fsw", fsw)
 
 
 def cmd_ground(args: argparse.Namespace, harness: Harness) -> int:

@@ -302,18 +302,15 @@ class ZenohCanBus(can.BusABC):
         if n > 8 or not 0 <= arbitration_id < 1 << 29:
             raise can.CanOperationError(f"send_raw: id 0x{arbitration_id:x} with {n} bytes "
                                         "is not an extended CAN 2.0 data frame")
-        raw = _HEADER.pack(self._sender_id, arbitration_id, timestamp, _EXT, n) + data
-        if not self._batch:
-            self._put(raw)
-            return
-        self._pending.append(raw)
-        if len(self._pending) >= self._batch_max:
-            self.flush_tx()
+        self._enqueue(_HEADER.pack(self._sender_id, arbitration_id, timestamp, _EXT, n) + data)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if msg.is_fd and not self._fd:
             raise can.CanOperationError("this bus was opened with fd=False")
-        raw = encode_frame(self._sender_id, msg)
+        self._enqueue(encode_frame(self._sender_id, msg))
+
+    def _enqueue(self, raw: bytes) -> None:
+        """One encoded frame out: at once, or kept for the tick's batch (``tx_batch``)."""
         if not self._batch:
             self._put(raw)
             return
