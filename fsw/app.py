@@ -60,6 +60,8 @@ from vleo_hil.gnc import frames
 from vleo_hil.harness import Harness
 from vleo_hil.lockstep import (
     SIM_TIME_KEY,
+    TIME_SYNC_REPLY_KEY,
+    TIME_SYNC_REQUEST_KEY,
     FollowerTransport,
     HoldoverFollowerClock,
     make_follower_clock,
@@ -75,7 +77,10 @@ from vleo_hil.messages import (
     PpuCommand,
     SimTime,
     TelemetryPoint,
+    TimeSyncReply,
+    TimeSyncRequest,
     decode,
+    encode,
 )
 from vleo_hil.zenoh_session import ZenohSettings, shared_session
 
@@ -145,6 +150,22 @@ def gnc_inputs(sensors: SensorSnapshot,
         sun=tuple(sensors.sun[i] for i in sorted(sensors.sun)), mag=sensors.mag,
         gps=sensors.gps, wheels=tuple(sensors.wheels[i] for i in sorted(sensors.wheels)),
         magnetorquer=sensors.magnetorquer, ppu=sensors.ppu, device_ok=device_ok)
+
+
+
+
+def _path_delay_figures(clk: DisciplinedClock) -> dict[str, float | int] | None:
+    """Real-time summary: the two-way exchange's one-way path delay p50/p99/min [ms of
+    wall time] and counts; None when no exchange was answered (GPS time, an old master)."""
+    import numpy as np
+
+    p = clk.path
+    if not clk.path_delays_ns:
+        return None if not p.rejected else {"answered": 0, "rejected": p.rejected}
+    d = np.asarray(clk.path_delays_ns, dtype=float) / 1e6
+    return {"p50": float(np.percentile(d, 50)), "p99": float(np.percentile(d, 99)),
+            "min": float(d.min()), "answered": p.answered, "rejected": p.rejected,
+            "two_way_edges": clk.two_way_edges}
 
 
 @dataclass(frozen=True, slots=True)
@@ -327,6 +348,12 @@ class FlightSoftware:
             if self.time_source == "sim":
                 self._time_sub = self.session.declare_subscriber(SIM_TIME_KEY,
                                                                  self._on_sim_time)
+                # the two-way exchange that measures the edges' path delay
+                self._sync_sub = self.session.declare_subscriber(TIME_SYNC_REPLY_KEY,
+                                                                 self._on_sync_answer)
+                self._sync_pub = self.session.declare_publisher(
+                    TIME_SYNC_REQUEST_KEY, congestion_control=zenoh.CongestionControl.DROP,
+                    priority=zenoh.Priority.REAL_TIME, express=True)
         self._gps_edge_ns = -1
         self._late_read = False  # real time: a late read or a step since the last GNC step
         self._wall = WallTimer()
@@ -364,6 +391,30 @@ class FlightSoftware:
         if isinstance(msg, SimTime):
             clk.edge(msg.t_ns, msg.epoch, local, final=msg.final, host_clock=msg.host_clock,
                      host_sent_ns=msg.host_sent_ns)
+
+    def _on_sync_answer(self, sample: object) -> None:
+        """Zenoh callback: the simulator's answer to a time request, stamped on arrival
+        (t4); a bad one is counted with the rejected answers."""
+        clk = self.clock
+        assert isinstance(clk, DisciplinedClock)
+        local = clk.local_ns()
+        try:
+            msg = decode(bytes(sample.payload))  # type: ignore[attr-defined]
+        except MessageError:
+            msg = None
+        if not isinstance(msg, TimeSyncReply):
+            clk.sync_answer(-1, -1, 0, local_ns=local)  # matches no request: a reject
+            return
+        clk.sync_answer(msg.seq, msg.origin_ns, msg.t_ns, msg.epoch, local)
+
+    def _sync_request(self, clk: DisciplinedClock) -> None:
+        """Real time, after a cycle (the FSW then idles, so the answer is stamped on
+        arrival): one two-way time request to the simulator."""
+        pub = getattr(self, "_sync_pub", None)
+        if pub is not None:
+            t_ns = max(clk.now_ns(), 0)
+            seq, origin = clk.sync_request()  # t1 as late as can be before the send
+            pub.put(encode(TimeSyncRequest(t_ns=t_ns, seq=seq, origin_ns=origin)))
 
     def _rx_barrier(self, counts: dict[str, int]) -> None:
         # stamped with the tick being delivered (the simulator sent them at that time),
@@ -662,7 +713,8 @@ class FlightSoftware:
         if self.time_source == "sim":
             # settle over a few edges (the first one may have come late)
             return clk.wait_lock(timeout, settle_s=(clk.config.settle_edges + 0.5)
-                                 * clk.config.edge_interval_ns / NS_PER_S / clk.speed)
+                                 * clk.config.edge_interval_ns / NS_PER_S / clk.speed,
+                                 poll=lambda: self._sync_request(clk))
         timer = WallTimer()
         while timer.elapsed_s() < timeout and not self.stop.is_set():
             local = clk.local_ns()
@@ -738,6 +790,7 @@ class FlightSoftware:
                 continue
             self.executive.cycle(t_ns)
             self.io.flush()
+            self._sync_request(clk)
             self.cycles += 1
             last_t = t_ns
             if end_ns is not None and t_ns >= end_ns:
@@ -783,6 +836,7 @@ class FlightSoftware:
                                        "p99": float(np.percentile(exact, 99)),
                                        "max": float(exact.max()), "edges": int(exact.size)}
                                       if exact.size else None),
+            "path_delay_ms": _path_delay_figures(clk),
             "clock_steps": clk.steps, "clock_outliers": st.outliers,
             "holdovers": st.holdovers, "rate_ppm": st.rate * 1e6,
             "cycle_start_jitter_us": {k: wake[k] for k in ("p50_us", "p99_us", "max_us")},
@@ -848,9 +902,10 @@ class FlightSoftware:
         )
 
     def close(self) -> None:
-        sub = getattr(self, "_time_sub", None)
-        if sub is not None:
-            sub.undeclare()
+        for name in ("_time_sub", "_sync_sub", "_sync_pub"):
+            ent = getattr(self, name, None)
+            if ent is not None:
+                ent.undeclare()
         if self.link is not None:
             self.link.close()
         self.io.close()

@@ -71,8 +71,25 @@ from vleo_hil.clock import (
 )
 from vleo_hil.gnc.orbit import OrbitalElements, state_from_elements
 from vleo_hil.harness import Harness
-from vleo_hil.lockstep import SIM_TIME_KEY, LeaderTransport, make_leader
-from vleo_hil.messages import Message, SimStatus, SimTime, TruthState, WheelMode, encode
+from vleo_hil.lockstep import (
+    SIM_TIME_KEY,
+    TIME_SYNC_REPLY_KEY,
+    TIME_SYNC_REQUEST_KEY,
+    LeaderTransport,
+    make_leader,
+)
+from vleo_hil.messages import (
+    Message,
+    MessageError,
+    SimStatus,
+    SimTime,
+    TimeSyncReply,
+    TimeSyncRequest,
+    TruthState,
+    WheelMode,
+    decode,
+    encode,
+)
 from vleo_hil.zenoh_session import ZenohSettings, shared_session
 
 TRUTH_KEY = "vleo/sim/truth/state"
@@ -138,6 +155,10 @@ class SimSummary:
     #: real time: SimTime edges published, busy time per tick (p50/p99 [us]) and the speed
     #: the machine could keep (step / p99 busy time)
     time_edges: int = 0
+    #: real time: two-way time requests answered and rejected (not a request; docs/fsw.md
+    #: "Time base")
+    time_answers: int = 0
+    time_requests_rejected: int = 0
     tick_busy_p50_us: float = 0.0
     tick_busy_p99_us: float = 0.0
     max_speed: float = 0.0
@@ -382,6 +403,15 @@ class Simulator:
         self.time_epoch = int.from_bytes(os.urandom(4), "big") >> 1
         self._time_seq = 0
         self._host_clock = host_clock_id()
+        self._rt_clock: RealTimeClock | None = None  # real time: the clock, once running
+        self._time_answers = self._time_requests_rejected = 0
+        if not options.lockstep:
+            # the two-way time exchange: each FSW request answered with this clock
+            self._sync_pub = self.session.declare_publisher(
+                TIME_SYNC_REPLY_KEY, congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.REAL_TIME, express=True)
+            self._sync_sub = self.session.declare_subscriber(TIME_SYNC_REQUEST_KEY,
+                                                             self._on_time_request)
         self._busy_ns: list[int] = []
         self.step_ns = harness.step_ns
         self.leader = None
@@ -482,6 +512,8 @@ class Simulator:
             s.overruns = clock.stats.overruns
             s.jitter = clock.stats.summary()
             s.time_edges = self._time_seq
+            s.time_answers = self._time_answers
+            s.time_requests_rejected = self._time_requests_rejected
             if self._busy_ns:
                 b = np.asarray(self._busy_ns[-20_000:], dtype=float)
                 s.tick_busy_p50_us = float(np.percentile(b, 50)) / 1e3
@@ -508,6 +540,33 @@ class Simulator:
                                           final=final, host_clock=self._host_clock,
                                           host_sent_ns=sent)))
         self._time_seq += 1
+
+    def _on_time_request(self, sample: object) -> None:
+        """Zenoh callback: an FSW's two-way time request, answered at once with this
+        clock's reading (t2 = t3; read first, before the decoding), unless the clock is
+        not running yet or a bench time gap covers the instant (an unplugged time source
+        answers nothing either). A simulator behind its clock says at most half a tick
+        past the truth's time, as its edges do (the truth is the time master). Not a
+        request: counted, no answer."""
+        clock = self._rt_clock
+        if clock is None:
+            return
+        rx = host_monotonic_ns()
+        t_ns = min(clock.now_ns(), self.truth.t_ns + self.step_ns // 2)
+        try:
+            req = decode(bytes(sample.payload))  # type: ignore[attr-defined]
+        except MessageError:
+            req = None
+        if not isinstance(req, TimeSyncRequest):
+            self._time_requests_rejected += 1
+            return
+        t_s = t_ns / NS_PER_S
+        if any(a <= t_s < a + d for a, d in self.options.time_gaps):
+            return
+        self._sync_pub.put(encode(TimeSyncReply(
+            t_ns=max(t_ns, 0), seq=req.seq, origin_ns=req.origin_ns, epoch=self.time_epoch,
+            host_clock=self._host_clock, host_rx_ns=rx)))
+        self._time_answers += 1
 
     def status(self, wall: WallTimer, clock: RealTimeClock | None) -> SimStatus:
         s = self.summary(wall, clock)
@@ -579,6 +638,7 @@ class Simulator:
                     # the clock starts once tick 0 is out: opening the links (the FSW
                     # opening its ptys) is not a run of overruns
                     clock = RealTimeClock(speed=opts.speed, start_ns=t_ns, stop=stop)
+                    self._rt_clock = clock  # time requests answered from now on
                     busy.restart()
             if final:
                 if realtime and clock is not None:
@@ -621,7 +681,8 @@ class Simulator:
 
         def close_all() -> None:
             self.injector.close()
-            for pub in [*self._dev_pubs, self._truth_pub]:
+            sync = [getattr(self, n) for n in ("_sync_sub", "_sync_pub") if hasattr(self, n)]
+            for pub in [*sync, *self._dev_pubs, self._truth_pub]:
                 with contextlib.suppress(Exception):
                     pub.undeclare()
             for link in self.links.values():

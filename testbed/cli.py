@@ -33,6 +33,10 @@ def _timing(p: argparse.ArgumentParser) -> None:
                    help="pace to the wall clock (see --speed)")
     p.add_argument("--speed", type=float, default=1.0,
                    help="real-time factor with --realtime (default 1.0)")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                   help="run the simulator and the flight software (every thread) under "
+                        "SCHED_FIFO priority N, as on a real-time bench (default: off; "
+                        "refused when not permitted)")
 
 
 def _positive_seconds(text: str) -> float:
@@ -306,13 +310,16 @@ def cmd_up(args: argparse.Namespace, harness: Harness) -> int:
     if args.overrides and args.scenario is None:
         print("vleo-hil: --set needs --scenario", file=sys.stderr)
         return 2
+    if (err := _rt_priority_error(args.rt_priority, apply=False)) is not None:
+        print(f"vleo-hil: {err}", file=sys.stderr)
+        return 2
     opts = UpOptions(harness_path=args.harness, lockstep=args.lockstep, speed=args.speed,
                      duration_s=args.duration, fidelity=args.fidelity, run_dir=args.run_dir,
                      console=not args.no_console, http_port=args.http_port,
                      quiet=args.quiet, aero=args.aero, can_log=args.can_log,
                      scenario=args.scenario, overrides=tuple(args.overrides),
                      restart=restart, max_restarts=args.max_restarts,
-                     mavlink_out=args.mavlink_out)
+                     mavlink_out=args.mavlink_out, rt_priority=args.rt_priority)
     try:
         sup = Supervisor(harness, opts)
     except ScenarioError as exc:
@@ -370,12 +377,15 @@ def cmd_sim(args: argparse.Namespace, harness: Harness) -> int:
                       fidelity=args.fidelity, fsw_timeout_s=args.fsw_timeout,
                       can_log_dir=args.can_log, aero=args.aero,
                       fsw_rejoin=bool(args.fsw_rejoin), time_gaps=gaps)
+    if (err := _rt_priority_error(args.rt_priority, apply=False)) is not None:
+        print(f"sim: {err}", file=sys.stderr, flush=True)
+        return 2
     sim = Simulator(harness, _settings(args, harness), opts, params=params, stop=stop,
                     **({"setup": setup} if setup is not None else {}))
     print(f"sim: {len(sim.emulators)} devices on {', '.join(sim.links)}; "
           f"{'lockstep, waiting for the flight software' if opts.lockstep else 'real time'}",
           flush=True)
-    return _run_program("sim", sim)
+    return _run_program("sim", sim, args.rt_priority)
 
 
 class _Program(Protocol):
@@ -383,13 +393,19 @@ class _Program(Protocol):
     def close(self) -> None: ...
 
 
-def _run_program(role: str, program: _Program) -> int:
+def _run_program(role: str, program: _Program, rt_priority: int | None = None) -> int:
     """Run the simulator or the FSW to its end: its summary line, or the reason it stopped
-    (a lockstep or link error: exit 2)."""
+    (a lockstep or link error: exit 2). ``rt_priority``: under SCHED_FIFO, set once the
+    program is built (its Zenoh threads exist; loading is not real-time work)."""
     from drivers.links import LinkError
     from vleo_hil.clock import LockstepError
 
     try:
+        if (err := _rt_priority_error(rt_priority)) is not None:
+            print(f"{role}: {err}", file=sys.stderr, flush=True)
+            return 2
+        if rt_priority is not None:
+            print(f"{role}: every thread under SCHED_FIFO priority {rt_priority}", flush=True)
         summary = program.run()
     except (LockstepError, LinkError) as exc:
         print(f"{role}: stopped: {exc}", file=sys.stderr, flush=True)
@@ -398,6 +414,25 @@ def _run_program(role: str, program: _Program) -> int:
         program.close()
     _print_summary(role, summary)
     return 0
+
+
+def _rt_priority_error(priority: int | None, apply: bool = True) -> str | None:
+    """``--rt-priority``: None when off or done (``apply``: this process's threads now
+    and those it starts later under SCHED_FIFO; else only whether it is permitted),
+    else why not."""
+    if priority is None:
+        return None
+    from vleo_hil.clock import (
+        RealtimePriorityError,
+        check_realtime_priority,
+        use_realtime_priority,
+    )
+
+    try:
+        (use_realtime_priority if apply else check_realtime_priority)(priority)
+    except RealtimePriorityError as exc:
+        return str(exc)
+    return None
 
 
 def _time_gap(text: str) -> tuple[float, float]:
@@ -466,6 +501,9 @@ def cmd_fsw_main(args: argparse.Namespace, harness: Harness) -> int:
     for d in (args.record.parent if args.record else None, args.store, args.can_log):
         if d is not None:
             d.mkdir(parents=True, exist_ok=True)
+    if (err := _rt_priority_error(args.rt_priority, apply=False)) is not None:
+        print(f"fsw: {err}", file=sys.stderr, flush=True)
+        return 2
     try:
         fsw = FlightSoftware(harness, _settings(args, harness), opts, stop=stop)
     except ConfigError as exc:
@@ -477,7 +515,7 @@ def cmd_fsw_main(args: argparse.Namespace, harness: Harness) -> int:
             "signing OFF (--unsigned): unsigned commands are accepted")
     print(f"fsw: {len(fsw.io.drivers)} device drivers on {', '.join(fsw.io.links)}; {sign}",
           flush=True)
-    return _run_program("fsw", fsw)
+    return _run_program("fsw", fsw, args.rt_priority)
 
 
 def cmd_ground(args: argparse.Namespace, harness: Harness) -> int:

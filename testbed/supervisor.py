@@ -81,6 +81,8 @@ class UpOptions:
     hang_timeout_s: float = 45.0
     #: ground's port for stock tools (pymavlink URL); None = off
     mavlink_out: str | None = None
+    #: simulator and FSW (every thread) under SCHED_FIFO at this priority; None = off
+    rt_priority: int | None = None
 
 
 @dataclass
@@ -211,6 +213,8 @@ class Supervisor:
         ports = ["--mavlink-port", str(self.mavlink_port), "--command-port",
                  str(self.command_port)]
         key = ["--key-file", str(self.opt.key_file)]
+        if self.opt.rt_priority is not None and role in ("sim", "fsw"):
+            timing += ["--rt-priority", str(self.opt.rt_priority)]
         if role == "sim":
             cmd = base + timing + ["--fidelity", self.opt.fidelity, "--aero", self.opt.aero]
             if self.opt.can_log:
@@ -413,6 +417,15 @@ class Supervisor:
                 lines.append(f"  clock offset exact p50 {x['p50']:.3f} p99 {x['p99']:.3f} max "
                              f"{x['max']:.3f} ms (same host clock, {x['edges']} edges; the "
                              f"offset above is measured at the edges, their delay in it)")
+            pd = rt.get("path_delay_ms")
+            if pd and "p50" in pd:  # the two-way exchange with the simulator
+                lines.append(f"  time path delay    p50 {pd['p50']:.3f} p99 {pd['p99']:.3f} min "
+                             f"{pd['min']:.3f} ms (one way, half the round trip; "
+                             f"{pd['answered']} exchanges, {pd['rejected']} rejected; "
+                             f"{pd['two_way_edges']} edges measured two-way)")
+            elif pd:
+                lines.append(f"  time path delay    no exchange answered ({pd['rejected']} "
+                             f"rejected): the edges one way")
             j = rt["cycle_start_jitter_us"]
             lines.append(f"  fsw cycle start    late p50 {j['p50_us'] / 1e3:.2f} p99 "
                          f"{j['p99_us'] / 1e3:.2f} max {j['max_us'] / 1e3:.2f} ms, "

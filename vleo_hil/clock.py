@@ -110,6 +110,69 @@ def use_realtime_thread_switching() -> None:
     sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
 
 
+class RealtimePriorityError(RuntimeError):
+    """SCHED_FIFO was refused (no permission) or the priority is out of range."""
+
+
+def _fifo_range() -> tuple[int, int]:
+    import os
+
+    return os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+
+
+def check_realtime_priority(priority: int) -> None:
+    """Whether this process may run threads under SCHED_FIFO ``priority`` (tried on a
+    short-lived thread of its own, so nothing else changes).
+
+    :raises RealtimePriorityError: out of range or not permitted (the message says why)."""
+    import os
+
+    lo, hi = _fifo_range()
+    if not lo <= priority <= hi:
+        raise RealtimePriorityError(f"--rt-priority {priority}: SCHED_FIFO priorities are "
+                                    f"{lo}..{hi}")
+    err: list[OSError] = []
+
+    def probe() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except OSError as exc:
+            err.append(exc)
+
+    th = threading.Thread(target=probe, name="rt-priority-probe")
+    th.start()
+    th.join()
+    if err:
+        raise RealtimePriorityError(
+            f"--rt-priority {priority}: SCHED_FIFO not permitted ({err[0].strerror}): run "
+            f"as a user with an rtprio limit of at least {priority} (limits.conf "
+            f"`rtprio`, systemd LimitRTPRIO) or CAP_SYS_NICE, or leave --rt-priority out")
+
+
+def use_realtime_priority(priority: int) -> int:
+    """Put every thread of this process under SCHED_FIFO ``priority`` (a bench's real-time
+    scheduling, as PX4 on Linux and PREEMPT_RT set-ups do): the threads running now,
+    and, since a new thread inherits its creator's policy, those started later (call it
+    before the Zenoh session opens). Returns the number of threads set.
+
+    :raises RealtimePriorityError: out of range or not permitted."""
+    import os
+
+    check_realtime_priority(priority)
+    n = 0
+    for tid in sorted(int(t) for t in os.listdir("/proc/self/task")):
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            n += 1
+        except ProcessLookupError:  # the thread ended meanwhile
+            continue
+        except OSError as exc:
+            raise RealtimePriorityError(
+                f"--rt-priority {priority}: SCHED_FIFO refused for thread {tid}: "
+                f"{exc.strerror}") from None
+    return n
+
+
 def host_clock_id() -> str:
     """Identity of this host's monotonic clock (the kernel's boot id): two processes
     with the same one read the same monotonic clock ("" where unknown)."""
@@ -510,9 +573,13 @@ def disciplined_time_ns(st: DisciplineState, local_ns: int, speed: float,
 
 
 def discipline_edge(st: DisciplineState, cfg: DisciplineConfig, speed: float,
-                    local_ns: int, ref_ns: int, epoch: int = 0
+                    local_ns: int, ref_ns: int, epoch: int = 0, gain: float | None = None
                     ) -> tuple[DisciplineState, int | None, tuple[str, ...]]:
     """One time edge: the source says it is ``ref_ns`` at local reading ``local_ns``.
+
+    ``gain``: the offset gain for either sign, in place of ``k_offset`` /
+    ``k_offset_late`` (a two-way measurement, :func:`two_way_gain`: its error is the
+    path's asymmetry, two-sided, not a one-sided delay).
 
     Returns the new state, the offset measured at the edge (source minus FSW clock [ns];
     None when the clock was not locked to this time base, i.e. nothing to compare) and
@@ -582,7 +649,8 @@ def discipline_edge(st: DisciplineState, cfg: DisciplineConfig, speed: float,
         window_ref, best_local, best_ref = ref_ns, -1, 0
     # a late edge is mostly its delay once the rate is known; before, it may be the
     # oscillator's drift, which the full gain follows until the rate is measured
-    k = cfg.k_offset if err >= 0 or not rate_measured else cfg.k_offset_late
+    k = gain if gain is not None else (
+        cfg.k_offset if err >= 0 or not rate_measured else cfg.k_offset_late)
     slew = min(max(k * err / cfg.edge_interval_ns, -cfg.max_slew), cfg.max_slew)
     new = dataclasses.replace(st, local_ns=local_ns, t_ns=pred, rate=rate, slew=slew,
                               holdover=False, last_edge_local_ns=local_ns,
@@ -609,6 +677,101 @@ def discipline_check(st: DisciplineState, cfg: DisciplineConfig, speed: float,
                  f"holdover on the FSW oscillator (rate {st.rate * 1e6:+.1f} ppm)",)
 
 
+# ----------------------------------------------------------------- path delay (two-way)
+# The edges' one-way delivery delay biases the clock: the discipline follows the
+# least-delayed edges, so the FSW lags the source by that delay's floor. A two-way
+# exchange with the time master measures it, as IEEE 1588's delay request / response and
+# NTP do: docs/fsw.md "Time base". Pure functions on a PathDelayState.
+
+
+@dataclass(frozen=True, slots=True)
+class PathDelayConfig:
+    """The two-way exchange with the time master (local oscillator ns).
+
+    :param window: answered exchanges kept; the path delay is half the round trip of the
+        fastest of them (delay jitter is one-sided: the fastest exchange is the nearest
+        to the path's own delay, as NTP's clock filter and PTP servos take it).
+    :param max_round_trip_ns: an answer arriving later than this after its request is
+        rejected (late, counted), as is one that matches no pending request.
+    :param fixed_delay_ns: the one-way delay taken while no exchange has been answered
+        (no two-way path: the GPS time as the only source, a master that does not
+        answer); 0: the edges as they come.
+    :param max_pending: requests awaiting their answer kept (the oldest dropped first).
+    :param k_offset: offset gain of a two-way measurement (either sign: its error, half
+        the difference of its two legs, is two-sided) whose round trip is within
+        ``quality_margin_ns`` of the window's fastest; a slower one (its error is only
+        bounded by half its round trip) gets ``k_offset x (fastest + margin) / round
+        trip`` (:func:`two_way_gain`).
+    :param quality_margin_ns: see ``k_offset``.
+    """
+
+    window: int = 300
+    max_round_trip_ns: int = 20_000_000
+    fixed_delay_ns: int = 0
+    max_pending: int = 8
+    k_offset: float = 0.5
+    quality_margin_ns: int = 500_000
+
+    def __post_init__(self) -> None:
+        if not (self.window >= 1 and self.max_pending >= 1 and self.max_round_trip_ns > 0
+                and self.fixed_delay_ns >= 0 and 0 < self.k_offset <= 1
+                and self.quality_margin_ns >= 0):
+            raise ValueError("PathDelayConfig: window and max_pending at least 1, "
+                             "max_round_trip_ns positive, fixed_delay_ns and "
+                             "quality_margin_ns not negative, k_offset in (0, 1]")
+
+
+@dataclass(frozen=True, slots=True)
+class PathDelayState:
+    """Requests in flight and the one-way delays of the last answered exchanges."""
+
+    seq: int = 0  # the next request's number
+    pending: tuple[tuple[int, int], ...] = ()  # (seq, origin_ns) awaiting an answer
+    delays_ns: tuple[int, ...] = ()  # half round trips of the last window [local ns]
+    answered: int = 0
+    rejected: int = 0
+
+
+def path_delay_request(st: PathDelayState, cfg: PathDelayConfig, local_ns: int
+                       ) -> tuple[PathDelayState, int]:
+    """A request leaves at local reading ``local_ns`` (t1): the new state and its number."""
+    pending = (*st.pending, (st.seq, int(local_ns)))[-cfg.max_pending:]
+    return dataclasses.replace(st, seq=st.seq + 1, pending=pending), st.seq
+
+
+def path_delay_answer(st: PathDelayState, cfg: PathDelayConfig, seq: int, origin_ns: int,
+                      local_ns: int) -> tuple[PathDelayState, int | None]:
+    """An answer to request ``seq`` echoing ``origin_ns`` arrives at local reading
+    ``local_ns`` (t4). Returns the new state and the exchange's one-way delay (half its
+    round trip, local ns), or None when rejected: no pending request with that number
+    and origin (a stray, repeated or forged answer), arriving before its request or
+    later than ``max_round_trip_ns``. A late answer also retires its request."""
+    match = next((p for p in st.pending if p[0] == seq), None)
+    if match is None or match[1] != origin_ns:
+        return dataclasses.replace(st, rejected=st.rejected + 1), None
+    pending = tuple(p for p in st.pending if p[0] != seq)
+    rtt = int(local_ns) - origin_ns
+    if not 0 <= rtt <= cfg.max_round_trip_ns:
+        return dataclasses.replace(st, pending=pending, rejected=st.rejected + 1), None
+    delay = rtt // 2
+    return dataclasses.replace(st, pending=pending, answered=st.answered + 1,
+                               delays_ns=(*st.delays_ns, delay)[-cfg.window:]), delay
+
+
+def two_way_gain(st: PathDelayState, cfg: PathDelayConfig, round_trip_ns: int) -> float:
+    """Offset gain of a two-way measurement of round trip ``round_trip_ns``: ``k_offset``
+    within ``quality_margin_ns`` of the window's fastest round trip, less beyond."""
+    fastest = 2 * min(st.delays_ns) if st.delays_ns else round_trip_ns
+    limit = fastest + cfg.quality_margin_ns
+    return cfg.k_offset * min(1.0, limit / max(round_trip_ns, 1))
+
+
+def path_delay_ns(st: PathDelayState, cfg: PathDelayConfig) -> int:
+    """The one-way path delay to take off the edges [local ns]: half the fastest round
+    trip of the window, ``fixed_delay_ns`` before any answer."""
+    return min(st.delays_ns) if st.delays_ns else cfg.fixed_delay_ns
+
+
 class DisciplinedClock:
     """The FSW's real-time clock disciplined to a time source (docs/fsw.md "Time base").
 
@@ -620,16 +783,37 @@ class DisciplinedClock:
     :attr offsets_ns: offset measured at each edge (source minus FSW clock) [ns].
     :attr steps: steps so far (lock after the first, time source restarts, big offsets);
         the FSW re-aligns its executive when it changes.
+    :attr path: the two-way exchange with the time master (:meth:`sync_request`,
+        :meth:`sync_answer`); each edge is taken as ``speed x`` :func:`path_delay_ns`
+        later than it says (its delivery delay), ``path_config.fixed_delay_ns`` (0 by
+        default) while no exchange has been answered.
+    :attr path_delays_ns: one-way delay (half round trip) of each answered exchange.
+    :attr two_way_edges: edges measured two-way: when an exchange of the same time base
+        was answered since the previous edge, the fastest of them stands for the edge
+        (the source's time at the exchange's midpoint, with :func:`two_way_gain`), as
+        an NTP client takes its fastest sample; the edge itself still gives the time
+        base, the run-ending notice and the holdover.
+    :attr sync_offsets_ns: the offset measured by each answered exchange (source time at
+        the handling minus the FSW clock at the exchange's midpoint) [ns].
     """
 
     def __init__(self, speed: float = 1.0, config: DisciplineConfig | None = None,
                  overrun_tolerance_ns: int = 1_000_000,
                  stop: threading.Event | None = None,
+                 path_config: PathDelayConfig | None = None,
                  _monotonic_ns: Callable[[], int] = time.monotonic_ns) -> None:
         if not speed > 0:
             raise ValueError(f"speed must be positive, got {speed}")
         self.speed = float(speed)
         self.config = config or DisciplineConfig()
+        self.path_config = path_config or PathDelayConfig()
+        self.path = PathDelayState()
+        self.path_delays_ns: list[int] = []
+        self.sync_offsets_ns: list[int] = []
+        self._answers: list[tuple[int, int, int]] = []  # (midpoint local, ref, epoch)
+        # the fastest exchange since the last edge: (round trip, midpoint local, ref, epoch)
+        self._best: tuple[int, int, int, int] | None = None
+        self.two_way_edges = 0
         self.tolerance_ns = int(overrun_tolerance_ns)
         self._mono = _monotonic_ns
         self._stop = stop or threading.Event()
@@ -665,12 +849,53 @@ class DisciplinedClock:
                 self._final_pending = True
         self._locked_evt.set()
 
+    def sync_request(self) -> tuple[int, int]:
+        """A two-way request leaves now (thread-safe): its (seq, origin_ns) to send."""
+        with self._lock:
+            local = self._mono()
+            self.path, seq = path_delay_request(self.path, self.path_config, local)
+        return seq, local
+
+    def sync_answer(self, seq: int, origin_ns: int, ref_ns: int, epoch: int = 0,
+                    local_ns: int | None = None) -> bool:
+        """The master's answer to request ``seq`` (thread-safe): it said ``ref_ns`` when it
+        handled the request. False when rejected (stray, forged, late; counted in
+        ``path.rejected``)."""
+        stamp = self._mono() if local_ns is None else local_ns
+        with self._lock:
+            self.path, delay = path_delay_answer(self.path, self.path_config, int(seq),
+                                                 int(origin_ns), stamp)
+            if delay is None:
+                return False
+            rtt, mid = stamp - int(origin_ns), stamp - delay
+            if self._best is None or rtt < self._best[0]:
+                self._best = (rtt, mid, int(ref_ns), int(epoch))
+            if len(self.path_delays_ns) < 1_000_000:
+                self.path_delays_ns.append(delay)
+                self._answers.append((mid, int(ref_ns), int(epoch)))
+        return True
+
+    @property
+    def path_delay_ns(self) -> int:
+        """The one-way delay taken off the edges now [local ns]."""
+        with self._lock:
+            return path_delay_ns(self.path, self.path_config)
+
     def _update(self) -> None:
         with self._lock:
             edges, self._edges = self._edges, []
+            answers, self._answers = self._answers, []
+            best = self._best if edges else None
+            if edges:
+                self._best = None
             if self._final_pending:
                 self.final = True
+            path = self.path
+            delay = round(path_delay_ns(path, self.path_config) * self.speed)
         cfg, st = self.config, self.state
+        for mid, ref, epoch in answers:
+            if st.locked and st.epoch == epoch and len(self.sync_offsets_ns) < 1_000_000:
+                self.sync_offsets_ns.append(ref - disciplined_time_ns(st, mid, self.speed, cfg))
         for local, ref, epoch, sent in edges:
             if sent is not None and st.locked and st.epoch == epoch \
                     and len(self.exact_offsets_ns) < 1_000_000:
@@ -678,7 +903,20 @@ class DisciplinedClock:
                 src = ref + round((local - sent) * self.speed)
                 self.exact_offsets_ns.append(
                     src - disciplined_time_ns(st, local, self.speed, cfg))
-            st, off, ev = discipline_edge(st, cfg, self.speed, local, ref, epoch)
+            if best is not None and st.locked and st.epoch == epoch == best[3] \
+                    and best[1] <= local:
+                # measured two-way: the source's time at the fastest exchange's midpoint,
+                # carried to the edge's stamp on the rate estimate (the clock stays
+                # continuous; the rate's error over < 1 s is negligible)
+                gain = two_way_gain(path, self.path_config, best[0])
+                ref2 = best[2] + round(self.speed * (1.0 + st.rate) * (local - best[1]))
+                st, off, ev = discipline_edge(st, cfg, self.speed, local, ref2, epoch,
+                                              gain=gain)
+                self.two_way_edges += 1
+            else:
+                # one way: the edge left the source its path delay before it arrived
+                st, off, ev = discipline_edge(st, cfg, self.speed, local, ref + delay, epoch)
+            best = None
             if off is not None and len(self.offsets_ns) < 1_000_000:
                 self.offsets_ns.append(off)
             self.events.extend(ev)
@@ -699,17 +937,21 @@ class DisciplinedClock:
     def epoch(self) -> int | None:
         return self.state.epoch
 
-    def wait_lock(self, timeout_s: float, settle_s: float = 0.0) -> bool:
+    def wait_lock(self, timeout_s: float, settle_s: float = 0.0,
+                  poll: Callable[[], None] = lambda: None) -> bool:
         """Block until the first edge (True) or ``timeout_s`` / stop (False); then up to
-        ``settle_s`` more until the clock has settled (``settle_edges`` edges)."""
+        ``settle_s`` more until the clock has settled (``settle_edges`` edges). ``poll``
+        is called every 50 ms while waiting (the two-way requests of the FSW)."""
         timer = WallTimer()
         while not self._locked_evt.wait(0.05):
             if self._stop.is_set() or timer.elapsed_s() >= timeout_s:
                 return False
+            poll()
         settle = WallTimer()
         self._update()
         while self.state.edges < self.config.settle_edges and settle.elapsed_s() < settle_s:
-            if self._stop.wait(0.02):
+            poll()
+            if self._stop.wait(0.05):
                 return False
             self._update()
         return True

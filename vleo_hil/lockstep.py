@@ -48,6 +48,10 @@ ACK_KEY = "vleo/clock/ack"
 HELLO_KEY = "vleo/clock/hello"
 #: real time: the simulator's SimTime edges (time message + PPS, once per simulated second)
 SIM_TIME_KEY = "vleo/sim/time"
+#: real time: the FSW's two-way time requests and the simulator's answers (path delay,
+#: docs/fsw.md "Time base")
+TIME_SYNC_REQUEST_KEY = "vleo/clock/sync"
+TIME_SYNC_REPLY_KEY = "vleo/sim/time/sync"
 
 
 def _reliable_pub(session: zenoh.Session, key: str) -> zenoh.Publisher:
@@ -491,6 +495,7 @@ def make_leader(
     return LockstepLeader(tr.publish_tick, tr.wait_ack, rx_barrier, timeout_s), tr
 
 
-__all__ = ["NS_PER_S", "SIM_TIME_KEY", "FollowerTransport", "HoldoverFollowerClock",
+__all__ = ["NS_PER_S", "SIM_TIME_KEY", "TIME_SYNC_REPLY_KEY", "TIME_SYNC_REQUEST_KEY",
+           "FollowerTransport", "HoldoverFollowerClock",
            "LeaderTransport", "RejoiningLeader", "make_follower_clock",
            "make_holdover_follower_clock", "make_leader"]

@@ -490,12 +490,43 @@ class SimTime(Message):
     host_sent_ns: int = 0
 
 
+@dataclass(frozen=True, slots=True)
+class TimeSyncRequest(Message):
+    """Real time: the FSW asks the time master for its time (a two-way exchange as
+    IEEE 1588's delay request / NTP's client request; docs/fsw.md "Time base").
+
+    ``t_ns`` is the FSW clock at the send; ``seq`` counts requests; ``origin_ns`` is the
+    FSW oscillator's reading at the send (t1), echoed in the answer so the FSW matches
+    it to its request (an answer echoing no pending request is rejected)."""
+
+    seq: int
+    origin_ns: int
+
+
+@dataclass(frozen=True, slots=True)
+class TimeSyncReply(Message):
+    """Real time: the time master's answer to a :class:`TimeSyncRequest`.
+
+    ``t_ns`` is the simulator clock's reading when it handled the request (t2 = t3);
+    ``seq`` and ``origin_ns`` are the request's; ``epoch`` the simulator's time base
+    (as in :class:`SimTime`). ``host_clock`` / ``host_rx_ns`` (the simulator's host
+    clock identity and its monotonic reading at the handling) are a measurement aid
+    only: on one host they split the round trip into its two legs."""
+
+    seq: int
+    origin_ns: int
+    epoch: int
+    host_clock: str = ""
+    host_rx_ns: int = 0
+
+
 __all__ = [
     "REGISTRY", "AttitudeEstimate", "ClockAck", "ClockTick", "FswStatus", "GpsSample",
     "GyroSample", "MagnetometerSample", "MagnetorquerCommand", "MagnetorquerStatus", "Message",
     "MessageError", "Mode", "OrbitEstimate", "PpuCommand", "PpuTelemetry", "Quat", "SimStatus",
     "SimTime",
-    "StarTrackerSample", "SunSensorSample", "TelemetryPoint", "TruthState", "Vec3",
+    "StarTrackerSample", "SunSensorSample", "TelemetryPoint", "TimeSyncReply",
+    "TimeSyncRequest", "TruthState", "Vec3",
     "WheelCommand", "WheelMode", "WheelSample", "decode", "encode", "from_dict",
     "message_types",
 ]

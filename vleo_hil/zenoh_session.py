@@ -151,15 +151,15 @@ def process_credentials() -> ZenohCredentials | None:
 
 
 #: who may publish what on a run's router (everything else is open to every
-#: authenticated identity): truth, status, device monitor and lockstep ticks come
-#: only from the simulator, lockstep acks and hellos and the FSW's events
-#: (icd.events.EVENT_KEY) only from the FSW, fault
+#: authenticated identity): truth, status, device monitor, lockstep ticks, real-time
+#: time edges and time answers come only from the simulator, lockstep acks and hellos,
+#: time requests and the FSW's events (icd.events.EVENT_KEY) only from the FSW, fault
 #: requests only from the ground (console) and the operator, CAN and device links
 #: only from the simulator and the FSW.
 _PUBLISHERS: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
     (("vleo/sim/truth/**", "vleo/sim/status", "vleo/sim/dev/**", "vleo/sim/fault/ack",
-      "vleo/clock/tick"), ("sim",)),
-    (("vleo/clock/ack", "vleo/clock/hello", "vleo/fsw/event"), ("fsw",)),
+      "vleo/clock/tick", "vleo/sim/time", "vleo/sim/time/sync"), ("sim",)),
+    (("vleo/clock/ack", "vleo/clock/hello", "vleo/clock/sync", "vleo/fsw/event"), ("fsw",)),
     (("vleo/sim/fault/inject",), ("ground", "operator")),
     (("vleo/can/**", "vleo/link/**"), ("sim", "fsw")),
 )

@@ -115,6 +115,10 @@ def test_router_refuses_anonymous_and_foreign_credentials(
     ("vleo/clock/tick", "sim", ("fsw", "ground", "operator")),
     ("vleo/sim/truth/state", "sim", ("fsw", "ground", "operator")),
     ("vleo/clock/ack", "fsw", ("sim", "ground", "operator")),
+    # real time: a fake time edge or time answer would move the FSW's clock
+    ("vleo/sim/time", "sim", ("fsw", "ground", "operator")),
+    ("vleo/sim/time/sync", "sim", ("fsw", "ground", "operator")),
+    ("vleo/clock/sync", "fsw", ("sim", "ground", "operator")),
     ("vleo/sim/fault/inject", "ground", ("fsw", "sim")),
     ("vleo/can/can0", "fsw", ("ground", "operator")),
 ])
