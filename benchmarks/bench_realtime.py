@@ -11,7 +11,8 @@ For each run it prints and writes (``--out``, JSON):
   out of NOMINAL after it), navigation resets, devices reported silent;
 * deadline overruns of simulator and FSW, the real-time verdict of the summary;
 * the sim-FSW clock offset p50/p99/max [ms of simulation time] as measured at the edges
-  (their delivery delay in it) and exact (same host clock), steps, holdovers, rate;
+  (their delivery delay in it) and exact (same host clock), steps, holdovers, rate; the
+  two-way exchange's one-way path delay p50/p99/min [ms of wall time];
 * per-device frame-period jitter p99 as the FSW saw it; CPU % per process;
 * true pointing error rms after acquisition (from the truth topic, every 1 s, from 60 s
   after the first NOMINAL entry) and its ratio to the lockstep baseline of the same
@@ -69,6 +70,7 @@ def figures(res: Any, settle_s: float) -> dict[str, Any]:
         "verdict": s.get("realtime"),
         "clock_offset_ms": rt.get("clock_offset_ms"),
         "clock_offset_exact_ms": rt.get("clock_offset_exact_ms"),
+        "path_delay_ms": rt.get("path_delay_ms"),
         "clock_steps": rt.get("clock_steps"), "rate_ppm": rt.get("rate_ppm"),
         "holdovers": rt.get("holdovers"),
         "cycle_start_jitter_us": rt.get("cycle_start_jitter_us"),
@@ -85,7 +87,8 @@ def run(duration_s: float, timing: tuple[str, ...], fidelity: str, settle_s: flo
     print(f"run {' '.join(timing)} --duration {duration_s:g} (load {load()}) ...", flush=True)
     res = run_hil(duration_s, run_dir, ("--fidelity", fidelity), sample_dt_s=1.0,
                   on_line=lines.append, timing=timing, raise_on_timeout=False,
-                  timeout_s=duration_s / float(timing[-1] if "--speed" in timing else 1)
+                  timeout_s=duration_s / float(timing[timing.index("--speed") + 1]
+                                               if "--speed" in timing else 1)
                   * 1.5 + 600 if "--realtime" in timing else None)
     res.lines_all = lines  # type: ignore[attr-defined]
     out = figures(res, settle_s)
@@ -102,11 +105,15 @@ def main() -> int:
                     help="seconds after the first NOMINAL entry before pointing counts")
     ap.add_argument("--no-baseline", action="store_true", help="skip the lockstep run")
     ap.add_argument("--out", type=Path, default=None, help="write the figures as JSON")
+    ap.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                    help="run simulator and FSW under SCHED_FIFO priority N (up --rt-priority)")
     a = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench_rt_") as tmp:
         res: dict[str, Any] = {"speed": a.speed, "duration_s": a.duration,
                                "fidelity": a.fidelity, "load_before": load()}
-        res["realtime"] = run(a.duration, ("--realtime", "--speed", f"{a.speed:g}"),
+        rt_prio = ("--rt-priority", str(a.rt_priority)) if a.rt_priority is not None else ()
+        res["rt_priority"] = a.rt_priority
+        res["realtime"] = run(a.duration, ("--realtime", "--speed", f"{a.speed:g}", *rt_prio),
                               a.fidelity, a.settle, Path(tmp) / "rt")
         if not a.no_baseline:
             res["lockstep"] = run(a.duration, ("--lockstep",), a.fidelity, a.settle,
@@ -122,7 +129,8 @@ def main() -> int:
     print(f"\nx{a.speed:g} {a.duration:g} s: NOMINAL at {rt['t_first_nominal_s']} s, left "
           f"{len(rt['left_nominal_at_s'])}x, nav resets {rt['nav_resets']}, silent "
           f"{rt['silent_devices'] or 'none'}, overruns {rt['overruns']}, offset "
-          f"{rt['clock_offset_ms']}, exact {rt['clock_offset_exact_ms']}, pointing rms "
+          f"{rt['clock_offset_ms']}, exact {rt['clock_offset_exact_ms']}, path delay "
+          f"{rt['path_delay_ms']}, pointing rms "
           f"{rt['pointing_rms_deg']:.4f} deg"
           + (f" (x{res['pointing_ratio_rt_over_lockstep']:.2f} of lockstep)"
              if "pointing_ratio_rt_over_lockstep" in res else ""))

@@ -602,6 +602,14 @@ def discipline_edge(st: DisciplineState, cfg: DisciplineConfig, speed: float,
         return new, None, (ev,)
     pred = disciplined_time_ns(st, local_ns, speed, cfg)
     err = ref_ns - pred
+    if gain is not None and st.edges < cfg.settle_edges and not st.holdover \
+            and abs(err) <= cfg.step_ns:
+        # settling after the lock (the FSW waits for it before its first cycle): a
+        # two-way measurement is taken whole, not slewed out at max_slew (a lock on a
+        # delayed edge was ~10 ms off under load, 5 s of slewing)
+        return dataclasses.replace(st, local_ns=local_ns, t_ns=ref_ns, slew=0.0,
+                                   last_edge_local_ns=local_ns, edges=st.edges + 1,
+                                   step_pending=False, late_pending=0), err, ()
     events: list[str] = []
     if st.holdover:
         gap = (local_ns - st.last_edge_local_ns) * speed / NS_PER_S
@@ -903,11 +911,10 @@ class DisciplinedClock:
                 src = ref + round((local - sent) * self.speed)
                 self.exact_offsets_ns.append(
                     src - disciplined_time_ns(st, local, self.speed, cfg))
-            if best is not None and st.locked and st.epoch == epoch == best[3] \
-                    and best[1] <= local:
-                # measured two-way: the source's time at the fastest exchange's midpoint,
-                # carried to the edge's stamp on the rate estimate (the clock stays
-                # continuous; the rate's error over < 1 s is negligible)
+            if best is not None and best[3] == epoch and best[1] <= local:
+                # measured two-way (the lock too): the source's time at the fastest
+                # exchange's midpoint, carried to the edge's stamp on the rate estimate
+                # (the clock stays continuous; the rate's error over < 1 s is negligible)
                 gain = two_way_gain(path, self.path_config, best[0])
                 ref2 = best[2] + round(self.speed * (1.0 + st.rate) * (local - best[1]))
                 st, off, ev = discipline_edge(st, cfg, self.speed, local, ref2, epoch,

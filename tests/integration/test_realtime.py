@@ -160,10 +160,14 @@ def run_up(tmp: Path, speed: float, duration: float) -> tuple[subprocess.Complet
     return r, json.loads((tmp / "summary.json").read_text())
 
 
-def check_up_run(r: subprocess.CompletedProcess[str], s: dict, offset_p99_ms: float) -> None:
+def check_up_run(r: subprocess.CompletedProcess[str], s: dict, offset_p99_ms: float,
+                 exact_p50_ms: float | None = None) -> None:
     """``offset_p99_ms``: bound on the sim-FSW clock offset [ms of flight time]; before
     the disciplined clock it was the start-up gap times the speed (seconds); the bounds
-    here allow for wall-time scheduling delays of ~10 ms x speed on a loaded host."""
+    here allow for wall-time scheduling delays of ~10 ms x speed on a loaded host.
+    ``exact_p50_ms``: bound on the median exact offset (same host clock), which the
+    two-way exchange takes below the edges' one-way delay (about 1 ms at x1 before it,
+    1.2-3 ms under load)."""
     out = r.stdout
     assert "Traceback" not in out and "termios.error" not in out, out[-4000:]
     fsw, sim = s["fsw"], s["sim"]
@@ -182,6 +186,15 @@ def check_up_run(r: subprocess.CompletedProcess[str], s: dict, offset_p99_ms: fl
     assert rt["time_source"] == "sim" and rt["clock_offset_ms"]["edges"] >= 0.8 * (
         sim["sim_time_s"])
     assert rt["clock_offset_ms"]["p99"] < offset_p99_ms, rt
+    # the two-way exchange ran through the router: one request a cycle (10 a simulated
+    # second), most answered in time
+    pd = rt["path_delay_ms"]
+    assert pd["answered"] >= 3 * sim["sim_time_s"], pd
+    assert pd["two_way_edges"] >= 0.5 * rt["clock_offset_ms"]["edges"], pd
+    assert 0.0 < pd["min"] <= pd["p50"] < 20.0, pd
+    assert "time path delay    p50" in out
+    if exact_p50_ms is not None:
+        assert rt["clock_offset_exact_ms"]["p50"] < exact_p50_ms, rt
     assert "run ending" in out  # the FSW stopped on the simulator's last edge
     assert "time base          sim: sim-FSW clock offset" in out
 
@@ -195,7 +208,7 @@ def test_up_realtime_x5_reaches_acquire_with_every_device_heard(tmp_path: Path) 
 @pytest.mark.timeout(300)
 def test_up_realtime_x1_reaches_acquire_with_every_device_heard(tmp_path: Path) -> None:
     r, s = run_up(tmp_path, 1.0, 45.0)
-    check_up_run(r, s, offset_p99_ms=50.0)
+    check_up_run(r, s, offset_p99_ms=50.0, exact_p50_ms=0.8)
 
 
 @pytest.mark.timeout(300)

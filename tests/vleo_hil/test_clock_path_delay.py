@@ -119,11 +119,13 @@ class _Osc:
 
 
 def _fly(speed: float, two_way: bool, seconds: int = 150, fixed_delay_ns: int = 0,
-         asym_ns: int = 0, seed: int = 1) -> np.ndarray:
+         asym_ns: int = 0, seed: int = 1, skip: int = 10, first_delay_ns: int = 0
+         ) -> np.ndarray:
     """A source clock ``src(L) = a + s L`` (exact), edges each second delayed one way by
-    1 ms + Exp(0.5 ms) wall, and (``two_way``) ten exchanges a second whose legs are
-    0.4 ms + Exp(0.3 ms) each (the forward one ``asym_ns`` longer). Returns the exact
-    offset src(L) - T(L) at each edge arrival after the first 10 [ms]."""
+    1 ms + Exp(0.5 ms) wall (the first, the lock, ``first_delay_ns`` more), and
+    (``two_way``) ten exchanges a second whose legs are 0.4 ms + Exp(0.3 ms) each (the
+    forward one ``asym_ns`` longer). Returns the exact offset src(L) - T(L) at each edge
+    arrival after the first ``skip`` [ms]."""
     rng = np.random.default_rng(seed)
     osc = _Osc(10**12)
     clk = DisciplinedClock(speed=speed, config=DisciplineConfig.for_speed(speed),
@@ -149,10 +151,11 @@ def _fly(speed: float, two_way: bool, seconds: int = 150, fixed_delay_ns: int = 
                 assert origin == t1
                 osc.t = t1 + fwd + back
                 assert clk.sync_answer(seq, origin, src(t1 + fwd), epoch=3)
-        arrive = sent + period + 1_000_000 + int(rng.exponential(500_000))
+        arrive = sent + period + 1_000_000 + int(rng.exponential(500_000)) + (
+            first_delay_ns if k == 0 else 0)
         osc.t = arrive
         # the source's time at the send; the exact offset at the arrival, before the edge
-        if k >= 10:
+        if k >= skip:
             exact.append(src(arrive) - clk.now_ns())
         clk.edge(src(sent + period), epoch=3, local_ns=arrive)
         clk.now_ns()  # the edge is applied
@@ -202,3 +205,18 @@ def test_answers_of_another_time_base_are_not_taken_for_the_edge() -> None:
     assert clk.two_way_edges == 0 and clk.steps == 1
     assert not clk.sync_answer(seq, origin, 0, epoch=1)  # answered already
     assert clk.path.rejected == 1
+
+
+@pytest.mark.parametrize("speed", [1.0, 10.0])
+def test_a_lock_on_a_delayed_edge_is_set_right_two_way_before_the_first_cycle(
+        speed: float) -> None:
+    """The locking edge 10 ms late (a loaded host): one way, the clock slews it out at
+    max_slew (2 ms a second); two way, the lock and the settling edges (the FSW waits
+    for ``settle_edges`` before its first cycle) take the exchanges whole, so the clock
+    is right from the first cycle on."""
+    cfg = DisciplineConfig.for_speed(speed)
+    kw = {"seconds": 12, "skip": cfg.settle_edges, "first_delay_ns": 10_000_000}
+    one_way = _fly(speed, two_way=False, **kw)  # type: ignore[arg-type]
+    two_way = _fly(speed, two_way=True, **kw)  # type: ignore[arg-type]
+    assert one_way[0] > 4.0 * speed, one_way
+    assert np.abs(two_way).max() < 0.3 * speed, two_way
