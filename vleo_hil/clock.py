@@ -717,7 +717,7 @@ class PathDelayConfig:
     max_round_trip_ns: int = 20_000_000
     fixed_delay_ns: int = 0
     max_pending: int = 8
-    k_offset: float = 0.5
+    k_offset: float = 0.3
     quality_margin_ns: int = 500_000
 
     def __post_init__(self) -> None:
