@@ -152,8 +152,6 @@ def gnc_inputs(sensors: SensorSnapshot,
         magnetorquer=sensors.magnetorquer, ppu=sensors.ppu, device_ok=device_ok)
 
 
-
-
 def _path_delay_figures(clk: DisciplinedClock) -> dict[str, float | int] | None:
     """Real-time summary: the two-way exchange's one-way path delay p50/p99/min [ms of
     wall time] and counts; None when no exchange was answered (GPS time, an old master)."""

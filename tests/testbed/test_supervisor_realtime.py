@@ -54,3 +54,14 @@ def test_the_overload_notice_comes_once_from_the_status() -> None:
                           overruns=2, frames_tx=(), frames_rx=(), rejected=())
     s2._check_overload()
     assert out2.getvalue() == ""  # kept: nothing to say
+
+
+def test_rt_priority_goes_to_the_simulator_and_the_fsw_only() -> None:
+    s = Supervisor(load_harness(), UpOptions(lockstep=False, speed=1.0, rt_priority=12),
+                   io.StringIO())
+    for role in ("sim", "fsw"):
+        cmd = s._cmd(role)
+        i = cmd.index("--rt-priority")
+        assert cmd[i + 1] == "12" and cmd[cmd.index("--speed") + 1] == "1.0", cmd
+    assert "--rt-priority" not in s._cmd("ground")
+    assert "--rt-priority" not in sup()[0]._cmd("sim")  # off by default
