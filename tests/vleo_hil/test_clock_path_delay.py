@@ -220,3 +220,21 @@ def test_a_lock_on_a_delayed_edge_is_set_right_two_way_before_the_first_cycle(
     two_way = _fly(speed, two_way=True, **kw)  # type: ignore[arg-type]
     assert one_way[0] > 4.0 * speed, one_way
     assert np.abs(two_way).max() < 0.3 * speed, two_way
+
+
+@pytest.mark.parametrize("payload", [
+    b'{"type":"TimeSyncReply","t_ns":NaN,"seq":0,"origin_ns":1,"epoch":0,'
+    b'"host_clock":"","host_rx_ns":0}',
+    b'{"type":"TimeSyncReply","t_ns":1.5,"seq":0,"origin_ns":1,"epoch":0,'
+    b'"host_clock":"","host_rx_ns":0}',
+    b'{"type":"TimeSyncReply","t_ns":1,"seq":0,"origin_ns":Infinity,"epoch":0,'
+    b'"host_clock":"","host_rx_ns":0}',
+    b'{"type":"TimeSyncReply","t_ns":1,"seq":0}',
+    b"\xff\x00",
+])
+def test_a_non_finite_or_malformed_answer_does_not_decode(payload: bytes) -> None:
+    """What the FSW's answer callback counts as rejected: the schema refuses it."""
+    from vleo_hil.messages import MessageError, decode
+
+    with pytest.raises(MessageError):
+        decode(payload)
