@@ -29,7 +29,6 @@ import dataclasses
 import json
 import math
 import re
-import subprocess
 import sys
 import threading
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -591,13 +590,6 @@ class RunOutput:
     events: list[tuple[float, FswEvent]] = field(default_factory=list)
 
 
-def up_supports_scenario(python: str = sys.executable) -> bool:
-    """Whether ``vleo-hil up`` takes ``--scenario FILE`` (the integrator adds it)."""
-    res = subprocess.run([python, "-m", "testbed.cli", "up", "--help"], capture_output=True,
-                         text=True, cwd=str(Path(__file__).resolve().parents[1]), check=False)
-    return "--scenario" in res.stdout
-
-
 def run_closed_loop(duration_s: float, run_dir: Path, extra_args: Sequence[str] = (),
                     inject: Sequence[CampaignItem] = (), timeout_s: float | None = None,
                     on_line: Callable[[str], None] | None = None,
@@ -712,8 +704,8 @@ class CampaignSettings:
     recover_s: float = 90.0
     fidelity: str = "fast"
     harness: str | None = None
-    #: "auto" (scenario file if ``up`` takes ``--scenario``, else live injection),
-    #: "scenario" or "inject".
+    #: "auto" or "scenario" (a scenario file: faults at exact simulation times), or
+    #: "inject" (live injection when the simulation reaches each onset).
     via: str = "auto"
     #: settling before the first fault [s]. From a VNB start the FSW's filter resets once
     #: at ~39 s and re-enters NOMINAL at ~103 s, pointing < 0.1 deg from ~180 s; from the
@@ -756,9 +748,7 @@ def run_campaign(s: CampaignSettings, on_line: Callable[[str], None] | None = No
         harness = load_harness(s.harness)
     except HarnessError as exc:
         raise CampaignError(str(exc)) from None
-    via = s.via
-    if via == "auto":
-        via = "scenario" if up_supports_scenario() else "inject"
+    via = "scenario" if s.via == "auto" else s.via
     plan = campaign_runs(harness, s)
     order = [it.kind for it in plan_campaign(harness, s.kinds, s.fault_s, s.recover_s,
                                              s.settle_s)]
@@ -918,6 +908,6 @@ __all__ = [
     "CampaignSettings", "Detection", "Observations", "RunOutput", "Verdicts", "analyse",
     "detections", "excursions", "format_markdown", "format_table", "mode_reaction",
     "parse_event_lines", "plan_campaign", "primary", "read_archive", "recovery_s",
-    "run_campaign", "run_closed_loop", "scenario_toml", "split_runs", "up_supports_scenario",
+    "run_campaign", "run_closed_loop", "scenario_toml", "split_runs",
     "watchdog_devices", "write_outputs",
 ]

@@ -7,6 +7,7 @@ import os
 import sqlite3
 import threading
 import time
+import uuid
 from pathlib import Path
 from typing import Any
 
@@ -167,9 +168,21 @@ def test_postgresql_optional(tmp_path: Path) -> None:
         pytest.skip("psycopg is not installed (PostgreSQL archive is optional)")
     if not url:
         pytest.skip("no PostgreSQL server: set VLEO_HIL_PG_URL to test the PostgreSQL archive")
-    with psycopg.connect(url) as db:  # start from an empty schema
-        for t in ("samples", "frames", "events", "commands", "gaps", "channels"):
-            db.execute(f"DROP TABLE IF EXISTS {t}")
+    # A schema of this test's own: the server may keep tables of earlier runs (and of other
+    # users of the database), which must neither disturb this test nor be touched by it.
+    schema = f"vleo_test_{uuid.uuid4().hex[:12]}"
+    with psycopg.connect(url, autocommit=True) as db:
+        db.execute(f"CREATE SCHEMA {schema}")
+    sep = "&" if "?" in url else "?"
+    url = f"{url}{sep}options=-csearch_path%3D{schema}"
+    try:
+        _postgresql_round_trip(url, tmp_path)
+    finally:
+        with psycopg.connect(os.environ["VLEO_HIL_PG_URL"], autocommit=True) as db:
+            db.execute(f"DROP SCHEMA {schema} CASCADE")
+
+
+def _postgresql_round_trip(url: str, tmp_path: Path) -> None:
     st = _station(url)
     frames = _frames(20)
     for i, f in enumerate(frames):

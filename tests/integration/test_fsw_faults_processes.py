@@ -67,6 +67,7 @@ def _between(series: list[tuple[float, float]], t0: float, t1: float) -> list[fl
     return [v for t, v in series if t0 <= t < t1]
 
 
+@pytest.mark.long
 @pytest.mark.timeout(900)
 def test_star_trackers_lost_wheel_failed_gps_outage_through_processes(tmp_path: Path) -> None:
     scen = tmp_path / "fsw_faults.toml"

@@ -44,6 +44,7 @@ def descendants_alive(pids: list[int]) -> list[int]:
     return alive
 
 
+@pytest.mark.long
 @pytest.mark.timeout(600)
 def test_up_lockstep_600_s_finishes_with_a_summary(tmp_path: Path) -> None:
     """The acceptance run: 600 simulated seconds, exit 0, a full summary."""

@@ -28,6 +28,7 @@ from vleo_hil.clock import WallTimer
 ROOT = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.long
 @pytest.mark.timeout(400)
 def test_up_restarts_a_killed_fsw_which_comes_back_to_nominal(tmp_path: Path) -> None:
     proc = subprocess.Popen(

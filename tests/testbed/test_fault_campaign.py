@@ -269,13 +269,8 @@ EXPECTED_CHECK = {"sensor_off": "watchdog gyro", "st_blind": "attitude source ->
                   "bus_drop": "frame checks"}
 
 
-def _needs_scenario() -> None:
-    if not fc.up_supports_scenario():
-        pytest.skip("`vleo-hil up --scenario` not available yet (integrator)")
-
-
+@pytest.mark.long
 def test_short_campaign_closed_loop(tmp_path: Path) -> None:
-    _needs_scenario()
     res = fc.run_campaign(fc.CampaignSettings(
         out=tmp_path, kinds=SHORT_KINDS, fault_s=8.0, recover_s=100.0, settle_s=150.0,
         via="scenario", timeout_s=300.0))
@@ -297,7 +292,6 @@ def test_short_campaign_closed_loop(tmp_path: Path) -> None:
 @pytest.mark.slow
 @pytest.mark.timeout(3600)  # 4 runs, 3720 s simulated: ~7 min on the loaded machine
 def test_full_campaign_closed_loop(tmp_path: Path) -> None:
-    _needs_scenario()
     res = fc.run_campaign(fc.CampaignSettings(out=tmp_path, via="scenario", timeout_s=1800.0))
     assert not res.errors, res.errors
     kinds = [r["fault"] for r in res.rows if r["fault"] != "baseline"]
