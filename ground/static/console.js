@@ -141,10 +141,26 @@ function filterEvent(li) {
   li.hidden = +li.dataset.severity > sev || (kind !== 'all' && li.dataset.kind !== kind);
 }
 
+// The FSW sends each typed event twice: as STATUSTEXT (50-character chunks, for stock
+// MAVLink tools) and then as VLEO_EVENT. Both stay in the archive; the log shows the typed
+// one, with its fields, in place of the chunks it repeats.
+let textRun = { t_ns: null, text: '', lis: [] };
+function supersedeText(e) {
+  if (textRun.t_ns !== e.t_ns || !textRun.lis.length || !e.text.startsWith(textRun.text)) return;
+  for (const li of textRun.lis) li.remove();
+  textRun = { t_ns: null, text: '', lis: [] };
+}
 function updateEvents(events) {
   const ol = document.getElementById('events');
-  for (const e of events) { const li = el('li', { class: `sev-${e.severity} kind-${e.kind}`, 'data-severity': e.severity, 'data-kind': e.kind },
-    `${fmtUTC(state.epoch + e.t_ns / 1e9)} ${SEVERITY[e.severity] || e.severity} [${e.kind}] ${e.text}`);
+  for (const e of events) {
+    if (e.kind === 'fsw_event') supersedeText(e);
+    const li = el('li', { class: `sev-${e.severity} kind-${e.kind}`, 'data-severity': e.severity, 'data-kind': e.kind },
+      `${fmtUTC(state.epoch + e.t_ns / 1e9)} ${SEVERITY[e.severity] || e.severity} [${e.kind}] ${e.text}`);
+    if (e.kind === 'fsw_event') { li.dataset.name = e.name; li.title = [e.name, ...Object.entries(e.fields || {}).map(([k, v]) => `${k}=${v}`)].join(' '); }
+    if (e.kind === 'statustext') {
+      if (textRun.t_ns !== e.t_ns) textRun = { t_ns: e.t_ns, text: '', lis: [] };
+      textRun.text += e.text; textRun.lis.push(li);
+    } else textRun = { t_ns: null, text: '', lis: [] };
     filterEvent(li); ol.insertBefore(li, ol.firstChild); }
   while (ol.children.length > 500) ol.removeChild(ol.lastChild);
 }

@@ -34,6 +34,9 @@ class RealtimeFsw(threading.Thread):
         self.link = link
         self.realtime = False
         self.late_script: list[float] = []
+        #: events sent from this thread (the link is not shared across threads): typed
+        #: FswEvents (STATUSTEXT + VLEO_EVENT) or plain texts (STATUSTEXT only)
+        self.events: list[Any] = []
         self.stop = threading.Event()
 
     def run(self) -> None:
@@ -41,6 +44,12 @@ class RealtimeFsw(threading.Thread):
         while not self.stop.is_set():
             self.link.heartbeat(t, m.Mode.NOMINAL)
             self.link.publish(m.FswStatus(t, m.Mode.NOMINAL, i, 300_000, 0, (), 0))
+            while self.events:
+                ev = self.events.pop(0)
+                if isinstance(ev, str):
+                    self.link.event(ev)
+                else:
+                    self.link.fsw_event(ev)
             if self.realtime:
                 late = self.late_script.pop(0) if self.late_script else 0.4
                 for ch, v in (("fsw.clock_offset_ms", 0.3), ("fsw.cycle_late_ms", late),
@@ -94,3 +103,41 @@ def test_realtime_panel_verdict_and_latched_alarm(ground: Any, page: Any) -> Non
     finally:
         fsw.stop.set()
         fsw.join(5)
+
+
+def test_a_typed_fsw_event_is_shown_once_with_its_fields(ground: Any, page: Any) -> None:
+    """The FSW sends a typed event as STATUSTEXT chunks (stock tools) and VLEO_EVENT: the
+    log shows it once, as the typed event; a plain STATUSTEXT is still shown."""
+    from icd.events import event
+
+    fsw = RealtimeFsw(ground.link())
+    fsw.start()
+    try:
+        page.goto(ground.base_url + "/")
+        page.fill("#token", ground.token)
+        page.click("#signin")
+        page.wait_for_selector("#values tr[data-channel='fsw.overruns']")
+        ev = event("wheel_off_track", device="wheel2", dh_Nms=-5.17e-4, expected_Nms=4.89e-7,
+                   dt_s=1.0)
+        assert len(ev.text) > 100  # three STATUSTEXT chunks
+        fsw.events += [ev, "operator note from a plain MAVLink sender"]
+        page.wait_for_selector("#events li.kind-statustext:has-text('operator note')")
+        shown = page.locator("#events li:has-text('wheel2 failed')")
+        assert shown.count() == 1
+        assert shown.get_attribute("data-kind") == "fsw_event"
+        assert shown.get_attribute("data-name") == "wheel_off_track"
+        assert shown.get_attribute("title") == ("wheel_off_track device=wheel2 dh_Nms=-0.000517 "
+                                            "expected_Nms=4.89e-7 dt_s=1")
+        assert page.locator("#events li.kind-statustext").count() == 1
+    finally:
+        fsw.stop.set()
+        fsw.join(5)
+    # the archive keeps both forms: the chunks as statustext and the typed event
+    from ground.archive import Archive
+
+    arch = Archive(f"sqlite:///{ground.archive_path}", read_only=True)
+    try:
+        kinds = [k for _t, _rx, k, _sev, _text in arch.events()]
+    finally:
+        arch.close()
+    assert kinds.count("fsw_event") == 1 and kinds.count("statustext") == 3 + 1
