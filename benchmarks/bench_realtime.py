@@ -4,6 +4,8 @@ seed, figures for the README (not a test).
     .venv/bin/python benchmarks/bench_realtime.py --speed 1 --duration 7200
     .venv/bin/python benchmarks/bench_realtime.py --speed 10 --duration 36000
     .venv/bin/python benchmarks/bench_realtime.py --speed 1 --duration 600 --no-baseline
+    .venv/bin/python benchmarks/bench_realtime.py --speed 1 --duration 7200 --fifo 10 \
+        --baseline earlier.json    # the bench's scheduling; lockstep figures of a prior run
 
 For each run it prints and writes (``--out``, JSON):
 
@@ -101,16 +103,49 @@ def main() -> int:
     ap.add_argument("--settle", type=float, default=60.0,
                     help="seconds after the first NOMINAL entry before pointing counts")
     ap.add_argument("--no-baseline", action="store_true", help="skip the lockstep run")
+    ap.add_argument("--baseline", type=Path, default=None,
+                    help="take the lockstep figures from this earlier --out file (same "
+                         "duration) instead of running them")
+    ap.add_argument("--lockstep-only", action="store_true",
+                    help="only the lockstep baseline (for a later --baseline)")
+    ap.add_argument("--fifo", type=int, default=0, metavar="PRIO",
+                    help="run the real-time `up` (all its processes and threads) under "
+                         "SCHED_FIFO priority PRIO, as a bench would; the lockstep "
+                         "baseline runs at normal priority")
     ap.add_argument("--out", type=Path, default=None, help="write the figures as JSON")
     a = ap.parse_args()
+    if a.baseline is not None:
+        prior = json.loads(a.baseline.read_text())
+        if prior.get("duration_s") != a.duration or "lockstep" not in prior:
+            ap.error(f"--baseline {a.baseline}: no lockstep run of {a.duration:g} s in it")
     with tempfile.TemporaryDirectory(prefix="bench_rt_") as tmp:
         res: dict[str, Any] = {"speed": a.speed, "duration_s": a.duration,
-                               "fidelity": a.fidelity, "load_before": load()}
-        res["realtime"] = run(a.duration, ("--realtime", "--speed", f"{a.speed:g}"),
-                              a.fidelity, a.settle, Path(tmp) / "rt")
-        if not a.no_baseline:
+                               "fidelity": a.fidelity, "load_before": load(),
+                               "fifo_priority": a.fifo}
+        try:
+            if a.fifo:  # inherited by the processes `up` starts
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(a.fifo))
+        except OSError as exc:
+            ap.error(f"--fifo {a.fifo}: SCHED_FIFO not permitted here ({exc})")
+        if a.lockstep_only:
             res["lockstep"] = run(a.duration, ("--lockstep",), a.fidelity, a.settle,
                                   Path(tmp) / "ls")
+            text = json.dumps(res, indent=2, default=str)
+            print(text)
+            if a.out is not None:
+                a.out.write_text(text)
+            return 0 if res["lockstep"]["returncode"] == 0 else 1
+        res["realtime"] = run(a.duration, ("--realtime", "--speed", f"{a.speed:g}"),
+                              a.fidelity, a.settle, Path(tmp) / "rt")
+        if a.fifo:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        if a.baseline is not None:
+            res["lockstep"] = prior["lockstep"]
+            res["lockstep_from"] = str(a.baseline)
+        elif not a.no_baseline:
+            res["lockstep"] = run(a.duration, ("--lockstep",), a.fidelity, a.settle,
+                                  Path(tmp) / "ls")
+        if "lockstep" in res:
             b = res["lockstep"]["pointing_rms_deg"]
             res["pointing_ratio_rt_over_lockstep"] = (
                 res["realtime"]["pointing_rms_deg"] / b if b and b > 0 else math.nan)
