@@ -1,11 +1,13 @@
-"""Fixtures: a running ground process (run_ground in a thread) and a SpacecraftLink."""
+"""Fixtures: a running ground process (run_ground in a thread), a SpacecraftLink, and
+headless Chromium pages for the tests marked ``browser`` (skipped with a reason where
+/usr/bin/chromium is absent)."""
 
 from __future__ import annotations
 
 import socket
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -14,6 +16,46 @@ import pytest
 
 from fsw.comms.link import LinkConfig, LinkEmulation, SpacecraftLink
 from ground.app import GroundConfig, run_ground
+
+#: Debian's Chromium (tools/install-browser.sh); the flags keep it off the network (no
+#: background, component or sync traffic: this machine's network is closed)
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                  "--no-first-run", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync"]
+
+
+def pytest_collection_modifyitems(config: Any, items: list[Any]) -> None:
+    skip = pytest.mark.skip(reason=f"{CHROMIUM} absent: run tools/install-browser.sh")
+    if not CHROMIUM.exists():
+        for item in items:
+            if "browser" in item.keywords:
+                item.add_marker(skip)
+
+
+@pytest.fixture
+def open_page(tmp_path: Path) -> Iterator[Callable[..., Any]]:
+    """``open_page(width=1600, height=1000, timeout_ms=15000)``: a new page in a
+    headless Chromium with a profile of the test's own; closed at teardown."""
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with sync_api.sync_playwright() as p:
+        contexts: list[Any] = []
+
+        def _open(width: int = 1600, height: int = 1000, timeout_ms: int = 15_000) -> Any:
+            ctx = p.chromium.launch_persistent_context(
+                str(tmp_path / f"chromium-profile-{len(contexts)}"),
+                executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_FLAGS,
+                viewport={"width": width, "height": height})
+            contexts.append(ctx)
+            page = ctx.new_page()
+            page.set_default_timeout(timeout_ms)
+            return page
+
+        try:
+            yield _open
+        finally:
+            for ctx in contexts:
+                ctx.close()
 
 
 def free_udp_port() -> int:

@@ -16,16 +16,9 @@ import pytest
 
 from vleo_hil import messages as m
 
-CHROMIUM = Path("/usr/bin/chromium")
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts"
 
-pytestmark = [
-    pytest.mark.browser,
-    pytest.mark.skipif(not CHROMIUM.exists(),
-                       reason="/usr/bin/chromium absent: run tools/install-browser.sh"),
-]
+pytestmark = pytest.mark.browser
 
 
 class Fsw(threading.Thread):
@@ -62,18 +55,8 @@ class Fsw(threading.Thread):
 
 
 @pytest.fixture
-def page(ground: Any, tmp_path: Path) -> Any:
-    sync_api = pytest.importorskip("playwright.sync_api")
-    with sync_api.sync_playwright() as p:
-        ctx = p.chromium.launch_persistent_context(
-            str(tmp_path / "chromium-profile"), executable_path=str(CHROMIUM), headless=True,
-            args=FLAGS, viewport={"width": 1600, "height": 1000})
-        try:
-            pg = ctx.new_page()
-            pg.set_default_timeout(15_000)
-            yield pg
-        finally:
-            ctx.close()
+def page(ground: Any, open_page: Any) -> Any:
+    return open_page()
 
 
 def test_console_in_browser(ground: Any, page: Any) -> None:

@@ -6,22 +6,13 @@ from __future__ import annotations
 
 import threading
 import time
-from pathlib import Path
 from typing import Any
 
 import pytest
 
 from vleo_hil import messages as m
 
-CHROMIUM = Path("/usr/bin/chromium")
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-
-pytestmark = [
-    pytest.mark.browser,
-    pytest.mark.skipif(not CHROMIUM.exists(),
-                       reason="/usr/bin/chromium absent: run tools/install-browser.sh"),
-]
+pytestmark = pytest.mark.browser
 
 
 class RealtimeFsw(threading.Thread):
@@ -62,18 +53,8 @@ class RealtimeFsw(threading.Thread):
 
 
 @pytest.fixture
-def page(tmp_path: Path) -> Any:
-    sync_api = pytest.importorskip("playwright.sync_api")
-    with sync_api.sync_playwright() as p:
-        ctx = p.chromium.launch_persistent_context(
-            str(tmp_path / "chromium-profile"), executable_path=str(CHROMIUM), headless=True,
-            args=FLAGS, viewport={"width": 1600, "height": 1000})
-        try:
-            pg = ctx.new_page()
-            pg.set_default_timeout(15_000)
-            yield pg
-        finally:
-            ctx.close()
+def page(ground: Any, open_page: Any) -> Any:
+    return open_page()
 
 
 def test_realtime_panel_verdict_and_latched_alarm(ground: Any, page: Any) -> None:

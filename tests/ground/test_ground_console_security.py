@@ -24,8 +24,6 @@ from ground.archive import Archive
 from ground.console import READ_TIMEOUT_S, ConsoleServer, check_body, parse_body
 from ground.station import GroundStation
 
-CHROMIUM = Path("/usr/bin/chromium")
-
 
 class Session:
     """A cookie session on the console, as the operator's browser holds it."""
@@ -226,31 +224,21 @@ const body = JSON.stringify({{name: 'THRUSTER_ENABLE', params: {{enable: 1}}, co
 
 
 @pytest.mark.browser
-@pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium absent")
 def test_page_from_another_port_cannot_command_through_the_signed_in_browser(
-        ground: Any, tmp_path: Path) -> None:
-    sync_api = pytest.importorskip("playwright.sync_api")
+        ground: Any, open_page: Any) -> None:
     _EvilPage.target = ground.base_url
     evil = ThreadingHTTPServer(("127.0.0.1", 0), _EvilPage)
     th = threading.Thread(target=evil.serve_forever, daemon=True)
     th.start()
     try:
-        with sync_api.sync_playwright() as p:
-            ctx = p.chromium.launch_persistent_context(
-                str(tmp_path / "profile"), executable_path=str(CHROMIUM), headless=True,
-                args=["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run"])
-            try:
-                pg = ctx.new_page()
-                pg.set_default_timeout(15_000)
-                pg.goto(f"{ground.base_url}/?token={ground.token}")  # operator signs in
-                pg.wait_for_function("window.__vleo && window.__vleo.dict !== null")
-                # the console's own command path works in this browser
-                ok = pg.evaluate("api('/api/command', {name: 'PING', params: {}})")
-                assert "id" in ok
-                pg.goto(f"http://127.0.0.1:{evil.server_address[1]}/")
-                pg.wait_for_function("window.done === true")
-            finally:
-                ctx.close()
+        pg = open_page()
+        pg.goto(f"{ground.base_url}/?token={ground.token}")  # operator signs in
+        pg.wait_for_function("window.__vleo && window.__vleo.dict !== null")
+        # the console's own command path works in this browser
+        ok = pg.evaluate("api('/api/command', {name: 'PING', params: {}})")
+        assert "id" in ok
+        pg.goto(f"http://127.0.0.1:{evil.server_address[1]}/")
+        pg.wait_for_function("window.done === true")
     finally:
         evil.shutdown()
         evil.server_close()

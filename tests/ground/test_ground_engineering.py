@@ -28,7 +28,6 @@ from vleo_hil.harness import load_harness
 from vleo_hil.zenoh_session import ZenohSettings, free_tcp_port, loopback_endpoint, open_session
 
 STEP_NS = 100_000_000
-CHROMIUM = Path("/usr/bin/chromium")
 
 
 @dataclass
@@ -146,40 +145,28 @@ def test_without_a_testbed_the_page_says_injection_is_off(tmp_path: Path) -> Non
 
 
 @pytest.mark.browser
-@pytest.mark.skipif(not CHROMIUM.exists(),
-                    reason="/usr/bin/chromium absent: run tools/install-browser.sh")
-def test_engineering_page_in_browser(bed: Bed, tmp_path: Path) -> None:
-    sync_api = pytest.importorskip("playwright.sync_api")
-    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-             "--disable-background-networking", "--disable-component-update"]
-    with sync_api.sync_playwright() as p:
-        ctx = p.chromium.launch_persistent_context(
-            str(tmp_path / "profile"), executable_path=str(CHROMIUM), headless=True,
-            args=flags, viewport={"width": 1400, "height": 900})
-        try:
-            page = ctx.new_page()
-            page.set_default_timeout(40_000)  # a loaded 2-core CI machine
-            page.goto(bed.console.url)  # signs in, then the console
-            page.click("#engineering-link")
-            page.wait_for_selector("#fault-status.ok")
-            page.select_option("#fault-kind", "gps_outage")
-            page.fill("#fault-target", "gps")
-            page.fill("#fault-duration", "600")
-            page.fill("#fault-id", "gpsout")
-            page.click("#fault-inject")
-            page.wait_for_selector("#fault-result:has-text('injected gpsout at tick')")
-            page.wait_for_selector("#fault-active tr[data-id='gpsout']")
-            assert [f.fault_id for f in bed.state.faults] == ["gpsout"]
-            f = bed.state.faults[0]
-            assert (f.kind, f.target, f.duration_ns) == ("gps_outage", "gps", 600 * 10**9)
-            # a refused request shows the simulator's reason
-            page.select_option("#fault-kind", "st_blind")
-            page.fill("#fault-target", "gyro")
-            page.fill("#fault-id", "")
-            page.click("#fault-inject")
-            page.wait_for_selector("#fault-error:has-text('star_tracker')")
-            page.click("#fault-active tr[data-id='gpsout'] button.fault-clear")
-            page.wait_for_selector("#fault-active tr[data-id='gpsout']", state="detached")
-            assert not bed.state.active_all(10**15)
-        finally:
-            ctx.close()
+def test_engineering_page_in_browser(bed: Bed, open_page: Any) -> None:
+    page = open_page(1400, 900, timeout_ms=40_000)  # a loaded 2-core CI machine
+    page.goto(bed.console.url)  # signs in, then the console
+    page.click("#engineering-link")
+    page.wait_for_selector("#fault-status.ok")
+    page.select_option("#fault-kind", "gps_outage")
+    page.fill("#fault-target", "gps")
+    page.fill("#fault-duration", "600")
+    page.fill("#fault-id", "gpsout")
+    page.click("#fault-inject")
+    page.wait_for_selector("#fault-result:has-text('injected gpsout at tick')")
+    page.wait_for_selector("#fault-active tr[data-id='gpsout']")
+    assert [f.fault_id for f in bed.state.faults] == ["gpsout"]
+    f = bed.state.faults[0]
+    assert (f.kind, f.target, f.duration_ns) == ("gps_outage", "gps", 600 * 10**9)
+    # a refused request shows the simulator's reason
+    page.select_option("#fault-kind", "st_blind")
+    page.fill("#fault-target", "gyro")
+    page.fill("#fault-id", "")
+    page.click("#fault-inject")
+    page.wait_for_selector("#fault-error:has-text('star_tracker')")
+    page.click("#fault-active tr[data-id='gpsout'] button.fault-clear")
+    page.wait_for_selector("#fault-active tr[data-id='gpsout']", state="detached")
+    assert not bed.state.active_all(10**15)
+
