@@ -56,6 +56,7 @@ from vleo_hil.clock import (
     host_cpu_s,
     use_realtime_thread_switching,
 )
+from vleo_hil.devices import N_WHEELS
 from vleo_hil.gnc import frames
 from vleo_hil.harness import Harness
 from vleo_hil.lockstep import (
@@ -568,12 +569,12 @@ class FlightSoftware:
                 self._raw_tm_ns[type(raw).__name__] = raw.t_ns
                 self.link.publish(raw)
         for w in sorted(self.io.sensors.wheels.values(), key=lambda s: s.wheel_id):
-            # downlink channels rw0..rw3; a silent wheel's last sample is not sent again
-            # (VLEO_ACTUATORS carries all four wheels under one time stamp: a stale one
-            # would stamp the others' fresh values with its old time)
-            if 1 <= w.wheel_id <= 4 and w.t_ns > self._wheel_tm_ns.get(w.wheel_id, -1):
+            # downlink channels rw0..rw3 (by wheel column); a silent wheel's last sample
+            # is not sent again (VLEO_ACTUATORS carries all four wheels under one time
+            # stamp: a stale one would stamp the others' fresh values with its old time)
+            if w.wheel_id <= N_WHEELS and w.t_ns > self._wheel_tm_ns.get(w.wheel_id, -1):
                 self._wheel_tm_ns[w.wheel_id] = w.t_ns
-                self.link.publish(dataclasses.replace(w, wheel_id=w.wheel_id - 1))
+                self.link.publish(w)
         seq = self.cycles
         points = [("orbit.a_target_km", tm.a_target_m / 1e3), ("orbit.e_target", tm.e_target)]
         if tm.nav_valid:

@@ -23,7 +23,6 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.codecs.gst600 import MAX_DIPOLE_AM2
 from drivers.devices import (
     DeviceDriver,
     MagnetorquerDriver,
@@ -33,6 +32,7 @@ from drivers.devices import (
 )
 from drivers.errors import RejectCounters
 from drivers.links import Link, open_links
+from vleo_hil.devices import GST600_DIPOLE_MAX_Am2, wheel_column
 from vleo_hil.gnc import quat
 from vleo_hil.harness import Harness
 from vleo_hil.messages import (
@@ -194,12 +194,9 @@ class DeviceIO:
         self.links: dict[str, Link] = open_links(harness, "fsw", settings, self.rejects,
                                                  can_log_dir=can_log_dir)
         self.drivers: list[DeviceDriver] = []
-        kinds_seen: dict[str, int] = {}
         for dev in harness.devices.values():
-            kinds_seen[dev.kind] = kinds_seen.get(dev.kind, 0) + 1
             self.drivers.append(make_driver(dev.kind, self.links[dev.bus].port(dev),
-                                            self.rejects, kinds_seen[dev.kind],
-                                            harness.epoch_utc))
+                                            self.rejects, dev.index, harness.epoch_utc))
         self.wheels = [d for d in self.drivers if isinstance(d, WheelDriver)]
         self.magnetorquer = next((d for d in self.drivers
                                   if isinstance(d, MagnetorquerDriver)), None)
@@ -288,10 +285,10 @@ class DeviceIO:
             self._record.write(raw.decode() + "\n")
 
     def command_wheel_torques(self, t_ns: int, hdot_Nm: list[float]) -> None:
-        """Torque-mode command to each wheel (``hdot_Nm[i]`` for wheel ``i + 1``)."""
+        """Torque-mode command to each wheel (``hdot_Nm`` by wheel column)."""
         for w in self.wheels:
             cmd = WheelCommand(t_ns=t_ns, wheel_id=w.index, mode=WheelMode.TORQUE,
-                               torque_Nm=float(hdot_Nm[w.index - 1]), speed_rpm=0.0)
+                               torque_Nm=float(hdot_Nm[wheel_column(w.index)]), speed_rpm=0.0)
             if w.command(cmd):
                 self._log(cmd)
 
@@ -304,7 +301,7 @@ class DeviceIO:
         if len(m) != 3 or not all(math.isfinite(x) for x in m):
             self.rejects.count(f"{self.magnetorquer.name}.tx", "nonfinite")
             return False
-        m = [min(max(x, -MAX_DIPOLE_AM2), MAX_DIPOLE_AM2) for x in m]
+        m = [min(max(x, -GST600_DIPOLE_MAX_Am2), GST600_DIPOLE_MAX_Am2) for x in m]
         cmd = MagnetorquerCommand(t_ns=t_ns, dipole_B_Am2=(m[0], m[1], m[2]))
         if self.magnetorquer.command(cmd):
             self._log(cmd)

@@ -25,7 +25,14 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from vleo_hil.devices import GSW600_SPEED_MAX_rpm, GSW600_TORQUE_MAX_Nm
+
 Limits = tuple[float, float]
+
+#: wheel red limits: the GSW-600's datasheet (vleo_hil/devices.py); yellow: operating
+#: margins below them
+_RPM, _TAU = GSW600_SPEED_MAX_rpm, GSW600_TORQUE_MAX_Nm
+_RPM_YELLOW, _TAU_YELLOW = 5000.0, 1.4e-3
 
 #: First and last message id of the vleo-hil dialect. 42000-42001 are taken by
 #: icarous.xml in pymavlink's all.xml, so the block starts at 42100.
@@ -233,9 +240,9 @@ _SURVIVAL_CH: tuple[Channel, ...] = (
               "once per orbit)", "TelemetryPoint", "VLEO_TM_POINT", "value",
               (-1.5e-5, 1.5e-5), (-5e-5, 5e-5)) for ax in "xyz"),
     Channel("orbit.rpm_max", "rpm", "Peak |wheel speed| over the orbit", "TelemetryPoint",
-            "VLEO_TM_POINT", "value", (0.0, 3000.0), (0.0, 5400.0)),
+            "VLEO_TM_POINT", "value", (0.0, 0.5 * _RPM), (0.0, 0.9 * _RPM)),
     Channel("orbit.rpm_mean", "rpm", "Largest orbit-mean |wheel speed|", "TelemetryPoint",
-            "VLEO_TM_POINT", "value", (0.0, 3000.0), (0.0, 5400.0)),
+            "VLEO_TM_POINT", "value", (0.0, 0.5 * _RPM), (0.0, 0.9 * _RPM)),
     Channel("orbit.dipole_use_pct", "%", "Orbit-mean magnetorquer use (|m_i| / m_max)",
             "TelemetryPoint", "VLEO_TM_POINT", "value", (0.0, 80.0), (0.0, 100.0)),
 )
@@ -244,14 +251,16 @@ _WHEEL_CH: list[Channel] = []
 for _i in range(4):
     _WHEEL_CH += [
         Channel(f"rw{_i}.speed_rpm", "rpm", f"Wheel {_i} speed", "WheelSample.speed_rpm",
-                "VLEO_ACTUATORS", f"rw{_i}_speed_rpm", (-5000, 5000), (-6000, 6000)),
+                "VLEO_ACTUATORS", f"rw{_i}_speed_rpm", (-_RPM_YELLOW, _RPM_YELLOW),
+                (-_RPM, _RPM)),
         Channel(f"rw{_i}.torque_Nm", "N m", f"Wheel {_i} torque", "WheelSample.torque_Nm",
-                "VLEO_ACTUATORS", f"rw{_i}_torque_Nm", (-1.4e-3, 1.4e-3), (-1.5e-3, 1.5e-3)),
+                "VLEO_ACTUATORS", f"rw{_i}_torque_Nm", (-_TAU_YELLOW, _TAU_YELLOW),
+                (-_TAU, _TAU)),
         Channel(f"rw{_i}.current_A", "A", f"Wheel {_i} current", "WheelSample.current_A",
                 "VLEO_ACTUATORS", f"rw{_i}_current_A", (-0.5, 0.5), (-1.0, 1.0)),
         Channel(f"rw{_i}.torque_cmd_Nm", "N m", f"Wheel {_i} commanded torque",
                 "WheelCommand.torque_Nm", "VLEO_ACTUATORS", f"rw{_i}_torque_cmd_Nm",
-                (-1.4e-3, 1.4e-3), (-1.5e-3, 1.5e-3)),
+                (-_TAU_YELLOW, _TAU_YELLOW), (-_TAU, _TAU)),
     ]
 _SENSOR_CH: list[Channel] = []
 for _i in range(2):

@@ -25,6 +25,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from vleo_hil.devices import (
+    GST600_DIPOLE_MAX_Am2,
+    GSW600_INERTIA_kgm2,
+    GSW600_SPEED_MAX_rpm,
+    GSW600_TORQUE_MAX_Nm,
+)
+
 FloatArray = NDArray[np.float64]
 
 _S3 = math.sqrt(3.0) / 2.0
@@ -85,14 +92,14 @@ class SpacecraftParams:
     A_itk_m2: float = 0.01
     A_ref_m2: float = 0.03
     L_ref_m: float = 0.2
-    # reaction wheels (43)-(46)
+    # reaction wheels (43)-(46): the GSW-600's datasheet by default (vleo_hil/devices.py)
     C_RW: tuple[tuple[float, ...], ...] = C_RW_PYRAMID
-    I_RW_kgm2: float = 3e-5
-    wheel_torque_max_Nm: float = 1.5e-3
-    wheel_speed_max_rpm: float = 6000.0
+    I_RW_kgm2: float = GSW600_INERTIA_kgm2
+    wheel_torque_max_Nm: float = GSW600_TORQUE_MAX_Nm
+    wheel_speed_max_rpm: float = GSW600_SPEED_MAX_rpm
     wheel_speed_loop_time_s: float = 0.1
-    # magnetorquers (47)-(49)
-    dipole_max_Am2: float = 0.3
+    # magnetorquers (47)-(49): the GST-600's
+    dipole_max_Am2: float = GST600_DIPOLE_MAX_Am2
     # ABEP (51)-(56)
     eta_c: float = 0.33
     eta_T: float = 0.33

@@ -69,6 +69,7 @@ from vleo_hil.clock import (
     host_monotonic_ns,
     use_realtime_thread_switching,
 )
+from vleo_hil.devices import wheel_column
 from vleo_hil.gnc.orbit import OrbitalElements, state_from_elements
 from vleo_hil.harness import Harness
 from vleo_hil.lockstep import SIM_TIME_KEY, LeaderTransport, make_leader
@@ -331,16 +332,14 @@ class Simulator:
             link.stop_event = self.stop
         seeds = np.random.SeedSequence(harness.seed)
         self.emulators: list[DeviceEmulator] = []
-        kinds_seen: dict[str, int] = {}
         for dev, child in zip(harness.devices.values(), seeds.spawn(len(harness.devices)),
                               strict=True):
             if dev.kind not in EMULATORS:
                 raise ValueError(f"device {dev.name}: no emulator for kind {dev.kind!r} yet "
                                  f"(have: {', '.join(sorted(EMULATORS))})")
-            kinds_seen[dev.kind] = kinds_seen.get(dev.kind, 0) + 1
             port = self.links[dev.bus].port(dev)
             em = EMULATORS[dev.kind](
-                port, self.rejects, kinds_seen[dev.kind], np.random.default_rng(child),
+                port, self.rejects, dev.index, np.random.default_rng(child),
                 harness.epoch_utc)
             em.faults = self.faults
             em.noise_scale = self.setup.noise_scale
@@ -416,7 +415,7 @@ class Simulator:
         modes, torques, speeds = [0, 0, 0, 0], [0.0] * 4, [0.0] * 4
         motor_on, fric, stuck = [True] * 4, [1.0] * 4, [math.nan] * 4
         for w in self.wheels[:4]:
-            i = w.index - 1
+            i = wheel_column(w.index)
             lim = wheel_limits(st, w.name, t_ns)
             modes[i] = int(w.command.mode)
             torques[i] = (lim.clip_torque(w.command.torque_Nm)

@@ -54,6 +54,7 @@ from sim_server.dynamics.integrators import rk4_step
 from sim_server.dynamics.interfaces import AeroModel, EnvironmentModel, EnvSampleLike
 from sim_server.dynamics.power import solar_array_power_W
 from sim_server.params import SpacecraftParams
+from vleo_hil.devices import wheel_column
 from vleo_hil.messages import MagnetorquerCommand, PpuCommand, WheelCommand
 
 FloatArray = NDArray[np.float64]
@@ -134,18 +135,18 @@ class ActuatorCommands:
     ) -> ActuatorCommands:
         """Commands from the schema messages; anything not given keeps ``previous``.
 
-        ``wheel_id`` must be 0..3 (the columns of C_RW).
+        ``wheel_id`` is the harness wheel id 1..4 (:func:`vleo_hil.devices.wheel_column`
+        gives its column of C_RW).
         """
         base = previous if previous is not None else cls()
         mode = list(base.wheel_mode)
         torque = list(base.wheel_torque_Nm)
         speed = list(base.wheel_speed_rpm)
         for w in wheels:
-            if not 0 <= w.wheel_id <= 3:
-                raise ValueError(f"wheel_id: must be 0..3, got {w.wheel_id}")
-            mode[w.wheel_id] = int(w.mode)
-            torque[w.wheel_id] = w.torque_Nm
-            speed[w.wheel_id] = w.speed_rpm
+            j = wheel_column(w.wheel_id)
+            mode[j] = int(w.mode)
+            torque[j] = w.torque_Nm
+            speed[j] = w.speed_rpm
         return cls(
             wheel_mode=(mode[0], mode[1], mode[2], mode[3]),
             wheel_torque_Nm=(torque[0], torque[1], torque[2], torque[3]),

@@ -57,10 +57,6 @@ ARCHIVE_CHANNELS = (
 #: nav.attitude_source codes (icd/teledict.py).
 ATTITUDE_SOURCES = {0: "none", 1: "star_tracker", 2: "sun"}
 #: the FSW's watchdog key of each harness device kind (fsw.gnc.GncConfig.from_harness).
-_WATCHDOG_BASE = {"mpu3300": "gyro", "twinkle": "star", "fss": "sun", "m315": "mag",
-                  "oem719": "gps", "gsw600": "wheel", "gst600": "mtq", "ppu": "ppu"}
-
-
 class CampaignError(RuntimeError):
     """The campaign could not be run (bad settings, the run failed, a fault not injected)."""
 
@@ -176,15 +172,13 @@ def scenario_toml(items: Sequence[CampaignItem], duration_s: float, seed: int = 
 def watchdog_devices(harness: Any) -> dict[str, str]:
     """FSW watchdog key -> harness device name (``gyro``, ``star1``, ``wheel3``, ...), as
     :meth:`fsw.gnc.GncConfig.from_harness` numbers them."""
-    counts: dict[str, int] = {}
+    from fsw.gnc.common import watchdog_key
+
     out = {}
     for dev in harness.devices.values():
-        counts[dev.kind] = counts.get(dev.kind, 0) + 1
-        base = _WATCHDOG_BASE.get(dev.kind)
-        if base is None:
-            continue
-        key = base + (str(counts[dev.kind]) if base in ("star", "sun", "wheel") else "")
-        out[key] = dev.name
+        key = watchdog_key(dev.kind, dev.index)
+        if key is not None:
+            out[key] = dev.name
     return out
 
 

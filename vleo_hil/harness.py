@@ -87,6 +87,10 @@ class DeviceSpec:
     period_ns: int = 0
     #: mounting of the sensor frame: ``v_S = rotate(q_B2S, v_B)`` (scalar first)
     q_B2S: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    #: instance number among the devices of its kind, 1-based in harness order (wheel
+    #: 1..4, star tracker 1..2, ...): assigned here once, used by the drivers, the
+    #: emulators, the FSW's watchdog keys and the messages' ``wheel_id``/``tracker_id``
+    index: int = 1
 
 
 @dataclass(frozen=True, slots=True)
@@ -380,6 +384,7 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
 
     devices: dict[str, DeviceSpec] = {}
     seen_addr: dict[tuple[str, int], str] = {}
+    per_kind: dict[str, int] = {}
     for name, d in doc["devices"].items():
         pre = f"devices.{name}"
         if not isinstance(d, dict):
@@ -414,7 +419,9 @@ def parse_harness(text: str, path: str = "<harness>") -> Harness:
             seen_addr[(bus, addr)] = name
         elif "address" in d:
             raise loc.error(f"{pre}.address", f"bus {bus} ({buses[bus].type}) has no addresses")
-        devices[name] = DeviceSpec(name, kind, bus, rate, addr, period_ns, q_B2S)
+        per_kind[kind] = per_kind.get(kind, 0) + 1
+        devices[name] = DeviceSpec(name, kind, bus, rate, addr, period_ns, q_B2S,
+                                   per_kind[kind])
 
     return Harness(
         path=path, epoch_utc=epoch, step_ns=step_ns, seed=seed, zenoh_endpoint=endpoint,

@@ -9,10 +9,11 @@ from __future__ import annotations
 
 from drivers.codecs.common import build
 from drivers.codecs.rparam import GS_CSP_PORT_RPARAM, RPARAM_REPLY, RPARAM_SET, Param, Table
+from vleo_hil.devices import GST600_DIPOLE_MAX_Am2
 from vleo_hil.messages import MagnetorquerCommand, MagnetorquerStatus
 
 PORT = GS_CSP_PORT_RPARAM
-MAX_DIPOLE_AM2 = 0.3
+MAX_DIPOLE_AM2 = GST600_DIPOLE_MAX_Am2  # the datasheet's (vleo_hil/devices.py)
 _AX = ("x", "y", "z")
 
 

@@ -22,14 +22,19 @@ from drivers.codecs.rparam import (
     Param,
     Table,
 )
+from vleo_hil.devices import GSW600_SPEED_MAX_rpm, GSW600_TORQUE_MAX_Nm
 from vleo_hil.messages import WheelCommand, WheelMode, WheelSample
 
 PORT = GS_CSP_PORT_RPARAM
-MAX_SPEED_RPM = 6000.0
-MAX_TORQUE_NM = 1.5e-3
+#: command limits: the wheel's datasheet (vleo_hil/devices.py)
+MAX_SPEED_RPM = GSW600_SPEED_MAX_rpm
+MAX_TORQUE_NM = GSW600_TORQUE_MAX_Nm
 #: resolution of the torque set-point (int16, 0.1 µN m): the wheel receives the command
 #: rounded to it, an actuation error the FSW's filter budgets for (fsw/gnc/config.py).
 TORQUE_LSB_NM = 1e-7
+#: telemetry ranges (wider than the command limits: overshoot is reported, not refused)
+TM_MAX_SPEED_RPM = 6500.0
+TM_MAX_TORQUE_NM = 3e-3
 
 COMMAND = Table(1, "gsw600.command", [
     Param(0x00, "t_ns", "Q"),
@@ -42,8 +47,8 @@ COMMAND = Table(1, "gsw600.command", [
 TELEMETRY = Table(2, "gsw600.telemetry", [
     Param(0x00, "t_ns", "Q"),
     Param(0x08, "seq", "H"),
-    Param(0x0A, "speed_rpm", "i", scale=0.01, lo=-6500.0, hi=6500.0),
-    Param(0x0E, "torque_Nm", "h", scale=1e-7, lo=-3e-3, hi=3e-3),
+    Param(0x0A, "speed_rpm", "i", scale=0.01, lo=-TM_MAX_SPEED_RPM, hi=TM_MAX_SPEED_RPM),
+    Param(0x0E, "torque_Nm", "h", scale=TORQUE_LSB_NM, lo=-TM_MAX_TORQUE_NM, hi=TM_MAX_TORQUE_NM),
     Param(0x10, "current_A", "h", scale=1e-4, lo=-3.0, hi=3.0),
     Param(0x12, "status", "B"),
 ])

@@ -39,6 +39,7 @@ import numpy as np
 
 from icd import teledict as td
 from vleo_hil import messages as m
+from vleo_hil.devices import wheel_column
 from vleo_hil.gnc import geo
 
 _UINT32 = 0xFFFFFFFF
@@ -178,9 +179,7 @@ class TelemetryMapper:
             return [self.custom("VLEO_ABEP", t, voltage_cmd_V=msg.voltage_setpoint_V,
                                 enable_cmd=int(msg.enable))]
         if isinstance(msg, m.WheelSample):
-            i = msg.wheel_id
-            if not 0 <= i < 4:
-                raise ValueError(f"WheelSample.wheel_id {i} outside 0..3")
+            i = wheel_column(msg.wheel_id)  # channels rw0..rw3 by column
             return [self.custom("VLEO_ACTUATORS", t, **{f"rw{i}_speed_rpm": msg.speed_rpm,
                                                         f"rw{i}_torque_Nm": msg.torque_Nm,
                                                         f"rw{i}_current_A": msg.current_A})]
@@ -193,9 +192,7 @@ class TelemetryMapper:
             return [self.custom("VLEO_ACTUATORS", t, mtq_meas_x_Am2=d[0], mtq_meas_y_Am2=d[1],
                                 mtq_meas_z_Am2=d[2], mtq_status=_u32(msg.status))]
         if isinstance(msg, m.WheelCommand):
-            i = msg.wheel_id
-            if not 0 <= i < 4:
-                raise ValueError(f"WheelCommand.wheel_id {i} outside 0..3")
+            i = wheel_column(msg.wheel_id)
             return [self.custom("VLEO_ACTUATORS", t, **{f"rw{i}_torque_cmd_Nm": msg.torque_Nm})]
         if isinstance(msg, m.StarTrackerSample):
             i = msg.tracker_id

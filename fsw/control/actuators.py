@@ -10,20 +10,19 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from drivers.codecs.gst600 import MAX_DIPOLE_AM2
-from drivers.codecs.gsw600 import MAX_TORQUE_NM
 from fsw.control.attitude import C_RW
+from vleo_hil.devices import GST600_DIPOLE_MAX_Am2, GSW600_H_MAX_Nms, GSW600_TORQUE_MAX_Nm
 from vleo_hil.gnc.orbit import cross3
 
 FloatArray = NDArray[np.float64]
 
-#: Per-wheel torque limit [N m] (45): the GSW-600's (its codec holds the device's
-#: limits), and momentum limit I_RW·6000 rpm [N m s] (46).
-TAU_MAX_WHEEL_Nm = MAX_TORQUE_NM
-H_MAX_WHEEL_Nms = 3e-5 * 6000.0 * 2.0 * math.pi / 60.0
+#: Per-wheel torque limit [N m] (45) and momentum limit I_RW·ω_max [N m s] (46): the
+#: GSW-600's datasheet (vleo_hil/devices.py).
+TAU_MAX_WHEEL_Nm = GSW600_TORQUE_MAX_Nm
+H_MAX_WHEEL_Nms = GSW600_H_MAX_Nms
 #: Magnetorquer dipole limit per axis [A m²] (the GST-600's) and unloading gain k_MT
 #: (47) [1/s].
-M_MAX_Am2 = MAX_DIPOLE_AM2
+M_MAX_Am2 = GST600_DIPOLE_MAX_Am2
 K_MT = 8.7e-4
 
 

@@ -8,6 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from vleo_hil.devices import RPM_TO_RADPS as RPM_TO_RADPS  # re-exported for the stages
 from vleo_hil.gnc import quat
 from vleo_hil.gnc.orbit import norm3
 
@@ -16,14 +17,40 @@ Quat = tuple[float, float, float, float]
 Vec3 = tuple[float, float, float]
 IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
 NS = 1_000_000_000
-RPM_TO_RADPS = 2.0 * math.pi / 60.0
 DEG = math.pi / 180.0
+
+
+#: the FSW's watchdog name of each device kind; kinds with several instances carry the
+#: harness device index (``star1``, ``wheel3``)
+WATCHDOG_BASE: dict[str, str] = {"mpu3300": "gyro", "twinkle": "star", "fss": "sun",
+                                 "m315": "mag", "oem719": "gps", "gsw600": "wheel",
+                                 "gst600": "mtq", "ppu": "ppu"}
+_NUMBERED = ("star", "sun", "wheel")
+
+
+def watchdog_key(kind: str, index: int) -> str | None:
+    """The watchdog key of the device of ``kind`` with harness index ``index`` (None:
+    a kind the FSW does not watch)."""
+    base = WATCHDOG_BASE.get(kind)
+    if base is None:
+        return None
+    return base + (str(index) if base in _NUMBERED else "")
 
 
 def wheel_key(wheel_id: int) -> str:
     """The FSW's key of a wheel (watchdogs, events): ``wheel<id>`` with the harness's
     1-based wheel id (GncConfig.wheel_ids); arrays over the wheels are in that order."""
-    return f"wheel{wheel_id}"
+    return f"{WATCHDOG_BASE['gsw600']}{wheel_id}"
+
+
+def star_key(tracker_id: int) -> str:
+    """The FSW's key of a star tracker (harness index ``tracker_id``)."""
+    return f"{WATCHDOG_BASE['twinkle']}{tracker_id}"
+
+
+def sun_key(sensor_id: int) -> str:
+    """The FSW's key of a fine sun sensor (harness index ``sensor_id``)."""
+    return f"{WATCHDOG_BASE['fss']}{sensor_id}"
 
 
 def vec(x: Sequence[float]) -> FloatArray:

@@ -24,11 +24,12 @@ from fsw.control.attitude import C_RW, TUNED, AttitudeGains, INERTIA_kgm2, integ
 from fsw.control.orbit_law import OrbitLawParams
 from fsw.control.reference import REFERENCES
 from fsw.control.slew import SLEW_H_FRACTION, SLEW_ZETA_MIN
-from fsw.gnc.common import DEG, IDENTITY, NS, Quat
+from fsw.gnc.common import DEG, IDENTITY, NS, Quat, watchdog_key
 
 if TYPE_CHECKING:
     from vleo_hil.harness import Harness
 from fsw.nav import NavParams
+from vleo_hil.devices import N_WHEELS, GSW600_INERTIA_kgm2
 
 #: The FSW's filter parameters (docs/fsw_algorithms.md section 2.2):
 #: σ_a = 1.2e-3 m/s²: the gravity the J2 model omits (EGM2008 to degree 120 minus J2 at
@@ -118,8 +119,8 @@ class GncConfig:
     star_ids: tuple[int, ...] = (1, 2)
     sun_q_B2S: tuple[tuple[int, Quat], ...] = ()
     mag_q_B2S: Quat = IDENTITY
-    wheel_ids: tuple[int, ...] = (1, 2, 3, 4)
-    wheel_inertia_kgm2: float = 3e-5
+    wheel_ids: tuple[int, ...] = tuple(range(1, N_WHEELS + 1))
+    wheel_inertia_kgm2: float = GSW600_INERTIA_kgm2
     timeouts_ns: tuple[tuple[str, int], ...] = ()
     orbit_law: OrbitLawParams = field(default_factory=OrbitLawParams)
     a_target_m: float = 6_611_000.0
@@ -271,20 +272,15 @@ class GncConfig:
         h = harness
         dt_s = 1.0 / float(h.control_rate_Hz)
         dt_ns = round(dt_s * NS)
-        counts: dict[str, int] = {}
         stars: list[tuple[int, Quat]] = []
         suns: list[tuple[int, Quat]] = []
         mag_q: Quat = IDENTITY
         timeouts: list[tuple[str, int]] = []
-        keys = {"mpu3300": "gyro", "twinkle": "star", "fss": "sun", "m315": "mag",
-                "oem719": "gps", "gsw600": "wheel", "gst600": "mtq", "ppu": "ppu"}
         for dev in h.devices.values():
-            counts[dev.kind] = counts.get(dev.kind, 0) + 1
-            i = counts[dev.kind]
-            base = keys.get(dev.kind)
-            if base is None:
+            i = dev.index
+            key = watchdog_key(dev.kind, i)
+            if key is None:
                 continue
-            key = base + (str(i) if base in ("star", "sun", "wheel") else "")
             timeouts.append((key, 3 * dev.period_ns + dt_ns))
             if dev.kind == "twinkle":
                 stars.append((i, _q4(dev.q_B2S)))

@@ -19,7 +19,7 @@ import numpy as np
 from fsw import fdir
 from fsw.control.actuators import H_MAX_WHEEL_Nms
 from fsw.control.attitude import C_RW
-from fsw.gnc.common import NS, RPM_TO_RADPS, FloatArray, vec, wheel_key
+from fsw.gnc.common import NS, RPM_TO_RADPS, FloatArray, star_key, sun_key, vec, wheel_key
 from fsw.gnc.config import GncConfig
 from fsw.gnc.state import GncInputs, GncState
 from fsw.nav import models as nm
@@ -199,8 +199,9 @@ def health_step(state: GncState, inputs: GncInputs, t_ns: int, t_start_ns: int,
 
     gyro = inputs.gyro if inputs.gyro is not None and _fresh(last, "gyro", inputs.gyro.t_ns) \
         else None
-    stars = {s.tracker_id: s for s in inputs.star if _fresh(last, f"star{s.tracker_id}", s.t_ns)}
-    suns = [s for s in inputs.sun if _fresh(last, f"sun{s.sensor_id}", s.t_ns)]
+    stars = {s.tracker_id: s for s in inputs.star
+             if _fresh(last, star_key(s.tracker_id), s.t_ns)}
+    suns = [s for s in inputs.sun if _fresh(last, sun_key(s.sensor_id), s.t_ns)]
     if inputs.mag is not None:
         _fresh(last, "mag", inputs.mag.t_ns)
     gps = inputs.gps if inputs.gps is not None and _fresh(last, "gps", inputs.gps.t_ns) \

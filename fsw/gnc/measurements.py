@@ -17,7 +17,7 @@ import numpy as np
 
 from fsw import refmodels
 from fsw.control.actuators import H_MAX_WHEEL_Nms
-from fsw.gnc.common import IDENTITY, NS, RPM_TO_RADPS, FloatArray, exp_q, vec
+from fsw.gnc.common import IDENTITY, NS, RPM_TO_RADPS, FloatArray, exp_q, star_key, sun_key, vec
 from fsw.gnc.config import GncConfig
 from fsw.gnc.health import Health
 from fsw.gnc.state import GncInputs, GncState
@@ -104,7 +104,7 @@ def measurements_step(state: GncState, hl: Health, inputs: GncInputs, t_ns: int,
     w_for_prop = nav.x[nm.IW] if nav is not None else w_meas
     C_now = ts.C_ECI2ECEF(t_ns)
     valid_st = {sid: s for sid, s in stars.items()
-                if s.valid and f"star{sid}" not in fset and sid in cfg.star_ids}
+                if s.valid and star_key(sid) not in fset and sid in cfg.star_ids}
     t_star = max((s.t_ns for s in valid_st.values()), default=t_ns)
     # a tracker sample from inside the last cycle gets its own filter update at its time
     split = (cfg.tracker_time == "update_at_sample" and nav is not None
@@ -126,7 +126,7 @@ def measurements_step(state: GncState, hl: Health, inputs: GncInputs, t_ns: int,
     s_B = None
     sun_vecs = []
     for ss in suns:
-        if ss.valid and f"sun{ss.sensor_id}" not in fset:
+        if ss.valid and sun_key(ss.sensor_id) not in fset:
             mount_s = dict(cfg.sun_q_B2S).get(ss.sensor_id, IDENTITY)
             vs = quat.rotate(quat.conjugate(vec(mount_s)), vec(ss.sun_S))
             if norm3(vs) > 0.5:

@@ -50,6 +50,7 @@ from sim_server.faults import (
     sensor_frame_bytes,
 )
 from sim_server.truth import TruthOutput
+from vleo_hil.devices import wheel_column
 from vleo_hil.gnc import frames, quat
 from vleo_hil.messages import (
     GpsSample,
@@ -247,7 +248,7 @@ class WheelEmulator(DeviceEmulator):
 
     kind = "gsw600"
     speed_quantum_rpm = 0.1
-    TM_MAX_TORQUE_NM = 3e-3
+    TM_MAX_TORQUE_NM = gsw600.TM_MAX_TORQUE_NM
 
     def __init__(self, *a: object, **k: object) -> None:
         super().__init__(*a, **k)  # type: ignore[arg-type]
@@ -275,7 +276,7 @@ class WheelEmulator(DeviceEmulator):
         self.pending_requests += 1
 
     def _reply(self, truth: TruthOutput) -> bool:
-        i = self.index - 1
+        i = wheel_column(self.index)
         # the telemetry field holds ±3 mN m: a seized bearing's torque is reported clipped
         torque = min(max(float(truth.wheel_torque_Nm[i]), -self.TM_MAX_TORQUE_NM),
                      self.TM_MAX_TORQUE_NM)

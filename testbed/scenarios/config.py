@@ -44,6 +44,7 @@ from typing import Any
 
 from sim_server.params import ParamsError, SpacecraftParams
 from vleo_hil.clock import parse_utc
+from vleo_hil.gnc.frames import WGS84_A_m
 from vleo_hil.textload import NestingError, loads_toml
 
 SCENARIO_IDS = ("S1", "S2", "S3", "S4", "S5")
@@ -439,7 +440,7 @@ def validate(cfg: dict[str, Any]) -> None:
     if not s["output_dt_s"] > 0:
         raise ScenarioError(f"scenario.output_dt_s: must be > 0, got {s['output_dt_s']}")
     o = cfg["orbit"]
-    if not o["a_m"] > 6_378_137.0 + 100e3:
+    if not o["a_m"] > WGS84_A_m + 100e3:
         raise ScenarioError(f"orbit.a_m: must be above 100 km altitude, got {o['a_m']}")
     if not 0.0 <= o["e"] < 0.05:
         raise ScenarioError(f"orbit.e: near-circular orbits only (0 <= e < 0.05), got {o['e']}")

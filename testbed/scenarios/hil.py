@@ -31,6 +31,7 @@ import numpy as np
 import tomli_w
 
 from vleo_hil.clock import WallTimer
+from vleo_hil.devices import GSW600_SPEED_MAX_rpm
 
 TRUTH_KEY = "vleo/sim/truth/state"
 _ENDPOINT_RE = re.compile(r"zenoh (tcp/127\.0\.0\.1:\d+)")
@@ -229,7 +230,7 @@ def run_hil_scenario(cfg: dict[str, Any], out: Path) -> dict[str, Any]:
         for r in rows:
             r.setdefault("tau_dist_Nm", math.nan)
             r.setdefault("power_actuators_W", math.nan)
-        figs = attitude_figures(rows, s["settle_threshold_deg"], 6000.0)
+        figs = attitude_figures(rows, s["settle_threshold_deg"], GSW600_SPEED_MAX_rpm)
         for k in ("mean_disturbance_torque_Nm", "mean_actuator_power_W"):
             figs.pop(k, None)  # not in the truth topic
     elif rows:
@@ -250,7 +251,7 @@ def compare_hil_campaign(duration_s: float, run_dir: str | Path, seed: int = 1,
 
     Returned: max |Δr| [m], max |Δa_mean| [m], the q-error of both at the end and
     (if ``settle_after_s``) their rms pointing between it and ``settle_until_s`` (default
-    the end) [deg], the first time either has a wheel at 99 % of 6000 rpm, and both row
+    the end) [deg], the first time either has a wheel at 99 % of its speed limit, and both row
     lists. Both levels fly the same aerodynamics: the panel-method table by default
     (``use_aero_table=True``, the simulator's default ``--aero table``), or the flat-plate
     placeholder on both sides (``--aero flat`` for the HIL run).
@@ -294,7 +295,8 @@ def compare_hil_campaign(duration_s: float, run_dir: str | Path, seed: int = 1,
     }
     for name, i in (("hil", 0), ("campaign", 1)):
         sat = [p[i]["t_s"] for p in common
-               if max(abs(p[i][f"wheel_rpm_{k}"]) for k in range(1, 5)) >= 5940.0]
+               if max(abs(p[i][f"wheel_rpm_{k}"]) for k in range(1, 5))
+               >= 0.99 * GSW600_SPEED_MAX_rpm]
         out[f"first_wheel_saturation_{name}_s"] = sat[0] if sat else None
     if settle_after_s is not None:
         for name, i in (("hil", 0), ("campaign", 1)):

@@ -270,8 +270,8 @@ def test_commands_from_messages() -> None:
     from vleo_hil.messages import MagnetorquerCommand, PpuCommand, WheelCommand, WheelMode
 
     c = ActuatorCommands.from_messages(
-        [WheelCommand(t_ns=0, wheel_id=2, mode=WheelMode.SPEED, torque_Nm=0.0, speed_rpm=1200.0),
-         WheelCommand(t_ns=0, wheel_id=0, mode=WheelMode.TORQUE, torque_Nm=1e-4, speed_rpm=0.0)],
+        [WheelCommand(t_ns=0, wheel_id=3, mode=WheelMode.SPEED, torque_Nm=0.0, speed_rpm=1200.0),
+         WheelCommand(t_ns=0, wheel_id=1, mode=WheelMode.TORQUE, torque_Nm=1e-4, speed_rpm=0.0)],
         MagnetorquerCommand(t_ns=0, dipole_B_Am2=(0.1, 0.0, -0.2)),
         PpuCommand(t_ns=0, voltage_setpoint_V=1800.0, enable=True))
     assert c.wheel_mode == (MODE_TORQUE, 0, MODE_SPEED, 0)
@@ -283,7 +283,10 @@ def test_commands_from_messages() -> None:
     assert c2.wheel_mode == c.wheel_mode and not c2.thruster_enable
     with pytest.raises(ValueError, match="wheel_id"):
         ActuatorCommands.from_messages(
-            [WheelCommand(t_ns=0, wheel_id=4, mode=WheelMode.IDLE, torque_Nm=0.0, speed_rpm=0.0)])
+            [WheelCommand(t_ns=0, wheel_id=5, mode=WheelMode.IDLE, torque_Nm=0.0, speed_rpm=0.0)])
+    with pytest.raises(ValueError, match="wheel_id"):  # the harness numbering is 1-based
+        ActuatorCommands.from_messages(
+            [WheelCommand(t_ns=0, wheel_id=0, mode=WheelMode.IDLE, torque_Nm=0.0, speed_rpm=0.0)])
 
 
 def test_advance_equals_stepping() -> None:

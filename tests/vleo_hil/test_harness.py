@@ -171,3 +171,26 @@ def test_every_wing_layout_has_packaged_files() -> None:
     assert tuple(LAYOUTS) == WING_LAYOUTS
     for name in WING_LAYOUTS:
         assert geometry_path(name).is_file() and table_path(name).is_file()
+
+
+def test_device_index_is_assigned_once_per_kind_in_harness_order() -> None:
+    """The harness numbers each kind's devices 1, 2, ... in file order; the drivers, the
+    emulators and the FSW's watchdog keys all take this number (none counts again)."""
+    from fsw.gnc.common import watchdog_key
+    from fsw.gnc.config import GncConfig
+
+    h = load_harness()
+    for kind in {d.kind for d in h.devices.values()}:
+        assert [d.index for d in h.devices_of(kind)] == list(
+            range(1, len(h.devices_of(kind)) + 1)), kind
+    assert [d.name for d in h.devices_of("gsw600")] == [f"wheel_{i}" for i in range(1, 5)]
+    # moving wheel_1 to the end of the file renumbers it 4: the order is the file's
+    text = DEFAULT
+    start = text.index("[devices.wheel_1]")
+    end = text.index("[devices.wheel_2]")
+    moved = text[:start] + text[end:] + "\n" + text[start:end]
+    h2 = parse_harness(moved)
+    assert h2.devices["wheel_1"].index == 4 and h2.devices["wheel_2"].index == 1
+    cfg = GncConfig.from_harness(h2)
+    keys = {k for k, _ in cfg.timeouts_ns}
+    assert {watchdog_key(d.kind, d.index) for d in h2.devices.values()} - {None} == keys
