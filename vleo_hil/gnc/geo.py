@@ -22,6 +22,7 @@ from vleo_hil.gnc.frames import (
     ecef_to_geodetic,
     geodetic_to_ecef,
 )
+from vleo_hil.gnc.orbit import J2_EARTH, MU_EARTH_m3ps2
 
 FloatArray = NDArray[np.float64]
 
@@ -29,6 +30,7 @@ FloatArray = NDArray[np.float64]
 __all__ = [
     "WGS84_E2",
     "WGS84_F",
+    "MU_EARTH_m3ps2",
     "WGS84_A_m",
     "earth_rotation_angle_rad",
     "ecef_to_geodetic",
@@ -39,7 +41,6 @@ __all__ = [
     "propagate_two_body",
 ]
 
-MU_EARTH_m3ps2 = 3.986004418e14
 _J2000_JD = 2451545.0
 _UNIX_JD = 2440587.5
 
@@ -82,7 +83,7 @@ def elevation_rad(r_sat_ECEF_m: FloatArray, lat_rad: float, lon_rad: float,
 def propagate_two_body(r_ECI_m: FloatArray, v_ECI_mps: FloatArray, dt_s: float,
                        n_steps: int) -> FloatArray:
     """RK4 two-body + J2 propagation; returns (n_steps + 1, 3) positions [m]."""
-    J2 = 1.08262668e-3
+    J2 = J2_EARTH
 
     def acc(r: FloatArray) -> FloatArray:
         x, y, z = r
