@@ -208,29 +208,6 @@ class SimSetup:
             raise ValueError(f"SimSetup.faults: expected a FaultSchedule, got "
                              f"{type(self.faults).__name__}")
 
-    @classmethod
-    def from_hil(cls, d: dict[str, Any], faults: FaultSchedule | None = None) -> SimSetup:
-        """From :func:`testbed.scenarios.hil.hil_setup` (its ``params``,
-        ``duration_s`` and ``gnc_overrides`` are for the caller: ``Simulator(params=)``,
-        ``SimOptions.duration_s`` and the FSW's GncConfig).
-
-        Optional keys ``space_weather_scale`` (or ``f107_scale`` / ``ap_scale``) are used
-        when present.
-        """
-        if not isinstance(d, dict):
-            raise ValueError(f"SimSetup.from_hil: expected the dict of hil_setup, got "
-                             f"{type(d).__name__}")
-        env = dict(d.get("env_settings") or {})
-        corot = bool(env.pop("corotating", d.get("corotating", True)))
-        if "corotating" in d:
-            corot = bool(d["corotating"])
-        sw = d.get("space_weather_scale")
-        if sw is None:
-            sw = (float(d.get("f107_scale", 1.0)), float(d.get("ap_scale", 1.0)))
-        return cls(x0=d.get("x0"), epoch_utc=d.get("epoch_utc"), env_settings=env,
-                   corotating=corot, space_weather_scale=tuple(sw),
-                   noise_scale=float(d.get("noise_scale", 1.0)), faults=faults)
-
 
 class MatchedPublisher:
     """A monitoring publisher that encodes and puts only while a subscriber matches its key

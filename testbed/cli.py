@@ -133,6 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="write every CAN frame sent and received to DIR/<bus>.asc "
                           "(simulation-time stamps)")
     _scenario_args(sim)
+    sim.add_argument("--setup", type=Path, metavar="FILE",
+                     help="fly a resolved scenario set-up (the sim_setup.toml `up` writes "
+                          "once for its processes)")
     sim.add_argument("--fsw-rejoin", action="store_true",
                      help="lockstep: a flight software that goes silent may come back "
                           "(wait for its hello instead of stopping)")
@@ -332,32 +335,30 @@ def cmd_sim(args: argparse.Namespace, harness: Harness) -> int:
 
     params = setup = None
     duration = args.duration
-    if args.scenario is not None:
+    if args.scenario is not None or args.setup is not None:
         from sim_server.faults import FaultError
-        from sim_server.server import SimSetup
-        from testbed.scenarios.config import (
-            ScenarioError,
-            fault_schedule,
-            load_scenario,
-            parse_override,
-        )
-        from testbed.scenarios.hil import hil_setup, scenario_harness
+        from testbed.scenarios.config import ScenarioError
+        from testbed.scenarios.setup import load_sim_setup, resolve_scenario
 
+        if args.scenario is not None and args.setup is not None:
+            print("sim: --scenario or --setup, not both", file=sys.stderr, flush=True)
+            return 2
         try:
-            cfg = load_scenario(args.scenario, dict(parse_override(t) for t in args.overrides))
-            schedule = fault_schedule(cfg)
-            schedule.check_targets(harness)
+            if args.setup is not None:  # resolved by `up` (its run dir's sim_setup.toml)
+                run = load_sim_setup(args.setup)
+            else:
+                run = resolve_scenario(args.scenario, args.overrides).sim_scenario()
+            if run.setup.faults is not None:
+                run.setup.faults.check_targets(harness)
         except (ScenarioError, FaultError) as exc:
             print(f"sim: {exc}", file=sys.stderr, flush=True)
             return 2
-        d = hil_setup(cfg)
-        params = d["params"]
-        setup = SimSetup.from_hil(d, faults=schedule)
+        params, setup = run.params, run.setup
         # the scenario's epoch, seed and wing layout are the run's (the FSW and ground
         # get the epoch with --epoch-utc from the supervisor)
-        harness = scenario_harness(cfg, harness)
-        duration = duration if duration is not None else float(d["duration_s"])
-    elif args.overrides:
+        harness = run.harness_for(harness)
+        duration = duration if duration is not None else run.duration_s
+    if args.overrides and args.scenario is None:
         print("sim: --set needs --scenario", file=sys.stderr)
         return 2
     stop = _install_stop()

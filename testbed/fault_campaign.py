@@ -42,7 +42,7 @@ import numpy as np
 from icd import events as fsw_events
 from icd.events import FswEvent
 from sim_server.faults import KINDS, TARGET_DEVICE_KINDS, Fault, FaultError, campaign_plan
-from testbed.scenarios.hil import dumps_toml
+from testbed.scenarios.setup import dumps_toml
 from vleo_hil.messages import Mode
 
 NS_PER_S = 1_000_000_000

@@ -28,7 +28,7 @@ import threading
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 from vleo_hil.clock import WallTimer
 from vleo_hil.harness import Harness
@@ -41,6 +41,9 @@ from vleo_hil.zenoh_session import (
     open_session,
     run_acl,
 )
+
+if TYPE_CHECKING:
+    from testbed.scenarios.setup import ScenarioSetup
 
 ROLES = ("sim", "fsw", "ground")
 SUMMARY_PREFIX = "VLEO-SUMMARY "
@@ -171,31 +174,38 @@ class Supervisor:
 
         self.watch = ChildWatch(options.lockstep, options.stop_timeout_s,
                                 options.hang_timeout_s)
-        self.scenario_cfg: dict[str, Any] | None = None
+        self.scenario: ScenarioSetup | None = None
         if options.scenario is not None:
             self._load_scenario()
 
     def _load_scenario(self) -> None:
-        """Read the scenario now, so that a bad file fails before any process starts
-        (:class:`testbed.scenarios.config.ScenarioError` names the key)."""
-        from testbed.scenarios.config import load_scenario, parse_override
+        """Resolve the scenario now, once, so that a bad file fails before any process
+        starts (:class:`testbed.scenarios.config.ScenarioError` names the key); the
+        processes get the resolved files :meth:`run` writes."""
+        from sim_server.faults import FaultError
+        from testbed.scenarios.config import ScenarioError
+        from testbed.scenarios.setup import resolve_scenario
 
         assert self.opt.scenario is not None
-        over = dict(parse_override(t) for t in self.opt.overrides)
-        self.scenario_cfg = load_scenario(self.opt.scenario, over)
-        from sim_server.faults import FaultError
-        from testbed.scenarios.config import ScenarioError, fault_schedule
-
+        self.scenario = resolve_scenario(self.opt.scenario, self.opt.overrides)
         try:
-            fault_schedule(self.scenario_cfg).check_targets(self.harness)
+            self.scenario.faults.check_targets(self.harness)
         except FaultError as exc:
             raise ScenarioError(f"{self.opt.scenario}: {exc}") from None
         if self.opt.duration_s is None:
-            self.opt.duration_s = float(self.scenario_cfg["scenario"]["duration_s"])
+            self.opt.duration_s = self.scenario.duration_s
 
     @property
     def fsw_config_path(self) -> Path:
-        return self.opt.run_dir / "fsw_config.toml"
+        from testbed.scenarios.setup import FSW_CONFIG_NAME
+
+        return self.opt.run_dir / FSW_CONFIG_NAME
+
+    @property
+    def sim_setup_path(self) -> Path:
+        from testbed.scenarios.setup import SIM_SETUP_NAME
+
+        return self.opt.run_dir / SIM_SETUP_NAME
 
     # ------------------------------------------------------------------ processes
     def _cmd(self, role: str) -> list[str]:
@@ -204,8 +214,8 @@ class Supervisor:
                 str(self.opt.run_dir / "zenoh" / f"{role}.json")]
         if self.opt.harness_path:
             base += ["--harness", self.opt.harness_path]
-        if self.scenario_cfg is not None:
-            base += ["--epoch-utc", str(self.scenario_cfg["orbit"]["epoch_utc"])]
+        if self.scenario is not None:
+            base += ["--epoch-utc", self.scenario.epoch_text]
         timing = ["--lockstep"] if self.opt.lockstep else ["--realtime", "--speed",
                                                            str(self.opt.speed)]
         ports = ["--mavlink-port", str(self.mavlink_port), "--command-port",
@@ -217,10 +227,8 @@ class Supervisor:
                 cmd += ["--can-log", str(self.opt.run_dir)]
             if self.opt.duration_s is not None:
                 cmd += ["--duration", str(self.opt.duration_s)]
-            if self.opt.scenario is not None:
-                cmd += ["--scenario", self.opt.scenario]
-                for o in self.opt.overrides:
-                    cmd += ["--set", o]
+            if self.scenario is not None:
+                cmd += ["--setup", str(self.sim_setup_path)]
             if "fsw" in self.opt.restart:
                 cmd.append("--fsw-rejoin")
             return cmd
@@ -230,7 +238,7 @@ class Supervisor:
                 "--store", str(self.opt.run_dir / "fsw_store")]
             if self.opt.can_log:
                 cmd += ["--can-log", str(self.opt.run_dir / "fsw_can")]
-            if self.scenario_cfg is not None:
+            if self.scenario is not None:
                 cmd += ["--config", str(self.fsw_config_path)]
             return cmd
         cmd = base + ports + key + ["--http-port", str(self.http_port), "--archive",
@@ -243,8 +251,8 @@ class Supervisor:
         return cmd
 
     def _seed(self) -> int:
-        if self.scenario_cfg is not None:
-            return int(self.scenario_cfg["scenario"]["seed"])
+        if self.scenario is not None:
+            return self.scenario.seed
         return self.harness.seed
 
     def _start(self, role: str) -> None:
@@ -432,8 +440,9 @@ class Supervisor:
     # ------------------------------------------------------------------ main loop
     #: what one run writes into its run directory (cleared before a fresh run, so that
     #: neither a stale on-board store nor an old archive leaks into it)
-    RUN_FILES = ("summary.json", "reconcile.json", "fsw_config.toml", "fsw_commands.jsonl",
-                 "ground.sqlite", "ground.sqlite-wal", "ground.sqlite-shm", "*.asc")
+    RUN_FILES = ("summary.json", "reconcile.json", "fsw_config.toml", "sim_setup.toml",
+                 "scenario_resolved.toml", "fsw_commands.jsonl", "ground.sqlite",
+                 "ground.sqlite-wal", "ground.sqlite-shm", "*.asc")
     RUN_DIRS = ("fsw_store", "fsw_can")
 
     def _fresh_run_dir(self) -> None:
@@ -459,10 +468,8 @@ class Supervisor:
 
         ensure_key(self.opt.key_file)
         self._reserve_summary()
-        if self.scenario_cfg is not None:
-            from testbed.scenarios.hil import fsw_config_toml
-
-            self.fsw_config_path.write_text(fsw_config_toml(self.scenario_cfg))
+        if self.scenario is not None:
+            self.scenario.write(self.opt.run_dir)
         router = self._open_router()
         sub = router.declare_subscriber("vleo/sim/status", self._on_status)
         watch_subs = self._watch_protocol(router)

@@ -2,8 +2,9 @@
 
 Public API:
 
-* :func:`load_scenario` (id or TOML path + dotted overrides), :data:`SCENARIO_IDS`,
-  :class:`ScenarioError`;
+* :func:`resolve_scenario` (id or TOML path + ``--set`` overrides) -> the one frozen
+  :class:`ScenarioSetup` every level consumes; :func:`load_scenario` (the same as a
+  configuration dict), :data:`SCENARIO_IDS`, :class:`ScenarioError`;
 * :func:`run_scenario` (writes summary.json, timeseries.csv / grid.csv and PNGs);
 * :mod:`.sweep`: Dask grids and Monte Carlo; :mod:`.hil`: the HIL level;
 * :mod:`.cli`: ``add_commands(subparsers)`` for ``vleo-hil scenario ...``.
@@ -11,5 +12,7 @@ Public API:
 
 from testbed.scenarios.config import SCENARIO_IDS, ScenarioError, load_scenario
 from testbed.scenarios.runner import run_scenario
+from testbed.scenarios.setup import ScenarioSetup, resolve_scenario
 
-__all__ = ["SCENARIO_IDS", "ScenarioError", "load_scenario", "run_scenario"]
+__all__ = ["SCENARIO_IDS", "ScenarioError", "ScenarioSetup", "load_scenario",
+           "resolve_scenario", "run_scenario"]

@@ -10,7 +10,10 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from .setup import ScenarioSetup
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -62,8 +65,11 @@ def _dask_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=2, help="LocalCluster workers (default 2)")
 
 
-def _load(args: argparse.Namespace) -> dict[str, Any]:
-    from .config import load_scenario, parse_override
+def _resolve(args: argparse.Namespace) -> ScenarioSetup:
+    """The scenario of the command line resolved once (file, --set, and the options
+    that are keys: --duration, --fidelity, --seed)."""
+    from .config import parse_override
+    from .setup import resolve_scenario
 
     ov: dict[str, Any] = {}
     for text in args.overrides:
@@ -75,7 +81,11 @@ def _load(args: argparse.Namespace) -> dict[str, Any]:
         ov["scenario.fidelity"] = args.fidelity
     if getattr(args, "seed", None) is not None and args.scenario_command == "run":
         ov["scenario.seed"] = args.seed
-    return load_scenario(args.scenario, ov)
+    return resolve_scenario(args.scenario, ov)
+
+
+def _load(args: argparse.Namespace) -> dict[str, Any]:
+    return _resolve(args).config()
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -85,14 +95,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .runner import run_scenario
 
     try:
-        cfg = _load(args)
+        setup = _resolve(args)
         window = None
         if args.detail is not None:
             from .detail import check_window, parse_window
 
             window = parse_window(args.detail)
-            check_window(cfg, *window)
-        summary = run_scenario(cfg, args.out, progress=not args.quiet, detail=window)
+            check_window(setup, *window)
+        summary = run_scenario(setup, args.out, progress=not args.quiet, detail=window)
     except ScenarioError as exc:
         print(f"scenario: {exc}", file=sys.stderr)
         return 2

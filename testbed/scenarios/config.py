@@ -343,14 +343,14 @@ def load_scenario(source: str | Path, overrides: dict[str, Any] | None = None
     cfg: dict[str, Any] = copy.deepcopy(DEFAULTS)
     faults = doc.pop("faults", [])
     _merge(cfg, doc, str(path))
-    cfg["faults"] = _check_faults(faults, str(path))
+    cfg["faults"] = check_faults(faults, str(path))
     for key, value in (overrides or {}).items():
         set_value(cfg, key, value)
     validate(cfg)
     return cfg
 
 
-def _check_faults(items: Any, origin: str) -> list[dict[str, Any]]:
+def check_faults(items: Any, origin: str) -> list[dict[str, Any]]:
     """The ``[[faults]]`` array, validated now so that a bad entry fails before a run."""
     from sim_server.faults import FaultError, FaultSchedule
 

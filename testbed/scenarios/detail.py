@@ -1,5 +1,9 @@
 """Campaign to detail: a window of a campaign run flown again at full fidelity.
 
+Each handed-over case carries its resolved :class:`.setup.ScenarioSetup` (the campaign's
+own, with the case's dissociation), so the window flies the same spacecraft, epoch,
+layout and law without deriving them again.
+
 ``vleo-hil scenario run S4 --detail DAY:ORBITS --out DIR`` runs the orbit-averaged
 campaign, keeps its state at the start of the first averaged step at or after ``DAY``
 (mean elements a, e_x, e_y, i, Ω, u; the voltage law's integral; the targets ā, ē; the
@@ -33,7 +37,8 @@ from typing import Any
 
 import numpy as np
 
-from .config import ScenarioError, epoch_of, layout_of, spacecraft_of
+from .config import ScenarioError
+from .setup import Scenario, as_setup
 
 #: scenario kinds whose campaign can hand a window to the detailed level
 DETAIL_KINDS = ("decay", "maintenance")
@@ -56,8 +61,9 @@ def parse_window(text: str) -> tuple[float, float]:
     return day, orbits
 
 
-def check_window(cfg: dict[str, Any], day: float, orbits: float) -> None:
+def check_window(scenario: Scenario, day: float, orbits: float) -> None:
     """A window the scenario can hand over (ScenarioError naming the problem)."""
+    cfg = as_setup(scenario).config()
     s = cfg["scenario"]
     if s["kind"] not in DETAIL_KINDS:
         raise ScenarioError(f"--detail: {s['id'] or s['kind']} ({s['kind']}) has no campaign "
@@ -87,7 +93,9 @@ def start_state(case: dict[str, Any]) -> dict[str, Any]:
         raise ScenarioError(f"--detail: the campaign has no step starting at or after DAY "
                             f"(its last step starts at day {end:.3f}: re-entry, or DAY in "
                             "the last orbit of the run)")
-    p = spacecraft_of(case["cfg"])
+    setup = case["setup"]
+    cfg = setup.config()
+    p = setup.params
     r, v = osculating_from_mean(snap.a_m, snap.ex, snap.ey, snap.i_rad, snap.raan_rad,
                                 snap.u_rad, p.mu_m3ps2)
     e = math.hypot(snap.ex, snap.ey)
@@ -97,10 +105,10 @@ def start_state(case: dict[str, Any]) -> dict[str, Any]:
             "raan_rad": float(snap.raan_rad), "u_rad": float(snap.u_rad),
             "law_integral_ms": float(snap.law.integral_ms),
             "a_target_m": float(case["a_target_m"]),
-            "e_target": float(case["cfg"]["control"]["e_target"]),
-            "thruster_enabled": bool(case["cfg"]["control"]["thruster_enable"]
-                                     and case["cfg"]["scenario"]["kind"] == "maintenance"),
-            "law_on": case["cfg"]["scenario"]["kind"] == "maintenance",
+            "e_target": float(cfg["control"]["e_target"]),
+            "thruster_enabled": bool(cfg["control"]["thruster_enable"]
+                                     and setup.kind == "maintenance"),
+            "law_on": setup.kind == "maintenance",
             "period_s": 2.0 * math.pi / (wd + md),
             "r_ECI_m": [float(x) for x in r], "v_ECI_mps": [float(x) for x in v]}
 
@@ -151,7 +159,6 @@ def run_detail(handover: dict[str, Any], out_dir: Path, orbits: float,
     from sim_server.aero import AeroTable
 
     from .cowell import propagate_cowell
-    from .derive import orbit_law_params
     from .figures import detail_figure
     from .results import COLUMNS, Progress, offset_progress, write_csv, write_summary
 
@@ -161,7 +168,7 @@ def run_detail(handover: dict[str, Any], out_dir: Path, orbits: float,
     if not cases:
         raise ScenarioError("--detail: the campaign handed over no case")
     starts = {name: start_state(c) for name, c in cases.items()}
-    first = next(iter(cases.values()))["cfg"]
+    first = next(iter(cases.values()))["setup"].config()
     total = sum(orbits * s["period_s"] for s in starts.values())
     bar = Progress(total, progress, f"{first['scenario']['id'] or 'detail'} detail")
     rows: list[dict[str, Any]] = []
@@ -170,16 +177,17 @@ def run_detail(handover: dict[str, Any], out_dir: Path, orbits: float,
     base = 0.0
     try:
         for name, case in cases.items():
-            cfg = case["cfg"]
+            setup = case["setup"]
+            cfg = setup.config()
             st = starts[name]
-            p = spacecraft_of(cfg)
+            p = setup.params
             env, c = cfg["environment"], cfg["campaign"]
             dur = orbits * st["period_s"]
-            epoch = epoch_of(cfg) + timedelta(seconds=st["t_s"])
-            law = orbit_law_params(cfg) if st["law_on"] else None
+            epoch = setup.epoch_utc + timedelta(seconds=st["t_s"])
+            law = setup.orbit_law if st["law_on"] else None
             sub = propagate_cowell(
                 np.array(st["r_ECI_m"]), np.array(st["v_ECI_mps"]), epoch, dur, p,
-                AeroTable.load(layout=layout_of(cfg)), law, st["a_target_m"],
+                AeroTable.load(layout=setup.campaign_layout), law, st["a_target_m"],
                 st["e_target"], st["thruster_enabled"], c["cowell_dt_s"], c["cowell_dt_s"],
                 env["gravity_kind"], env["gravity_degree"], env["f107_scale"],
                 env["ap_scale"], env["corotating"], env["sun_model"], 0.0,

@@ -8,10 +8,10 @@ Zenoh client (scouting off, loopback only), subscribes to ``vleo/sim/truth/state
 sample per ``sample_dt_s``. After the run it reads ``DIR/summary.json``.
 
 A scenario reaches the processes through ``vleo-hil up --scenario FILE [--set K=V]``:
-the simulator builds its spacecraft, initial state, environment, noise scale and
-fault schedule from :func:`hil_setup` (``sim --scenario``), and the supervisor writes
-the flight software's on-board configuration (:func:`fsw_config_toml`, read by
-``fsw --config``), so that the FSW never imports the simulator.
+the supervisor resolves it once (:class:`.setup.ScenarioSetup`) and writes the
+simulator's set-up (``sim --setup``) and the flight software's on-board configuration
+(``fsw --config``), so that no process parses the scenario again and the FSW never
+imports the simulator.
 """
 
 from __future__ import annotations
@@ -25,13 +25,15 @@ import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import tomli_w
 
 from vleo_hil.clock import WallTimer
 from vleo_hil.devices import GSW600_SPEED_MAX_rpm
+
+if TYPE_CHECKING:
+    from .setup import ScenarioSetup
 
 TRUTH_KEY = "vleo/sim/truth/state"
 _ENDPOINT_RE = re.compile(r"zenoh (tcp/127\.0\.0\.1:\d+)")
@@ -192,15 +194,9 @@ def truth_rows(truth: list[dict[str, Any]]) -> list[dict[str, float]]:
     return rows
 
 
-def scenario_toml(cfg: dict[str, Any]) -> str:
-    """A loaded configuration written back as a scenario file (every key explicit), so
-    that the processes of a HIL run fly exactly what the caller resolved."""
-    return (f"# resolved scenario {cfg['scenario']['id']} (written by the HIL level)\n"
-            + dumps_toml(cfg))
-
-
-def run_hil_scenario(cfg: dict[str, Any], out: Path) -> dict[str, Any]:
-    """``scenario.fidelity = "hil"``: the scenario through ``vleo-hil up --scenario``.
+def run_hil_scenario(setup: ScenarioSetup, out: Path) -> dict[str, Any]:
+    """``scenario.fidelity = "hil"``: the resolved scenario through ``vleo-hil up
+    --scenario`` (given the resolved file, so that the run flies exactly ``setup``).
 
     The outputs are what the truth topic carries (attitude error, wind angles, wheel
     speeds, mean semi-major axis); dipoles, wheel torques and powers are FSW telemetry,
@@ -208,15 +204,16 @@ def run_hil_scenario(cfg: dict[str, Any], out: Path) -> dict[str, Any]:
     """
     from .attitude_sim import attitude_figures
     from .results import write_csv
+    from .setup import RESOLVED_NAME
 
-    s = cfg["scenario"]
+    s = setup.config()["scenario"]
     if s["kind"] in ("grid_attitude", "requirements"):
         raise HilError(f"scenario.fidelity: {s['id'] or s['kind']} is a grid of cases; "
                        "run it at the campaign level (one HIL run per case: `vleo-hil up "
                        "--scenario FILE --set ...`)")
     out.mkdir(parents=True, exist_ok=True)
-    path = out / "scenario_resolved.toml"
-    path.write_text(scenario_toml(cfg))
+    path = out / RESOLVED_NAME
+    path.write_text(setup.to_toml())
     res = run_hil(s["duration_s"], out / "hil_run", extra_args=("--scenario", str(path)),
                   sample_dt_s=max(1.0, s["output_dt_s"]))
     if res.returncode != 0 and not res.truth:
@@ -306,113 +303,3 @@ def compare_hil_campaign(duration_s: float, run_dir: str | Path, seed: int = 1,
             out[f"pointing_rms_{name}_deg"] = (float(np.sqrt(np.mean(np.square(q))))
                                                if q else math.nan)
     return out
-
-
-def hil_setup(cfg: dict[str, Any]) -> dict[str, Any]:
-    """What ``vleo-hil up --scenario FILE`` would need to start a scenario (for the
-    integrator): the simulator's spacecraft parameters, initial 17-element truth state,
-    epoch and environment settings, and the FSW's GncConfig overrides.
-
-    Keys: ``params`` (SpacecraftParams), ``x0`` (17,), ``epoch_utc``, ``duration_s``,
-    ``env_settings`` (EnvironmentConfig fields), ``corotating``, ``gnc_overrides``
-    (GncConfig keyword arguments: a_target_m, e_target, thruster_enabled, gains,
-    orbit_law), ``noise_scale``, ``space_weather_scale`` (F10.7 and Ap factors).
-    """
-    from drivers.codecs import gst600
-    from fsw.control import PRESETS
-
-    from .attitude_sim import initial_state
-    from .config import epoch_of, spacecraft_of
-    from .cowell import mean_elements
-    from .derive import env_settings, initial_rv, orbit_law_params
-
-    p = spacecraft_of(cfg)
-    r, v = initial_rv(cfg)
-    env = env_settings(cfg)
-    corot = env.pop("corotating")
-    a_mean = mean_elements(r, v, p.mu_m3ps2)[0]
-    c = cfg["control"]
-    return {
-        "params": p,
-        "x0": initial_state(r, v, cfg["orbit"]["attitude0"]),
-        "epoch_utc": epoch_of(cfg),
-        "duration_s": cfg["scenario"]["duration_s"],
-        "env_settings": env,
-        "corotating": corot,
-        "gnc_overrides": {"a_target_m": a_mean + c["delta_a_target_m"],
-                          "e_target": c["e_target"],
-                          "thruster_enabled": bool(c["thruster_enable"]),
-                          "gains": PRESETS[c["attitude_preset"]],
-                          "orbit_law": orbit_law_params(cfg),
-                          "reference": c["reference"], "k_MT_per_s": float(c["k_MT_per_s"]),
-                          # the harness's magnetorquer is a GST-600: its limit binds
-                          "dipole_max_Am2": min(float(p.dipole_max_Am2),
-                                                gst600.MAX_DIPOLE_AM2)},
-        "noise_scale": cfg["sensors"]["noise_scale"],
-        "space_weather_scale": (float(cfg["environment"]["f107_scale"]),
-                                float(cfg["environment"]["ap_scale"])),
-    }
-
-
-def scenario_harness(cfg: dict[str, Any], harness: Any) -> Any:
-    """The harness the simulator runs a scenario with: the scenario's epoch and seed, and
-    its wing layout (``spacecraft.layout``) if it names one, else the harness's own
-    ``[spacecraft] layout``."""
-    from .config import epoch_of
-
-    h = harness.with_overrides(epoch_utc=epoch_of(cfg), seed=int(cfg["scenario"]["seed"]))
-    if cfg["spacecraft"].get("layout"):
-        h = h.with_overrides(layout=str(cfg["spacecraft"]["layout"]))
-    return h
-
-
-def _toml_ready(v: Any, where: str) -> Any:
-    """``v`` as the plain types TOML has (tuples become arrays), or a clear error: no
-    non-finite number and nothing TOML cannot say reaches a file the FSW reads."""
-    if isinstance(v, bool | str):
-        return v
-    if isinstance(v, int | float):
-        if not math.isfinite(float(v)):
-            raise HilError(f"{where}: not a finite number: {v!r}")
-        return v
-    if isinstance(v, list | tuple):
-        return [_toml_ready(x, f"{where}[{i}]") for i, x in enumerate(v)]
-    if isinstance(v, dict):
-        return {str(k): _toml_ready(x, f"{where}.{k}") for k, x in v.items()}
-    raise HilError(f"{where}: cannot write {type(v).__name__} to TOML")
-
-
-def dumps_toml(doc: dict[str, Any]) -> str:
-    """A TOML document (tomli-w) from plain values, checked by :func:`_toml_ready`."""
-    return tomli_w.dumps(_toml_ready(doc, "toml"))
-
-
-def fsw_config_toml(cfg: dict[str, Any]) -> str:
-    """The flight software's on-board configuration for a scenario (``fsw --config``).
-
-    It carries what an operator would load into the OBC for this mission phase: the
-    epoch, the orbit-control targets and law (57), thruster enable and the attitude
-    gain preset by name. Nothing in it is truth.
-    """
-    import dataclasses
-
-    from .config import epoch_of
-
-    d = hil_setup(cfg)
-    g = d["gnc_overrides"]
-    c = cfg["control"]
-    doc = {
-        "epoch_utc": epoch_of(cfg).isoformat().replace("+00:00", "Z"),
-        "gnc": {
-            "a_target_m": float(g["a_target_m"]),
-            "e_target": float(g["e_target"]),
-            "thruster_enabled": bool(g["thruster_enabled"]),
-            "gains": str(c["attitude_preset"]),
-            "reference": str(g["reference"]),
-            "k_MT_per_s": float(g["k_MT_per_s"]),
-            "dipole_max_Am2": float(g["dipole_max_Am2"]),
-            "orbit_law": dataclasses.asdict(g["orbit_law"]),
-        },
-    }
-    return (f"# FSW configuration written by vleo-hil up for scenario "
-            f"{cfg['scenario']['id']} (fsw --config)\n" + dumps_toml(doc))

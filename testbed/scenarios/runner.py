@@ -1,7 +1,8 @@
 """Scenario runner: dispatch by kind, write summary.json, timeseries.csv / grid.csv, PNGs.
 
-``run_scenario(cfg, out_dir)`` runs one configuration (see :mod:`.config`) at its
-fidelity and writes into ``out_dir``:
+``run_scenario(setup, out_dir)`` runs one resolved scenario (:class:`.setup.ScenarioSetup`,
+or a configuration dict of :mod:`.config`, resolved on entry) at its fidelity and writes
+into ``out_dir``:
 
 * ``summary.json``: inputs (the full configuration), software version, seed, wall time,
   fidelity/method, machine, and the scenario's result figures;
@@ -13,17 +14,16 @@ fidelity and writes into ``out_dir``:
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from vleo_hil.clock import WallTimer, host_utc_now
 
-from .config import ScenarioError, apply_dispersion, epoch_of, layout_of, spacecraft_of
-from .derive import env_settings, initial_rv, mean_state, orbit_law_params
+from .config import ScenarioError, apply_dispersion
+from .derive import mean_state
 from .results import (
     COLUMNS,
     KIND_COLUMNS,
@@ -33,10 +33,14 @@ from .results import (
     write_csv,
     write_summary,
 )
+from .setup import Scenario, ScenarioSetup, as_setup
+
+if TYPE_CHECKING:
+    from .attitude_sim import AttitudeRunSettings
 
 
 # ---------------------------------------------------------------------------- kinds
-def run_orbit_case(cfg: dict[str, Any], thruster_on: bool, law_on: bool,
+def run_orbit_case(scenario: Scenario, thruster_on: bool, law_on: bool,
                    progress: Callable[[float], None] | None = None,
                    snapshot_s: float | None = None) -> dict[str, Any]:
     """Orbit-only campaign run (attitude ideal in VNB) by ``campaign.method``.
@@ -49,15 +53,17 @@ def run_orbit_case(cfg: dict[str, Any], thruster_on: bool, law_on: bool,
     from .cowell import propagate_cowell
     from .orbit_avg import OrbitSampler, propagate_averaged
 
-    p = spacecraft_of(cfg)
-    epoch = epoch_of(cfg)
+    setup = as_setup(scenario)
+    cfg = setup.config()
+    p = setup.params
+    epoch = setup.epoch_utc
     env = cfg["environment"]
     c = cfg["campaign"]
-    dur = cfg["scenario"]["duration_s"]
-    aero = AeroTable.load(layout=layout_of(cfg))
+    dur = setup.duration_s
+    aero = AeroTable.load(layout=setup.campaign_layout)
     a_target = cfg["orbit"]["a_m"] + cfg["control"]["delta_a_target_m"]
     e_target = cfg["control"]["e_target"]
-    law = orbit_law_params(cfg) if law_on else None
+    law = setup.orbit_law if law_on else None
     if c["method"] == "averaged":
         sampler = OrbitSampler(epoch, env["f107_scale"], env["ap_scale"], env["sun_model"],
                                env["corotating"])
@@ -71,7 +77,7 @@ def run_orbit_case(cfg: dict[str, Any], thruster_on: bool, law_on: bool,
     if snapshot_s is not None:
         raise ScenarioError("campaign.method: a detail window starts from the averaged "
                             "campaign's state; use campaign.method = \"averaged\"")
-    r0, v0 = initial_rv(cfg)
+    r0, v0 = (np.array(x) for x in setup.initial_rv)
     rows = propagate_cowell(r0, v0, epoch, dur, p, aero, law, a_target, e_target,
                             thruster_on, c["cowell_dt_s"], cfg["scenario"]["output_dt_s"],
                             env["gravity_kind"], env["gravity_degree"], env["f107_scale"],
@@ -80,13 +86,15 @@ def run_orbit_case(cfg: dict[str, Any], thruster_on: bool, law_on: bool,
     return {"rows": rows, "reason": "duration", "a_target_m": a_target}
 
 
-def _s3(cfg: dict[str, Any], prog: Progress, handover: dict[str, Any] | None = None
+def _s3(setup: ScenarioSetup, prog: Progress, handover: dict[str, Any] | None = None
         ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    cfg = setup.config()
     snap = None if handover is None else handover["t_s"]
-    out = run_orbit_case(cfg, thruster_on=False, law_on=False, progress=prog, snapshot_s=snap)
+    out = run_orbit_case(setup, thruster_on=False, law_on=False, progress=prog,
+                         snapshot_s=snap)
     if handover is not None:
         name = "dissociation" if cfg["spacecraft"]["dissociation"] else "no_dissociation"
-        handover["cases"][name] = _handover_case(cfg, out)
+        handover["cases"][name] = _handover_case(setup, out)
     rows = out["rows"]
     alt = np.array([r["alt_mean_km"] for r in rows])
     t = np.array([r["t_s"] for r in rows])
@@ -101,23 +109,24 @@ def _s3(cfg: dict[str, Any], prog: Progress, handover: dict[str, Any] | None = N
     return rows, res
 
 
-def _handover_case(cfg: dict[str, Any], out: dict[str, Any]) -> dict[str, Any]:
-    """What a detail window takes from one campaign case (:func:`.detail.run_detail`)."""
-    return {"cfg": cfg, "snapshot": out["snapshot"], "a_target_m": out["a_target_m"],
+def _handover_case(setup: ScenarioSetup, out: dict[str, Any]) -> dict[str, Any]:
+    """What a detail window takes from one campaign case (:func:`.detail.run_detail`):
+    the case's set-up, the snapshot, the target and the campaign rows."""
+    return {"setup": setup, "snapshot": out["snapshot"], "a_target_m": out["a_target_m"],
             "rows": out["rows"]}
 
 
-def _s4(cfg: dict[str, Any], prog: Progress, handover: dict[str, Any] | None = None
+def _s4(setup: ScenarioSetup, prog: Progress, handover: dict[str, Any] | None = None
         ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     from .orbit_avg import result_summary_s4
 
+    cfg = setup.config()
     rows: list[dict[str, Any]] = []
     res: dict[str, Any] = {}
     cases = cfg["scenario"]["dissociation_cases"]
     for j, diss in enumerate(cases):
-        sub = copy.deepcopy(cfg)
-        sub["spacecraft"]["dissociation"] = bool(diss)
-        base = j * cfg["scenario"]["duration_s"]
+        sub = setup.with_overrides({"spacecraft.dissociation": bool(diss)})
+        base = j * setup.duration_s
         out = run_orbit_case(sub, thruster_on=cfg["control"]["thruster_enable"], law_on=True,
                              progress=offset_progress(prog, base),
                              snapshot_s=None if handover is None else handover["t_s"])
@@ -133,75 +142,79 @@ def _s4(cfg: dict[str, Any], prog: Progress, handover: dict[str, Any] | None = N
     return rows, res
 
 
-def _attitude_settings(cfg: dict[str, Any], thruster: bool, a_target_m: float | None) -> Any:
+def _attitude_settings(setup: ScenarioSetup, thruster: bool, a_target_m: float | None
+                       ) -> AttitudeRunSettings:
     from .attitude_sim import AttitudeRunSettings
 
+    cfg = setup.config()
     s, se, c = cfg["scenario"], cfg["sensors"], cfg["control"]
     return AttitudeRunSettings(duration_s=s["duration_s"], output_dt_s=s["output_dt_s"],
                                seed=s["seed"], noise_scale=se["noise_scale"],
                                truth_dt_s=se["truth_dt_s"], preset=c["attitude_preset"],
                                nav_kind=se["nav_kind"], thruster_on=thruster,
                                a_target_m=a_target_m, e_target=c["e_target"],
-                               law=orbit_law_params(cfg) if thruster else None,
+                               law=setup.orbit_law if thruster else None,
                                unloading=c["unloading"], fsw=cfg["campaign"]["fsw"],
-                               layout=layout_of(cfg),
+                               layout=setup.campaign_layout,
                                gnc_options=(("reference", c["reference"]),
                                             ("k_MT_per_s", float(c["k_MT_per_s"]))))
 
 
-def attitude_case(cfg: dict[str, Any], progress: Callable[[float], None] | None = None,
-                  a_m: float | None = None, thruster: bool = False
-                  ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """One closed-loop attitude run (S1, or one S2 grid point)."""
-    from .attitude_sim import attitude_figures, initial_state, run_attitude
+def attitude_case(scenario: Scenario, progress: Callable[[float], None] | None = None,
+                  thruster: bool = False) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """One closed-loop attitude run (S1, or one S2 grid point) from the set-up's initial
+    state; with ``thruster`` the law (57) holds the initial mean a."""
+    from .attitude_sim import attitude_figures, run_attitude
 
-    p = spacecraft_of(cfg)
-    r, v = initial_rv(cfg, a_m)
-    x0 = initial_state(r, v, cfg["orbit"]["attitude0"])
-    from .cowell import mean_elements
-
-    a_target = mean_elements(r, v, p.mu_m3ps2)[0] if thruster else None
-    e = cfg["environment"]
-    rows = run_attitude(x0, epoch_of(cfg), p, _attitude_settings(cfg, thruster, a_target),
-                        env_settings(cfg), (e["f107_scale"], e["ap_scale"]), progress)
-    return rows, attitude_figures(rows, cfg["scenario"]["settle_threshold_deg"],
+    setup = as_setup(scenario)
+    p = setup.params
+    x0 = np.array(setup.x0)
+    a_target = setup.a_mean0_m if thruster else None
+    env = {**setup.env_settings, "corotating": setup.corotating}
+    rows = run_attitude(x0, setup.epoch_utc, p, _attitude_settings(setup, thruster, a_target),
+                        env, setup.space_weather_scale, progress)
+    return rows, attitude_figures(rows, float(setup.get("scenario.settle_threshold_deg")),
                                   p.wheel_speed_max_rpm)
 
 
-def s2_point(cfg: dict[str, Any], alt_km: float, cog_y_m: float,
+def s2_point(scenario: Scenario, alt_km: float, cog_y_m: float,
              progress: Callable[[float], None] | None = None) -> dict[str, Any]:
     """One S2 grid point: CoG offset along y_B, thruster on under (57) holding the mean a."""
-    sub = copy.deepcopy(cfg)
-    sub["spacecraft"]["dr_cog_B_m"] = [0.0, float(cog_y_m), 0.0]
-    sub["orbit"]["attitude0"] = "vnb"
-    _, fig = attitude_case(sub, progress, a_m=6_371_000.0 + alt_km * 1e3, thruster=True)
+    sub = as_setup(scenario).with_overrides({
+        "spacecraft.dr_cog_B_m": [0.0, float(cog_y_m), 0.0], "orbit.attitude0": "vnb",
+        "orbit.a_m": 6_371_000.0 + alt_km * 1e3})
+    _, fig = attitude_case(sub, progress, thruster=True)
     return {"alt_km": float(alt_km), "cog_y_m": float(cog_y_m), **fig}
 
 
-def _s2(cfg: dict[str, Any], prog: Progress) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+def _s2(setup: ScenarioSetup, prog: Progress
+        ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    cfg = setup.config()
     rows = []
     k = 0
     for alt in cfg["sweep"]["alt_km"]:
         for y in cfg["sweep"]["cog_y_m"]:
             base = k * cfg["scenario"]["duration_s"]
-            rows.append(s2_point(cfg, alt, y, offset_progress(prog, base)))
+            rows.append(s2_point(setup, alt, y, offset_progress(prog, base)))
             k += 1
     return rows, {"n_points": len(rows),
                   "n_saturated": int(sum(bool(r["wheel_saturation"]) for r in rows))}
 
 
-def _s5(cfg: dict[str, Any], prog: Progress) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+def _s5(setup: ScenarioSetup, prog: Progress
+        ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     from sim_server.aero import AeroTable
 
     from .requirements import grid_rows, requirements_at_altitude
 
-    p = spacecraft_of(cfg)
-    aero = AeroTable.load(layout=layout_of(cfg))
+    cfg = setup.config()
+    p = setup.params
+    aero = AeroTable.load(layout=setup.campaign_layout)
     alts = sorted(set(float(a) for a in cfg["sweep"]["alt_km"])
                   | set(float(a) for a in cfg["sweep"]["impulse_alt_km"]))
     results = []
     for j, alt in enumerate(alts):
-        results.append(requirements_at_altitude(cfg, alt, p, epoch_of(cfg), aero))
+        results.append(requirements_at_altitude(cfg, alt, p, setup.epoch_utc, aero))
         prog((j + 1) * cfg["scenario"]["duration_s"] / len(alts))
     imp = {f"{r['alt_km']:g}km": r["impulse_Ns"] for r in results
            if r["alt_km"] in [float(a) for a in cfg["sweep"]["impulse_alt_km"]]}
@@ -209,17 +222,22 @@ def _s5(cfg: dict[str, Any], prog: Progress) -> tuple[list[dict[str, Any]], dict
                                      "impulse_years": cfg["sweep"]["impulse_years"]}
 
 
-def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True,
+def run_scenario(scenario: Scenario, out_dir: str | Path, progress: bool = True,
                  detail: tuple[float, float] | None = None) -> dict[str, Any]:
-    """Run ``cfg`` and write the outputs into ``out_dir``; returns the summary dict.
+    """Run the scenario and write the outputs into ``out_dir``; returns the summary dict.
 
+    ``scenario``: a :class:`.setup.ScenarioSetup` (a configuration dict is resolved into
+    one first). Its ``scenario.disperse`` draws give the set-up that runs.
     ``detail = (day, orbits)``: after the campaign, restart from its state at ``day`` a
     full-fidelity run of ``orbits`` revolutions per case into ``out_dir/detail``
     (:func:`.detail.run_detail`; campaign kinds decay and maintenance)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    cfg = copy.deepcopy(cfg)
-    dispersed = apply_dispersion(cfg)
+    setup = as_setup(scenario)
+    dispersed = apply_dispersion(setup.config())
+    if dispersed:
+        setup = setup.with_overrides(dispersed)
+    cfg = setup.config()
     s = cfg["scenario"]
     kind = s["kind"]
     sid = s["id"] or KIND_COLUMNS[kind]
@@ -229,12 +247,12 @@ def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
     if detail is not None:
         from .detail import check_window
 
-        check_window(cfg, *detail)
+        check_window(setup, *detail)
         handover = {"t_s": float(detail[0]) * 86400.0, "cases": {}}
     if s["fidelity"] == "hil":
         from .hil import run_hil_scenario
 
-        summary = run_hil_scenario(cfg, out)
+        summary = run_hil_scenario(setup, out)
         summary["wall_time_s"] = t0.elapsed_s()
         write_summary(out, cfg, summary, started)
         return summary
@@ -243,7 +261,7 @@ def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
         total *= len(s["dissociation_cases"])
     if kind == "grid_attitude":
         total *= len(cfg["sweep"]["alt_km"]) * len(cfg["sweep"]["cog_y_m"])
-    runners: dict[str, Callable[[dict[str, Any], Progress],
+    runners: dict[str, Callable[[ScenarioSetup, Progress],
                                 tuple[list[dict[str, Any]], dict[str, Any]]]] = {
         "attitude": lambda c, pr: attitude_case(c, pr), "grid_attitude": _s2,
         "decay": lambda c, pr: _s3(c, pr, handover),
@@ -257,7 +275,7 @@ def run_scenario(cfg: dict[str, Any], out_dir: str | Path, progress: bool = True
             "campaign.attitude: 'simulated' is available for S1/S2 (kinds attitude, "
             "grid_attitude); S3/S4 run with the attitude held ideal in VNB")
     with progress_bar(total, progress, sid) as prog:
-        rows, results = runners[kind](cfg, prog)
+        rows, results = runners[kind](setup, prog)
     wall = t0.elapsed_s()
     cols = COLUMNS[KIND_COLUMNS[kind]]
     name = "grid.csv" if kind in ("grid_attitude", "requirements") else "timeseries.csv"

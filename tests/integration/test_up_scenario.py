@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from testbed.scenarios.config import load_scenario, parse_override
 from testbed.scenarios.cowell import mean_elements
-from testbed.scenarios.hil import hil_setup, run_hil
+from testbed.scenarios.hil import run_hil
+from testbed.scenarios.setup import resolve_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -37,8 +37,8 @@ def test_up_flies_the_scenario_initial_state_and_fsw_targets(tmp_path: Path) -> 
                                              *(a for s in sets for a in ("--set", s))),
                   timeout_s=240)
     assert res.returncode == 0, "\n".join(res.output_tail)
-    cfg = load_scenario("S1", dict(parse_override(s) for s in sets))
-    x0 = hil_setup(cfg)["x0"]
+    setup = resolve_scenario("S1", sets)
+    x0 = setup.x0
     first = res.truth[0]
     assert first["t_s"] == 0.0
     np.testing.assert_allclose(first["r_ECI_m"], x0[0:3], rtol=0, atol=1e-6)
@@ -46,12 +46,12 @@ def test_up_flies_the_scenario_initial_state_and_fsw_targets(tmp_path: Path) -> 
     np.testing.assert_allclose(first["q_ECI2B"], x0[6:10], rtol=0, atol=1e-12)
     # 300 km (mean a of the scenario), not the spine's 250 km
     a_mean = mean_elements(np.asarray(first["r_ECI_m"]), np.asarray(first["v_ECI_mps"]),
-                           hil_setup(cfg)["params"].mu_m3ps2)[0]
+                           setup.params.mu_m3ps2)[0]
     assert a_mean == pytest.approx(6_671_000.0, abs=1.0)
     # the FSW flies the configured target: a_mean(x0) - 2 km, downlinked as telemetry
     tgt = _channel(tmp_path / "ground.sqlite", "orbit.a_target_km")
     assert tgt, "no orbit.a_target_km telemetry"
-    want_km = hil_setup(cfg)["gnc_overrides"]["a_target_m"] / 1e3
+    want_km = setup.gnc_overrides["a_target_m"] / 1e3
     assert tgt[-1][1] == pytest.approx(want_km, abs=1e-6)
     assert res.summary["scenario"] == "S1"
     # nominal run: every downlink frame the FSW made is in the archive (docs/no_loss.md)

@@ -195,22 +195,6 @@ def test_setup_validation_names_the_field() -> None:
         SimSetup(env_settings={"corotating": False})
 
 
-def test_from_hil_converts_hil_setup() -> None:
-    from testbed.scenarios import load_scenario
-    from testbed.scenarios.hil import hil_setup
-
-    d = hil_setup(load_scenario("S1", {"orbit.elements": "osculating"}))
-    sched = FaultSchedule((Fault.make("sensor_off", "gyro", 1.0, 1.0, "g"),))
-    st = SimSetup.from_hil(d, faults=sched)
-    np.testing.assert_array_equal(st.x0, d["x0"])
-    assert st.epoch_utc == d["epoch_utc"]
-    assert st.corotating == d["corotating"]
-    assert st.noise_scale == d["noise_scale"]
-    assert st.faults is sched
-    assert "corotating" not in st.env_settings
-    assert st.env_settings == {k: v for k, v in d["env_settings"].items() if k != "corotating"}
-
-
 def test_env_settings_and_space_weather_reach_the_environment() -> None:
     harness = make_harness()
     settings = ZenohSettings().with_endpoint(loopback_endpoint(free_tcp_port()), listen=True)

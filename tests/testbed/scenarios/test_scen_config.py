@@ -92,21 +92,21 @@ def test_scenario_bad_fault_names_the_file_and_key(tmp_path) -> None:
 
 
 def test_resolved_scenario_file_round_trips(tmp_path) -> None:
-    from testbed.scenarios.hil import scenario_toml
+    from testbed.scenarios.setup import ScenarioSetup
 
     cfg = load_scenario("S4", {"spacecraft.eta_c": 0.25, "orbit.attitude0": "vnb"})
     cfg["faults"] = [{"kind": "density_scale", "target": "atmosphere", "start_s": 5.0,
                       "params": {"k": 2.5}, "id": "storm"}]
     p = tmp_path / "r.toml"
-    p.write_text(scenario_toml(cfg))
+    p.write_text(ScenarioSetup.from_config(cfg).to_toml())
     assert load_scenario(p) == cfg
 
 
 @pytest.mark.parametrize("bad", [float("nan"), float("inf"), Path("x"), None])
 def test_a_value_toml_cannot_say_or_a_non_finite_number_is_refused_by_name(bad) -> None:
-    from testbed.scenarios.hil import HilError, dumps_toml
+    from testbed.scenarios.setup import dumps_toml
 
-    with pytest.raises(HilError, match=r"toml\.gnc\.gains\[1\]"):
+    with pytest.raises(ScenarioError, match=r"toml\.gnc\.gains\[1\]"):
         dumps_toml({"gnc": {"gains": [1.0, bad]}})
 
 
@@ -115,10 +115,10 @@ def test_fsw_configuration_of_a_scenario_carries_no_truth() -> None:
 
     from testbed.scenarios.cowell import mean_elements
     from testbed.scenarios.derive import initial_rv
-    from testbed.scenarios.hil import fsw_config_toml
+    from testbed.scenarios.setup import resolve_scenario
 
     cfg = load_scenario("S4")
-    doc = tomllib.loads(fsw_config_toml(cfg))
+    doc = tomllib.loads(resolve_scenario("S4").fsw_config_toml())
     assert set(doc) == {"epoch_utc", "gnc"}
     g = doc["gnc"]
     r, v = initial_rv(cfg)
@@ -133,9 +133,10 @@ def test_fsw_configuration_of_a_scenario_carries_no_truth() -> None:
     from fsw.storage import gnc_config, load_config
     from vleo_hil.harness import load_harness
 
-    cfg = load_scenario("S1", {"control.reference": "wind", "control.k_MT_per_s": 8.7e-3})
+    over = {"control.reference": "wind", "control.k_MT_per_s": 8.7e-3}
+    cfg = load_scenario("S1", over)
     with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as fh:
-        fh.write(fsw_config_toml(cfg))
+        fh.write(resolve_scenario("S1", over).fsw_config_toml())
     gc = gnc_config(load_harness(), load_config(Path(fh.name)))
     assert (gc.reference, gc.k_MT_per_s, gc.gains.kp_Nm) == ("wind", 8.7e-3,
                                                              PRESETS["tuned"].kp_Nm)

@@ -68,11 +68,10 @@ def test_hil_setup_of_s1_is_the_spine_default() -> None:
 
     from sim_server.params import SpacecraftParams
     from sim_server.server import reference_initial_state
-    from testbed.scenarios import load_scenario
-    from testbed.scenarios.hil import hil_setup
+    from testbed.scenarios import resolve_scenario
 
-    setup = hil_setup(load_scenario("S1", {"orbit.elements": "osculating"}))
+    setup = resolve_scenario("S1", ["orbit.elements=osculating"])
     ref = reference_initial_state(SpacecraftParams())
     # (the spine uses the FSW μ 3.986004418e14, the params 3.986004415e14: 4e-10 in v)
-    np.testing.assert_allclose(setup["x0"], ref, rtol=1e-9, atol=1e-6)
-    assert setup["gnc_overrides"]["thruster_enabled"] is False
+    np.testing.assert_allclose(setup.x0, ref, rtol=1e-9, atol=1e-6)
+    assert setup.gnc_overrides["thruster_enabled"] is False

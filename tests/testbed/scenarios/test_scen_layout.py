@@ -15,8 +15,8 @@ from sim_server.aero import AeroTable
 from sim_server.aero.layouts import LAYOUTS
 from testbed.scenarios import load_scenario, run_scenario
 from testbed.scenarios.config import ScenarioError, layout_of, parse_override
-from testbed.scenarios.hil import fsw_config_toml, scenario_harness
 from testbed.scenarios.runner import _attitude_settings
+from testbed.scenarios.setup import ScenarioSetup, resolve_scenario
 from vleo_hil.harness import DEFAULT_WING_LAYOUT, WING_LAYOUTS, load_harness
 
 
@@ -26,7 +26,7 @@ def test_layout_key_default_choices_and_errors() -> None:
     key, value = parse_override("spacecraft.layout=wings_up")  # as --set passes it
     cfg = load_scenario("S2", {key: value})
     assert layout_of(cfg) == "wings_up"
-    assert _attitude_settings(cfg, True, 6.6e6).layout == "wings_up"
+    assert _attitude_settings(ScenarioSetup.from_config(cfg), True, 6.6e6).layout == "wings_up"
     assert set(WING_LAYOUTS) == set(LAYOUTS)
     with pytest.raises(ScenarioError, match=r"spacecraft\.layout"):
         load_scenario("S1", {"spacecraft.layout": "wings_down"})
@@ -40,8 +40,7 @@ def test_law_elements_key_default_and_errors() -> None:
 
 @pytest.mark.parametrize("source", ["mean", "osculating"])
 def test_law_elements_reach_the_fsw_configuration(source: str) -> None:
-    cfg = load_scenario("S4", {"control.law_elements": source})
-    text = fsw_config_toml(cfg)
+    text = resolve_scenario("S4", {"control.law_elements": source}).fsw_config_toml()
     parsed = parse_config(tomllib.loads(text))
     assert parsed.gnc_overrides["orbit_law"].elements == source  # type: ignore[attr-defined]
 
@@ -49,9 +48,9 @@ def test_law_elements_reach_the_fsw_configuration(source: str) -> None:
 def test_hil_simulator_harness_takes_the_scenario_layout() -> None:
     harness = load_harness().with_overrides(layout="wings_up")
     # unset: the harness's own layout; set: the scenario's
-    assert scenario_harness(load_scenario("S1"), harness).layout == "wings_up"
-    cfg = load_scenario("S1", {"spacecraft.layout": "symmetric", "scenario.seed": 7})
-    h = scenario_harness(cfg, harness)
+    assert resolve_scenario("S1").harness_for(harness).layout == "wings_up"
+    h = resolve_scenario("S1", ["spacecraft.layout=symmetric", "scenario.seed=7"]
+                         ).harness_for(harness)
     assert (h.layout, h.seed) == ("symmetric", 7)
 
 
