@@ -1,7 +1,7 @@
 """What the runs derive from a scenario's configuration: initial state, orbit law, environment.
 
-Shared by the runner (:mod:`.runner`), the HIL level (:mod:`.hil`) and the detail window
-(:mod:`.detail`), so none of them imports another for it.
+The derivations behind :class:`.setup.ScenarioSetup` (which computes each once per
+resolved scenario and is what the runner, the detail window and the HIL level use).
 """
 
 from __future__ import annotations
@@ -17,16 +17,16 @@ if TYPE_CHECKING:
     from .orbit_avg import MeanState
 
 
-def initial_rv(cfg: dict[str, Any], a_m: float | None = None) -> tuple[Any, Any]:
+def initial_rv(cfg: dict[str, Any]) -> tuple[Any, Any]:
     """Initial ECI position [m] and velocity [m/s] of ``[orbit]`` (mean or osculating
-    elements; ``a_m`` replaces its semi-major axis)."""
+    elements)."""
     from vleo_hil.gnc import orbit
 
     from .cowell import osculating_from_mean
 
     o = cfg["orbit"]
     p = spacecraft_of(cfg)
-    a = o["a_m"] if a_m is None else a_m
+    a = o["a_m"]
     ex = o["e"] * math.cos(math.radians(o["argp_deg"]))
     ey = o["e"] * math.sin(math.radians(o["argp_deg"]))
     i, raan, u = (math.radians(o[k]) for k in ("i_deg", "raan_deg", "arglat_deg"))
