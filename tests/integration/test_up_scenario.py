@@ -18,7 +18,12 @@ import pytest
 
 from testbed.scenarios.cowell import mean_elements
 from testbed.scenarios.hil import run_hil
-from testbed.scenarios.setup import resolve_scenario
+from testbed.scenarios.setup import (
+    RESOLVED_NAME,
+    SIM_SETUP_NAME,
+    load_sim_setup,
+    resolve_scenario,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -54,6 +59,10 @@ def test_up_flies_the_scenario_initial_state_and_fsw_targets(tmp_path: Path) -> 
     want_km = setup.gnc_overrides["a_target_m"] / 1e3
     assert tgt[-1][1] == pytest.approx(want_km, abs=1e-6)
     assert res.summary["scenario"] == "S1"
+    # resolved once, by the supervisor: the processes read its files, which give back
+    # the same set-up (sim --setup, fsw --config)
+    assert resolve_scenario(tmp_path / RESOLVED_NAME) == setup
+    assert tuple(load_sim_setup(tmp_path / SIM_SETUP_NAME).setup.x0) == setup.x0
     # nominal run: every downlink frame the FSW made is in the archive (docs/no_loss.md)
     assert res.summary["reconcile"] == {"ok": True, "checked": True, "lost": 0}
 
