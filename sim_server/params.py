@@ -25,23 +25,20 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from vleo_hil.devices import C_RW_PYRAMID as _C_RW_PYRAMID
 from vleo_hil.devices import (
     GST600_DIPOLE_MAX_Am2,
     GSW600_INERTIA_kgm2,
     GSW600_SPEED_MAX_rpm,
     GSW600_TORQUE_MAX_Nm,
+    PLATFORM_INERTIA_kgm2,
 )
 
 FloatArray = NDArray[np.float64]
 
-_S3 = math.sqrt(3.0) / 2.0
-
-#: Wheel configuration matrix C_RW (43): columns are the wheel spin axes in body axes.
-C_RW_PYRAMID: tuple[tuple[float, ...], ...] = (
-    (-_S3, _S3, 0.0, 0.0),
-    (0.0, 0.0, -_S3, _S3),
-    (0.5, 0.5, 0.5, 0.5),
-)
+#: Wheel configuration matrix C_RW (43): columns are the wheel spin axes in body axes
+#: (the reference pyramid of vleo_hil/devices.py, re-exported for the simulator's users).
+C_RW_PYRAMID = _C_RW_PYRAMID
 
 
 class ParamsError(ValueError):
@@ -82,9 +79,9 @@ class SpacecraftParams:
     # platform (section 1)
     mass_kg: float = 14.0
     inertia_B_kgm2: tuple[tuple[float, ...], ...] = (
-        (0.466, 0.0, 0.0),
-        (0.0, 0.432, 0.0),
-        (0.0, 0.0, 0.139),
+        (PLATFORM_INERTIA_kgm2[0], 0.0, 0.0),
+        (0.0, PLATFORM_INERTIA_kgm2[1], 0.0),
+        (0.0, 0.0, PLATFORM_INERTIA_kgm2[2]),
     )
     dr_cog_B_m: tuple[float, ...] = (0.0, 0.0, 0.0)
     P_max_W: float = 100.0

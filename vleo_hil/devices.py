@@ -37,6 +37,35 @@ GST600_DIPOLE_MAX_Am2 = 0.3
 #: wheels of the pyramid (the columns of C_RW, (43))
 N_WHEELS = 4
 
+# --- the reference platform (docs/model.md section 1)
+_S3 = math.sqrt(3.0) / 2.0
+#: wheel configuration matrix C_RW (43), rows x, y, z of the body; column j is the spin
+#: axis of wheel column j (wheel id j + 1)
+C_RW_PYRAMID: tuple[tuple[float, ...], ...] = (
+    (-_S3, _S3, 0.0, 0.0),
+    (0.0, 0.0, -_S3, _S3),
+    (0.5, 0.5, 0.5, 0.5),
+)
+#: principal inertia of the platform [kg m²] (the simulator's default, the FSW's model)
+PLATFORM_INERTIA_kgm2: tuple[float, float, float] = (0.466, 0.432, 0.139)
+
+# --- sensor noise (docs/model.md section 1: datasheet 3σ figures, here as 1σ). The
+# emulators draw it, the FSW's filter is tuned to it, the campaign generator draws it.
+_DEG = math.pi / 180.0
+#: MPU-3300 gyro: rate white noise [rad/s], bias drift [rad/s²] of a first-order
+#: Gauss-Markov bias with correlation time [s]
+MPU3300_SIGMA_RATE_radps = 0.15 / 3 * _DEG
+MPU3300_SIGMA_BIAS_DRIFT_radps2 = 0.015 / 3 * _DEG
+MPU3300_BIAS_TAU_s = 600.0
+#: Twinkle star tracker: attitude error per axis [rad]
+TWINKLE_SIGMA_rad = 0.03 / 3 * _DEG
+#: NanoSense FSS fine sun sensor: error across the line of sight [rad]
+FSS_SIGMA_rad = 2.0 / 3 * _DEG
+#: OEM719 GPS: position error per ECEF axis [m]
+OEM719_SIGMA_R_m = 4.5 / 3
+#: NanoSense M315 magnetometer: field error per axis [T]
+M315_SIGMA_T = 5e-9 / 3
+
 
 def wheel_column(wheel_id: int) -> int:
     """Column (0-based, of C_RW and of every per-wheel array) of wheel ``wheel_id`` (the

@@ -23,16 +23,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from vleo_hil.devices import C_RW_PYRAMID, PLATFORM_INERTIA_kgm2
 from vleo_hil.gnc.orbit import cross3, norm3
 
 FloatArray = NDArray[np.float64]
 
-_S3 = math.sqrt(3.0) / 2.0
 #: Pyramid wheel configuration (43); columns are the wheel spin axes in body axes.
-C_RW: FloatArray = np.array([[-_S3, _S3, 0.0, 0.0], [0.0, 0.0, -_S3, _S3],
-                             [0.5, 0.5, 0.5, 0.5]])
+C_RW: FloatArray = np.array(C_RW_PYRAMID)
 #: Principal inertia of the platform [kg m²] (docs/model.md section 1).
-INERTIA_kgm2: FloatArray = np.array([0.466, 0.432, 0.139])
+INERTIA_kgm2: FloatArray = np.array(PLATFORM_INERTIA_kgm2)
 
 
 @dataclass(frozen=True, slots=True)

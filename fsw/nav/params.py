@@ -22,6 +22,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from vleo_hil.devices import (
+    FSS_SIGMA_rad,
+    MPU3300_BIAS_TAU_s,
+    MPU3300_SIGMA_BIAS_DRIFT_radps2,
+    MPU3300_SIGMA_RATE_radps,
+    OEM719_SIGMA_R_m,
+    PLATFORM_INERTIA_kgm2,
+    TWINKLE_SIGMA_rad,
+)
 from vleo_hil.gnc.orbit import J2_EARTH, MU_EARTH_m3ps2, R_EARTH_m
 
 DEG = math.pi / 180.0
@@ -43,17 +52,18 @@ class NavParams:
     mu_m3ps2: float = MU_EARTH_m3ps2
     J2: float = J2_EARTH
     R_E_m: float = R_EARTH_m
-    tau_bias_s: float = 600.0
+    tau_bias_s: float = MPU3300_BIAS_TAU_s
     sigma_accel_mps2: float = 1e-4
     sigma_alpha_radps2: float = 5e-5
     #: per-body-axis σ_α [rad/s²] replacing the scalar when set (the unmodelled torque of
     #: the wings acts mainly on pitch; docs/fsw_algorithms.md section 2.2).
     sigma_alpha_axes_radps2: tuple[float, float, float] | None = None
-    sigma_bias_drift: float = 0.015 / 3 * DEG
-    sigma_gyro_radps: float = 0.15 / 3 * DEG
-    sigma_st_rad: float = 0.03 / 3 * DEG
-    sigma_ss_rad: float = 2.0 / 3 * DEG
-    sigma_gps_m: float = 4.5 / 3
+    #: the sensors' datasheet noise (vleo_hil/devices.py)
+    sigma_bias_drift: float = MPU3300_SIGMA_BIAS_DRIFT_radps2
+    sigma_gyro_radps: float = MPU3300_SIGMA_RATE_radps
+    sigma_st_rad: float = TWINKLE_SIGMA_rad
+    sigma_ss_rad: float = FSS_SIGMA_rad
+    sigma_gps_m: float = OEM719_SIGMA_R_m
     #: translational propagation: "rk4" (default, with its exact variational Jacobian)
     #: or "euler" (the paper's (23)-(24)).
     translational: str = "rk4"
@@ -75,7 +85,7 @@ class NavParams:
     #: stationary σ of each disturbance-torque axis [N m] (body x, y, z).
     sigma_disturbance_Nm: tuple[float, float, float] = (1e-6, 1e-6, 1e-6)
     #: inertia of the rate prediction [kg m²].
-    inertia_kgm2: tuple[float, float, float] = (0.466, 0.432, 0.139)
+    inertia_kgm2: tuple[float, float, float] = PLATFORM_INERTIA_kgm2
     #: star-tracker mountings q_B2S (one per tracker).
     q_B2S_st: tuple[tuple[float, float, float, float], ...] = field(
         default=(

@@ -50,7 +50,14 @@ from sim_server.faults import (
     sensor_frame_bytes,
 )
 from sim_server.truth import TruthOutput
-from vleo_hil.devices import wheel_column
+from vleo_hil.devices import (
+    M315_SIGMA_T,
+    MPU3300_BIAS_TAU_s,
+    MPU3300_SIGMA_BIAS_DRIFT_radps2,
+    MPU3300_SIGMA_RATE_radps,
+    OEM719_SIGMA_R_m,
+    wheel_column,
+)
 from vleo_hil.gnc import frames, quat
 from vleo_hil.messages import (
     GpsSample,
@@ -150,8 +157,9 @@ class GyroEmulator(DeviceEmulator):
     """MPU-3300: ω_B + b + white noise; b a first-order Gauss-Markov (OU) process."""
 
     kind = "mpu3300"
-    sigma_rate_radps = 0.15 / 3 * DEG        # docs/model.md: rate noise 3σ 0.15 deg/s
-    bias = errors.GaussMarkovParams(sigma_drift=0.015 / 3 * DEG, tau_s=600.0)  # 3σ, τ_b
+    sigma_rate_radps = MPU3300_SIGMA_RATE_radps  # docs/model.md: rate noise 3σ 0.15 deg/s
+    bias = errors.GaussMarkovParams(sigma_drift=MPU3300_SIGMA_BIAS_DRIFT_radps2,
+                                    tau_s=MPU3300_BIAS_TAU_s)
 
     def __init__(self, *a: object, **k: object) -> None:
         super().__init__(*a, **k)  # type: ignore[arg-type]
@@ -290,7 +298,7 @@ class GpsEmulator(DeviceEmulator):
     """OEM719: streams BESTXYZB at its log rate; 1.5 m (1σ) position noise."""
 
     kind = "oem719"
-    sigma_r_m = 4.5 / 3
+    sigma_r_m = OEM719_SIGMA_R_m
     sigma_v_mps = 0.03
 
     def __init__(self, *a: object, **k: object) -> None:
@@ -391,7 +399,7 @@ class MagnetometerEmulator(_RparamEmulator):
 
     kind = "m315"
     codec: ClassVar[Any] = m315
-    sigma_T = 5e-9 / 3
+    sigma_T = M315_SIGMA_T
 
     def _reply(self, truth: TruthOutput) -> bool:
         B_S = errors.magnetometer_reading(quat.rotate(self.q_B2S, truth.B_B_T),

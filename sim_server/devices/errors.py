@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vleo_hil.devices import FSS_SIGMA_rad, TWINKLE_SIGMA_rad
 from vleo_hil.gnc import quat
 
 DEG = math.pi / 180.0
@@ -97,8 +98,8 @@ class StarTrackerErrors:
     :param p_invalid: probability of a spurious invalid frame (lost lock).
     """
 
-    sigma_cross_rad: float = 0.03 / 3 * DEG
-    sigma_roll_rad: float = 0.03 / 3 * DEG
+    sigma_cross_rad: float = TWINKLE_SIGMA_rad
+    sigma_roll_rad: float = TWINKLE_SIGMA_rad
     sun_exclusion_rad: float = 45.0 * DEG
     earth_exclusion_rad: float = 10.0 * DEG
     p_invalid: float = 0.002
@@ -135,7 +136,7 @@ class SunSensorErrors:
         visible (1 = full Sun). No albedo is modelled.
     """
 
-    sigma_rad: float = 2.0 / 3 * DEG
+    sigma_rad: float = FSS_SIGMA_rad
     fov_half_angle_rad: float = 60.0 * DEG
     min_eclipse_factor: float = 0.5
 

@@ -43,6 +43,13 @@ from fsw.nav.params import NavParams
 from sim_server.dynamics import rigid_body as rb
 from sim_server.environment.spaceweather import ScaledSpaceWeather
 from sim_server.truth import ActuatorCommands, TruthConfig, build_truth_model
+from vleo_hil.devices import (
+    M315_SIGMA_T,
+    MPU3300_SIGMA_BIAS_DRIFT_radps2,
+    MPU3300_SIGMA_RATE_radps,
+    OEM719_SIGMA_R_m,
+    TWINKLE_SIGMA_rad,
+)
 from vleo_hil.gnc import orbit, quat
 
 FloatArray = NDArray[np.float64]
@@ -110,11 +117,11 @@ def run_attitude(x0: FloatArray, epoch_utc: datetime, params: Any, s: AttitudeRu
     rng = np.random.default_rng(s.seed)
     ns = s.noise_scale
     npar = NavParams()
-    sig_st = 0.03 / 3 * DEG * ns
-    sig_g = 0.15 / 3 * DEG * ns
-    sig_b = 0.015 / 3 * DEG * ns
-    sig_gps = 4.5 / 3 * ns
-    sig_mag = 5e-9 / 3 * ns
+    sig_st = TWINKLE_SIGMA_rad * ns
+    sig_g = MPU3300_SIGMA_RATE_radps * ns
+    sig_b = MPU3300_SIGMA_BIAS_DRIFT_radps2 * ns
+    sig_gps = OEM719_SIGMA_R_m * ns
+    sig_mag = M315_SIGMA_T * ns
     bias = rng.normal(0.0, sig_b * math.sqrt(npar.tau_bias_s / 2.0), 3)
     # initial estimate: truth plus one-sigma-scale errors
     xn = np.zeros(16)

@@ -58,3 +58,35 @@ def test_wheel_column_is_the_one_conversion() -> None:
     for bad_col in (-1, 4):
         with pytest.raises(ValueError, match="column"):
             dv.wheel_id_of_column(bad_col)
+
+
+def test_sensor_noise_and_platform_facts_are_shared_by_sim_fsw_and_campaign() -> None:
+    from fsw.control.attitude import C_RW, INERTIA_kgm2
+    from fsw.nav.params import NavParams
+    from sim_server.devices import GpsEmulator, GyroEmulator, MagnetometerEmulator
+    from sim_server.devices.errors import StarTrackerErrors, SunSensorErrors
+    from sim_server.params import SpacecraftParams
+
+    deg = math.pi / 180.0
+    # docs/model.md section 1, 3σ: 0.15 deg/s, 0.015 deg/s², 0.03 deg, 2 deg, 4.5 m, 5 nT
+    assert dv.MPU3300_SIGMA_RATE_radps == pytest.approx(0.05 * deg, rel=1e-15)
+    assert dv.MPU3300_SIGMA_BIAS_DRIFT_radps2 == pytest.approx(0.005 * deg, rel=1e-15)
+    assert dv.TWINKLE_SIGMA_rad == pytest.approx(0.01 * deg, rel=1e-15)
+    assert dv.FSS_SIGMA_rad == pytest.approx(2.0 / 3.0 * deg, rel=1e-15)
+    assert (dv.OEM719_SIGMA_R_m, dv.M315_SIGMA_T) == (pytest.approx(1.5), pytest.approx(5e-9 / 3))
+    nav = NavParams()
+    assert (nav.sigma_gyro_radps, nav.sigma_bias_drift, nav.tau_bias_s) == (
+        GyroEmulator.sigma_rate_radps, GyroEmulator.bias.sigma_drift, GyroEmulator.bias.tau_s)
+    st = StarTrackerErrors()
+    assert nav.sigma_st_rad == st.sigma_cross_rad == st.sigma_roll_rad
+    assert nav.sigma_ss_rad == SunSensorErrors().sigma_rad
+    assert nav.sigma_gps_m == GpsEmulator.sigma_r_m
+    assert MagnetometerEmulator.sigma_T == dv.M315_SIGMA_T
+    # the platform: the simulator's default spacecraft is the FSW's model of it
+    p = SpacecraftParams()
+    assert tuple(p.inertia.diagonal()) == tuple(INERTIA_kgm2) == nav.inertia_kgm2
+    assert p.C_RW_array.tolist() == C_RW.tolist()
+    # the pyramid of (43): unit spin axes at 30 deg elevation, 90 deg apart in azimuth
+    c = C_RW.T
+    assert [float(v @ v) for v in c] == pytest.approx([1.0] * 4, abs=1e-15)
+    assert c[:, 2].tolist() == pytest.approx([0.5] * 4)
