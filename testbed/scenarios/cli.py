@@ -84,9 +84,6 @@ def _resolve(args: argparse.Namespace) -> ScenarioSetup:
     return resolve_scenario(args.scenario, ov)
 
 
-def _load(args: argparse.Namespace) -> dict[str, Any]:
-    return _resolve(args).config()
-
 
 def _cmd_run(args: argparse.Namespace) -> int:
     import json
@@ -127,11 +124,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import run_grid
 
     try:
-        cfg = _load(args)
+        setup = _resolve(args)
     except ScenarioError as exc:
         print(f"scenario: {exc}", file=sys.stderr)
         return 2
-    table = run_grid(cfg, args.out, scheduler=args.scheduler, n_workers=args.workers,
+    table = run_grid(setup, args.out, scheduler=args.scheduler, n_workers=args.workers,
                      progress=not args.quiet)
     failed = [r for r in table if r.get("status") != "ok"]
     print(f"sweep: {len(table)} points, {len(failed)} failed -> {args.out}")
@@ -143,11 +140,11 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
     from .sweep import run_montecarlo
 
     try:
-        cfg = _load(args)
+        setup = _resolve(args)
     except ScenarioError as exc:
         print(f"scenario: {exc}", file=sys.stderr)
         return 2
-    table = run_montecarlo(cfg, args.out, runs=args.runs, master_seed=args.seed,
+    table = run_montecarlo(setup, args.out, runs=args.runs, master_seed=args.seed,
                            disperse=tuple(x.strip() for x in args.disperse.split(",") if x),
                            scheduler=args.scheduler, n_workers=args.workers)
     failed = [r for r in table if r.get("status") != "ok"]

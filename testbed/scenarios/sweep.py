@@ -17,7 +17,6 @@ with the dashboard off; ``scheduler="tcp://host:8786"`` uses an existing schedul
 
 from __future__ import annotations
 
-import copy
 import json
 import traceback
 from collections.abc import Iterator
@@ -28,6 +27,7 @@ from typing import Any
 from vleo_hil.clock import WallTimer, host_utc_now
 
 from .results import COLUMNS, KIND_COLUMNS, write_csv
+from .setup import Scenario, ScenarioSetup, as_setup
 
 
 @contextmanager
@@ -92,12 +92,12 @@ def _pq(v: Any) -> Any:
 
 
 # ------------------------------------------------------------------ tasks (workers)
-def _s2_task(cfg: dict[str, Any], alt_km: float, cog_y_m: float) -> dict[str, Any]:
+def _s2_task(setup: ScenarioSetup, alt_km: float, cog_y_m: float) -> dict[str, Any]:
     from .runner import s2_point
 
     t0 = WallTimer()
     try:
-        row = s2_point(cfg, alt_km, cog_y_m)
+        row = s2_point(setup, alt_km, cog_y_m)
         row["status"] = "ok"
     except Exception as exc:  # a failed point stays in the table
         row = {"alt_km": alt_km, "cog_y_m": cog_y_m, "status": "failed",
@@ -106,29 +106,27 @@ def _s2_task(cfg: dict[str, Any], alt_km: float, cog_y_m: float) -> dict[str, An
     return row
 
 
-def _s5_task(cfg: dict[str, Any], alt_km: float) -> dict[str, Any]:
-    from .config import epoch_of, spacecraft_of
+def _s5_task(setup: ScenarioSetup, alt_km: float) -> dict[str, Any]:
     from .requirements import requirements_at_altitude
 
     try:
-        res = requirements_at_altitude(cfg, alt_km, spacecraft_of(cfg), epoch_of(cfg))
+        res = requirements_at_altitude(setup.config(), alt_km, setup.params, setup.epoch_utc)
         res["status"] = "ok"
         return res
     except Exception as exc:
         return {"alt_km": alt_km, "status": "failed", "error": f"{type(exc).__name__}: {exc}"}
 
 
-def _mc_task(cfg: dict[str, Any], case: int, out_dir: str) -> dict[str, Any]:
+def _mc_task(setup: ScenarioSetup, case: int, out_dir: str) -> dict[str, Any]:
     from .config import apply_dispersion
     from .runner import run_scenario
 
-    row: dict[str, Any] = {"case": case, "seed": cfg["scenario"]["seed"]}
+    row: dict[str, Any] = {"case": case, "seed": setup.seed}
     t0 = WallTimer()
     try:
-        probe = copy.deepcopy(cfg)
         row.update({f"disp.{k}": (json.dumps(v) if isinstance(v, list) else v)
-                    for k, v in apply_dispersion(probe).items()})
-        summary = run_scenario(cfg, out_dir, progress=False)
+                    for k, v in apply_dispersion(setup.config()).items()})
+        summary = run_scenario(setup, out_dir, progress=False)
         row.update(flatten(summary["results"], "res."))
         row["status"] = "ok"
     except Exception as exc:
@@ -164,14 +162,17 @@ def _gather(client: Any, futs: list[Any], progress: bool, desc: str,
     return list(client.gather(futs))
 
 
-def run_grid(cfg: dict[str, Any], out_dir: str | Path, scheduler: str | None = None,
+def run_grid(scenario: Scenario, out_dir: str | Path, scheduler: str | None = None,
              n_workers: int = 2, progress: bool = False) -> list[dict[str, Any]]:
-    """S2 or S5 grid on Dask; writes ``grid.csv``/``grid.parquet``, the figures and
-    summary.json (``progress``: a bar over the finished grid points)."""
+    """S2 or S5 grid of the resolved scenario on Dask (every worker gets the set-up);
+    writes ``grid.csv``/``grid.parquet``, the figures and summary.json (``progress``: a
+    bar over the finished grid points)."""
     from .figures import make_figures
     from .requirements import grid_rows
     from .results import write_summary
 
+    setup = as_setup(scenario)
+    cfg = setup.config()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     kind = cfg["scenario"]["kind"]
@@ -179,14 +180,14 @@ def run_grid(cfg: dict[str, Any], out_dir: str | Path, scheduler: str | None = N
     started = host_utc_now().strftime("%Y-%m-%dT%H:%M:%SZ")
     with dask_client(scheduler, n_workers) as client:
         if kind == "grid_attitude":
-            futs = [client.submit(_s2_task, cfg, float(a), float(y), pure=False)
+            futs = [client.submit(_s2_task, setup, float(a), float(y), pure=False)
                     for a in cfg["sweep"]["alt_km"] for y in cfg["sweep"]["cog_y_m"]]
             table = _gather(client, futs, progress, f"{cfg['scenario']['id'] or 'S2'} grid",
                             out / "grid_partial.jsonl")
         elif kind == "requirements":
             alts = sorted({float(a) for a in cfg["sweep"]["alt_km"]}
                           | {float(a) for a in cfg["sweep"]["impulse_alt_km"]})
-            futs = [client.submit(_s5_task, cfg, a, pure=False) for a in alts]
+            futs = [client.submit(_s5_task, setup, a, pure=False) for a in alts]
             res = _gather(client, futs, progress, f"{cfg['scenario']['id'] or 'S5'} grid")
             ok = [r for r in res if r["status"] == "ok"]
             table = grid_rows(ok, cfg) + [r for r in res if r["status"] != "ok"]
@@ -212,35 +213,35 @@ def rerun_command(cfg: dict[str, Any], seed: int, case_dir: str) -> str:
             f"--duration {s['duration_s']:g} --set scenario.disperse={s['disperse']}")
 
 
-def run_montecarlo(cfg: dict[str, Any], out_dir: str | Path, runs: int = 8,
+def run_montecarlo(scenario: Scenario, out_dir: str | Path, runs: int = 8,
                    master_seed: int = 1,
                    disperse: tuple[str, ...] = ("seed", "noise", "cog", "eta", "sw"),
                    scheduler: str | None = None, n_workers: int = 2) -> list[dict[str, Any]]:
     """Monte-Carlo cases on Dask; writes ``montecarlo.csv``/``.parquet`` and summary.json.
 
-    Any extra overrides already in ``cfg`` apply to every case.
+    Any extra overrides already in the scenario apply to every case; each case is the
+    set-up with its own ``scenario.seed`` and ``scenario.disperse``.
     """
     from .results import write_summary
 
+    setup = as_setup(scenario)
+    cfg = setup.config()
     if runs < 1:
         raise ValueError(f"runs: need at least 1, got {runs}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = WallTimer()
     started = host_utc_now().strftime("%Y-%m-%dT%H:%M:%SZ")
-    cases = []
-    for i in range(runs):
-        c = copy.deepcopy(cfg)
-        c["scenario"]["seed"] = int(master_seed) + i
-        c["scenario"]["disperse"] = ",".join(disperse)
-        cases.append(c)
+    cases = [setup.with_overrides({"scenario.seed": int(master_seed) + i,
+                                   "scenario.disperse": ",".join(disperse)})
+             for i in range(runs)]
     with dask_client(scheduler, n_workers) as client:
         futs = [client.submit(_mc_task, c, i, str(out / f"case_{i:04d}"), pure=False)
                 for i, c in enumerate(cases)]
         table = client.gather(futs)
     for r, c in zip(table, cases, strict=True):
         if r["status"] != "ok":
-            r["rerun"] = rerun_command(c, c["scenario"]["seed"],
+            r["rerun"] = rerun_command(c.config(), c.seed,
                                        str(out / f"case_{r['case']:04d}"))
     _write_table(out, "montecarlo", table, ("case", "seed", "status"))
     write_summary(out, cfg, {"wall_time_s": t0.elapsed_s(), "runs": runs,
