@@ -25,16 +25,20 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from vleo_hil.devices import C_RW_PYRAMID as _C_RW_PYRAMID
+from vleo_hil.devices import (
+    GST600_DIPOLE_MAX_Am2,
+    GSW600_INERTIA_kgm2,
+    GSW600_SPEED_MAX_rpm,
+    GSW600_TORQUE_MAX_Nm,
+    PLATFORM_INERTIA_kgm2,
+)
+
 FloatArray = NDArray[np.float64]
 
-_S3 = math.sqrt(3.0) / 2.0
-
-#: Wheel configuration matrix C_RW (43): columns are the wheel spin axes in body axes.
-C_RW_PYRAMID: tuple[tuple[float, ...], ...] = (
-    (-_S3, _S3, 0.0, 0.0),
-    (0.0, 0.0, -_S3, _S3),
-    (0.5, 0.5, 0.5, 0.5),
-)
+#: Wheel configuration matrix C_RW (43): columns are the wheel spin axes in body axes
+#: (the reference pyramid of vleo_hil/devices.py, re-exported for the simulator's users).
+C_RW_PYRAMID = _C_RW_PYRAMID
 
 
 class ParamsError(ValueError):
@@ -75,9 +79,9 @@ class SpacecraftParams:
     # platform (section 1)
     mass_kg: float = 14.0
     inertia_B_kgm2: tuple[tuple[float, ...], ...] = (
-        (0.466, 0.0, 0.0),
-        (0.0, 0.432, 0.0),
-        (0.0, 0.0, 0.139),
+        (PLATFORM_INERTIA_kgm2[0], 0.0, 0.0),
+        (0.0, PLATFORM_INERTIA_kgm2[1], 0.0),
+        (0.0, 0.0, PLATFORM_INERTIA_kgm2[2]),
     )
     dr_cog_B_m: tuple[float, ...] = (0.0, 0.0, 0.0)
     P_max_W: float = 100.0
@@ -85,14 +89,14 @@ class SpacecraftParams:
     A_itk_m2: float = 0.01
     A_ref_m2: float = 0.03
     L_ref_m: float = 0.2
-    # reaction wheels (43)-(46)
+    # reaction wheels (43)-(46): the GSW-600's datasheet by default (vleo_hil/devices.py)
     C_RW: tuple[tuple[float, ...], ...] = C_RW_PYRAMID
-    I_RW_kgm2: float = 3e-5
-    wheel_torque_max_Nm: float = 1.5e-3
-    wheel_speed_max_rpm: float = 6000.0
+    I_RW_kgm2: float = GSW600_INERTIA_kgm2
+    wheel_torque_max_Nm: float = GSW600_TORQUE_MAX_Nm
+    wheel_speed_max_rpm: float = GSW600_SPEED_MAX_rpm
     wheel_speed_loop_time_s: float = 0.1
-    # magnetorquers (47)-(49)
-    dipole_max_Am2: float = 0.3
+    # magnetorquers (47)-(49): the GST-600's
+    dipole_max_Am2: float = GST600_DIPOLE_MAX_Am2
     # ABEP (51)-(56)
     eta_c: float = 0.33
     eta_T: float = 0.33

@@ -69,6 +69,7 @@ from vleo_hil.clock import (
     host_monotonic_ns,
     use_realtime_thread_switching,
 )
+from vleo_hil.devices import wheel_column
 from vleo_hil.gnc.orbit import OrbitalElements, state_from_elements
 from vleo_hil.harness import Harness
 from vleo_hil.lockstep import SIM_TIME_KEY, LeaderTransport, make_leader
@@ -207,29 +208,6 @@ class SimSetup:
             raise ValueError(f"SimSetup.faults: expected a FaultSchedule, got "
                              f"{type(self.faults).__name__}")
 
-    @classmethod
-    def from_hil(cls, d: dict[str, Any], faults: FaultSchedule | None = None) -> SimSetup:
-        """From :func:`testbed.scenarios.hil.hil_setup` (its ``params``,
-        ``duration_s`` and ``gnc_overrides`` are for the caller: ``Simulator(params=)``,
-        ``SimOptions.duration_s`` and the FSW's GncConfig).
-
-        Optional keys ``space_weather_scale`` (or ``f107_scale`` / ``ap_scale``) are used
-        when present.
-        """
-        if not isinstance(d, dict):
-            raise ValueError(f"SimSetup.from_hil: expected the dict of hil_setup, got "
-                             f"{type(d).__name__}")
-        env = dict(d.get("env_settings") or {})
-        corot = bool(env.pop("corotating", d.get("corotating", True)))
-        if "corotating" in d:
-            corot = bool(d["corotating"])
-        sw = d.get("space_weather_scale")
-        if sw is None:
-            sw = (float(d.get("f107_scale", 1.0)), float(d.get("ap_scale", 1.0)))
-        return cls(x0=d.get("x0"), epoch_utc=d.get("epoch_utc"), env_settings=env,
-                   corotating=corot, space_weather_scale=tuple(sw),
-                   noise_scale=float(d.get("noise_scale", 1.0)), faults=faults)
-
 
 class MatchedPublisher:
     """A monitoring publisher that encodes and puts only while a subscriber matches its key
@@ -331,16 +309,14 @@ class Simulator:
             link.stop_event = self.stop
         seeds = np.random.SeedSequence(harness.seed)
         self.emulators: list[DeviceEmulator] = []
-        kinds_seen: dict[str, int] = {}
         for dev, child in zip(harness.devices.values(), seeds.spawn(len(harness.devices)),
                               strict=True):
             if dev.kind not in EMULATORS:
                 raise ValueError(f"device {dev.name}: no emulator for kind {dev.kind!r} yet "
                                  f"(have: {', '.join(sorted(EMULATORS))})")
-            kinds_seen[dev.kind] = kinds_seen.get(dev.kind, 0) + 1
             port = self.links[dev.bus].port(dev)
             em = EMULATORS[dev.kind](
-                port, self.rejects, kinds_seen[dev.kind], np.random.default_rng(child),
+                port, self.rejects, dev.index, np.random.default_rng(child),
                 harness.epoch_utc)
             em.faults = self.faults
             em.noise_scale = self.setup.noise_scale
@@ -416,7 +392,7 @@ class Simulator:
         modes, torques, speeds = [0, 0, 0, 0], [0.0] * 4, [0.0] * 4
         motor_on, fric, stuck = [True] * 4, [1.0] * 4, [math.nan] * 4
         for w in self.wheels[:4]:
-            i = w.index - 1
+            i = wheel_column(w.index)
             lim = wheel_limits(st, w.name, t_ns)
             modes[i] = int(w.command.mode)
             torques[i] = (lim.clip_torque(w.command.torque_Nm)

@@ -41,7 +41,7 @@ import numpy as np
 from icd import events as fsw_events
 from icd.events import FswEvent
 from sim_server.faults import KINDS, TARGET_DEVICE_KINDS, Fault, FaultError, campaign_plan
-from testbed.scenarios.hil import dumps_toml
+from testbed.scenarios.setup import dumps_toml
 from vleo_hil.messages import Mode
 
 NS_PER_S = 1_000_000_000
@@ -56,10 +56,6 @@ ARCHIVE_CHANNELS = (
 #: nav.attitude_source codes (icd/teledict.py).
 ATTITUDE_SOURCES = {0: "none", 1: "star_tracker", 2: "sun"}
 #: the FSW's watchdog key of each harness device kind (fsw.gnc.GncConfig.from_harness).
-_WATCHDOG_BASE = {"mpu3300": "gyro", "twinkle": "star", "fss": "sun", "m315": "mag",
-                  "oem719": "gps", "gsw600": "wheel", "gst600": "mtq", "ppu": "ppu"}
-
-
 class CampaignError(RuntimeError):
     """The campaign could not be run (bad settings, the run failed, a fault not injected)."""
 
@@ -175,15 +171,13 @@ def scenario_toml(items: Sequence[CampaignItem], duration_s: float, seed: int = 
 def watchdog_devices(harness: Any) -> dict[str, str]:
     """FSW watchdog key -> harness device name (``gyro``, ``star1``, ``wheel3``, ...), as
     :meth:`fsw.gnc.GncConfig.from_harness` numbers them."""
-    counts: dict[str, int] = {}
+    from fsw.gnc.common import watchdog_key
+
     out = {}
     for dev in harness.devices.values():
-        counts[dev.kind] = counts.get(dev.kind, 0) + 1
-        base = _WATCHDOG_BASE.get(dev.kind)
-        if base is None:
-            continue
-        key = base + (str(counts[dev.kind]) if base in ("star", "sun", "wheel") else "")
-        out[key] = dev.name
+        key = watchdog_key(dev.kind, dev.index)
+        if key is not None:
+            out[key] = dev.name
     return out
 
 
