@@ -27,7 +27,8 @@ import math
 import os
 import platform
 import threading
-from collections.abc import Callable, Mapping
+from collections import deque
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -69,12 +70,15 @@ from vleo_hil.messages import (
     AttitudeEstimate,
     FswStatus,
     MagnetorquerCommand,
+    Message,
     MessageError,
     Mode,
     OrbitEstimate,
     PpuCommand,
+    PpuTelemetry,
     SimTime,
     TelemetryPoint,
+    WheelSample,
     decode,
 )
 from vleo_hil.zenoh_session import ZenohSettings, shared_session
@@ -308,6 +312,10 @@ class FlightSoftware:
         self._tick_ns = round(NS_PER_S / harness.fsw_rate_Hz)
         self._epoch = 0
         self.holding = False
+        if options.lockstep:
+            # the downlink runs after the ack while the next tick and its frames arrive:
+            # their Zenoh callbacks must get the GIL within 0.1 ms, not 5 ms
+            use_realtime_thread_switching()
         if options.lockstep and options.hold_on_leader_loss:
             self.clock, self._transport = make_holdover_follower_clock(
                 self.session, lambda: self.io.tx_counts(), lambda: self.io.rx_counts(),
@@ -346,6 +354,8 @@ class FlightSoftware:
         self._wheel_tm_ns: dict[int, int] = {}
         self._raw_tm_ns: dict[str, int] = {}  # raw sensor samples downlinked, by type
         self._ppu_tm_ns = -1
+        #: downlink work queued by the telemetry group (generators, one frame per step)
+        self._downlink_jobs: deque[Iterator[None]] = deque()
         self.executive = Executive(self._tick_ns, [
             RateGroup("io", self._tick_ns, self.io_group),
             RateGroup("gnc", self._ctrl_period_ns, self.gnc_group),
@@ -411,6 +421,7 @@ class FlightSoftware:
         leader timeout is far beyond every watchdog timeout), the filter stops (it
         restarts when measurements return), mode SAFE: no wheel torque, no dipole,
         thruster off. Nothing is sent on the device buses until ticks return."""
+        self._drain_downlink()  # the old time base's telemetry first
         self.holding = True
         self.leader_losses += 1
         self._clear_samples()
@@ -427,6 +438,7 @@ class FlightSoftware:
     def new_time_base(self, t_ns: int) -> None:
         """Ticks returned (or a new leader) with a new time: restart the GNC as after a
         reboot (SAFE, filter and watchdogs from ``t_ns``, orbit-control state kept)."""
+        self._drain_downlink()  # the old time base's telemetry first
         g = self.gnc_state
         self._folded = (self._folded[0] + g.transitions, self._folded[1] + g.resets)
         self.gnc_state = PersistedState.from_gnc(g, max(t_ns, 0)).boot_state()
@@ -469,6 +481,7 @@ class FlightSoftware:
 
     def gnc_group(self, t_ns: int) -> None:
         """One pure GNC step on the latest samples; commands to every actuator."""
+        self._drain_downlink()  # the link's frames stay in the order of an inline downlink
         if self.link is not None:
             self._pending.extend(self.link.poll_commands())
         ground, self._pending = self._pending, []
@@ -522,13 +535,13 @@ class FlightSoftware:
     #: a killed boot accepted is still known (the supervisor sums the boots)
     COUNTS_FILE = "boot_counts.json"
 
-    def _write_counts(self, t_ns: int) -> None:
+    def _write_counts(self, t_ns: int, accepted: dict[str, int]) -> None:
         if self.options.store_dir is None:
             return
         path = self.options.store_dir / self.COUNTS_FILE
         tmp = path.with_name(f".{path.name}.tmp")
         body = json.dumps({"boot": self.restored.boots if self.restored else 0,
-                           "t_ns": t_ns, "accepted": self.accepted()})
+                           "t_ns": t_ns, "accepted": accepted})
         try:
             fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
             with os.fdopen(fd, "w") as f:
@@ -538,55 +551,106 @@ class FlightSoftware:
             pass  # accounting only: a full disk must not stop the flight software
 
     def telemetry_group(self, t_ns: int) -> None:
-        self._write_counts(t_ns)
+        """The 1 Hz downlink. What it reports is taken here, in the cycle; the work of
+        sending it (MAVLink mapping, packing, signing, the downlink log) is a queued job:
+        in lockstep it runs after the ack, while the simulator steps (off the tick's
+        chain, docs/tick_budget.md), in real time at once. The frames and their order are
+        those of sending inline: every other use of the link drains the queue first."""
+        self._drain_downlink()  # last second's, if the slack did not suffice
+        s = self.io.sensors
+        link = self.link is not None
+        self._downlink_jobs.append(self._telemetry_job(
+            t_ns, accepted=self.accepted(), mode=self.mode, cycles=self.cycles,
+            cycle_samples=len(self.executive.cycle_ns), overruns=self.overruns,
+            health=self.io.health(t_ns, self._tick_ns) if link else (),
+            rejected=self.io.rejects.total, raws=(s.gyro, s.mag, s.gps), ppu=s.ppu,
+            wheels=sorted(s.wheels.values(), key=lambda w: w.wheel_id),
+            attitude=self._last_attitude, orbit=self._last_orbit, tm=self.last_gnc,
+            realtime=self.realtime_points() if link else []))
+        if not self.options.lockstep:
+            self._drain_downlink()
+
+    def _telemetry_job(self, t_ns: int, accepted: dict[str, int], mode: Mode, cycles: int,
+                       cycle_samples: int, overruns: int,
+                       health: tuple[tuple[str, bool], ...], rejected: int,
+                       raws: tuple[Message | None, ...], ppu: PpuTelemetry | None,
+                       wheels: list[WheelSample], attitude: AttitudeEstimate | None,
+                       orbit: OrbitEstimate | None, tm: GncTelemetry | None,
+                       realtime: list[tuple[str, float]]) -> Iterator[None]:
+        """The downlink of the telemetry cycle at ``t_ns`` from the state taken then (the
+        GNC's outputs and the samples are immutable): one frame's work per step."""
+        self._write_counts(t_ns, accepted)
         if self.link is None:
             return
-        self.link.heartbeat(t_ns, self.mode)
-        if self._last_attitude is not None:
-            self.link.publish(self._last_attitude)
-        if self._last_orbit is not None:
-            self.link.publish(self._last_orbit)
-        p = self.cycle_percentiles()
+        yield
+        self.link.heartbeat(t_ns, mode)
+        yield
+        if attitude is not None:
+            self.link.publish(attitude)
+        if orbit is not None:
+            self.link.publish(orbit)
+        yield
+        p = Executive.percentiles_us(self.executive.cycle_ns[:cycle_samples])
         self.link.publish(FswStatus(
-            t_ns=t_ns, mode=self.mode, cycle_count=self.cycles,
-            cycle_time_ns=int(p[1] * 1e3), overruns=self.overruns,
-            device_ok=self.io.health(t_ns, self._tick_ns),
-            rejected_frames=self.io.rejects.total))
-        tm = self.last_gnc
+            t_ns=t_ns, mode=mode, cycle_count=cycles,
+            cycle_time_ns=int(p[1] * 1e3), overruns=overruns,
+            device_ok=health, rejected_frames=rejected))
+        yield
         if tm is None:
             return
         self.link.publish(MagnetorquerCommand(t_ns=tm.t_ns, dipole_B_Am2=tm.dipole_B_Am2))
         self.link.publish(PpuCommand(t_ns=tm.t_ns, voltage_setpoint_V=tm.voltage_V,
                                      enable=tm.thruster_enabled))
-        ppu = self.io.sensors.ppu
         if ppu is not None and ppu.t_ns > self._ppu_tm_ns:  # voltage, current, fault flags
             self._ppu_tm_ns = ppu.t_ns
             self.link.publish(ppu)
+        yield
         # raw sensors as mapped (HIGHRES_IMU, GPS_RAW_INT): the newest sample, once
-        for raw in (self.io.sensors.gyro, self.io.sensors.mag, self.io.sensors.gps):
+        for raw in raws:
             if raw is not None and raw.t_ns > self._raw_tm_ns.get(type(raw).__name__, -1):
                 self._raw_tm_ns[type(raw).__name__] = raw.t_ns
                 self.link.publish(raw)
-        for w in sorted(self.io.sensors.wheels.values(), key=lambda s: s.wheel_id):
+                yield
+        for w in wheels:
             # downlink channels rw0..rw3; a silent wheel's last sample is not sent again
             # (VLEO_ACTUATORS carries all four wheels under one time stamp: a stale one
             # would stamp the others' fresh values with its old time)
             if 1 <= w.wheel_id <= 4 and w.t_ns > self._wheel_tm_ns.get(w.wheel_id, -1):
                 self._wheel_tm_ns[w.wheel_id] = w.t_ns
                 self.link.publish(dataclasses.replace(w, wheel_id=w.wheel_id - 1))
-        seq = self.cycles
+        yield
+        seq = cycles
         points = [("orbit.a_target_km", tm.a_target_m / 1e3), ("orbit.e_target", tm.e_target)]
         if tm.nav_valid:
             points.append(("orbit.a_err_km", (tm.a_mean_m - tm.a_target_m) / 1e3))
         for ch, fn in GNC_CHANNELS:
             if ch in teledict.CHANNEL_ID:
                 points.append((ch, fn(tm)))
-        points.extend(self.realtime_points())
+        points.extend(realtime)
         for ch, val in points:
             if not math.isfinite(val):
                 continue
             self.link.publish(TelemetryPoint(t_ns=tm.t_ns, channel=ch, value=float(val),
                                              seq=seq))
+            yield
+
+    def _downlink_step(self) -> None:
+        """One step of the oldest queued downlink job."""
+        try:
+            next(self._downlink_jobs[0])
+        except StopIteration:
+            self._downlink_jobs.popleft()
+
+    def _drain_downlink(self) -> None:
+        """Every queued downlink job, now (before anything else uses the link)."""
+        while self._downlink_jobs:
+            self._downlink_step()
+
+    def _downlink_in_slack(self, tick_waiting: Callable[[], bool]) -> None:
+        """Queued downlink steps until a tick is waiting (the FSW's turn again) or none
+        is left; the rest goes on after the next ack."""
+        while self._downlink_jobs and not tick_waiting():
+            self._downlink_step()
 
     # ------------------------------------------------------------------ on-board store
     def persisted(self, t_ns: int) -> PersistedState:
@@ -821,12 +885,19 @@ class FlightSoftware:
             self.cycles += 1
             if end_ns is not None and t_ns >= end_ns:
                 break
+            if self._downlink_jobs and self._transport is not None and isinstance(
+                    self.clock, (LockstepClock, HoldoverFollowerClock)):
+                # the simulator steps on now; the downlink is sent meanwhile
+                self.clock.ack()
+                self._downlink_in_slack(self._transport.tick_waiting)
             t_ns += self._tick_ns
+        self._drain_downlink()
         if self.cycles:
             self.save_store(t_ns)  # clean exit
         return self.summary(t_ns)
 
     def summary(self, t_ns: int) -> FswSummary:
+        self._drain_downlink()
         p50, p99 = self.cycle_percentiles()
         return FswSummary(
             flight_time_s=t_ns / NS_PER_S, cycles=self.cycles, overruns=self.overruns,

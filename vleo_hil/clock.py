@@ -309,6 +309,11 @@ class LockstepClock:
                                      self._cycle.elapsed_ns())
             self._acked = True
 
+    def ack(self) -> None:
+        """Acknowledge the current tick now (once; :meth:`sleep_until` then does not):
+        the leader goes on while this side does work that is not part of the cycle."""
+        self._ack()
+
     def sleep_until(self, t_ns: int) -> bool:
         """Acknowledge the current tick, then wait for a tick at or after ``t_ns``."""
         self._ack()

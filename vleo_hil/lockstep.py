@@ -73,6 +73,10 @@ class FollowerTransport:
         #: this process's id in its hellos (a leader tells a new follower from an old one).
         self.follower_id = os.urandom(8).hex()
 
+    def tick_waiting(self) -> bool:
+        """Whether a tick has arrived and waits to be taken (non-blocking)."""
+        return not self._ticks.empty()
+
     def resume_hello(self) -> None:
         """Say hello again while waiting (the leader was lost: a new one may come)."""
         self.started = False
@@ -370,6 +374,11 @@ class HoldoverFollowerClock:
                               {k: v - self._tx_base.get(k, 0) for k, v in tx.items()},
                               self._cycle.elapsed_ns())
             self._acked = True
+
+    def ack(self) -> None:
+        """Acknowledge the current tick now (once; :meth:`sleep_until` then does not):
+        the leader goes on while this side does work that is not part of the cycle."""
+        self._ack()
 
     def _lose(self) -> None:
         self.lost = True
