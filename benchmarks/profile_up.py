@@ -44,7 +44,8 @@ LAYERS: list[tuple[str, str]] = [
     ("fault hooks", r"sim_server/faults\.py"),
     ("links (ports, pump, pacing, pty)",
      r"drivers/links\.py|drivers/can/link\.py|drivers/zenoh_link\.py|drivers/uart/"),
-    ("lockstep protocol (tick/ack)", r"vleo_hil/lockstep\.py|vleo_hil/clock\.py"),
+    ("lockstep protocol (tick/ack)",
+     r"vleo_hil/lockstep\.py|vleo_hil/lockstep_wire\.py|vleo_hil/clock\.py"),
 ]
 #: outer-frame phases that take precedence (what the work is for, not where it runs)
 PHASES: dict[str, list[tuple[str, str]]] = {
@@ -62,7 +63,9 @@ PHASES: dict[str, list[tuple[str, str]]] = {
     ],
     "fsw": [
         ("GNC (gnc_step)", r"gnc_step"),
-        ("telemetry (MAVLink downlink)", r"telemetry_group"),
+        # the downlink's queued steps, sent after the ack while the simulator steps
+        ("telemetry after the ack (off the chain)", r"_downlink_in_slack"),
+        ("telemetry (MAVLink downlink)", r"telemetry_group|_drain_downlink"),
         ("FSW drivers: receive + decode", r"DeviceIO\.receive"),
         ("FSW drivers: requests + commands", r"DeviceIO\.(poll_due|command)|gnc_group"),
         ("lockstep: tick, ack, frame barrier", r"sleep_until"),

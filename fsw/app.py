@@ -240,6 +240,9 @@ class FswSummary:
     nav_resets: int = 0
     saturation_forecast: list[float] = field(default_factory=list)
     safe_gave_up: bool = False
+    #: telemetry downlink steps sent after the ack (lockstep: off the tick's chain) and
+    #: in a cycle (real time; or the slack before the next use of the link was too short)
+    downlink_steps: dict[str, int] = field(default_factory=dict)
     #: real time: the time base and the real-time quality as the FSW saw it
     realtime: dict[str, object] = field(default_factory=dict)
     #: where it ran: platform.machine() (x86_64, aarch64 on the OBC or under emulation)
@@ -356,6 +359,8 @@ class FlightSoftware:
         self._ppu_tm_ns = -1
         #: downlink work queued by the telemetry group (generators, one frame per step)
         self._downlink_jobs: deque[Iterator[None]] = deque()
+        #: downlink steps done after the ack (off the tick's chain) and drained in a cycle
+        self.downlink_steps = {"after_ack": 0, "in_cycle": 0}
         self.executive = Executive(self._tick_ns, [
             RateGroup("io", self._tick_ns, self.io_group),
             RateGroup("gnc", self._ctrl_period_ns, self.gnc_group),
@@ -524,6 +529,13 @@ class FlightSoftware:
                                              v_ECI_mps=(v[0], v[1], v[2]), a_m=tm.a_osc_m,
                                              e=tm.e_osc)
 
+    def rejected(self) -> dict[str, int]:
+        """Frames rejected: the devices' by decoder and reason, malformed ticks by reason."""
+        out = dict(self.io.rejects.as_pairs())
+        if self._transport is not None:
+            out.update((f"lockstep_tick/{k}", n) for k, n in self._transport.rejects.items())
+        return out
+
     def accepted(self) -> dict[str, int]:
         """Device frames accepted in this process (over every DeviceIO it opened)."""
         acc = dict(self._accepted_before)
@@ -645,12 +657,14 @@ class FlightSoftware:
         """Every queued downlink job, now (before anything else uses the link)."""
         while self._downlink_jobs:
             self._downlink_step()
+            self.downlink_steps["in_cycle"] += 1
 
     def _downlink_in_slack(self, tick_waiting: Callable[[], bool]) -> None:
         """Queued downlink steps until a tick is waiting (the FSW's turn again) or none
         is left; the rest goes on after the next ack."""
         while self._downlink_jobs and not tick_waiting():
             self._downlink_step()
+            self.downlink_steps["after_ack"] += 1
 
     # ------------------------------------------------------------------ on-board store
     def persisted(self, t_ns: int) -> PersistedState:
@@ -903,10 +917,11 @@ class FlightSoftware:
             flight_time_s=t_ns / NS_PER_S, cycles=self.cycles, overruns=self.overruns,
             mode=self.mode.name,
             frames_tx=self.io.tx_counts(), frames_rx=self.io.rx_counts(),
-            accepted=self.accepted(), rejected=dict(self.io.rejects.as_pairs()),
+            accepted=self.accepted(), rejected=self.rejected(),
             commands_sent=self.io.commands_sent, command_digest=self.io.command_digest,
             cycle_p50_us=p50, cycle_p99_us=p99,
             link=self.link.stats if self.link is not None else {},
+            downlink_steps=dict(self.downlink_steps),
             leader_losses=self.leader_losses, new_time_bases=self._epoch,
             boots=self.restored.boots if self.restored is not None else 0,
             orbits=list(self.orbits),

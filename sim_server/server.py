@@ -467,6 +467,8 @@ class Simulator:
         s.frames_rx = {n: link.rx_count for n, link in self.links.items()}
         s.served = {e.name: e.frames_served for e in self.emulators}
         s.rejected = dict(self.rejects.as_pairs())
+        if self._leader_tr is not None:  # malformed acks, by reason
+            s.rejected.update((f"lockstep_ack/{k}", n) for k, n in self._leader_tr.rejects.items())
         s.bus_faults = {n: fault_counts(link) for n, link in self.links.items()
                         if any(fault_counts(link).values())}
         t = self.truth.t_ns

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from vleo_hil.clock import WallTimer
-from vleo_hil.messages import ClockAck, ClockTick, MessageError, decode
+from vleo_hil.lockstep_wire import WireError, decode_ack, decode_tick
 
 
 def process_state(pid: int) -> str | None:
@@ -66,10 +66,8 @@ class ChildWatch:
     # ------------------------------------------------------------ Zenoh callbacks
     def on_tick(self, sample: Any) -> None:
         try:
-            msg = decode(bytes(sample.payload))
-        except MessageError:
-            return
-        if not isinstance(msg, ClockTick):
+            msg = decode_tick(bytes(sample.payload))
+        except WireError:
             return
         with self._lock:
             if msg.seq != self._ls.tick_seq:  # a repeated tick does not restart the clock
@@ -81,13 +79,12 @@ class ChildWatch:
 
     def on_ack(self, sample: Any) -> None:
         try:
-            msg = decode(bytes(sample.payload))
-        except MessageError:
+            msg = decode_ack(bytes(sample.payload))
+        except WireError:
             return
-        if isinstance(msg, ClockAck):
-            with self._lock:
-                self._ls.acked_seq = max(self._ls.acked_seq, msg.seq)
-                self._ls.tick_timer = WallTimer()  # the simulator's turn starts now
+        with self._lock:
+            self._ls.acked_seq = max(self._ls.acked_seq, msg.seq)
+            self._ls.tick_timer = WallTimer()  # the simulator's turn starts now
 
     def reset(self) -> None:
         """Forget the protocol state (a child was restarted: it rejoins)."""

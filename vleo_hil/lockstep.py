@@ -1,8 +1,10 @@
 """Lockstep over Zenoh: ticks from the simulator, acks from the flight software.
 
 Keys: ``vleo/clock/tick`` (:class:`~vleo_hil.messages.ClockTick`),
-``vleo/clock/ack`` (:class:`~vleo_hil.messages.ClockAck`) and
-``vleo/clock/hello`` (the FSW announcing itself until the first tick arrives).
+``vleo/clock/ack`` (:class:`~vleo_hil.messages.ClockAck`), both in the binary layout of
+:mod:`vleo_hil.lockstep_wire`, and ``vleo/clock/hello`` (the FSW announcing itself until
+the first tick arrives). A malformed tick or ack is counted by reason (``rejects``) and
+skipped.
 Ticks and acks go through the same shared session as the Zenoh-carried buses,
 so for Zenoh links they even arrive in order with the frames; the frame-count
 barrier makes the protocol correct for any transport (SocketCAN included).
@@ -41,7 +43,7 @@ from vleo_hil.clock import (
     StopRequested,
     WallTimer,
 )
-from vleo_hil.messages import ClockAck, ClockTick, MessageError, decode, encode
+from vleo_hil.lockstep_wire import WireError, decode_ack, decode_tick, encode_ack, encode_tick
 
 TICK_KEY = "vleo/clock/tick"
 ACK_KEY = "vleo/clock/ack"
@@ -69,6 +71,8 @@ class FollowerTransport:
         self._hello = _reliable_pub(session, HELLO_KEY)
         self._last_seq = -1
         self._last_t_ns = -1
+        #: malformed ticks skipped, by reason (vleo_hil.lockstep_wire.WireError.reason)
+        self.rejects: dict[str, int] = {}
         self.started = False
         #: this process's id in its hellos (a leader tells a new follower from an old one).
         self.follower_id = os.urandom(8).hex()
@@ -99,21 +103,20 @@ class FollowerTransport:
             except queue.Empty:
                 continue
             try:
-                msg = decode(raw)
-            except MessageError:
+                msg = decode_tick(raw)
+            except WireError as exc:
+                self.rejects[exc.reason] = self.rejects.get(exc.reason, 0) + 1
                 continue
-            if not isinstance(msg, ClockTick) or (msg.seq == self._last_seq
-                                                  and msg.t_ns == self._last_t_ns):
-                continue  # repeated tick (see LeaderTransport) or stray data
+            if msg.seq == self._last_seq and msg.t_ns == self._last_t_ns:
+                continue  # repeated tick (see LeaderTransport)
             # a lower seq is a new leader (a restarted simulator): the clock decides
             self.started = True
             self._last_seq = msg.seq
             self._last_t_ns = msg.t_ns
-            return msg.seq, msg.t_ns, dict(msg.tx_counts), msg.final
+            return msg
 
     def send_ack(self, seq: int, t_ns: int, tx_counts: dict[str, int], cycle_ns: int) -> None:
-        self._ack.put(encode(ClockAck(t_ns=t_ns, seq=seq, tx_counts=tuple(sorted(
-            tx_counts.items())), cycle_ns=cycle_ns)))
+        self._ack.put(encode_ack(seq, t_ns, tx_counts, cycle_ns))
 
     def close(self) -> None:
         self._sub.undeclare()
@@ -135,6 +138,8 @@ class LeaderTransport:
         self._tick = _reliable_pub(session, TICK_KEY)
         self._first: bytes | None = None
         self._last: bytes | None = None
+        #: malformed acks skipped, by reason (vleo_hil.lockstep_wire.WireError.reason)
+        self.rejects: dict[str, int] = {}
         #: id of the follower whose hello started (or last rejoined) the run.
         self.follower_id: str | None = None
 
@@ -172,8 +177,7 @@ class LeaderTransport:
             self._tick.put(self._last)
 
     def publish_tick(self, seq: int, t_ns: int, tx_counts: dict[str, int], final: bool) -> None:
-        raw = encode(ClockTick(t_ns=t_ns, seq=seq, tx_counts=tuple(sorted(tx_counts.items())),
-                               final=final))
+        raw = encode_tick(seq, t_ns, tx_counts, final)
         self._first = raw if seq == 0 else None
         self._last = raw
         self._tick.put(raw)
@@ -195,11 +199,11 @@ class LeaderTransport:
                     self._tick.put(self._first)
                 continue
             try:
-                msg = decode(raw)
-            except MessageError:
+                msg = decode_ack(raw)
+            except WireError as exc:
+                self.rejects[exc.reason] = self.rejects.get(exc.reason, 0) + 1
                 continue
-            if isinstance(msg, ClockAck):
-                return msg.seq, dict(msg.tx_counts), msg.cycle_ns
+            return msg.seq, msg.tx_counts, msg.cycle_ns
 
     def close(self) -> None:
         self._ack_sub.undeclare()

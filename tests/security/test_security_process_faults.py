@@ -27,7 +27,7 @@ import pytest
 
 from testbed.watchdog import ChildWatch, process_state
 from vleo_hil.clock import WallTimer
-from vleo_hil.messages import ClockAck, ClockTick, encode
+from vleo_hil.lockstep_wire import encode_ack, encode_tick
 
 
 class _Up:
@@ -177,13 +177,11 @@ class _Sample:
 
 
 def _tick(seq: int, final: bool = False) -> _Sample:
-    return _Sample(encode(ClockTick(t_ns=seq * 100_000_000, seq=seq, tx_counts=(),
-                                    final=final)))
+    return _Sample(encode_tick(seq, seq * 100_000_000, {}, final))
 
 
 def _ack(seq: int) -> _Sample:
-    return _Sample(encode(ClockAck(t_ns=seq * 100_000_000, seq=seq, tx_counts=(),
-                                   cycle_ns=1000)))
+    return _Sample(encode_ack(seq, seq * 100_000_000, {}, 1000))
 
 
 def test_watch_names_the_fsw_for_an_unanswered_tick_and_the_sim_for_a_missing_one() -> None:
