@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from vleo_hil.clock import WallTimer
-from vleo_hil.lockstep_wire import WireError, decode_ack, decode_tick
+from vleo_hil.lockstep_wire import KIND_ACK, KIND_TICK, WireError, read_header
 
 
 def process_state(pid: int) -> str | None:
@@ -64,10 +64,14 @@ class ChildWatch:
         self._stopped: dict[str, WallTimer] = {}
 
     # ------------------------------------------------------------ Zenoh callbacks
+    # Only the fixed header of a tick or ack is read (kind, seq, final: what the verdict
+    # needs); the frame counts behind it are the simulator's and the FSW's business.
     def on_tick(self, sample: Any) -> None:
         try:
-            msg = decode_tick(bytes(sample.payload))
+            msg = read_header(bytes(sample.payload))
         except WireError:
+            return
+        if msg.kind != KIND_TICK:
             return
         with self._lock:
             if msg.seq != self._ls.tick_seq:  # a repeated tick does not restart the clock
@@ -79,8 +83,10 @@ class ChildWatch:
 
     def on_ack(self, sample: Any) -> None:
         try:
-            msg = decode_ack(bytes(sample.payload))
+            msg = read_header(bytes(sample.payload))
         except WireError:
+            return
+        if msg.kind != KIND_ACK:
             return
         with self._lock:
             self._ls.acked_seq = max(self._ls.acked_seq, msg.seq)
