@@ -578,7 +578,8 @@ class FlightSoftware:
             rejected=self.io.rejects.total, raws=(s.gyro, s.mag, s.gps), ppu=s.ppu,
             wheels=sorted(s.wheels.values(), key=lambda w: w.wheel_id),
             attitude=self._last_attitude, orbit=self._last_orbit, tm=self.last_gnc,
-            realtime=self.realtime_points() if link else []))
+            # (taken only where the inline downlink took it: it resets the recent maximum)
+            realtime=self.realtime_points() if link and self.last_gnc is not None else []))
         if not self.options.lockstep:
             self._drain_downlink()
 

@@ -68,6 +68,13 @@ def test_up_lockstep_600_s_finishes_with_a_summary(tmp_path: Path) -> None:
     # control cycle, 4 wheel commands, one dipole and one PPU command (fsw/gnc/)
     assert s["fsw"]["mode"] == "NOMINAL"
     assert s["fsw"]["commands_sent"] == 6 * 600
+    # the telemetry downlink is sent after the ack, off the tick's chain (fsw/app.py,
+    # docs/tick_budget.md), and the ground archived every frame the FSW made, in order
+    steps = s["fsw"]["downlink_steps"]
+    assert steps["after_ack"] > 0.5 * (steps["after_ack"] + steps["in_cycle"])
+    rec = json.loads((tmp_path / "reconcile.json").read_text())
+    assert rec["ok"] and rec["downlink"]["made"] == rec["downlink"]["archived"] > 0
+    assert rec["downlink"]["lost"] == rec["downlink"]["reordered"] == 0
 
 
 @pytest.mark.timeout(600)
