@@ -57,6 +57,7 @@ from vleo_hil.clock import (
     host_cpu_s,
     use_realtime_thread_switching,
 )
+from vleo_hil.devices import N_WHEELS
 from vleo_hil.gnc import frames
 from vleo_hil.harness import Harness
 from vleo_hil.lockstep import (
@@ -625,12 +626,12 @@ class FlightSoftware:
                 self.link.publish(raw)
                 yield
         for w in wheels:
-            # downlink channels rw0..rw3; a silent wheel's last sample is not sent again
-            # (VLEO_ACTUATORS carries all four wheels under one time stamp: a stale one
-            # would stamp the others' fresh values with its old time)
-            if 1 <= w.wheel_id <= 4 and w.t_ns > self._wheel_tm_ns.get(w.wheel_id, -1):
+            # downlink channels rw0..rw3 (by wheel column); a silent wheel's last sample
+            # is not sent again (VLEO_ACTUATORS carries all four wheels under one time
+            # stamp: a stale one would stamp the others' fresh values with its old time)
+            if w.wheel_id <= N_WHEELS and w.t_ns > self._wheel_tm_ns.get(w.wheel_id, -1):
                 self._wheel_tm_ns[w.wheel_id] = w.t_ns
-                self.link.publish(dataclasses.replace(w, wheel_id=w.wheel_id - 1))
+                self.link.publish(w)
         yield
         seq = cycles
         points = [("orbit.a_target_km", tm.a_target_m / 1e3), ("orbit.e_target", tm.e_target)]
