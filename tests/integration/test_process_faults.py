@@ -139,6 +139,7 @@ def _fsw(ep: str, tmp: Path, *extra: str) -> Proc:
                         *extra], tmp)
 
 
+@pytest.mark.long
 @pytest.mark.timeout(300)
 def test_simulator_killed_fsw_holds_safe_and_resumes_on_a_new_simulator(
         tmp_path: Path, router: str) -> None:

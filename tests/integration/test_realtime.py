@@ -240,6 +240,7 @@ def test_fsw_started_after_the_simulator_locks_on(tmp_path: Path) -> None:
         assert f["realtime"]["clock_offset_ms"]["p99"] < 250.0, f["realtime"]
 
 
+@pytest.mark.long
 @pytest.mark.timeout(300)
 def test_time_source_dropped_for_30_s_holdover_keeps_flying_and_resyncs(
         tmp_path: Path) -> None:
@@ -278,6 +279,7 @@ def test_time_source_dropped_for_30_s_holdover_keeps_flying_and_resyncs(
         assert f["cycles"] >= 0.95 * f["flight_time_s"] * 10, f
 
 
+@pytest.mark.long
 @pytest.mark.timeout(300)
 def test_simulator_restart_steps_time_and_the_fsw_resynchronises(tmp_path: Path) -> None:
     with router() as (session, ep):

@@ -139,6 +139,7 @@ def _fsw_pid(root: int) -> int:
     return int(procs[0].pid)
 
 
+@pytest.mark.long
 @pytest.mark.timeout(420)
 def test_replay_across_fsw_restart_and_runs(tmp_path: Path) -> None:
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -119,6 +119,7 @@ def test_sigstop_of_the_fsw_is_reported_as_the_fsw_hanging(tmp_path: Path) -> No
     assert s["failure"].startswith("fsw")
 
 
+@pytest.mark.long
 @pytest.mark.timeout(400)
 def test_sigstop_of_the_fsw_with_restart_fsw_ends_normally(tmp_path: Path) -> None:
     # long enough that the stop lands well before the final tick on a fast machine
