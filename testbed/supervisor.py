@@ -483,7 +483,10 @@ class Supervisor:
         self._reserve_summary()
         if self.scenario is not None:
             self.scenario.write(self.opt.run_dir)
-        router = self._open_router()
+        if self.opt.rt_priority is not None and not self.opt.lockstep:
+            router = self._open_router_under_fifo(self.opt.rt_priority)
+        else:
+            router = self._open_router()
         sub = router.declare_subscriber("vleo/sim/status", self._on_status)
         watch_subs = self._watch_protocol(router)
         wall = WallTimer()
@@ -585,6 +588,27 @@ class Supervisor:
         return open_session(ZenohSettings(
             "router", (), (self.zenoh_endpoint,), auth_dictionary_file=str(cdir / "users.txt"),
             acl_json=json.dumps(run_acl())))
+
+    def _open_router_under_fifo(self, priority: int) -> Any:
+        """The router opened from a thread under SCHED_FIFO ``priority``: the threads
+        Zenoh starts for it inherit the policy, so the sample path (simulator, router,
+        FSW) is under the bench's scheduling as a whole; this process's main thread, and
+        the ground it starts, stay ordinary."""
+        got: list[Any] = []
+
+        def open_it() -> None:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+                got.append(self._open_router())
+            except BaseException as exc:  # handed to the caller's thread
+                got.append(exc)
+
+        th = threading.Thread(target=open_it, name="router-open")
+        th.start()
+        th.join()
+        if isinstance(got[0], BaseException):
+            raise got[0]
+        return got[0]
 
     def _reconcile(self) -> None:
         """No loss: the FSW's downlink log against the ground archive and, with
