@@ -233,13 +233,18 @@ def test_up_refuses_anonymous_and_can_logger_attaches_with_creds(tmp_path: Path)
         assert frames >= 50
     finally:
         sup.send_signal(signal.SIGINT)
+        hung = False
         try:
             sup.wait(timeout=120)
+        except subprocess.TimeoutExpired:
+            hung = True
         finally:
             if sup.poll() is None:
                 os.killpg(sup.pid, signal.SIGKILL)
                 sup.wait()
         reader.join(timeout=10)
+    # a hang at the stop says where the supervisor was (its last lines)
+    assert not hung, "up did not stop within 120 s of SIGINT:\n" + "".join(lines[-40:])
     assert sup.returncode == 130, "".join(lines[-30:])
 
 
