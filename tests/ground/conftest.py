@@ -58,6 +58,12 @@ def open_page(tmp_path: Path) -> Iterator[Callable[..., Any]]:
                 ctx.close()
 
 
+@pytest.fixture
+def page(ground: RunningGround, open_page: Callable[..., Any]) -> Any:
+    """A console page (1600 x 1000) beside a running ground."""
+    return open_page()
+
+
 def free_udp_port() -> int:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))

@@ -54,11 +54,6 @@ class Fsw(threading.Thread):
             time.sleep(0.05)
 
 
-@pytest.fixture
-def page(ground: Any, open_page: Any) -> Any:
-    return open_page()
-
-
 def test_console_in_browser(ground: Any, page: Any) -> None:
     link = ground.link()
     fsw = Fsw(link)

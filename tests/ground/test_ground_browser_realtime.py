@@ -52,19 +52,19 @@ class RealtimeFsw(threading.Thread):
             time.sleep(0.05)
 
 
-@pytest.fixture
-def page(ground: Any, open_page: Any) -> Any:
-    return open_page()
+def _sign_in(page: Any, ground: Any) -> None:
+    """Sign in with the ground's token and wait for the FSW's first values."""
+    page.goto(ground.base_url + "/")
+    page.fill("#token", ground.token)
+    page.click("#signin")
+    page.wait_for_selector("#values tr[data-channel='fsw.overruns']")
 
 
 def test_realtime_panel_verdict_and_latched_alarm(ground: Any, page: Any) -> None:
     fsw = RealtimeFsw(ground.link())
     fsw.start()
     try:
-        page.goto(ground.base_url + "/")
-        page.fill("#token", ground.token)
-        page.click("#signin")
-        page.wait_for_selector("#values tr[data-channel='fsw.overruns']")
+        _sign_in(page, ground)
         # lockstep (no real-time channel yet): the panel says so
         assert page.inner_text("#rt-verdict").startswith("lockstep")
         # real time, a stalled second (cycle start 80 ms late: red) ten times over
@@ -94,10 +94,7 @@ def test_a_typed_fsw_event_is_shown_once_with_its_fields(ground: Any, page: Any)
     fsw = RealtimeFsw(ground.link())
     fsw.start()
     try:
-        page.goto(ground.base_url + "/")
-        page.fill("#token", ground.token)
-        page.click("#signin")
-        page.wait_for_selector("#values tr[data-channel='fsw.overruns']")
+        _sign_in(page, ground)
         ev = event("wheel_off_track", device="wheel2", dh_Nms=-5.17e-4, expected_Nms=4.89e-7,
                    dt_s=1.0)
         assert len(ev.text) > 100  # three STATUSTEXT chunks
